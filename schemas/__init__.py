@@ -1,0 +1,48 @@
+"""The data contract as code: vector layouts, Arrow schemas and conventions every stage imports.
+
+See ARCHITECTURE.md §2–§3. Nothing here depends on any other activescale package.
+"""
+
+from schemas.layout import (
+    CAMERA_POSE_DIM,
+    CAMERA_POSE_NAMES,
+    CAMERA_ROLES,
+    CAMERA_SLICE,
+    LEFT_EE_SLICE,
+    LEFT_GRIPPER,
+    RIGHT_EE_SLICE,
+    RIGHT_GRIPPER,
+    STATE_DIM,
+    STATE_NAMES,
+    BASE_VELOCITY_NAMES,
+)
+from schemas.tables import (
+    CAMERA,
+    EPISODE,
+    FAILURE,
+    FRAME,
+    SUBTASK,
+    camera_frame_columns,
+    frame_schema_with,
+)
+
+__all__ = [
+    "BASE_VELOCITY_NAMES",
+    "CAMERA",
+    "CAMERA_POSE_DIM",
+    "CAMERA_POSE_NAMES",
+    "CAMERA_ROLES",
+    "CAMERA_SLICE",
+    "EPISODE",
+    "FAILURE",
+    "FRAME",
+    "LEFT_EE_SLICE",
+    "LEFT_GRIPPER",
+    "RIGHT_EE_SLICE",
+    "RIGHT_GRIPPER",
+    "STATE_DIM",
+    "STATE_NAMES",
+    "SUBTASK",
+    "camera_frame_columns",
+    "frame_schema_with",
+]

@@ -1,0 +1,116 @@
+"""Arrow schemas of the workspace tables (ARCHITECTURE.md §3).
+
+`FRAME` is the required core of every frame table; a converter may append source-specific columns
+(for AMP: raw joint feedback and commands) with `frame_schema_with`.
+"""
+
+import pyarrow as pa
+
+from schemas.layout import CAMERA_POSE_DIM, CAMERA_ROLES, STATE_DIM
+
+
+def _vec(n: int, kind: pa.DataType = pa.float32()) -> pa.DataType:
+    return pa.list_(kind, n)
+
+
+SUBTASK = pa.struct([("start", pa.int32()), ("end", pa.int32()), ("text", pa.string())])
+"""A subtask span over frame indices; `end` is exclusive."""
+
+CAMERA = pa.struct(
+    [
+        ("role", pa.string()),
+        ("topic", pa.string()),
+        ("media_path", pa.string()),  # relative to the workspace root
+        ("codec", pa.string()),
+        ("width", pa.int32()),
+        ("height", pa.int32()),
+        ("fx", pa.float64()),
+        ("fy", pa.float64()),
+        ("cx", pa.float64()),
+        ("cy", pa.float64()),
+        ("distortion_model", pa.string()),
+        ("distortion", pa.list_(pa.float64())),
+        ("frame_count", pa.int64()),
+        ("source_frame_count", pa.int64()),
+        ("dropped_frames", pa.int64()),
+    ]
+)
+
+EPISODE = pa.schema(
+    [
+        ("episode_id", pa.string()),
+        ("source", pa.string()),
+        ("embodiment", pa.string()),  # "human" | "robot"
+        ("robot_type", pa.string()),
+        ("fps", pa.int32()),
+        ("frame_count", pa.int64()),
+        ("duration_s", pa.float64()),
+        ("start_time_ns", pa.int64()),  # absolute source time of frame 0
+        ("task", pa.string()),
+        ("subtasks", pa.list_(SUBTASK)),
+        ("scene_text", pa.string()),
+        ("scene_tags", pa.list_(pa.string())),
+        ("reference_frame", pa.string()),
+        ("cameras", pa.list_(CAMERA)),
+        ("camera_pose_valid_fraction", pa.float64()),
+        ("sync_error_max_ms", pa.float64()),
+        ("sync_error_mean_ms", pa.float64()),
+        ("dropped_frames", pa.int64()),
+        ("max_position_jump_m", pa.float64()),
+        ("max_rotation_jump_rad", pa.float64()),
+        ("frames_path", pa.string()),  # relative to the workspace root
+        ("input_path", pa.string()),
+        ("content_hash", pa.string()),
+        ("converter_version", pa.string()),
+        ("licence", pa.string()),
+        ("ingested_at", pa.timestamp("s", tz="UTC")),
+    ]
+)
+
+FAILURE = pa.schema(
+    [
+        ("source", pa.string()),
+        ("input_path", pa.string()),
+        ("episode_id", pa.string()),
+        ("stage", pa.string()),
+        ("error", pa.string()),  # exception class name
+        ("reason", pa.string()),  # message a person can act on
+        ("failed_at", pa.timestamp("s", tz="UTC")),
+    ]
+)
+
+
+def camera_frame_columns(role: str) -> list[pa.Field]:
+    """Per camera: which media frame holds this synchronized frame, and how well it matched."""
+    return [
+        pa.field(f"{role}.video_frame", pa.int32()),  # frame index inside media/<...>/<role>.mp4
+        pa.field(f"{role}.sync_error_ns", pa.int64()),  # |grid time - source image time|
+        pa.field(f"{role}.dropped", pa.bool_()),  # no source image within tolerance: nearest one repeated
+    ]
+
+
+FRAME = pa.schema(
+    [
+        ("episode_id", pa.string()),
+        ("frame_index", pa.int32()),
+        ("timestamp", pa.int64()),  # ns from episode start, on the fps grid
+        ("state", _vec(STATE_DIM)),
+        ("state_mask", _vec(STATE_DIM, pa.bool_())),
+        ("action", _vec(STATE_DIM)),
+        ("action_mask", _vec(STATE_DIM, pa.bool_())),
+        ("camera_pose", _vec(CAMERA_POSE_DIM)),
+        ("camera_pose_valid", pa.bool_()),
+        ("base_velocity", _vec(2)),
+        ("base_velocity_valid", pa.bool_()),
+        ("subtask_index", pa.int32()),  # index into the episode's subtasks, -1 outside any span
+        *(f for role in CAMERA_ROLES for f in camera_frame_columns(role)),
+    ]
+)
+
+
+def frame_schema_with(extra: list[pa.Field]) -> pa.Schema:
+    """The core frame schema followed by a converter's own columns."""
+    clash = {f.name for f in extra} & set(FRAME.names)
+    if clash:
+        raise ValueError(f"extra frame columns clash with the core schema: {sorted(clash)}")
+    return pa.schema([*FRAME, *extra])

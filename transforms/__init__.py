@@ -1,0 +1,1 @@
+"""Pure, vectorised transforms shared by ingest, export and the trainer."""

@@ -1,0 +1,102 @@
+"""SE(3) on batches: homogeneous 4×4 matrices and `[x, y, z, qx, qy, qz, qw]` pose vectors.
+
+Quaternions are xyzw (scipy order) everywhere in activescale. All functions broadcast over leading
+axes, so a whole episode is one call.
+"""
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+
+class QuaternionError(ValueError):
+    """A quaternion that is zero, non-finite or not of unit norm."""
+
+
+def pose_to_matrix(pose: ArrayLike) -> NDArray[np.float64]:
+    """`[..., 7]` xyz+xyzw → `[..., 4, 4]`. The quaternion is normalised; zero quaternions raise."""
+    pose = np.asarray(pose, dtype=np.float64)
+    lead = pose.shape[:-1]
+    flat = pose.reshape(-1, 7)
+    norms = np.linalg.norm(flat[:, 3:], axis=1)
+    if not np.all(np.isfinite(flat)) or np.any(norms < 1e-9):
+        raise QuaternionError("pose contains a zero or non-finite quaternion")
+    out = np.zeros((flat.shape[0], 4, 4))
+    out[:, :3, :3] = Rotation.from_quat(flat[:, 3:]).as_matrix()
+    out[:, :3, 3] = flat[:, :3]
+    out[:, 3, 3] = 1.0
+    return out.reshape(*lead, 4, 4)
+
+
+def matrix_to_pose(matrix: ArrayLike) -> NDArray[np.float64]:
+    """`[..., 4, 4]` → `[..., 7]` xyz+xyzw (unit quaternion, sign as scipy returns it)."""
+    matrix = np.asarray(matrix, dtype=np.float64)
+    lead = matrix.shape[:-2]
+    flat = matrix.reshape(-1, 4, 4)
+    out = np.empty((flat.shape[0], 7))
+    out[:, :3] = flat[:, :3, 3]
+    out[:, 3:] = Rotation.from_matrix(flat[:, :3, :3]).as_quat()
+    return out.reshape(*lead, 7)
+
+
+def invert(matrix: ArrayLike) -> NDArray[np.float64]:
+    """Inverse of rigid transforms `[..., 4, 4]` (uses Rᵀ, not a general inverse)."""
+    matrix = np.asarray(matrix, dtype=np.float64)
+    rot_t = np.swapaxes(matrix[..., :3, :3], -1, -2)
+    out = np.zeros_like(matrix)
+    out[..., :3, :3] = rot_t
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", rot_t, matrix[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def compose(*matrices: ArrayLike) -> NDArray[np.float64]:
+    """`T_a_b · T_b_c · …` with broadcasting over leading axes."""
+    out = np.asarray(matrices[0], dtype=np.float64)
+    for m in matrices[1:]:
+        out = np.matmul(out, np.asarray(m, dtype=np.float64))
+    return out
+
+
+def translation(xyz: ArrayLike) -> NDArray[np.float64]:
+    """Pure translations `[..., 3]` → `[..., 4, 4]`."""
+    xyz = np.asarray(xyz, dtype=np.float64)
+    out = np.zeros((*xyz.shape[:-1], 4, 4))
+    out[..., :3, :3] = np.eye(3)
+    out[..., :3, 3] = xyz
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def continuous_quaternions(quat: ArrayLike) -> NDArray[np.float64]:
+    """Flip signs along axis 0 so that q_t · q_{t-1} ≥ 0 (q and -q are the same rotation)."""
+    q = np.array(quat, dtype=np.float64, copy=True)
+    if len(q) < 2:
+        return q
+    dots = np.einsum("ij,ij->i", q[1:], q[:-1])
+    signs = np.concatenate([[1.0], np.where(dots < 0, -1.0, 1.0)])
+    return q * np.cumprod(signs)[:, None]
+
+
+def continuous_poses(pose: ArrayLike) -> NDArray[np.float64]:
+    """`[N, 7]` poses with their quaternion part made sign-continuous along the episode."""
+    p = np.array(pose, dtype=np.float64, copy=True)
+    p[:, 3:] = continuous_quaternions(p[:, 3:])
+    return p
+
+
+def check_unit_quaternions(quat: ArrayLike, tolerance: float = 1e-3) -> NDArray[np.bool_]:
+    """Boolean per row: finite and |‖q‖ − 1| ≤ tolerance."""
+    q = np.asarray(quat, dtype=np.float64)
+    norms = np.linalg.norm(q, axis=-1)
+    return np.isfinite(norms) & (np.abs(norms - 1.0) <= tolerance)
+
+
+def rotation_angle_between(q_a: ArrayLike, q_b: ArrayLike) -> NDArray[np.float64]:
+    """Geodesic angle (rad) between rotations given as xyzw quaternion batches."""
+    qa = np.asarray(q_a, dtype=np.float64)
+    qb = np.asarray(q_b, dtype=np.float64)
+    dots = np.abs(np.einsum("...i,...i->...", qa, qb)) / (
+        np.linalg.norm(qa, axis=-1) * np.linalg.norm(qb, axis=-1)
+    )
+    return 2.0 * np.arccos(np.clip(dots, -1.0, 1.0))
