@@ -1,0 +1,459 @@
+"""`ingest amp`: one bag → one workspace episode (frame table, three mp4 streams, catalog row).
+
+Two passes over the bag. Pass 1 reads every small message (joints, CameraInfo, odometry) and the
+image *stamps*, checks them, puts everything on the fps grid and computes poses. Pass 2 reads the
+images again, decodes only the ones the grid uses and streams them into one encoder per camera, so an
+episode's decoded video is never held in memory.
+"""
+
+import hashlib
+import os
+import uuid
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from rosbags.highlevel import AnyReader
+
+import schemas
+from activescale import __version__
+from activescale.workspace import Workspace, staged_dir
+from export.video import StreamEncoder, VideoError, codec_by_name
+from ingest.amp import messages as m
+from ingest.amp.bag import bag_files, open_bag
+from ingest.amp.errors import (
+    BagReadError,
+    CameraInfoError,
+    EpisodeTooShortError,
+    JointValueError,
+    MissingTopicError,
+    TimestampError,
+)
+from ingest.amp.kinematics import piper
+from ingest.amp.rig import ARMS, Rig
+from ingest.errors import IngestError
+from transforms import se3, sync
+
+SOURCE = "amp"
+CONVERTER_VERSION = f"activescale-amp/{__version__}"
+COMMAND_MAX_GAP_NS = 250_000_000  # a command/odometry tick further than this from a sample is masked
+REQUIRED_SIGNALS = ("left_arm", "right_arm", "camera_arm")
+
+
+@dataclass(frozen=True)
+class AmpJob:
+    """One episode's work: everything the stage needs, picklable for any executor."""
+
+    input_path: str
+    episode_id: str
+    workspace: str
+    rig: Rig
+    codec: str = "av1"
+    force: bool = False
+    known_hash: str | None = None
+    task: str | None = None
+
+    def describe(self) -> str:
+        return f"{self.input_path} (episode {self.episode_id})"
+
+
+@dataclass
+class Outcome:
+    status: str  # "ingested" | "skipped"
+    episode: dict | None = None
+
+
+@dataclass
+class _Stream:
+    topic: str
+    msgtype: str
+    stamps: list[int] = field(default_factory=list)
+    values: list = field(default_factory=list)
+
+
+def hash_input(path: Path) -> str:
+    digest = hashlib.sha256()
+    for file in bag_files(path):
+        digest.update(file.name.encode())
+        with open(file, "rb") as f:
+            while chunk := f.read(8 << 20):
+                digest.update(chunk)
+    return f"sha256:{digest.hexdigest()}"
+
+
+def ingest_episode(job: AmpJob) -> Outcome:
+    """The stage: a plain function of one episode. Raises an `IngestError` naming file and episode."""
+    try:
+        return _ingest(job)
+    except IngestError as exc:
+        raise exc.located(path=job.input_path, episode=job.episode_id)
+    except VideoError as exc:
+        raise BagReadError(str(exc), path=job.input_path, episode=job.episode_id) from exc
+
+
+def _ingest(job: AmpJob) -> Outcome:
+    path = Path(job.input_path)
+    ws = Workspace(job.workspace)
+    frames_rel = ws.frames_relpath(job.episode_id)
+    content_hash = hash_input(path)
+    if not job.force and job.known_hash == content_hash and ws.path(frames_rel).exists():
+        return Outcome("skipped")
+    rig = job.rig
+    with open_bag(path) as reader:
+        conns = _resolve_connections(reader, rig)
+        streams = _read_pass1(reader, conns, rig)
+        intrinsics = _intrinsics(streams)
+        grid_abs, image_matches = _build_grid(streams, rig)
+        columns, quality = _frame_columns(streams, intrinsics, grid_abs, image_matches, rig)
+        media_rel = ws.media_relpath(job.episode_id)
+        frames_path = ws.path(frames_rel)
+        frames_path.parent.mkdir(parents=True, exist_ok=True)
+        frames_tmp = frames_path.with_name(f".{frames_path.name}.{uuid.uuid4().hex}.tmp")
+        try:
+            table = _frame_table(job.episode_id, columns, image_matches, rig)
+            pq.write_table(table, frames_tmp)
+            with staged_dir(ws.path(media_rel)) as media_tmp:
+                cameras = _encode_cameras(
+                    reader, conns, streams, intrinsics, image_matches, media_tmp, media_rel, rig, job.codec
+                )
+            os.replace(frames_tmp, frames_path)
+        finally:
+            frames_tmp.unlink(missing_ok=True)
+    n = len(grid_abs)
+    episode = {
+        "episode_id": job.episode_id,
+        "source": SOURCE,
+        "embodiment": "robot",
+        "robot_type": rig.robot_type,
+        "fps": rig.fps,
+        "frame_count": n,
+        "duration_s": n / rig.fps,
+        "start_time_ns": int(grid_abs[0]),
+        "task": job.task if job.task is not None else rig.task,
+        "subtasks": [],
+        "scene_text": "",
+        "scene_tags": [],
+        "reference_frame": "F_U",
+        "cameras": cameras,
+        **quality,
+        "frames_path": frames_rel,
+        "input_path": str(path),
+        "content_hash": content_hash,
+        "converter_version": CONVERTER_VERSION,
+        "licence": rig.licence,
+        "ingested_at": datetime.now(UTC).replace(microsecond=0),
+    }
+    return Outcome("ingested", episode)
+
+
+def _resolve_connections(reader: AnyReader, rig: Rig) -> dict[str, object]:
+    by_topic = {}
+    for c in reader.connections:
+        by_topic.setdefault(c.topic, c)
+    wanted = {
+        **{role: m.IMAGE_TYPES for role in schemas.CAMERA_ROLES},
+        **{f"{role}_info": (m.CAMERA_INFO,) for role in schemas.CAMERA_ROLES},
+        **{arm: (m.JOINT_STATE,) for arm in REQUIRED_SIGNALS},
+        **{f"{arm}_command": (m.JOINT_STATE,) for arm in REQUIRED_SIGNALS},
+        "base": m.BASE_TYPES,
+    }
+    conns: dict[str, object] = {}
+    for role, types in wanted.items():
+        topic = rig.topic(role)
+        required = not (role.endswith("_command") or role == "base")
+        conn = by_topic.get(topic) if topic else None
+        if conn is None or conn.msgcount == 0:
+            if required and role.endswith("_info"):
+                raise CameraInfoError(f"no CameraInfo: topic {topic} ({role}) is missing or empty")
+            if required:
+                raise MissingTopicError(f"required topic {topic} ({role}) is missing or empty")
+            continue
+        if conn.msgtype not in types:
+            raise MissingTopicError(f"topic {topic} ({role}) has type {conn.msgtype}, expected one of {types}")
+        conns[role] = conn
+    return conns
+
+
+def _read_pass1(reader: AnyReader, conns: dict, rig: Rig) -> dict[str, _Stream]:
+    role_of = {c.id: role for role, c in conns.items()}
+    streams = {role: _Stream(c.topic, c.msgtype) for role, c in conns.items()}
+    image_roles = set(schemas.CAMERA_ROLES)
+    try:
+        for conn, log_ns, raw in reader.messages(connections=list(conns.values())):
+            role = role_of[conn.id]
+            s = streams[role]
+            if role in image_roles and rig.time_source == "log":
+                s.stamps.append(int(log_ns))  # stamps only: images are decoded in pass 2
+                continue
+            if role.endswith("_info") and s.values:
+                continue  # intrinsics come from the first CameraInfo
+            msg = reader.deserialize(raw, conn.msgtype)
+            s.stamps.append(m.message_time_ns(msg, log_ns, rig.time_source))
+            if role in image_roles:
+                continue
+            if role.endswith("_info"):
+                s.values.append(m.camera_info(msg))
+            elif role == "base":
+                s.values.append(m.base_velocity(msg, conn.msgtype))
+            else:
+                try:
+                    s.values.append(m.joint_positions(msg))
+                except JointValueError as exc:
+                    raise JointValueError(f"{s.topic}: message {len(s.values)}: {exc.problem}") from exc
+    except IngestError:
+        raise
+    except Exception as exc:  # truncated chunks, bad CDR, zstd/lz4 errors, ...
+        raise BagReadError(f"bag is truncated or corrupt: {type(exc).__name__}: {exc}") from exc
+    for role, s in streams.items():
+        if role.endswith("_info"):
+            continue
+        try:
+            sync.check_monotonic(s.stamps, f"{s.topic} ({role})")
+        except sync.TimeSyncError as exc:
+            raise TimestampError(str(exc)) from exc
+    return streams
+
+
+def _intrinsics(streams: dict[str, _Stream]) -> dict[str, m.Intrinsics]:
+    return {role: streams[f"{role}_info"].values[0] for role in schemas.CAMERA_ROLES}
+
+
+def _build_grid(streams: dict[str, _Stream], rig: Rig):
+    required = [*schemas.CAMERA_ROLES, *REQUIRED_SIGNALS]
+    start = max(streams[r].stamps[0] for r in required)
+    end = min(streams[r].stamps[-1] for r in required)
+    duration = (end - start) / sync.NS_PER_S
+    if duration < rig.min_duration_s:
+        raise EpisodeTooShortError(
+            f"only {max(duration, 0.0):.2f} s of data common to all required streams "
+            f"(minimum {rig.min_duration_s:g} s)"
+        )
+    grid = sync.make_grid(start, end, rig.fps)
+    matches = {
+        role: sync.nearest_frames(streams[role].stamps, grid, rig.image_tolerance_ns) for role in schemas.CAMERA_ROLES
+    }
+    return grid, matches
+
+
+def _checked_joints(stream: _Stream, arm: str, rig: Rig) -> np.ndarray:
+    """Feedback positions [M, 7] after the unit fix, with NaN and limit checks on the raw samples."""
+    values = np.asarray(stream.values, dtype=np.float64)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise JointValueError(f"{stream.topic}: NaN/inf in position[{col}] of message {row}")
+    kin = piper(rig.arms[arm].kinematics)
+    q = values[:, :6] * rig.joint_position_scale
+    tol = rig.joint_limit_tolerance
+    outside = (q < kin.lower - tol) | (q > kin.upper + tol)
+    if outside.any():
+        row, col = np.argwhere(outside)[0]
+        raise JointValueError(
+            f"{stream.topic}: joint{col + 1} = {q[row, col]:.4f} rad in message {row} is outside its limits "
+            f"[{kin.lower[col]:.4f}, {kin.upper[col]:.4f}] ({kin.variant})"
+        )
+    return values
+
+
+def _pose_of(mat: np.ndarray) -> np.ndarray:
+    return se3.continuous_poses(se3.matrix_to_pose(mat))
+
+
+def _frame_columns(streams, intrinsics, grid, matches, rig: Rig):
+    n = len(grid)
+    u_from_cambase = se3.invert(se3.translation([0.0, 0.0, -rig.frame_u_below]))
+    poses = {}
+    raw = {}
+    grippers = {}
+    for arm in ARMS:
+        stream = streams[f"{arm}_arm"]
+        values = _checked_joints(stream, arm, rig)
+        on_grid = sync.interpolate(stream.stamps, values, grid)
+        raw[f"{arm}_feedback"] = on_grid
+        arm_rig = rig.arms[arm]
+        flange = piper(arm_rig.kinematics).flange_poses(on_grid[:, :6] * rig.joint_position_scale)
+        tip = arm_rig.camera_pose if arm == "camera" else arm_rig.tool_pose
+        chain = se3.compose(u_from_cambase, se3.pose_to_matrix(arm_rig.base_pose), flange, se3.pose_to_matrix(tip))
+        poses[arm] = _pose_of(chain)
+        grippers[arm] = np.clip(on_grid[:, 6] / arm_rig.gripper_full_opening, 0.0, 1.0)
+        cmd = streams.get(f"{arm}_arm_command")
+        if cmd is not None:
+            cmd_values = np.asarray(cmd.values, dtype=np.float64)
+            if not np.all(np.isfinite(cmd_values)):
+                raise JointValueError(f"{cmd.topic}: NaN/inf in a command")
+            cmd_grid = sync.interpolate(cmd.stamps, cmd_values, grid)
+            valid = sync.covered(cmd.stamps, grid, COMMAND_MAX_GAP_NS)
+        else:
+            cmd_grid = np.zeros((n, 7))
+            valid = np.zeros(n, dtype=bool)
+        raw[f"{arm}_command"] = cmd_grid
+        raw[f"{arm}_command_valid"] = valid
+
+    pose_stack = np.concatenate([poses["left"], poses["right"], poses["camera"]], axis=1)  # [N, 21]
+    state = np.concatenate([pose_stack, grippers["left"][:, None], grippers["right"][:, None]], axis=1)
+    next_poses = np.concatenate([pose_stack[1:], pose_stack[-1:]], axis=0)  # realized pose at t+1
+    cmd_grip = {
+        arm: np.clip(raw[f"{arm}_command"][:, 6] / rig.arms[arm].gripper_full_opening, 0.0, 1.0)
+        for arm in ("left", "right")
+    }
+    action = np.concatenate([next_poses, cmd_grip["left"][:, None], cmd_grip["right"][:, None]], axis=1)
+    state_mask = np.ones((n, schemas.STATE_DIM), dtype=bool)
+    action_mask = np.ones((n, schemas.STATE_DIM), dtype=bool)
+    action_mask[:, schemas.LEFT_GRIPPER] = raw["left_command_valid"]
+    action_mask[:, schemas.RIGHT_GRIPPER] = raw["right_command_valid"]
+    action[~action_mask] = 0.0  # masked values are not supervision; keep them finite
+
+    front = intrinsics["front"]
+    camera_pose = np.concatenate([poses["camera"], np.tile([front.fov_y, front.fov_x], (n, 1))], axis=1)
+
+    base = streams.get("base")
+    if base is not None:
+        base_velocity = sync.interpolate(base.stamps, np.asarray(base.values), grid)
+        base_valid = sync.covered(base.stamps, grid, COMMAND_MAX_GAP_NS)
+        base_velocity[~base_valid] = 0.0
+    else:
+        base_velocity = np.zeros((n, 2))
+        base_valid = np.zeros(n, dtype=bool)
+
+    pos_jump = max(float(np.max(np.linalg.norm(np.diff(p[:, :3], axis=0), axis=1), initial=0.0)) for p in poses.values())
+    rot_jump = max(float(np.max(se3.rotation_angle_between(p[1:, 3:], p[:-1, 3:]), initial=0.0)) for p in poses.values())
+    errors = np.concatenate([matches[r].error_ns for r in schemas.CAMERA_ROLES]) / 1e6
+    quality = {
+        "camera_pose_valid_fraction": 1.0,
+        "sync_error_max_ms": float(errors.max()),
+        "sync_error_mean_ms": float(errors.mean()),
+        "dropped_frames": int(sum(int(matches[r].dropped.sum()) for r in schemas.CAMERA_ROLES)),
+        "max_position_jump_m": pos_jump,
+        "max_rotation_jump_rad": rot_jump,
+    }
+    columns = {
+        "timestamp": grid - grid[0],
+        "state": state,
+        "state_mask": state_mask,
+        "action": action,
+        "action_mask": action_mask,
+        "camera_pose": camera_pose,
+        "camera_pose_valid": np.ones(n, dtype=bool),
+        "base_velocity": base_velocity,
+        "base_velocity_valid": base_valid,
+        "raw": raw,
+    }
+    return columns, quality
+
+
+RAW_COLUMNS = [
+    f
+    for arm in ARMS
+    for f in (
+        pa.field(f"amp.{arm}_arm.joint_feedback", pa.list_(pa.float32(), 7)),  # as recorded: 6 rad + gripper m
+        pa.field(f"amp.{arm}_arm.joint_command", pa.list_(pa.float32(), 7)),
+        pa.field(f"amp.{arm}_arm.joint_command_valid", pa.bool_()),
+    )
+]
+FRAME_SCHEMA = schemas.frame_schema_with(RAW_COLUMNS)
+
+
+def _fixed(values: np.ndarray, dtype=np.float32) -> pa.FixedSizeListArray:
+    values = np.ascontiguousarray(values, dtype=dtype)
+    return pa.FixedSizeListArray.from_arrays(pa.array(values.reshape(-1)), values.shape[1])
+
+
+def _frame_table(episode_id: str, cols: dict, matches: dict, rig: Rig) -> pa.Table:
+    n = len(cols["timestamp"])
+    data = {
+        "episode_id": pa.array([episode_id] * n, pa.string()),
+        "frame_index": pa.array(np.arange(n, dtype=np.int32)),
+        "timestamp": pa.array(cols["timestamp"].astype(np.int64)),
+        "state": _fixed(cols["state"]),
+        "state_mask": _fixed(cols["state_mask"], np.bool_),
+        "action": _fixed(cols["action"]),
+        "action_mask": _fixed(cols["action_mask"], np.bool_),
+        "camera_pose": _fixed(cols["camera_pose"]),
+        "camera_pose_valid": pa.array(cols["camera_pose_valid"]),
+        "base_velocity": _fixed(cols["base_velocity"]),
+        "base_velocity_valid": pa.array(cols["base_velocity_valid"]),
+        "subtask_index": pa.array(np.full(n, -1, dtype=np.int32)),
+    }
+    for role in schemas.CAMERA_ROLES:
+        data[f"{role}.video_frame"] = pa.array(np.arange(n, dtype=np.int32))  # one mp4 frame per tick
+        data[f"{role}.sync_error_ns"] = pa.array(matches[role].error_ns)
+        data[f"{role}.dropped"] = pa.array(matches[role].dropped)
+    raw = cols["raw"]
+    for arm in ARMS:
+        data[f"amp.{arm}_arm.joint_feedback"] = _fixed(raw[f"{arm}_feedback"])
+        data[f"amp.{arm}_arm.joint_command"] = _fixed(raw[f"{arm}_command"])
+        data[f"amp.{arm}_arm.joint_command_valid"] = pa.array(raw[f"{arm}_command_valid"])
+    return pa.table(data, schema=FRAME_SCHEMA)
+
+
+def _encode_cameras(reader, conns, streams, intrinsics, matches, media_tmp: Path, media_rel: str, rig: Rig, codec_name: str):
+    codec = codec_by_name(codec_name)
+    n = len(next(iter(matches.values())).index)
+    uses = {
+        role: np.bincount(matches[role].index, minlength=len(streams[role].stamps)) for role in schemas.CAMERA_ROLES
+    }
+    seen = dict.fromkeys(schemas.CAMERA_ROLES, 0)
+    role_of = {conns[r].id: r for r in schemas.CAMERA_ROLES}
+    encoders: dict[str, StreamEncoder] = {}
+    try:
+        for role in schemas.CAMERA_ROLES:
+            cam = intrinsics[role]
+            encoders[role] = StreamEncoder(media_tmp / f"{role}.mp4", cam.width, cam.height, rig.fps, codec)
+        image_conns = [conns[r] for r in schemas.CAMERA_ROLES]
+        try:
+            for conn, _, raw in reader.messages(connections=image_conns):
+                role = role_of[conn.id]
+                k = seen[role]
+                seen[role] += 1
+                count = int(uses[role][k])
+                if count == 0:
+                    continue  # outside the grid, or a neighbour was nearer
+                msg = reader.deserialize(raw, conn.msgtype)
+                image, pix_fmt = m.decode_image(msg, conn.msgtype)
+                cam = intrinsics[role]
+                if image.shape[:2] != (cam.height, cam.width):
+                    raise CameraInfoError(
+                        f"{conn.topic}: image is {image.shape[1]}x{image.shape[0]} but CameraInfo says "
+                        f"{cam.width}x{cam.height}"
+                    )
+                for _ in range(count):
+                    encoders[role].write(image, pix_fmt)
+        except IngestError:
+            raise
+        except VideoError:
+            raise
+        except Exception as exc:
+            raise BagReadError(f"bag is truncated or corrupt: {type(exc).__name__}: {exc}") from exc
+        written = {role: enc.close() for role, enc in encoders.items()}
+        encoders.clear()
+    finally:
+        for enc in encoders.values():
+            enc.abort()
+    cameras = []
+    for role in schemas.CAMERA_ROLES:
+        if written[role] != n:
+            raise BagReadError(f"{role}: wrote {written[role]} video frames for {n} grid ticks")
+        cam = intrinsics[role]
+        cameras.append(
+            {
+                "role": role,
+                "topic": streams[role].topic,
+                "media_path": f"{media_rel}/{role}.mp4",
+                "codec": codec.name,
+                "width": cam.width,
+                "height": cam.height,
+                "fx": cam.fx,
+                "fy": cam.fy,
+                "cx": cam.cx,
+                "cy": cam.cy,
+                "distortion_model": cam.distortion_model,
+                "distortion": list(cam.distortion),
+                "frame_count": n,
+                "source_frame_count": int(np.count_nonzero(uses[role])),
+                "dropped_frames": int(matches[role].dropped.sum()),
+            }
+        )
+    return cameras

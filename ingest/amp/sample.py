@@ -1,0 +1,297 @@
+"""Realistic AMP sample bags, written with the real writer libraries (rosbags, mcap).
+
+Used by `make demo`, the tests and the benchmarks. Three 30 Hz cameras (jittered stamps, occasional
+dropped frames, CameraInfo with every frame), three Piper arms at 200 Hz (feedback and commands,
+jittered), odometry at 50 Hz. Joint angles follow known smooth functions of time
+(`joint_trajectory`) so tests can check resampling and kinematics against an independent computation.
+`faults` injects the bad inputs the converter must reject.
+"""
+
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from rosbags.typesys import Stores, get_typestore
+
+NS = 1_000_000_000
+FORMATS = ("ros1", "ros2-mcap", "ros2-sqlite", "mcap")
+IMAGE_KINDS = ("jpeg", "png", "rgb8", "bgr8")
+FAULTS = (
+    "nan_joint",
+    "joint_out_of_limit",
+    "non_monotonic",
+    "duplicate_stamps",
+    "unknown_encoding",
+)  # plus "missing:<role>" for any rig role
+
+TOPICS = {
+    "front": "/camera_f/color/image_raw",
+    "left_wrist": "/camera_l/color/image_raw",
+    "right_wrist": "/camera_r/color/image_raw",
+    "front_info": "/camera_f/color/camera_info",
+    "left_wrist_info": "/camera_l/color/camera_info",
+    "right_wrist_info": "/camera_r/color/camera_info",
+    "left_arm": "/puppet/joint_left",
+    "right_arm": "/puppet/joint_right",
+    "camera_arm": "/puppet/joint_camera",
+    "left_arm_command": "/master/joint_left",
+    "right_arm_command": "/master/joint_right",
+    "camera_arm_command": "/master/joint_camera",
+    "base": "/odom",
+}
+CAMERA_INTRINSICS = dict(fx=494.55179, fy=493.91134, cx=314.61947, cy=221.95045)  # DaBai DC1, 640x480
+DISTORTION = [0.095855, -0.122538, 0.003246, 0.002270, 0.0]
+
+# Smooth joint motion inside every limit of both Piper variants: mid + amp·sin(2π f t + phase).
+_MID = np.array([0.0, 1.2, -1.2, 0.0, 0.0, 0.0])
+_AMP = np.array([0.6, 0.5, 0.5, 0.8, 0.6, 1.0])
+_FREQ = np.array([0.11, 0.07, 0.09, 0.13, 0.17, 0.05])
+_PHASE = {"left": 0.0, "right": 1.3, "camera": 2.1}
+COMMAND_LEAD_S = 0.03  # the leader arm is slightly ahead of the follower
+
+
+def joint_trajectory(arm: str, t_s: np.ndarray) -> np.ndarray:
+    """Joint feedback [N, 7] at times `t_s` (s from bag start): 6 angles (rad) + gripper opening (m)."""
+    t = np.asarray(t_s, dtype=np.float64)[:, None]
+    phase = _PHASE[arm]
+    q = _MID + _AMP * np.sin(2 * np.pi * _FREQ * t + phase + np.arange(6))
+    grip = 0.035 + 0.03 * np.sin(2 * np.pi * 0.2 * t + phase)
+    return np.concatenate([q, grip], axis=1)
+
+
+def base_trajectory(t_s: np.ndarray) -> np.ndarray:
+    t = np.asarray(t_s, dtype=np.float64)
+    return np.stack([0.1 * np.sin(0.5 * t), 0.2 * np.cos(0.3 * t)], axis=1)
+
+
+@dataclass(frozen=True)
+class SampleSpec:
+    duration_s: float = 5.0
+    fps: int = 30
+    joint_hz: int = 200
+    width: int = 640
+    height: int = 480
+    image: str = "jpeg"
+    drop_probability: float = 0.01
+    seed: int = 0
+    start_ns: int = 1_700_000_000 * NS
+    jpeg_quality: int = 90
+    faults: frozenset[str] = field(default_factory=frozenset)
+
+
+class _Renderer:
+    """Frames with texture, parallax-like pan and moving objects; vectorised, no per-pixel loops."""
+
+    def __init__(self, role_seed: int, width: int, height: int) -> None:
+        rng = np.random.default_rng(role_seed)
+        self.w, self.h = width, height
+        noise = rng.integers(0, 256, (height * 2 // 8, width * 2 // 8, 3), dtype=np.uint8)
+        tex = cv2.resize(noise, (width * 2, height * 2), interpolation=cv2.INTER_CUBIC)
+        tex = cv2.GaussianBlur(tex, (0, 0), 3)
+        for _ in range(12):  # furniture-like blocks
+            x, y = rng.integers(0, width * 2 - 80), rng.integers(0, height * 2 - 80)
+            colour = tuple(int(c) for c in rng.integers(30, 230, 3))
+            cv2.rectangle(tex, (int(x), int(y)), (int(x + rng.integers(40, 300)), int(y + rng.integers(40, 200))), colour, -1)
+        self.texture = cv2.GaussianBlur(tex, (0, 0), 1.2)
+        self.grain = [rng.normal(0, 3, (height, width, 1)).astype(np.int16) for _ in range(4)]
+        self.colours = [tuple(int(c) for c in rng.integers(0, 255, 3)) for _ in range(3)]
+
+    def frame(self, t: float, k: int) -> np.ndarray:
+        """An RGB frame at time t."""
+        ox = int((self.w / 2) * (1 + np.sin(0.3 * t)))
+        oy = int((self.h / 2) * (1 + np.sin(0.23 * t + 1)))
+        img = self.texture[oy : oy + self.h, ox : ox + self.w].astype(np.int16) + self.grain[k % 4]
+        img = np.clip(img, 0, 255).astype(np.uint8)
+        for i, colour in enumerate(self.colours):
+            cx = int(self.w * (0.5 + 0.35 * np.sin(0.8 * t + 2 * i)))
+            cy = int(self.h * (0.5 + 0.3 * np.cos(0.6 * t + i)))
+            cv2.circle(img, (cx, cy), 30 + 10 * i, colour, -1, lineType=cv2.LINE_AA)
+        cv2.putText(img, f"{t:7.3f}s", (10, self.h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 2)
+        return img
+
+
+class _Sink:
+    """One writer interface over rosbags' ROS 1 / ROS 2 writers and mcap's raw writer."""
+
+    def __init__(self, path: Path, fmt: str) -> None:
+        self.fmt = fmt
+        self.ros1 = fmt == "ros1"
+        self.typestore = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_HUMBLE)
+        if fmt == "ros1":
+            from rosbags.rosbag1 import Writer
+
+            self.writer = Writer(path)
+            self.writer.set_compression(Writer.CompressionFormat.LZ4)
+            self.writer.open()
+        elif fmt in ("ros2-mcap", "ros2-sqlite"):
+            from rosbags.rosbag2 import StoragePlugin, Writer
+
+            plugin = StoragePlugin.MCAP if fmt == "ros2-mcap" else StoragePlugin.SQLITE3
+            self.writer = Writer(path, version=9, storage_plugin=plugin)
+            self.writer.open()
+        elif fmt == "mcap":
+            from mcap.writer import Writer
+
+            self._file = open(path, "wb")
+            self.writer = Writer(self._file)
+            self.writer.start(profile="ros2", library="activescale-sample")
+            self._schemas: dict[str, int] = {}
+        else:
+            raise ValueError(f"unknown bag format {fmt!r}; choose one of {FORMATS}")
+
+    def connection(self, topic: str, msgtype: str):
+        if self.fmt == "mcap":
+            if msgtype not in self._schemas:
+                text, _ = self.typestore.generate_msgdef(msgtype, ros_version=2)
+                self._schemas[msgtype] = self.writer.register_schema(msgtype, "ros2msg", text.encode())
+            return self.writer.register_channel(topic, "cdr", self._schemas[msgtype])
+        return self.writer.add_connection(topic, msgtype, typestore=self.typestore)
+
+    def write(self, conn, msgtype: str, log_ns: int, msg) -> None:
+        if self.ros1:
+            self.writer.write(conn, log_ns, self.typestore.serialize_ros1(msg, msgtype))
+        elif self.fmt == "mcap":
+            self.writer.add_message(conn, log_time=log_ns, data=bytes(self.typestore.serialize_cdr(msg, msgtype)), publish_time=log_ns)
+        else:
+            self.writer.write(conn, log_ns, self.typestore.serialize_cdr(msg, msgtype))
+
+    def close(self) -> None:
+        if self.fmt == "mcap":
+            self.writer.finish()
+            self._file.close()
+        else:
+            self.writer.close()
+
+
+def _header(ts, ros1: bool, stamp_ns: int, frame_id: str, seq: int):
+    Time = ts.types["builtin_interfaces/msg/Time"]
+    Header = ts.types["std_msgs/msg/Header"]
+    stamp = Time(sec=stamp_ns // NS, nanosec=stamp_ns % NS)
+    if ros1:
+        return Header(seq=seq, stamp=stamp, frame_id=frame_id)
+    return Header(stamp=stamp, frame_id=frame_id)
+
+
+def bag_path_for(folder: Path, name: str, fmt: str) -> Path:
+    return folder / (f"{name}.bag" if fmt == "ros1" else f"{name}.mcap" if fmt == "mcap" else name)
+
+
+def write_sample_bag(path: str | Path, fmt: str = "ros1", spec: SampleSpec = SampleSpec()) -> Path:
+    """Write one AMP episode to `path` (a `.bag`/`.mcap` file, or a rosbag2 folder) and return it."""
+    path = Path(path)
+    if path.exists():
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(spec.seed)
+    faults = set(spec.faults)
+    missing = {f.split(":", 1)[1] for f in faults if f.startswith("missing:")}
+    events: list[tuple[int, str, int]] = []  # (log time, role, message index)
+    stamps: dict[str, np.ndarray] = {}
+
+    def add_stream(role: str, hz: float, jitter_s: float, drop: float = 0.0, offset_s: float = 0.0) -> None:
+        if role in missing:
+            return
+        n = int(spec.duration_s * hz) + 1
+        t = np.arange(n) / hz + offset_s + np.clip(rng.normal(0, jitter_s, n), -3 * jitter_s, 3 * jitter_s)
+        keep = np.ones(n, dtype=bool)
+        if drop > 0:
+            keep[1:-1] = rng.random(n - 2) >= drop
+        t = t[keep]
+        st = spec.start_ns + np.round(t * NS).astype(np.int64)
+        stamps[role] = st
+        latency = np.round(rng.uniform(0.5e-3, 1.5e-3, len(st)) * NS).astype(np.int64)
+        events.extend((int(s + lat), role, i) for i, (s, lat) in enumerate(zip(st, latency)))
+
+    for i, cam in enumerate(("front", "left_wrist", "right_wrist")):
+        add_stream(cam, spec.fps, 1e-3, spec.drop_probability, offset_s=0.004 * i)
+        add_stream(f"{cam}_info", spec.fps, 1e-3, offset_s=0.004 * i)
+    for arm in ("left", "right", "camera"):
+        add_stream(f"{arm}_arm", spec.joint_hz, 0.2e-3)
+        add_stream(f"{arm}_arm_command", spec.joint_hz, 0.2e-3)
+    add_stream("base", 50, 1e-3)
+    events.sort()
+
+    if "non_monotonic" in faults:
+        stamps["left_arm"][100] = stamps["left_arm"][90]
+    if "duplicate_stamps" in faults:
+        stamps["left_arm"][100] = stamps["left_arm"][99]
+
+    sink = _Sink(path, fmt)
+    ts = sink.typestore
+    types = ts.types
+    image_kind = "raw-bayer" if "unknown_encoding" in faults else spec.image
+    image_type = "sensor_msgs/msg/CompressedImage" if image_kind in ("jpeg", "png") else "sensor_msgs/msg/Image"
+    role_types = {
+        **{c: image_type for c in ("front", "left_wrist", "right_wrist")},
+        **{f"{c}_info": "sensor_msgs/msg/CameraInfo" for c in ("front", "left_wrist", "right_wrist")},
+        **{f"{a}_arm": "sensor_msgs/msg/JointState" for a in ("left", "right", "camera")},
+        **{f"{a}_arm_command": "sensor_msgs/msg/JointState" for a in ("left", "right", "camera")},
+        "base": "nav_msgs/msg/Odometry",
+    }
+    conns = {role: sink.connection(TOPICS[role], role_types[role]) for role in stamps}
+    renderers = {c: _Renderer(spec.seed * 10 + i, spec.width, spec.height) for i, c in enumerate(("front", "left_wrist", "right_wrist"))}
+    scale = spec.width / 640
+    fx, fy = CAMERA_INTRINSICS["fx"] * scale, CAMERA_INTRINSICS["fy"] * scale
+    cx, cy = CAMERA_INTRINSICS["cx"] * scale, CAMERA_INTRINSICS["cy"] * scale
+    joint_names = [f"joint{i}" for i in range(7)]
+    zeros7 = np.zeros(7)
+
+    def joints(role: str, i: int) -> np.ndarray:
+        arm = role.split("_arm")[0]
+        t = (stamps[role][i] - spec.start_ns) / NS
+        lead = COMMAND_LEAD_S if role.endswith("_command") else 0.0
+        pos = joint_trajectory(arm, np.array([t + lead]))[0]
+        if role == "left_arm" and i == 50:
+            if "nan_joint" in faults:
+                pos[2] = np.nan
+            if "joint_out_of_limit" in faults:
+                pos[1] = -0.5
+        return pos
+
+    try:
+        for log_ns, role, i in events:
+            stamp = int(stamps[role][i])
+            rtype = role_types[role]
+            if role in renderers:
+                frame_id = f"camera_{role[0]}_color_optical_frame"
+                header = _header(ts, sink.ros1, stamp, frame_id, i)
+                rgb = renderers[role].frame((stamp - spec.start_ns) / NS, i)
+                if image_kind in ("jpeg", "png"):
+                    ext, params = (".jpg", [cv2.IMWRITE_JPEG_QUALITY, spec.jpeg_quality]) if image_kind == "jpeg" else (".png", [cv2.IMWRITE_PNG_COMPRESSION, 1])
+                    ok, buf = cv2.imencode(ext, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
+                    msg = types[rtype](header=header, format=image_kind, data=buf.reshape(-1))
+                else:
+                    if image_kind == "raw-bayer":
+                        enc, data, step = "bayer_rggb8", rgb[:, :, 1].copy(), spec.width
+                    elif image_kind == "bgr8":
+                        enc, data, step = "bgr8", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), spec.width * 3
+                    else:
+                        enc, data, step = "rgb8", rgb, spec.width * 3
+                    msg = types[rtype](header=header, height=spec.height, width=spec.width, encoding=enc, is_bigendian=0, step=step, data=np.ascontiguousarray(data).reshape(-1))
+            elif role.endswith("_info"):
+                header = _header(ts, sink.ros1, stamp, f"camera_{role[0]}_color_optical_frame", i)
+                K = np.array([fx, 0, cx, 0, fy, cy, 0, 0, 1], dtype=np.float64)
+                R = np.eye(3).reshape(-1)
+                P = np.array([fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0], dtype=np.float64)
+                roi = types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+                fields = dict(D=np.array(DISTORTION), K=K, R=R, P=P) if sink.ros1 else dict(d=np.array(DISTORTION), k=K, r=R, p=P)
+                msg = types[rtype](header=header, height=spec.height, width=spec.width, distortion_model="plumb_bob", binning_x=0, binning_y=0, roi=roi, **fields)
+            elif role == "base":
+                header = _header(ts, sink.ros1, stamp, "odom", i)
+                v, w = base_trajectory(np.array([(stamp - spec.start_ns) / NS]))[0]
+                V3, Tw = types["geometry_msgs/msg/Vector3"], types["geometry_msgs/msg/Twist"]
+                pose = types["geometry_msgs/msg/PoseWithCovariance"](
+                    pose=types["geometry_msgs/msg/Pose"](position=types["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0), orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
+                    covariance=np.zeros(36),
+                )
+                twist = types["geometry_msgs/msg/TwistWithCovariance"](twist=Tw(linear=V3(x=float(v), y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=float(w))), covariance=np.zeros(36))
+                msg = types[rtype](header=header, child_frame_id="base_link", pose=pose, twist=twist)
+            else:
+                header = _header(ts, sink.ros1, stamp, "", i)
+                msg = types[rtype](header=header, name=joint_names, position=joints(role, i), velocity=zeros7, effort=zeros7)
+            sink.write(conns[role], rtype, log_ns, msg)
+    finally:
+        sink.close()
+    return path

@@ -1,0 +1,25 @@
+"""Errors shared by every converter. Each names the input file, the episode and the problem."""
+
+
+class IngestError(Exception):
+    """An input that cannot be turned into an episode. The other episodes carry on."""
+
+    def __init__(self, problem: str, *, path: str | None = None, episode: str | None = None) -> None:
+        self.problem = problem
+        self.path = path
+        self.episode = episode
+        super().__init__(problem)
+
+    def located(self, *, path: str | None = None, episode: str | None = None) -> "IngestError":
+        """Fill in the file and episode where the raiser did not know them."""
+        self.path = self.path or path
+        self.episode = self.episode or episode
+        return self
+
+    def __str__(self) -> str:
+        where = []
+        if self.path:
+            where.append(str(self.path))
+        if self.episode:
+            where.append(f"episode {self.episode}")
+        return ": ".join([*where, self.problem])
