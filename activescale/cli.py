@@ -1,0 +1,136 @@
+"""The `activescale` command line."""
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from activescale import __version__
+from activescale.executors import EXECUTORS, default_workers
+from activescale.workspace import Workspace
+
+EPILOG = """\
+stages talk only through the workspace (default ./workspace, or $ACTIVESCALE_WORKSPACE):
+  activescale ingest amp ./bags          ROS bags -> workspace (catalog, frame tables, mp4s)
+  activescale export lerobot             workspace -> export/<name>/ (LeRobot v3.0 shards + mixture.json)
+"""
+
+
+def _add_workspace(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workspace", metavar="DIR", help="workspace folder (default ./workspace or $ACTIVESCALE_WORKSPACE)")
+
+
+def _add_executor(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=None, metavar="N", help=f"parallel episodes (default: cores = {default_workers()})")
+    p.add_argument("--executor", choices=EXECUTORS, default="local", help="where episodes run (default local process pool)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="activescale",
+        description="Egocentric human and robot recordings -> one Arrow schema -> sharded LeRobot datasets.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"activescale {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log details")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    ingest = sub.add_parser("ingest", help="convert raw recordings into the workspace")
+    ingest_sub = ingest.add_subparsers(dest="source", required=True, metavar="SOURCE")
+    amp = ingest_sub.add_parser(
+        "amp",
+        help="AMP ROS bags (ROS 1 .bag, ROS 2 folders, .mcap, .db3)",
+        description=(
+            "Ingest AMP ROS bags: one bag (or rosbag2 folder) = one episode. Cameras are synchronised to the "
+            "rig's fps grid and encoded once into media/amp/<episode>/<camera>.mp4; joints are interpolated, "
+            "poses computed by Piper forward kinematics in F_U and stored as the 23-D state/action. "
+            "Episodes already ingested from the same bytes are skipped unless --force."
+        ),
+    )
+    amp.add_argument("paths", nargs="+", metavar="PATH", help="bag files, rosbag2 folders, or folders holding them (searched recursively)")
+    _add_workspace(amp)
+    amp.add_argument("--rig", metavar="FILE", help="rig TOML merged over the shipped default (see `activescale rig amp`)")
+    amp.add_argument("--codec", choices=("av1", "h264"), default="av1", help="video codec (default av1, LeRobot's default; h264 encodes ~3x faster)")
+    amp.add_argument("--task", help="instruction text stored for every episode of this run")
+    amp.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
+    _add_executor(amp)
+
+    rig = sub.add_parser("rig", help="print the default rig file of a source, to copy and edit")
+    rig.add_argument("source", choices=("amp",))
+
+    export = sub.add_parser("export", help="write training datasets from the workspace")
+    export_sub = export.add_subparsers(dest="format", required=True, metavar="FORMAT")
+    lerobot = export_sub.add_parser(
+        "lerobot",
+        help="LeRobot v3.0 shards + mixture.json",
+        description="Write export/<name>/: one LeRobot v3.0 dataset per shard (per source) and mixture.json. "
+        "Workspace videos are stream-copied, never re-encoded.",
+    )
+    _add_workspace(lerobot)
+    lerobot.add_argument("--out", default="export", metavar="DIR", help="export folder (default ./export)")
+    lerobot.add_argument("--name", default="mixture", help="name of this export (default mixture)")
+    lerobot.add_argument("--shard-frames", type=int, default=None, metavar="N", help="frames per shard before a source is split (default 200000)")
+    lerobot.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def _ingest_amp(args) -> int:
+    from ingest.amp import SOURCE, plan_jobs
+    from ingest.amp.convert import ingest_episode
+    from ingest.amp.rig import load_rig
+    from ingest.runner import run_ingest
+
+    ws = Workspace(args.workspace)
+    rig = load_rig(args.rig)
+    jobs = plan_jobs(args.paths, ws, rig, codec=args.codec, force=args.force, task=args.task)
+    if not jobs:
+        print(f"no bags found under {' '.join(args.paths)}", file=sys.stderr)
+        return 1
+    summary = run_ingest(SOURCE, ingest_episode, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress)
+    print(summary.report())
+    if not summary.ok:
+        print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
+    return 0 if summary.ok else 1
+
+
+def _export_lerobot(args) -> int:
+    from export.lerobot import DEFAULT_SHARD_FRAMES, export_lerobot
+
+    summary = export_lerobot(
+        Workspace(args.workspace),
+        Path(args.out),
+        args.name,
+        shard_frames=args.shard_frames or DEFAULT_SHARD_FRAMES,
+        progress=not args.no_progress,
+    )
+    print(summary.report())
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    from export.lerobot import ExportError
+    from ingest.errors import IngestError
+    from activescale.workspace import WorkspaceError
+
+    try:
+        if args.command == "ingest" and args.source == "amp":
+            return _ingest_amp(args)
+        if args.command == "rig":
+            from ingest.amp.rig import default_rig_text
+
+            print(default_rig_text(), end="")
+            return 0
+        if args.command == "export" and args.format == "lerobot":
+            return _export_lerobot(args)
+    except (IngestError, ExportError, WorkspaceError, FileNotFoundError) as exc:
+        print(f"activescale: error: {exc}", file=sys.stderr)
+        return 2
+    raise AssertionError(f"unhandled command {args}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
