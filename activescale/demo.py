@@ -1,0 +1,70 @@
+"""`make demo`: the whole job on built-in sample data.
+
+Writes sample AMP bags (ROS 1 and ROS 2/MCAP, JPEG and raw images), ingests them, exports a LeRobot
+mixture, loads every shard with `lerobot.datasets.LeRobotDataset` and prints what it made.
+"""
+
+import argparse
+import os
+import shutil
+import sys
+from pathlib import Path
+
+from activescale.cli import main as cli
+
+
+def write_samples(bags: Path) -> list[Path]:
+    from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
+
+    variants = [("ros1", "jpeg", 0), ("ros2-mcap", "jpeg", 1), ("ros1", "rgb8", 2), ("mcap", "png", 3)]
+    paths = []
+    for fmt, image, seed in variants:
+        path = bag_path_for(bags, f"amp_demo_{seed:02d}_{fmt.replace('-', '_')}_{image}", fmt)
+        paths.append(write_sample_bag(path, fmt, SampleSpec(duration_s=4.0, image=image, seed=seed)))
+    return paths
+
+
+def load_and_describe(shard: Path) -> None:
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    from lerobot.datasets import LeRobotDataset
+
+    ds = LeRobotDataset(f"activescale/{shard.name}", root=shard, video_backend="pyav")
+    fps = ds.meta.fps
+    item = ds[len(ds) // 2]
+    print(f"\nLeRobotDataset {shard}: {ds.meta.total_episodes} episodes, {ds.meta.total_frames} frames @ {fps} fps")
+    for key, value in item.items():
+        shape = tuple(value.shape) if hasattr(value, "shape") else repr(value)
+        print(f"  {key:34s} {shape}")
+    window = LeRobotDataset(
+        f"activescale/{shard.name}",
+        root=shard,
+        video_backend="pyav",
+        delta_timestamps={"observation.images.front": [k / fps for k in (-48, -32, -16, 0)], "action": [k / fps for k in range(50)]},
+    )[len(ds) // 2]
+    print(f"  window: front history {tuple(window['observation.images.front'].shape)}, action chunk {tuple(window['action'].shape)}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--out", default="demo_output", help="folder for bags, workspace and export (default demo_output)")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    shutil.rmtree(out, ignore_errors=True)
+    bags, workspace, export = out / "bags", out / "workspace", out / "export"
+    print(f"writing sample AMP bags to {bags}")
+    for p in write_samples(bags):
+        print(f"  {p}")
+    rc = cli(["ingest", "amp", str(bags), "--workspace", str(workspace), "--task", "find the cup behind the box and put it in the basket"])
+    if rc:
+        return rc
+    rc = cli(["export", "lerobot", "--workspace", str(workspace), "--out", str(export), "--name", "demo"])
+    if rc:
+        return rc
+    for shard in sorted(p for p in (export / "demo").iterdir() if p.is_dir() and not p.name.startswith(".")):
+        load_and_describe(shard)
+    print(f"\nmixture manifest: {export / 'demo' / 'mixture.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
