@@ -1,0 +1,119 @@
+"""`activescale export lerobot`: the shards load in LeRobot with the right features, lengths and video."""
+
+import json
+
+import av
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from lerobot.datasets import LeRobotDataset
+
+import schemas
+from activescale.cli import main as cli
+from activescale.workspace import Workspace
+from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    root = tmp_path_factory.mktemp("export")
+    bags = root / "bags"
+    for i, fmt in enumerate(["ros1", "ros2-mcap", "ros1"]):
+        write_sample_bag(bag_path_for(bags, f"ep{i}", fmt), fmt, SampleSpec(duration_s=2.0 + i * 0.5, seed=i))
+    ws = root / "ws"
+    assert cli(["ingest", "amp", str(bags), "--workspace", str(ws), "--workers", "2", "--no-progress", "--task", "open the drawer"]) == 0
+    out = root / "export"
+    assert cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "t", "--no-progress"]) == 0
+    return Workspace(ws), out / "t"
+
+
+def test_shard_loads_with_features_shapes_and_lengths(exported):
+    ws, root = exported
+    manifest = json.loads((root / "mixture.json").read_text())
+    assert [s["name"] for s in manifest["shards"]] == ["amp-0000"]
+    ds = LeRobotDataset("activescale/amp-0000", root=root / "amp-0000", video_backend="pyav")
+    catalog = sorted(ws.episodes().to_pylist(), key=lambda e: e["episode_id"])
+    assert ds.meta.total_episodes == 3
+    assert [int(x) for x in ds.meta.episodes["length"]] == [e["frame_count"] for e in catalog]
+    assert len(ds) == sum(e["frame_count"] for e in catalog)
+    shapes = {k: tuple(v["shape"]) for k, v in ds.meta.features.items()}
+    assert shapes["observation.state"] == (23,) and shapes["action"] == (23,)
+    assert shapes["observation.camera_pose"] == (9,) and shapes["observation.base_velocity"] == (2,)
+    for role in schemas.CAMERA_ROLES:
+        assert ds.meta.features[f"observation.images.{role}"]["dtype"] == "video"
+        assert shapes[f"observation.images.{role}"] == (480, 640, 3)
+    assert ds.meta.features["observation.state"]["names"] == list(schemas.STATE_NAMES)
+    item = ds[catalog[0]["frame_count"] + 5]  # episode 1, frame 5
+    assert item["episode_index"].item() == 1 and item["frame_index"].item() == 5
+    assert item["task"] == "open the drawer"
+    assert tuple(item["observation.images.front"].shape) == (3, 480, 640)
+    assert item["observation.state_mask"].dtype.is_floating_point is False
+
+
+def test_values_equal_the_workspace_frame_table(exported):
+    ws, root = exported
+    ds = LeRobotDataset("activescale/amp-0000", root=root / "amp-0000", video_backend="pyav")
+    ep = sorted(ws.episodes().to_pylist(), key=lambda e: e["episode_id"])[2]
+    frames = pq.read_table(ws.path(ep["frames_path"]))
+    state = np.stack(frames.column("state").to_numpy(zero_copy_only=False))
+    start = int(ds.meta.episodes["dataset_from_index"][2])
+    for k in (0, 17, len(state) - 1):
+        np.testing.assert_array_equal(ds[start + k]["observation.state"].numpy(), state[k])
+
+
+def test_video_is_copied_not_reencoded_and_frames_decode(exported):
+    ws, root = exported
+    ds = LeRobotDataset("activescale/amp-0000", root=root / "amp-0000", video_backend="pyav")
+    ep0 = sorted(ws.episodes().to_pylist(), key=lambda e: e["episode_id"])[0]
+    src = ws.path(next(c["media_path"] for c in ep0["cameras"] if c["role"] == "front"))
+    dst = root / "amp-0000/videos/observation.images.front/chunk-000/file-000.mp4"
+    with av.open(str(src)) as a, av.open(str(dst)) as b:
+        src_packets = [bytes(p) for p in a.demux(a.streams.video[0]) if p.size]
+        dst_packets = [bytes(p) for p in b.demux(b.streams.video[0]) if p.size]
+    assert len(dst_packets) == len(ds)
+    assert dst_packets[: len(src_packets)] == src_packets  # byte-identical packets: a stream copy
+    # The frame LeRobot decodes for episode 0, frame 10 is the workspace mp4's frame 10.
+    with av.open(str(src)) as a:
+        want = [f.to_ndarray(format="rgb24") for _, f in zip(range(11), a.decode(video=0))][10]
+    got = (ds[10]["observation.images.front"].numpy().transpose(1, 2, 0) * 255).round().astype(np.uint8)
+    assert np.abs(got.astype(int) - want.astype(int)).mean() < 1.0
+
+
+def test_history_window_and_action_chunk(exported):
+    _, root = exported
+    fps = 30
+    ds = LeRobotDataset(
+        "activescale/amp-0000",
+        root=root / "amp-0000",
+        video_backend="pyav",
+        delta_timestamps={"observation.images.front": [k / fps for k in (-48, -32, -16, 0)], "action": [k / fps for k in range(50)]},
+    )
+    item = ds[20]
+    assert tuple(item["observation.images.front"].shape) == (4, 3, 480, 640)
+    assert item["observation.images.front_is_pad"].tolist() == [True, True, False, False]  # frames -28, -12 are outside
+    assert tuple(item["action"].shape) == (50, 23)
+
+
+def test_manifest_and_stats(exported):
+    ws, root = exported
+    manifest = json.loads((root / "mixture.json").read_text())
+    shard = manifest["shards"][0]
+    assert shard["source"] == "amp" and shard["group"] == "robot" and shard["weight"] == pytest.approx(1.0)
+    assert shard["frames"] == sum(ws.episodes().column("frame_count").to_pylist())
+    assert manifest["vector_layout"]["state_names"] == list(schemas.STATE_NAMES)
+    assert manifest["window"]["history_offsets"] == [-48, -32, -16, 0] and manifest["window"]["chunk_length"] == 50
+    stats = json.loads((root / "amp-0000/meta/stats.json").read_text())
+    state = np.concatenate([
+        np.stack(pq.read_table(ws.path(e["frames_path"])).column("state").to_numpy(zero_copy_only=False))
+        for e in sorted(ws.episodes().to_pylist(), key=lambda e: e["episode_id"])
+    ])
+    np.testing.assert_allclose(stats["observation.state"]["mean"], state.astype(np.float64).mean(axis=0), rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(stats["observation.state"]["q99"], np.quantile(state.astype(np.float64), 0.99, axis=0), atol=1e-6)
+    np.testing.assert_allclose(manifest["normalization"]["amp"]["state"]["std"], state.astype(np.float64).std(axis=0), atol=1e-6)
+    img = np.array(stats["observation.images.front"]["mean"])
+    assert img.shape == (3, 1, 1) and np.all((img > 0) & (img < 1))
+
+
+def test_export_without_episodes_is_a_clear_error(tmp_path, capsys):
+    assert cli(["export", "lerobot", "--workspace", str(tmp_path / "empty"), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert "no episodes to export" in capsys.readouterr().err
