@@ -1,0 +1,142 @@
+"""Benchmark `activescale ingest amp` against LeRobot's own writer and the bare AV1 encode.
+
+One run, same machine, same frames, same codec settings (AV1 libsvtav1, yuv420p, g=2, crf=30,
+preset=12 — LeRobot 0.6.1's defaults):
+  (a) `activescale ingest amp` on the bag, end to end (bag read, JPEG decode, sync, FK, encode, write);
+  (b) LeRobot's writer: LeRobotDataset.create + add_frame + save_episode + finalize on the decoded frames;
+  (c) the bare PyAV encode of the same decoded frames, three streams (the limit).
+Also (d) ingest with --codec h264, and (e) peak memory of ingest for a short and a long bag.
+
+    .venv/bin/python bench/ingest_amp.py [--frames 600] [--short-min 1] [--long-min 5]
+"""
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("SVT_LOG", "1")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import av  # noqa: E402
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+from rosbags.highlevel import AnyReader  # noqa: E402
+
+from ingest.amp.sample import TOPICS, SampleSpec, write_sample_bag  # noqa: E402
+
+ROLES = ("front", "left_wrist", "right_wrist")
+AV1 = {"g": "2", "crf": "30", "preset": "12"}
+
+
+def decoded_frames(bag: Path, limit: int) -> dict[str, list[np.ndarray]]:
+    frames = {r: [] for r in ROLES}
+    topic_role = {TOPICS[r]: r for r in ROLES}
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic in topic_role]
+        for c, _, raw in reader.messages(connections=conns):
+            role = topic_role[c.topic]
+            if len(frames[role]) < limit:
+                msg = reader.deserialize(raw, c.msgtype)
+                frames[role].append(cv2.cvtColor(cv2.imdecode(msg.data, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB))
+    n = min(len(v) for v in frames.values())
+    return {r: v[:n] for r, v in frames.items()}
+
+
+def bare_encode(frames: dict[str, list[np.ndarray]], out: Path) -> float:
+    """Three streams, encoded one after another like LeRobot's per-camera encode, from rgb24 arrays."""
+    t0 = time.perf_counter()
+    for role, imgs in frames.items():
+        with av.open(str(out / f"{role}.mp4"), "w") as c:
+            s = c.add_stream("libsvtav1", rate=30, options=AV1)
+            s.width, s.height, s.pix_fmt = imgs[0].shape[1], imgs[0].shape[0], "yuv420p"
+            for img in imgs:
+                for p in s.encode(av.VideoFrame.from_ndarray(img, format="rgb24")):
+                    c.mux(p)
+            for p in s.encode():
+                c.mux(p)
+    return time.perf_counter() - t0
+
+
+def lerobot_writer(frames: dict[str, list[np.ndarray]], out: Path) -> float:
+    from lerobot.datasets import LeRobotDataset
+
+    h, w = frames["front"][0].shape[:2]
+    features = {f"observation.images.{r}": {"dtype": "video", "shape": (h, w, 3), "names": ["height", "width", "channels"]} for r in ROLES}
+    features["observation.state"] = {"dtype": "float32", "shape": (23,), "names": None}
+    t0 = time.perf_counter()
+    ds = LeRobotDataset.create("bench/amp", fps=30, features=features, root=out / "lerobot", use_videos=True)
+    for k in range(len(frames["front"])):
+        ds.add_frame({**{f"observation.images.{r}": frames[r][k] for r in ROLES}, "observation.state": np.zeros(23, np.float32), "task": "bench"})
+    ds.save_episode()
+    ds.finalize()
+    return time.perf_counter() - t0
+
+
+def ingest(bag: Path, ws: Path, codec: str) -> tuple[float, int, float]:
+    """Run the CLI in a fresh process; returns (seconds, frames, peak RSS MiB)."""
+    code = (
+        "import resource, sys, time\n"
+        "from activescale.cli import main\n"
+        "t = time.perf_counter()\n"
+        f"rc = main(['ingest', 'amp', {str(bag)!r}, '--workspace', {str(ws)!r}, '--workers', '1', '--codec', {codec!r}, '--no-progress', '--force'])\n"
+        "dt = time.perf_counter() - t\n"
+        "import pyarrow.parquet as pq\n"
+        f"n = pq.read_table({str(ws / 'catalog' / 'episodes.parquet')!r}).column('frame_count')[0].as_py()\n"
+        "print('RESULT', dt, n, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n"
+        "sys.exit(rc)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    line = next(l for l in out.stdout.splitlines() if l.startswith("RESULT"))
+    _, dt, n, rss = line.split()
+    return float(dt), int(n), float(rss)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--frames", type=int, default=600)
+    p.add_argument("--short-min", type=float, default=1.0)
+    p.add_argument("--long-min", type=float, default=5.0)
+    p.add_argument("--skip-memory", action="store_true")
+    p.add_argument("--skip-lerobot", action="store_true")
+    args = p.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="activescale-bench-"))
+    results: dict[str, object] = {"cpu_cores": os.cpu_count(), "frames_per_camera": args.frames}
+    try:
+        bag = write_sample_bag(tmp / "bench.bag", "ros1", SampleSpec(duration_s=args.frames / 30 + 0.5, drop_probability=0.0, seed=5))
+        t_ingest, n, rss = ingest(bag, tmp / "ws_av1", "av1")
+        frames = decoded_frames(bag, n)
+        t_bare = bare_encode(frames, tmp)
+        t_h264, n_h264, _ = ingest(bag, tmp / "ws_h264", "h264")
+        results.update(
+            ingest_av1_fps=n / t_ingest,
+            bare_av1_encode_fps=n / t_bare,
+            ingest_h264_fps=n_h264 / t_h264,
+            ingest_over_bare_encode=(n / t_ingest) / (n / t_bare),
+        )
+        if not args.skip_lerobot:
+            t_lerobot = lerobot_writer(frames, tmp)
+            results.update(lerobot_writer_fps=n / t_lerobot, ingest_over_lerobot_writer=(n / t_ingest) / (n / t_lerobot))
+        del frames
+        if not args.skip_memory:
+            for label, minutes in (("short", args.short_min), ("long", args.long_min)):
+                b = write_sample_bag(tmp / f"{label}.bag", "ros1", SampleSpec(duration_s=minutes * 60, seed=6))
+                dt, n_mem, rss = ingest(b, tmp / f"ws_{label}", "h264")
+                results[f"peak_rss_mib_{label}_{minutes:g}min"] = rss
+                results[f"frames_{label}"] = n_mem
+                b.unlink()
+        print(json.dumps(results, indent=2))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
