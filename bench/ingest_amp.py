@@ -107,25 +107,29 @@ def main() -> None:
     p.add_argument("--long-min", type=float, default=5.0)
     p.add_argument("--skip-memory", action="store_true")
     p.add_argument("--skip-lerobot", action="store_true")
+    p.add_argument("--memory-only", action="store_true", help="only the short/long peak-memory comparison")
     args = p.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="activescale-bench-"))
     results: dict[str, object] = {"cpu_cores": os.cpu_count(), "frames_per_camera": args.frames}
     try:
-        bag = write_sample_bag(tmp / "bench.bag", "ros1", SampleSpec(duration_s=args.frames / 30 + 0.5, drop_probability=0.0, seed=5))
-        t_ingest, n, rss = ingest(bag, tmp / "ws_av1", "av1")
-        frames = decoded_frames(bag, n)
-        t_bare = bare_encode(frames, tmp)
-        t_h264, n_h264, _ = ingest(bag, tmp / "ws_h264", "h264")
-        results.update(
-            ingest_av1_fps=n / t_ingest,
-            bare_av1_encode_fps=n / t_bare,
-            ingest_h264_fps=n_h264 / t_h264,
-            ingest_over_bare_encode=(n / t_ingest) / (n / t_bare),
-        )
-        if not args.skip_lerobot:
-            t_lerobot = lerobot_writer(frames, tmp)
-            results.update(lerobot_writer_fps=n / t_lerobot, ingest_over_lerobot_writer=(n / t_ingest) / (n / t_lerobot))
-        del frames
+        if args.memory_only:
+            args.frames = 0
+        bag = None if args.memory_only else write_sample_bag(tmp / "bench.bag", "ros1", SampleSpec(duration_s=args.frames / 30 + 0.5, drop_probability=0.0, seed=5))
+        if bag is not None:
+            t_ingest, n, rss = ingest(bag, tmp / "ws_av1", "av1")
+            frames = decoded_frames(bag, n)
+            t_bare = bare_encode(frames, tmp)
+            t_h264, n_h264, _ = ingest(bag, tmp / "ws_h264", "h264")
+            results.update(
+                ingest_av1_fps=n / t_ingest,
+                bare_av1_encode_fps=n / t_bare,
+                ingest_h264_fps=n_h264 / t_h264,
+                ingest_over_bare_encode=(n / t_ingest) / (n / t_bare),
+            )
+            if not args.skip_lerobot:
+                t_lerobot = lerobot_writer(frames, tmp)
+                results.update(lerobot_writer_fps=n / t_lerobot, ingest_over_lerobot_writer=(n / t_ingest) / (n / t_lerobot))
+            del frames
         if not args.skip_memory:
             for label, minutes in (("short", args.short_min), ("long", args.long_min)):
                 b = write_sample_bag(tmp / f"{label}.bag", "ros1", SampleSpec(duration_s=minutes * 60, seed=6))
