@@ -1,0 +1,436 @@
+"""`export lerobot`: workspace → `export/<name>/` with a mixture manifest and LeRobot v3.0 shards.
+
+Written with pyarrow and PyAV directly (ARCHITECTURE.md §5): frame tables become `data/` parquet,
+workspace mp4s are stream-copied into `videos/` (no decode, no encode), and `meta/` is written to
+the v3.0 layout that `lerobot.datasets.LeRobotDataset` reads. A shard is built in a hidden folder
+beside its final place and renamed into it when complete.
+"""
+
+import json
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import av
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+import schemas
+from activescale import __version__
+from activescale.workspace import Workspace, atomic_write_text
+from export.stats import image_stats, vector_stats
+from export.video import StreamCopyWriter, VideoError, probe
+
+CODEBASE_VERSION = "v3.0"
+CHUNKS_SIZE = 1000
+DATA_FILE_SIZE_MB = 100
+VIDEO_FILE_SIZE_MB = 200
+DEFAULT_SHARD_FRAMES = 200_000
+IMAGE_STAT_SAMPLES = 12  # frames sampled per episode and camera for image stats
+IMAGE_STAT_WIDTH = 160
+HISTORY_OFFSETS = (-48, -32, -16, 0)
+CHUNK_LENGTH = 50
+EMBODIMENT_GROUP = {"robot": "robot", "human": "human"}
+
+
+class ExportError(RuntimeError):
+    """The workspace cannot be exported (missing frames or media, inconsistent episodes)."""
+
+
+def video_key(role: str) -> str:
+    return f"observation.images.{role}"
+
+
+def _feature(dtype: str, shape: tuple[int, ...], names) -> dict:
+    return {"dtype": dtype, "shape": list(shape), "names": names}
+
+
+VECTOR_FEATURES = {
+    "observation.state": ("state", _feature("float32", (schemas.STATE_DIM,), list(schemas.STATE_NAMES))),
+    "observation.state_mask": ("state_mask", _feature("bool", (schemas.STATE_DIM,), list(schemas.STATE_NAMES))),
+    "action": ("action", _feature("float32", (schemas.STATE_DIM,), list(schemas.STATE_NAMES))),
+    "action_mask": ("action_mask", _feature("bool", (schemas.STATE_DIM,), list(schemas.STATE_NAMES))),
+    "observation.camera_pose": ("camera_pose", _feature("float32", (schemas.CAMERA_POSE_DIM,), list(schemas.CAMERA_POSE_NAMES))),
+    "observation.camera_pose_valid": ("camera_pose_valid", _feature("bool", (1,), None)),
+    "observation.base_velocity": ("base_velocity", _feature("float32", (2,), list(schemas.BASE_VELOCITY_NAMES))),
+    "observation.base_velocity_valid": ("base_velocity_valid", _feature("bool", (1,), None)),
+    "subtask_index": ("subtask_index", _feature("int64", (1,), None)),
+}
+# What masks which feature in the statistics.
+STAT_MASKS = {
+    "observation.state": "observation.state_mask",
+    "action": "action_mask",
+    "observation.camera_pose": "observation.camera_pose_valid",
+    "observation.base_velocity": "observation.base_velocity_valid",
+}
+DEFAULT_FEATURES = {
+    "timestamp": _feature("float32", (1,), None),
+    "frame_index": _feature("int64", (1,), None),
+    "episode_index": _feature("int64", (1,), None),
+    "index": _feature("int64", (1,), None),
+    "task_index": _feature("int64", (1,), None),
+}
+
+
+@dataclass
+class ShardPlan:
+    source: str
+    name: str
+    group: str
+    episodes: list[dict]
+
+    @property
+    def frames(self) -> int:
+        return sum(e["frame_count"] for e in self.episodes)
+
+
+@dataclass
+class ExportSummary:
+    root: Path
+    shards: list[dict] = field(default_factory=list)
+
+    def report(self) -> str:
+        lines = [f"exported {len(self.shards)} shard(s) to {self.root}"]
+        for s in self.shards:
+            lines.append(f"  {s['name']}: {s['source']} ({s['group']}), {s['episodes']} episodes, {s['frames']} frames, cameras {', '.join(s['cameras'])}")
+        return "\n".join(lines)
+
+
+def plan_shards(episodes: list[dict], shard_frames: int) -> list[ShardPlan]:
+    """Whole episodes per shard, per source, in episode-id order; a new shard when the next overflows."""
+    plans: list[ShardPlan] = []
+    by_source: dict[str, list[dict]] = {}
+    for ep in sorted(episodes, key=lambda e: e["episode_id"]):
+        by_source.setdefault(ep["source"], []).append(ep)
+    for source, eps in sorted(by_source.items()):
+        current: list[dict] = []
+        frames = 0
+        for ep in eps:
+            if current and frames + ep["frame_count"] > shard_frames:
+                plans.append(ShardPlan(source, "", EMBODIMENT_GROUP[current[0]["embodiment"]], current))
+                current, frames = [], 0
+            current.append(ep)
+            frames += ep["frame_count"]
+        if current:
+            plans.append(ShardPlan(source, "", EMBODIMENT_GROUP[current[0]["embodiment"]], current))
+    counters: dict[str, int] = {}
+    for plan in plans:
+        plan.name = f"{plan.source}-{counters.get(plan.source, 0):04d}"
+        counters[plan.source] = counters.get(plan.source, 0) + 1
+    return plans
+
+
+def _column(table: pa.Table, name: str, width: int | None) -> np.ndarray:
+    col = table.column(name).combine_chunks()
+    if width is None:
+        return col.to_numpy(zero_copy_only=False)
+    return col.values.to_numpy(zero_copy_only=False).reshape(-1, width)
+
+
+def _cameras_of(plan: ShardPlan) -> list[str]:
+    """Camera roles every episode of the shard has (LeRobot needs the same features in every episode)."""
+    roles = None
+    for ep in plan.episodes:
+        have = {c["role"] for c in ep["cameras"]}
+        roles = have if roles is None else roles & have
+    return [r for r in schemas.CAMERA_ROLES if r in (roles or set())]
+
+
+def _sample_frames(path: Path, frame_indices: np.ndarray, fps: int) -> list[np.ndarray]:
+    """Decode a few frames (downsampled) by seeking; cheap with the short GOPs we write."""
+    out = []
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        tb = stream.time_base
+        for k in frame_indices:
+            target = float(k) / fps
+            container.seek(int(target / tb), stream=stream, backward=True, any_frame=False)
+            for frame in container.decode(stream):
+                if frame.pts is not None and float(frame.pts * tb) >= target - 0.5 / fps:
+                    h = max(1, round(frame.height * IMAGE_STAT_WIDTH / frame.width))
+                    out.append(frame.to_ndarray(format="rgb24", width=IMAGE_STAT_WIDTH, height=h))
+                    break
+    return out
+
+
+class _VideoFiles:
+    """One camera's `videos/<key>/chunk-XXX/file-YYY.mp4` sequence, rolled over by size."""
+
+    def __init__(self, root: Path, key: str, fps: int) -> None:
+        self.root, self.key, self.fps = root, key, fps
+        self.chunk, self.file = 0, 0
+        self.writer: StreamCopyWriter | None = None
+        self.first_file: Path | None = None
+
+    def _path(self) -> Path:
+        return self.root / "videos" / self.key / f"chunk-{self.chunk:03d}" / f"file-{self.file:03d}.mp4"
+
+    def append(self, source: Path, expected_frames: int) -> dict:
+        if self.writer is not None and self.writer.size_bytes() + source.stat().st_size > VIDEO_FILE_SIZE_MB << 20:
+            self.writer.close()
+            self.writer = None
+            self.file += 1
+            if self.file >= CHUNKS_SIZE:
+                self.chunk, self.file = self.chunk + 1, 0
+        if self.writer is None:
+            path = self._path()
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self.writer = StreamCopyWriter(path, self.fps)
+            self.first_file = self.first_file or path
+        before = self.writer.frames
+        start, end = self.writer.append(source)
+        copied = self.writer.frames - before
+        if copied != expected_frames:
+            raise ExportError(f"{source}: has {copied} video frames, the frame table has {expected_frames} rows")
+        return {
+            f"videos/{self.key}/chunk_index": self.chunk,
+            f"videos/{self.key}/file_index": self.file,
+            f"videos/{self.key}/from_timestamp": start,
+            f"videos/{self.key}/to_timestamp": end,
+        }
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path) -> dict:
+    fps_values = {e["fps"] for e in plan.episodes}
+    if len(fps_values) != 1:
+        raise ExportError(f"shard {plan.name}: episodes have different fps {sorted(fps_values)}")
+    fps = fps_values.pop()
+    roles = _cameras_of(plan)
+    tasks: dict[str, int] = {}
+    for ep in plan.episodes:
+        tasks.setdefault(ep["task"] or "", len(tasks))
+
+    data_path = dest / "data" / "chunk-000" / "file-000.parquet"
+    data_path.parent.mkdir(parents=True)
+    videos = {role: _VideoFiles(dest, video_key(role), fps) for role in roles}
+    episode_rows = []
+    collected: dict[str, list[np.ndarray]] = {k: [] for k in [*VECTOR_FEATURES, *DEFAULT_FEATURES]}
+    image_samples: dict[str, list[np.ndarray]] = {role: [] for role in roles}
+    camera_shapes: dict[str, tuple[int, int]] = {}
+    writer = None
+    index = 0
+    try:
+        for episode_index, ep in enumerate(plan.episodes):
+            frames = pq.read_table(ws.path(ep["frames_path"]))
+            n = frames.num_rows
+            if n != ep["frame_count"]:
+                raise ExportError(f"{ep['episode_id']}: frame table has {n} rows, catalog says {ep['frame_count']}")
+            frame_index = _column(frames, "frame_index", None).astype(np.int64)
+            if not np.array_equal(frame_index, np.arange(n)):
+                raise ExportError(f"{ep['episode_id']}: frame_index is not 0..{n - 1}")
+            cols = {}
+            for key, (src, feat) in VECTOR_FEATURES.items():
+                width = feat["shape"][0] if feat["shape"] != [1] else None
+                arr = _column(frames, src, width)
+                dtype = np.dtype(feat["dtype"])
+                cols[key] = arr.astype(dtype)
+            cols["timestamp"] = (frame_index / fps).astype(np.float32)
+            cols["frame_index"] = frame_index
+            cols["episode_index"] = np.full(n, episode_index, dtype=np.int64)
+            cols["index"] = np.arange(index, index + n, dtype=np.int64)
+            cols["task_index"] = np.full(n, tasks[ep["task"] or ""], dtype=np.int64)
+            arrays = {}
+            for key, arr in cols.items():
+                if arr.ndim == 2:
+                    arrays[key] = pa.FixedSizeListArray.from_arrays(pa.array(arr.reshape(-1)), arr.shape[1])
+                else:
+                    arrays[key] = pa.array(arr)
+            table = pa.table(arrays)
+            if writer is None:
+                writer = pq.ParquetWriter(data_path, table.schema, compression="snappy")
+            writer.write_table(table)  # one row group per episode, as LeRobot writes it
+            for key, arr in cols.items():
+                collected[key].append(arr)
+
+            row = {
+                "episode_index": episode_index,
+                "tasks": [ep["task"] or ""],
+                "length": n,
+                "data/chunk_index": 0,
+                "data/file_index": 0,
+                "dataset_from_index": index,
+                "dataset_to_index": index + n,
+            }
+            cams = {c["role"]: c for c in ep["cameras"]}
+            for role in roles:
+                media = ws.path(cams[role]["media_path"])
+                if not media.exists():
+                    raise ExportError(f"{ep['episode_id']}: media file missing: {media}")
+                shape = (cams[role]["height"], cams[role]["width"])
+                if camera_shapes.setdefault(role, shape) != shape:
+                    raise ExportError(f"{ep['episode_id']}: {role} is {shape}, other episodes are {camera_shapes[role]}")
+                row.update(videos[role].append(media, n))
+                picks = np.unique(np.linspace(0, n - 1, min(n, IMAGE_STAT_SAMPLES)).round().astype(int))
+                image_samples[role].extend(_sample_frames(media, picks, fps))
+            row["meta/episodes/chunk_index"] = 0
+            row["meta/episodes/file_index"] = 0
+            episode_rows.append(row)
+            index += n
+    finally:
+        if writer is not None:
+            writer.close()
+        for v in videos.values():
+            v.close()
+
+    # meta/
+    meta = dest / "meta"
+    (meta / "episodes" / "chunk-000").mkdir(parents=True)
+    pq.write_table(pa.Table.from_pylist(episode_rows), meta / "episodes" / "chunk-000" / "file-000.parquet")
+    pd.DataFrame({"task_index": list(tasks.values())}, index=pd.Index(list(tasks.keys()), name="task")).to_parquet(
+        meta / "tasks.parquet"
+    )
+    features = {key: feat for key, (_, feat) in VECTOR_FEATURES.items()}
+    for role in roles:
+        info = probe(videos[role].first_file)
+        h, w = camera_shapes[role]
+        codec = next(c["codec"] for c in plan.episodes[0]["cameras"] if c["role"] == role)
+        features[video_key(role)] = {
+            "dtype": "video",
+            "shape": [h, w, 3],
+            "names": ["height", "width", "channels"],
+            "info": {
+                "video.height": h,
+                "video.width": w,
+                "video.codec": info.codec or codec,
+                "video.pix_fmt": info.pix_fmt,
+                "video.fps": fps,
+                "video.channels": 3,
+                "has_audio": False,
+                "is_depth_map": False,
+            },
+        }
+    features.update(DEFAULT_FEATURES)
+    info_json = {
+        "codebase_version": CODEBASE_VERSION,
+        "robot_type": plan.episodes[0]["robot_type"],
+        "fps": fps,
+        "features": features,
+        "total_episodes": len(plan.episodes),
+        "total_frames": index,
+        "total_tasks": len(tasks),
+        "chunks_size": CHUNKS_SIZE,
+        "data_files_size_in_mb": DATA_FILE_SIZE_MB,
+        "video_files_size_in_mb": VIDEO_FILE_SIZE_MB,
+        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+        "video_path": "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4" if roles else None,
+        "splits": {"train": f"0:{len(plan.episodes)}"},
+    }
+    (meta / "info.json").write_text(json.dumps(info_json, indent=4))
+
+    merged = {k: np.concatenate(v) for k, v in collected.items()}
+    stats = {}
+    for key, arr in merged.items():
+        mask_key = STAT_MASKS.get(key)
+        mask = None
+        if mask_key:
+            mask = merged[mask_key]
+            if mask.ndim == 1 and arr.ndim == 2:
+                mask = np.repeat(mask[:, None], arr.shape[1], axis=1)
+        stats[key] = vector_stats(arr.astype(np.float64), mask)
+    for role, samples in image_samples.items():
+        stats[video_key(role)] = image_stats(samples)
+    (meta / "stats.json").write_text(json.dumps(stats, indent=4))
+
+    return {
+        "name": plan.name,
+        "path": plan.name,
+        "source": plan.source,
+        "group": plan.group,
+        "robot_type": plan.episodes[0]["robot_type"],
+        "episodes": len(plan.episodes),
+        "frames": index,
+        "fps": fps,
+        "cameras": [video_key(r) for r in roles],
+        "episode_ids": [e["episode_id"] for e in plan.episodes],
+        "_state": (merged["observation.state"], merged["observation.state_mask"]),
+        "_action": (merged["action"], merged["action_mask"]),
+    }
+
+
+def _normalization(shards: list[dict]) -> dict:
+    """Per-source state and action statistics over all of that source's shards, masked values excluded."""
+    out = {}
+    for source in sorted({s["source"] for s in shards}):
+        mine = [s for s in shards if s["source"] == source]
+        entry = {}
+        for part in ("state", "action"):
+            values = np.concatenate([s[f"_{part}"][0] for s in mine]).astype(np.float64)
+            mask = np.concatenate([s[f"_{part}"][1] for s in mine])
+            entry[part] = vector_stats(values, mask)
+        out[source] = entry
+    return out
+
+
+def _weights(shards: list[dict]) -> None:
+    """Group weights 1:1 (human:robot, over the groups present); within a group proportional to frames."""
+    groups = sorted({s["group"] for s in shards})
+    for s in shards:
+        group_frames = sum(t["frames"] for t in shards if t["group"] == s["group"])
+        s["weight"] = (1.0 / len(groups)) * s["frames"] / group_frames
+
+
+def export_lerobot(
+    workspace: Workspace,
+    out: Path,
+    name: str,
+    *,
+    shard_frames: int = DEFAULT_SHARD_FRAMES,
+    progress: bool = True,
+) -> ExportSummary:
+    from tqdm import tqdm
+
+    episodes = workspace.episodes().to_pylist()
+    if not episodes:
+        raise ExportError(f"{workspace.episodes_path}: no episodes to export (run `activescale ingest` first)")
+    root = Path(out) / name
+    root.mkdir(parents=True, exist_ok=True)
+    plans = plan_shards(episodes, shard_frames)
+    shards = []
+    for plan in tqdm(plans, desc="export lerobot", unit="shard", disable=not progress):
+        final = root / plan.name
+        tmp = Path(tempfile.mkdtemp(prefix=f".{plan.name}.", suffix=".tmp", dir=root))
+        try:
+            shard = _write_shard(workspace, plan, tmp / "shard")
+        except (VideoError, OSError, pa.ArrowException) as exc:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise ExportError(f"shard {plan.name}: {exc}") from exc
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        if final.exists():
+            shutil.rmtree(final)
+        (tmp / "shard").rename(final)
+        shutil.rmtree(tmp, ignore_errors=True)
+        shards.append(shard)
+    # Shards of an earlier export that this one no longer has would mislead a reader of the folder.
+    names = {s["name"] for s in shards}
+    for stale in root.iterdir():
+        if stale.is_dir() and not stale.name.startswith(".") and stale.name not in names and (stale / "meta" / "info.json").exists():
+            shutil.rmtree(stale)
+    _weights(shards)
+    manifest = {
+        "format": "activescale-mixture/1",
+        "exporter": f"activescale {__version__}",
+        "window": {
+            "history_offsets": list(HISTORY_OFFSETS),
+            "history_camera": video_key("front"),
+            "chunk_length": CHUNK_LENGTH,
+        },
+        "vector_layout": {
+            "state_names": list(schemas.STATE_NAMES),
+            "camera_pose_names": list(schemas.CAMERA_POSE_NAMES),
+            "base_velocity_names": list(schemas.BASE_VELOCITY_NAMES),
+        },
+        "group_weights": {g: 1.0 / len({s["group"] for s in shards}) for g in sorted({s["group"] for s in shards})},
+        "normalization": _normalization(shards),
+        "shards": [{k: v for k, v in s.items() if not k.startswith("_")} for s in shards],
+    }
+    atomic_write_text(json.dumps(manifest, indent=2), root / "mixture.json")
+    return ExportSummary(root=root, shards=manifest["shards"])

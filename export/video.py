@@ -1,0 +1,255 @@
+"""Video encoding and stream copy with PyAV.
+
+`VideoCodec` names the settings (defaults match LeRobot 0.6.1's: AV1 via libsvtav1, yuv420p, g=2,
+crf=30, preset=12). `StreamEncoder` encodes frames as they come, in a background thread behind a
+bounded queue: the producer blocks when the encoder falls behind, so no frame is ever dropped and at
+most `queue_size` decoded frames are held. `append_stream_copy` concatenates mp4 files without
+re-encoding.
+"""
+
+import logging
+import os
+import queue
+import threading
+from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+
+logging.getLogger("libav").setLevel(logging.ERROR)
+# SVT-AV1 prints its banner straight to stderr unless told otherwise (1 = errors only).
+os.environ.setdefault("SVT_LOG", "1")
+
+
+class VideoError(RuntimeError):
+    """A video that cannot be encoded, opened or copied."""
+
+
+@dataclass(frozen=True)
+class VideoCodec:
+    name: str  # the stream's codec as LeRobot's info.json reports it ("av1", "h264")
+    encoder: str  # the FFmpeg encoder PyAV opens
+    pix_fmt: str = "yuv420p"
+    g: int = 2
+    crf: int = 30
+    preset: str | int | None = 12
+    extra: dict[str, str] = field(default_factory=dict)
+
+    def options(self) -> dict[str, str]:
+        opts = {"g": str(self.g), "crf": str(self.crf)}
+        if self.preset is not None:
+            opts["preset"] = str(self.preset)
+        return {**opts, **self.extra}
+
+    def lerobot_info(self) -> dict[str, object]:
+        """The encoder-derived `video.*` keys LeRobot 0.6 writes into info.json."""
+        return {
+            "video.g": self.g,
+            "video.crf": self.crf,
+            "video.preset": self.preset,
+            "video.fast_decode": 0,
+            "video.video_backend": "pyav",
+            "video.extra_options": dict(self.extra),
+        }
+
+
+CODECS: dict[str, VideoCodec] = {
+    # LeRobot's default: small files, slow to encode on CPUs.
+    "av1": VideoCodec(name="av1", encoder="libsvtav1", g=2, crf=30, preset=12),
+    # ~3× faster to encode and much faster to decode, ~2× larger files.
+    "h264": VideoCodec(name="h264", encoder="libx264", g=2, crf=23, preset="veryfast"),
+}
+
+
+def codec_by_name(name: str) -> VideoCodec:
+    try:
+        return CODECS[name]
+    except KeyError:
+        raise VideoError(f"unknown codec {name!r}; choose one of {sorted(CODECS)}") from None
+
+
+_STOP = object()
+
+
+class StreamEncoder:
+    """Encode frames of one camera into an mp4, one frame per call, on a worker thread.
+
+    Frame `k` gets pts `k` in a 1/fps time base, so frame k sits at exactly k/fps seconds.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        width: int,
+        height: int,
+        fps: int,
+        codec: VideoCodec,
+        queue_size: int = 8,
+    ) -> None:
+        self.path = Path(path)
+        self.frames_written = 0
+        self._fps = fps
+        try:
+            self._container = av.open(str(self.path), "w")
+            self._stream = self._container.add_stream(codec.encoder, rate=fps, options=codec.options())
+        except (av.FFmpegError, ValueError) as exc:
+            raise VideoError(f"{self.path}: cannot open encoder {codec.encoder}: {exc}") from exc
+        self._stream.width = width
+        self._stream.height = height
+        self._stream.pix_fmt = codec.pix_fmt
+        # The mp4 muxer replaces the stream's time base when it writes the header, so frames carry
+        # their own fixed 1/fps base.
+        self._time_base = Fraction(1, fps)
+        self._stream.time_base = self._time_base
+        self._size = (height, width)
+        self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name=f"encode-{self.path.name}", daemon=True)
+        self._thread.start()
+
+    def write(self, image: np.ndarray, pix_fmt: str = "rgb24") -> None:
+        """Queue one HxWx3 uint8 image (`rgb24` or `bgr24`); blocks while the encoder is behind."""
+        if self._error is not None:
+            raise VideoError(f"{self.path}: encoder failed: {self._error}") from self._error
+        if image.shape[:2] != self._size:
+            raise VideoError(
+                f"{self.path}: frame {self.frames_written} is {image.shape[1]}x{image.shape[0]}, "
+                f"stream is {self._size[1]}x{self._size[0]}"
+            )
+        self._queue.put((image, pix_fmt))
+        self.frames_written += 1
+
+    def _run(self) -> None:
+        pts = 0
+        while True:
+            item = self._queue.get()
+            if item is _STOP:
+                break
+            if self._error is not None:
+                continue  # keep draining so the producer never blocks forever
+            image, pix_fmt = item
+            try:
+                frame = av.VideoFrame.from_ndarray(image, format=pix_fmt)
+                frame.pts = pts
+                frame.time_base = self._time_base
+                pts += 1
+                for packet in self._stream.encode(frame):
+                    self._container.mux(packet)
+            except BaseException as exc:  # surfaced to the producer on its next call
+                self._error = exc
+        if self._error is None:
+            try:
+                for packet in self._stream.encode():
+                    self._container.mux(packet)
+            except BaseException as exc:
+                self._error = exc
+
+    def close(self) -> int:
+        """Flush and close; returns the number of frames written. Raises if encoding failed."""
+        self._queue.put(_STOP)
+        self._thread.join()
+        self._container.close()
+        if self._error is not None:
+            raise VideoError(f"{self.path}: encoding failed: {self._error}") from self._error
+        return self.frames_written
+
+    def abort(self) -> None:
+        self._error = self._error or VideoError("aborted")
+        self._queue.put(_STOP)
+        self._thread.join()
+        try:
+            self._container.close()
+        except av.FFmpegError:
+            pass
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    codec: str
+    width: int
+    height: int
+    pix_fmt: str
+    fps: float
+    frame_count: int
+    duration_s: float
+
+
+def probe(path: Path, count_frames: bool = False) -> VideoInfo:
+    """Stream facts of the first video stream; `count_frames` demuxes every packet to count them."""
+    try:
+        with av.open(str(path)) as container:
+            stream = container.streams.video[0]
+            ctx = stream.codec_context
+            frames = stream.frames
+            if count_frames or not frames:
+                frames = sum(1 for p in container.demux(stream) if p.size)
+            rate = stream.average_rate or stream.base_rate or 0
+            duration = float(stream.duration * stream.time_base) if stream.duration else frames / float(rate or 1)
+            return VideoInfo(
+                codec=ctx.codec.canonical_name,
+                width=ctx.width,
+                height=ctx.height,
+                pix_fmt=ctx.pix_fmt or "",
+                fps=float(rate),
+                frame_count=int(frames),
+                duration_s=duration,
+            )
+    except (av.FFmpegError, IndexError) as exc:
+        raise VideoError(f"{path}: not a readable video: {exc}") from exc
+
+
+class StreamCopyWriter:
+    """Concatenate whole mp4 files into one, copying packets (no decode, no encode).
+
+    Every input must have the same codec, size and pix_fmt; each is placed right after the previous
+    one on a 1/fps time base, so input i starts at exactly (frames before it) / fps seconds.
+    """
+
+    def __init__(self, path: Path, fps: int) -> None:
+        self.path = Path(path)
+        self.fps = fps
+        self.frames = 0
+        self._container = av.open(str(self.path), "w", options={"movflags": "faststart"})
+        self._stream = None
+        self._signature: tuple | None = None
+        self._time_base = Fraction(1, fps)  # packets are rebased from this on mux
+
+    def append(self, source: Path) -> tuple[float, float]:
+        """Copy `source` to the end; returns its (from, to) timestamps in seconds in the output."""
+        start = self.frames
+        with av.open(str(source)) as inp:
+            in_stream = inp.streams.video[0]
+            ctx = in_stream.codec_context
+            signature = (ctx.codec.canonical_name, ctx.width, ctx.height, ctx.pix_fmt)
+            if self._stream is None:
+                self._stream = self._container.add_stream_from_template(in_stream, opaque=True)
+                self._stream.time_base = self._time_base
+                self._signature = signature
+            elif signature != self._signature:
+                raise VideoError(f"{source}: stream {signature} differs from {self._signature} already in {self.path}")
+            packets = [p for p in inp.demux(in_stream) if p.size]
+            if not packets:
+                raise VideoError(f"{source}: no video packets")
+            in_tb = in_stream.time_base
+            first_pts = min(p.pts for p in packets)
+            frame_ticks = Fraction(1, self.fps)
+            for p in packets:
+                # Input pts → frame number (our encoder writes one frame per 1/fps tick).
+                index = round((p.pts - first_pts) * in_tb / frame_ticks)
+                dts_index = round((p.dts - first_pts) * in_tb / frame_ticks) if p.dts is not None else index
+                p.pts = start + index
+                p.dts = start + dts_index
+                p.duration = 1
+                p.time_base = self._time_base
+                p.stream = self._stream
+                self._container.mux(p)
+            self.frames += len(packets)
+        return start / self.fps, self.frames / self.fps
+
+    def size_bytes(self) -> int:
+        return self.path.stat().st_size if self.path.exists() else 0
+
+    def close(self) -> None:
+        self._container.close()
