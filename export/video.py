@@ -3,7 +3,8 @@
 `VideoCodec` names the settings (defaults match LeRobot 0.6.1's: AV1 via libsvtav1, yuv420p, g=2,
 crf=30, preset=12). `StreamEncoder` encodes frames as they come, in a background thread behind a
 bounded queue: the producer blocks when the encoder falls behind, so no frame is ever dropped and at
-most `queue_size` decoded frames are held. `append_stream_copy` concatenates mp4 files without
+most `queue_size` frames are held. `write_deferred` queues a function that makes the frame (e.g. a
+JPEG decode), so decoding runs on the camera's own thread and the queue holds compressed bytes. `append_stream_copy` concatenates mp4 files without
 re-encoding.
 """
 
@@ -11,6 +12,7 @@ import logging
 import os
 import queue
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -106,20 +108,36 @@ class StreamEncoder:
         self._size = (height, width)
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
         self._error: BaseException | None = None
+        self._producer_error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name=f"encode-{self.path.name}", daemon=True)
         self._thread.start()
 
     def write(self, image: np.ndarray, pix_fmt: str = "rgb24") -> None:
         """Queue one HxWx3 uint8 image (`rgb24` or `bgr24`); blocks while the encoder is behind."""
-        if self._error is not None:
-            raise VideoError(f"{self.path}: encoder failed: {self._error}") from self._error
+        self._raise_pending()
+        self._check_size(image)
+        self._queue.put((image, pix_fmt, 1))
+        self.frames_written += 1
+
+    def write_deferred(self, make_frame: Callable[[], tuple[np.ndarray, str]], repeat: int = 1) -> None:
+        """Queue `make_frame()` (returning image and pix_fmt) to run on the encoder thread, its result
+        encoded `repeat` times. An exception it raises is re-raised unchanged by the next call."""
+        self._raise_pending()
+        self._queue.put((make_frame, None, repeat))
+        self.frames_written += repeat
+
+    def _check_size(self, image: np.ndarray) -> None:
         if image.shape[:2] != self._size:
             raise VideoError(
                 f"{self.path}: frame {self.frames_written} is {image.shape[1]}x{image.shape[0]}, "
                 f"stream is {self._size[1]}x{self._size[0]}"
             )
-        self._queue.put((image, pix_fmt))
-        self.frames_written += 1
+
+    def _raise_pending(self) -> None:
+        if self._producer_error is not None:
+            raise self._producer_error
+        if self._error is not None:
+            raise VideoError(f"{self.path}: encoder failed: {self._error}") from self._error
 
     def _run(self) -> None:
         pts = 0
@@ -127,19 +145,27 @@ class StreamEncoder:
             item = self._queue.get()
             if item is _STOP:
                 break
-            if self._error is not None:
+            if self._error is not None or self._producer_error is not None:
                 continue  # keep draining so the producer never blocks forever
-            image, pix_fmt = item
+            image, pix_fmt, repeat = item
+            if pix_fmt is None:
+                try:
+                    image, pix_fmt = image()
+                    self._check_size(image)
+                except BaseException as exc:
+                    self._producer_error = exc
+                    continue
             try:
                 frame = av.VideoFrame.from_ndarray(image, format=pix_fmt)
-                frame.pts = pts
-                frame.time_base = self._time_base
-                pts += 1
-                for packet in self._stream.encode(frame):
-                    self._container.mux(packet)
+                for _ in range(repeat):
+                    frame.pts = pts
+                    frame.time_base = self._time_base
+                    pts += 1
+                    for packet in self._stream.encode(frame):
+                        self._container.mux(packet)
             except BaseException as exc:  # surfaced to the producer on its next call
                 self._error = exc
-        if self._error is None:
+        if self._error is None and self._producer_error is None:
             try:
                 for packet in self._stream.encode():
                     self._container.mux(packet)
@@ -151,6 +177,8 @@ class StreamEncoder:
         self._queue.put(_STOP)
         self._thread.join()
         self._container.close()
+        if self._producer_error is not None:
+            raise self._producer_error
         if self._error is not None:
             raise VideoError(f"{self.path}: encoding failed: {self._error}") from self._error
         return self.frames_written

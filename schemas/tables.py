@@ -32,7 +32,8 @@ CAMERA = pa.struct(
         ("distortion", pa.list_(pa.float64())),
         ("frame_count", pa.int64()),
         ("source_frame_count", pa.int64()),
-        ("dropped_frames", pa.int64()),
+        ("dropped_frames", pa.int64()),  # grid ticks with no source frame within tolerance
+        ("source_missing_frames", pa.int64()),  # frames the camera skipped at its own rate (gaps)
     ]
 )
 

@@ -82,6 +82,10 @@ def test_frame_count_and_timestamps_on_30hz_grid(ingested, eid):
     # Dropped source frames are flagged, and counted in the catalog.
     dropped = sum(int(np.sum(frames.column(f"{r}.dropped").to_numpy())) for r in schemas.CAMERA_ROLES)
     assert dropped == ep["dropped_frames"]
+    # Frames the camera itself skipped: the sample's nominal count minus the messages in the bag.
+    nominal = int(spec.duration_s * spec.fps) + 1
+    for cam in ep["cameras"]:
+        assert cam["source_missing_frames"] == nominal - len(header_stamps(path, TOPICS[cam["role"]]))
 
 
 def _expected_state(ep, frames, rig, spec, frame_u_below=0.25):

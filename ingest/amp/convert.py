@@ -9,8 +9,9 @@ episode's decoded video is never held in memory.
 import hashlib
 import os
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import UTC, datetime
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -66,12 +67,38 @@ class Outcome:
     episode: dict | None = None
 
 
-@dataclass
 class _Stream:
-    topic: str
-    msgtype: str
-    stamps: list[int] = field(default_factory=list)
-    values: list = field(default_factory=list)
+    """One topic's stamps and values, in arrays sized from the bag index (`msgcount`).
+
+    Arrays rather than lists of messages keep pass 1's memory at a few bytes per sample, so peak
+    memory does not grow with episode length.
+    """
+
+    def __init__(self, topic: str, msgtype: str, capacity: int, width: int = 0) -> None:
+        self.topic = topic
+        self.msgtype = msgtype
+        self.count = 0
+        self._stamps = np.empty(max(capacity, 1), dtype=np.int64)
+        self._values = np.empty((max(capacity, 1), width), dtype=np.float64) if width else None
+        self.info: list = []  # CameraInfo: only the first is kept
+
+    @property
+    def stamps(self) -> np.ndarray:
+        return self._stamps[: self.count]
+
+    @property
+    def values(self) -> np.ndarray:
+        return self._values[: self.count]
+
+    def append(self, stamp_ns: int, value=None) -> None:
+        if self.count == len(self._stamps):  # the index undercounted: grow instead of failing
+            self._stamps = np.resize(self._stamps, 2 * self.count)
+            if self._values is not None:
+                self._values = np.resize(self._values, (2 * self.count, self._values.shape[1]))
+        self._stamps[self.count] = stamp_ns
+        if value is not None:
+            self._values[self.count] = value
+        self.count += 1
 
 
 def hash_input(path: Path) -> str:
@@ -179,30 +206,36 @@ def _resolve_connections(reader: AnyReader, rig: Rig) -> dict[str, object]:
 
 def _read_pass1(reader: AnyReader, conns: dict, rig: Rig) -> dict[str, _Stream]:
     role_of = {c.id: role for role, c in conns.items()}
-    streams = {role: _Stream(c.topic, c.msgtype) for role, c in conns.items()}
     image_roles = set(schemas.CAMERA_ROLES)
+
+    def width(role: str) -> int:
+        if role in image_roles or role.endswith("_info"):
+            return 0
+        return 2 if role == "base" else 7
+
+    streams = {role: _Stream(c.topic, c.msgtype, int(c.msgcount), width(role)) for role, c in conns.items()}
     try:
         for conn, log_ns, raw in reader.messages(connections=list(conns.values())):
             role = role_of[conn.id]
             s = streams[role]
             if role in image_roles and rig.time_source == "log":
-                s.stamps.append(int(log_ns))  # stamps only: images are decoded in pass 2
-                continue
-            if role.endswith("_info") and s.values:
-                continue  # intrinsics come from the first CameraInfo
-            msg = reader.deserialize(raw, conn.msgtype)
-            s.stamps.append(m.message_time_ns(msg, log_ns, rig.time_source))
-            if role in image_roles:
+                s.append(int(log_ns))  # stamps only: images are decoded in pass 2
                 continue
             if role.endswith("_info"):
-                s.values.append(m.camera_info(msg))
+                if not s.info:  # intrinsics come from the first CameraInfo
+                    s.info.append(m.camera_info(reader.deserialize(raw, conn.msgtype)))
+                continue
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamp = m.message_time_ns(msg, log_ns, rig.time_source)
+            if role in image_roles:
+                s.append(stamp)
             elif role == "base":
-                s.values.append(m.base_velocity(msg, conn.msgtype))
+                s.append(stamp, m.base_velocity(msg, conn.msgtype))
             else:
                 try:
-                    s.values.append(m.joint_positions(msg))
+                    s.append(stamp, m.joint_positions(msg))
                 except JointValueError as exc:
-                    raise JointValueError(f"{s.topic}: message {len(s.values)}: {exc.problem}") from exc
+                    raise JointValueError(f"{s.topic}: message {s.count}: {exc.problem}") from exc
     except IngestError:
         raise
     except Exception as exc:  # truncated chunks, bad CDR, zstd/lz4 errors, ...
@@ -218,7 +251,7 @@ def _read_pass1(reader: AnyReader, conns: dict, rig: Rig) -> dict[str, _Stream]:
 
 
 def _intrinsics(streams: dict[str, _Stream]) -> dict[str, m.Intrinsics]:
-    return {role: streams[f"{role}_info"].values[0] for role in schemas.CAMERA_ROLES}
+    return {role: streams[f"{role}_info"].info[0] for role in schemas.CAMERA_ROLES}
 
 
 def _build_grid(streams: dict[str, _Stream], rig: Rig):
@@ -389,6 +422,15 @@ def _frame_table(episode_id: str, cols: dict, matches: dict, rig: Rig) -> pa.Tab
     return pa.table(data, schema=FRAME_SCHEMA)
 
 
+def _decoded_image(msg, conn, cam: m.Intrinsics) -> tuple[np.ndarray, str]:
+    image, pix_fmt = m.decode_image(msg, conn.msgtype)
+    if image.shape[:2] != (cam.height, cam.width):
+        raise CameraInfoError(
+            f"{conn.topic}: image is {image.shape[1]}x{image.shape[0]} but CameraInfo says {cam.width}x{cam.height}"
+        )
+    return image, pix_fmt
+
+
 def _encode_cameras(reader, conns, streams, intrinsics, matches, media_tmp: Path, media_rel: str, rig: Rig, codec_name: str):
     codec = codec_by_name(codec_name)
     n = len(next(iter(matches.values())).index)
@@ -401,7 +443,7 @@ def _encode_cameras(reader, conns, streams, intrinsics, matches, media_tmp: Path
     try:
         for role in schemas.CAMERA_ROLES:
             cam = intrinsics[role]
-            encoders[role] = StreamEncoder(media_tmp / f"{role}.mp4", cam.width, cam.height, rig.fps, codec)
+            encoders[role] = StreamEncoder(media_tmp / f"{role}.mp4", cam.width, cam.height, rig.fps, codec, queue_size=32)
         image_conns = [conns[r] for r in schemas.CAMERA_ROLES]
         try:
             for conn, _, raw in reader.messages(connections=image_conns):
@@ -412,23 +454,17 @@ def _encode_cameras(reader, conns, streams, intrinsics, matches, media_tmp: Path
                 if count == 0:
                     continue  # outside the grid, or a neighbour was nearer
                 msg = reader.deserialize(raw, conn.msgtype)
-                image, pix_fmt = m.decode_image(msg, conn.msgtype)
-                cam = intrinsics[role]
-                if image.shape[:2] != (cam.height, cam.width):
-                    raise CameraInfoError(
-                        f"{conn.topic}: image is {image.shape[1]}x{image.shape[0]} but CameraInfo says "
-                        f"{cam.width}x{cam.height}"
-                    )
-                for _ in range(count):
-                    encoders[role].write(image, pix_fmt)
+                # Decoded on the camera's encoder thread: the three cameras decode in parallel and
+                # the queues hold compressed messages, not images.
+                encoders[role].write_deferred(partial(_decoded_image, msg, conn, intrinsics[role]), count)
+            written = {role: enc.close() for role, enc in encoders.items()}
+            encoders.clear()
         except IngestError:
             raise
         except VideoError:
             raise
         except Exception as exc:
             raise BagReadError(f"bag is truncated or corrupt: {type(exc).__name__}: {exc}") from exc
-        written = {role: enc.close() for role, enc in encoders.items()}
-        encoders.clear()
     finally:
         for enc in encoders.values():
             enc.abort()
@@ -454,6 +490,7 @@ def _encode_cameras(reader, conns, streams, intrinsics, matches, media_tmp: Path
                 "frame_count": n,
                 "source_frame_count": int(np.count_nonzero(uses[role])),
                 "dropped_frames": int(matches[role].dropped.sum()),
+                "source_missing_frames": sync.count_missing_frames(streams[role].stamps, rig.fps),
             }
         )
     return cameras
