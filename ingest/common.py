@@ -1,0 +1,336 @@
+"""Building blocks shared by the converters of already-synchronized sources (AgiBot, RoboCOIN, ...).
+
+A converter turns its native arrays into an `EpisodeArrays` (the 23-D contract, per ARCHITECTURE.md
+§2.1) and hands it with its camera files to `write_episode`, which checks the values, writes the frame
+table atomically and places the mp4s in the workspace *without re-encoding them* (hard link where
+the filesystem allows it, else a byte copy), so an episode is either fully in the workspace or not
+at all.
+"""
+
+import hashlib
+import os
+import shutil
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+import schemas
+from activescale.workspace import Workspace, staged_dir
+from export.video import VideoError, probe
+from ingest.errors import IngestError
+from transforms import se3
+
+# Codecs LeRobot (PyAV / torchcodec on FFmpeg) decodes: these are copied as they are.
+COPYABLE_CODECS = ("av1", "h264", "hevc", "vp9")
+
+
+class EpisodeDataError(IngestError):
+    """Arrays that break the contract: wrong shapes, NaN, non-unit quaternions."""
+
+
+class VideoFileError(IngestError):
+    """A camera file that is unreadable, truncated, or whose frame count differs from the state's."""
+
+
+def fixed_list(values: np.ndarray, dtype=np.float32) -> pa.FixedSizeListArray:
+    values = np.ascontiguousarray(values, dtype=dtype)
+    return pa.FixedSizeListArray.from_arrays(pa.array(values.reshape(-1)), values.shape[1])
+
+
+@dataclass
+class EpisodeArrays:
+    """One episode on its native frame grid, in the contract's units and frames.
+
+    Masked entries may hold anything finite; they are zeroed before writing.
+    """
+
+    state: np.ndarray  # [N, 23]
+    state_mask: np.ndarray  # [N, 23] bool
+    action: np.ndarray  # [N, 23]
+    action_mask: np.ndarray  # [N, 23] bool
+    camera_pose: np.ndarray | None = None  # [N, 9] or None (no camera pose at all)
+    camera_pose_valid: np.ndarray | None = None  # [N] bool
+    base_velocity: np.ndarray | None = None  # [N, 2]
+    base_velocity_valid: np.ndarray | None = None  # [N] bool
+    subtask_index: np.ndarray | None = None  # [N] int, -1 outside any span
+    extra: dict[str, pa.Array] = field(default_factory=dict)  # source-specific columns, prefixed
+
+    @property
+    def frames(self) -> int:
+        return len(self.state)
+
+
+def check_arrays(ep: EpisodeArrays) -> None:
+    """Shapes, finiteness of supervised values and unit quaternions; raises `EpisodeDataError`."""
+    n = ep.frames
+    for name in ("state", "action"):
+        values, mask = getattr(ep, name), getattr(ep, f"{name}_mask")
+        if values.shape != (n, schemas.STATE_DIM) or mask.shape != (n, schemas.STATE_DIM):
+            raise EpisodeDataError(f"{name} is {values.shape} with mask {mask.shape}, expected ({n}, 23)")
+        bad = mask & ~np.isfinite(values)
+        if bad.any():
+            row, col = np.argwhere(bad)[0]
+            raise EpisodeDataError(f"{name}[{row}, {col}] ({schemas.STATE_NAMES[col]}) is not finite")
+        for block in (schemas.LEFT_EE_SLICE, schemas.RIGHT_EE_SLICE, schemas.CAMERA_SLICE):
+            quat = values[:, block][:, 3:]
+            valid = mask[:, block].all(axis=1)
+            unit = se3.check_unit_quaternions(quat)
+            wrong = valid & ~unit
+            if wrong.any():
+                row = int(np.argmax(wrong))
+                label = schemas.STATE_NAMES[block.start].rsplit(".", 1)[0]
+                raise EpisodeDataError(
+                    f"{name} {label} quaternion at frame {row} has norm {np.linalg.norm(quat[row]):.4f}, expected 1"
+                )
+    if ep.camera_pose is not None:
+        valid = ep.camera_pose_valid
+        if ep.camera_pose.shape != (n, schemas.CAMERA_POSE_DIM) or valid is None or valid.shape != (n,):
+            raise EpisodeDataError(f"camera_pose is {ep.camera_pose.shape}, expected ({n}, 9) with a validity flag")
+        unit = se3.check_unit_quaternions(ep.camera_pose[:, 3:7])
+        if (valid & ~unit).any():
+            row = int(np.argmax(valid & ~unit))
+            raise EpisodeDataError(f"camera pose quaternion at frame {row} is not unit norm")
+
+
+def _continuous(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    out = np.array(values, dtype=np.float64, copy=True)
+    for block in (schemas.LEFT_EE_SLICE, schemas.RIGHT_EE_SLICE, schemas.CAMERA_SLICE):
+        quat = out[:, block.start + 3 : block.stop]
+        valid = mask[:, block].all(axis=1)
+        if valid.any():
+            quat[valid] = se3.continuous_quaternions(quat[valid])
+            out[:, block.start + 3 : block.stop] = quat
+    return out
+
+
+def pose_jumps(ep: EpisodeArrays) -> tuple[float, float]:
+    """Largest frame-to-frame position (m) and rotation (rad) step over the valid state poses."""
+    pos_jump, rot_jump = 0.0, 0.0
+    for block in (schemas.LEFT_EE_SLICE, schemas.RIGHT_EE_SLICE, schemas.CAMERA_SLICE):
+        p = ep.state[:, block]
+        both = ep.state_mask[1:, block].all(axis=1) & ep.state_mask[:-1, block].all(axis=1)
+        if both.any():
+            d = np.linalg.norm(np.diff(p[:, :3], axis=0), axis=1)[both]
+            r = se3.rotation_angle_between(p[1:, 3:], p[:-1, 3:])[both]
+            pos_jump, rot_jump = max(pos_jump, float(d.max())), max(rot_jump, float(r.max()))
+    return pos_jump, rot_jump
+
+
+def frame_table(episode_id: str, ep: EpisodeArrays, schema: pa.Schema, fps: int) -> pa.Table:
+    """The frame table of an already-synchronized episode: camera frame k is frame table row k."""
+    n = ep.frames
+    state_mask = ep.state_mask.astype(bool)
+    action_mask = ep.action_mask.astype(bool)
+    state = np.where(state_mask, _continuous(ep.state, state_mask), 0.0)
+    action = np.where(action_mask, _continuous(ep.action, action_mask), 0.0)
+    if ep.camera_pose is None:
+        camera_pose, camera_valid = np.zeros((n, schemas.CAMERA_POSE_DIM)), np.zeros(n, dtype=bool)
+    else:
+        camera_valid = ep.camera_pose_valid.astype(bool)
+        camera_pose = np.array(ep.camera_pose, dtype=np.float64, copy=True)
+        if camera_valid.any():
+            camera_pose[camera_valid, 3:7] = se3.continuous_quaternions(camera_pose[camera_valid, 3:7])
+        camera_pose[~camera_valid] = 0.0
+    if ep.base_velocity is None:
+        base, base_valid = np.zeros((n, 2)), np.zeros(n, dtype=bool)
+    else:
+        base_valid = ep.base_velocity_valid.astype(bool)
+        base = np.where(base_valid[:, None], np.nan_to_num(ep.base_velocity), 0.0)
+    subtask = ep.subtask_index if ep.subtask_index is not None else np.full(n, -1)
+    data = {
+        "episode_id": pa.array([episode_id] * n, pa.string()),
+        "frame_index": pa.array(np.arange(n, dtype=np.int32)),
+        "timestamp": pa.array((np.arange(n, dtype=np.int64) * 2 * 10**9 + fps) // (2 * fps)),  # round(k/fps) ns
+        "state": fixed_list(state),
+        "state_mask": fixed_list(state_mask, np.bool_),
+        "action": fixed_list(action),
+        "action_mask": fixed_list(action_mask, np.bool_),
+        "camera_pose": fixed_list(camera_pose),
+        "camera_pose_valid": pa.array(camera_valid),
+        "base_velocity": fixed_list(base),
+        "base_velocity_valid": pa.array(base_valid),
+        "subtask_index": pa.array(np.asarray(subtask, dtype=np.int32)),
+    }
+    for role in schemas.CAMERA_ROLES:
+        data[f"{role}.video_frame"] = pa.array(np.arange(n, dtype=np.int32))
+        data[f"{role}.sync_error_ns"] = pa.array(np.zeros(n, dtype=np.int64))
+        data[f"{role}.dropped"] = pa.array(np.zeros(n, dtype=bool))
+    data.update(ep.extra)
+    return pa.table(data, schema=schema)
+
+
+# -- media ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CameraFile:
+    """A source camera stream to place in the workspace.
+
+    `path` is a file on disk; `open` (if given) instead opens a readable binary stream (a tar member).
+    """
+
+    role: str
+    label: str  # where it came from, for errors and the catalog (a path, or "shard.tar:member")
+    path: Path | None = None
+    open: Callable[[], BinaryIO] | None = None
+    fx: float | None = None
+    fy: float | None = None
+    cx: float | None = None
+    cy: float | None = None
+    distortion_model: str = ""
+    distortion: tuple[float, ...] = ()
+
+
+def place_file(camera: CameraFile, dest: Path) -> None:
+    """Hard-link (same filesystem) or copy the source bytes to `dest`; never decodes."""
+    if camera.open is not None:
+        with camera.open() as src, open(dest, "wb") as out:
+            shutil.copyfileobj(src, out, 8 << 20)
+        return
+    try:
+        os.link(camera.path, dest)
+    except OSError:
+        shutil.copyfile(camera.path, dest)
+
+
+def hash_files(parts: list[tuple[str, Callable[[], BinaryIO]]]) -> str:
+    """sha256 over (name, bytes) of each input; the skip-if-unchanged key."""
+    digest = hashlib.sha256()
+    for name, opener in parts:
+        digest.update(name.encode())
+        with opener() as f:
+            while chunk := f.read(8 << 20):
+                digest.update(chunk)
+    return f"sha256:{digest.hexdigest()}"
+
+
+def _camera_row(camera: CameraFile, media_rel: str, info, frames: int) -> dict:
+    return {
+        "role": camera.role,
+        "topic": camera.label,
+        "media_path": f"{media_rel}/{camera.role}.mp4",
+        "codec": info.codec,
+        "width": info.width,
+        "height": info.height,
+        "fx": camera.fx,
+        "fy": camera.fy,
+        "cx": camera.cx,
+        "cy": camera.cy,
+        "distortion_model": camera.distortion_model,
+        "distortion": list(camera.distortion),
+        "frame_count": frames,
+        "source_frame_count": info.frame_count,
+        "dropped_frames": 0,
+        "source_missing_frames": 0,
+    }
+
+
+@dataclass
+class EpisodeMeta:
+    """Catalog fields a converter knows about its episode (the rest is computed here)."""
+
+    episode_id: str
+    source: str
+    robot_type: str
+    fps: int
+    task: str
+    reference_frame: str
+    input_path: str
+    content_hash: str
+    converter_version: str
+    licence: str
+    embodiment: str = "robot"
+    subtasks: list[dict] = field(default_factory=list)
+    scene_text: str = ""
+    start_time_ns: int = 0
+
+
+def write_episode(
+    ws: Workspace,
+    meta: EpisodeMeta,
+    ep: EpisodeArrays,
+    cameras: list[CameraFile],
+    schema: pa.Schema,
+    extra_cameras: list[dict] | None = None,
+) -> dict:
+    """Check, write the frame table and place the camera files; returns the catalog row.
+
+    Every camera must hold exactly one frame per state row, in a codec LeRobot reads; the check runs
+    on the placed copy (a demux, no decode), so a truncated file is caught here.
+    `extra_cameras` are catalog-only rows (streams kept for reference, not placed or exported).
+    """
+    check_arrays(ep)
+    n = ep.frames
+    frames_rel = ws.frames_relpath(meta.episode_id)
+    media_rel = ws.media_relpath(meta.episode_id)
+    frames_path = ws.path(frames_rel)
+    frames_path.parent.mkdir(parents=True, exist_ok=True)
+    frames_tmp = frames_path.with_name(f".{frames_path.name}.{uuid.uuid4().hex}.tmp")
+    rows = []
+    try:
+        pq.write_table(frame_table(meta.episode_id, ep, schema, meta.fps), frames_tmp)
+        with staged_dir(ws.path(media_rel)) as media_tmp:
+            for camera in cameras:
+                dest = media_tmp / f"{camera.role}.mp4"
+                try:
+                    place_file(camera, dest)
+                except OSError as exc:
+                    raise VideoFileError(f"{camera.label}: cannot copy: {exc}") from exc
+                try:
+                    info = probe(dest, count_frames=True)
+                except VideoError as exc:
+                    raise VideoFileError(f"{camera.label}: unreadable or truncated video ({exc})") from exc
+                if info.codec not in COPYABLE_CODECS:
+                    raise VideoFileError(f"{camera.label}: codec {info.codec} is not one LeRobot decodes {COPYABLE_CODECS}")
+                if info.frame_count != n:
+                    raise VideoFileError(f"{camera.label}: {info.frame_count} video frames but {n} state frames")
+                rows.append(_camera_row(camera, media_rel, info, n))
+        os.replace(frames_tmp, frames_path)
+    finally:
+        frames_tmp.unlink(missing_ok=True)
+    pos_jump, rot_jump = pose_jumps(ep)
+    camera_valid = ep.camera_pose_valid if ep.camera_pose is not None else np.zeros(n, dtype=bool)
+    return {
+        "episode_id": meta.episode_id,
+        "source": meta.source,
+        "embodiment": meta.embodiment,
+        "robot_type": meta.robot_type,
+        "fps": meta.fps,
+        "frame_count": n,
+        "duration_s": n / meta.fps,
+        "start_time_ns": int(meta.start_time_ns),
+        "task": meta.task,
+        "subtasks": meta.subtasks,
+        "scene_text": meta.scene_text,
+        "scene_tags": [],
+        "reference_frame": meta.reference_frame,
+        "cameras": rows + list(extra_cameras or []),
+        "camera_pose_valid_fraction": float(np.mean(camera_valid)) if n else 0.0,
+        "sync_error_max_ms": 0.0,
+        "sync_error_mean_ms": 0.0,
+        "dropped_frames": 0,
+        "max_position_jump_m": pos_jump,
+        "max_rotation_jump_rad": rot_jump,
+        "frames_path": frames_rel,
+        "input_path": meta.input_path,
+        "content_hash": meta.content_hash,
+        "converter_version": meta.converter_version,
+        "licence": meta.licence,
+        "ingested_at": datetime.now(UTC).replace(microsecond=0),
+    }
+
+
+def spans_to_subtask_index(spans: list[dict], n: int) -> np.ndarray:
+    """Per frame, the index of the first span [start, end) covering it, else -1."""
+    index = np.full(n, -1, dtype=np.int32)
+    for i in range(len(spans) - 1, -1, -1):  # reversed so the first span wins where they overlap
+        s = spans[i]
+        index[max(0, s["start"]) : min(n, s["end"])] = i
+    return index
