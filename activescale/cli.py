@@ -12,6 +12,7 @@ from activescale.workspace import Workspace
 EPILOG = """\
 stages talk only through the workspace (default ./workspace, or $ACTIVESCALE_WORKSPACE):
   activescale ingest amp ./bags          ROS bags -> workspace (catalog, frame tables, mp4s)
+  activescale ingest agibot ./agibot     AgiBot World release (folders or .tar shards) -> workspace
   activescale export lerobot             workspace -> export/<name>/ (LeRobot v3.0 shards + mixture.json)
 """
 
@@ -57,8 +58,28 @@ def build_parser() -> argparse.ArgumentParser:
     amp.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
     _add_executor(amp)
 
+    agibot = ingest_sub.add_parser(
+        "agibot",
+        help="AgiBot World Alpha/Beta releases (extracted folders or the Hub's .tar shards)",
+        description=(
+            "Ingest an AgiBot World release: task_info/, observations/, proprio_stats/, parameters/ (either "
+            "parameters nesting), extracted or as the published .tar shards (members are read in place; names "
+            "that are absolute or climb out with '..' are refused). Flange poses (xyzw) and the head camera's "
+            "aligned extrinsics become the 23-D state; commands placed by their action/*/index arrays become the "
+            "action, masked where never sent. head_color/hand_left_color/hand_right_color are copied (never "
+            "re-encoded) as front/left_wrist/right_wrist; other streams are listed in the catalog. "
+            "Simulation (DigitalWorld) files and episodes whose action is longer than their state are refused."
+        ),
+    )
+    agibot.add_argument("paths", nargs="+", metavar="ROOT", help="release folder(s) or .tar shard(s)")
+    _add_workspace(agibot)
+    agibot.add_argument("--tasks", metavar="ID,...", help="only these task ids (comma separated)")
+    agibot.add_argument("--config", metavar="FILE", help="TOML merged over the shipped defaults (see `activescale rig agibot`)")
+    agibot.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
+    _add_executor(agibot)
+
     rig = sub.add_parser("rig", help="print the default rig file of a source, to copy and edit")
-    rig.add_argument("source", choices=("amp",))
+    rig.add_argument("source", choices=("amp", "agibot"))
 
     export = sub.add_parser("export", help="write training datasets from the workspace")
     export_sub = export.add_subparsers(dest="format", required=True, metavar="FORMAT")
@@ -95,6 +116,29 @@ def _ingest_amp(args) -> int:
     return 0 if summary.ok else 1
 
 
+def _ingest_agibot(args) -> int:
+    from ingest.agibot import SOURCE, plan_jobs
+    from ingest.agibot.config import load_config
+    from ingest.agibot.convert import ingest_episode
+    from ingest.runner import run_ingest
+
+    ws = Workspace(args.workspace)
+    try:
+        tasks = {int(t) for t in args.tasks.split(",") if t.strip()} if args.tasks else None
+    except ValueError:
+        print(f"activescale: error: --tasks must be comma-separated integers, got {args.tasks!r}", file=sys.stderr)
+        return 2
+    jobs = plan_jobs(args.paths, ws, load_config(args.config), tasks=tasks, force=args.force)
+    if not jobs:
+        print(f"no AgiBot episodes found under {' '.join(args.paths)}", file=sys.stderr)
+        return 1
+    summary = run_ingest(SOURCE, ingest_episode, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress)
+    print(summary.report())
+    if not summary.ok:
+        print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
+    return 0 if summary.ok else 1
+
+
 def _export_lerobot(args) -> int:
     from export.lerobot import DEFAULT_SHARD_FRAMES, export_lerobot
 
@@ -119,6 +163,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "ingest" and args.source == "amp":
             return _ingest_amp(args)
+        if args.command == "ingest" and args.source == "agibot":
+            return _ingest_agibot(args)
+        if args.command == "rig" and args.source == "agibot":
+            from ingest.agibot.config import default_config_text
+
+            print(default_config_text(), end="")
+            return 0
         if args.command == "rig":
             from ingest.amp.rig import default_rig_text
 

@@ -204,10 +204,12 @@ class VideoInfo:
     duration_s: float
 
 
-def probe(path: Path, count_frames: bool = False) -> VideoInfo:
-    """Stream facts of the first video stream; `count_frames` demuxes every packet to count them."""
+def probe(path, count_frames: bool = False) -> VideoInfo:
+    """Stream facts of the first video stream of a file (path or readable binary file object);
+    `count_frames` demuxes every packet to count them."""
+    target = str(path) if isinstance(path, (str, os.PathLike)) else path
     try:
-        with av.open(str(path)) as container:
+        with av.open(target) as container:
             stream = container.streams.video[0]
             ctx = stream.codec_context
             frames = stream.frames
@@ -225,7 +227,8 @@ def probe(path: Path, count_frames: bool = False) -> VideoInfo:
                 duration_s=duration,
             )
     except (av.FFmpegError, IndexError) as exc:
-        raise VideoError(f"{path}: not a readable video: {exc}") from exc
+        name = path if isinstance(path, (str, os.PathLike)) else getattr(path, "name", "video")
+        raise VideoError(f"{name}: not a readable video: {exc}") from exc
 
 
 class StreamCopyWriter:

@@ -18,7 +18,7 @@ class IngestError(Exception):
 
     def __str__(self) -> str:
         where = []
-        if self.path:
+        if self.path and not self.problem.startswith(str(self.path)):  # not when the problem names it first
             where.append(str(self.path))
         if self.episode:
             where.append(f"episode {self.episode}")

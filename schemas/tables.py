@@ -13,8 +13,8 @@ def _vec(n: int, kind: pa.DataType = pa.float32()) -> pa.DataType:
     return pa.list_(kind, n)
 
 
-SUBTASK = pa.struct([("start", pa.int32()), ("end", pa.int32()), ("text", pa.string())])
-"""A subtask span over frame indices; `end` is exclusive."""
+SUBTASK = pa.struct([("start", pa.int32()), ("end", pa.int32()), ("text", pa.string()), ("skill", pa.string())])
+"""A subtask span over frame indices; `end` is exclusive. `skill` is the source's skill label, if any."""
 
 CAMERA = pa.struct(
     [

@@ -81,7 +81,7 @@ class SampleSpec:
     faults: frozenset[str] = field(default_factory=frozenset)
 
 
-class _Renderer:
+class SceneRenderer:
     """Frames with texture, parallax-like pan and moving objects; vectorised, no per-pixel loops."""
 
     def __init__(self, role_seed: int, width: int, height: int) -> None:
@@ -231,7 +231,7 @@ def write_sample_bag(path: str | Path, fmt: str = "ros1", spec: SampleSpec = Sam
         "base": "nav_msgs/msg/Odometry",
     }
     conns = {role: sink.connection(TOPICS[role], role_types[role]) for role in stamps}
-    renderers = {c: _Renderer(spec.seed * 10 + i, spec.width, spec.height) for i, c in enumerate(("front", "left_wrist", "right_wrist"))}
+    renderers = {c: SceneRenderer(spec.seed * 10 + i, spec.width, spec.height) for i, c in enumerate(("front", "left_wrist", "right_wrist"))}
     scale = spec.width / 640
     fx, fy = CAMERA_INTRINSICS["fx"] * scale, CAMERA_INTRINSICS["fy"] * scale
     cx, cy = CAMERA_INTRINSICS["cx"] * scale, CAMERA_INTRINSICS["cy"] * scale

@@ -1,0 +1,63 @@
+"""AgiBot World (Alpha / Beta) releases → workspace episodes, videos copied, never re-encoded.
+
+`plan_jobs` indexes a release (extracted folders and/or the Hub's `.tar` shards) and names its episodes
+`agibot/<task>-<episode>`; `ingest_episode` (in `convert`) is the stage.
+"""
+
+from pathlib import Path
+
+from activescale.workspace import Workspace, safe_native_id
+from ingest.agibot.config import AgibotConfig
+from ingest.agibot.layout import EpisodeFiles, index_release, load_task_info
+
+SOURCE = "agibot"
+
+
+def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[int] | None = None, force: bool = False):
+    from ingest.agibot.convert import AgibotJob
+
+    index = index_release([Path(p) for p in paths])
+    entries: dict[int, tuple[int, dict]] = {}
+    task_errors: dict[int, str] = {}
+    for task_id, ref in sorted(index.task_info.items()):
+        try:
+            for eid, entry in load_task_info(ref).items():
+                entries[eid] = (task_id, entry)
+        except (ValueError, KeyError, TypeError) as exc:
+            task_errors[task_id] = f"{ref.label}: unreadable task_info ({exc})"
+    known = workspace.known_hashes()
+    jobs = []
+    for eid, files in sorted(index.episodes.items()):
+        task_id = files.task_id if files.task_id is not None else entries.get(eid, (None, None))[0]
+        files.task_id = task_id
+        if tasks and task_id not in tasks:
+            continue
+        episode_id = f"{SOURCE}/{safe_native_id(f'{task_id if task_id is not None else "unknown"}-{eid}')}"
+        anchor = files.proprio or next(iter(files.videos.values()), None) or next(iter(files.camera_params.values()), None)
+        jobs.append(
+            AgibotJob(
+                input_path=anchor.label if anchor else f"episode {eid}",
+                episode_id=episode_id,
+                workspace=str(workspace.root),
+                files=files,
+                task=entries.get(eid, (None, None))[1],
+                config=config,
+                force=force,
+                known_hash=known.get(episode_id),
+                planning_error=task_errors.get(task_id),
+            )
+        )
+    # Refused tar members that name no episode still get a failure row, under their shard's name.
+    for tar, messages in sorted(index.unsafe_unplaced.items()):
+        files = EpisodeFiles(None, -1, unsafe_members=messages)
+        jobs.append(
+            AgibotJob(
+                input_path=tar,
+                episode_id=f"{SOURCE}/{safe_native_id('unsafe-' + Path(tar).stem)}",
+                workspace=str(workspace.root),
+                files=files,
+                task=None,
+                config=config,
+            )
+        )
+    return jobs

@@ -1,0 +1,182 @@
+"""Finding the files of each AgiBot World episode, in extracted folders or in the Hub's `.tar` shards.
+
+A release is indexed by the path *pattern* of each file, wherever it sits under ROOT or inside a tar:
+`.../<task>/<episode>/videos/<name>.mp4`, `.../<task>/<episode>/proprio_stats.h5`,
+`.../<task>/<episode>/[parameters/]camera/<name>.json` (both `parameters/` nestings seen in the wild;
+robot_formats.md §1.2), and `task_info/task_<id>.json`. Tar members are never extracted by their own
+names: a member is read through a bounded window on the tar file at its recorded offset, and copied to
+a path the converter chooses. Members whose names are absolute, climb out with `..`, or are links are
+refused (`tarfile.data_filter`, the standard library's extraction policy) and reported for their episode.
+"""
+
+import io
+import json
+import os
+import re
+import tarfile
+from dataclasses import dataclass, field
+from pathlib import Path, PurePosixPath
+from typing import BinaryIO
+
+_VIDEO = re.compile(r"(?:^|/)(?:(\d+)/)?(\d+)/videos/([^/]+\.mp4)$")
+_PROPRIO = re.compile(r"(?:^|/)(?:(\d+)/)?(\d+)/(proprio_stats\.h5|proprio_states\.h5)$")
+_PARAMS = re.compile(r"(?:^|/)(?:(\d+)/)?(\d+)/(?:parameters/)?camera/([^/]+\.json)$")
+_TASK_INFO = re.compile(r"(?:^|/)task_info/task_(\d+)\.json$|^task_(\d+)\.json$")
+
+
+@dataclass(frozen=True)
+class FileRef:
+    """A file on disk, or a byte range of a tar shard (an uncompressed member)."""
+
+    path: str
+    member: str | None = None
+    offset: int = 0
+    size: int = -1
+
+    @property
+    def label(self) -> str:
+        return f"{self.path}:{self.member}" if self.member else self.path
+
+    @property
+    def name(self) -> str:
+        return PurePosixPath(self.member or self.path).name
+
+    def open(self) -> BinaryIO:
+        if self.member is None:
+            return open(self.path, "rb")
+        return io.BufferedReader(_Window(self.path, self.offset, self.size), buffer_size=1 << 20)
+
+    def read_bytes(self) -> bytes:
+        with self.open() as f:
+            return f.read()
+
+    def identity(self) -> str:
+        """Cheap change detector: path, member, size and mtime (content hashing is the caller's choice)."""
+        st = os.stat(self.path)
+        return f"{self.label}:{self.size if self.member else st.st_size}:{st.st_mtime_ns}"
+
+
+class _Window(io.RawIOBase):
+    """A read-only, seekable view of bytes [offset, offset + size) of a file."""
+
+    def __init__(self, path: str, offset: int, size: int) -> None:
+        self._file = open(path, "rb")
+        self._start, self._size, self._pos = offset, size, 0
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def tell(self) -> int:
+        return self._pos
+
+    def seek(self, pos: int, whence: int = io.SEEK_SET) -> int:
+        base = {io.SEEK_SET: 0, io.SEEK_CUR: self._pos, io.SEEK_END: self._size}[whence]
+        self._pos = max(0, base + pos)
+        return self._pos
+
+    def readinto(self, buffer) -> int:
+        remaining = self._size - self._pos
+        if remaining <= 0:
+            return 0
+        view = memoryview(buffer)[: min(len(buffer), remaining)]
+        self._file.seek(self._start + self._pos)
+        got = self._file.readinto(view)
+        self._pos += got
+        return got
+
+    def close(self) -> None:
+        self._file.close()
+        super().close()
+
+
+@dataclass
+class EpisodeFiles:
+    task_id: int | None
+    episode_id: int
+    proprio: FileRef | None = None
+    videos: dict[str, FileRef] = field(default_factory=dict)  # file stem -> ref
+    camera_params: dict[str, FileRef] = field(default_factory=dict)  # file name -> ref
+    unsafe_members: list[str] = field(default_factory=list)  # refused tar members naming this episode
+
+
+@dataclass
+class ReleaseIndex:
+    episodes: dict[int, EpisodeFiles] = field(default_factory=dict)
+    task_info: dict[int, FileRef] = field(default_factory=dict)
+    unsafe_unplaced: dict[str, list[str]] = field(default_factory=dict)  # tar -> refused members naming no episode
+
+    def episode(self, task: str | None, episode: str) -> EpisodeFiles:
+        eid = int(episode)
+        ep = self.episodes.get(eid)
+        if ep is None:
+            ep = self.episodes[eid] = EpisodeFiles(int(task) if task else None, eid)
+        elif ep.task_id is None and task:
+            ep.task_id = int(task)
+        return ep
+
+    def add(self, rel: str, ref: FileRef) -> bool:
+        """File `ref` at relative path `rel`; False if it is none of the known kinds."""
+        if m := _VIDEO.search(rel):
+            self.episode(m[1], m[2]).videos[PurePosixPath(m[3]).stem] = ref
+        elif m := _PROPRIO.search(rel):
+            self.episode(m[1], m[2]).proprio = ref
+        elif m := _PARAMS.search(rel):
+            self.episode(m[1], m[2]).camera_params[m[3]] = ref
+        elif m := _TASK_INFO.search(rel):
+            self.task_info[int(m[1] or m[2])] = ref
+        else:
+            return False
+        return True
+
+    def refuse(self, tar: str, member: str, why: str) -> None:
+        message = f"{tar}: tar member {member!r} refused ({why})"
+        for pattern in (_VIDEO, _PROPRIO, _PARAMS):
+            if m := pattern.search(member.replace("\\", "/")):
+                self.episode(m[1], m[2]).unsafe_members.append(message)
+                return
+        self.unsafe_unplaced.setdefault(tar, []).append(message)
+
+
+def _scan_tar(index: ReleaseIndex, tar_path: Path, prefix: str) -> None:
+    dest = str(tar_path.parent)
+    with tarfile.open(tar_path, "r:") as tar:  # uncompressed only: members are read in place
+        for member in tar:
+            try:
+                tarfile.data_filter(member, dest)
+            except tarfile.FilterError as exc:
+                index.refuse(str(tar_path), member.name, f"{type(exc).__name__}: {exc}")
+                continue
+            if not member.isfile():
+                continue
+            ref = FileRef(str(tar_path), member.name, member.offset_data, member.size)
+            name = member.name[2:] if member.name.startswith("./") else member.name
+            index.add(f"{prefix}/{name}" if prefix else name, ref)
+
+
+def index_release(roots: list[Path]) -> ReleaseIndex:
+    """Every AgiBot file under `roots` (folders, tar shards, or single files)."""
+    index = ReleaseIndex()
+    for root in roots:
+        root = Path(root)
+        if not root.exists():
+            raise FileNotFoundError(f"{root}: no such file or folder")
+        files = [root] if root.is_file() else sorted(p for p in root.rglob("*") if p.is_file())
+        for path in files:
+            rel = path.name if root.is_file() else path.relative_to(root).as_posix()
+            if path.suffix == ".tar":
+                parent = PurePosixPath(rel).parent.as_posix()
+                _scan_tar(index, path, "" if parent == "." else parent)
+            else:
+                index.add(rel, FileRef(str(path)))
+    return index
+
+
+def load_task_info(ref: FileRef) -> dict[int, dict]:
+    """`task_<id>.json` (a list of per-episode dicts) keyed by episode id."""
+    entries = json.loads(ref.read_bytes())
+    if not isinstance(entries, list):
+        raise ValueError(f"{ref.label}: expected a JSON list of episodes")
+    return {int(e["episode_id"]): e for e in entries if "episode_id" in e}
