@@ -109,7 +109,8 @@ def _inputs(job: AgibotJob) -> list[FileRef]:
 def _ingest(job: AgibotJob) -> Outcome:
     files, cfg = job.files, job.config
     if files.unsafe_members:
-        raise TarMemberError("; ".join(files.unsafe_members) + " — nothing of this episode was ingested")
+        tail = " — nothing of this episode was ingested" if files.episode_id >= 0 else " — these members name no episode and were skipped"
+        raise TarMemberError("; ".join(files.unsafe_members) + tail)
     if job.planning_error:
         raise IngestError(job.planning_error)
     if files.proprio is None:

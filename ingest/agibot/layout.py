@@ -144,6 +144,10 @@ def _scan_tar(index: ReleaseIndex, tar_path: Path, prefix: str) -> None:
     dest = str(tar_path.parent)
     with tarfile.open(tar_path, "r:") as tar:  # uncompressed only: members are read in place
         for member in tar:
+            if member.name.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", member.name):
+                # data_filter would quietly strip the root; a shard that names absolute paths is refused.
+                index.refuse(str(tar_path), member.name, "absolute member name")
+                continue
             try:
                 tarfile.data_filter(member, dest)
             except tarfile.FilterError as exc:

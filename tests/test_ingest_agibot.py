@@ -1,0 +1,250 @@
+"""`activescale ingest agibot`: AgiBot World releases (folders and tar shards) → workspace → LeRobot.
+
+Fixtures are written in the real layout with h5py and PyAV (ingest.agibot.sample); expected values
+come from the sample's own analytic functions and independent numpy formulas, not from the converter.
+"""
+
+import json
+import os
+
+import av
+import h5py
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from lerobot.datasets import LeRobotDataset
+
+import schemas
+from activescale.cli import main as cli
+from activescale.workspace import Workspace
+from ingest.agibot import sample as S
+
+W, H, N = 64, 48, 45
+GOOD = [
+    S.EpisodeSpec(327, 648642, N),
+    S.EpisodeSpec(327, 648643, N, commanded=(5, 40)),
+    S.EpisodeSpec(351, 700010, N, faults=("no_extrinsics",)),
+    S.EpisodeSpec(351, 700012, N, faults=("dexhand",)),
+]
+BAD = {
+    700101: ("action_longer_than_state", "ActionLongerThanStateError"),
+    700102: ("truncated_mp4", "VideoFileError"),
+    700103: ("frame_count_mismatch", "VideoFileError"),
+    700104: ("non_unit_quaternion", "EpisodeDataError"),
+    700105: ("missing_key", "H5LayoutError"),
+    700106: ("shape_mismatch", "H5LayoutError"),
+    700107: ("simulated", "SimulatedDataError"),
+}
+
+
+def rows(ws: Workspace) -> dict[str, dict]:
+    return {e["episode_id"]: e for e in ws.episodes().to_pylist()}
+
+
+def frame_table(ws: Workspace, eid: str):
+    table = pq.read_table(ws.path(rows(ws)[eid]["frames_path"]))
+    return {name: np.array(table.column(name).to_pylist()) for name in table.column_names if name != "episode_id"}
+
+
+def quat_matrix(q: np.ndarray) -> np.ndarray:
+    """xyzw quaternion → rotation matrix, the textbook formula (independent of scipy)."""
+    x, y, z, w = np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def same_rotation(q_a, q_b, tol=1e-5) -> bool:
+    return bool(np.all(np.abs(np.abs(np.einsum("...i,...i", q_a, q_b)) - 1) < tol))
+
+
+def packets(path, start=0, count=None) -> list[bytes]:
+    with av.open(str(path)) as c:
+        data = [bytes(p) for p in c.demux(c.streams.video[0]) if p.size]
+    return data[start : None if count is None else start + count]
+
+
+@pytest.fixture(scope="module")
+def release(tmp_path_factory):
+    root = tmp_path_factory.mktemp("agibot")
+    specs = GOOD + [S.EpisodeSpec(352, eid, N, faults=(fault,)) for eid, (fault, _) in BAD.items()]
+    rel = S.write_sample_release(root / "release", specs, width=W, height=H)
+    ws = Workspace(root / "ws")
+    rc = cli(["ingest", "agibot", str(rel), "--workspace", str(ws.root), "--workers", "2", "--no-progress"])
+    return rel, ws, rc
+
+
+def test_bad_episodes_fail_with_their_error_and_the_rest_is_ingested(release):
+    rel, ws, rc = release
+    assert rc == 1
+    ingested = rows(ws)
+    assert set(ingested) == {f"agibot/{s.task_id}-{s.episode_id}" for s in GOOD}
+    failures = {f["episode_id"]: f for f in ws.failures().to_pylist()}
+    assert set(failures) == {f"agibot/352-{eid}" for eid in BAD}
+    for eid, (fault, error) in BAD.items():
+        f = failures[f"agibot/352-{eid}"]
+        assert f["error"] == error, (fault, f["reason"])
+        assert str(eid) in f["reason"]  # names the file / episode
+    assert "not real AgiBot World" in failures["agibot/352-700107"]["reason"]
+    assert "44 video frames but 45 state frames" in failures["agibot/352-700103"]["reason"]
+    # Nothing of a failed episode is left in the workspace.
+    assert not (ws.root / "media" / "agibot" / "352-700101").exists()
+    assert not (ws.root / "frames" / "agibot" / "352-700104.parquet").exists()
+
+
+def test_state_poses_keep_xyzw_and_grippers_are_opening_fractions(release):
+    rel, ws, _ = release
+    f = frame_table(ws, "agibot/327-648642")
+    k = np.arange(N)
+    for arm, block in ((0, schemas.LEFT_EE_SLICE), (1, schemas.RIGHT_EE_SLICE)):
+        pos, quat = S.flange_pose(arm, k)
+        np.testing.assert_allclose(f["state"][:, block][:, :3], pos, atol=1e-6)
+        # Stored as the source's xyzw (a wxyz mix-up would fail this).
+        with h5py.File(rel / "proprio_stats/327/648642/proprio_stats.h5") as h5:
+            raw = h5["state/end/orientation"][:, arm]
+        assert same_rotation(f["state"][:, block][:, 3:], raw) and same_rotation(raw, quat)
+        np.testing.assert_allclose(quat_matrix(f["state"][:, block][:, 3:]), quat_matrix(quat), atol=1e-6)
+    np.testing.assert_allclose(f["state"][:, 21], S.gripper_mm(0, k) / S.GRIPPER_FULL_MM, atol=1e-6)
+    np.testing.assert_allclose(f["state"][:, 22], S.gripper_mm(1, k) / S.GRIPPER_FULL_MM, atol=1e-6)
+    assert f["state_mask"].all()
+    # Sign continuity along the episode.
+    q = f["state"][:, 3:7]
+    assert np.all(np.einsum("ij,ij->i", q[1:], q[:-1]) >= 0)
+
+
+def test_head_camera_pose_from_aligned_extrinsics_and_fov(release):
+    _, ws, _ = release
+    f = frame_table(ws, "agibot/327-648642")
+    rot, trans = S.head_camera_pose(np.arange(N))
+    cam = f["state"][:, schemas.CAMERA_SLICE]
+    np.testing.assert_allclose(cam[:, :3], trans, atol=1e-6)
+    np.testing.assert_allclose(quat_matrix(cam[:, 3:]), rot, atol=1e-6)
+    assert f["camera_pose_valid"].all()
+    fov_y, fov_x = 2 * np.arctan(H / (2 * S.HEAD_INTRINSICS["fy"])), 2 * np.arctan(W / (2 * S.HEAD_INTRINSICS["fx"]))
+    np.testing.assert_allclose(f["camera_pose"][:, 7:], np.tile([fov_y, fov_x], (N, 1)), atol=1e-6)
+    np.testing.assert_allclose(f["camera_pose"][:, :3], trans, atol=1e-6)
+    # Action camera = realized pose at t+1, last frame repeated.
+    np.testing.assert_allclose(f["action"][:-1, 14:17], trans[1:], atol=1e-6)
+    np.testing.assert_allclose(f["action"][-1, 14:17], trans[-1], atol=1e-6)
+    front = next(c for c in rows(ws)["agibot/327-648642"]["cameras"] if c["role"] == "front")
+    assert front["fx"] == S.HEAD_INTRINSICS["fx"] and front["cx"] == S.HEAD_INTRINSICS["ppx"]
+
+
+def test_actions_placed_by_index_and_never_commanded_frames_masked(release):
+    _, ws, _ = release
+    f = frame_table(ws, "agibot/327-648643")  # commanded on frames 5..39 only
+    k = np.arange(N)
+    sent = (k >= 5) & (k < 40)
+    for dims in (slice(0, 14), [21, 22]):
+        np.testing.assert_array_equal(f["action_mask"][:, dims], np.repeat(sent[:, None], f["action_mask"][:, dims].shape[1], 1))
+    assert np.all(f["action"][~sent][:, :14] == 0) and np.all(f["action"][~sent][:, 21:] == 0)  # masked, not faked
+    for arm, block in ((0, schemas.LEFT_EE_SLICE), (1, schemas.RIGHT_EE_SLICE)):
+        pos, quat = S.commanded_flange_pose(arm, k)
+        np.testing.assert_allclose(f["action"][sent][:, block][:, :3], pos[sent], atol=1e-6)
+        assert same_rotation(f["action"][sent][:, block][:, 3:], quat[sent])
+    # Gripper commands: AgiBot 0 = open / 1 = closed → contract 1 = open.
+    np.testing.assert_allclose(f["action"][sent][:, 21], 1 - S.gripper_command(0, k[sent]), atol=1e-6)
+    np.testing.assert_allclose(f["action"][sent][:, 22], 1 - S.gripper_command(1, k[sent]), atol=1e-6)
+    np.testing.assert_array_equal(f["base_velocity_valid"], sent)
+    np.testing.assert_allclose(f["base_velocity"][sent], S.base_velocity(k[sent]), atol=1e-6)
+    np.testing.assert_array_equal(f["agibot.action.joint.valid"], sent)
+
+
+def test_missing_extrinsics_and_dexterous_hands_are_masked(release):
+    _, ws, _ = release
+    f = frame_table(ws, "agibot/351-700010")
+    assert not f["state_mask"][:, 14:21].any() and not f["camera_pose_valid"].any()
+    assert f["state_mask"][:, :14].all() and f["state_mask"][:, 21:].all()
+    assert rows(ws)["agibot/351-700010"]["camera_pose_valid_fraction"] == 0.0
+    hands = frame_table(ws, "agibot/351-700012")
+    assert not hands["state_mask"][:, 21:].any() and not hands["action_mask"][:, 21:].any()
+    assert hands["agibot.state.effector.position"].shape == (N, 12)
+
+
+def test_language_and_subtask_spans(release):
+    rel, ws, _ = release
+    info = {e["episode_id"]: e for e in json.loads((rel / "task_info/task_327.json").read_text())}
+    ep = rows(ws)["agibot/327-648642"]
+    assert ep["task"] == info[648642]["task_name"] and ep["scene_text"] == info[648642]["init_scene_text"]
+    spans = info[648642]["label_info"]["action_config"]
+    assert [(s["start"], s["end"], s["text"], s["skill"]) for s in ep["subtasks"]] == [
+        (s["start_frame"], s["end_frame"], s["action_text"], s["skill"]) for s in spans
+    ]
+    index = frame_table(ws, "agibot/327-648642")["subtask_index"]
+    expected = np.full(N, -1)
+    for i, s in enumerate(spans):
+        expected[s["start_frame"] : s["end_frame"]] = i
+    np.testing.assert_array_equal(index, expected)
+    assert rows(ws)["agibot/327-648643"]["subtasks"] == []  # empty action_config is fine
+    # Other streams are in the catalog, not copied.
+    extra = [c for c in ep["cameras"] if c["role"] == "head_center_fisheye_color"]
+    assert len(extra) == 1 and extra[0]["media_path"] is None
+
+
+def test_videos_pass_through_byte_identical_into_workspace_and_export(release, tmp_path):
+    rel, ws, _ = release
+    ep = rows(ws)["agibot/327-648642"]
+    src = {"front": "head_color", "left_wrist": "hand_left_color", "right_wrist": "hand_right_color"}
+    for cam in (c for c in ep["cameras"] if c["media_path"]):
+        source = rel / "observations/327/648642/videos" / f"{src[cam['role']]}.mp4"
+        assert ws.path(cam["media_path"]).read_bytes() == source.read_bytes()
+    out = tmp_path / "export"
+    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "m", "--no-progress"]) == 0
+    shard = out / "m" / "agibot-0000"
+    ds = LeRobotDataset("activescale/agibot-0000", root=shard, video_backend="pyav")
+    catalog = sorted(rows(ws).values(), key=lambda e: e["episode_id"])
+    assert ds.meta.total_episodes == len(GOOD)
+    assert [int(x) for x in ds.meta.episodes["length"]] == [e["frame_count"] for e in catalog] == [N] * len(GOOD)
+    position = [e["episode_id"] for e in catalog].index("agibot/327-648642")
+    start = int(ds.meta.episodes["dataset_from_index"][position])
+    video = shard / "videos/observation.images.front/chunk-000/file-000.mp4"
+    assert packets(video, start, N) == packets(rel / "observations/327/648642/videos/head_color.mp4")
+    item = ds[start + 7]
+    assert tuple(item["observation.images.front"].shape) == (3, H, W)
+    np.testing.assert_allclose(item["observation.state"][:3].numpy(), S.flange_pose(0, np.array([7]))[0][0], atol=1e-6)
+    assert item["task"] == "Sample task 327"
+
+
+def test_tar_shards_and_nested_parameters_give_the_same_episodes(release, tmp_path, capsys):
+    rel, ws, _ = release
+    spec = [S.EpisodeSpec(327, 648642, N)]
+    packed = S.write_sample_release(tmp_path / "packed", spec, width=W, height=H, nested_parameters=True, packed=True)
+    assert not list(packed.rglob("*.h5"))  # everything is inside tars
+    ws2 = Workspace(tmp_path / "ws")
+    assert cli(["ingest", "agibot", str(packed), "--workspace", str(ws2.root), "--workers", "1", "--no-progress"]) == 0
+    a, b = frame_table(ws, "agibot/327-648642"), frame_table(ws2, "agibot/327-648642")
+    for key in ("state", "state_mask", "action", "action_mask", "camera_pose", "subtask_index"):
+        np.testing.assert_array_equal(a[key], b[key])
+    cam = next(c for c in rows(ws2)["agibot/327-648642"]["cameras"] if c["role"] == "front")
+    assert packets(ws2.path(cam["media_path"])) == packets(rel / "observations/327/648642/videos/head_color.mp4")
+    # Unchanged input: skipped.
+    capsys.readouterr()
+    assert cli(["ingest", "agibot", str(packed), "--workspace", str(ws2.root), "--workers", "1", "--no-progress"]) == 0
+    assert "ingested 0, skipped 1" in capsys.readouterr().out
+
+
+def test_tar_members_that_escape_are_refused(tmp_path):
+    specs = [S.EpisodeSpec(327, 648660, 30), S.EpisodeSpec(327, 648661, 30)]
+    packed = S.write_sample_release(tmp_path / "rel", specs, width=W, height=H, packed=True)
+    tar = next((packed / "observations").glob("*.tar"))
+    S.add_tar_member(tar, "../648661/videos/hand_left_color.mp4", b"overwrite attempt")
+    S.add_tar_member(tar, "/tmp/evil-activescale.txt", b"absolute")
+    S.add_tar_member(tar, "../../escape.txt", b"climb")
+    ws = Workspace(tmp_path / "ws")
+    before = sorted(p for p in tmp_path.rglob("*") if p.is_file())
+    assert cli(["ingest", "agibot", str(packed), "--workspace", str(ws.root), "--workers", "1", "--no-progress"]) == 1
+    assert set(rows(ws)) == {"agibot/327-648660"}
+    failures = {f["episode_id"]: f for f in ws.failures().to_pylist()}
+    assert failures["agibot/327-648661"]["error"] == "TarMemberError"
+    assert "../648661/videos/hand_left_color.mp4" in failures["agibot/327-648661"]["reason"]
+    unplaced = [f for eid, f in failures.items() if eid.startswith("agibot/unsafe-")]
+    assert len(unplaced) == 1 and "escape.txt" in unplaced[0]["reason"] and "evil-activescale" in unplaced[0]["reason"]
+    # Nothing was written outside the workspace.
+    after = sorted(p for p in tmp_path.rglob("*") if p.is_file() and ws.root not in p.parents)
+    assert after == before
+    assert not (tmp_path / "escape.txt").exists() and not os.path.exists("/tmp/evil-activescale.txt")
