@@ -1,7 +1,9 @@
 """`make demo`: the whole job on built-in sample data.
 
-Writes sample AMP bags (ROS 1 and ROS 2/MCAP, JPEG and raw images), ingests them, exports a LeRobot
-mixture, loads every shard with `lerobot.datasets.LeRobotDataset` and prints what it made.
+Writes sample AMP bags (ROS 1 and ROS 2/MCAP, JPEG and raw images), a sample AgiBot World release
+(packed into .tar shards like the Hub's) and a sample RoboCOIN (LeRobot v2.1) dataset, ingests all three
+into one workspace, exports a LeRobot mixture, loads every shard with `lerobot.datasets.LeRobotDataset`
+and prints what it made.
 """
 
 import argparse
@@ -22,6 +24,21 @@ def write_samples(bags: Path) -> list[Path]:
         path = bag_path_for(bags, f"amp_demo_{seed:02d}_{fmt.replace('-', '_')}_{image}", fmt)
         paths.append(write_sample_bag(path, fmt, SampleSpec(duration_s=4.0, image=image, seed=seed)))
     return paths
+
+
+def write_agibot_sample(root: Path) -> Path:
+    from ingest.agibot.sample import EpisodeSpec, write_sample_release
+
+    specs = [EpisodeSpec(390, 648640, 90), EpisodeSpec(390, 648641, 90, commanded=(10, 80))]
+    return write_sample_release(root, specs, width=320, height=240, packed=True)
+
+
+def write_robocoin_sample(root: Path) -> Path | None:
+    try:
+        from ingest.robocoin.sample import write_sample_dataset
+    except ImportError:  # converter not present in this build
+        return None
+    return write_sample_dataset(root / "alpha_bot_2_press_the_button", robot_type="alpha_bot_2", episodes=2, frames=90)
 
 
 def load_and_describe(shard: Path) -> None:
@@ -57,6 +74,17 @@ def main(argv: list[str] | None = None) -> int:
     rc = cli(["ingest", "amp", str(bags), "--workspace", str(workspace), "--task", "find the cup behind the box and put it in the basket"])
     if rc:
         return rc
+    agibot = write_agibot_sample(out / "agibot")
+    print(f"wrote a sample AgiBot World release (tar shards) to {agibot}")
+    rc = cli(["ingest", "agibot", str(agibot), "--workspace", str(workspace)])
+    if rc:
+        return rc
+    robocoin = write_robocoin_sample(out / "robocoin")
+    if robocoin is not None:
+        print(f"wrote a sample RoboCOIN (LeRobot v2.1) dataset to {robocoin}")
+        rc = cli(["ingest", "robocoin", str(robocoin), "--workspace", str(workspace)])
+        if rc:
+            return rc
     rc = cli(["export", "lerobot", "--workspace", str(workspace), "--out", str(export), "--name", "demo"])
     if rc:
         return rc
