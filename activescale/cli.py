@@ -78,6 +78,30 @@ def build_parser() -> argparse.ArgumentParser:
     agibot.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
     _add_executor(agibot)
 
+    robocoin = ingest_sub.add_parser(
+        "robocoin",
+        help="RoboCOIN releases (LeRobot v2.1 dataset folders, one per robot and task)",
+        description=(
+            "Ingest RoboCOIN datasets: every folder holding meta/info.json under each ROOT (searched recursively), "
+            "one workspace episode per line of its meta/episodes.jsonl, id robocoin/<folder>-<episode:06d>. "
+            "The unified end-effector poses (eef_sim_pose_*, xyz + extrinsic xyz Euler) become xyz + xyzw "
+            "quaternions of the 23-D state/action, gripper_open_scale_* (1 = open) the gripper openings; the "
+            "camera pose is masked (RoboCOIN has none), and so is an absent action column. Subtask and scene "
+            "indices become spans and texts from annotations/*.jsonl. mp4s are copied without re-encoding "
+            "(a codec LeRobot cannot decode is re-encoded once to AV1). Which video key is front/left_wrist/"
+            "right_wrist and which arms exist comes from the robot_type's entry in the shipped "
+            "ingest/robocoin/platforms.toml; add or override entries with --platforms FILE. "
+            "Episodes already ingested from the same bytes are skipped unless --force."
+        ),
+    )
+    robocoin.add_argument("paths", nargs="+", metavar="ROOT", help="dataset folders, or folders holding them")
+    _add_workspace(robocoin)
+    robocoin.add_argument(
+        "--platforms", metavar="FILE", help="TOML with [platform.<robot_type>] tables, merged over the shipped platforms.toml"
+    )
+    robocoin.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
+    _add_executor(robocoin)
+
     rig = sub.add_parser("rig", help="print the default rig file of a source, to copy and edit")
     rig.add_argument("source", choices=("amp", "agibot"))
 
@@ -139,6 +163,23 @@ def _ingest_agibot(args) -> int:
     return 0 if summary.ok else 1
 
 
+def _ingest_robocoin(args) -> int:
+    from ingest.robocoin import SOURCE, plan_jobs
+    from ingest.robocoin.convert import ingest_episode
+    from ingest.runner import run_ingest
+
+    ws = Workspace(args.workspace)
+    jobs = plan_jobs(args.paths, ws, force=args.force, platforms_file=args.platforms)
+    if not jobs:
+        print(f"no RoboCOIN datasets (folders with meta/info.json) found under {' '.join(args.paths)}", file=sys.stderr)
+        return 1
+    summary = run_ingest(SOURCE, ingest_episode, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress)
+    print(summary.report())
+    if not summary.ok:
+        print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
+    return 0 if summary.ok else 1
+
+
 def _export_lerobot(args) -> int:
     from export.lerobot import DEFAULT_SHARD_FRAMES, export_lerobot
 
@@ -165,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
             return _ingest_amp(args)
         if args.command == "ingest" and args.source == "agibot":
             return _ingest_agibot(args)
+        if args.command == "ingest" and args.source == "robocoin":
+            return _ingest_robocoin(args)
         if args.command == "rig" and args.source == "agibot":
             from ingest.agibot.config import default_config_text
 

@@ -33,11 +33,9 @@ def write_agibot_sample(root: Path) -> Path:
     return write_sample_release(root, specs, width=320, height=240, packed=True)
 
 
-def write_robocoin_sample(root: Path) -> Path | None:
-    try:
-        from ingest.robocoin.sample import write_sample_dataset
-    except ImportError:  # converter not present in this build
-        return None
+def write_robocoin_sample(root: Path) -> Path:
+    from ingest.robocoin.sample import write_sample_dataset
+
     return write_sample_dataset(root / "alpha_bot_2_press_the_button", robot_type="alpha_bot_2", episodes=2, frames=90)
 
 
@@ -80,11 +78,10 @@ def main(argv: list[str] | None = None) -> int:
     if rc:
         return rc
     robocoin = write_robocoin_sample(out / "robocoin")
-    if robocoin is not None:
-        print(f"wrote a sample RoboCOIN (LeRobot v2.1) dataset to {robocoin}")
-        rc = cli(["ingest", "robocoin", str(robocoin), "--workspace", str(workspace)])
-        if rc:
-            return rc
+    print(f"wrote a sample RoboCOIN (LeRobot v2.1) dataset to {robocoin}")
+    rc = cli(["ingest", "robocoin", str(robocoin), "--workspace", str(workspace)])
+    if rc:
+        return rc
     rc = cli(["export", "lerobot", "--workspace", str(workspace), "--out", str(export), "--name", "demo"])
     if rc:
         return rc

@@ -1,0 +1,91 @@
+"""RoboCOIN (LeRobot v2.1 releases, one folder per robot and task) → workspace episodes.
+
+`plan_jobs` finds every dataset folder (one holding `meta/info.json`) and makes one job per episode of
+its `meta/episodes.jsonl`; `ingest_episode` (in `convert`) is the stage. What a release cannot say
+about its robot (camera roles, arms, pose columns) comes from `platforms.toml`, which a user extends
+with `--platforms FILE`.
+"""
+
+import json
+from pathlib import Path
+
+from activescale.workspace import Workspace, safe_native_id
+from ingest.errors import IngestError
+from ingest.robocoin.dataset import find_datasets, read_episodes, read_info
+from ingest.robocoin.platforms import load_platforms
+
+SOURCE = "robocoin"
+NATIVE_ID_MAX = 200  # activescale.workspace's limit on the part after "robocoin/"
+
+
+def dataset_names(roots: list[Path]) -> dict[Path, str]:
+    """Folder name of each dataset; folders that share a name get parent folders prefixed until unique."""
+    depth = dict.fromkeys(roots, 0)
+
+    def name(root: Path) -> str:
+        parents = [p.name for p in root.parents if p.name][: depth[root]][::-1]
+        return safe_native_id("-".join([*parents, root.name]))
+
+    while True:
+        names = {r: name(r) for r in roots}
+        values = list(names.values())
+        clashes = {n for n in values if values.count(n) > 1}
+        deeper = [r for r in roots if names[r] in clashes and depth[r] < len(r.parents)]
+        if not clashes or not deeper:
+            return names
+        for r in deeper:
+            depth[r] += 1
+
+
+def episode_id(dataset_name: str, episode_index: int) -> str:
+    suffix = f"-{episode_index:06d}"
+    return f"{SOURCE}/{safe_native_id(dataset_name[: NATIVE_ID_MAX - len(suffix)] + suffix)}"
+
+
+def plan_jobs(paths, workspace: Workspace, *, force: bool = False, platforms_file: str | Path | None = None):
+    """One job per episode of every dataset under `paths`.
+
+    A dataset whose meta files cannot be read becomes one job that fails with the reason, so it is
+    recorded in failures.parquet while the other datasets are ingested.
+    """
+    from ingest.robocoin.convert import RobocoinJob
+
+    platforms = load_platforms(platforms_file)
+    roots = find_datasets(paths)
+    names = dataset_names(roots)
+    known = workspace.known_hashes()
+    jobs = []
+    for root in roots:
+        try:
+            info = read_info(root)
+            entries = [(e, info.data_file(e["episode_index"])) for e in read_episodes(root)]
+        except IngestError as exc:
+            jobs.append(
+                RobocoinJob(
+                    input_path=str(exc.path or root / "meta"),
+                    episode_id=f"{SOURCE}/{names[root]}",
+                    workspace=str(workspace.root),
+                    dataset_root=str(root),
+                    episode_index=-1,
+                    episode_json="{}",
+                    platforms=platforms,
+                    plan_problem=exc.problem,
+                )
+            )
+            continue
+        for entry, parquet in entries:
+            eid = episode_id(names[root], entry["episode_index"])
+            jobs.append(
+                RobocoinJob(
+                    input_path=str(parquet),
+                    episode_id=eid,
+                    workspace=str(workspace.root),
+                    dataset_root=str(root),
+                    episode_index=entry["episode_index"],
+                    episode_json=json.dumps(entry, sort_keys=True),
+                    platforms=platforms,
+                    force=force,
+                    known_hash=known.get(eid),
+                )
+            )
+    return jobs
