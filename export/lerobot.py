@@ -14,7 +14,6 @@ from pathlib import Path
 
 import av
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -29,7 +28,7 @@ CHUNKS_SIZE = 1000
 DATA_FILE_SIZE_MB = 100
 VIDEO_FILE_SIZE_MB = 200
 DEFAULT_SHARD_FRAMES = 200_000
-IMAGE_STAT_SAMPLES = 12  # frames sampled per episode and camera for image stats
+IMAGE_STAT_SAMPLES = 6  # frames decoded per episode and camera for image stats (the only decoding export does)
 IMAGE_STAT_WIDTH = 160
 HISTORY_OFFSETS = (-48, -32, -16, 0)
 CHUNK_LENGTH = 50
@@ -283,6 +282,8 @@ def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path) -> dict:
     meta = dest / "meta"
     (meta / "episodes" / "chunk-000").mkdir(parents=True)
     pq.write_table(pa.Table.from_pylist(episode_rows), meta / "episodes" / "chunk-000" / "file-000.parquet")
+    import pandas as pd  # LeRobot reads tasks.parquet with pandas (the task string is the index); slow import
+
     pd.DataFrame({"task_index": list(tasks.values())}, index=pd.Index(list(tasks.keys()), name="task")).to_parquet(
         meta / "tasks.parquet"
     )

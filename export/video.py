@@ -263,13 +263,13 @@ class StreamCopyWriter:
             packets = [p for p in inp.demux(in_stream) if p.size]
             if not packets:
                 raise VideoError(f"{source}: no video packets")
-            in_tb = in_stream.time_base
+            # Input pts → frame number (one frame per 1/fps tick), in integers: ticks · tb · fps, rounded.
+            ticks_per_frame = Fraction(in_stream.time_base) * self.fps
+            num, den = ticks_per_frame.numerator, ticks_per_frame.denominator
             first_pts = min(p.pts for p in packets)
-            frame_ticks = Fraction(1, self.fps)
             for p in packets:
-                # Input pts → frame number (our encoder writes one frame per 1/fps tick).
-                index = round((p.pts - first_pts) * in_tb / frame_ticks)
-                dts_index = round((p.dts - first_pts) * in_tb / frame_ticks) if p.dts is not None else index
+                index = ((p.pts - first_pts) * num * 2 + den) // (2 * den)
+                dts_index = ((p.dts - first_pts) * num * 2 + den) // (2 * den) if p.dts is not None else index
                 p.pts = start + index
                 p.dts = start + dts_index
                 p.duration = 1
