@@ -1,0 +1,49 @@
+"""All three robot sources in one workspace → one export whose shards all load in LeRobot."""
+
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from lerobot.datasets import LeRobotDataset
+
+from activescale.cli import main as cli
+from activescale.workspace import Workspace
+from ingest.agibot.sample import EpisodeSpec, write_sample_release
+from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
+from ingest.robocoin.sample import write_sample_dataset
+
+
+@pytest.fixture(scope="module")
+def mixture(tmp_path_factory):
+    root = tmp_path_factory.mktemp("mixture")
+    ws = root / "ws"
+    bag = write_sample_bag(bag_path_for(root / "bags", "m0", "ros1"), "ros1", SampleSpec(duration_s=1.6, width=64, height=48, seed=3))
+    agibot = write_sample_release(root / "agibot", [EpisodeSpec(390, 1, 40), EpisodeSpec(390, 2, 35)], width=64, height=48, packed=True)
+    robocoin = write_sample_dataset(root / "robocoin" / "alpha_bot_2_press", robot_type="alpha_bot_2", episodes=2, frames=30)
+    for args in (["amp", str(bag.parent)], ["agibot", str(agibot)], ["robocoin", str(robocoin)]):
+        assert cli(["ingest", *args, "--workspace", str(ws), "--workers", "1", "--no-progress"]) == 0
+    out = root / "export"
+    assert cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "robots", "--no-progress"]) == 0
+    return Workspace(ws), out / "robots"
+
+
+def test_every_robot_shard_loads_with_its_episodes(mixture):
+    ws, root = mixture
+    manifest = json.loads((root / "mixture.json").read_text())
+    shards = {s["source"]: s for s in manifest["shards"]}
+    assert set(shards) == {"amp", "agibot", "robocoin"}
+    assert {s["group"] for s in shards.values()} == {"robot"}
+    assert sum(s["weight"] for s in shards.values()) == pytest.approx(1.0)
+    catalog = ws.episodes().to_pylist()
+    for source, shard in shards.items():
+        eps = sorted((e for e in catalog if e["source"] == source), key=lambda e: e["episode_id"])
+        ds = LeRobotDataset(f"activescale/{shard['name']}", root=root / shard["name"], video_backend="pyav")
+        assert [int(n) for n in ds.meta.episodes["length"]] == [e["frame_count"] for e in eps]
+        assert shard["weight"] == pytest.approx(shard["frames"] / sum(s["frames"] for s in shards.values()))
+        last = ds[len(ds) - 1]
+        assert tuple(last["observation.images.front"].shape) == (3, 48, 64)
+        frames = pq.read_table(ws.path(eps[-1]["frames_path"]))
+        want = np.asarray(frames.column("action_mask").to_pylist()[-1])
+        np.testing.assert_array_equal(last["action_mask"].numpy(), want)
+        assert last["task"] == (eps[-1]["task"] or "")
