@@ -139,19 +139,21 @@ def _cameras_of(plan: ShardPlan) -> list[str]:
 
 
 def _sample_frames(path: Path, frame_indices: np.ndarray, fps: int) -> list[np.ndarray]:
-    """Decode a few frames (downsampled) by seeking; cheap with the short GOPs we write."""
+    """A few frames (downsampled) for image statistics: the keyframe at or before each index.
+
+    Taking the keyframe the seek lands on, rather than decoding forward to the exact index, makes one
+    decode per sample whatever the source's GOP; which frames are sampled does not matter for stats.
+    """
     out = []
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
         tb = stream.time_base
         for k in frame_indices:
-            target = float(k) / fps
-            container.seek(int(target / tb), stream=stream, backward=True, any_frame=False)
-            for frame in container.decode(stream):
-                if frame.pts is not None and float(frame.pts * tb) >= target - 0.5 / fps:
-                    h = max(1, round(frame.height * IMAGE_STAT_WIDTH / frame.width))
-                    out.append(frame.to_ndarray(format="rgb24", width=IMAGE_STAT_WIDTH, height=h))
-                    break
+            container.seek(int(float(k) / fps / tb), stream=stream, backward=True, any_frame=False)
+            frame = next(container.decode(stream), None)
+            if frame is not None:
+                h = max(1, round(frame.height * IMAGE_STAT_WIDTH / frame.width))
+                out.append(frame.to_ndarray(format="rgb24", width=IMAGE_STAT_WIDTH, height=h))
     return out
 
 

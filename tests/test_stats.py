@@ -1,0 +1,27 @@
+"""Statistics written to stats.json equal numpy's over the same values."""
+
+import numpy as np
+
+from export.stats import QUANTILES, image_stats, vector_stats
+
+
+def test_image_stats_from_histograms_equal_numpy_on_the_pixels():
+    rng = np.random.default_rng(7)
+    samples = [rng.integers(10, 240, (31, 47, 3), dtype=np.uint8) for _ in range(4)]
+    samples[1][..., 2] = 3  # a channel with a different range
+    stats = image_stats(samples)
+    pixels = np.concatenate([s.reshape(-1, 3) for s in samples]).astype(np.float64) / 255.0
+    np.testing.assert_allclose(np.ravel(stats["mean"]), pixels.mean(0), atol=1e-12)
+    np.testing.assert_allclose(np.ravel(stats["std"]), pixels.std(0), atol=1e-12)
+    np.testing.assert_allclose(np.ravel(stats["min"]), pixels.min(0))
+    np.testing.assert_allclose(np.ravel(stats["max"]), pixels.max(0))
+    for q in QUANTILES:
+        np.testing.assert_allclose(np.ravel(stats[f"q{round(q * 100):02d}"]), np.quantile(pixels, q, axis=0), atol=1e-12)
+    assert np.shape(stats["mean"]) == (3, 1, 1) and stats["count"] == [4]
+
+
+def test_vector_stats_leave_masked_values_out():
+    values = np.array([[1.0, 5.0], [3.0, 100.0], [5.0, 7.0]])
+    mask = np.array([[True, True], [True, False], [True, True]])
+    stats = vector_stats(values, mask)
+    assert stats["mean"] == [3.0, 6.0] and stats["max"] == [5.0, 7.0] and stats["count"] == [3, 2]
