@@ -173,13 +173,16 @@ def frame_table(episode_id: str, ep: EpisodeArrays, schema: pa.Schema, fps: int)
 class CameraFile:
     """A source camera stream to place in the workspace.
 
-    `path` is a file on disk; `open` (if given) instead opens a readable binary stream (a tar member).
+    `path` is a file on disk; `open` (if given) instead opens a readable binary stream (a tar member);
+    `produce` (if given) writes the mp4 itself at the path it is handed (a source whose frames must be
+    encoded once, e.g. JPEG blobs), streaming, so no episode's frames are held in memory.
     """
 
     role: str
     label: str  # where it came from, for errors and the catalog (a path, or "shard.tar:member")
     path: Path | None = None
     open: Callable[[], BinaryIO] | None = None
+    produce: Callable[[Path], None] | None = None
     fx: float | None = None
     fy: float | None = None
     cx: float | None = None
@@ -189,7 +192,11 @@ class CameraFile:
 
 
 def place_file(camera: CameraFile, dest: Path) -> None:
-    """Hard-link (same filesystem) or copy the source bytes to `dest`; never decodes."""
+    """Hard-link (same filesystem) or copy the source bytes to `dest` (never decodes), or let the
+    camera's `produce` encode it there."""
+    if camera.produce is not None:
+        camera.produce(dest)
+        return
     if camera.open is not None:
         with camera.open() as src, open(dest, "wb") as out:
             shutil.copyfileobj(src, out, 8 << 20)
@@ -283,6 +290,8 @@ def write_episode(
                     place_file(camera, dest)
                 except OSError as exc:
                     raise VideoFileError(f"{camera.label}: cannot copy: {exc}") from exc
+                except VideoError as exc:
+                    raise VideoFileError(f"{camera.label}: cannot encode: {exc}") from exc
                 try:
                     info = probe(dest, count_frames=True)
                 except VideoError as exc:
@@ -325,6 +334,14 @@ def write_episode(
         "licence": meta.licence,
         "ingested_at": datetime.now(UTC).replace(microsecond=0),
     }
+
+
+def next_frame_action(state: np.ndarray, state_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Action_t = state_{t+1} (the last frame repeats) with its mask: for sources whose only notion
+    of a command is where the tracked body went next (human hands and heads)."""
+    action = np.concatenate([state[1:], state[-1:]], axis=0)
+    mask = np.concatenate([state_mask[1:], state_mask[-1:]], axis=0)
+    return action, mask
 
 
 def spans_to_subtask_index(spans: list[dict], n: int) -> np.ndarray:
