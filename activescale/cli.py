@@ -78,6 +78,24 @@ def build_parser() -> argparse.ArgumentParser:
     agibot.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
     _add_executor(agibot)
 
+    egoverse = ingest_sub.add_parser(
+        "egoverse",
+        help="EgoVerse human episodes (Zarr v3 <episode_hash>.zarr groups)",
+        description=(
+            "Ingest EgoVerse episodes: every <episode_hash>.zarr group under each ROOT is one episode "
+            "egoverse/<episode_hash>. Arrays are cut to attrs.total_frames; poses (xyz + wxyz on disk) become "
+            "xyzw; 1e9-sentinel and all-zero rows are 'not tracked' and masked. State = left/right wrist (or "
+            "palm, see --config) and the head camera in the SLAM world frame, grippers masked; action = the "
+            "next frame's poses. The JPEG frames are encoded once into media/egoverse/<episode>/front.mp4. "
+            "annotation_v1 spans become subtasks (end exclusive, per the EgoVerse spec)."
+        ),
+    )
+    egoverse.add_argument("paths", nargs="+", metavar="ROOT", help=".zarr groups, or folders holding them (searched recursively)")
+    _add_workspace(egoverse)
+    egoverse.add_argument("--config", metavar="FILE", help="TOML merged over the shipped defaults (see `activescale rig egoverse`)")
+    egoverse.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
+    _add_executor(egoverse)
+
     robocoin = ingest_sub.add_parser(
         "robocoin",
         help="RoboCOIN releases (LeRobot v2.1 dataset folders, one per robot and task)",
@@ -103,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_executor(robocoin)
 
     rig = sub.add_parser("rig", help="print the default rig file of a source, to copy and edit")
-    rig.add_argument("source", choices=("amp", "agibot"))
+    rig.add_argument("source", choices=("amp", "agibot", "egoverse"))
 
     export = sub.add_parser("export", help="write training datasets from the workspace")
     export_sub = export.add_subparsers(dest="format", required=True, metavar="FORMAT")
@@ -163,6 +181,24 @@ def _ingest_agibot(args) -> int:
     return 0 if summary.ok else 1
 
 
+def _ingest_egoverse(args) -> int:
+    from ingest.egoverse import SOURCE, plan_jobs
+    from ingest.egoverse.config import load_config
+    from ingest.egoverse.convert import ingest_episode
+    from ingest.runner import run_ingest
+
+    ws = Workspace(args.workspace)
+    jobs = plan_jobs(args.paths, ws, load_config(args.config), force=args.force)
+    if not jobs:
+        print(f"no EgoVerse episodes (*.zarr groups) found under {' '.join(args.paths)}", file=sys.stderr)
+        return 1
+    summary = run_ingest(SOURCE, ingest_episode, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress)
+    print(summary.report())
+    if not summary.ok:
+        print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
+    return 0 if summary.ok else 1
+
+
 def _ingest_robocoin(args) -> int:
     from ingest.robocoin import SOURCE, plan_jobs
     from ingest.robocoin.convert import ingest_episode
@@ -206,8 +242,15 @@ def main(argv: list[str] | None = None) -> int:
             return _ingest_amp(args)
         if args.command == "ingest" and args.source == "agibot":
             return _ingest_agibot(args)
+        if args.command == "ingest" and args.source == "egoverse":
+            return _ingest_egoverse(args)
         if args.command == "ingest" and args.source == "robocoin":
             return _ingest_robocoin(args)
+        if args.command == "rig" and args.source == "egoverse":
+            from ingest.egoverse.config import default_config_text
+
+            print(default_config_text(), end="")
+            return 0
         if args.command == "rig" and args.source == "agibot":
             from ingest.agibot.config import default_config_text
 

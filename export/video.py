@@ -188,6 +188,11 @@ class StreamEncoder:
         self._queue.put(_STOP)
         self._thread.join()
         try:
+            for _ in self._stream.encode():  # end of stream, so the encoder shuts down cleanly
+                pass
+        except (av.FFmpegError, ValueError):
+            pass
+        try:
             self._container.close()
         except av.FFmpegError:
             pass

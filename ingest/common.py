@@ -118,7 +118,7 @@ def pose_jumps(ep: EpisodeArrays) -> tuple[float, float]:
         both = ep.state_mask[1:, block].all(axis=1) & ep.state_mask[:-1, block].all(axis=1)
         if both.any():
             d = np.linalg.norm(np.diff(p[:, :3], axis=0), axis=1)[both]
-            r = se3.rotation_angle_between(p[1:, 3:], p[:-1, 3:])[both]
+            r = se3.rotation_angle_between(p[1:, 3:][both], p[:-1, 3:][both])
             pos_jump, rot_jump = max(pos_jump, float(d.max())), max(rot_jump, float(r.max()))
     return pos_jump, rot_jump
 

@@ -1,0 +1,324 @@
+"""One EgoVerse Zarr v3 episode → workspace: poses → 23-D frame table; JPEG frames → one mp4, encoded once.
+
+Mapping (ego_formats.md §1.2–1.6, ARCHITECTURE.md §2.1), all poses in the recording's SLAM world frame:
+- Arrays are cut to `attrs.total_frames` (the time axis is padded to a multiple of 100).
+- Poses are stored xyz + **wxyz**; the contract is xyzw. A row is "not tracked" when any component
+  is ≥ the 1e9 sentinel or the whole row is zero; such rows are masked and never used as a pose.
+  A tracked row whose quaternion is zero or not unit is an error, not a dropout.
+- state 0–6 / 7–13: left / right wrist (`obs_wrist_pose`) or palm (`obs_ee_pose`), per the config.
+- state 14–20: `obs_head_pose`, the upright RGB camera (+x right, +y down, +z forward = OpenCV optical).
+- state 21 / 22: masked (human hands have no gripper opening).
+- action: the next frame's poses (the last repeats), masked where the next frame is not tracked.
+- camera pose 9-D: head pose + fov from `attrs.intrinsics.front_1` (3×4 [K|0]) or
+  `attrs.camera_intrinsics` {fx, fy, cx, cy} (Scale) and the JPEG size.
+- `annotations` ({text, start_idx, end_idx}) → subtask spans; a span outside the episode is dropped
+  with a warning, the episode is kept.
+"""
+
+import json
+import logging
+import warnings
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import zarr
+from zarr.errors import UnstableSpecificationWarning
+
+import schemas
+from activescale.workspace import Workspace
+from export.video import StreamEncoder, codec_by_name
+from ingest.common import (
+    CameraFile,
+    EpisodeArrays,
+    EpisodeMeta,
+    fixed_list,
+    next_frame_action,
+    spans_to_subtask_index,
+    write_episode,
+)
+from ingest.egoverse.config import EgoverseConfig
+from ingest.egoverse.errors import (
+    EmbodimentError,
+    ImageDecodeError,
+    PoseQuaternionError,
+    ZarrLayoutError,
+)
+from ingest.errors import IngestError
+from transforms import se3
+
+SOURCE = "egoverse"
+CONVERTER_VERSION = "egoverse-1"
+log = logging.getLogger(__name__)
+
+IMAGE_KEY = "images.front_1"
+HAND_KEYS = {"wrist": "obs_wrist_pose", "palm": "obs_ee_pose"}
+SCENE_ATTRS = ("scene", "scene_desc", "scene_id", "environment_id", "objects", "lab")
+READ_BLOCK = 64  # JPEG blobs read from the store at a time (bounded memory)
+
+RAW_COLUMNS = [
+    pa.field("egoverse.rgb_timestamp_ns", pa.int64()),
+    pa.field("egoverse.left.other_hand_pose", pa.list_(pa.float32(), 7)),  # the pose not used above, xyzw
+    pa.field("egoverse.right.other_hand_pose", pa.list_(pa.float32(), 7)),
+    pa.field("egoverse.left.keypoints", pa.list_(pa.float32(), 63)),  # 21×3 MANO order, world frame
+    pa.field("egoverse.right.keypoints", pa.list_(pa.float32(), 63)),
+    pa.field("egoverse.left.tracked", pa.bool_()),
+    pa.field("egoverse.right.tracked", pa.bool_()),
+]
+FRAME_SCHEMA = schemas.frame_schema_with(RAW_COLUMNS)
+
+
+@dataclass
+class EgoverseJob:
+    input_path: str
+    episode_id: str
+    workspace: str
+    config: EgoverseConfig
+    force: bool = False
+    known_hash: str | None = None
+
+    def describe(self) -> str:
+        return f"{self.input_path} (episode {self.episode_id})"
+
+
+@dataclass
+class Outcome:
+    status: str
+    episode: dict | None = None
+
+
+def embodiment_arms(name: str) -> tuple[str, ...]:
+    """Both naming schemes (`aria_bimanual`, `human_bimanual`, `mecka_right_arm`, ...) → the arms tracked."""
+    parts = str(name).lower().split("_", 1)
+    vendor, kind = (parts + [""])[:2]
+    if vendor in ("eve", "eva") or not kind:
+        raise EmbodimentError(f"embodiment {name!r} is not a human one (EgoVerse robot episodes are not ingested here)")
+    arms = {"bimanual": ("left", "right"), "left_arm": ("left",), "right_arm": ("right",)}.get(kind)
+    if arms is None:
+        raise EmbodimentError(f"embodiment {name!r}: expected <vendor>_bimanual, _left_arm or _right_arm")
+    return arms
+
+
+def content_hash(path: Path) -> str:
+    import hashlib
+
+    digest = hashlib.sha256()
+    for file in sorted(p for p in path.rglob("*") if p.is_file()):
+        digest.update(file.relative_to(path).as_posix().encode())
+        with open(file, "rb") as f:
+            while chunk := f.read(8 << 20):
+                digest.update(chunk)
+    return f"sha256:{digest.hexdigest()}"
+
+
+def ingest_episode(job: EgoverseJob) -> Outcome:
+    """The stage: a plain function of one episode. Raises an `IngestError` naming file and episode."""
+    try:
+        return _ingest(job)
+    except IngestError as exc:
+        raise exc.located(path=job.input_path, episode=job.episode_id)
+
+
+def _array(group, key: str, n: int, width: int | None = None, required: bool = True) -> np.ndarray | None:
+    if key not in group.array_keys():
+        if required:
+            raise ZarrLayoutError(f"missing array {key!r}")
+        return None
+    arr = group[key]
+    if arr.shape[0] < n:
+        raise ZarrLayoutError(f"attrs.total_frames is {n} but {key!r} holds only {arr.shape[0]} frames")
+    values = np.asarray(arr[:n], dtype=np.float64)
+    if width is not None and (values.ndim != 2 or values.shape[1] != width):
+        raise ZarrLayoutError(f"{key!r} has shape {list(arr.shape)}, expected [T, {width}]")
+    return values
+
+
+def _poses(rows: np.ndarray, key: str, threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """xyz+wxyz rows → (xyz+xyzw poses, tracked mask); untracked rows (sentinel / all zeros) are zeroed."""
+    finite = np.all(np.isfinite(rows), axis=1)
+    sentinel = np.any(np.abs(np.where(np.isfinite(rows), rows, 0)) >= threshold, axis=1)
+    zero = np.all(rows == 0, axis=1)
+    tracked = finite & ~sentinel & ~zero
+    pose = np.zeros_like(rows)
+    pose[:, :3] = rows[:, :3]
+    pose[:, 3:] = rows[:, [4, 5, 6, 3]]  # wxyz → xyzw
+    unit = se3.check_unit_quaternions(pose[:, 3:])
+    bad = tracked & ~unit
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise PoseQuaternionError(
+            f"{key!r} frame {row}: quaternion (wxyz) {np.round(rows[row, 3:], 4).tolist()} has norm "
+            f"{np.linalg.norm(rows[row, 3:]):.4f}; a tracked pose needs a unit quaternion"
+        )
+    pose[~tracked] = 0.0
+    return pose, tracked
+
+
+def _intrinsics(attrs: dict) -> tuple[float, float, float, float] | None:
+    intr = attrs.get("intrinsics")
+    if isinstance(intr, dict) and intr.get("front_1") is not None:
+        k = np.asarray(intr["front_1"], dtype=np.float64)
+        if k.shape not in ((3, 4), (3, 3)):
+            raise ZarrLayoutError(f"attrs.intrinsics.front_1 has shape {list(k.shape)}, expected 3x4 [K|0]")
+        return float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2])
+    cam = attrs.get("camera_intrinsics")
+    if isinstance(cam, dict) and all(key in cam for key in ("fx", "fy", "cx", "cy")):
+        return float(cam["fx"]), float(cam["fy"]), float(cam["cx"]), float(cam["cy"])
+    return None
+
+
+def _decode(blob: bytes, frame: int, size: tuple[int, int]) -> tuple[np.ndarray, str]:
+    image = cv2.imdecode(np.frombuffer(blob, dtype=np.uint8), cv2.IMREAD_COLOR)
+    if image is None:
+        raise ImageDecodeError(f"{IMAGE_KEY!r} frame {frame}: JPEG bytes do not decode")
+    if image.shape[:2] != size:
+        raise ImageDecodeError(f"{IMAGE_KEY!r} frame {frame}: image is {image.shape[1]}x{image.shape[0]}, frame 0 is {size[1]}x{size[0]}")
+    return image, "bgr24"
+
+
+def _encode_front(images, n: int, size: tuple[int, int], fps: int, codec: str, dest: Path) -> None:
+    """Stream the first n JPEGs into dest: blocks of blobs are read, decoded on the encoder thread."""
+    enc = StreamEncoder(dest, size[1], size[0], fps, codec_by_name(codec), queue_size=32)
+    try:
+        for start in range(0, n, READ_BLOCK):
+            block = images[start : min(n, start + READ_BLOCK)]
+            for i, blob in enumerate(block):
+                enc.write_deferred(partial(_decode, bytes(blob), start + i, size))
+        enc.close()
+    except BaseException:
+        enc.abort()
+        raise
+
+
+def _spans(group, n: int, end_rule: str, label: str) -> list[dict]:
+    if "annotations" not in group.array_keys():
+        return []
+    out = []
+    for i, raw in enumerate(group["annotations"][:]):
+        try:
+            entry = json.loads(bytes(raw))
+            text, start, end = str(entry["text"]), int(entry["start_idx"]), int(entry["end_idx"])
+        except (ValueError, KeyError, TypeError) as exc:
+            log.warning("%s: annotation %d dropped: not an annotation_v1 object (%s)", label, i, exc)
+            continue
+        if end_rule == "inclusive":
+            end += 1
+        if not (0 <= start < end <= n):
+            log.warning("%s: annotation %d %r dropped: span [%d, %d) is outside the episode's %d frames", label, i, text, start, end, n)
+            continue
+        out.append({"start": start, "end": end, "text": text, "skill": None})
+    return out
+
+
+def _ingest(job: EgoverseJob) -> Outcome:
+    cfg = job.config
+    path = Path(job.input_path)
+    ws = Workspace(job.workspace)
+    digest = content_hash(path)
+    if not job.force and job.known_hash == digest and ws.path(ws.frames_relpath(job.episode_id)).exists():
+        return Outcome("skipped")
+    try:
+        with warnings.catch_warnings():  # VariableLengthBytes is flagged as "not yet in the v3 spec"
+            warnings.simplefilter("ignore", UnstableSpecificationWarning)
+            group = zarr.open_group(str(path), mode="r")
+        attrs = dict(group.attrs)
+    except Exception as exc:  # zarr raises several kinds for a missing or broken zarr.json
+        raise ZarrLayoutError(f"not a readable Zarr v3 group: {type(exc).__name__}: {exc}") from exc
+    for key in ("total_frames", "fps", "embodiment"):
+        if key not in attrs:
+            raise ZarrLayoutError(f"missing root attr {key!r}")
+    n, fps = int(attrs["total_frames"]), int(attrs["fps"])
+    if n < 2:
+        raise ZarrLayoutError(f"attrs.total_frames is {n}")
+    arms = embodiment_arms(attrs["embodiment"])
+
+    state = np.zeros((n, schemas.STATE_DIM))
+    mask = np.zeros((n, schemas.STATE_DIM), dtype=bool)
+    raw: dict[str, pa.Array] = {}
+    other = "palm" if cfg.hand_pose == "wrist" else "wrist"
+    for side, block in (("left", schemas.LEFT_EE_SLICE), ("right", schemas.RIGHT_EE_SLICE)):
+        key = f"{side}.{HAND_KEYS[cfg.hand_pose]}"
+        rows = _array(group, key, n, 7, required=side in arms)
+        if rows is None:
+            tracked, pose = np.zeros(n, dtype=bool), np.zeros((n, 7))
+        else:
+            pose, tracked = _poses(rows, key, cfg.sentinel_threshold)
+        state[:, block], mask[:, block] = pose, tracked[:, None]
+        other_rows = _array(group, f"{side}.{HAND_KEYS[other]}", n, 7, required=False)
+        other_pose = _poses(other_rows, f"{side}.{HAND_KEYS[other]}", cfg.sentinel_threshold)[0] if other_rows is not None else np.zeros((n, 7))
+        keypoints = _array(group, f"{side}.obs_keypoints", n, 63, required=False)
+        raw[f"egoverse.{side}.other_hand_pose"] = fixed_list(other_pose)
+        raw[f"egoverse.{side}.keypoints"] = fixed_list(np.where(tracked[:, None], keypoints, np.nan) if keypoints is not None else np.full((n, 63), np.nan))
+        raw[f"egoverse.{side}.tracked"] = pa.array(tracked)
+    head_rows = _array(group, "obs_head_pose", n, 7, required=False)  # Scale-style data has none
+    if head_rows is not None:
+        head, head_ok = _poses(head_rows, "obs_head_pose", cfg.sentinel_threshold)
+        state[:, schemas.CAMERA_SLICE], mask[:, schemas.CAMERA_SLICE] = head, head_ok[:, None]
+    else:
+        head, head_ok = np.zeros((n, 7)), np.zeros(n, dtype=bool)
+    stamps = _array(group, "obs_rgb_timestamps_ns", n, required=False)
+    stamp_ns = stamps.reshape(n, -1)[:, 0].astype(np.int64) if stamps is not None else np.zeros(n, dtype=np.int64)
+    raw["egoverse.rgb_timestamp_ns"] = pa.array(stamp_ns)
+
+    if IMAGE_KEY not in group.array_keys():
+        raise ZarrLayoutError(f"missing array {IMAGE_KEY!r}")
+    images = group[IMAGE_KEY]
+    if images.shape[0] < n:
+        raise ZarrLayoutError(f"attrs.total_frames is {n} but {IMAGE_KEY!r} holds only {images.shape[0]} frames")
+    first = cv2.imdecode(np.frombuffer(bytes(images[0:1][0]), dtype=np.uint8), cv2.IMREAD_COLOR)
+    if first is None:
+        raise ImageDecodeError(f"{IMAGE_KEY!r} frame 0: JPEG bytes do not decode")
+    size = first.shape[:2]
+    intr = _intrinsics(attrs)
+    camera_pose = np.zeros((n, schemas.CAMERA_POSE_DIM))
+    camera_pose[:, :7] = head
+    camera_valid = head_ok.copy()
+    if intr is None:
+        camera_valid[:] = False  # no fov without intrinsics
+    else:
+        fx, fy = intr[0], intr[1]
+        camera_pose[:, 7:] = [2 * np.arctan(size[0] / (2 * fy)), 2 * np.arctan(size[1] / (2 * fx))]
+
+    action, action_mask = next_frame_action(state, mask)
+    spans = _spans(group, n, cfg.annotation_end, str(path))
+    arrays = EpisodeArrays(
+        state=state,
+        state_mask=mask,
+        action=action,
+        action_mask=action_mask,
+        camera_pose=camera_pose,
+        camera_pose_valid=camera_valid,
+        subtask_index=spans_to_subtask_index(spans, n),
+        extra=raw,
+    )
+    camera = CameraFile(
+        role="front",
+        label=f"{path}/{IMAGE_KEY}",
+        produce=partial(_encode_front, images, n, size, fps, cfg.codec),
+        fx=intr[0] if intr else None,
+        fy=intr[1] if intr else None,
+        cx=intr[2] if intr else None,
+        cy=intr[3] if intr else None,
+        distortion_model="pinhole" if intr else "",
+    )
+    scene = "; ".join(f"{k}: {attrs[k]}" for k in SCENE_ATTRS if attrs.get(k))
+    meta = EpisodeMeta(
+        episode_id=job.episode_id,
+        source=SOURCE,
+        embodiment="human",
+        robot_type=f"human_{'bimanual' if len(arms) == 2 else arms[0] + '_arm'}",
+        fps=fps,
+        task=str(attrs.get("task_description") or attrs.get("task_name") or ""),
+        reference_frame=cfg.reference_frame,
+        input_path=str(path),
+        content_hash=digest,
+        converter_version=CONVERTER_VERSION,
+        licence=cfg.licence,
+        subtasks=spans,
+        scene_text=scene,
+        start_time_ns=int(stamp_ns[0]),
+    )
+    return Outcome("ingested", write_episode(ws, meta, arrays, [camera], FRAME_SCHEMA))
