@@ -1,8 +1,8 @@
 """`make demo`: the whole job on built-in sample data.
 
 Writes sample AMP bags (ROS 1 and ROS 2/MCAP, JPEG and raw images), a sample AgiBot World release
-(packed into .tar shards like the Hub's) and a sample RoboCOIN (LeRobot v2.1) dataset, ingests all three
-into one workspace, exports a LeRobot mixture, loads every shard with `lerobot.datasets.LeRobotDataset`
+(packed into .tar shards like the Hub's), a sample RoboCOIN (LeRobot v2.1) dataset and sample EgoVerse
+(Zarr v3) episodes, ingests them all into one workspace, exports a LeRobot mixture, loads every shard with `lerobot.datasets.LeRobotDataset`
 and prints what it made.
 """
 
@@ -37,6 +37,17 @@ def write_robocoin_sample(root: Path) -> Path:
     from ingest.robocoin.sample import write_sample_dataset
 
     return write_sample_dataset(root / "alpha_bot_2_press_the_button", robot_type="alpha_bot_2", episodes=2, frames=90)
+
+
+def write_egoverse_sample(root: Path) -> Path:
+    from ingest.egoverse.sample import EpisodeSpec, write_sample_episode
+
+    write_sample_episode(root, EpisodeSpec("2026-03-15-14-22-10-000000", width=320, height=240))
+    write_sample_episode(
+        root,
+        EpisodeSpec("2026-03-15-14-30-00-000000", embodiment="aria_bimanual", width=320, height=240, scene={"scene_desc": "home kitchen counter"}),
+    )
+    return root
 
 
 def load_and_describe(shard: Path) -> None:
@@ -80,6 +91,11 @@ def main(argv: list[str] | None = None) -> int:
     robocoin = write_robocoin_sample(out / "robocoin")
     print(f"wrote a sample RoboCOIN (LeRobot v2.1) dataset to {robocoin}")
     rc = cli(["ingest", "robocoin", str(robocoin), "--workspace", str(workspace)])
+    if rc:
+        return rc
+    egoverse = write_egoverse_sample(out / "egoverse")
+    print(f"wrote sample EgoVerse episodes (Zarr v3) to {egoverse}")
+    rc = cli(["ingest", "egoverse", str(egoverse), "--workspace", str(workspace)])
     if rc:
         return rc
     rc = cli(["export", "lerobot", "--workspace", str(workspace), "--out", str(export), "--name", "demo"])
