@@ -22,6 +22,9 @@ from activescale import __version__
 from activescale.workspace import Workspace, atomic_write_text
 from export.stats import image_stats, vector_stats
 from export.video import StreamCopyWriter, VideoError, probe
+from transforms.balance import mixture_weights
+from transforms.normalize import MaskedStats
+from transforms.window import WindowSpec, gather_windows
 
 CODEBASE_VERSION = "v3.0"
 CHUNKS_SIZE = 1000
@@ -30,8 +33,7 @@ VIDEO_FILE_SIZE_MB = 200
 DEFAULT_SHARD_FRAMES = 200_000
 IMAGE_STAT_SAMPLES = 6  # frames decoded per episode and camera for image stats (the only decoding export does)
 IMAGE_STAT_WIDTH = 160
-HISTORY_OFFSETS = (-48, -32, -16, 0)
-CHUNK_LENGTH = 50
+WINDOW = WindowSpec()  # history −48, −32, −16, 0 and a 50-step action chunk (ARCHITECTURE.md §4)
 EMBODIMENT_GROUP = {"robot": "robot", "human": "human"}
 
 
@@ -198,7 +200,7 @@ class _VideoFiles:
             self.writer.close()
 
 
-def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path) -> dict:
+def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path, stats_stride: int = 1) -> dict:
     fps_values = {e["fps"] for e in plan.episodes}
     if len(fps_values) != 1:
         raise ExportError(f"shard {plan.name}: episodes have different fps {sorted(fps_values)}")
@@ -207,6 +209,10 @@ def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path) -> dict:
     tasks: dict[str, int] = {}
     for ep in plan.episodes:
         tasks.setdefault(ep["task"] or "", len(tasks))
+    subtasks: dict[str, int] = {}  # shard-wide subtask text -> index (meta/subtasks.parquet)
+    for ep in plan.episodes:
+        for span in ep["subtasks"] or []:
+            subtasks.setdefault(span["text"], len(subtasks))
 
     data_path = dest / "data" / "chunk-000" / "file-000.parquet"
     data_path.parent.mkdir(parents=True)
@@ -214,6 +220,7 @@ def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path) -> dict:
     episode_rows = []
     collected: dict[str, list[np.ndarray]] = {k: [] for k in [*VECTOR_FEATURES, *DEFAULT_FEATURES]}
     image_samples: dict[str, list[np.ndarray]] = {role: [] for role in roles}
+    window_state, window_action = MaskedStats(schemas.STATE_DIM), MaskedStats(schemas.STATE_DIM)
     camera_shapes: dict[str, tuple[int, int]] = {}
     writer = None
     index = 0
@@ -237,6 +244,12 @@ def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path) -> dict:
             cols["episode_index"] = np.full(n, episode_index, dtype=np.int64)
             cols["index"] = np.arange(index, index + n, dtype=np.int64)
             cols["task_index"] = np.full(n, tasks[ep["task"] or ""], dtype=np.int64)
+            # Frame tables index the episode's own span list; the shard indexes its subtask table.
+            local = cols["subtask_index"].astype(np.int64)
+            to_shard = np.array([subtasks[span["text"]] for span in ep["subtasks"] or []] + [-1], dtype=np.int64)
+            if local.max(initial=-1) >= len(to_shard) - 1:
+                raise ExportError(f"{ep['episode_id']}: subtask_index {local.max()} but the episode has {len(to_shard) - 1} subtasks")
+            cols["subtask_index"] = to_shard[local]  # -1 maps to the trailing -1
             arrays = {}
             for key, arr in cols.items():
                 if arr.ndim == 2:
@@ -249,6 +262,19 @@ def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path) -> dict:
             writer.write_table(table)  # one row group per episode, as LeRobot writes it
             for key, arr in cols.items():
                 collected[key].append(arr)
+            windows = gather_windows(
+                cols["observation.state"],
+                cols["observation.state_mask"],
+                cols["action"],
+                cols["action_mask"],
+                cols["observation.camera_pose"],
+                cols["observation.camera_pose_valid"].reshape(-1),
+                WINDOW,
+                reanchor=ep["embodiment"] == "human",  # human poses are re-expressed per window; robots not
+                starts=np.arange(0, n, stats_stride),
+            )
+            window_state.add(windows.state, windows.state_mask)
+            window_action.add(windows.action, windows.action_mask)
 
             row = {
                 "episode_index": episode_index,
@@ -289,6 +315,10 @@ def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path) -> dict:
     pd.DataFrame({"task_index": list(tasks.values())}, index=pd.Index(list(tasks.keys()), name="task")).to_parquet(
         meta / "tasks.parquet"
     )
+    # Same shape as tasks.parquet: the subtask text is the index, `subtask_index` the value in data/.
+    pd.DataFrame(
+        {"subtask_index": list(subtasks.values())}, index=pd.Index(list(subtasks.keys()), name="subtask", dtype=object)
+    ).to_parquet(meta / "subtasks.parquet")
     features = {key: feat for key, (_, feat) in VECTOR_FEATURES.items()}
     for role in roles:
         info = probe(videos[role].first_file)
@@ -352,31 +382,22 @@ def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path) -> dict:
         "fps": fps,
         "cameras": [video_key(r) for r in roles],
         "episode_ids": [e["episode_id"] for e in plan.episodes],
-        "_state": (merged["observation.state"], merged["observation.state_mask"]),
-        "_action": (merged["action"], merged["action_mask"]),
+        "_window_stats": (window_state, window_action),
     }
 
 
 def _normalization(shards: list[dict]) -> dict:
-    """Per-source state and action statistics over all of that source's shards, masked values excluded."""
+    """Per-source state and action statistics over training windows (human: re-anchored), masked
+    values excluded, exact over every window of every shard of the source (merged, not averaged)."""
     out = {}
     for source in sorted({s["source"] for s in shards}):
-        mine = [s for s in shards if s["source"] == source]
-        entry = {}
-        for part in ("state", "action"):
-            values = np.concatenate([s[f"_{part}"][0] for s in mine]).astype(np.float64)
-            mask = np.concatenate([s[f"_{part}"][1] for s in mine])
-            entry[part] = vector_stats(values, mask)
-        out[source] = entry
+        state, action = MaskedStats(schemas.STATE_DIM), MaskedStats(schemas.STATE_DIM)
+        for s in shards:
+            if s["source"] == source:
+                state.merge(s["_window_stats"][0])
+                action.merge(s["_window_stats"][1])
+        out[source] = {"state": state.result(), "action": action.result()}
     return out
-
-
-def _weights(shards: list[dict]) -> None:
-    """Group weights 1:1 (human:robot, over the groups present); within a group proportional to frames."""
-    groups = sorted({s["group"] for s in shards})
-    for s in shards:
-        group_frames = sum(t["frames"] for t in shards if t["group"] == s["group"])
-        s["weight"] = (1.0 / len(groups)) * s["frames"] / group_frames
 
 
 def export_lerobot(
@@ -417,14 +438,17 @@ def export_lerobot(
     for stale in root.iterdir():
         if stale.is_dir() and not stale.name.startswith(".") and stale.name not in names and (stale / "meta" / "info.json").exists():
             shutil.rmtree(stale)
-    _weights(shards)
+    for shard, weight in zip(shards, mixture_weights(shards)):
+        shard["weight"] = float(weight)
     manifest = {
         "format": "activescale-mixture/1",
         "exporter": f"activescale {__version__}",
         "window": {
-            "history_offsets": list(HISTORY_OFFSETS),
+            "history_offsets": list(WINDOW.history_offsets),
             "history_camera": video_key("front"),
-            "chunk_length": CHUNK_LENGTH,
+            "chunk_length": WINDOW.chunk_length,
+            "reanchor_groups": ["human"],  # poses re-expressed in the anchor camera frame per window
+            "anchor": "earliest history frame inside the episode with a valid camera pose",
         },
         "vector_layout": {
             "state_names": list(schemas.STATE_NAMES),

@@ -47,3 +47,24 @@ def test_every_robot_shard_loads_with_its_episodes(mixture):
         want = np.asarray(frames.column("action_mask").to_pylist()[-1])
         np.testing.assert_array_equal(last["action_mask"].numpy(), want)
         assert last["task"] == (eps[-1]["task"] or "")
+
+
+def test_subtasks_table_maps_frame_subtask_index_to_the_span_text(mixture):
+    import pandas as pd
+
+    ws, root = mixture
+    shard = root / "agibot-0000"
+    table = pd.read_parquet(shard / "meta/subtasks.parquet")
+    assert table.index.name == "subtask" and list(table.columns) == ["subtask_index"]
+    text_of = {int(i): t for t, i in zip(table.index, table["subtask_index"])}
+    data = pq.read_table(shard / "data/chunk-000/file-000.parquet").to_pandas()
+    for ep in sorted((e for e in ws.episodes().to_pylist() if e["source"] == "agibot"), key=lambda e: e["episode_id"]):
+        rows = data[data["episode_index"] == sorted(e["episode_id"] for e in ws.episodes().to_pylist() if e["source"] == "agibot").index(ep["episode_id"])]
+        for span in ep["subtasks"]:
+            inside = rows[(rows["frame_index"] >= span["start"]) & (rows["frame_index"] < span["end"])]
+            assert {text_of[int(i)] for i in inside["subtask_index"]} == {span["text"]}
+        covered = np.zeros(len(rows), dtype=bool)
+        for span in ep["subtasks"]:
+            covered[span["start"] : span["end"]] = True
+        assert (rows["subtask_index"].to_numpy()[~covered] == -1).all()
+    assert any(ep["subtasks"] for ep in ws.episodes().to_pylist() if ep["source"] == "agibot")
