@@ -120,8 +120,28 @@ def build_parser() -> argparse.ArgumentParser:
     robocoin.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
     _add_executor(robocoin)
 
+    egolive = ingest_sub.add_parser(
+        "egolive",
+        help="EgoLive episode folders, read with the project's ASSUMED layout (ingest/egolive/layout.toml)",
+        description=(
+            "Ingest EgoLive episode folders (the layout's folder_glob, default episode_*, searched under each ROOT), "
+            "id egolive/<folder>. EgoLive's on-disk format is NOT public: file names, keys, columns, quaternion "
+            "order and frames come from the project's assumed layout, ingest/egolive/layout.toml "
+            "(`activescale rig egolive` prints it); pass your edited copy with --layout FILE once the real "
+            "release is known. 60 fps becomes 30 by taking every 2nd left-video frame (encoded once to AV1 as "
+            "front; the right camera is listed in the catalog only); wrist and camera poses (world/SLAM frame, "
+            "xyzw) are interpolated at those frames' times, masked where tracking dropped out; grippers masked; "
+            "action = next frame. Episodes already ingested from the same bytes and layout are skipped unless --force."
+        ),
+    )
+    egolive.add_argument("paths", nargs="+", metavar="ROOT", help="episode folders, or folders holding them")
+    _add_workspace(egolive)
+    egolive.add_argument("--layout", metavar="FILE", help="layout TOML merged over the shipped assumption (see `activescale rig egolive`)")
+    egolive.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
+    _add_executor(egolive)
+
     rig = sub.add_parser("rig", help="print the default rig file of a source, to copy and edit")
-    rig.add_argument("source", choices=("amp", "agibot", "egoverse"))
+    rig.add_argument("source", choices=("amp", "agibot", "egoverse", "egolive"))
 
     export = sub.add_parser("export", help="write training datasets from the workspace")
     export_sub = export.add_subparsers(dest="format", required=True, metavar="FORMAT")
@@ -136,6 +156,12 @@ def build_parser() -> argparse.ArgumentParser:
     lerobot.add_argument("--name", default="mixture", help="name of this export (default mixture)")
     lerobot.add_argument("--shard-frames", type=int, default=None, metavar="N", help="frames per shard before a source is split (default 200000)")
     lerobot.add_argument("--no-progress", action="store_true", help="no progress bar")
+    lerobot.add_argument(
+        "--check",
+        metavar="DIR",
+        help="verify an existing export (a mixture folder or one shard) instead of writing: loads every shard in "
+        "LeRobot, decodes sample frames, checks counts, timestamps, stats and the manifest; exit 1 on any mismatch",
+    )
     return parser
 
 
@@ -216,7 +242,32 @@ def _ingest_robocoin(args) -> int:
     return 0 if summary.ok else 1
 
 
+def _ingest_egolive(args) -> int:
+    from ingest.egolive import SOURCE, plan_jobs
+    from ingest.egolive.convert import ingest_episode
+    from ingest.egolive.layout import load_layout
+    from ingest.runner import run_ingest
+
+    ws = Workspace(args.workspace)
+    layout = load_layout(args.layout)
+    jobs = plan_jobs(args.paths, ws, layout, force=args.force)
+    if not jobs:
+        print(f"no EgoLive episode folders ({layout.folder_glob}) found under {' '.join(args.paths)}", file=sys.stderr)
+        return 1
+    summary = run_ingest(SOURCE, ingest_episode, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress)
+    print(summary.report())
+    if not summary.ok:
+        print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
+    return 0 if summary.ok else 1
+
+
 def _export_lerobot(args) -> int:
+    if args.check:
+        from export.check import check_export
+
+        report = check_export(Path(args.check))
+        print(report.text())
+        return 0 if report.ok else 1
     from export.lerobot import DEFAULT_SHARD_FRAMES, export_lerobot
 
     summary = export_lerobot(
@@ -246,6 +297,13 @@ def main(argv: list[str] | None = None) -> int:
             return _ingest_egoverse(args)
         if args.command == "ingest" and args.source == "robocoin":
             return _ingest_robocoin(args)
+        if args.command == "ingest" and args.source == "egolive":
+            return _ingest_egolive(args)
+        if args.command == "rig" and args.source == "egolive":
+            from ingest.egolive.layout import default_layout_text
+
+            print(default_layout_text(), end="")
+            return 0
         if args.command == "rig" and args.source == "egoverse":
             from ingest.egoverse.config import default_config_text
 

@@ -68,3 +68,33 @@ def test_subtasks_table_maps_frame_subtask_index_to_the_span_text(mixture):
             covered[span["start"] : span["end"]] = True
         assert (rows["subtask_index"].to_numpy()[~covered] == -1).all()
     assert any(ep["subtasks"] for ep in ws.episodes().to_pylist() if ep["source"] == "agibot")
+
+
+def test_check_passes_a_healthy_export_and_fails_damaged_ones(mixture, tmp_path, capsys):
+    import shutil
+
+    _, root = mixture
+    assert cli(["export", "lerobot", "--check", str(root)]) == 0
+    assert "checked 3 shard(s)" in capsys.readouterr().out
+
+    stats_broken = tmp_path / "stats"
+    shutil.copytree(root, stats_broken)
+    stats_path = stats_broken / "amp-0000/meta/stats.json"
+    stats = json.loads(stats_path.read_text())
+    stats["observation.state"]["mean"][0] += 0.5
+    stats_path.write_text(json.dumps(stats))
+    assert cli(["export", "lerobot", "--check", str(stats_broken)]) == 1
+    assert "amp-0000: stats.json observation.state.mean differs" in capsys.readouterr().out
+
+    video_broken = tmp_path / "video"
+    shutil.copytree(root, video_broken)
+    video = video_broken / "robocoin-0000/videos/observation.images.front/chunk-000/file-000.mp4"
+    video.write_bytes(video.read_bytes()[: video.stat().st_size // 2])
+    assert cli(["export", "lerobot", "--check", str(video_broken)]) == 1
+    assert "robocoin-0000" in capsys.readouterr().out
+
+    shard_missing = tmp_path / "missing"
+    shutil.copytree(root, shard_missing)
+    shutil.rmtree(shard_missing / "agibot-0000")
+    assert cli(["export", "lerobot", "--check", str(shard_missing)]) == 1
+    assert "agibot-0000: listed in mixture.json" in capsys.readouterr().out
