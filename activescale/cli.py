@@ -154,6 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_workspace(lerobot)
     lerobot.add_argument("--out", default="export", metavar="DIR", help="export folder (default ./export)")
     lerobot.add_argument("--name", default="mixture", help="name of this export (default mixture)")
+    lerobot.add_argument("--selection", metavar="NAME", help="export only what selections/NAME.parquet lists (written by `activescale curate`), clips included")
+    lerobot.add_argument("--resize", metavar="HxW", help="re-encode every camera once to this size, e.g. 224x224 (default: stream copy)")
     lerobot.add_argument("--shard-frames", type=int, default=None, metavar="N", help="frames per shard before a source is split (default 200000)")
     lerobot.add_argument("--no-progress", action="store_true", help="no progress bar")
     lerobot.add_argument(
@@ -270,12 +272,23 @@ def _export_lerobot(args) -> int:
         return 0 if report.ok else 1
     from export.lerobot import DEFAULT_SHARD_FRAMES, export_lerobot
 
+    resize = None
+    if args.resize:
+        try:
+            h, w = (int(v) for v in args.resize.lower().split("x"))
+            assert h > 0 and w > 0 and h % 2 == 0 and w % 2 == 0
+        except (ValueError, AssertionError):
+            print(f"activescale: error: --resize wants HxW with even positive numbers (yuv420p), got {args.resize!r}", file=sys.stderr)
+            return 2
+        resize = (h, w)
     summary = export_lerobot(
         Workspace(args.workspace),
         Path(args.out),
         args.name,
         shard_frames=args.shard_frames or DEFAULT_SHARD_FRAMES,
         progress=not args.no_progress,
+        selection=args.selection,
+        resize=resize,
     )
     print(summary.report())
     return 0

@@ -21,7 +21,7 @@ import schemas
 from activescale import __version__
 from activescale.workspace import Workspace, atomic_write_text
 from export.stats import image_stats, vector_stats
-from export.video import StreamCopyWriter, VideoError, probe
+from export.video import CODECS, StreamCopyWriter, StreamEncoder, VideoError, codec_by_name, probe
 from transforms.balance import mixture_weights
 from transforms.normalize import MaskedStats
 from transforms.window import WindowSpec, gather_windows
@@ -104,17 +104,18 @@ def plan_shards(episodes: list[dict], shard_frames: int) -> list[ShardPlan]:
     """Whole episodes per shard, per source, in episode-id order; a new shard when the next overflows."""
     plans: list[ShardPlan] = []
     by_source: dict[str, list[dict]] = {}
-    for ep in sorted(episodes, key=lambda e: e["episode_id"]):
+    for ep in sorted(episodes, key=lambda e: (e["episode_id"], (e.get("_clip") or (0, 0))[0])):
         by_source.setdefault(ep["source"], []).append(ep)
     for source, eps in sorted(by_source.items()):
         current: list[dict] = []
         frames = 0
         for ep in eps:
-            if current and frames + ep["frame_count"] > shard_frames:
+            length = ep.get("_frames", ep["frame_count"])
+            if current and frames + length > shard_frames:
                 plans.append(ShardPlan(source, "", EMBODIMENT_GROUP[current[0]["embodiment"]], current))
                 current, frames = [], 0
             current.append(ep)
-            frames += ep["frame_count"]
+            frames += length
         if current:
             plans.append(ShardPlan(source, "", EMBODIMENT_GROUP[current[0]["embodiment"]], current))
     counters: dict[str, int] = {}
@@ -200,7 +201,39 @@ class _VideoFiles:
             self.writer.close()
 
 
-def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path, stats_stride: int = 1) -> dict:
+def _reencode(source: Path, start: int, end: int, size: tuple[int, int], fps: int, codec: str, out: Path) -> Path:
+    """Frames [start, end) of `source`, resized to `size` (H, W), encoded once into `out`.
+
+    Frames are counted in decode order (the workspace's mp4s hold exactly one frame per row), so the
+    result has exactly end − start frames or this raises.
+    """
+    out.parent.mkdir(parents=True, exist_ok=True)
+    height, width = size
+    encoder = StreamEncoder(out, width, height, fps, codec_by_name(codec if codec in CODECS else "av1"))
+    try:
+        with av.open(str(source)) as container:
+            for k, frame in enumerate(container.decode(video=0)):
+                if k >= end:
+                    break
+                if k >= start:
+                    encoder.write(frame.to_ndarray(format="rgb24", width=width, height=height))
+        written = encoder.close()
+    except BaseException:
+        encoder.abort()
+        raise
+    if written != end - start:
+        raise ExportError(f"{source}: has only {start + written} frames, the clip needs frames up to {end}")
+    return out
+
+
+def _write_shard(
+    ws: Workspace,
+    plan: ShardPlan,
+    dest: Path,
+    stats_stride: int = 1,
+    resize: tuple[int, int] | None = None,
+) -> dict:
+    scratch = dest.parent / "reencoded"  # inside the shard's hidden temporary folder
     fps_values = {e["fps"] for e in plan.episodes}
     if len(fps_values) != 1:
         raise ExportError(f"shard {plan.name}: episodes have different fps {sorted(fps_values)}")
@@ -227,12 +260,17 @@ def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path, stats_stride: int =
     try:
         for episode_index, ep in enumerate(plan.episodes):
             frames = pq.read_table(ws.path(ep["frames_path"]))
+            total = frames.num_rows
+            if total != ep["frame_count"]:
+                raise ExportError(f"{ep['episode_id']}: frame table has {total} rows, catalog says {ep['frame_count']}")
+            if not np.array_equal(_column(frames, "frame_index", None), np.arange(total)):
+                raise ExportError(f"{ep['episode_id']}: frame_index is not 0..{total - 1}")
+            clip_start, clip_end = ep.get("_clip") or (0, total)
+            if not 0 <= clip_start < clip_end <= total:
+                raise ExportError(f"{ep['episode_id']}: clip [{clip_start}, {clip_end}) is outside its {total} frames")
+            frames = frames.slice(clip_start, clip_end - clip_start)  # a clip is exported as its own episode
             n = frames.num_rows
-            if n != ep["frame_count"]:
-                raise ExportError(f"{ep['episode_id']}: frame table has {n} rows, catalog says {ep['frame_count']}")
-            frame_index = _column(frames, "frame_index", None).astype(np.int64)
-            if not np.array_equal(frame_index, np.arange(n)):
-                raise ExportError(f"{ep['episode_id']}: frame_index is not 0..{n - 1}")
+            frame_index = np.arange(n, dtype=np.int64)
             cols = {}
             for key, (src, feat) in VECTOR_FEATURES.items():
                 width = feat["shape"][0] if feat["shape"] != [1] else None
@@ -290,9 +328,12 @@ def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path, stats_stride: int =
                 media = ws.path(cams[role]["media_path"])
                 if not media.exists():
                     raise ExportError(f"{ep['episode_id']}: media file missing: {media}")
-                shape = (cams[role]["height"], cams[role]["width"])
+                shape = resize or (cams[role]["height"], cams[role]["width"])
                 if camera_shapes.setdefault(role, shape) != shape:
                     raise ExportError(f"{ep['episode_id']}: {role} is {shape}, other episodes are {camera_shapes[role]}")
+                whole = (clip_start, clip_end) == (0, total) and shape == (cams[role]["height"], cams[role]["width"])
+                if not whole:  # a clip or a new size: the one re-encode, of just these frames
+                    media = _reencode(media, clip_start, clip_end, shape, fps, cams[role]["codec"], scratch / f"{episode_index}-{role}.mp4")
                 row.update(videos[role].append(media, n))
                 picks = np.unique(np.linspace(0, n - 1, min(n, IMAGE_STAT_SAMPLES)).round().astype(int))
                 image_samples[role].extend(_sample_frames(media, picks, fps))
@@ -382,6 +423,7 @@ def _write_shard(ws: Workspace, plan: ShardPlan, dest: Path, stats_stride: int =
         "fps": fps,
         "cameras": [video_key(r) for r in roles],
         "episode_ids": [e["episode_id"] for e in plan.episodes],
+        "clips": [list(e.get("_clip") or (0, e["frame_count"])) for e in plan.episodes],  # [start, end) frames
         "_window_stats": (window_state, window_action),
     }
 
@@ -400,6 +442,27 @@ def _normalization(shards: list[dict]) -> dict:
     return out
 
 
+def _selected(ws: Workspace, name: str, episodes: list[dict]) -> list[dict]:
+    """The catalog rows a selection names, one per clip (`_clip` = [start, end) frames)."""
+    path = ws.root / "selections" / f"{name}.parquet"
+    if not path.exists():
+        have = sorted(p.stem for p in (ws.root / "selections").glob("*.parquet")) if (ws.root / "selections").exists() else []
+        raise ExportError(f"{path}: no selection named {name!r} (have {have or 'none'}; run `activescale curate` first)")
+    rows = pq.read_table(path).to_pylist()
+    by_id = {e["episode_id"]: e for e in episodes}
+    out = []
+    for r in rows:
+        ep = by_id.get(r["episode_id"])
+        if ep is None:
+            raise ExportError(f"{path}: selects {r['episode_id']!r}, which is not in the workspace catalog")
+        start = r.get("clip_start") or 0
+        end = r.get("clip_end") if r.get("clip_end") is not None else ep["frame_count"]
+        out.append({**ep, "_clip": (int(start), int(end)), "_frames": int(end) - int(start)})
+    if not out:
+        raise ExportError(f"{path}: the selection is empty")
+    return out
+
+
 def export_lerobot(
     workspace: Workspace,
     out: Path,
@@ -407,12 +470,17 @@ def export_lerobot(
     *,
     shard_frames: int = DEFAULT_SHARD_FRAMES,
     progress: bool = True,
+    selection: str | None = None,
+    resize: tuple[int, int] | None = None,
 ) -> ExportSummary:
+    """Write `out/name/` from the workspace (or from `selections/<selection>.parquet` of it)."""
     from tqdm import tqdm
 
     episodes = workspace.episodes().to_pylist()
     if not episodes:
         raise ExportError(f"{workspace.episodes_path}: no episodes to export (run `activescale ingest` first)")
+    if selection is not None:
+        episodes = _selected(workspace, selection, episodes)
     root = Path(out) / name
     root.mkdir(parents=True, exist_ok=True)
     plans = plan_shards(episodes, shard_frames)
@@ -421,7 +489,7 @@ def export_lerobot(
         final = root / plan.name
         tmp = Path(tempfile.mkdtemp(prefix=f".{plan.name}.", suffix=".tmp", dir=root))
         try:
-            shard = _write_shard(workspace, plan, tmp / "shard")
+            shard = _write_shard(workspace, plan, tmp / "shard", resize=resize)
         except (VideoError, OSError, pa.ArrowException) as exc:
             shutil.rmtree(tmp, ignore_errors=True)
             raise ExportError(f"shard {plan.name}: {exc}") from exc

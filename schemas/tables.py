@@ -81,6 +81,18 @@ FAILURE = pa.schema(
 )
 
 
+SELECTION = pa.schema(
+    [
+        ("episode_id", pa.string()),
+        ("clip_start", pa.int32()),  # first frame of the clip (null = 0)
+        ("clip_end", pa.int32()),  # exclusive end (null = the episode's end)
+        ("priority", pa.float64()),  # higher = more wanted (semantic priority of curation)
+        ("reasons", pa.list_(pa.string())),  # why it was selected, for people
+    ]
+)
+"""`selections/<name>.parquet`: what `curate` chose and `export --selection NAME` exports."""
+
+
 def camera_frame_columns(role: str) -> list[pa.Field]:
     """Per camera: which media frame holds this synchronized frame, and how well it matched."""
     return [

@@ -98,3 +98,51 @@ def test_check_passes_a_healthy_export_and_fails_damaged_ones(mixture, tmp_path,
     shutil.rmtree(shard_missing / "agibot-0000")
     assert cli(["export", "lerobot", "--check", str(shard_missing)]) == 1
     assert "agibot-0000: listed in mixture.json" in capsys.readouterr().out
+
+
+def test_selection_clips_and_resize_reencode_once_with_exact_frame_counts(mixture, tmp_path):
+    import pyarrow as pa
+
+    import schemas
+
+    ws, _ = mixture
+    catalog = {e["episode_id"]: e for e in ws.episodes().to_pylist()}
+    agibot = sorted(e for e in catalog if e.startswith("agibot/"))[-1]
+    amp = next(e for e in catalog if e.startswith("amp/"))
+    (ws.root / "selections").mkdir(exist_ok=True)
+    rows = [
+        {"episode_id": agibot, "clip_start": 5, "clip_end": 25, "priority": 1.0, "reasons": ["test"]},
+        {"episode_id": amp, "clip_start": None, "clip_end": None, "priority": 0.5, "reasons": []},
+    ]
+    pq.write_table(pa.Table.from_pylist(rows, schema=schemas.SELECTION), ws.root / "selections" / "clips.parquet")
+    out = tmp_path / "export"
+    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "sel", "--selection", "clips", "--resize", "32x48", "--no-progress"]) == 0
+    manifest = json.loads((out / "sel/mixture.json").read_text())
+    assert sorted(s["source"] for s in manifest["shards"]) == ["agibot", "amp"]
+    ds = LeRobotDataset("activescale/agibot-0000", root=out / "sel/agibot-0000", video_backend="pyav")
+    assert [int(n) for n in ds.meta.episodes["length"]] == [20]
+    source_state = np.asarray(pq.read_table(ws.path(catalog[agibot]["frames_path"])).column("state").to_pylist())
+    np.testing.assert_allclose(ds[0]["observation.state"].numpy(), source_state[5], atol=1e-6)
+    np.testing.assert_allclose(ds[19]["observation.state"].numpy(), source_state[24], atol=1e-6)
+    assert tuple(ds[3]["observation.images.front"].shape) == (3, 32, 48)
+    amp_ds = LeRobotDataset("activescale/amp-0000", root=out / "sel/amp-0000", video_backend="pyav")
+    assert [int(n) for n in amp_ds.meta.episodes["length"]] == [catalog[amp]["frame_count"]]
+    assert cli(["export", "lerobot", "--check", str(out / "sel")]) == 0
+    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--selection", "nope", "--no-progress"]) == 2
+
+
+def test_every_shard_serves_training_windows(mixture):
+    _, root = mixture
+    manifest = json.loads((root / "mixture.json").read_text())
+    for shard in manifest["shards"]:
+        fps = shard["fps"]
+        ds = LeRobotDataset(
+            f"activescale/{shard['name']}",
+            root=root / shard["name"],
+            video_backend="pyav",
+            delta_timestamps={"observation.images.front": [k / fps for k in (-48, -32, -16, 0)], "action": [k / fps for k in range(50)]},
+        )
+        item = ds[len(ds) - 1]
+        assert tuple(item["observation.images.front"].shape)[:2] == (4, 3)
+        assert tuple(item["action"].shape) == (50, 23)
+        assert bool(item["action_is_pad"][-1]) and not bool(item["action_is_pad"][0])
