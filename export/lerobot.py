@@ -9,6 +9,7 @@ beside its final place and renamed into it when complete.
 import json
 import shutil
 import tempfile
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -96,7 +97,8 @@ class ExportSummary:
     def report(self) -> str:
         lines = [f"exported {len(self.shards)} shard(s) to {self.root}"]
         for s in self.shards:
-            lines.append(f"  {s['name']}: {s['source']} ({s['group']}), {s['episodes']} episodes, {s['frames']} frames, cameras {', '.join(s['cameras'])}")
+            kept = " (unchanged, kept)" if s.get("kept") else ""
+            lines.append(f"  {s['name']}: {s['source']} ({s['group']}), {s['episodes']} episodes, {s['frames']} frames, cameras {', '.join(s['cameras'])}{kept}")
         return "\n".join(lines)
 
 
@@ -253,7 +255,6 @@ def _write_shard(
     episode_rows = []
     collected: dict[str, list[np.ndarray]] = {k: [] for k in [*VECTOR_FEATURES, *DEFAULT_FEATURES]}
     image_samples: dict[str, list[np.ndarray]] = {role: [] for role in roles}
-    window_state, window_action = MaskedStats(schemas.STATE_DIM), MaskedStats(schemas.STATE_DIM)
     camera_shapes: dict[str, tuple[int, int]] = {}
     writer = None
     index = 0
@@ -300,19 +301,6 @@ def _write_shard(
             writer.write_table(table)  # one row group per episode, as LeRobot writes it
             for key, arr in cols.items():
                 collected[key].append(arr)
-            windows = gather_windows(
-                cols["observation.state"],
-                cols["observation.state_mask"],
-                cols["action"],
-                cols["action_mask"],
-                cols["observation.camera_pose"],
-                cols["observation.camera_pose_valid"].reshape(-1),
-                WINDOW,
-                reanchor=ep["embodiment"] == "human",  # human poses are re-expressed per window; robots not
-                starts=np.arange(0, n, stats_stride),
-            )
-            window_state.add(windows.state, windows.state_mask)
-            window_action.add(windows.action, windows.action_mask)
 
             row = {
                 "episode_index": episode_index,
@@ -424,8 +412,45 @@ def _write_shard(
         "cameras": [video_key(r) for r in roles],
         "episode_ids": [e["episode_id"] for e in plan.episodes],
         "clips": [list(e.get("_clip") or (0, e["frame_count"])) for e in plan.episodes],  # [start, end) frames
-        "_window_stats": (window_state, window_action),
     }
+
+
+def _window_stats(ws: Workspace, plan: ShardPlan, stride: int = 1) -> tuple[MaskedStats, MaskedStats]:
+    """State and action statistics of the shard's training windows (human: re-anchored).
+
+    Read from the workspace frame tables (vectors only, no video), so a resumed export recomputes them
+    cheaply for shards it keeps.
+    """
+    state, action = MaskedStats(schemas.STATE_DIM), MaskedStats(schemas.STATE_DIM)
+    for ep in plan.episodes:
+        table = pq.read_table(ws.path(ep["frames_path"]), columns=["state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid"])
+        start, end = ep.get("_clip") or (0, table.num_rows)
+        table = table.slice(start, end - start)
+        cols = {name: _column(table, name, width) for name, width in (("state", 23), ("state_mask", 23), ("action", 23), ("action_mask", 23), ("camera_pose", 9), ("camera_pose_valid", None))}
+        windows = gather_windows(
+            cols["state"], cols["state_mask"], cols["action"], cols["action_mask"], cols["camera_pose"], cols["camera_pose_valid"],
+            WINDOW,
+            reanchor=ep["embodiment"] == "human",  # human poses are re-expressed per window; robots stay put
+            starts=np.arange(0, end - start, stride),
+        )
+        state.add(windows.state, windows.state_mask)
+        action.add(windows.action, windows.action_mask)
+    return state, action
+
+
+def _signature(plan: ShardPlan, resize) -> str:
+    """What a shard was made from; an existing shard with the same signature is kept on a rerun."""
+    import hashlib
+
+    parts = {
+        "exporter": __version__,
+        "resize": list(resize) if resize else None,
+        "episodes": [[e["episode_id"], e["content_hash"], list(e.get("_clip") or (0, e["frame_count"]))] for e in plan.episodes],
+    }
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
+SHARD_RECORD = "meta/activescale_shard.json"  # our own note beside LeRobot's meta files
 
 
 def _normalization(shards: list[dict]) -> dict:
@@ -487,19 +512,39 @@ def export_lerobot(
     shards = []
     for plan in tqdm(plans, desc="export lerobot", unit="shard", disable=not progress):
         final = root / plan.name
-        tmp = Path(tempfile.mkdtemp(prefix=f".{plan.name}.", suffix=".tmp", dir=root))
-        try:
-            shard = _write_shard(workspace, plan, tmp / "shard", resize=resize)
-        except (VideoError, OSError, pa.ArrowException) as exc:
+        signature = _signature(plan, resize)
+        record = final / SHARD_RECORD
+        kept = None
+        if record.exists() and (final / "meta" / "info.json").exists():
+            try:
+                stored = json.loads(record.read_text())
+                kept = stored["shard"] if stored.get("signature") == signature else None
+            except (ValueError, KeyError):
+                kept = None
+        if kept is not None:  # a rerun resumes: this shard is already exactly what would be written
+            shard = kept
+        else:
+            tmp = Path(tempfile.mkdtemp(prefix=f".{plan.name}.", suffix=".tmp", dir=root))
+            try:
+                shard = _write_shard(workspace, plan, tmp / "shard", resize=resize)
+                atomic_write_text(json.dumps({"signature": signature, "shard": shard}, indent=1), tmp / "shard" / SHARD_RECORD)
+            except (VideoError, OSError, pa.ArrowException) as exc:
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise ExportError(f"shard {plan.name}: {exc}") from exc
+            except BaseException:
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise
+            old = None
+            if final.exists():  # swap: the old shard stays whole until the new one is in place
+                old = root / f".{plan.name}.{uuid.uuid4().hex}.old"
+                final.rename(old)
+            (tmp / "shard").rename(final)
             shutil.rmtree(tmp, ignore_errors=True)
-            raise ExportError(f"shard {plan.name}: {exc}") from exc
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        if final.exists():
-            shutil.rmtree(final)
-        (tmp / "shard").rename(final)
-        shutil.rmtree(tmp, ignore_errors=True)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+        shard = dict(shard)
+        shard["_kept"] = kept is not None
+        shard["_window_stats"] = _window_stats(workspace, plan)
         shards.append(shard)
     # Shards of an earlier export that this one no longer has would mislead a reader of the folder.
     names = {s["name"] for s in shards}
@@ -528,4 +573,4 @@ def export_lerobot(
         "shards": [{k: v for k, v in s.items() if not k.startswith("_")} for s in shards],
     }
     atomic_write_text(json.dumps(manifest, indent=2), root / "mixture.json")
-    return ExportSummary(root=root, shards=manifest["shards"])
+    return ExportSummary(root=root, shards=[{**m, "kept": s["_kept"]} for m, s in zip(manifest["shards"], shards)])

@@ -146,3 +146,33 @@ def test_every_shard_serves_training_windows(mixture):
         assert tuple(item["observation.images.front"].shape)[:2] == (4, 3)
         assert tuple(item["action"].shape) == (50, 23)
         assert bool(item["action_is_pad"][-1]) and not bool(item["action_is_pad"][0])
+
+
+def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_shard(mixture, tmp_path, capsys, monkeypatch):
+    import shutil
+
+    import export.lerobot as lerobot_export
+
+    ws, root = mixture
+    out = tmp_path / "export"
+    shutil.copytree(root, out / "robots")
+    before = {p: p.stat().st_mtime_ns for p in (out / "robots").rglob("*.mp4")}
+    capsys.readouterr()
+    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"]) == 0
+    assert capsys.readouterr().out.count("(unchanged, kept)") == 3
+    assert {p: p.stat().st_mtime_ns for p in (out / "robots").rglob("*.mp4")} == before
+    assert json.loads((out / "robots/mixture.json").read_text()) == json.loads((root / "mixture.json").read_text())
+
+    # A crash while writing a shard leaves the previous one whole and no stray folders that look like shards.
+    record = out / "robots/amp-0000" / lerobot_export.SHARD_RECORD
+    record.unlink()  # forces amp-0000 to be rewritten
+
+    def boom(*args, **kwargs):
+        raise OSError("disk full (simulated)")
+
+    monkeypatch.setattr(lerobot_export, "_write_shard", boom)
+    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"]) == 2
+    assert (out / "robots/amp-0000/meta/info.json").exists()
+    assert not [p for p in (out / "robots").iterdir() if p.name.startswith(".")]
+    monkeypatch.undo()
+    assert cli(["export", "lerobot", "--check", str(out / "robots")]) == 0
