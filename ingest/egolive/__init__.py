@@ -1,0 +1,72 @@
+"""EgoLive (JD.com egocentric human recordings) → workspace episodes, one per episode folder.
+
+EgoLive's on-disk format is NOT public (reference/ego_formats.md §2.3). The layout this converter
+reads — folder pattern, file names, keys, columns, quaternion order, frames — is THE PROJECT'S
+ASSUMPTION, held in one data file, `ingest/egolive/layout.toml`, which a user overrides with
+`--layout FILE` once the real release is in hand (`activescale rig egolive` prints it).
+
+`plan_jobs` finds the episode folders (the layout's `folder_glob`, searched recursively under each
+root) and names them `egolive/<folder name>`; `ingest_episode` (in `convert`) is the stage.
+"""
+
+from fnmatch import fnmatch
+from pathlib import Path
+
+from activescale.workspace import Workspace, safe_native_id
+from ingest.egolive.layout import Layout
+
+SOURCE = "egolive"
+
+
+def find_episode_folders(paths, layout: Layout) -> list[Path]:
+    """Folders matching the layout's pattern: each root itself if it matches, else under it."""
+    found: dict[Path, Path] = {}
+    for root in map(Path, paths):
+        if not root.is_dir():
+            raise FileNotFoundError(f"{root}: no such folder")
+        candidates = [root] if fnmatch(root.name, layout.folder_glob) else sorted(root.rglob(layout.folder_glob))
+        for folder in candidates:
+            if folder.is_dir():
+                found.setdefault(folder.resolve(), folder)
+    return sorted(found.values())
+
+
+def native_ids(folders: list[Path]) -> dict[Path, str]:
+    """Folder name as the id; folders sharing a name get parent names prefixed until unique."""
+    depth = dict.fromkeys(folders, 0)
+
+    def name(folder: Path) -> str:
+        parents = [p.name for p in folder.parents if p.name][: depth[folder]][::-1]
+        return safe_native_id("-".join([*parents, folder.name]))
+
+    while True:
+        names = {f: name(f) for f in folders}
+        values = list(names.values())
+        clashes = {n for n in values if values.count(n) > 1}
+        deeper = [f for f in folders if names[f] in clashes and depth[f] < len(f.parents)]
+        if not clashes or not deeper:
+            return names
+        for f in deeper:
+            depth[f] += 1
+
+
+def plan_jobs(paths, workspace: Workspace, layout: Layout, *, force: bool = False):
+    from ingest.egolive.convert import EgoliveJob
+
+    folders = find_episode_folders(paths, layout)
+    ids = native_ids(folders)
+    known = workspace.known_hashes()
+    jobs = []
+    for folder in folders:
+        episode_id = f"{SOURCE}/{ids[folder]}"
+        jobs.append(
+            EgoliveJob(
+                input_path=str(folder),
+                episode_id=episode_id,
+                workspace=str(workspace.root),
+                layout=layout,
+                force=force,
+                known_hash=known.get(episode_id),
+            )
+        )
+    return jobs
