@@ -1,8 +1,9 @@
 """`make demo`: the whole job on built-in sample data.
 
 Writes sample AMP bags (ROS 1 and ROS 2/MCAP, JPEG and raw images), a sample AgiBot World release
-(packed into .tar shards like the Hub's), a sample RoboCOIN (LeRobot v2.1) dataset and sample EgoVerse
-(Zarr v3) episodes, ingests them all into one workspace, exports a LeRobot mixture, loads every shard with `lerobot.datasets.LeRobotDataset`
+(packed into .tar shards like the Hub's), a sample RoboCOIN (LeRobot v2.1) dataset, sample EgoVerse
+(Zarr v3) episodes and sample EgoLive episodes (our assumed layout), ingests all five sources into one
+workspace, exports a LeRobot mixture, loads every shard with `lerobot.datasets.LeRobotDataset`
 and prints what it made.
 """
 
@@ -48,6 +49,13 @@ def write_egoverse_sample(root: Path) -> Path:
         EpisodeSpec("2026-03-15-14-30-00-000000", embodiment="aria_bimanual", width=320, height=240, scene={"scene_desc": "home kitchen counter"}),
     )
     return root
+
+
+def write_egolive_sample(root: Path) -> Path:
+    from ingest.egolive.sample import EpisodeSpec, write_sample_release
+
+    specs = [EpisodeSpec("episode_0001"), EpisodeSpec("episode_0002", domain="retail", scene="supermarket shelf", task="Restock the shelf")]
+    return write_sample_release(root, specs, size=128)
 
 
 def load_and_describe(shard: Path) -> None:
@@ -98,12 +106,20 @@ def main(argv: list[str] | None = None) -> int:
     rc = cli(["ingest", "egoverse", str(egoverse), "--workspace", str(workspace)])
     if rc:
         return rc
+    egolive = write_egolive_sample(out / "egolive")
+    print(f"wrote sample EgoLive episodes (the project's assumed layout: stereo 60 fps) to {egolive}")
+    rc = cli(["ingest", "egolive", str(egolive), "--workspace", str(workspace)])
+    if rc:
+        return rc
     rc = cli(["export", "lerobot", "--workspace", str(workspace), "--out", str(export), "--name", "demo"])
     if rc:
         return rc
     for shard in sorted(p for p in (export / "demo").iterdir() if p.is_dir() and not p.name.startswith(".")):
         load_and_describe(shard)
     print(f"\nmixture manifest: {export / 'demo' / 'mixture.json'}")
+    rc = cli(["export", "lerobot", "--check", str(export / "demo")])
+    if rc:
+        return rc
     return 0
 
 

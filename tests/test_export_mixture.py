@@ -1,4 +1,4 @@
-"""All three robot sources in one workspace → one export whose shards all load in LeRobot."""
+"""All five sources in one workspace → one export whose shards all load in LeRobot, and export's options."""
 
 import json
 
@@ -11,6 +11,10 @@ from activescale.cli import main as cli
 from activescale.workspace import Workspace
 from ingest.agibot.sample import EpisodeSpec, write_sample_release
 from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
+from ingest.egolive.sample import EpisodeSpec as EgoliveSpec
+from ingest.egolive.sample import write_sample_release as write_egolive
+from ingest.egoverse.sample import EpisodeSpec as EgoverseSpec
+from ingest.egoverse.sample import write_sample_episode as write_egoverse
 from ingest.robocoin.sample import write_sample_dataset
 
 
@@ -21,28 +25,33 @@ def mixture(tmp_path_factory):
     bag = write_sample_bag(bag_path_for(root / "bags", "m0", "ros1"), "ros1", SampleSpec(duration_s=1.6, width=64, height=48, seed=3))
     agibot = write_sample_release(root / "agibot", [EpisodeSpec(390, 1, 40), EpisodeSpec(390, 2, 35)], width=64, height=48, packed=True)
     robocoin = write_sample_dataset(root / "robocoin" / "alpha_bot_2_press", robot_type="alpha_bot_2", episodes=2, frames=30)
-    for args in (["amp", str(bag.parent)], ["agibot", str(agibot)], ["robocoin", str(robocoin)]):
+    egoverse = write_egoverse(root / "egoverse", EgoverseSpec("2026-03-15-14-22-10-000000", frames=80, width=64, height=48, annotations=()))
+    egolive = write_egolive(root / "egolive", [EgoliveSpec("episode_0001", frames=120)], size=64)
+    sources = (["amp", str(bag.parent)], ["agibot", str(agibot)], ["robocoin", str(robocoin)], ["egoverse", str(egoverse.parent)], ["egolive", str(egolive)])
+    for args in sources:
         assert cli(["ingest", *args, "--workspace", str(ws), "--workers", "1", "--no-progress"]) == 0
     out = root / "export"
     assert cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "robots", "--no-progress"]) == 0
     return Workspace(ws), out / "robots"
 
 
-def test_every_robot_shard_loads_with_its_episodes(mixture):
+def test_every_shard_loads_with_its_episodes_and_groups_are_balanced(mixture):
     ws, root = mixture
     manifest = json.loads((root / "mixture.json").read_text())
     shards = {s["source"]: s for s in manifest["shards"]}
-    assert set(shards) == {"amp", "agibot", "robocoin"}
-    assert {s["group"] for s in shards.values()} == {"robot"}
+    assert set(shards) == {"amp", "agibot", "robocoin", "egoverse", "egolive"}
+    assert {s["source"] for s in shards.values() if s["group"] == "human"} == {"egoverse", "egolive"}
     assert sum(s["weight"] for s in shards.values()) == pytest.approx(1.0)
+    assert sum(s["weight"] for s in shards.values() if s["group"] == "human") == pytest.approx(0.5)
     catalog = ws.episodes().to_pylist()
     for source, shard in shards.items():
         eps = sorted((e for e in catalog if e["source"] == source), key=lambda e: e["episode_id"])
         ds = LeRobotDataset(f"activescale/{shard['name']}", root=root / shard["name"], video_backend="pyav")
         assert [int(n) for n in ds.meta.episodes["length"]] == [e["frame_count"] for e in eps]
-        assert shard["weight"] == pytest.approx(shard["frames"] / sum(s["frames"] for s in shards.values()))
+        group = [s for s in shards.values() if s["group"] == shard["group"]]
+        assert shard["weight"] == pytest.approx(0.5 * shard["frames"] / sum(s["frames"] for s in group))
         last = ds[len(ds) - 1]
-        assert tuple(last["observation.images.front"].shape) == (3, 48, 64)
+        assert tuple(last["observation.images.front"].shape) in ((3, 48, 64), (3, 64, 64))
         frames = pq.read_table(ws.path(eps[-1]["frames_path"]))
         want = np.asarray(frames.column("action_mask").to_pylist()[-1])
         np.testing.assert_array_equal(last["action_mask"].numpy(), want)
@@ -75,7 +84,7 @@ def test_check_passes_a_healthy_export_and_fails_damaged_ones(mixture, tmp_path,
 
     _, root = mixture
     assert cli(["export", "lerobot", "--check", str(root)]) == 0
-    assert "checked 3 shard(s)" in capsys.readouterr().out
+    assert "checked 5 shard(s)" in capsys.readouterr().out
 
     stats_broken = tmp_path / "stats"
     shutil.copytree(root, stats_broken)
@@ -159,7 +168,7 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
     before = {p: p.stat().st_mtime_ns for p in (out / "robots").rglob("*.mp4")}
     capsys.readouterr()
     assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"]) == 0
-    assert capsys.readouterr().out.count("(unchanged, kept)") == 3
+    assert capsys.readouterr().out.count("(unchanged, kept)") == 5
     assert {p: p.stat().st_mtime_ns for p in (out / "robots").rglob("*.mp4")} == before
     assert json.loads((out / "robots/mixture.json").read_text()) == json.loads((root / "mixture.json").read_text())
 
@@ -176,3 +185,28 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
     assert not [p for p in (out / "robots").iterdir() if p.name.startswith(".")]
     monkeypatch.undo()
     assert cli(["export", "lerobot", "--check", str(out / "robots")]) == 0
+
+
+def test_human_normalization_is_over_reanchored_windows_robot_over_fixed_frames(mixture):
+    from transforms.window import WindowSpec, gather_windows
+
+    ws, root = mixture
+    manifest = json.loads((root / "mixture.json").read_text())
+    for source, reanchor in (("egoverse", True), ("agibot", False)):
+        states, masks = [], []
+        for ep in (e for e in ws.episodes().to_pylist() if e["source"] == source):
+            t = pq.read_table(ws.path(ep["frames_path"]))
+            col = {c: np.asarray(t.column(c).to_pylist()) for c in ("state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid")}
+            w = gather_windows(col["state"], col["state_mask"], col["action"], col["action_mask"], col["camera_pose"], col["camera_pose_valid"], WindowSpec(), reanchor=reanchor)
+            states.append(w.state)
+            masks.append(w.state_mask)
+        s, m = np.concatenate(states), np.concatenate(masks)
+        got = manifest["normalization"][source]["state"]
+        for d in (0, 8, 16):
+            col = s[m[:, d], d]
+            assert got["count"][d] == len(col)
+            np.testing.assert_allclose(got["mean"][d], col.mean(), rtol=1e-5, atol=1e-6)
+            np.testing.assert_allclose(got["q99"][d], np.quantile(col, 0.99), rtol=1e-5, atol=1e-6)
+    # Re-anchoring changed the human numbers: camera position at its own anchor frame is ~0.
+    raw_cam_x = np.concatenate([np.asarray(pq.read_table(ws.path(e["frames_path"])).column("state").to_pylist())[:, 14] for e in ws.episodes().to_pylist() if e["source"] == "egoverse"])
+    assert abs(manifest["normalization"]["egoverse"]["state"]["mean"][14] - raw_cam_x.mean()) > 1e-3

@@ -1,0 +1,80 @@
+"""Benchmark `activescale export lerobot` on a workspace whose media needs no re-encode, against `cp -r`.
+
+One run, same machine, same bytes: a sample AgiBot task (`--episodes` × `--seconds` s at 30 fps, three
+exported 640×480 AV1 cameras) is ingested once into a workspace, then
+  (a) the workspace's `frames/` and `media/` are copied with `cp -r` (the baseline: moving the bytes once);
+  (b) `activescale export lerobot` writes the LeRobot v3.0 shard + mixture.json (stream copy, stats);
+  (c) the same export again: every shard is unchanged, so it is kept (the resume path).
+It prints seconds and the ratio (b) / (a). Target: ≤ 3×.
+
+    .venv/bin/python bench/export.py [--seconds 30] [--episodes 3]
+"""
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("SVT_LOG", "1")
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from activescale.cli import main as cli  # noqa: E402
+from ingest.agibot.sample import EpisodeSpec, write_sample_release  # noqa: E402
+
+
+def timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def folder_bytes(*paths: Path) -> int:
+    return sum(p.stat().st_size for root in paths for p in root.rglob("*") if p.is_file())
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seconds", type=float, default=30.0)
+    p.add_argument("--episodes", type=int, default=3)
+    args = p.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="activescale-bench-export-"))
+    try:
+        frames = int(args.seconds * 30)
+        release = write_sample_release(tmp / "release", [EpisodeSpec(390, 648640 + i, frames) for i in range(args.episodes)])
+        ws = tmp / "ws"
+        if cli(["ingest", "agibot", str(release), "--workspace", str(ws), "--no-progress"]) != 0:
+            raise SystemExit("ingest failed")
+        exported = [ws / "frames", ws / "media"]
+        size = folder_bytes(*exported)
+        subprocess.run(["sync"], check=False)
+        (tmp / "copy").mkdir()
+        t_cp = timed(lambda: subprocess.run(["cp", "-r", *map(str, exported), str(tmp / "copy")], check=True))
+        t_export = timed(lambda: cli(["export", "lerobot", "--workspace", str(ws), "--out", str(tmp / "export"), "--no-progress"]))
+        t_resume = timed(lambda: cli(["export", "lerobot", "--workspace", str(ws), "--out", str(tmp / "export"), "--no-progress"]))
+        print(
+            json.dumps(
+                {
+                    "cpu_cores": os.cpu_count(),
+                    "episodes": args.episodes,
+                    "frames_per_episode": frames,
+                    "workspace_mib": round(size / 2**20, 1),
+                    "cp_r_s": round(t_cp, 3),
+                    "export_s": round(t_export, 3),
+                    "export_over_cp": round(t_export / t_cp, 2),
+                    "rerun_unchanged_s": round(t_resume, 3),
+                },
+                indent=2,
+            )
+        )
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
