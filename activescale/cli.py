@@ -156,6 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     lerobot.add_argument("--name", default="mixture", help="name of this export (default mixture)")
     lerobot.add_argument("--selection", metavar="NAME", help="export only what selections/NAME.parquet lists (written by `activescale curate`), clips included")
     lerobot.add_argument("--resize", metavar="HxW", help="re-encode every camera once to this size, e.g. 224x224 (default: stream copy)")
+    lerobot.add_argument("--fps", type=int, metavar="F", help="export at F fps: every k-th frame of sources recorded at k*F fps (video re-encoded once; next-frame actions recomputed on the kept frames)")
     lerobot.add_argument("--shard-frames", type=int, default=None, metavar="N", help="frames per shard before a source is split (default 200000)")
     lerobot.add_argument("--no-progress", action="store_true", help="no progress bar")
     lerobot.add_argument(
@@ -289,6 +290,7 @@ def _export_lerobot(args) -> int:
         progress=not args.no_progress,
         selection=args.selection,
         resize=resize,
+        fps=args.fps,
     )
     print(summary.report())
     return 0

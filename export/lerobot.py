@@ -203,8 +203,40 @@ class _VideoFiles:
             self.writer.close()
 
 
-def _reencode(source: Path, start: int, end: int, size: tuple[int, int], fps: int, codec: str, out: Path) -> Path:
-    """Frames [start, end) of `source`, resized to `size` (H, W), encoded once into `out`.
+def _episode_table(ws: Workspace, ep: dict, fps: int, columns: list[str] | None = None) -> tuple[pa.Table, int, int, int]:
+    """The rows of one exported episode: its clip, every `step`-th frame for a lower `fps`.
+
+    Returns (table, clip start, clip end, step); the table's frame_index is the source's.
+    """
+    table = pq.read_table(ws.path(ep["frames_path"]), columns=columns)
+    total = table.num_rows
+    if total != ep["frame_count"]:
+        raise ExportError(f"{ep['episode_id']}: frame table has {total} rows, catalog says {ep['frame_count']}")
+    start, end = ep.get("_clip") or (0, total)
+    if not 0 <= start < end <= total:
+        raise ExportError(f"{ep['episode_id']}: clip [{start}, {end}) is outside its {total} frames")
+    if ep["fps"] % fps:
+        raise ExportError(f"{ep['episode_id']}: recorded at {ep['fps']} fps, which {fps} fps does not divide (frames are selected, not invented)")
+    step = ep["fps"] // fps
+    table = table.slice(start, end - start)
+    if step > 1:
+        table = table.take(pa.array(np.arange(0, end - start, step)))
+    return table, start, end, step
+
+
+def _next_frame_actions(action: np.ndarray, action_mask: np.ndarray, state: np.ndarray, state_mask: np.ndarray, dims: list[int]):
+    """Recompute the "state at the next frame" action dims on the kept frames (after an fps change)."""
+    if not dims:
+        return action, action_mask
+    action, action_mask = action.copy(), action_mask.copy()
+    nxt = np.concatenate([np.arange(1, len(state)), [len(state) - 1]])
+    action[:, dims] = state[nxt][:, dims]
+    action_mask[:, dims] = state_mask[nxt][:, dims]
+    return action, action_mask
+
+
+def _reencode(source: Path, start: int, end: int, size: tuple[int, int], fps: int, codec: str, out: Path, step: int = 1) -> Path:
+    """Frames start, start + step, … < end of `source`, resized to `size` (H, W), encoded once into `out`.
 
     Frames are counted in decode order (the workspace's mp4s hold exactly one frame per row), so the
     result has exactly end − start frames or this raises.
@@ -217,14 +249,14 @@ def _reencode(source: Path, start: int, end: int, size: tuple[int, int], fps: in
             for k, frame in enumerate(container.decode(video=0)):
                 if k >= end:
                     break
-                if k >= start:
+                if k >= start and (k - start) % step == 0:
                     encoder.write(frame.to_ndarray(format="rgb24", width=width, height=height))
         written = encoder.close()
     except BaseException:
         encoder.abort()
         raise
-    if written != end - start:
-        raise ExportError(f"{source}: has only {start + written} frames, the clip needs frames up to {end}")
+    if written != len(range(start, end, step)):
+        raise ExportError(f"{source}: has too few frames for the clip [{start}, {end}) (wrote {written})")
     return out
 
 
@@ -234,12 +266,10 @@ def _write_shard(
     dest: Path,
     stats_stride: int = 1,
     resize: tuple[int, int] | None = None,
+    fps: int | None = None,
 ) -> dict:
     scratch = dest.parent / "reencoded"  # inside the shard's hidden temporary folder
-    fps_values = {e["fps"] for e in plan.episodes}
-    if len(fps_values) != 1:
-        raise ExportError(f"shard {plan.name}: episodes have different fps {sorted(fps_values)}")
-    fps = fps_values.pop()
+    fps = fps or _shard_fps(plan)
     roles = _cameras_of(plan)
     tasks: dict[str, int] = {}
     for ep in plan.episodes:
@@ -260,16 +290,9 @@ def _write_shard(
     index = 0
     try:
         for episode_index, ep in enumerate(plan.episodes):
-            frames = pq.read_table(ws.path(ep["frames_path"]))
-            total = frames.num_rows
-            if total != ep["frame_count"]:
-                raise ExportError(f"{ep['episode_id']}: frame table has {total} rows, catalog says {ep['frame_count']}")
-            if not np.array_equal(_column(frames, "frame_index", None), np.arange(total)):
-                raise ExportError(f"{ep['episode_id']}: frame_index is not 0..{total - 1}")
-            clip_start, clip_end = ep.get("_clip") or (0, total)
-            if not 0 <= clip_start < clip_end <= total:
-                raise ExportError(f"{ep['episode_id']}: clip [{clip_start}, {clip_end}) is outside its {total} frames")
-            frames = frames.slice(clip_start, clip_end - clip_start)  # a clip is exported as its own episode
+            frames, clip_start, clip_end, step = _episode_table(ws, ep, fps)  # a clip is its own episode
+            if not np.array_equal(_column(frames, "frame_index", None), np.arange(clip_start, clip_end, step)):
+                raise ExportError(f"{ep['episode_id']}: frame_index is not consecutive from 0")
             n = frames.num_rows
             frame_index = np.arange(n, dtype=np.int64)
             cols = {}
@@ -278,6 +301,10 @@ def _write_shard(
                 arr = _column(frames, src, width)
                 dtype = np.dtype(feat["dtype"])
                 cols[key] = arr.astype(dtype)
+            cols["action"], cols["action_mask"] = _next_frame_actions(
+                cols["action"], cols["action_mask"], cols["observation.state"], cols["observation.state_mask"],
+                (ep.get("action_next_frame_dims") or []) if step > 1 else [],
+            )
             cols["timestamp"] = (frame_index / fps).astype(np.float32)
             cols["frame_index"] = frame_index
             cols["episode_index"] = np.full(n, episode_index, dtype=np.int64)
@@ -319,9 +346,11 @@ def _write_shard(
                 shape = resize or (cams[role]["height"], cams[role]["width"])
                 if camera_shapes.setdefault(role, shape) != shape:
                     raise ExportError(f"{ep['episode_id']}: {role} is {shape}, other episodes are {camera_shapes[role]}")
-                whole = (clip_start, clip_end) == (0, total) and shape == (cams[role]["height"], cams[role]["width"])
-                if not whole:  # a clip or a new size: the one re-encode, of just these frames
-                    media = _reencode(media, clip_start, clip_end, shape, fps, cams[role]["codec"], scratch / f"{episode_index}-{role}.mp4")
+                whole = (clip_start, clip_end) == (0, ep["frame_count"]) and step == 1
+                if not whole or shape != (cams[role]["height"], cams[role]["width"]):
+                    # a clip, a new size or a lower fps: the one re-encode, of just the frames kept
+                    out = scratch / f"{episode_index}-{role}.mp4"
+                    media = _reencode(media, clip_start, clip_end, shape, fps, cams[role]["codec"], out, step)
                 row.update(videos[role].append(media, n))
                 picks = np.unique(np.linspace(0, n - 1, min(n, IMAGE_STAT_SAMPLES)).round().astype(int))
                 image_samples[role].extend(_sample_frames(media, picks, fps))
@@ -415,36 +444,47 @@ def _write_shard(
     }
 
 
-def _window_stats(ws: Workspace, plan: ShardPlan, stride: int = 1) -> tuple[MaskedStats, MaskedStats]:
+def _shard_fps(plan: ShardPlan) -> int:
+    fps_values = {e["fps"] for e in plan.episodes}
+    if len(fps_values) != 1:
+        raise ExportError(f"shard {plan.name}: episodes have different fps {sorted(fps_values)} (pass --fps to convert)")
+    return fps_values.pop()
+
+
+def _window_stats(ws: Workspace, plan: ShardPlan, stride: int = 1, fps: int | None = None) -> tuple[MaskedStats, MaskedStats]:
     """State and action statistics of the shard's training windows (human: re-anchored).
 
     Read from the workspace frame tables (vectors only, no video), so a resumed export recomputes them
     cheaply for shards it keeps.
     """
     state, action = MaskedStats(schemas.STATE_DIM), MaskedStats(schemas.STATE_DIM)
+    fps = fps or _shard_fps(plan)
     for ep in plan.episodes:
-        table = pq.read_table(ws.path(ep["frames_path"]), columns=["state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid"])
-        start, end = ep.get("_clip") or (0, table.num_rows)
-        table = table.slice(start, end - start)
-        cols = {name: _column(table, name, width) for name, width in (("state", 23), ("state_mask", 23), ("action", 23), ("action_mask", 23), ("camera_pose", 9), ("camera_pose_valid", None))}
+        names = ["state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid"]
+        table, _, _, step = _episode_table(ws, ep, fps, names)
+        widths = {"state": 23, "state_mask": 23, "action": 23, "action_mask": 23, "camera_pose": 9, "camera_pose_valid": None}
+        cols = {name: _column(table, name, widths[name]) for name in names}
+        dims = (ep.get("action_next_frame_dims") or []) if step > 1 else []
+        cols["action"], cols["action_mask"] = _next_frame_actions(cols["action"], cols["action_mask"], cols["state"], cols["state_mask"], dims)
         windows = gather_windows(
             cols["state"], cols["state_mask"], cols["action"], cols["action_mask"], cols["camera_pose"], cols["camera_pose_valid"],
             WINDOW,
             reanchor=ep["embodiment"] == "human",  # human poses are re-expressed per window; robots stay put
-            starts=np.arange(0, end - start, stride),
+            starts=np.arange(0, table.num_rows, stride),
         )
         state.add(windows.state, windows.state_mask)
         action.add(windows.action, windows.action_mask)
     return state, action
 
 
-def _signature(plan: ShardPlan, resize) -> str:
+def _signature(plan: ShardPlan, resize, fps) -> str:
     """What a shard was made from; an existing shard with the same signature is kept on a rerun."""
     import hashlib
 
     parts = {
         "exporter": __version__,
         "resize": list(resize) if resize else None,
+        "fps": fps,
         "episodes": [[e["episode_id"], e["content_hash"], list(e.get("_clip") or (0, e["frame_count"]))] for e in plan.episodes],
     }
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
@@ -497,6 +537,7 @@ def export_lerobot(
     progress: bool = True,
     selection: str | None = None,
     resize: tuple[int, int] | None = None,
+    fps: int | None = None,
 ) -> ExportSummary:
     """Write `out/name/` from the workspace (or from `selections/<selection>.parquet` of it)."""
     from tqdm import tqdm
@@ -512,7 +553,7 @@ def export_lerobot(
     shards = []
     for plan in tqdm(plans, desc="export lerobot", unit="shard", disable=not progress):
         final = root / plan.name
-        signature = _signature(plan, resize)
+        signature = _signature(plan, resize, fps)
         record = final / SHARD_RECORD
         kept = None
         if record.exists() and (final / "meta" / "info.json").exists():
@@ -526,7 +567,7 @@ def export_lerobot(
         else:
             tmp = Path(tempfile.mkdtemp(prefix=f".{plan.name}.", suffix=".tmp", dir=root))
             try:
-                shard = _write_shard(workspace, plan, tmp / "shard", resize=resize)
+                shard = _write_shard(workspace, plan, tmp / "shard", resize=resize, fps=fps)
                 atomic_write_text(json.dumps({"signature": signature, "shard": shard}, indent=1), tmp / "shard" / SHARD_RECORD)
             except (VideoError, OSError, pa.ArrowException) as exc:
                 shutil.rmtree(tmp, ignore_errors=True)
@@ -544,7 +585,7 @@ def export_lerobot(
                 shutil.rmtree(old, ignore_errors=True)
         shard = dict(shard)
         shard["_kept"] = kept is not None
-        shard["_window_stats"] = _window_stats(workspace, plan)
+        shard["_window_stats"] = _window_stats(workspace, plan, fps=fps)
         shards.append(shard)
     # Shards of an earlier export that this one no longer has would mislead a reader of the folder.
     names = {s["name"] for s in shards}

@@ -256,6 +256,7 @@ class EpisodeMeta:
     embodiment: str = "robot"
     subtasks: list[dict] = field(default_factory=list)
     scene_text: str = ""
+    action_next_frame_dims: list[int] = field(default_factory=list)  # see schemas.EPISODE
     start_time_ns: int = 0
 
 
@@ -320,6 +321,7 @@ def write_episode(
         "scene_text": meta.scene_text,
         "scene_tags": [],
         "reference_frame": meta.reference_frame,
+        "action_next_frame_dims": list(meta.action_next_frame_dims),
         "cameras": rows + list(extra_cameras or []),
         "camera_pose_valid_fraction": float(np.mean(camera_valid)) if n else 0.0,
         "sync_error_max_ms": 0.0,

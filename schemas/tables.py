@@ -52,6 +52,9 @@ EPISODE = pa.schema(
         ("scene_text", pa.string()),
         ("scene_tags", pa.list_(pa.string())),
         ("reference_frame", pa.string()),
+        # Action dims that are "the state at the next frame" (not a command): an fps change must
+        # recompute them from the kept frames instead of keeping a 1-source-frame look-ahead.
+        ("action_next_frame_dims", pa.list_(pa.int32())),
         ("cameras", pa.list_(CAMERA)),
         ("camera_pose_valid_fraction", pa.float64()),
         ("sync_error_max_ms", pa.float64()),

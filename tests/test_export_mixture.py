@@ -210,3 +210,27 @@ def test_human_normalization_is_over_reanchored_windows_robot_over_fixed_frames(
     # Re-anchoring changed the human numbers: camera position at its own anchor frame is ~0.
     raw_cam_x = np.concatenate([np.asarray(pq.read_table(ws.path(e["frames_path"])).column("state").to_pylist())[:, 14] for e in ws.episodes().to_pylist() if e["source"] == "egoverse"])
     assert abs(manifest["normalization"]["egoverse"]["state"]["mean"][14] - raw_cam_x.mean()) > 1e-3
+
+
+def test_lower_fps_selects_frames_and_recomputes_next_frame_actions(mixture, tmp_path):
+    ws, _ = mixture
+    out = tmp_path / "export"
+    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "f15", "--fps", "15", "--no-progress"]) == 0
+    catalog = {e["episode_id"]: e for e in ws.episodes().to_pylist()}
+    for source in ("amp", "agibot"):
+        ds = LeRobotDataset(f"activescale/{source}-0000", root=out / f"f15/{source}-0000", video_backend="pyav")
+        assert ds.meta.fps == 15
+        eps = sorted(e for e in catalog if e.startswith(source + "/"))
+        assert [int(n) for n in ds.meta.episodes["length"]] == [-(-catalog[e]["frame_count"] // 2) for e in eps]
+        t = pq.read_table(ws.path(catalog[eps[0]]["frames_path"]))
+        state, action = np.asarray(t.column("state").to_pylist()), np.asarray(t.column("action").to_pylist())
+        got = ds[3]  # exported frame 3 = source frame 6
+        np.testing.assert_allclose(got["observation.state"].numpy(), state[6], atol=1e-6)
+        next_dims = catalog[eps[0]]["action_next_frame_dims"]
+        kept = [d for d in range(23) if d not in next_dims]
+        np.testing.assert_allclose(got["action"].numpy()[next_dims], state[8][next_dims], atol=1e-6)  # pose at the next kept frame
+        np.testing.assert_allclose(got["action"].numpy()[kept], action[6][kept], atol=1e-6)  # commands stay as sent
+        assert got["timestamp"].item() == pytest.approx(3 / 15)
+    assert catalog[next(e for e in catalog if e.startswith("amp/"))]["action_next_frame_dims"] == list(range(21))
+    assert cli(["export", "lerobot", "--check", str(out / "f15")]) == 0
+    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "f7", "--fps", "7", "--no-progress"]) == 2

@@ -175,6 +175,7 @@ def _ingest(job: AgibotJob) -> Outcome:
         if stem not in cfg.cameras.values()
     ]
     meta = EpisodeMeta(
+        action_next_frame_dims=list(range(14, 21)),  # the head camera's realized pose at t+1
         episode_id=job.episode_id,
         source=SOURCE,
         robot_type=cfg.robot_type,

@@ -164,6 +164,7 @@ def _ingest(job: AmpJob) -> Outcome:
         "scene_text": "",
         "scene_tags": [],
         "reference_frame": "F_U",
+        "action_next_frame_dims": list(range(21)),  # realized poses at t+1; grippers are the teleop command
         "cameras": cameras,
         **quality,
         "frames_path": frames_rel,

@@ -203,6 +203,7 @@ def _ingest(job: EgoliveJob) -> Outcome:
         distortion=intrinsics.distortion,
     )
     meta = EpisodeMeta(
+        action_next_frame_dims=list(range(schemas.STATE_DIM)),  # humans: action = the next frame's poses
         episode_id=job.episode_id,
         source=SOURCE,
         robot_type=layout.robot_type,

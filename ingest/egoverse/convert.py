@@ -306,6 +306,7 @@ def _ingest(job: EgoverseJob) -> Outcome:
     )
     scene = "; ".join(f"{k}: {attrs[k]}" for k in SCENE_ATTRS if attrs.get(k))
     meta = EpisodeMeta(
+        action_next_frame_dims=list(range(schemas.STATE_DIM)),  # humans: action = the next frame's poses
         episode_id=job.episode_id,
         source=SOURCE,
         embodiment="human",
