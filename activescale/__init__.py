@@ -1,3 +1,22 @@
 """activescale: egocentric human and robot recordings → one schema → sharded LeRobot datasets."""
 
+import os as _os
+import sys as _sys
+
 __version__ = "0.1.0"
+
+
+def exit_now(code: int) -> None:
+    """Flush and end the process with `code`, skipping C++ static teardown.
+
+    pyarrow's parquet reader threads (reached through pandas.read_parquet, e.g. inside LeRobot) can
+    outlive Python's final teardown and abort a process that already finished its work (exit 134,
+    "terminate called without an active exception"; apache/arrow#34314, #50482). Everything we write
+    is closed or atomically renamed before this point, so nothing is lost by not running it.
+    """
+    for stream in (_sys.stdout, _sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    _os._exit(code)

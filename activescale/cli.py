@@ -5,7 +5,7 @@ import logging
 import sys
 from pathlib import Path
 
-from activescale import __version__
+from activescale import __version__, exit_now
 from activescale.executors import EXECUTORS, default_workers
 from activescale.workspace import Workspace
 
@@ -157,6 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     lerobot.add_argument("--selection", metavar="NAME", help="export only what selections/NAME.parquet lists (written by `activescale curate`), clips included")
     lerobot.add_argument("--resize", metavar="HxW", help="re-encode every camera once to this size, e.g. 224x224 (default: stream copy)")
     lerobot.add_argument("--fps", type=int, metavar="F", help="export at F fps: every k-th frame of sources recorded at k*F fps (video re-encoded once; next-frame actions recomputed on the kept frames)")
+    lerobot.add_argument("--concat-videos", action="store_true", help="re-mux each camera's episodes into ~200 MB files (LeRobot's default layout, fewer files for the Hub) instead of one linked file per episode")
     lerobot.add_argument("--shard-frames", type=int, default=None, metavar="N", help="frames per shard before a source is split (default 200000)")
     lerobot.add_argument("--no-progress", action="store_true", help="no progress bar")
     lerobot.add_argument(
@@ -291,9 +292,15 @@ def _export_lerobot(args) -> int:
         selection=args.selection,
         resize=resize,
         fps=args.fps,
+        concat_videos=args.concat_videos,
     )
     print(summary.report())
     return 0
+
+
+def run() -> None:
+    """The console script: `main`, then a clean exit (see `activescale.exit_now`)."""
+    exit_now(main())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -343,4 +350,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

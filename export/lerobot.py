@@ -7,10 +7,12 @@ beside its final place and renamed into it when complete.
 """
 
 import json
+import os
 import shutil
 import tempfile
 import uuid
 from dataclasses import dataclass, field
+from fractions import Fraction
 from pathlib import Path
 
 import av
@@ -162,25 +164,80 @@ def _sample_frames(path: Path, frame_indices: np.ndarray, fps: int) -> list[np.n
     return out
 
 
-class _VideoFiles:
-    """One camera's `videos/<key>/chunk-XXX/file-YYY.mp4` sequence, rolled over by size."""
+def _fits_as_is(source: Path, fps: int, frames: int) -> bool:
+    """True when the mp4 can be placed as it is: exactly `frames` packets at k/fps from 0 (so
+    LeRobot's from_timestamp = 0 addresses frame k at k/fps). A demux, no decode."""
+    with av.open(str(source)) as container:
+        stream = container.streams.video[0]
+        ticks = Fraction(stream.time_base) * fps
+        pts = sorted(p.pts for p in container.demux(stream) if p.size and p.pts is not None)
+    if len(pts) != frames:
+        return False
+    expected = [round(k / ticks) for k in range(frames)]  # frame k's pts in the stream's time base
+    return all(abs(a - b) <= 1 for a, b in zip(pts, expected))
 
-    def __init__(self, root: Path, key: str, fps: int) -> None:
-        self.root, self.key, self.fps = root, key, fps
+
+class _VideoFiles:
+    """One camera's `videos/<key>/chunk-XXX/file-YYY.mp4` sequence.
+
+    Default: one file per episode, hard-linked (or copied) from the workspace when it already fits —
+    the layout LeRobot's own aggregation writes with `concatenate_videos=False`; nothing is re-muxed.
+    `concat=True`: episodes are re-muxed into files rolled over by size (LeRobot's default layout,
+    fewer files for the Hub).
+    """
+
+    def __init__(self, root: Path, key: str, fps: int, concat: bool = False) -> None:
+        self.root, self.key, self.fps, self.concat = root, key, fps, concat
         self.chunk, self.file = 0, 0
         self.writer: StreamCopyWriter | None = None
         self.first_file: Path | None = None
+        self.used = False
 
     def _path(self) -> Path:
         return self.root / "videos" / self.key / f"chunk-{self.chunk:03d}" / f"file-{self.file:03d}.mp4"
 
+    def _next_file(self) -> None:
+        self.file += 1
+        if self.file >= CHUNKS_SIZE:
+            self.chunk, self.file = self.chunk + 1, 0
+
     def append(self, source: Path, expected_frames: int) -> dict:
+        if not self.concat:
+            return self._place(source, expected_frames)
+        return self._append_concat(source, expected_frames)
+
+    def _place(self, source: Path, expected_frames: int) -> dict:
+        if self.used:
+            self._next_file()
+        self.used = True
+        path = self._path()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.first_file = self.first_file or path
+        if _fits_as_is(source, self.fps, expected_frames):
+            try:
+                os.link(source, path)
+            except OSError:  # another filesystem: a plain byte copy
+                shutil.copyfile(source, path)
+        else:  # timestamps not at k/fps from 0: re-mux (packets still copied, not re-encoded)
+            writer = StreamCopyWriter(path, self.fps)
+            try:
+                writer.append(source)
+            finally:
+                writer.close()
+            if writer.frames != expected_frames:
+                raise ExportError(f"{source}: has {writer.frames} video frames, the frame table has {expected_frames} rows")
+        return {
+            f"videos/{self.key}/chunk_index": self.chunk,
+            f"videos/{self.key}/file_index": self.file,
+            f"videos/{self.key}/from_timestamp": 0.0,
+            f"videos/{self.key}/to_timestamp": expected_frames / self.fps,
+        }
+
+    def _append_concat(self, source: Path, expected_frames: int) -> dict:
         if self.writer is not None and self.writer.size_bytes() + source.stat().st_size > VIDEO_FILE_SIZE_MB << 20:
             self.writer.close()
             self.writer = None
-            self.file += 1
-            if self.file >= CHUNKS_SIZE:
-                self.chunk, self.file = self.chunk + 1, 0
+            self._next_file()
         if self.writer is None:
             path = self._path()
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -235,6 +292,25 @@ def _next_frame_actions(action: np.ndarray, action_mask: np.ndarray, state: np.n
     return action, action_mask
 
 
+def _write_indexed_table(mapping: dict[str, int], index_name: str, column: str, path: Path) -> None:
+    """A parquet file that pandas reads back as a DataFrame indexed by the text (what LeRobot reads
+    tasks.parquet as), written with pyarrow and pandas' own schema metadata, so pandas need not be imported."""
+    pandas_meta = {
+        "index_columns": [index_name],
+        "column_indexes": [{"name": None, "field_name": None, "pandas_type": "unicode", "numpy_type": "object", "metadata": {"encoding": "UTF-8"}}],
+        "columns": [
+            {"name": column, "field_name": column, "pandas_type": "int64", "numpy_type": "int64", "metadata": None},
+            {"name": index_name, "field_name": index_name, "pandas_type": "unicode", "numpy_type": "object", "metadata": None},
+        ],
+        "attributes": {},
+        "creator": {"library": "pyarrow", "version": pa.__version__},
+        "pandas_version": "2.0.0",
+    }
+    schema = pa.schema([(column, pa.int64()), (index_name, pa.string())], metadata={b"pandas": json.dumps(pandas_meta).encode()})
+    table = pa.table({column: list(mapping.values()), index_name: list(mapping.keys())}, schema=schema)
+    pq.write_table(table, path)
+
+
 def _reencode(source: Path, start: int, end: int, size: tuple[int, int], fps: int, codec: str, out: Path, step: int = 1) -> Path:
     """Frames start, start + step, … < end of `source`, resized to `size` (H, W), encoded once into `out`.
 
@@ -267,6 +343,7 @@ def _write_shard(
     stats_stride: int = 1,
     resize: tuple[int, int] | None = None,
     fps: int | None = None,
+    concat_videos: bool = False,
 ) -> dict:
     scratch = dest.parent / "reencoded"  # inside the shard's hidden temporary folder
     fps = fps or _shard_fps(plan)
@@ -281,7 +358,7 @@ def _write_shard(
 
     data_path = dest / "data" / "chunk-000" / "file-000.parquet"
     data_path.parent.mkdir(parents=True)
-    videos = {role: _VideoFiles(dest, video_key(role), fps) for role in roles}
+    videos = {role: _VideoFiles(dest, video_key(role), fps, concat_videos) for role in roles}
     episode_rows = []
     collected: dict[str, list[np.ndarray]] = {k: [] for k in [*VECTOR_FEATURES, *DEFAULT_FEATURES]}
     image_samples: dict[str, list[np.ndarray]] = {role: [] for role in roles}
@@ -368,15 +445,8 @@ def _write_shard(
     meta = dest / "meta"
     (meta / "episodes" / "chunk-000").mkdir(parents=True)
     pq.write_table(pa.Table.from_pylist(episode_rows), meta / "episodes" / "chunk-000" / "file-000.parquet")
-    import pandas as pd  # LeRobot reads tasks.parquet with pandas (the task string is the index); slow import
-
-    pd.DataFrame({"task_index": list(tasks.values())}, index=pd.Index(list(tasks.keys()), name="task")).to_parquet(
-        meta / "tasks.parquet"
-    )
-    # Same shape as tasks.parquet: the subtask text is the index, `subtask_index` the value in data/.
-    pd.DataFrame(
-        {"subtask_index": list(subtasks.values())}, index=pd.Index(list(subtasks.keys()), name="subtask", dtype=object)
-    ).to_parquet(meta / "subtasks.parquet")
+    _write_indexed_table(tasks, "task", "task_index", meta / "tasks.parquet")
+    _write_indexed_table(subtasks, "subtask", "subtask_index", meta / "subtasks.parquet")
     features = {key: feat for key, (_, feat) in VECTOR_FEATURES.items()}
     for role in roles:
         info = probe(videos[role].first_file)
@@ -477,7 +547,7 @@ def _window_stats(ws: Workspace, plan: ShardPlan, stride: int = 1, fps: int | No
     return state, action
 
 
-def _signature(plan: ShardPlan, resize, fps) -> str:
+def _signature(plan: ShardPlan, resize, fps, concat_videos) -> str:
     """What a shard was made from; an existing shard with the same signature is kept on a rerun."""
     import hashlib
 
@@ -485,6 +555,7 @@ def _signature(plan: ShardPlan, resize, fps) -> str:
         "exporter": __version__,
         "resize": list(resize) if resize else None,
         "fps": fps,
+        "concat_videos": concat_videos,
         "episodes": [[e["episode_id"], e["content_hash"], list(e.get("_clip") or (0, e["frame_count"]))] for e in plan.episodes],
     }
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
@@ -538,6 +609,7 @@ def export_lerobot(
     selection: str | None = None,
     resize: tuple[int, int] | None = None,
     fps: int | None = None,
+    concat_videos: bool = False,
 ) -> ExportSummary:
     """Write `out/name/` from the workspace (or from `selections/<selection>.parquet` of it)."""
     from tqdm import tqdm
@@ -553,7 +625,7 @@ def export_lerobot(
     shards = []
     for plan in tqdm(plans, desc="export lerobot", unit="shard", disable=not progress):
         final = root / plan.name
-        signature = _signature(plan, resize, fps)
+        signature = _signature(plan, resize, fps, concat_videos)
         record = final / SHARD_RECORD
         kept = None
         if record.exists() and (final / "meta" / "info.json").exists():
@@ -567,7 +639,7 @@ def export_lerobot(
         else:
             tmp = Path(tempfile.mkdtemp(prefix=f".{plan.name}.", suffix=".tmp", dir=root))
             try:
-                shard = _write_shard(workspace, plan, tmp / "shard", resize=resize, fps=fps)
+                shard = _write_shard(workspace, plan, tmp / "shard", resize=resize, fps=fps, concat_videos=concat_videos)
                 atomic_write_text(json.dumps({"signature": signature, "shard": shard}, indent=1), tmp / "shard" / SHARD_RECORD)
             except (VideoError, OSError, pa.ArrowException) as exc:
                 shutil.rmtree(tmp, ignore_errors=True)

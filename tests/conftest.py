@@ -9,3 +9,19 @@ os.environ.setdefault("SVT_LOG", "1")
 @pytest.fixture(scope="session")
 def sample_root(tmp_path_factory):
     return tmp_path_factory.mktemp("amp")
+
+_EXIT_STATUS = {}
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT_STATUS["code"] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    # After the report is printed: end without C++ static teardown, where pyarrow's reader threads
+    # can abort a finished run (see activescale.exit_now).
+    if "code" in _EXIT_STATUS:
+        from activescale import exit_now
+
+        exit_now(_EXIT_STATUS["code"])

@@ -23,7 +23,9 @@ def exported(tmp_path_factory):
     ws = root / "ws"
     assert cli(["ingest", "amp", str(bags), "--workspace", str(ws), "--workers", "2", "--no-progress", "--task", "open the drawer"]) == 0
     out = root / "export"
-    assert cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "t", "--no-progress"]) == 0
+    # LeRobot's default layout (episodes re-muxed into shared files); the per-episode layout is the
+    # default and is covered by tests/test_export_mixture.py.
+    assert cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "t", "--concat-videos", "--no-progress"]) == 0
     return Workspace(ws), out / "t"
 
 

@@ -234,3 +234,14 @@ def test_lower_fps_selects_frames_and_recomputes_next_frame_actions(mixture, tmp
     assert catalog[next(e for e in catalog if e.startswith("amp/"))]["action_next_frame_dims"] == list(range(21))
     assert cli(["export", "lerobot", "--check", str(out / "f15")]) == 0
     assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "f7", "--fps", "7", "--no-progress"]) == 2
+
+
+def test_default_layout_links_each_episode_video_unchanged(mixture):
+    ws, root = mixture
+    ds = LeRobotDataset("activescale/amp-0000", root=root / "amp-0000", video_backend="pyav")
+    ep = sorted((e for e in ws.episodes().to_pylist() if e["source"] == "amp"), key=lambda e: e["episode_id"])[0]
+    key = "observation.images.front"
+    file = int(ds.meta.episodes[f"videos/{key}/file_index"][0])
+    exported = root / f"amp-0000/videos/{key}/chunk-000/file-{file:03d}.mp4"
+    source = ws.path(next(c["media_path"] for c in ep["cameras"] if c["role"] == "front"))
+    assert exported.read_bytes() == source.read_bytes()

@@ -408,10 +408,12 @@ def test_export_loads_in_lerobot_with_features_shapes_and_lengths(exported):
 def test_exported_mp4_holds_the_source_packets_unchanged(exported, ingested):
     ws, shard, ds = exported
     _, _, data = ingested
-    dst = _packets(shard / "videos/observation.images.left_wrist/chunk-000/file-000.mp4")
     catalog = sorted(ws.episodes().to_pylist(), key=lambda e: e["episode_id"])
     assert catalog[1]["episode_id"] == f"robocoin/{GOOD}-000001"
-    offset = catalog[0]["frame_count"]
+    key = "observation.images.left_wrist"
+    meta = ds.meta.episodes
+    chunk, file = int(meta[f"videos/{key}/chunk_index"][1]), int(meta[f"videos/{key}/file_index"][1])
+    dst = _packets(shard / f"videos/{key}/chunk-{chunk:03d}/file-{file:03d}.mp4")  # episode 1's own file
     source = _packets(data / GOOD / "videos/chunk-000/observation.images.cam_left_wrist_rgb/episode_000001.mp4")
-    assert dst[offset : offset + len(source)] == source
-    assert len(dst) == len(ds)
+    assert dst == source
+    assert float(meta[f"videos/{key}/from_timestamp"][1]) == 0.0
