@@ -13,6 +13,7 @@ EPILOG = """\
 stages talk only through the workspace (default ./workspace, or $ACTIVESCALE_WORKSPACE):
   activescale ingest amp ./bags          ROS bags -> workspace (catalog, frame tables, mp4s)
   activescale ingest agibot ./agibot     AgiBot World release (folders or .tar shards) -> workspace
+  activescale curate --filter indoor-household   tag, filter, rank clips -> selections/<name>.parquet
   activescale export lerobot             workspace -> export/<name>/ (LeRobot v3.0 shards + mixture.json)
 """
 
@@ -140,6 +141,133 @@ def build_parser() -> argparse.ArgumentParser:
     egolive.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
     _add_executor(egolive)
 
+    curate = sub.add_parser(
+        "curate",
+        help="tag, filter and rank clips of the workspace into selections/<name>.parquet",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "Choose the clips to train on. A clip is a run of valid camera poses at least one training window\n"
+            "long (human; a lost track makes two clips) or a whole robot episode with actions.\n\n"
+            "Each episode carries scene tags (indoor, outdoor, household, kitchen, retail, ...) and activity tags\n"
+            "(manipulation, navigation, ...) derived at ingest from its scene/task/subtask text by the lexicon\n"
+            "(curation/lexicon.toml; text it cannot place goes to a local all-MiniLM-L6-v2 compared with tag\n"
+            "descriptions), each with its reason, and quality figures per episode and clip. Catalogs from before\n"
+            "curation, or tagged with another lexicon, are brought up to date first.\n\n"
+            "--filter PRESET (curation/presets.toml; repeat to require several) and --where SQL drop clips. Kept\n"
+            "clips get a priority in [0, 1]: the similarity of their task/subtask text to the nearest downstream\n"
+            "task (default: the paper's Bag, Drawer, Table, Pot, Box). Writes selections/NAME.parquet (for\n"
+            "`activescale export lerobot --selection NAME`) and prints what was kept and dropped, per source and\n"
+            "reason, and the top tags. Exit 1 when nothing is kept (no selection is written then)."
+        ),
+        epilog=(
+            "examples:\n"
+            "  activescale curate --filter indoor-household\n"
+            "  activescale curate --filter indoor-household --where \"source = 'egoverse' AND duration_s > 10\"\n"
+            "  activescale curate --filter valid --where \"array_contains(scene_tags, 'kitchen')\" --name kitchen\n"
+            "  activescale curate --filter indoor-household --prioritize \"open the drawer and take out the cup\" --report hh.html\n"
+            "--where columns: every catalog column (source, embodiment, duration_s, task, scene_text, scene_tags,\n"
+            "activity_tags, wrist_coverage, has_task_text, ...) and per clip clip_start, clip_end, clip_frames,\n"
+            "clip_duration_s, clip_camera_valid_fraction, clip_max_camera_position_jump_m,\n"
+            "clip_max_camera_rotation_jump_rad, clip_wrist_coverage, clip_action_coverage, clip_has_subtask_text."
+        ),
+    )
+    _add_workspace(curate)
+    curate.add_argument("--filter", dest="filters", action="append", default=[], metavar="PRESET", help="keep clips that pass this preset (repeatable: all must pass); see --list-presets")
+    curate.add_argument("--where", metavar="SQL", help="keep clips where this Polars SQL predicate over catalog and clip columns holds")
+    ranking = curate.add_mutually_exclusive_group()
+    ranking.add_argument("--prioritize", action="append", metavar="TEXT", help="downstream task description to rank clips by (repeatable; default: the paper's five task families)")
+    ranking.add_argument("--prioritize-file", metavar="FILE", help="task descriptions, one per line ('Name: description'), or TOML [downstream.<name>] description = ...")
+    ranking.add_argument("--no-priority", action="store_true", help="do not rank (priority 1 for every clip; loads no model)")
+    curate.add_argument("--name", help="selection name (default: the filters joined by '+', else 'curated')")
+    curate.add_argument("--report", metavar="FILE.html", help="also write the report with histograms as one self-contained HTML file")
+    curate.add_argument("--retag", action="store_true", help="re-derive every episode's tags (else only where the lexicon changed)")
+    curate.add_argument("--recompute-quality", action="store_true", help="recompute quality figures and clips from the frame tables (else only where missing)")
+    curate.add_argument("--lexicon", action="append", default=[], metavar="FILE", help="lexicon TOML merged over curation/lexicon.toml (re-tags the catalog with it)")
+    curate.add_argument("--presets", action="append", default=[], metavar="FILE", help="presets TOML merged over curation/presets.toml")
+    curate.add_argument("--list-presets", action="store_true", help="print the presets and downstream tasks, and exit")
+
+    view = sub.add_parser(
+        "view",
+        help="inspect one episode (workspace or export) in Rerun",
+        description=(
+            "Log one episode as a Rerun recording (recording id = episode id; timelines frame and time): each camera "
+            "as its mp4 with frame references (no re-decoding), the front camera as a pinhole moving with its pose in "
+            "the episode's reference frame, end effectors / wrists with trajectories and grippers, base (v, w), all "
+            "23 state and action dimensions as named series (masked values not drawn), task and subtasks as text. "
+            "Default: save an .rrd in views/ beside the workspace (or export) folder and print how to open it. "
+            "--export DIR --shard NAME --episode N views an exported LeRobot episode instead; --window T adds the "
+            "training window at frame t as the trainer sees it (history frames, anchor, action chunk; human "
+            "sources re-anchored in the anchor camera frame)."
+        ),
+    )
+    view.add_argument("episode_id", nargs="?", metavar="EPISODE_ID", help="workspace episode id <source>/<id> (the episode_id column of catalog/episodes.parquet)")
+    _add_workspace(view)
+    view.add_argument("--export", metavar="DIR", help="an export folder (export/<name>, holding mixture.json) or one shard folder")
+    view.add_argument("--shard", metavar="NAME", help="shard folder inside --export, e.g. amp-0000")
+    view.add_argument("--episode", type=int, metavar="N", help="episode_index inside the shard")
+    view.add_argument("--window", type=int, metavar="T", help="also show the training window at frame T")
+    view.add_argument("--save", metavar="FILE.rrd", help="where to write the recording (default views/... beside the workspace or export)")
+    view.add_argument("--spawn", action="store_true", help="stream into a native Rerun viewer instead of a file (needs a display)")
+    view.add_argument("--serve", action="store_true", help="write the .rrd, then serve it over gRPC on 127.0.0.1 only until Ctrl-C")
+    view.add_argument("--port", type=int, default=9876, help="port for --serve (default 9876)")
+    view.add_argument("--list", action="store_true", help="list the episodes of the workspace (or of --export DIR) and exit")
+
+    train = sub.add_parser(
+        "train",
+        help="train the bundled camera-token policy on an exported mixture",
+        description=(
+            "Train the small camera-token policy (trainer/) on a mixture.json: shards read with LeRobot and the manifest's "
+            "window (front history t-48, t-32, t-16, t; 50-step action chunk), human windows re-anchored, state/action "
+            "normalized per source, masked dimensions and padding left out of every loss. "
+            "--preset mid co-trains human and robot shards 1:1 with L = L_subtask^H + 0.2 L_flow^H + L_flow^R + 0.2 L_cam; "
+            "--preset post trains on the AMP shards only with L = L_flow + 0.2 L_cam (--init CKPT starts from a mid run). "
+            "The FAST token objective is not implemented. Writes OUT/checkpoints/step-N.pt every --save-every steps and "
+            "at the end, OUT/metrics.jsonl (one line per step), OUT/loss_curve.png; --resume continues a run exactly."
+        ),
+    )
+    train.add_argument("--mixture", required=True, metavar="FILE", help="mixture.json (or its folder) written by `activescale export lerobot`")
+    train.add_argument("--preset", required=True, choices=("mid", "post"), help="mid: human+robot co-training 1:1; post: AMP shards only")
+    train.add_argument("--steps", type=int, required=True, metavar="N", help="optimisation steps in total (a resumed run stops at N too)")
+    train.add_argument("--batch-size", type=int, default=8, metavar="B", help="samples per step (default 8)")
+    train.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where the model runs (default cpu)")
+    train.add_argument("--out", required=True, metavar="DIR", help="run folder: checkpoints/, metrics.jsonl, loss_curve.png, config.json")
+    train.add_argument("--init", metavar="CKPT", help="start from this checkpoint's weights and architecture (e.g. post-training from a mid run)")
+    train.add_argument("--resume", nargs="?", const="latest", metavar="CKPT", help="continue from CKPT, or (no value) from the newest checkpoint in --out; the run keeps its saved options but --steps/--device/--workers")
+    train.add_argument("--lr", type=float, default=3e-4, help="peak AdamW learning rate (default 3e-4; warm-up, then cosine to 10%%)")
+    train.add_argument("--seed", type=int, default=0, help="seed of the initialisation, batches and flow noise (default 0)")
+    train.add_argument("--norm", choices=("quantile", "mean_std"), default="quantile", help="state/action normalization from the manifest's per-source stats (default quantile: q01/q99 to -1/+1)")
+    train.add_argument("--save-every", type=int, default=500, metavar="N", help="checkpoint every N steps (default 500) and at the end")
+    train.add_argument("--workers", type=int, default=2, metavar="N", help="data-loading processes (default 2; 0 loads in the main process)")
+    train.add_argument("--threads", type=int, metavar="N", help="torch CPU threads (default torch's; 1 is fastest for the tiny default model)")
+    train.add_argument("--dim", type=int, default=64, help="token width (default 64)")
+    train.add_argument("--depth", type=int, default=2, help="prefix transformer layers (default 2)")
+    train.add_argument("--expert-depth", type=int, default=2, help="action-expert layers (default 2)")
+    train.add_argument("--heads", type=int, default=4, help="attention heads (default 4)")
+    train.add_argument("--image-size", type=int, default=32, help="every view is resized to this square size (default 32)")
+    train.add_argument("--patch-size", type=int, default=8, help="image patch size (default 8: 16 tokens per view at 32x32)")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    infer = sub.add_parser(
+        "infer",
+        help="predict an action chunk with a trained checkpoint and report action-generation throughput",
+        description=(
+            "Build the training sample of one frame of an exported episode, generate a 50-step action chunk (flow matching, "
+            "Euler steps from noise), de-normalize it with the source's statistics and put it in the source's frame (robot "
+            "frame; human chunks mapped back from the anchor camera frame to the recording's world frame). Then time "
+            "repeated generations on the device: actions/s = chunk length x chunks / seconds (the paper's throughput metric)."
+        ),
+    )
+    infer.add_argument("--checkpoint", required=True, metavar="CKPT", help="a checkpoint file, or a run folder (its newest checkpoint)")
+    infer.add_argument("--mixture", required=True, metavar="FILE", help="mixture.json (or its folder) holding the episode")
+    infer.add_argument("--episode", required=True, metavar="EPISODE_ID", help="episode id as in the manifest's episode_ids, e.g. amp/<name>")
+    infer.add_argument("--frame", type=int, metavar="T", help="frame of the episode (default: the first with a full history, 48)")
+    infer.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to run and time the model (default cpu)")
+    infer.add_argument("--flow-steps", type=int, default=10, metavar="N", help="Euler integration steps (default 10)")
+    infer.add_argument("--repeats", type=int, default=20, metavar="N", help="timed generations after 2 warm-up ones (default 20)")
+    infer.add_argument("--seed", type=int, default=0, help="seed of the initial noise (default 0)")
+    infer.add_argument("--threads", type=int, metavar="N", help="torch CPU threads (default torch's)")
+    infer.add_argument("--out", metavar="FILE.json", help="also write the chunk, recorded chunk and timing as JSON")
+
     rig = sub.add_parser("rig", help="print the default rig file of a source, to copy and edit")
     rig.add_argument("source", choices=("amp", "agibot", "egoverse", "egolive"))
 
@@ -265,6 +393,46 @@ def _ingest_egolive(args) -> int:
     return 0 if summary.ok else 1
 
 
+def _curate(args) -> int:
+    from curation.report import html_report, text_report
+    from curation.select import CurationError, curate, load_presets, read_task_descriptions
+
+    try:
+        if args.list_presets:
+            presets = load_presets(args.presets)
+            print("\n".join(p.describe() for p in presets.presets.values()))
+            print("downstream tasks (default --prioritize):")
+            print("\n".join(f"    {name}: {text}" for name, text in presets.downstream.items()))
+            return 0
+        tasks = None
+        if args.prioritize:
+            tasks = {text if len(text) <= 40 else text[:39] + "…": text for text in args.prioritize}
+        elif args.prioritize_file:
+            tasks = read_task_descriptions(args.prioritize_file)
+        result = curate(
+            Workspace(args.workspace),
+            filters=args.filters,
+            where=args.where,
+            tasks=tasks,
+            prioritize_clips=not args.no_priority,
+            name=args.name,
+            retag=args.retag or bool(args.lexicon),
+            recompute_quality=args.recompute_quality,
+            lexicon_files=args.lexicon,
+            preset_files=args.presets,
+        )
+    except CurationError as exc:
+        print(f"activescale: error: {exc}", file=sys.stderr)
+        return 2
+    print(text_report(result))
+    if args.report:
+        from activescale.workspace import atomic_write_text
+
+        atomic_write_text(html_report(result), Path(args.report))
+        print(f"report: {args.report}")
+    return 0 if result.path is not None else 1
+
+
 def _export_lerobot(args) -> int:
     if args.check:
         from export.check import check_export
@@ -295,6 +463,124 @@ def _export_lerobot(args) -> int:
         concat_videos=args.concat_videos,
     )
     print(summary.report())
+    return 0
+
+
+def _view(args) -> int:
+    from activescale.viewer import (
+        ViewError,
+        default_rrd_path,
+        list_export,
+        list_workspace,
+        load_exported_episode,
+        load_workspace_episode,
+        serve_recording,
+        serve_url,
+        spawn_viewer,
+        write_recording,
+    )
+
+    def usage(message: str) -> int:
+        print(f"activescale view: error: {message}", file=sys.stderr)
+        return 2
+
+    if args.list:
+        print(list_export(args.export) if args.export else list_workspace(Workspace(args.workspace)))
+        return 0
+    if args.spawn and (args.save or args.serve):
+        return usage("--spawn streams to a viewer; it does not combine with --save or --serve")
+    try:
+        if args.export:
+            if args.episode_id:
+                return usage("give either EPISODE_ID (workspace) or --export DIR --shard NAME --episode N, not both")
+            if args.episode is None:
+                return usage("--export needs --episode N (the episode_index inside the shard)")
+            episode = load_exported_episode(args.export, args.shard, args.episode)
+            default = default_rrd_path(export=Path(args.export), shard=args.shard, episode_index=args.episode, window=args.window)
+        else:
+            if not args.episode_id:
+                return usage("name an episode: activescale view EPISODE_ID [--workspace DIR], or --export DIR --shard NAME --episode N")
+            if args.shard or args.episode is not None:
+                return usage("--shard and --episode go with --export DIR")
+            ws = Workspace(args.workspace)
+            episode = load_workspace_episode(ws, args.episode_id)
+            default = default_rrd_path(workspace=ws, episode_id=args.episode_id, window=args.window)
+        if args.spawn:
+            spawn_viewer(episode, window=args.window)
+            print(f"streamed {episode.recording_id} ({episode.frames} frames) to a new Rerun viewer")
+            return 0
+        path = write_recording(episode, Path(args.save) if args.save else default, window=args.window)
+    except ViewError as exc:
+        return usage(str(exc))
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): recording {episode.recording_id}, {episode.frames} frames")
+    if args.serve:
+        print(f"serving on {serve_url(args.port)} (loopback only); open it with:  rerun {serve_url(args.port)}   (Ctrl-C stops)", flush=True)
+        return serve_recording(path, args.port)
+    print(f"open it with:  rerun {path}")
+    return 0
+
+
+def _train(args) -> int:
+    from trainer.data import TrainerError
+    from trainer.model import ModelConfig
+    from trainer.train import TrainOptions, train
+
+    for flag, value in (("--steps", args.steps), ("--batch-size", args.batch_size), ("--save-every", args.save_every)):
+        if value < 1:
+            print(f"activescale: error: {flag} must be at least 1, got {value}", file=sys.stderr)
+            return 2
+    try:
+        model = ModelConfig(dim=args.dim, depth=args.depth, expert_depth=args.expert_depth, heads=args.heads, image_size=args.image_size, patch_size=args.patch_size)
+    except ValueError as exc:
+        print(f"activescale: error: {exc}", file=sys.stderr)
+        return 2
+    options = TrainOptions(
+        mixture=args.mixture, preset=args.preset, steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, norm=args.norm,
+        save_every=args.save_every, workers=args.workers, device=args.device, threads=args.threads, init=args.init, model=model,
+    )
+    try:
+        result = train(options, args.out, resume=args.resume, progress=not args.no_progress)
+    except TrainerError as exc:
+        print(f"activescale: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"trained --preset {args.preset} to step {result.step}: " + ", ".join(f"{k} {v:.4f}" for k, v in result.losses.items()))
+    print(f"  checkpoint {result.checkpoint}\n  metrics    {result.metrics}\n  loss curve {result.loss_curve}")
+    return 0
+
+
+def _infer(args) -> int:
+    import json
+
+    import torch
+
+    from trainer.data import TrainerError
+    from trainer.infer import infer
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    if args.flow_steps < 1 or args.repeats < 1:
+        print("activescale: error: --flow-steps and --repeats must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        r = infer(args.checkpoint, args.mixture, args.episode, frame=args.frame, device=args.device, flow_steps=args.flow_steps, repeats=args.repeats, seed=args.seed)
+    except TrainerError as exc:
+        print(f"activescale: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"checkpoint {r['checkpoint']} (step {r['checkpoint_step']}, preset {r['preset']})")
+    print(f"episode {r['episode']} in {r['shard']} ({r['source']}, {r['group']}), frame {r['frame']} of {r['episode_frames']} at {r['fps']} fps")
+    print(f"action chunk {len(r['action'])} x {len(r['names'])}, de-normalized, in {r['reference_frame']}")
+    for k in (0, len(r["action"]) - 1):
+        print(f"  a[t+{k}]: " + " ".join(f"{r['names'][d]}={r['action'][k][d]:+.3f}" for d in r["supervised_dims"]))
+    if r["mean_abs_error"] is not None:
+        print(f"  mean |predicted - recorded| over supervised entries: {r['mean_abs_error']:.4f}")
+    print(
+        f"action generation: {r['actions_per_second']:.1f} actions/s on {r['device']} "
+        f"({r['chunks_timed']} chunks of {len(r['action'])} in {r['seconds']:.3f} s, {r['chunk_latency_ms']:.1f} ms per chunk, "
+        f"{r['flow_steps']} flow steps, batch 1)"
+    )
+    if args.out:
+        Path(args.out).write_text(json.dumps(r, indent=1))
+        print(f"wrote {args.out}")
     return 0
 
 
@@ -341,8 +627,16 @@ def main(argv: list[str] | None = None) -> int:
 
             print(default_rig_text(), end="")
             return 0
+        if args.command == "train":
+            return _train(args)
+        if args.command == "infer":
+            return _infer(args)
+        if args.command == "curate":
+            return _curate(args)
         if args.command == "export" and args.format == "lerobot":
             return _export_lerobot(args)
+        if args.command == "view":
+            return _view(args)
     except (IngestError, ExportError, WorkspaceError, FileNotFoundError) as exc:
         print(f"activescale: error: {exc}", file=sys.stderr)
         return 2

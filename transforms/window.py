@@ -51,11 +51,16 @@ def window_index(n: int, spec: WindowSpec, camera_valid: ArrayLike | None = None
     chunk_valid = chunk < n
     hist_c, chunk_c = np.clip(hist, 0, n - 1), np.clip(chunk, 0, n - 1)
     cam = np.ones(n, dtype=bool) if camera_valid is None else np.asarray(camera_valid, dtype=bool)
-    usable = hist_valid & cam[hist_c]
-    found = usable.any(axis=1)
-    first = np.argmax(usable, axis=1)  # earliest usable history position
+    first, found = earliest_usable(hist_valid & cam[hist_c])
     anchor = hist_c[np.arange(len(t)), first]
     return WindowIndex(hist_c, hist_valid, chunk_c, chunk_valid, anchor, found)
+
+
+def earliest_usable(usable: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """The anchor rule on `[..., H]` flags (inside the episode and camera pose valid): the position of
+    the earliest usable history entry (0 where there is none) and whether there is one."""
+    usable = np.asarray(usable, dtype=bool)
+    return np.argmax(usable, axis=-1), usable.any(axis=-1)
 
 
 def reanchor_poses(poses: ArrayLike, anchor_pose: ArrayLike) -> NDArray[np.float64]:
@@ -117,29 +122,54 @@ def gather_windows(
     n = len(state)
     idx = window_index(n, spec, camera_valid, starts)
     t = np.arange(n) if starts is None else np.asarray(starts, dtype=np.int64)
-    hist = camera_pose[idx.history].copy()
-    hist_valid = idx.history_valid & camera_valid[idx.history]
-    s, sm = state[t].copy(), state_mask[t].copy()
-    a = action[idx.chunk].copy()
-    am = action_mask[idx.chunk] & idx.chunk_valid[:, :, None]
-    if reanchor:
-        anchor = camera_pose[idx.anchor, :7]
-        ok = idx.anchor_found
-        sm[~ok] &= ~_pose_dims()
-        am[~ok] &= ~_pose_dims()
-        hist_valid[~ok] = False
-        if ok.any():
-            s[ok] = reanchor_vectors(s[ok], sm[ok], anchor[ok])
-            a[ok] = reanchor_vectors(a[ok], am[ok], anchor[ok][:, None, :])
-            hv = hist_valid[ok]
-            h = hist[ok]  # a copy (boolean index): written back below
-            anchors = np.broadcast_to(anchor[ok][:, None, :], (*h.shape[:2], 7))
-            h[..., :7][hv] = reanchor_poses(h[..., :7][hv], anchors[hv])
-            hist[ok] = h
-    s[~sm] = 0.0
-    a[~am] = 0.0
-    hist[~hist_valid] = 0.0
-    return Windows(hist, hist_valid, s, sm, a, am, idx.anchor_found)
+    windows = Windows(
+        camera_history=camera_pose[idx.history],
+        camera_history_valid=idx.history_valid & camera_valid[idx.history],
+        state=state[t],
+        state_mask=state_mask[t],
+        action=action[idx.chunk],
+        action_mask=action_mask[idx.chunk] & idx.chunk_valid[:, :, None],
+        anchor_found=idx.anchor_found,
+    )
+    return reanchor_windows(windows) if reanchor else _zero_masked(windows)
+
+
+def reanchor_windows(windows: Windows) -> Windows:
+    """Windows already gathered (by `gather_windows`, or read with LeRobot `delta_timestamps`) with
+    every pose re-expressed in their anchor camera frame; the input arrays are not changed.
+
+    `camera_history_valid` must be False outside the episode and where the camera pose is invalid: the
+    anchor is its earliest True entry (`earliest_usable`), and `anchor_found` is recomputed from it. A
+    window without an anchor loses its pose supervision (see `gather_windows`).
+    """
+    hist = np.array(windows.camera_history, dtype=np.float64, copy=True)
+    hist_valid = np.array(windows.camera_history_valid, dtype=bool, copy=True)
+    s, sm = np.array(windows.state, dtype=np.float64, copy=True), np.array(windows.state_mask, dtype=bool, copy=True)
+    a, am = np.array(windows.action, dtype=np.float64, copy=True), np.array(windows.action_mask, dtype=bool, copy=True)
+    first, ok = earliest_usable(hist_valid)
+    anchor = hist[np.arange(len(hist)), first, :7]
+    sm[~ok] &= ~_pose_dims()
+    am[~ok] &= ~_pose_dims()
+    hist_valid[~ok] = False
+    if ok.any():
+        s[ok] = reanchor_vectors(s[ok], sm[ok], anchor[ok])
+        a[ok] = reanchor_vectors(a[ok], am[ok], anchor[ok][:, None, :])
+        hv = hist_valid[ok]
+        h = hist[ok]  # a copy (boolean index): written back below
+        anchors = np.broadcast_to(anchor[ok][:, None, :], (*h.shape[:2], 7))
+        h[..., :7][hv] = reanchor_poses(h[..., :7][hv], anchors[hv])
+        hist[ok] = h
+    return _zero_masked(Windows(hist, hist_valid, s, sm, a, am, ok))
+
+
+def _zero_masked(w: Windows) -> Windows:
+    """Masked values are zeros by contract (fresh float64 copies, so callers' arrays stay as they are)."""
+    hist = np.array(w.camera_history, dtype=np.float64, copy=True)
+    s, a = np.array(w.state, dtype=np.float64, copy=True), np.array(w.action, dtype=np.float64, copy=True)
+    hist[~w.camera_history_valid] = 0.0
+    s[~w.state_mask] = 0.0
+    a[~w.action_mask] = 0.0
+    return Windows(hist, w.camera_history_valid, s, w.state_mask, a, w.action_mask, w.anchor_found)
 
 
 def _pose_dims() -> NDArray[np.bool_]:

@@ -1,0 +1,304 @@
+"""The bundled trainer on a real five-source sample mixture: loss goes down, masked supervision gives no
+gradient, attention is block-causal over the history, batches are 1:1, post is AMP-only, resume is exact,
+and inference returns a de-normalized chunk in the source's frame with its throughput."""
+
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+from activescale.cli import main as cli
+from ingest.agibot.sample import EpisodeSpec, write_sample_release
+from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
+from ingest.egolive.sample import EpisodeSpec as EgoliveSpec
+from ingest.egolive.sample import write_sample_release as write_egolive
+from ingest.egoverse.sample import EpisodeSpec as EgoverseSpec
+from ingest.egoverse.sample import write_sample_episode as write_egoverse
+from ingest.robocoin.sample import write_sample_dataset
+from trainer.data import BalancedBatches, Mixture, MixtureDataset, SampleSettings, collate, select_shards, subtask_vocabulary
+from trainer.model import CameraTokenPolicy, ModelConfig, block_causal_mask
+from trainer.objective import PRESETS, loss_terms, sample_flow
+from trainer.train import TrainOptions, build_model, load_checkpoint, train
+
+TINY = dict(dim=32, depth=2, expert_depth=1, heads=2, image_size=16, patch_size=4)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    # Tiny matrices: intra-op threads only add synchronisation cost on a small CI machine.
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def mixture(tmp_path_factory):
+    root = tmp_path_factory.mktemp("trainer")
+    ws = root / "ws"
+    bag = write_sample_bag(bag_path_for(root / "bags", "m0", "ros1"), "ros1", SampleSpec(duration_s=1.6, width=64, height=48, seed=3))
+    agibot = write_sample_release(root / "agibot", [EpisodeSpec(390, 1, 40), EpisodeSpec(390, 2, 35)], width=64, height=48, packed=True)
+    robocoin = write_sample_dataset(root / "robocoin" / "alpha_bot_2_press", robot_type="alpha_bot_2", episodes=2, frames=30)
+    egoverse = write_egoverse(root / "egoverse", EgoverseSpec("2026-03-15-14-22-10-000000", frames=80, width=64, height=48))
+    egolive = write_egolive(root / "egolive", [EgoliveSpec("episode_0001", frames=120)], size=64)
+    sources = (
+        ["amp", str(bag.parent), "--codec", "h264"],
+        ["agibot", str(agibot)],
+        ["robocoin", str(robocoin)],
+        ["egoverse", str(egoverse.parent)],
+        ["egolive", str(egolive)],
+    )
+    for args in sources:
+        assert cli(["ingest", *args, "--workspace", str(ws), "--workers", "1", "--no-progress"]) == 0
+    out = root / "export"
+    assert cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "mix", "--no-progress"]) == 0
+    return Mixture.load(out / "mix")
+
+
+def train_args(mixture, out, preset, steps, *extra, workers=0):
+    flags = [f"--{k.replace('_', '-')}={v}" for k, v in TINY.items()]
+    return ["train", "--mixture", str(mixture.root / "mixture.json"), "--preset", preset, "--steps", str(steps), "--batch-size", "4",
+            "--out", str(out), "--workers", str(workers), "--no-progress", *flags, *extra]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def mid_run(mixture, tmp_path_factory):
+    """Four co-training steps through the CLI, checkpointed every two."""
+    out = tmp_path_factory.mktemp("mid") / "run"
+    assert cli(train_args(mixture, out, "mid", 4, "--save-every", "2")) == 0
+    return out
+
+
+def metrics(run):
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def synthetic_batch(config: ModelConfig, batch: int = 6, seed: int = 0) -> dict[str, torch.Tensor]:
+    """Random inputs with every kind of supervision present: humans (no wrists, subtasks) and robots."""
+    g = torch.Generator().manual_seed(seed)
+    h, k, a, s = config.history, config.chunk_length, config.action_dim, config.image_size
+    human = torch.arange(batch) % 2 == 0
+    first = torch.zeros(batch, h, dtype=torch.bool)
+    first[:, 0] = True
+    return {
+        "front": torch.rand(batch, h, 3, s, s, generator=g),
+        "front_valid": torch.ones(batch, h, dtype=torch.bool),
+        "first_frame": first,
+        "wrist": torch.rand(batch, config.wrist_views, 3, s, s, generator=g) * ~human[:, None, None, None, None],
+        "wrist_present": ~human[:, None].expand(batch, config.wrist_views).clone(),
+        "camera_target": torch.randn(batch, h, 9, generator=g),
+        "camera_valid": torch.ones(batch, h, dtype=torch.bool),
+        "state": torch.randn(batch, a, generator=g),
+        "state_mask": torch.ones(batch, a, dtype=torch.bool),
+        "action": torch.randn(batch, k, a, generator=g),
+        "action_mask": torch.ones(batch, k, a, dtype=torch.bool),
+        "text": torch.randint(1, config.text_buckets, (batch, config.text_length), generator=g),
+        "subtask": torch.where(human, torch.randint(0, len(config.subtask_vocab), (batch,), generator=g), -1),
+        "human": human,
+    }
+
+
+def test_a_few_steps_on_the_sample_mixture_lower_the_loss(mixture, tmp_path):
+    preset = PRESETS["mid"]
+    shards = select_shards(mixture, preset.sources, preset.groups, "mid")
+    vocab = subtask_vocabulary(mixture, shards)
+    config = ModelConfig(subtask_vocab=vocab)  # the default size (64-d tokens, 32x32 views): the one users get
+    dataset = MixtureDataset(mixture, shards, mixture.normalization({s["source"] for s in shards}), SampleSettings(config.image_size), vocab)
+    held_out = collate([dataset[key] for key in BalancedBatches(shards, 12, seed=99).draw(0)])
+    noise, tau = sample_flow(held_out["action"], torch.Generator().manual_seed(1))
+
+    def evaluate(model):
+        model.eval()
+        with torch.no_grad():
+            return {k: float(v) for k, v in loss_terms(model, held_out, preset, noise=noise, tau=tau).items()}
+
+    before = evaluate(build_model(config, seed=0))
+    result = train(TrainOptions(mixture=str(mixture.root), preset="mid", steps=12, batch_size=8, lr=2e-3, warmup=0), tmp_path, progress=False, log=lambda *_: None)
+    trained = build_model(config, seed=0)
+    trained.load_state_dict(load_checkpoint(result.checkpoint)["model"])
+    after = evaluate(trained)
+    assert after["total"] < 0.9 * before["total"], (before, after)
+    for term in ("flow_h", "flow_r", "cam"):  # (subtask_h over ~6 human samples is too noisy to compare alone)
+        assert after[term] < before[term], (term, before, after)
+
+
+def test_each_loss_term_is_zero_and_gives_no_gradient_where_its_supervision_is_masked():
+    config = ModelConfig(**TINY, subtask_vocab=("reach", "grasp", "place"))
+    model = CameraTokenPolicy(config)
+    params = [p for p in model.parameters()]
+
+    def grads(batch, preset, term):
+        noise, tau = sample_flow(batch["action"], torch.Generator().manual_seed(3))
+        terms = loss_terms(model, batch, PRESETS[preset], noise=noise, tau=tau)
+        g = torch.autograd.grad(terms[term], params, allow_unused=True)
+        return terms, max((x.abs().max().item() for x in g if x is not None), default=0.0)
+
+    def without(batch, term):
+        b = {k: v.clone() for k, v in batch.items()}
+        if term == "flow_h":
+            b["action_mask"][b["human"]] = False
+        elif term == "flow_r":
+            b["action_mask"][~b["human"]] = False
+        elif term == "flow":
+            b["action_mask"][:] = False
+        elif term == "cam":
+            b["camera_valid"][:] = False
+        elif term == "subtask_h":
+            b["subtask"][:] = -1
+        return b
+
+    batch = synthetic_batch(config)
+    for preset, term in (("mid", "flow_h"), ("mid", "flow_r"), ("mid", "cam"), ("mid", "subtask_h"), ("post", "flow"), ("post", "cam")):
+        full, full_grad = grads(batch, preset, term)
+        assert full[term] > 0 and full_grad > 0, term  # supervised: the term really trains something
+        masked, masked_grad = grads(without(batch, term), preset, term)
+        assert masked[term].item() == 0.0 and masked_grad == 0.0, term
+        others = [k for k in PRESETS[preset].terms if k != term]
+        assert all(masked[k] > 0 for k in others), (term, masked)  # only that term went away
+
+    # Values where the camera target is invalid do not matter.
+    b = synthetic_batch(config)
+    b["camera_valid"][:, :2] = False
+    noise, tau = sample_flow(b["action"], torch.Generator().manual_seed(4))
+    reference = loss_terms(model, b, PRESETS["mid"], noise=noise, tau=tau)["cam"]
+    b["camera_target"][:, :2] = 1e3
+    assert loss_terms(model, b, PRESETS["mid"], noise=noise, tau=tau)["cam"].item() == pytest.approx(reference.item())
+
+
+def test_attention_is_block_causal_a_camera_token_never_sees_a_later_frame():
+    config = ModelConfig(**TINY, subtask_vocab=("a",))
+    model = CameraTokenPolicy(config).eval()
+    batch = synthetic_batch(config, batch=3)
+    with torch.no_grad():
+        base = model.encode(batch).camera_hidden
+        for h in range(config.history):
+            changed = {**batch, "front": batch["front"].clone()}
+            changed["front"][:, h] = torch.rand_like(changed["front"][:, h])
+            out = model.encode(changed).camera_hidden
+            torch.testing.assert_close(out[:, :h], base[:, :h], rtol=0, atol=1e-6)  # earlier camera tokens: untouched
+            assert (out[:, h:] - base[:, h:]).abs().amax(dim=-1).min() > 1e-4  # this one and later ones see it
+
+        # A padded history frame (outside the episode) is seen by no valid token, not even the action expert.
+        padded = {**batch, "front_valid": batch["front_valid"].clone(), "first_frame": torch.zeros_like(batch["first_frame"])}
+        padded["front_valid"][:, 0] = False
+        padded["first_frame"][:, 1] = True
+        noisy, tau = torch.randn(3, config.chunk_length, config.action_dim), torch.full((3,), 0.5)
+        p0 = model.encode(padded)
+        v0 = model.velocity(p0, noisy, tau)
+        padded["front"] = padded["front"].clone()
+        padded["front"][:, 0] = torch.rand_like(padded["front"][:, 0])
+        p1 = model.encode(padded)
+        torch.testing.assert_close(p1.camera_hidden[:, 1:], p0.camera_hidden[:, 1:], rtol=0, atol=1e-6)
+        torch.testing.assert_close(model.velocity(p1, noisy, tau), v0, rtol=0, atol=1e-6)
+
+    block = model.block
+    mask = block_causal_mask(block, torch.ones(1, block.numel(), dtype=torch.bool))[0]
+    for h, slot in enumerate(model.camera_slots.tolist()):
+        assert not mask[slot, block > h].any() and mask[slot, block <= h].all()
+    context = block == config.history
+    assert mask[context][:, ~context].all()  # wrist, language, state see every history block
+
+
+def test_balanced_batches_hold_human_and_robot_one_to_one(mixture):
+    shards = select_shards(mixture, None, ("human", "robot"), "mid")
+    human = np.array([s["group"] == "human" for s in shards])
+    batches = BalancedBatches(shards, 8, seed=5, group_weights=mixture.manifest["group_weights"])
+    draws = [batches.draw(step) for step in range(300)]
+    for keys in draws:
+        assert human[[s for s, _ in keys]].sum() == 4
+        assert all(0 <= f < shards[s]["frames"] for s, f in keys)
+    counts = np.bincount([s for keys in draws for s, _ in keys], minlength=len(shards)) / (300 * 8)
+    weights = np.array([s["weight"] for s in shards])
+    np.testing.assert_allclose(counts, weights, atol=0.03)  # within a group, shards by their manifest weight
+    assert batches.draw(17) == BalancedBatches(shards, 8, seed=5).draw(17)  # a function of (seed, step)
+    odd = BalancedBatches(shards, 7, seed=5)
+    humans = [human[[s for s, _ in odd.draw(step)]].sum() for step in range(400)]
+    assert set(humans) == {3, 4} and abs(np.mean(humans) / 7 - 0.5) < 0.03
+
+    settings = SampleSettings(image_size=16)
+    dataset = MixtureDataset(mixture, shards, mixture.normalization({s["source"] for s in shards}), settings, subtask_vocabulary(mixture, shards))
+    batch = collate([dataset[key] for key in draws[0]])
+    assert int(batch["human"].sum()) == 4
+    assert not batch["wrist_present"][batch["human"]].any() and batch["wrist_present"][~batch["human"]].all()
+    assert batch["front"].shape == (8, 4, 3, 16, 16) and batch["action"].shape == (8, 50, 23)
+
+
+def test_post_preset_uses_amp_shards_only_and_starts_from_a_mid_checkpoint(mixture, mid_run, tmp_path, capsys):
+    shards = select_shards(mixture, PRESETS["post"].sources, PRESETS["post"].groups, "post")
+    assert {s["source"] for s in shards} == {"amp"}
+    batches = BalancedBatches(shards, 8, seed=0)
+    assert all(shards[s]["source"] == "amp" for step in range(50) for s, _ in batches.draw(step))
+
+    out = tmp_path / "post"
+    assert cli(train_args(mixture, out, "post", 2, "--init", str(mid_run))) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["shards"] == [s["name"] for s in shards]
+    assert set(metrics(out)[0]) >= {"flow", "cam", "total"} and "flow_h" not in metrics(out)[0]
+    post, mid = load_checkpoint(out), load_checkpoint(mid_run)
+    assert post["options"]["model"] == mid["options"]["model"]  # same architecture and subtask vocabulary
+    assert set(post["normalization"]) == {"amp"}
+
+    # A mixture without AMP shards: a clear error naming what is missing.
+    manifest = dict(mixture.manifest, shards=[s for s in mixture.manifest["shards"] if s["source"] != "amp"])
+    (tmp_path / "no_amp").mkdir()
+    (tmp_path / "no_amp" / "mixture.json").write_text(json.dumps(manifest))
+    capsys.readouterr()
+    assert cli(["train", "--mixture", str(tmp_path / "no_amp"), "--preset", "post", "--steps", "1", "--out", str(tmp_path / "x"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--preset post trains on amp shards" in err and "has none" in err
+
+
+def test_a_checkpoint_resumes_to_the_same_step_and_loss(mid_run, mixture, tmp_path):
+    full = metrics(mid_run)
+    assert [r["step"] for r in full] == [1, 2, 3, 4]
+    assert all({"subtask_h", "flow_h", "flow_r", "cam", "total"} <= set(r) for r in full)
+    curve = cv2.imread(str(mid_run / "loss_curve.png"))
+    assert curve is not None and curve.shape[2] == 3
+    assert sorted(p.name for p in (mid_run / "checkpoints").iterdir()) == ["step-0000002.pt", "step-0000004.pt"]
+
+    run = tmp_path / "run"
+    shutil.copytree(mid_run, run)
+    at_two = load_checkpoint(run / "checkpoints" / "step-0000002.pt")
+    assert at_two["step"] == 2 and at_two["losses"]["total"] == pytest.approx(full[1]["total"], abs=0)
+    # Resume from step 2 (with a loader worker this time: batches do not depend on who loads them).
+    assert cli(train_args(mixture, run, "mid", 4, "--resume", str(run / "checkpoints" / "step-0000002.pt"), workers=1)) == 0
+    resumed = metrics(run)
+    assert [r["step"] for r in resumed] == [1, 2, 3, 4]
+    for a, b in zip(full, resumed):
+        for term in ("subtask_h", "flow_h", "flow_r", "cam", "total"):
+            assert b[term] == pytest.approx(a[term], rel=1e-6, abs=1e-7), (a["step"], term)
+    uninterrupted, again = load_checkpoint(mid_run / "checkpoints" / "step-0000004.pt"), load_checkpoint(run / "checkpoints" / "step-0000004.pt")
+    assert again["step"] == 4
+    for name, tensor in uninterrupted["model"].items():
+        torch.testing.assert_close(again["model"][name], tensor, rtol=1e-5, atol=1e-6)
+
+
+def test_infer_gives_a_denormalized_chunk_in_the_source_frame_and_its_throughput(mixture, mid_run, tmp_path, capsys):
+    episode = next(e for s in mixture.manifest["shards"] if s["source"] == "egoverse" for e in s["episode_ids"])
+    out = tmp_path / "chunk.json"
+    assert cli(["infer", "--checkpoint", str(mid_run), "--mixture", str(mixture.root), "--episode", episode, "--frame", "20", "--repeats", "3", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "actions/s on cpu" in printed
+    r = json.loads(out.read_text())
+    action = np.array(r["action"])
+    assert action.shape == (50, 23) and np.isfinite(action).all() and r["actions_per_second"] > 0
+    assert "world frame" in r["reference_frame"]
+    # The recorded chunk went through the training path (re-anchor, normalize) and back (de-normalize,
+    # de-anchor): it must be the episode's own world-frame actions again.
+    table = pq.read_table(mixture.root / "egoverse-0000/data/chunk-000/file-000.parquet").to_pydict()
+    raw = np.asarray(table["action"])[20:70]
+    raw_mask = np.asarray(table["action_mask"])[20:70]
+    recorded = np.array([[np.nan if v is None else v for v in row] for row in r["recorded_action"]])[: len(raw)]
+    for block in (slice(0, 7), slice(7, 14), slice(14, 21)):
+        rows = raw_mask[:, block].all(axis=1)
+        assert rows.any()
+        np.testing.assert_allclose(recorded[rows, block][:, :3], raw[rows, block][:, :3], atol=1e-5)
+        dots = np.abs(np.einsum("ij,ij->i", recorded[rows, block][:, 3:], raw[rows, block][:, 3:]))
+        np.testing.assert_allclose(dots, 1.0, atol=1e-5)  # the same rotation (q or −q)
+
+    assert cli(["infer", "--checkpoint", str(mid_run), "--mixture", str(mixture.root), "--episode", "nope/x"]) == 2
+    assert "episode 'nope/x' is in no shard" in capsys.readouterr().err

@@ -1,0 +1,354 @@
+"""Mixture → training samples and balanced batches.
+
+Every shard is read through `lerobot.datasets.LeRobotDataset` with `delta_timestamps` built from the
+manifest's window spec (front-camera history and camera poses at `history_offsets / fps`, the action
+chunk at `0 … K−1 / fps`); LeRobot's `*_is_pad` flags mark positions outside the episode. Windows of
+the manifest's `reanchor_groups` (human) are re-anchored with `transforms.window.reanchor_windows`,
+state and action are normalized with the manifest's per-source statistics by
+`transforms.normalize.normalize`, and batches are drawn with `transforms.balance.BalancedSampler`.
+Nothing here re-implements those transforms.
+
+Batches are a pure function of (seed, step): human and robot samples are split exactly by the
+manifest's group weights (1:1 → half and half; an odd remainder is drawn by weight), and within a
+group each shard is drawn by its manifest weight. A resumed run therefore sees the same batches as an
+uninterrupted one without storing any sampler state, whatever the number of loader workers.
+"""
+
+import json
+import re
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import torch
+import torch.nn.functional as F
+
+from transforms.balance import BalancedSampler
+from transforms.normalize import MODES, normalize
+from transforms.window import Windows, WindowSpec, earliest_usable, reanchor_windows
+
+WRIST_ROLES = ("left_wrist", "right_wrist")
+MIXTURE_FORMAT = "activescale-mixture/1"
+
+
+class TrainerError(RuntimeError):
+    """A mixture, preset, checkpoint or option the trainer cannot work with; the message says why."""
+
+
+@dataclass(frozen=True)
+class Mixture:
+    """A loaded `mixture.json`: its folder, the manifest, and the window spec it was exported for."""
+
+    root: Path
+    manifest: dict
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Mixture":
+        path = Path(path)
+        file = path / "mixture.json" if path.is_dir() else path
+        if not file.exists():
+            raise TrainerError(f"{file}: no mixture manifest (write one with `activescale export lerobot`)")
+        try:
+            manifest = json.loads(file.read_text())
+        except ValueError as exc:
+            raise TrainerError(f"{file}: not valid JSON ({exc})") from exc
+        if manifest.get("format") != MIXTURE_FORMAT:
+            raise TrainerError(f"{file}: format {manifest.get('format')!r}, expected {MIXTURE_FORMAT!r}")
+        return cls(file.parent, manifest)
+
+    @property
+    def window(self) -> WindowSpec:
+        w = self.manifest["window"]
+        return WindowSpec(tuple(int(k) for k in w["history_offsets"]), int(w["chunk_length"]))
+
+    @property
+    def history_key(self) -> str:
+        return self.manifest["window"].get("history_camera", "observation.images.front")
+
+    @property
+    def reanchor_groups(self) -> tuple[str, ...]:
+        return tuple(self.manifest["window"].get("reanchor_groups", ["human"]))
+
+    def normalization(self, sources) -> dict[str, dict]:
+        have = self.manifest.get("normalization", {})
+        missing = sorted(set(sources) - set(have))
+        if missing:
+            raise TrainerError(f"{self.root / 'mixture.json'}: no normalization statistics for source(s) {missing}")
+        return {s: have[s] for s in sorted(set(sources))}
+
+    def shard_of_episode(self, episode_id: str) -> tuple[dict, int]:
+        """The shard holding `episode_id` and the episode's index inside that shard."""
+        for shard in self.manifest["shards"]:
+            ids = shard.get("episode_ids", [])
+            if episode_id in ids:
+                return shard, ids.index(episode_id)
+        known = [e for s in self.manifest["shards"] for e in s.get("episode_ids", [])]
+        raise TrainerError(f"episode {episode_id!r} is in no shard of {self.root / 'mixture.json'} (it has {known})")
+
+
+def select_shards(mixture: Mixture, sources: tuple[str, ...] | None, groups: tuple[str, ...], preset: str) -> list[dict]:
+    """The manifest's shards a preset trains on: those of `sources` (None = all), with every group in
+    `groups` present (a preset that co-trains human and robot data needs both)."""
+    shards = [s for s in mixture.manifest["shards"] if sources is None or s["source"] in sources]
+    manifest = mixture.root / "mixture.json"
+    if not shards:
+        have = sorted({s["source"] for s in mixture.manifest["shards"]})
+        raise TrainerError(f"--preset {preset} trains on {', '.join(sources or ())} shards, but {manifest} has none (its sources: {', '.join(have) or 'none'})")
+    for group in groups:
+        if not any(s["group"] == group for s in shards):
+            raise TrainerError(f"--preset {preset} needs {group} shards, but {manifest} has none")
+    for s in shards:
+        if not (mixture.root / s["path"] / "meta" / "info.json").exists():
+            raise TrainerError(f"shard {s['name']}: {mixture.root / s['path']} is not a LeRobot dataset (meta/info.json missing)")
+        if mixture.history_key not in s.get("cameras", []):
+            raise TrainerError(f"shard {s['name']}: has no {mixture.history_key}, the camera the window's history is taken from")
+    return shards
+
+
+def subtask_vocabulary(mixture: Mixture, shards: list[dict]) -> tuple[str, ...]:
+    """The sorted subtask texts of the human shards: the classes the subtask head predicts (only
+    human samples supervise it, per the recipe's L_subtask^H)."""
+    texts: set[str] = set()
+    for s in shards:
+        if s["group"] == "human":
+            texts.update(_shard_subtasks(mixture.root / s["path"]).values())
+    return tuple(sorted(texts))
+
+
+def _shard_subtasks(shard_root: Path) -> dict[int, str]:
+    path = shard_root / "meta" / "subtasks.parquet"
+    if not path.exists():
+        return {}
+    table = pq.read_table(path).to_pydict()
+    return {int(i): str(t) for i, t in zip(table["subtask_index"], table["subtask"])}
+
+
+def hash_words(text: str, length: int, buckets: int) -> np.ndarray:
+    """A tiny stable tokenizer: lower-cased words hashed (crc32, not Python's salted hash) into
+    ids 1…buckets, cut or zero-padded to `length` (0 = padding)."""
+    ids = np.zeros(length, dtype=np.int64)
+    words = re.findall(r"[a-z0-9']+", (text or "").lower())[:length]
+    for k, word in enumerate(words):
+        ids[k] = zlib.crc32(word.encode()) % buckets + 1
+    return ids
+
+
+def derived_seed(*parts: int) -> int:
+    """One 32-bit seed from a tuple of integers (seed, step, stream …), stable across runs."""
+    return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
+
+
+class BalancedBatches:
+    """Batches of (shard, frame) keys; batch `step` depends only on (seed, step)."""
+
+    def __init__(self, shards: list[dict], batch_size: int, seed: int, group_weights: dict[str, float] | None = None):
+        if batch_size < 1:
+            raise TrainerError(f"--batch-size must be at least 1, got {batch_size}")
+        self.batch_size, self.seed = batch_size, seed
+        self.groups = sorted({s["group"] for s in shards})
+        raw = np.array([float((group_weights or {}).get(g, 1.0)) for g in self.groups])
+        if raw.sum() <= 0:
+            raise TrainerError(f"group weights {group_weights} give no mass to the groups {self.groups}")
+        self.group_weights = raw / raw.sum()
+        self.members = {g: [i for i, s in enumerate(shards) if s["group"] == g] for g in self.groups}
+        # Within a group, a shard's share is its manifest weight (what export computed, or a curated override).
+        self.descriptions = [
+            {"name": s["name"], "group": s["group"], "frames": int(s["frames"]), "source_weight": float(s.get("weight", s["frames"]))} for s in shards
+        ]
+
+    def group_counts(self, step: int) -> np.ndarray:
+        exact = self.batch_size * self.group_weights
+        counts = np.floor(exact).astype(np.int64)
+        rest = self.batch_size - int(counts.sum())
+        if rest:
+            rng = np.random.default_rng(derived_seed(self.seed, step, 0))
+            frac = exact - counts
+            counts[rng.choice(len(counts), size=rest, replace=False, p=frac / frac.sum())] += 1
+        return counts
+
+    def draw(self, step: int) -> list[tuple[int, int]]:
+        keys: list[tuple[int, int]] = []
+        for g, (group, count) in enumerate(zip(self.groups, self.group_counts(step))):
+            if not count:
+                continue
+            members = self.members[group]
+            sampler = BalancedSampler([self.descriptions[i] for i in members], seed=derived_seed(self.seed, step, g + 1))
+            shard, frame = sampler.draw(int(count))
+            keys += [(members[int(s)], int(f)) for s, f in zip(shard, frame)]
+        return keys
+
+    def steps(self, start: int, stop: int):
+        """The batch sampler for a DataLoader: batches of steps start … stop−1."""
+        return _StepRange(self, start, stop)
+
+
+@dataclass
+class _StepRange:
+    batches: BalancedBatches
+    start: int
+    stop: int
+
+    def __iter__(self):
+        for step in range(self.start, self.stop):
+            yield self.batches.draw(step)
+
+    def __len__(self) -> int:
+        return max(0, self.stop - self.start)
+
+
+@dataclass(frozen=True)
+class SampleSettings:
+    """What turns a LeRobot item into a model sample (stored in checkpoints, so inference matches training)."""
+
+    image_size: int = 32
+    text_length: int = 16
+    text_buckets: int = 1024
+    norm: str = "quantile"
+
+    def __post_init__(self) -> None:
+        if self.norm not in MODES:
+            raise TrainerError(f"--norm must be one of {MODES}, got {self.norm!r}")
+
+
+class MixtureDataset(torch.utils.data.Dataset):
+    """Indexed by (shard, frame) keys: one training sample per key, as a dict of tensors.
+
+    Sample fields (H history frames, K chunk steps):
+      front [H,3,S,S] float, front_valid [H]            history images, False outside the episode
+      first_frame [H]                                   the slot that gets c_first (see `_first_frame`)
+      wrist [2,3,S,S], wrist_present [2]                left/right wrist at t (zeros + False if absent)
+      camera_target [H,9], camera_valid [H]             9-D pose targets (human: anchor frame), qw ≥ 0
+      state [23], state_mask [23]                       normalized, masked entries 0
+      action [K,23], action_mask [K,23]                 normalized; mask False on padding too
+      text [L] int                                      hashed words of `task` (0 = padding)
+      subtask int                                       vocabulary index, −1 where none
+      human bool, reanchored bool, anchor_pose [7]      group, and the anchor's world pose (for inference)
+    """
+
+    def __init__(
+        self,
+        mixture: Mixture,
+        shards: list[dict],
+        normalization: dict[str, dict],
+        settings: SampleSettings,
+        subtask_vocab: tuple[str, ...] = (),
+    ):
+        self.mixture, self.shards, self.settings = mixture, shards, settings
+        self.window = mixture.window
+        self.normalization = normalization
+        self.reanchor = {s["name"]: s["group"] in mixture.reanchor_groups for s in shards}
+        index = {text: i for i, text in enumerate(subtask_vocab)}
+        self._subtask_maps = []
+        for s in shards:  # shard-local subtask index → vocabulary index (−1: none or not in the vocabulary)
+            local = _shard_subtasks(mixture.root / s["path"])
+            table = np.full(max(local, default=-1) + 2, -1, dtype=np.int64)  # last entry serves index −1
+            for i, text in local.items():
+                table[i] = index.get(text, -1)
+            self._subtask_maps.append(table)
+        self._datasets: dict[int, object] = {}  # opened lazily, so every loader worker opens its own
+
+    def __len__(self) -> int:
+        return sum(int(s["frames"]) for s in self.shards)
+
+    def dataset(self, shard: int):
+        if shard not in self._datasets:
+            from lerobot.datasets import LeRobotDataset
+
+            s = self.shards[shard]
+            fps = float(s["fps"])
+            history = [k / fps for k in self.window.history_offsets]
+            chunk = [k / fps for k in range(self.window.chunk_length)]
+            delta = {
+                self.mixture.history_key: history,
+                "observation.camera_pose": history,
+                "observation.camera_pose_valid": history,
+                "action": chunk,
+                "action_mask": chunk,
+            }
+            self._datasets[shard] = LeRobotDataset(f"activescale/{s['name']}", root=self.mixture.root / s["path"], delta_timestamps=delta, video_backend="pyav")
+        return self._datasets[shard]
+
+    def episode_start(self, shard: int, episode_index: int) -> tuple[int, int]:
+        """(first global frame, length) of an episode of a shard."""
+        episodes = self.dataset(shard).meta.episodes
+        return int(episodes["dataset_from_index"][episode_index]), int(episodes["length"][episode_index])
+
+    def __getitem__(self, key: tuple[int, int]) -> dict[str, torch.Tensor]:
+        shard_index, frame = key
+        shard = self.shards[shard_index]
+        item = self.dataset(shard_index)[int(frame)]
+        s = self.settings
+
+        history_pad = item[f"{self.mixture.history_key}_is_pad"].numpy()
+        windows = Windows(
+            camera_history=item["observation.camera_pose"].numpy()[None].astype(np.float64),
+            camera_history_valid=(item["observation.camera_pose_valid"].numpy().reshape(-1) & ~item["observation.camera_pose_is_pad"].numpy())[None],
+            state=item["observation.state"].numpy()[None].astype(np.float64),
+            state_mask=item["observation.state_mask"].numpy()[None],
+            action=item["action"].numpy()[None].astype(np.float64),
+            action_mask=(item["action_mask"].numpy() & ~item["action_is_pad"].numpy()[:, None])[None],
+            anchor_found=np.zeros(1, dtype=bool),
+        )
+        reanchor = self.reanchor[shard["name"]]
+        world_history = windows.camera_history[0]
+        if reanchor:
+            windows = reanchor_windows(windows)
+        anchor_slot, found = earliest_usable(windows.camera_history_valid[0])
+        anchor_pose = world_history[anchor_slot, :7] if (reanchor and found) else np.array([0, 0, 0, 0, 0, 0, 1.0])
+
+        stats = self.normalization[shard["source"]]
+        state = normalize(windows.state[0], windows.state_mask[0], stats["state"], s.norm)
+        action = normalize(windows.action[0], windows.action_mask[0], stats["action"], s.norm)
+        camera_valid = windows.camera_history_valid[0]
+        camera = np.where(camera_valid[:, None], windows.camera_history[0], 0.0)
+        camera[:, 3:7] *= np.where(camera[:, 6:7] < 0, -1.0, 1.0)  # q and −q are one rotation: one L1 target
+
+        wrist = torch.zeros(len(WRIST_ROLES), 3, s.image_size, s.image_size)
+        present = torch.zeros(len(WRIST_ROLES), dtype=torch.bool)
+        for k, role in enumerate(WRIST_ROLES):
+            image = item.get(f"observation.images.{role}")
+            if image is not None:
+                wrist[k] = _resize(image[None], s.image_size)[0]
+                present[k] = True
+
+        subtask = int(item["subtask_index"])
+        return {
+            "front": _resize(item[self.mixture.history_key], s.image_size),
+            "front_valid": torch.from_numpy(~history_pad),
+            "first_frame": torch.from_numpy(_first_frame(~history_pad, camera_valid)),
+            "wrist": wrist,
+            "wrist_present": present,
+            "camera_target": torch.from_numpy(camera.astype(np.float32)),
+            "camera_valid": torch.from_numpy(camera_valid.copy()),
+            "state": torch.from_numpy(state.astype(np.float32)),
+            "state_mask": torch.from_numpy(windows.state_mask[0].copy()),
+            "action": torch.from_numpy(action.astype(np.float32)),
+            "action_mask": torch.from_numpy(windows.action_mask[0].copy()),
+            "text": torch.from_numpy(hash_words(item.get("task", ""), s.text_length, s.text_buckets)),
+            "subtask": torch.tensor(self._subtask_maps[shard_index][subtask], dtype=torch.int64),
+            "human": torch.tensor(shard["group"] == "human"),
+            "reanchored": torch.tensor(bool(reanchor and found)),
+            "anchor_pose": torch.from_numpy(anchor_pose.astype(np.float32)),
+        }
+
+
+def _first_frame(inside: np.ndarray, camera_valid: np.ndarray) -> np.ndarray:
+    """One-hot slot of c_first: the earliest history frame inside the episode with a valid camera pose
+    (the window's anchor), or the earliest inside the episode when no frame has a valid pose."""
+    slot, found = earliest_usable(inside & camera_valid)
+    if not found:
+        slot, _ = earliest_usable(inside)
+    out = np.zeros(len(inside), dtype=bool)
+    out[slot] = True
+    return out
+
+
+def _resize(images: torch.Tensor, size: int) -> torch.Tensor:
+    """[N,3,h,w] in [0,1] → [N,3,size,size] (squashed, not cropped: every view keeps its whole field)."""
+    return F.interpolate(images.float(), size=(size, size), mode="bilinear", antialias=True, align_corners=False).clamp_(0.0, 1.0)
+
+
+def collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    return {k: torch.stack([s[k] for s in samples]) for k in samples[0]}

@@ -1,0 +1,133 @@
+"""`activescale infer`: one action chunk for a frame of an episode, and action-generation throughput.
+
+The sample is built exactly as in training (same `MixtureDataset`, normalization from the checkpoint).
+The predicted chunk is de-normalized with the source's action statistics and put in the source's own
+frame: robot chunks are in their robot frame already; human chunks are predicted in the window's
+anchor camera frame and mapped back to the recording's world frame with the anchor's pose
+(T_W_X = T_W_anchor · T_anchor_X, `transforms.window.reanchor_vectors` with the inverse anchor).
+
+Throughput is the paper's metric (OpenVLA-OFT's): actions generated per second, i.e. chunk length ×
+chunks / wall time of `generate` (prefix encoding + flow integration, batch 1, no data loading),
+after warm-up, with the device synchronised.
+"""
+
+import time
+
+import numpy as np
+import torch
+
+import schemas
+from transforms import se3
+from transforms.normalize import unnormalize
+from transforms.window import POSE_BLOCKS, reanchor_vectors
+from trainer.data import Mixture, MixtureDataset, SampleSettings, TrainerError, collate
+from trainer.model import CameraTokenPolicy, ModelConfig
+from trainer.train import device_of, load_checkpoint, to_device
+
+WARMUP_CHUNKS = 2
+
+
+def to_source_frame(chunk: np.ndarray, stats: dict, norm: str, anchor_pose: np.ndarray | None, mask: np.ndarray | None = None) -> np.ndarray:
+    """A normalized `[K, 23]` chunk → de-normalized, unit quaternions, and (human) world-frame poses.
+    Only the source's supervised dimensions (and `mask`, if given) are mapped between frames."""
+    action = unnormalize(chunk, stats, norm)
+    supervised = np.asarray(stats["count"]) > 0
+    valid = np.broadcast_to(supervised, action.shape) if mask is None else mask & supervised
+    for block in POSE_BLOCKS:
+        if supervised[block].all():
+            q = action[:, block][:, 3:7]
+            action[:, block.start + 3 : block.stop] = q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-9)
+    if anchor_pose is not None:
+        inverse = se3.matrix_to_pose(se3.invert(se3.pose_to_matrix(anchor_pose)))
+        action = reanchor_vectors(action, valid, inverse)
+    return action
+
+
+def infer(
+    checkpoint: str,
+    mixture_path: str,
+    episode: str,
+    frame: int | None = None,
+    device: str = "cpu",
+    flow_steps: int = 10,
+    repeats: int = 20,
+    seed: int = 0,
+) -> dict:
+    ckpt = load_checkpoint(checkpoint)
+    model_config = ModelConfig.from_dict(ckpt["options"]["model"])
+    model = CameraTokenPolicy(model_config)
+    model.load_state_dict(ckpt["model"])
+    dev = device_of(device)
+    model.to(dev).eval()
+
+    mixture = Mixture.load(mixture_path)
+    shard, episode_index = mixture.shard_of_episode(episode)
+    source = shard["source"]
+    normalization = ckpt["normalization"]
+    stats = normalization[source] if source in normalization else mixture.normalization([source])[source]
+    settings = SampleSettings(**ckpt["sample_settings"])
+    dataset = MixtureDataset(mixture, [shard], {source: stats}, settings, model_config.subtask_vocab)
+    start, length = dataset.episode_start(0, episode_index)
+    if frame is None:
+        frame = min(-min(mixture.window.history_offsets), length - 1)  # the first frame with a full history
+    if not 0 <= frame < length:
+        raise TrainerError(f"--frame {frame} is outside episode {episode} (frames 0 … {length - 1})")
+    sample = dataset[(0, start + frame)]
+    batch = to_device(collate([sample]), dev)
+
+    generator = torch.Generator().manual_seed(seed)
+    noise = torch.randn(1, model_config.chunk_length, model_config.action_dim, generator=generator)
+    chunk = model.generate(batch, flow_steps, noise=noise)[0].float().cpu().numpy().astype(np.float64)
+    human = bool(sample["human"])
+    reanchored = bool(sample["reanchored"])
+    anchor = sample["anchor_pose"].numpy().astype(np.float64) if reanchored else None
+    action = to_source_frame(chunk, stats["action"], settings.norm, anchor)
+    recorded_mask = sample["action_mask"].numpy()
+    recorded = to_source_frame(sample["action"].numpy().astype(np.float64), stats["action"], settings.norm, anchor, recorded_mask)
+    recorded[~recorded_mask] = np.nan
+
+    def sync() -> None:
+        if dev.type == "cuda":
+            torch.cuda.synchronize(dev)
+
+    for _ in range(WARMUP_CHUNKS):
+        model.generate(batch, flow_steps, noise=noise)
+    sync()
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        model.generate(batch, flow_steps, noise=noise)
+    sync()
+    seconds = time.perf_counter() - t0
+
+    if not human:
+        reference = f"{source}'s robot frame"
+    elif reanchored:
+        reference = "the recording's world frame (predicted in the window's anchor camera frame, mapped back)"
+    else:
+        reference = "none: no history frame has a valid camera pose, so the pose dimensions carry no meaning"
+    supervised = np.asarray(stats["action"]["count"]) > 0
+    error = np.abs(action - recorded)[recorded_mask & supervised[None]]
+    return {
+        "checkpoint": ckpt["path"],
+        "checkpoint_step": int(ckpt["step"]),
+        "preset": ckpt["options"]["preset"],
+        "episode": episode,
+        "shard": shard["name"],
+        "source": source,
+        "group": shard["group"],
+        "frame": int(frame),
+        "episode_frames": length,
+        "fps": shard["fps"],
+        "reference_frame": reference,
+        "names": list(schemas.STATE_NAMES),
+        "supervised_dims": [int(d) for d in np.flatnonzero(supervised)],
+        "action": action.tolist(),
+        "recorded_action": [[None if np.isnan(v) else float(v) for v in row] for row in recorded],
+        "mean_abs_error": float(error.mean()) if error.size else None,
+        "device": str(dev) if dev.type == "cpu" else f"{dev} ({torch.cuda.get_device_name(dev)})",
+        "flow_steps": flow_steps,
+        "chunks_timed": repeats,
+        "seconds": seconds,
+        "chunk_latency_ms": 1000.0 * seconds / repeats,
+        "actions_per_second": repeats * model_config.chunk_length / seconds,
+    }

@@ -1,0 +1,265 @@
+"""`activescale train`: the optimisation loop, checkpoints, resume, metrics and the loss curve.
+
+Run folder:
+
+    OUT/config.json            options, model config, preset, shards (for people; checkpoints are the truth)
+    OUT/metrics.jsonl          one line per step: step, lr, grad_norm, every loss term and the total
+    OUT/loss_curve.png         written at the end
+    OUT/checkpoints/step-NNNNNNN.pt   model, optimizer, step, RNG states, configs, normalization
+
+Determinism: the model is initialised from `seed`; batch `s` and its flow noise come from generators
+seeded by (seed, s), so a run resumed from step s computes exactly the losses the uninterrupted run
+computed from step s on. The global torch RNG state is saved too (for anything else that draws).
+"""
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import torch
+
+from trainer.data import BalancedBatches, Mixture, MixtureDataset, SampleSettings, TrainerError, collate, derived_seed, select_shards, subtask_vocabulary
+from trainer.model import CameraTokenPolicy, ModelConfig
+from trainer.objective import PRESETS, Preset, loss_terms
+from trainer.plot import write_loss_curve
+
+CHECKPOINT_FORMAT = "activescale-trainer/1"
+NOISE_STREAM = 1000  # seed-sequence tag of the flow-noise stream (data streams use 0, 1, 2 …)
+
+
+@dataclass
+class TrainOptions:
+    mixture: str
+    preset: str = "mid"
+    steps: int = 1000
+    batch_size: int = 8
+    lr: float = 3e-4
+    weight_decay: float = 0.01
+    warmup: int | None = None  # default: 5 % of the steps, at most 500
+    grad_clip: float = 1.0
+    seed: int = 0
+    norm: str = "quantile"
+    save_every: int = 500
+    workers: int = 0
+    device: str = "cpu"
+    threads: int | None = None  # torch CPU threads (None: torch's default); 1 is fastest for tiny models
+    init: str | None = None
+    model: ModelConfig = field(default_factory=ModelConfig)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["model"] = self.model.to_dict()
+        return d
+
+
+@dataclass
+class TrainResult:
+    step: int
+    losses: dict[str, float]
+    checkpoint: Path | None
+    metrics: Path
+    loss_curve: Path | None
+
+
+def preset_of(name: str) -> Preset:
+    if name not in PRESETS:
+        raise TrainerError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    return PRESETS[name]
+
+
+def device_of(name: str) -> torch.device:
+    if name == "cuda" and not torch.cuda.is_available():
+        raise TrainerError("--device cuda: torch sees no CUDA device (torch.cuda.is_available() is False)")
+    if name not in ("cpu", "cuda"):
+        raise TrainerError(f"--device must be cpu or cuda, got {name!r}")
+    return torch.device(name)
+
+
+def find_checkpoint(path: str | Path) -> Path:
+    """A checkpoint file, or the newest one in a run folder or its `checkpoints/` folder."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    folder = path / "checkpoints" if (path / "checkpoints").is_dir() else path
+    found = sorted(folder.glob("step-*.pt")) if folder.is_dir() else []
+    if not found:
+        raise TrainerError(f"{path}: no checkpoint (expected a .pt file or a folder holding checkpoints/step-*.pt)")
+    return found[-1]
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    file = find_checkpoint(path)
+    try:
+        ckpt = torch.load(file, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for a damaged or foreign file
+        raise TrainerError(f"{file}: cannot be read as a checkpoint, damaged or not written by `activescale train` ({type(exc).__name__})") from exc
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise TrainerError(f"{file}: not an activescale trainer checkpoint (format {CHECKPOINT_FORMAT!r})")
+    ckpt["path"] = str(file)
+    return ckpt
+
+
+def build_model(config: ModelConfig, seed: int) -> CameraTokenPolicy:
+    torch.manual_seed(seed)
+    return CameraTokenPolicy(config)
+
+
+def learning_rate(options: TrainOptions, step: int) -> float:
+    """Linear warm-up, then cosine decay to 10 % of `lr` at the last step; a function of the step only."""
+    warmup = options.warmup if options.warmup is not None else min(500, options.steps // 20)
+    if step < warmup:
+        return options.lr * (step + 1) / warmup
+    progress = (step - warmup) / max(1, options.steps - warmup)
+    return options.lr * (0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress))))
+
+
+def noise_generator(seed: int, step: int) -> torch.Generator:
+    return torch.Generator().manual_seed(derived_seed(seed, step, NOISE_STREAM))
+
+
+def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def _check_window(model_config: ModelConfig, mixture: Mixture, what: str) -> None:
+    w = mixture.window
+    if (model_config.history, model_config.chunk_length) != (len(w.history_offsets), w.chunk_length):
+        raise TrainerError(
+            f"{what} was built for {model_config.history} history frames and {model_config.chunk_length}-step chunks; "
+            f"{mixture.root / 'mixture.json'} has {len(w.history_offsets)} and {w.chunk_length}"
+        )
+
+
+def train(options: TrainOptions, out: str | Path, resume: str | Path | None = None, progress: bool = True, log=print) -> TrainResult:
+    """Train (or, with `resume`, continue) a run in `out`. `resume` is a checkpoint, a run folder, or
+    "latest" for the newest checkpoint under `out`. A resumed run keeps the checkpoint's options except
+    steps, device, workers, threads and save_every."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    ckpt_dir = out / "checkpoints"
+    state = None
+    if resume is None and any(ckpt_dir.glob("step-*.pt")):
+        raise TrainerError(f"{out} already holds a run ({ckpt_dir}); pass --resume to continue it, or choose another --out")
+    if resume is not None:
+        state = load_checkpoint(out if resume == "latest" else resume)
+        saved = TrainOptions(**{**state["options"], "model": ModelConfig.from_dict(state["options"]["model"])})
+        if saved.preset != options.preset:
+            raise TrainerError(f"{state['path']} was trained with --preset {saved.preset}, not {options.preset}")
+        options = replace(saved, mixture=options.mixture, steps=options.steps, device=options.device, workers=options.workers, save_every=options.save_every, threads=options.threads)
+    preset = preset_of(options.preset)
+    device = device_of(options.device)
+    if options.threads:
+        torch.set_num_threads(options.threads)
+    mixture = Mixture.load(options.mixture)
+    shards = select_shards(mixture, preset.sources, preset.groups, preset.name)
+
+    init = None
+    if state is not None and options.init:
+        log(f"--init {options.init} ignored: resuming {state['path']} (its weights already hold the initialisation)")
+    if state is None and options.init:
+        init = load_checkpoint(options.init)
+        options = replace(options, model=ModelConfig.from_dict(init["options"]["model"]))  # the architecture is the checkpoint's
+    if state is None and init is None:
+        options = replace(options, model=replace(options.model, history=len(mixture.window.history_offsets), chunk_length=mixture.window.chunk_length, subtask_vocab=subtask_vocabulary(mixture, shards)))
+    _check_window(options.model, mixture, state["path"] if state else init["path"] if init else "the model")
+
+    model = build_model(options.model, options.seed)
+    if init is not None:
+        model.load_state_dict(init["model"])
+    model.to(device)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=options.lr, weight_decay=options.weight_decay)
+    step = 0
+    if state is not None:
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        step = int(state["step"])
+        torch.set_rng_state(state["rng"]["torch"])
+        if device.type == "cuda" and state["rng"].get("cuda"):
+            torch.cuda.set_rng_state_all(state["rng"]["cuda"])
+        log(f"resuming {state['path']} at step {step}")
+    elif init is not None:
+        log(f"initialised from {init['path']} (step {init['step']}, preset {init['options']['preset']})")
+
+    settings = SampleSettings(options.model.image_size, options.model.text_length, options.model.text_buckets, options.norm)
+    normalization = mixture.normalization({s["source"] for s in shards})
+    dataset = MixtureDataset(mixture, shards, normalization, settings, options.model.subtask_vocab)
+    group_weights = {g: w for g, w in mixture.manifest.get("group_weights", {}).items() if g in preset.groups} or None
+    batches = BalancedBatches(shards, options.batch_size, options.seed, group_weights)
+
+    out.mkdir(parents=True, exist_ok=True)
+    metrics_path = out / "metrics.jsonl"
+    _keep_metrics_until(metrics_path, step)
+    run_info = {"options": options.to_dict(), "preset": asdict(preset), "shards": [s["name"] for s in shards], "mixture": str(mixture.root / "mixture.json")}
+    (out / "config.json").write_text(json.dumps(run_info, indent=2))
+
+    def save() -> Path:
+        rng = {"torch": torch.get_rng_state(), "cuda": torch.cuda.get_rng_state_all() if device.type == "cuda" else []}
+        payload = {
+            "format": CHECKPOINT_FORMAT,
+            "step": step,
+            "options": options.to_dict(),
+            "model": model.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "rng": rng,
+            "sample_settings": asdict(settings),
+            "normalization": normalization,
+            "window": mixture.manifest["window"],
+            "losses": last,
+        }
+        ckpt_dir.mkdir(parents=True, exist_ok=True)
+        path = ckpt_dir / f"step-{step:07d}.pt"
+        tmp = path.with_suffix(".pt.tmp")
+        torch.save(payload, tmp)
+        os.replace(tmp, path)  # a crash mid-write never leaves a half checkpoint under the final name
+        return path
+
+    loader = torch.utils.data.DataLoader(
+        dataset,
+        batch_sampler=batches.steps(step, options.steps),
+        num_workers=options.workers,
+        collate_fn=collate,
+        pin_memory=device.type == "cuda",
+    )
+    last: dict[str, float] = dict(state["losses"]) if state else {}
+    checkpoint = Path(state["path"]) if state is not None else None  # what holds the current step
+    model.train()
+    started = time.perf_counter()
+    bar = tqdm(total=options.steps, initial=step, desc=f"train {preset.name}", unit="step", disable=not progress, dynamic_ncols=True)
+    with metrics_path.open("a") as metrics:
+        for batch in loader:
+            batch = to_device(batch, device)
+            lr = learning_rate(options, step)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            terms = loss_terms(model, batch, preset, generator=noise_generator(options.seed, step))
+            if not torch.isfinite(terms["total"]):
+                raise TrainerError(f"step {step + 1}: loss is not finite ({ {k: round(float(v.detach()), 4) for k, v in terms.items()} }); check the mixture's statistics")
+            optimizer.zero_grad(set_to_none=True)
+            terms["total"].backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), options.grad_clip)
+            optimizer.step()
+            step += 1
+            last = {k: float(v.detach()) for k, v in terms.items()}
+            row = {"step": step, "lr": lr, "grad_norm": float(grad_norm), **last, "seconds": round(time.perf_counter() - started, 3)}
+            metrics.write(json.dumps(row) + "\n")
+            metrics.flush()
+            bar.set_postfix({k: f"{v:.3f}" for k, v in last.items()}, refresh=False)
+            bar.update(1)
+            if step % options.save_every == 0 or step == options.steps:
+                checkpoint = save()
+    bar.close()
+    rows = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
+    curve = write_loss_curve(rows, [*preset.terms, "total"], out / "loss_curve.png") if rows else None
+    return TrainResult(step, last, checkpoint, metrics_path, curve)
+
+
+def _keep_metrics_until(path: Path, step: int) -> None:
+    """Drop metrics lines after `step` (a run resumed from an earlier checkpoint recomputes them)."""
+    if not path.exists():
+        return
+    lines = [line for line in path.read_text().splitlines() if line.strip() and json.loads(line)["step"] <= step]
+    path.write_text("".join(line + "\n" for line in lines))
