@@ -4,7 +4,7 @@ Writes sample AMP bags (ROS 1 and ROS 2/MCAP, JPEG and raw images), a sample Agi
 (packed into .tar shards like the Hub's), a sample RoboCOIN (LeRobot v2.1) dataset, sample EgoVerse
 (Zarr v3) episodes and sample EgoLive episodes (our assumed layout), ingests all five sources into one
 workspace, exports a LeRobot mixture, loads every shard with `lerobot.datasets.LeRobotDataset`
-and prints what it made.
+prints what it made, checks the export, and runs a short mid-training of the bundled policy.
 """
 
 import argparse
@@ -78,6 +78,16 @@ def load_and_describe(shard: Path) -> None:
     print(f"  window: front history {tuple(window['observation.images.front'].shape)}, action chunk {tuple(window['action'].shape)}")
 
 
+def print_losses(metrics: Path) -> None:
+    import json
+
+    rows = [json.loads(line) for line in metrics.read_text().splitlines() if line.strip()]
+    keys = [k for k in rows[0] if k not in ("step", "lr", "grad_norm", "seconds")]
+    print(f"  losses over {len(rows)} steps ({metrics}):")
+    for row in (rows[0], rows[len(rows) // 2], rows[-1]):
+        print("    step {:>3}  ".format(row.get("step", "?")) + "  ".join(f"{k} {row[k]:.3f}" for k in keys if isinstance(row.get(k), (int, float))))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", default="demo_output", help="folder for bags, workspace and export (default demo_output)")
@@ -120,6 +130,12 @@ def main(argv: list[str] | None = None) -> int:
     rc = cli(["export", "lerobot", "--check", str(export / "demo")])
     if rc:
         return rc
+    runs = out / "runs" / "mid"
+    print("\nshort mid-training (human + robot 1:1) of the bundled policy on the sample mixture")
+    rc = cli(["train", "--mixture", str(export / "demo" / "mixture.json"), "--preset", "mid", "--steps", "20", "--batch-size", "8", "--device", "cpu", "--threads", "1", "--out", str(runs), "--no-progress"])
+    if rc:
+        return rc
+    print_losses(runs / "metrics.jsonl")
     return 0
 
 
