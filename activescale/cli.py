@@ -416,7 +416,7 @@ def _curate(args) -> int:
             tasks=tasks,
             prioritize_clips=not args.no_priority,
             name=args.name,
-            retag=args.retag or bool(args.lexicon),
+            retag=args.retag,  # a --lexicon other than the catalog's re-tags by itself
             recompute_quality=args.recompute_quality,
             lexicon_files=args.lexicon,
             preset_files=args.presets,

@@ -593,7 +593,7 @@ def _selected(ws: Workspace, name: str, episodes: list[dict]) -> list[dict]:
             raise ExportError(f"{path}: selects {r['episode_id']!r}, which is not in the workspace catalog")
         start = r.get("clip_start") or 0
         end = r.get("clip_end") if r.get("clip_end") is not None else ep["frame_count"]
-        out.append({**ep, "_clip": (int(start), int(end)), "_frames": int(end) - int(start)})
+        out.append({**ep, "_clip": (int(start), int(end)), "_frames": int(end) - int(start), "_priority": r.get("priority")})
     if not out:
         raise ExportError(f"{path}: the selection is empty")
     return out
@@ -656,6 +656,8 @@ def export_lerobot(
             if old is not None:
                 shutil.rmtree(old, ignore_errors=True)
         shard = dict(shard)
+        if selection is not None:  # curate's priority per clip, aligned with "clips": a sampling weight for a trainer
+            shard["clip_priority"] = [e.get("_priority") for e in plan.episodes]
         shard["_kept"] = kept is not None
         shard["_window_stats"] = _window_stats(workspace, plan, fps=fps)
         shards.append(shard)

@@ -23,6 +23,8 @@ import pyarrow.parquet as pq
 
 import schemas
 from activescale.workspace import Workspace, staged_dir
+from curation.quality import episode_quality
+from curation.tags import tag_episode
 from export.video import VideoError, probe
 from ingest.errors import IngestError
 from transforms import se3
@@ -306,7 +308,15 @@ def write_episode(
     finally:
         frames_tmp.unlink(missing_ok=True)
     pos_jump, rot_jump = pose_jumps(ep)
-    camera_valid = ep.camera_pose_valid if ep.camera_pose is not None else np.zeros(n, dtype=bool)
+    quality = episode_quality(
+        embodiment=meta.embodiment,
+        state_mask=ep.state_mask,
+        action_mask=ep.action_mask,
+        camera_pose=ep.camera_pose,
+        camera_pose_valid=ep.camera_pose_valid,
+        task=meta.task,
+        subtasks=meta.subtasks,
+    )
     return {
         "episode_id": meta.episode_id,
         "source": meta.source,
@@ -319,16 +329,16 @@ def write_episode(
         "task": meta.task,
         "subtasks": meta.subtasks,
         "scene_text": meta.scene_text,
-        "scene_tags": [],
+        **tag_episode(meta.scene_text, meta.task, meta.subtasks),  # scene/activity tags + reasons
         "reference_frame": meta.reference_frame,
         "action_next_frame_dims": list(meta.action_next_frame_dims),
         "cameras": rows + list(extra_cameras or []),
-        "camera_pose_valid_fraction": float(np.mean(camera_valid)) if n else 0.0,
         "sync_error_max_ms": 0.0,
         "sync_error_mean_ms": 0.0,
         "dropped_frames": 0,
         "max_position_jump_m": pos_jump,
         "max_rotation_jump_rad": rot_jump,
+        **quality,  # camera validity, camera jumps, wrist coverage, text/action presence, clips
         "frames_path": frames_rel,
         "input_path": meta.input_path,
         "content_hash": meta.content_hash,

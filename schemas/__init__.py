@@ -18,11 +18,13 @@ from schemas.layout import (
 )
 from schemas.tables import (
     CAMERA,
+    CLIP,
     EPISODE,
     FAILURE,
     FRAME,
     SELECTION,
     SUBTASK,
+    TAG_REASON,
     camera_frame_columns,
     frame_schema_with,
 )
@@ -34,6 +36,7 @@ __all__ = [
     "CAMERA_POSE_NAMES",
     "CAMERA_ROLES",
     "CAMERA_SLICE",
+    "CLIP",
     "EPISODE",
     "FAILURE",
     "FRAME",
@@ -45,6 +48,7 @@ __all__ = [
     "STATE_NAMES",
     "SELECTION",
     "SUBTASK",
+    "TAG_REASON",
     "camera_frame_columns",
     "frame_schema_with",
 ]

@@ -16,6 +16,24 @@ def _vec(n: int, kind: pa.DataType = pa.float32()) -> pa.DataType:
 SUBTASK = pa.struct([("start", pa.int32()), ("end", pa.int32()), ("text", pa.string()), ("skill", pa.string())])
 """A subtask span over frame indices; `end` is exclusive. `skill` is the source's skill label, if any."""
 
+TAG_REASON = pa.struct([("tag", pa.string()), ("reason", pa.string())])
+"""Why a tag was given: matched lexicon words and their field, "implied by <tag>", or a similarity."""
+
+CLIP = pa.struct(
+    [
+        ("start", pa.int32()),
+        ("end", pa.int32()),  # exclusive
+        ("camera_valid_fraction", pa.float64()),
+        ("max_camera_position_jump_m", pa.float64()),  # largest step between consecutive valid frames
+        ("max_camera_rotation_jump_rad", pa.float64()),
+        ("wrist_coverage", pa.float64()),  # frames with a left or right wrist/end-effector pose
+        ("action_coverage", pa.float64()),  # frames with any supervised action dimension
+        ("has_subtask_text", pa.bool_()),  # a subtask span with text overlaps the clip
+    ]
+)
+"""A trainable stretch of an episode (curation/quality.py): for humans a run of valid camera poses
+at least one training window long, for robots the whole episode when it has actions."""
+
 CAMERA = pa.struct(
     [
         ("role", pa.string()),
@@ -51,6 +69,9 @@ EPISODE = pa.schema(
         ("subtasks", pa.list_(SUBTASK)),
         ("scene_text", pa.string()),
         ("scene_tags", pa.list_(pa.string())),
+        ("activity_tags", pa.list_(pa.string())),
+        ("tag_reasons", pa.list_(TAG_REASON)),
+        ("tagger", pa.string()),  # lexicon signature + model the tags were made with (curate re-tags on change)
         ("reference_frame", pa.string()),
         # Action dims that are "the state at the next frame" (not a command): an fps change must
         # recompute them from the kept frames instead of keeping a 1-source-frame look-ahead.
@@ -62,6 +83,16 @@ EPISODE = pa.schema(
         ("dropped_frames", pa.int64()),
         ("max_position_jump_m", pa.float64()),
         ("max_rotation_jump_rad", pa.float64()),
+        # Curation quality figures (curation/quality.py), from the frame arrays at ingest.
+        ("max_camera_position_jump_m", pa.float64()),
+        ("max_camera_rotation_jump_rad", pa.float64()),
+        ("longest_valid_run", pa.int64()),  # frames of the longest run of valid camera poses
+        ("wrist_coverage", pa.float64()),
+        ("has_task_text", pa.bool_()),
+        ("has_subtask_text", pa.bool_()),
+        ("has_action", pa.bool_()),
+        ("clip_min_frames", pa.int32()),  # training-window length the clips were cut for
+        ("clips", pa.list_(CLIP)),
         ("frames_path", pa.string()),  # relative to the workspace root
         ("input_path", pa.string()),
         ("content_hash", pa.string()),

@@ -22,6 +22,8 @@ from rosbags.highlevel import AnyReader
 import schemas
 from activescale import __version__
 from activescale.workspace import Workspace, staged_dir
+from curation.quality import episode_quality
+from curation.tags import tag_episode
 from export.video import StreamEncoder, VideoError, codec_by_name
 from ingest.amp import messages as m
 from ingest.amp.bag import bag_files, open_bag
@@ -150,6 +152,17 @@ def _ingest(job: AmpJob) -> Outcome:
         finally:
             frames_tmp.unlink(missing_ok=True)
     n = len(grid_abs)
+    task = job.task if job.task is not None else rig.task
+    curation_figures = episode_quality(
+        embodiment="robot",
+        state_mask=columns["state_mask"],
+        action_mask=columns["action_mask"],
+        camera_pose=columns["camera_pose"],
+        camera_pose_valid=columns["camera_pose_valid"],
+        task=task,
+        subtasks=[],
+    )
+    curation_figures.pop("camera_pose_valid_fraction")  # `quality` has it from the bag's own figures
     episode = {
         "episode_id": job.episode_id,
         "source": SOURCE,
@@ -159,14 +172,15 @@ def _ingest(job: AmpJob) -> Outcome:
         "frame_count": n,
         "duration_s": n / rig.fps,
         "start_time_ns": int(grid_abs[0]),
-        "task": job.task if job.task is not None else rig.task,
+        "task": task,
         "subtasks": [],
         "scene_text": "",
-        "scene_tags": [],
+        **tag_episode("", task, []),  # AMP bags carry no scene text: tags from the task, if any
         "reference_frame": "F_U",
         "action_next_frame_dims": list(range(21)),  # realized poses at t+1; grippers are the teleop command
         "cameras": cameras,
         **quality,
+        **curation_figures,  # camera jumps, wrist coverage, text/action presence, clips (curation/quality.py)
         "frames_path": frames_rel,
         "input_path": str(path),
         "content_hash": content_hash,

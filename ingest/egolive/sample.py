@@ -10,7 +10,7 @@ valid=False), frame_timestamps.csv, subtasks.json, meta.json.
 Poses follow analytic functions of time (`camera_pose`, `wrist_pose`, `hand_keypoints`, t in seconds
 since `T0_NS`) and video frame k is `frame_image(k)`, so tests can compute expected values on their
 own. `EpisodeSpec.faults` injects bad inputs: `non_unit_quaternion`, `missing_file:<name>`,
-`truncated_video`, `non_monotonic`, `span_outside`, `frame_count_mismatch`.
+`truncated_video`, `non_monotonic`, `span_outside`, `frame_count_mismatch`, `camera_jump`.
 """
 
 import json
@@ -32,7 +32,8 @@ FRAME_JITTER_NS = 800_000  # capture times wobble around the nominal 1/60 s grid
 CAMERA_CLOCK_OFFSET_NS = 5_000_000  # SLAM rows are stamped on another (IMU) clock phase
 CAMERA_JITTER_NS = 1_500_000
 HAND_CLOCK_OFFSET_NS = -4_000_000  # hand rows are stamped a little before their frames
-FAULTS = ("non_unit_quaternion", "missing_file:<name>", "truncated_video", "non_monotonic", "span_outside", "frame_count_mismatch")
+FAULTS = ("non_unit_quaternion", "missing_file:<name>", "truncated_video", "non_monotonic", "span_outside", "frame_count_mismatch", "camera_jump")
+CAMERA_JUMP_M = (0.6, 0.0, 0.0)  # "camera_jump": SLAM relocalises halfway through and the trajectory jumps this far
 NON_UNIT_ROW = 10  # the left-hand row made non-unit by the fault (outside the default dropouts)
 
 
@@ -170,7 +171,10 @@ def _camera_rows(spec: EpisodeSpec, frame_ns: np.ndarray) -> tuple[np.ndarray, n
         rel = (stamps - frame_ns[0]) / 1e9
         lost = (rel >= spec.camera_dropout_s[0]) & (rel < spec.camera_dropout_s[1])
         stamps = stamps[~lost]  # ORB-SLAM3 writes no row while tracking is lost
-    return stamps, camera_pose(seconds(stamps))
+    poses = camera_pose(seconds(stamps))
+    if "camera_jump" in spec.faults:
+        poses[(stamps - frame_ns[0]) / 1e9 >= spec.frames / SOURCE_FPS / 2, :3] += CAMERA_JUMP_M
+    return stamps, poses
 
 
 def _write_camera_csv(path: Path, spec: EpisodeSpec, frame_ns: np.ndarray) -> None:

@@ -1,0 +1,211 @@
+"""What `curate` kept and dropped: a text report for the terminal and a self-contained HTML page
+(tables and inline SVG histograms, no scripts, no external files)."""
+
+import html
+from dataclasses import dataclass
+
+import numpy as np
+import polars as pl
+
+from curation.quality import window_frames
+from curation.select import CurateResult
+
+TOP_TAGS = 10
+TOP_CLIPS = 10
+
+
+@dataclass
+class Summary:
+    per_source: pl.DataFrame  # source, episodes, episodes_kept, clips, clips_kept, hours, hours_kept, hours_dropped
+    per_reason: pl.DataFrame  # reason, clips, episodes, hours
+    outside_clips_hours: float
+    kept_tags: pl.DataFrame  # tag, clips
+    dropped_tags: pl.DataFrame
+    top_clips: pl.DataFrame
+
+
+def _tag_counts(frame: pl.DataFrame) -> pl.DataFrame:
+    tags = frame.select(tag=pl.concat_list(pl.col("scene_tags").fill_null([]), pl.col("activity_tags").fill_null([]))).explode("tag")
+    return tags.drop_nulls().group_by("tag").agg(clips=pl.len()).sort(["clips", "tag"], descending=[True, False]).head(TOP_TAGS)
+
+
+def summarize(result: CurateResult) -> Summary:
+    c = result.candidates
+    episodes = c.unique("episode_id").select(["episode_id", "source", "duration_s"])
+    kept = c.filter(pl.col("kept"))
+    per_episode_kept = kept.group_by("episode_id").agg(hours_kept=pl.col("clip_duration_s").sum() / 3600)
+    per_source = (
+        episodes.join(per_episode_kept, on="episode_id", how="left")
+        .group_by("source")
+        .agg(
+            episodes=pl.len(),
+            episodes_kept=pl.col("hours_kept").is_not_null().sum(),
+            hours=pl.col("duration_s").sum() / 3600,
+            hours_kept=pl.col("hours_kept").fill_null(0).sum(),
+        )
+        .join(
+            c.group_by("source").agg(clips=pl.col("has_clip").sum(), clips_kept=(pl.col("kept") & pl.col("has_clip")).sum()),
+            on="source",
+        )
+        .with_columns(hours_dropped=pl.col("hours") - pl.col("hours_kept"))
+        .sort("source")
+    )
+    per_reason = (
+        c.filter(~pl.col("kept"))
+        .explode("failed")
+        .group_by("failed")
+        .agg(clips=pl.col("has_clip").sum(), episodes=pl.col("episode_id").n_unique(), hours=pl.col("clip_duration_s").sum() / 3600)
+        .rename({"failed": "reason"})
+        .sort(["clips", "reason"], descending=[True, False])
+    )
+    in_clips = c.filter(pl.col("has_clip")).group_by("episode_id").agg(clip_s=pl.col("clip_duration_s").sum())
+    outside = episodes.join(in_clips, on="episode_id", how="inner").select((pl.col("duration_s") - pl.col("clip_s")).sum()).item()
+    top = kept.sort(["priority", "episode_id"], descending=[True, False]).head(TOP_CLIPS)
+    return Summary(
+        per_source=per_source,
+        per_reason=per_reason,
+        outside_clips_hours=float(outside or 0.0) / 3600,
+        kept_tags=_tag_counts(kept),
+        dropped_tags=_tag_counts(c.filter(~pl.col("kept") & pl.col("has_clip"))),
+        top_clips=top.select(["episode_id", "clip_start", "clip_end", "priority", "task"]),
+    )
+
+
+def _headline(result: CurateResult) -> list[str]:
+    c = result.candidates
+    kept, dropped = c.filter(pl.col("kept")), c.filter(~pl.col("kept"))
+    kept_eps = kept["episode_id"].n_unique()
+    all_eps = c["episode_id"].n_unique()
+    kept_h = kept["clip_duration_s"].sum() / 3600
+    all_h = c.unique("episode_id")["duration_s"].sum() / 3600
+    where = f"; where: {result.where}" if result.where else ""
+    ranked = f"priority: nearest of {', '.join(result.tasks)}" if result.tasks else "priority: not ranked"
+    lines = [
+        f"selection {result.name}: kept {len(kept)} clip(s) of {kept_eps} episode(s), {kept_h:.3f} h; "
+        f"dropped {dropped['has_clip'].sum()} clip(s), {all_eps - kept_eps} episode(s) entirely, {all_h - kept_h:.3f} h",
+        f"  -> {result.path}" if result.path else "  nothing kept: no selection written",
+        f"  filters: {', '.join(result.filters) or 'none'}{where}; {ranked}",
+    ]
+    if result.refresh.retagged or result.refresh.requality:
+        lines.append(
+            f"  catalog updated: {result.refresh.retagged} episode(s) re-tagged, "
+            f"{result.refresh.requality} with quality figures recomputed from their frame tables"
+        )
+    return lines
+
+
+def text_report(result: CurateResult) -> str:
+    s = summarize(result)
+    lines = _headline(result)
+    lines += ["", f"{'source':<12}{'episodes kept/all':>19}{'clips kept/all':>16}{'hours kept':>12}{'hours dropped':>15}"]
+    for r in s.per_source.iter_rows(named=True):
+        lines.append(
+            f"{r['source']:<12}{r['episodes_kept']:>10}/{r['episodes']:<8}{r['clips_kept']:>8}/{r['clips']:<7}"
+            f"{r['hours_kept']:>12.3f}{r['hours_dropped']:>15.3f}"
+        )
+    if len(s.per_reason) or s.outside_clips_hours:
+        lines += ["", f"{'dropped, per reason (a clip may have several)':<64}{'clips':>7}{'episodes':>10}{'hours':>9}"]
+        for r in s.per_reason.iter_rows(named=True):
+            lines.append(f"  {r['reason']:<62}{r['clips']:>7}{r['episodes']:>10}{r['hours']:>9.3f}")
+        label = f"outside every clip (invalid camera pose, runs < {window_frames()} frames)"
+        lines.append(f"  {label:<62}{'-':>7}{'-':>10}{s.outside_clips_hours:>9.3f}")
+    for title, tags in (("top tags, kept clips", s.kept_tags), ("top tags, dropped clips", s.dropped_tags)):
+        if len(tags):
+            lines += ["", f"{title}: " + ", ".join(f"{t} {n}" for t, n in tags.iter_rows())]
+    if len(s.top_clips) and result.tasks:
+        lines += ["", "highest priority:"]
+        for r in s.top_clips.iter_rows(named=True):
+            lines.append(f"  {r['priority']:.2f}  {r['episode_id']} [{r['clip_start']}, {r['clip_end']})  {(r['task'] or '')[:60]}")
+    return "\n".join(lines)
+
+
+# -- HTML -------------------------------------------------------------------------------------------
+
+COLOURS = {"kept": "#2a9d8f", "dropped": "#e76f51"}
+
+
+def svg_histogram(title: str, series: dict[str, np.ndarray], bins: np.ndarray, unit: str = "") -> str:
+    """Side-by-side bars per bin for each labelled series (counts), as inline SVG."""
+    width, height, pad, bottom = 520, 200, 36, 34
+    counts = {label: np.histogram(np.clip(v, bins[0], bins[-1]), bins=bins)[0] for label, v in series.items()}
+    top = max([int(c.max()) for c in counts.values() if len(c)] + [1])
+    slot = (width - 2 * pad) / (len(bins) - 1)
+    bar = slot / (len(series) + 1)
+    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" role="img" aria-label="{html.escape(title)}">']
+    parts.append(f'<text x="{pad}" y="16" font-size="13" font-weight="bold">{html.escape(title)}</text>')
+    base = height - bottom
+    parts.append(f'<line x1="{pad}" y1="{base}" x2="{width - pad}" y2="{base}" stroke="#444"/>')
+    for k, (label, c) in enumerate(counts.items()):
+        for i, n in enumerate(c):
+            h = (base - 28) * n / top
+            x = pad + i * slot + (k + 0.5) * bar
+            parts.append(
+                f'<rect x="{x:.1f}" y="{base - h:.1f}" width="{bar:.1f}" height="{h:.1f}" fill="{COLOURS.get(label, "#888")}">'
+                f"<title>{html.escape(label)}: {n} in [{bins[i]:.3g}, {bins[i + 1]:.3g}){html.escape(unit)}</title></rect>"
+            )
+        parts.append(
+            f'<text x="{width - pad - 120 + 60 * k}" y="16" font-size="11" fill="{COLOURS.get(label, "#888")}">■ {html.escape(label)}</text>'
+        )
+    for i in range(0, len(bins), max(1, (len(bins) - 1) // 5)):
+        parts.append(f'<text x="{pad + i * slot:.1f}" y="{base + 14}" font-size="10" text-anchor="middle">{bins[i]:.3g}</text>')
+    parts.append(f'<text x="{width / 2}" y="{height - 4}" font-size="10" text-anchor="middle">{html.escape(unit.strip())}</text>')
+    parts.append(f'<text x="{pad - 4}" y="{base - (base - 28):.1f}" font-size="10" text-anchor="end">{top}</text>')
+    parts.append("</svg>")
+    return "".join(parts)
+
+
+def _table(frame: pl.DataFrame, floats: int = 3) -> str:
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in frame.columns)
+    body = []
+    for row in frame.iter_rows():
+        cells = []
+        for v in row:
+            text = f"{v:.{floats}f}" if isinstance(v, float) else ("" if v is None else str(v))
+            cells.append(f"<td>{html.escape(text)}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def html_report(result: CurateResult) -> str:
+    s = summarize(result)
+    c = result.candidates.filter(pl.col("has_clip"))
+    kept, dropped = c.filter(pl.col("kept")), c.filter(~pl.col("kept"))
+
+    def both(column: str) -> dict[str, np.ndarray]:
+        return {"kept": kept[column].fill_null(0).to_numpy(), "dropped": dropped[column].fill_null(0).to_numpy()}
+
+    longest = float(max(c["clip_duration_s"].max() or 1.0, 1.0))
+    jump_top = float(max(c["clip_max_camera_position_jump_m"].max() or 0.0, 0.2))
+    figures = [
+        svg_histogram("priority of kept clips", {"kept": kept["priority"].fill_null(0).to_numpy()}, np.linspace(0, 1, 11)),
+        svg_histogram("clip duration", both("clip_duration_s"), np.linspace(0, longest, 11), " s"),
+        svg_histogram("largest camera step per clip", both("clip_max_camera_position_jump_m"), np.linspace(0, jump_top, 11), " m"),
+        svg_histogram("wrist coverage per clip", both("clip_wrist_coverage"), np.linspace(0, 1, 11)),
+    ]
+    outside = pl.DataFrame(
+        {"reason": [f"outside every clip (invalid camera pose, runs < {window_frames()} frames)"], "clips": [None], "episodes": [None], "hours": [s.outside_clips_hours]},
+        schema=s.per_reason.schema,
+    )
+    top_clips = s.top_clips.with_columns(pl.col("task").fill_null("").str.slice(0, 80))
+    style = (
+        "body{font-family:system-ui,sans-serif;margin:2em;max-width:1100px;color:#222}"
+        "table{border-collapse:collapse;margin:0.5em 0 1.5em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}"
+        "th{background:#f2f2f2}.figs{display:flex;flex-wrap:wrap;gap:12px}pre{background:#f7f7f7;padding:8px}"
+    )
+    sections = [
+        f"<h1>activescale curate: {html.escape(result.name)}</h1>",
+        "<pre>" + html.escape("\n".join(_headline(result))) + "</pre>",
+        "<h2>Per source</h2>", _table(s.per_source),
+        "<h2>Dropped, per reason</h2><p>A clip may fail several checks; each is counted.</p>",
+        _table(pl.concat([s.per_reason, outside])),
+        "<h2>Histograms</h2>", '<div class="figs">' + "".join(figures) + "</div>",
+        "<h2>Top tags</h2><h3>kept clips</h3>", _table(s.kept_tags), "<h3>dropped clips</h3>", _table(s.dropped_tags),
+    ]
+    if result.tasks:
+        tasks = pl.DataFrame({"task family": list(result.tasks), "description": list(result.tasks.values())})
+        sections += ["<h2>Highest priority</h2>", _table(top_clips), "<h3>downstream tasks</h3>", _table(tasks)]
+    filters = [result.presets.presets[f].describe() for f in result.filters]
+    if filters:
+        sections += ["<h2>Filters</h2>", "<pre>" + html.escape("\n".join(filters)) + "</pre>"]
+    body = "\n".join(sections)
+    return f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>curate {html.escape(result.name)}</title><style>{style}</style></head>\n<body>\n{body}\n</body></html>\n'

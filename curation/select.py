@@ -1,0 +1,439 @@
+"""`activescale curate`: catalog → `selections/<name>.parquet` (one row per kept clip, schemas.SELECTION).
+
+1. The catalog's curation columns are brought up to date: quality figures and clips are recomputed
+   from the frame tables where missing (a catalog from before curation existed), cut for another
+   window length, or asked for (`recompute_quality`); tags where the lexicon changed, the semantic
+   classifier was unavailable at ingest, or asked for (`retag`). Changed rows are written back.
+2. Every clip becomes a candidate row: the episode's catalog columns plus `clip_*` columns. Episodes
+   without a clip (a human track never valid for one window, a robot episode without actions) are one
+   candidate each, always dropped, so the report accounts for them.
+3. Presets (`curation/presets.toml`) and `--where` (a Polars SQL predicate over the candidate
+   columns) drop clips; every failed check is recorded as a reason.
+4. Kept clips are ranked: the cosine similarity of the clip's text (task + the subtasks overlapping
+   it) to the nearest downstream task description, clipped to [0, 1], is its `priority`.
+"""
+
+import json
+import re
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pyarrow as pa
+import pyarrow.compute as pc
+
+import schemas
+from activescale.workspace import Workspace, atomic_write_table
+from curation.embed import Embedder, EmbeddingError
+from curation.quality import quality_from_frames, window_frames
+from curation.tags import EpisodeText, Lexicon, load_lexicon, tag_texts, tagger_name
+
+SHIPPED_PRESETS = Path(__file__).with_name("presets.toml")
+EMBEDDING_CACHE = "cache/text_embeddings.parquet"
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,99}$")
+EMBODIMENTS = ("human", "robot")
+RULES = {
+    "require_tags": list,
+    "exclude_tags": list,
+    "min_camera_valid_fraction": float,
+    "max_camera_position_jump_m": float,
+    "max_camera_rotation_jump_rad": float,
+    "min_wrist_coverage": float,
+    "require_action": bool,
+    "require_task_text": bool,
+    "require_task_or_subtask_text": bool,
+    "min_clip_s": float,
+}
+CLIP_FIELDS = [f.name for f in schemas.CLIP]
+
+
+
+class CurationError(RuntimeError):
+    """Curation cannot run as asked (unknown preset, bad --where, bad files, no catalog)."""
+
+
+# -- presets ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    description: str
+    embodiments: tuple[str, ...]
+    rules: dict[str, dict]  # embodiment → checks
+
+    def describe(self) -> str:
+        lines = [f"{self.name}: {self.description}"]
+        for embodiment in self.embodiments:
+            checks = self.rules.get(embodiment) or {}
+            text = ", ".join(f"{k} = {json.dumps(v)}" for k, v in checks.items()) or "no checks"
+            lines.append(f"    {embodiment}: {text}")
+        return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class Presets:
+    presets: dict[str, Preset]
+    downstream: dict[str, str]  # task family → description (the default --prioritize)
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except OSError as exc:
+        raise CurationError(f"{path}: cannot read: {exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise CurationError(f"{path}: not valid TOML: {exc}") from exc
+
+
+def _preset(name: str, entry: dict, label: str) -> Preset:
+    where = f"{label}: preset.{name}"
+    if not NAME_PATTERN.match(name):
+        raise CurationError(f"{where}: a preset name is letters, digits, '.', '_', '-', '+'")
+    embodiments = tuple(entry.get("embodiments", EMBODIMENTS))
+    unknown = set(embodiments) - set(EMBODIMENTS)
+    if unknown:
+        raise CurationError(f"{where}: unknown embodiments {sorted(unknown)} (known: {EMBODIMENTS})")
+    extra = set(entry) - {"description", "embodiments", *EMBODIMENTS}
+    if extra:
+        raise CurationError(f"{where}: unknown keys {sorted(extra)}")
+    rules = {}
+    for embodiment in EMBODIMENTS:
+        checks = dict(entry.get(embodiment, {}))
+        bad = set(checks) - set(RULES)
+        if bad:
+            raise CurationError(f"{where}.{embodiment}: unknown checks {sorted(bad)} (known: {sorted(RULES)})")
+        for key, kind in RULES.items():
+            if key in checks and not (isinstance(checks[key], kind) or (kind is float and isinstance(checks[key], int))):
+                raise CurationError(f"{where}.{embodiment}.{key}: expected a {kind.__name__}, got {checks[key]!r}")
+        rules[embodiment] = checks
+    return Preset(name, str(entry.get("description", "")), embodiments, rules)
+
+
+def load_presets(extra: Sequence[str | Path] = ()) -> Presets:
+    """The shipped presets and downstream tasks, with each `extra` file's entries replacing or adding."""
+    presets, downstream = {}, {}
+    for path in (SHIPPED_PRESETS, *map(Path, extra)):
+        data = _read_toml(path)
+        unknown = set(data) - {"preset", "downstream"}
+        if unknown:
+            raise CurationError(f"{path}: unknown top-level keys {sorted(unknown)} (expected [preset.<name>], [downstream.<name>])")
+        for name, entry in data.get("preset", {}).items():
+            presets[name] = _preset(name, entry, str(path))
+        for name, entry in data.get("downstream", {}).items():
+            if not str(entry.get("description", "")).strip():
+                raise CurationError(f"{path}: downstream.{name} needs a description")
+            downstream[name] = str(entry["description"]).strip()
+    return Presets(presets, downstream)
+
+
+def read_task_descriptions(path: str | Path) -> dict[str, str]:
+    """`--prioritize-file`: a TOML file with [downstream.<name>] description = "...", or text with one
+    description per line ("Name: description" or just the description; '#' starts a comment)."""
+    path = Path(path)
+    if path.suffix == ".toml":
+        data = _read_toml(path).get("downstream", {})
+        out = {name: str(e.get("description", "")).strip() for name, e in data.items()}
+    else:
+        try:
+            lines = path.read_text().splitlines()
+        except OSError as exc:
+            raise CurationError(f"{path}: cannot read: {exc}") from exc
+        out = {}
+        for line in lines:
+            line = line.split("#", 1)[0].strip()
+            if not line:
+                continue
+            name, sep, text = line.partition(":")
+            if sep and text.strip() and len(name) <= 40:
+                out[name.strip()] = text.strip()
+            else:
+                out[_short(line, 40)] = line
+    out = {k: v for k, v in out.items() if v}
+    if not out:
+        raise CurationError(f"{path}: no task descriptions in it")
+    return out
+
+
+def _short(text: str, limit: int = 60) -> str:
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+# -- catalog refresh --------------------------------------------------------------------------------
+
+
+@dataclass
+class Refresh:
+    requality: int = 0
+    retagged: int = 0
+
+
+def refresh_catalog(
+    ws: Workspace, lexicon: Lexicon, embedder: Embedder, *, retag: bool = False, recompute_quality: bool = False
+) -> tuple[pa.Table, Refresh]:
+    """The catalog with up-to-date curation columns (changed rows written back)."""
+    rows = ws.episodes().to_pylist()
+    if not rows:
+        raise CurationError(f"{ws.episodes_path}: no episodes to curate (run `activescale ingest` first)")
+    done = Refresh()
+    changed: dict[str, dict] = {}
+    min_frames = window_frames()
+    for row in rows:
+        if recompute_quality or row.get("clips") is None or row.get("clip_min_frames") != min_frames:
+            row.update(quality_from_frames(ws.path(row["frames_path"]), row))
+            changed[row["episode_id"]] = row
+            done.requality += 1
+    tagger = tagger_name(lexicon)
+    stale = [row for row in rows if retag or row.get("tagger") != tagger]
+    if stale:
+        texts = [EpisodeText.of(r.get("scene_text"), r.get("task"), r.get("subtasks")) for r in stale]
+        try:
+            results = tag_texts(texts, lexicon, embedder)
+        except EmbeddingError as exc:
+            raise CurationError(f"cannot re-tag {len(stale)} episode(s): {exc}") from exc
+        for row, result in zip(stale, results):
+            row.update(result.catalog_fields(tagger))
+            changed[row["episode_id"]] = row
+        done.retagged = len(stale)
+    if changed:
+        ws.upsert_episodes(changed.values())
+    return pa.Table.from_pylist(rows, schema=schemas.EPISODE), done
+
+
+# -- candidates and checks --------------------------------------------------------------------------
+
+
+def candidate_clips(catalog: pa.Table) -> pl.DataFrame:
+    """One row per clip (episode columns + clip_*), plus one row per episode without a clip."""
+    clips = catalog.column("clips").combine_chunks()
+    lengths = pc.fill_null(pc.list_value_length(clips), 0).to_numpy(zero_copy_only=False)
+    parents = pc.list_parent_indices(clips).to_numpy(zero_copy_only=False)
+    flat = pc.list_flatten(clips)
+    without = np.flatnonzero(lengths == 0)
+    order = np.concatenate([parents, without]).astype(np.int64)
+    base = catalog.drop_columns(["clips"]).take(pa.array(order))
+    frame_count = base.column("frame_count").to_numpy(zero_copy_only=False)
+    fps = base.column("fps").to_numpy(zero_copy_only=False).astype(np.float64)
+    has_clip = np.arange(len(order)) < len(parents)
+    columns = {}
+    for name in CLIP_FIELDS:
+        values = flat.field(name) if len(flat) else pa.array([], schemas.CLIP.field(name).type)
+        columns[name] = pa.concat_arrays([values, pa.nulls(len(without), values.type)])
+    start = np.where(has_clip, columns["start"].fill_null(0).to_numpy(zero_copy_only=False), 0)
+    end = np.where(has_clip, columns["end"].fill_null(0).to_numpy(zero_copy_only=False), frame_count)
+    table = base
+    for name in CLIP_FIELDS:
+        if name not in ("start", "end"):
+            table = table.append_column(f"clip_{name}", columns[name])
+    table = (
+        table.append_column("clip_start", pa.array(start.astype(np.int32)))
+        .append_column("clip_end", pa.array(end.astype(np.int32)))
+        .append_column("clip_frames", pa.array((end - start).astype(np.int64)))
+        .append_column("clip_duration_s", pa.array((end - start) / fps))
+        .append_column("has_clip", pa.array(has_clip))
+    )
+    return pl.from_arrow(table).sort(["episode_id", "clip_start"])
+
+
+def _checks(preset: str, embodiment: str, rules: dict) -> list[tuple[pl.Expr, str]]:
+    """(passes, reason when it does not) for each check of a preset's embodiment section."""
+    tags = pl.concat_list(pl.col("scene_tags").fill_null([]), pl.col("activity_tags").fill_null([]))
+    out = []
+    for tag in rules.get("require_tags", []):
+        out.append((tags.list.contains(tag), f"not {tag}"))
+    for tag in rules.get("exclude_tags", []):
+        out.append((~tags.list.contains(tag), f"{tag}"))
+    limits = {
+        "min_camera_valid_fraction": (lambda v: pl.col("clip_camera_valid_fraction") >= v, "camera valid < {:g}"),
+        "max_camera_position_jump_m": (lambda v: pl.col("clip_max_camera_position_jump_m") <= v, "camera jump > {:g} m"),
+        "max_camera_rotation_jump_rad": (lambda v: pl.col("clip_max_camera_rotation_jump_rad") <= v, "camera rotation jump > {:g} rad"),
+        "min_wrist_coverage": (lambda v: pl.col("clip_wrist_coverage") >= v, "wrist coverage < {:g}"),
+        "min_clip_s": (lambda v: pl.col("clip_duration_s") >= v, "clip < {:g} s"),
+    }
+    for key, (passes, reason) in limits.items():
+        if key in rules:
+            out.append((passes(float(rules[key])), reason.format(float(rules[key]))))
+    if rules.get("require_action"):
+        out.append((pl.col("clip_action_coverage") > 0, "no action"))
+    if rules.get("require_task_text"):
+        out.append((pl.col("has_task_text"), "no task text"))
+    if rules.get("require_task_or_subtask_text"):
+        out.append((pl.col("has_task_text") | pl.col("clip_has_subtask_text"), "no task or subtask text"))
+    return [(ok.fill_null(False), f"{preset}: {reason}") for ok, reason in out]
+
+
+def evaluate(candidates: pl.DataFrame, presets: Presets, filters: Sequence[str], where: str | None) -> pl.DataFrame:
+    """Adds `failed` (every reason a clip is dropped) and `kept`."""
+    min_frames = window_frames()
+    reasons = [
+        pl.when(~pl.col("has_clip") & (pl.col("embodiment") == "human"))
+        .then(pl.lit(f"no clip: no valid camera run of {min_frames} frames"))
+        .when(~pl.col("has_clip"))
+        .then(pl.lit("no clip: no action"))
+    ]
+    for name in filters:
+        preset = presets.presets.get(name)
+        if preset is None:
+            raise CurationError(f"no preset named {name!r} (have {', '.join(sorted(presets.presets))}; see --list-presets)")
+        reasons.append(
+            pl.when(~pl.col("embodiment").is_in(list(preset.embodiments))).then(
+                pl.format(f"{name}: {{}} episodes not kept", pl.col("embodiment"))
+            )
+        )
+        for embodiment in preset.embodiments:
+            for ok, reason in _checks(name, embodiment, preset.rules.get(embodiment, {})):
+                reasons.append(pl.when((pl.col("embodiment") == embodiment) & ~ok).then(pl.lit(reason)))
+    if where:
+        try:
+            predicate = pl.sql_expr(where)
+        except pl.exceptions.PolarsError as exc:
+            raise CurationError(f"--where {where!r}: not a SQL predicate: {exc}") from exc
+        reasons.append(pl.when(~predicate.fill_null(False)).then(pl.lit(f"where: {where}")))
+    try:
+        out = candidates.with_columns(failed=pl.concat_list(reasons).list.drop_nulls())
+    except pl.exceptions.PolarsError as exc:
+        if not where:
+            raise
+        first = str(exc).strip().splitlines()[0]
+        raise CurationError(f"--where {where!r}: {first} (columns: {', '.join(candidates.columns)})") from exc
+    return out.with_columns(kept=pl.col("failed").list.len() == 0)
+
+
+# -- priority ---------------------------------------------------------------------------------------
+
+
+def clip_text(episode: dict, start: int, end: int) -> str:
+    """The clip's text: the instruction and the subtask texts that overlap it, in order."""
+    parts = [(episode.get("task") or "").strip()]
+    for span in episode.get("subtasks") or []:
+        if span["start"] < end and span["end"] > start:
+            parts.append((span.get("text") or "").strip())
+    unique = dict.fromkeys(p.rstrip(" .") for p in parts if p.rstrip(" ."))
+    return ". ".join(unique)
+
+
+def prioritize(texts: list[str], tasks: dict[str, str], embedder: Embedder) -> tuple[np.ndarray, list[str]]:
+    """Priority in [0, 1] per text (similarity to its nearest task description) and why."""
+    names = list(tasks)
+    wanted = [t for t in texts if t]
+    try:
+        task_vectors = embedder.embed([tasks[n] for n in names])
+        text_vectors = dict(zip(wanted, embedder.embed(wanted))) if wanted else {}
+    except EmbeddingError as exc:
+        raise CurationError(f"cannot rank clips (--no-priority skips it): {exc}") from exc
+    priority, reasons = np.zeros(len(texts)), []
+    for i, text in enumerate(texts):
+        if not text:
+            reasons.append("priority 0: no task or subtask text")
+            continue
+        similarity = task_vectors @ text_vectors[text]
+        best = int(np.argmax(similarity))
+        priority[i] = round(float(np.clip(similarity[best], 0.0, 1.0)), 4)
+        reasons.append(f"priority {priority[i]:.2f}: nearest downstream task {names[best]}")
+    return priority, reasons
+
+
+# -- the command ------------------------------------------------------------------------------------
+
+
+@dataclass
+class CurateResult:
+    name: str
+    path: Path | None  # None when nothing was kept (no selection written)
+    candidates: pl.DataFrame  # every candidate with failed, kept, priority, reasons
+    filters: list[str]
+    where: str | None
+    tasks: dict[str, str] | None  # None: --no-priority
+    refresh: Refresh
+    presets: Presets
+
+    @property
+    def kept(self) -> pl.DataFrame:
+        return self.candidates.filter(pl.col("kept"))
+
+
+def _kept_reasons(row: dict, filters: Sequence[str], presets: Presets, where: str | None) -> list[str]:
+    """Why a kept clip is in the selection: the checks it passed, the reasons of the tags they needed,
+    and its quality figures."""
+    reasons = []
+    why = {r["tag"]: r["reason"] for r in row.get("tag_reasons") or []}
+    for name in filters:
+        checks = presets.presets[name].rules.get(row["embodiment"], {})
+        reasons.append(f"filter {name}: passed {len(checks)} {row['embodiment']} check(s) ({', '.join(checks) or 'none'})")
+        reasons += [f"{tag}: {why.get(tag, '?')}" for tag in checks.get("require_tags", [])]
+    if where:
+        reasons.append(f"where {where}")
+    reasons.append(
+        f"clip [{row['clip_start']}, {row['clip_end']}): camera valid {row['clip_camera_valid_fraction']:.2f}, "
+        f"largest camera step {row['clip_max_camera_position_jump_m']:.3f} m / {row['clip_max_camera_rotation_jump_rad']:.3f} rad, "
+        f"wrist coverage {row['clip_wrist_coverage']:.2f}"
+    )
+    return list(dict.fromkeys(reasons))
+
+
+def curate(
+    ws: Workspace,
+    *,
+    filters: Sequence[str] = (),
+    where: str | None = None,
+    tasks: dict[str, str] | None = None,
+    prioritize_clips: bool = True,
+    name: str | None = None,
+    retag: bool = False,
+    recompute_quality: bool = False,
+    lexicon_files: Sequence[str | Path] = (),
+    preset_files: Sequence[str | Path] = (),
+) -> CurateResult:
+    """Refresh the catalog, filter its clips, rank the kept ones and write `selections/<name>.parquet`."""
+    name = name or ("+".join(filters) if filters else "curated")
+    if not NAME_PATTERN.match(name):
+        raise CurationError(f"invalid selection name {name!r}: letters, digits, '.', '_', '-', '+' (at most 100)")
+    presets = load_presets(preset_files)
+    for f in filters:
+        if f not in presets.presets:
+            raise CurationError(f"no preset named {f!r} (have {', '.join(sorted(presets.presets))}; see --list-presets)")
+    try:
+        lexicon = load_lexicon(lexicon_files)
+    except ValueError as exc:
+        raise CurationError(str(exc)) from exc
+    embedder = Embedder(ws.root / EMBEDDING_CACHE)
+    catalog, refresh = refresh_catalog(ws, lexicon, embedder, retag=retag, recompute_quality=recompute_quality)
+    candidates = evaluate(candidate_clips(catalog), presets, filters, where)
+
+    kept = candidates.filter(pl.col("kept"))
+    episodes = {r["episode_id"]: r for r in catalog.to_pylist()}
+    rows = kept.select(
+        ["episode_id", "clip_start", "clip_end", "embodiment", "tag_reasons", "clip_camera_valid_fraction",
+         "clip_max_camera_position_jump_m", "clip_max_camera_rotation_jump_rad", "clip_wrist_coverage"]
+    ).to_dicts()  # fmt: skip
+    tasks = (tasks or presets.downstream) if prioritize_clips else None
+    if tasks:
+        texts = [clip_text(episodes[r["episode_id"]], r["clip_start"], r["clip_end"]) for r in rows]
+        priority, priority_reasons = prioritize(texts, tasks, embedder)
+    else:
+        priority, priority_reasons = np.ones(len(rows)), ["priority 1: not ranked (--no-priority)"] * len(rows)
+    embedder.save()
+    reasons = [[*_kept_reasons(r, filters, presets, where), pr] for r, pr in zip(rows, priority_reasons)]
+    kept = kept.with_columns(priority=pl.Series(priority, dtype=pl.Float64), reasons=pl.Series(reasons, dtype=pl.List(pl.String)))
+    candidates = candidates.join(
+        kept.select(["episode_id", "clip_start", "priority", "reasons"]), on=["episode_id", "clip_start"], how="left"
+    )
+
+    path = None
+    if len(rows):
+        selection = pa.table(
+            {
+                "episode_id": pa.array([r["episode_id"] for r in rows], pa.string()),
+                "clip_start": pa.array([r["clip_start"] for r in rows], pa.int32()),
+                "clip_end": pa.array([r["clip_end"] for r in rows], pa.int32()),
+                "priority": pa.array(priority, pa.float64()),
+                "reasons": pa.array(reasons, pa.list_(pa.string())),
+            },
+            schema=schemas.SELECTION,
+        )
+        path = ws.root / "selections" / f"{name}.parquet"
+        atomic_write_table(selection, path)
+    return CurateResult(name, path, candidates, list(filters), where, tasks, refresh, presets)

@@ -1,0 +1,422 @@
+"""Scene and activity tags from an episode's free text, with the reason each tag was given.
+
+No source records indoor/outdoor or household/retail (reference/ego_formats.md §1.5, §4.3), so tags
+come from text: the scene/environment text, the task instruction and the subtask texts. First the
+lexicon (`curation/lexicon.toml`, extensible): words and phrases per tag, implications (a kitchen is in
+a home, indoors) blocked by what the text itself names (a restaurant kitchen is no home). Text the
+lexicon cannot place goes to a semantic classifier: the sentence embedding of the text against each
+tag's description and examples (all-MiniLM-L6-v2, see `curation.embed`), accepted only above a
+similarity floor and, for scenes, by a margin over the best tag of another kind of place.
+
+Scene tags come from the scene text, else from the task and subtask texts (a task mentioning a
+shopping bag does not move a home kitchen into a shop); activity tags from the task and subtask
+texts, else from the scene text. Every tag carries a reason: the matched words and the field they
+were in, "implied by <tag>", or the similarity the classifier found.
+"""
+
+import functools
+import hashlib
+import json
+import re
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+SHIPPED_LEXICON = Path(__file__).with_name("lexicon.toml")
+KINDS = ("scene", "activity")
+GROUPS = {"scene": ("setting", "venue", "room"), "activity": ("activity",)}
+TAG_KEYS = {"kind", "group", "words", "implies", "conflicts", "places", "semantic", "description", "examples"}
+LIST_KEYS = ("words", "implies", "conflicts", "examples")
+SETTINGS = {
+    "ignore_labels": [],
+    "semantic_min_similarity": 0.33,
+    "semantic_min_margin": 0.04,
+    "activity_min_similarity": 0.35,
+}
+
+
+class LexiconError(ValueError):
+    """A lexicon file that is unreadable or breaks the lexicon's form."""
+
+
+@dataclass(frozen=True)
+class Tag:
+    name: str
+    kind: str
+    group: str
+    words: tuple[str, ...]
+    implies: tuple[str, ...]
+    conflicts: tuple[str, ...]
+    places: bool
+    semantic: bool
+    description: str
+    examples: tuple[str, ...]
+    pattern: re.Pattern | None
+
+    @property
+    def phrases(self) -> tuple[str, ...]:
+        """What the semantic classifier compares text with."""
+        return (self.description, *self.examples)
+
+
+@dataclass(frozen=True)
+class Lexicon:
+    tags: dict[str, Tag]
+    ignore_labels: tuple[str, ...]
+    semantic_min_similarity: float
+    semantic_min_margin: float
+    activity_min_similarity: float
+    signature: str  # of the merged lexicon: stored in the catalog's `tagger`, re-tag when it changes
+    label_pattern: re.Pattern | None = field(default=None, compare=False)
+
+    def of_kind(self, kind: str) -> list[Tag]:
+        return [t for t in self.tags.values() if t.kind == kind]
+
+    def venue_of(self, tag: str) -> str:
+        """The kind of place a scene tag stands for: a venue itself, a room the venue it implies."""
+        t = self.tags[tag]
+        if t.group == "room":
+            return next((i for i in t.implies if self.tags[i].group == "venue"), tag)
+        return tag
+
+
+# -- loading ----------------------------------------------------------------------------------------
+
+
+def _merge(base: dict, extra: dict, label: str) -> dict:
+    out = {"settings": dict(base.get("settings", {})), "tag": {k: dict(v) for k, v in base.get("tag", {}).items()}}
+    unknown = set(extra) - {"settings", "tag"}
+    if unknown:
+        raise LexiconError(f"{label}: unknown top-level keys {sorted(unknown)} (expected [settings] and [tag.<name>])")
+    out["settings"].update(extra.get("settings", {}))
+    for name, entry in extra.get("tag", {}).items():
+        if not isinstance(entry, dict):
+            raise LexiconError(f"{label}: tag.{name} must be a table")
+        merged = out["tag"].setdefault(name, {})
+        for key, value in entry.items():
+            if key in LIST_KEYS and key in merged:
+                merged[key] = [*merged[key], *(v for v in value if v not in merged[key])]
+            else:
+                merged[key] = value
+    return out
+
+
+def _normalize_words(text: str) -> str:
+    text = re.sub(r"[_\-/]+", " ", text.lower())
+    text = re.sub(r"[^\w\s']+", " ", text)
+    return re.sub(r"\s+", " ", text).strip()
+
+
+def _inflected(word: str) -> str:
+    """A regex for a word and its plural/verb forms (fold: folds, folded, folding; tidy: tidies)."""
+    if len(word) <= 2 or not word.isalpha():
+        return re.escape(word)
+    if word.endswith("e"):
+        return re.escape(word[:-1]) + "(?:e|es|ed|ing)"
+    if word.endswith("y") and word[-2] not in "aeiou":
+        return re.escape(word[:-1]) + "(?:y|ies|ied|ying)"
+    last = re.escape(word[-1])
+    return re.escape(word) + f"(?:s|es|ed|ing|{last}ed|{last}ing)?"
+
+
+def _pattern(words: Sequence[str]) -> re.Pattern | None:
+    phrases = sorted({_normalize_words(w) for w in words if _normalize_words(w)}, key=len, reverse=True)
+    if not phrases:
+        return None
+    alternatives = [" ".join(_inflected(token) for token in phrase.split(" ")) for phrase in phrases]
+    return re.compile(r"(?<!\w)(?:" + "|".join(alternatives) + r")(?!\w)")
+
+
+def _build(data: dict, label: str) -> Lexicon:
+    settings = {**SETTINGS, **data.get("settings", {})}
+    unknown = set(settings) - set(SETTINGS)
+    if unknown:
+        raise LexiconError(f"{label}: unknown [settings] keys {sorted(unknown)} (known: {sorted(SETTINGS)})")
+    raw = data.get("tag", {})
+    if not raw:
+        raise LexiconError(f"{label}: no [tag.<name>] tables")
+    tags = {}
+    for name, entry in raw.items():
+        where = f"{label}: tag.{name}"
+        unknown = set(entry) - TAG_KEYS
+        if unknown:
+            raise LexiconError(f"{where}: unknown keys {sorted(unknown)} (known: {sorted(TAG_KEYS)})")
+        kind = entry.get("kind")
+        if kind not in KINDS:
+            raise LexiconError(f"{where}: kind must be one of {KINDS}, got {kind!r}")
+        group = entry.get("group", GROUPS[kind][0] if kind == "activity" else None)
+        if group not in GROUPS[kind]:
+            raise LexiconError(f"{where}: group of a {kind} tag must be one of {GROUPS[kind]}, got {group!r}")
+        for key in LIST_KEYS:
+            value = entry.get(key, [])
+            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                raise LexiconError(f"{where}: {key} must be a list of strings")
+        semantic = bool(entry.get("semantic", True))
+        description = str(entry.get("description", "")).strip()
+        if semantic and not description:
+            raise LexiconError(f"{where}: a description is needed for the semantic classifier (or semantic = false)")
+        tags[name] = Tag(
+            name=name,
+            kind=kind,
+            group=group,
+            words=tuple(entry.get("words", [])),
+            implies=tuple(entry.get("implies", [])),
+            conflicts=tuple(entry.get("conflicts", [])),
+            places=bool(entry.get("places", group in ("venue", "room"))),
+            semantic=semantic,
+            description=description,
+            examples=tuple(entry.get("examples", [])),
+            pattern=_pattern(entry.get("words", [])),
+        )
+    for tag in tags.values():
+        for key in ("implies", "conflicts"):
+            missing = [t for t in getattr(tag, key) if t not in tags]
+            if missing:
+                raise LexiconError(f"{label}: tag.{tag.name}.{key} names unknown tags {missing}")
+    labels = [_normalize_words(lbl).replace(" ", "_") for lbl in settings["ignore_labels"]]
+    label_pattern = re.compile(r"(^|[;,|\n])\s*(?:" + "|".join(map(re.escape, labels)) + r")\s*:") if labels else None
+    signature = hashlib.sha256(json.dumps(data, sort_keys=True, ensure_ascii=False).encode()).hexdigest()[:12]
+    return Lexicon(
+        tags=tags,
+        ignore_labels=tuple(labels),
+        semantic_min_similarity=float(settings["semantic_min_similarity"]),
+        semantic_min_margin=float(settings["semantic_min_margin"]),
+        activity_min_similarity=float(settings["activity_min_similarity"]),
+        signature=signature,
+        label_pattern=label_pattern,
+    )
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except OSError as exc:
+        raise LexiconError(f"{path}: cannot read the lexicon: {exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise LexiconError(f"{path}: not valid TOML: {exc}") from exc
+
+
+def load_lexicon(extra: Sequence[str | Path] = (), *, shipped: bool = True) -> Lexicon:
+    """The shipped lexicon with each `extra` file merged over it (or only the extra files)."""
+    data: dict = _read_toml(SHIPPED_LEXICON) if shipped else {}
+    label = str(SHIPPED_LEXICON) if shipped else "lexicon"
+    for path in extra:
+        data = _merge(data, _read_toml(Path(path)), str(path))
+        label = str(path)
+    return _build(data, label)
+
+
+@functools.cache
+def shipped_lexicon() -> Lexicon:
+    return load_lexicon()
+
+
+# -- tagging ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EpisodeText:
+    scene_text: str = ""
+    task: str = ""
+    subtasks: tuple[str, ...] = ()
+
+    @classmethod
+    def of(cls, scene_text: str | None, task: str | None, subtasks) -> "EpisodeText":
+        texts = [(s.get("text") if isinstance(s, dict) else s) or "" for s in (subtasks or [])]
+        unique = tuple(dict.fromkeys(t.strip() for t in texts if t and t.strip()))
+        return cls((scene_text or "").strip(), (task or "").strip(), unique)
+
+    def task_texts(self) -> list[str]:
+        return [t for t in (self.task, *self.subtasks) if t]
+
+
+@dataclass
+class TagResult:
+    scene_tags: list[str]
+    activity_tags: list[str]
+    reasons: list[dict]  # {"tag", "reason"}, one per tag
+    semantic_pending: bool = False  # the lexicon left text unplaced and no classifier was run
+
+    def catalog_fields(self, tagger: str) -> dict:
+        return {"scene_tags": self.scene_tags, "activity_tags": self.activity_tags, "tag_reasons": self.reasons, "tagger": tagger}
+
+
+def _field_text(lexicon: Lexicon, text: str) -> str:
+    lowered = text.lower()
+    if lexicon.label_pattern is not None:
+        lowered = lexicon.label_pattern.sub(r"\1 ", lowered)
+    return _normalize_words(lowered)
+
+
+def match_words(lexicon: Lexicon, kind: str, text: str) -> dict[str, list[str]]:
+    """Tag → the words of `text` that matched it; a longer phrase of another tag of the same kind
+    that overlaps a shorter match wins ("coffee shop" → restaurant, not retail's "shop")."""
+    found = []  # (start, end, tag, words)
+    for tag in lexicon.of_kind(kind):
+        if tag.pattern is not None:
+            found += [(m.start(), m.end(), tag.name, m.group(0)) for m in tag.pattern.finditer(text)]
+    out: dict[str, list[str]] = {}
+    for start, end, name, words in found:
+        beaten = any(
+            other != name and e - s > end - start and s < end and start < e for s, e, other, _ in found
+        )
+        if not beaten and words not in out.setdefault(name, []):
+            out[name].append(words)
+    return {k: v for k, v in out.items() if v}
+
+
+def _lexicon_tags(lexicon: Lexicon, kind: str, fields: dict[str, str]) -> dict[str, str]:
+    """Tag → reason, from the words of each field (first field that names a tag gives its reason)."""
+    reasons: dict[str, str] = {}
+    for field_name, text in fields.items():
+        for tag, words in match_words(lexicon, kind, text).items():
+            reasons.setdefault(tag, f"lexicon: {', '.join(repr(w) for w in words)} in {field_name}")
+    return reasons
+
+
+def _implied(lexicon: Lexicon, direct: dict[str, str]) -> dict[str, str]:
+    """Direct tags plus what they imply, except implied tags that conflict with a direct one."""
+    given = dict(direct)
+    frontier = list(direct)
+    while frontier:
+        source = frontier.pop(0)
+        for tag in lexicon.tags[source].implies:
+            if tag in given or any(c in direct for c in lexicon.tags[tag].conflicts):
+                continue
+            given[tag] = f"implied by {source}"
+            frontier.append(tag)
+    return given
+
+
+def _places(lexicon: Lexicon, tags) -> bool:
+    return any(lexicon.tags[t].places for t in tags)
+
+
+@dataclass
+class _Pending:
+    scene: dict[str, str]
+    activity: dict[str, str]
+    scene_query: str | None  # text for the semantic classifier, where the lexicon could not place it
+    activity_query: str | None
+
+
+def _sentences(texts) -> str:
+    return ". ".join(t.rstrip(" .") for t in texts if t.rstrip(" ."))
+
+
+def _lexicon_pass(lexicon: Lexicon, text: EpisodeText) -> _Pending:
+    scene_fields = {"scene_text": _field_text(lexicon, text.scene_text)}
+    task_fields = {
+        "task": _field_text(lexicon, text.task),
+        # " | " keeps a phrase from spanning two subtasks
+        "subtasks": " | ".join(_field_text(lexicon, s) for s in text.subtasks),
+    }
+    scene = _lexicon_tags(lexicon, "scene", scene_fields)
+    if not _places(lexicon, scene):
+        scene.update({k: v for k, v in _lexicon_tags(lexicon, "scene", task_fields).items() if k not in scene})
+    activity = _lexicon_tags(lexicon, "activity", task_fields if text.task_texts() else scene_fields)
+    everything = _sentences([text.scene_text, *text.task_texts()])
+    activity_text = _sentences(text.task_texts()) or text.scene_text
+    return _Pending(
+        scene=scene,
+        activity=activity,
+        scene_query=everything if everything and not _places(lexicon, scene) else None,
+        activity_query=activity_text if activity_text and not activity else None,
+    )
+
+
+def _short(text: str, limit: int = 80) -> str:
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+class _Classifier:
+    """Nearest tag description, per kind, over sentence embeddings."""
+
+    def __init__(self, lexicon: Lexicon, embedder) -> None:
+        self.lexicon, self.embedder = lexicon, embedder
+        self.tags = {k: [t for t in lexicon.of_kind(k) if t.semantic] for k in KINDS}
+        phrases = [p for k in KINDS for t in self.tags[k] for p in t.phrases]
+        vectors = embedder.embed(phrases)
+        self.phrase_vectors, i = {}, 0
+        for k in KINDS:
+            for t in self.tags[k]:
+                self.phrase_vectors[t.name] = vectors[i : i + len(t.phrases)]
+                i += len(t.phrases)
+
+    def scores(self, kind: str, vectors: np.ndarray) -> np.ndarray:
+        """[texts, tags of kind] best similarity over each tag's phrases."""
+        return np.stack([(vectors @ self.phrase_vectors[t.name].T).max(axis=1) for t in self.tags[kind]], axis=1)
+
+    def choose(self, kind: str, text: str, scores: np.ndarray) -> tuple[str, str] | None:
+        names = [t.name for t in self.tags[kind]]
+        order = np.argsort(-scores, kind="stable")
+        best = names[order[0]]
+        floor = self.lexicon.semantic_min_similarity if kind == "scene" else self.lexicon.activity_min_similarity
+        if kind == "scene":
+            venue = self.lexicon.venue_of(best)
+            rivals = [j for j in order[1:] if self.lexicon.venue_of(names[j]) != venue]
+        else:
+            # cleaning ⊂ manipulation: a tag and what it implies (or is implied by) are no rivals
+            related = lambda a, b: a in self.lexicon.tags[b].implies or b in self.lexicon.tags[a].implies  # noqa: E731
+            rivals = [j for j in order[1:] if not related(best, names[j])]
+        runner = rivals[0] if rivals else None
+        score = float(scores[order[0]])
+        margin = score - float(scores[runner]) if runner is not None else 1.0
+        if score < floor or margin < self.lexicon.semantic_min_margin:
+            return None
+        versus = f"; next {names[runner]} {scores[runner]:.2f}" if runner is not None else ""
+        return best, f"semantic: {score:.2f} to the {best} description for {_short(text)!r}{versus}"
+
+
+def tag_texts(texts: Sequence[EpisodeText], lexicon: Lexicon, embedder=None) -> list[TagResult]:
+    """Tags of many episodes; the unplaced texts of all of them go to the classifier in one batch.
+
+    `embedder=None` skips the classifier: lexicon tags only, `semantic_pending` where it was needed.
+    """
+    pending = [_lexicon_pass(lexicon, t) for t in texts]
+    queries = sorted({q for p in pending for q in (p.scene_query, p.activity_query) if q})
+    if queries and embedder is not None:
+        classifier = _Classifier(lexicon, embedder)
+        vectors = dict(zip(queries, embedder.embed(queries)))
+        for p in pending:
+            for kind, query, into in (("scene", p.scene_query, p.scene), ("activity", p.activity_query, p.activity)):
+                if query:
+                    chosen = classifier.choose(kind, query, classifier.scores(kind, vectors[query][None, :])[0])
+                    if chosen:
+                        into[chosen[0]] = chosen[1]
+    results = []
+    for p in pending:
+        scene, activity = _implied(lexicon, p.scene), _implied(lexicon, p.activity)
+        results.append(
+            TagResult(
+                scene_tags=sorted(scene),
+                activity_tags=sorted(activity),
+                reasons=[{"tag": t, "reason": r} for t, r in sorted({**scene, **activity}.items())],
+                semantic_pending=embedder is None and bool(p.scene_query or p.activity_query),
+            )
+        )
+    return results
+
+
+def tagger_name(lexicon: Lexicon, complete: bool = True) -> str:
+    """What the catalog's `tagger` records; `curate` re-tags rows whose tagger differs from its own
+    (another lexicon, or text still waiting for the semantic classifier)."""
+    from curation.embed import MODEL_NAME
+
+    return f"lexicon:{lexicon.signature}+{MODEL_NAME if complete else 'semantic-pending'}"
+
+
+def tag_episode(scene_text: str | None, task: str | None, subtasks) -> dict:
+    """Catalog fields (scene_tags, activity_tags, tag_reasons, tagger) of one episode at ingest.
+
+    Ingest tags with the shipped lexicon only. Text the lexicon cannot place is marked pending in
+    `tagger`, and the next `curate` classifies the pending texts of all episodes in one batch: loading
+    the sentence model in every ingest worker (~10 s and ~0.5 GB each) for a few strings would cost
+    more than the whole classification, and the tags come out the same either way.
+    """
+    lexicon = shipped_lexicon()
+    result = tag_texts([EpisodeText.of(scene_text, task, subtasks)], lexicon, None)[0]
+    return result.catalog_fields(tagger_name(lexicon, complete=not result.semantic_pending))
