@@ -4,7 +4,8 @@ Writes sample AMP bags (ROS 1 and ROS 2/MCAP, JPEG and raw images), a sample Agi
 (packed into .tar shards like the Hub's), a sample RoboCOIN (LeRobot v2.1) dataset, sample EgoVerse
 (Zarr v3) episodes and sample EgoLive episodes (our assumed layout), ingests all five sources into one
 workspace, exports a LeRobot mixture, loads every shard with `lerobot.datasets.LeRobotDataset`
-prints what it made, checks the export, and runs a short mid-training of the bundled policy.
+prints what it made, checks the export, curates the indoor-household clips and exports that
+selection, and runs a short mid-training of the bundled policy.
 """
 
 import argparse
@@ -128,6 +129,13 @@ def main(argv: list[str] | None = None) -> int:
         load_and_describe(shard)
     print(f"\nmixture manifest: {export / 'demo' / 'mixture.json'}")
     rc = cli(["export", "lerobot", "--check", str(export / "demo")])
+    if rc:
+        return rc
+    print("\ncurating: indoor household manipulation clips with valid camera trajectories (the paper's recipe)")
+    rc = cli(["curate", "--filter", "indoor-household", "--workspace", str(workspace), "--name", "household"])
+    if rc:
+        return rc
+    rc = cli(["export", "lerobot", "--workspace", str(workspace), "--out", str(export), "--name", "household", "--selection", "household"])
     if rc:
         return rc
     runs = out / "runs" / "mid"
