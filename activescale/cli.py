@@ -15,6 +15,8 @@ stages talk only through the workspace (default ./workspace, or $ACTIVESCALE_WOR
   activescale ingest agibot ./agibot     AgiBot World release (folders or .tar shards) -> workspace
   activescale curate --filter indoor-household   tag, filter, rank clips -> selections/<name>.parquet
   activescale export lerobot             workspace -> export/<name>/ (LeRobot v3.0 shards + mixture.json)
+  activescale view <episode>             one episode as a Rerun recording (.rrd)
+  activescale train --mixture export/<name>/mixture.json   the bundled policy on an export
 """
 
 
