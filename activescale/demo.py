@@ -5,7 +5,7 @@ Writes sample AMP bags (ROS 1 and ROS 2/MCAP, JPEG and raw images), a sample Agi
 (Zarr v3) episodes and sample EgoLive episodes (our assumed layout), ingests all five sources into one
 workspace, exports a LeRobot mixture, loads every shard with `lerobot.datasets.LeRobotDataset`
 prints what it made, checks the export, curates the indoor-household clips and exports that
-selection, and runs a short mid-training of the bundled policy.
+selection, runs a short mid-training of the bundled policy, and writes a Rerun recording of one episode.
 """
 
 import argparse
@@ -144,6 +144,11 @@ def main(argv: list[str] | None = None) -> int:
     if rc:
         return rc
     print_losses(runs / "metrics.jsonl")
+    first_amp = sorted(p.stem for p in (workspace / "frames" / "amp").glob("*.parquet"))[0]
+    print("\nRerun recording of one episode (open it with .venv/bin/rerun FILE.rrd):")
+    rc = cli(["view", f"amp/{first_amp}", "--workspace", str(workspace)])
+    if rc:
+        return rc
     return 0
 
 
