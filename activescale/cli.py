@@ -299,31 +299,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _ingest_amp(args) -> int:
-    from ingest.amp import SOURCE, plan_jobs
-    from ingest.amp.convert import ingest_episode
-    from ingest.amp.rig import load_rig
+def _run_ingest(source: str, stage, jobs: list, ws: Workspace, args) -> int:
+    """Run a converter's jobs with the executor options and report; exit 1 when any episode failed."""
     from ingest.runner import run_ingest
 
-    ws = Workspace(args.workspace)
-    rig = load_rig(args.rig)
-    jobs = plan_jobs(args.paths, ws, rig, codec=args.codec, force=args.force, task=args.task)
-    if not jobs:
-        print(f"no bags found under {' '.join(args.paths)}", file=sys.stderr)
-        return 1
-    summary = run_ingest(SOURCE, ingest_episode, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress)
+    summary = run_ingest(source, stage, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress)
     print(summary.report())
     if not summary.ok:
         print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
     return 0 if summary.ok else 1
 
 
+def _ingest_amp(args) -> int:
+    from ingest.amp import SOURCE, plan_jobs
+    from ingest.amp.convert import ingest_episode
+    from ingest.amp.rig import load_rig
+    ws = Workspace(args.workspace)
+    rig = load_rig(args.rig)
+    jobs = plan_jobs(args.paths, ws, rig, codec=args.codec, force=args.force, task=args.task)
+    if not jobs:
+        print(f"no bags found under {' '.join(args.paths)}", file=sys.stderr)
+        return 1
+    return _run_ingest(SOURCE, ingest_episode, jobs, ws, args)
+
+
 def _ingest_agibot(args) -> int:
     from ingest.agibot import SOURCE, plan_jobs
     from ingest.agibot.config import load_config
     from ingest.agibot.convert import ingest_episode
-    from ingest.runner import run_ingest
-
     ws = Workspace(args.workspace)
     try:
         tasks = {int(t) for t in args.tasks.split(",") if t.strip()} if args.tasks else None
@@ -334,65 +337,43 @@ def _ingest_agibot(args) -> int:
     if not jobs:
         print(f"no AgiBot episodes found under {' '.join(args.paths)}", file=sys.stderr)
         return 1
-    summary = run_ingest(SOURCE, ingest_episode, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress)
-    print(summary.report())
-    if not summary.ok:
-        print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
-    return 0 if summary.ok else 1
+    return _run_ingest(SOURCE, ingest_episode, jobs, ws, args)
 
 
 def _ingest_egoverse(args) -> int:
     from ingest.egoverse import SOURCE, plan_jobs
     from ingest.egoverse.config import load_config
     from ingest.egoverse.convert import ingest_episode
-    from ingest.runner import run_ingest
-
     ws = Workspace(args.workspace)
     jobs = plan_jobs(args.paths, ws, load_config(args.config), force=args.force)
     if not jobs:
         print(f"no EgoVerse episodes (*.zarr groups) found under {' '.join(args.paths)}", file=sys.stderr)
         return 1
-    summary = run_ingest(SOURCE, ingest_episode, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress)
-    print(summary.report())
-    if not summary.ok:
-        print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
-    return 0 if summary.ok else 1
+    return _run_ingest(SOURCE, ingest_episode, jobs, ws, args)
 
 
 def _ingest_robocoin(args) -> int:
     from ingest.robocoin import SOURCE, plan_jobs
     from ingest.robocoin.convert import ingest_episode
-    from ingest.runner import run_ingest
-
     ws = Workspace(args.workspace)
     jobs = plan_jobs(args.paths, ws, force=args.force, platforms_file=args.platforms)
     if not jobs:
         print(f"no RoboCOIN datasets (folders with meta/info.json) found under {' '.join(args.paths)}", file=sys.stderr)
         return 1
-    summary = run_ingest(SOURCE, ingest_episode, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress)
-    print(summary.report())
-    if not summary.ok:
-        print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
-    return 0 if summary.ok else 1
+    return _run_ingest(SOURCE, ingest_episode, jobs, ws, args)
 
 
 def _ingest_egolive(args) -> int:
     from ingest.egolive import SOURCE, plan_jobs
     from ingest.egolive.convert import ingest_episode
     from ingest.egolive.layout import load_layout
-    from ingest.runner import run_ingest
-
     ws = Workspace(args.workspace)
     layout = load_layout(args.layout)
     jobs = plan_jobs(args.paths, ws, layout, force=args.force)
     if not jobs:
         print(f"no EgoLive episode folders ({layout.folder_glob}) found under {' '.join(args.paths)}", file=sys.stderr)
         return 1
-    summary = run_ingest(SOURCE, ingest_episode, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress)
-    print(summary.report())
-    if not summary.ok:
-        print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
-    return 0 if summary.ok else 1
+    return _run_ingest(SOURCE, ingest_episode, jobs, ws, args)
 
 
 def _curate(args) -> int:

@@ -11,7 +11,6 @@ selection, runs a short mid-training of the bundled policy, and writes a Rerun r
 import argparse
 import os
 import shutil
-import sys
 from pathlib import Path
 
 from activescale.cli import main as cli

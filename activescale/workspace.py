@@ -42,6 +42,26 @@ def safe_native_id(text: str) -> str:
     return cleaned[:200]
 
 
+def unique_native_ids(paths: list[Path], label=lambda p: p.name) -> dict[Path, str]:
+    """Native ids from `label(path)`; paths sharing one get their parent folders' names prefixed
+    ("shelf-ep1", "kitchen-ep1") until every id is unique, made safe with `safe_native_id`."""
+    depth = dict.fromkeys(paths, 0)
+
+    def name(path: Path) -> str:
+        parents = [p.name for p in path.parents if p.name][: depth[path]][::-1]
+        return safe_native_id("-".join([*parents, label(path)]))
+
+    while True:
+        names = {p: name(p) for p in paths}
+        values = list(names.values())
+        clashes = {n for n in values if values.count(n) > 1}
+        deeper = [p for p in paths if names[p] in clashes and depth[p] < len(p.parents)]
+        if not clashes or not deeper:
+            return names
+        for p in deeper:
+            depth[p] += 1
+
+
 def workspace_root(path: str | os.PathLike | None) -> Path:
     return Path(path or os.environ.get("ACTIVESCALE_WORKSPACE") or DEFAULT_WORKSPACE)
 

@@ -17,6 +17,14 @@ FLUSH_EVERY_S = 5.0
 
 
 @dataclass
+class Outcome:
+    """What a converter's stage returns for one episode."""
+
+    status: str  # "ingested" | "skipped" (input unchanged since it was ingested)
+    episode: dict | None = None  # the catalog row, when ingested
+
+
+@dataclass
 class IngestSummary:
     ingested: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)

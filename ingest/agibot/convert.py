@@ -48,6 +48,7 @@ from ingest.common import (
     write_episode,
 )
 from ingest.errors import IngestError
+from ingest.runner import Outcome
 from transforms import se3
 
 SOURCE = "agibot"
@@ -83,12 +84,6 @@ class AgibotJob:
 
     def describe(self) -> str:
         return f"{self.input_path} (episode {self.episode_id})"
-
-
-@dataclass
-class Outcome:
-    status: str
-    episode: dict | None = None
 
 
 def ingest_episode(job: AgibotJob) -> Outcome:

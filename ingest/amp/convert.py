@@ -38,6 +38,7 @@ from ingest.amp.errors import (
 from ingest.amp.kinematics import piper
 from ingest.amp.rig import ARMS, Rig
 from ingest.errors import IngestError
+from ingest.runner import Outcome
 from transforms import se3, sync
 
 SOURCE = "amp"
@@ -61,12 +62,6 @@ class AmpJob:
 
     def describe(self) -> str:
         return f"{self.input_path} (episode {self.episode_id})"
-
-
-@dataclass
-class Outcome:
-    status: str  # "ingested" | "skipped"
-    episode: dict | None = None
 
 
 class _Stream:

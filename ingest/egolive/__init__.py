@@ -12,7 +12,7 @@ root) and names them `egolive/<folder name>`; `ingest_episode` (in `convert`) is
 from fnmatch import fnmatch
 from pathlib import Path
 
-from activescale.workspace import Workspace, safe_native_id
+from activescale.workspace import Workspace, unique_native_ids
 from ingest.egolive.layout import Layout
 
 SOURCE = "egolive"
@@ -33,21 +33,7 @@ def find_episode_folders(paths, layout: Layout) -> list[Path]:
 
 def native_ids(folders: list[Path]) -> dict[Path, str]:
     """Folder name as the id; folders sharing a name get parent names prefixed until unique."""
-    depth = dict.fromkeys(folders, 0)
-
-    def name(folder: Path) -> str:
-        parents = [p.name for p in folder.parents if p.name][: depth[folder]][::-1]
-        return safe_native_id("-".join([*parents, folder.name]))
-
-    while True:
-        names = {f: name(f) for f in folders}
-        values = list(names.values())
-        clashes = {n for n in values if values.count(n) > 1}
-        deeper = [f for f in folders if names[f] in clashes and depth[f] < len(f.parents)]
-        if not clashes or not deeper:
-            return names
-        for f in deeper:
-            depth[f] += 1
+    return unique_native_ids(folders)
 
 
 def plan_jobs(paths, workspace: Workspace, layout: Layout, *, force: bool = False):

@@ -53,6 +53,7 @@ from ingest.common import (
 from ingest.egolive.errors import CorruptVideoError, FrameCountMismatchError, FrameRateError, TrajectoryCoverageError
 from ingest.egolive.layout import HAND_SIDES, KEYPOINTS, MANO_PARTS, EpisodeFolder, HandTrack, Layout, PoseTrack, Span
 from ingest.errors import IngestError
+from ingest.runner import Outcome
 from transforms import se3
 
 SOURCE = "egolive"
@@ -90,12 +91,6 @@ class EgoliveJob:
 
     def describe(self) -> str:
         return f"{self.input_path} (episode {self.episode_id})"
-
-
-@dataclass
-class Outcome:
-    status: str
-    episode: dict | None = None
 
 
 def ingest_episode(job: EgoliveJob) -> Outcome:

@@ -48,6 +48,7 @@ from ingest.egoverse.errors import (
     ZarrLayoutError,
 )
 from ingest.errors import IngestError
+from ingest.runner import Outcome
 from transforms import se3
 
 SOURCE = "egoverse"
@@ -82,12 +83,6 @@ class EgoverseJob:
 
     def describe(self) -> str:
         return f"{self.input_path} (episode {self.episode_id})"
-
-
-@dataclass
-class Outcome:
-    status: str
-    episode: dict | None = None
 
 
 def embodiment_arms(name: str) -> tuple[str, ...]:

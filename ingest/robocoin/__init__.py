@@ -9,7 +9,7 @@ with `--platforms FILE`.
 import json
 from pathlib import Path
 
-from activescale.workspace import Workspace, safe_native_id
+from activescale.workspace import Workspace, safe_native_id, unique_native_ids
 from ingest.errors import IngestError
 from ingest.robocoin.dataset import find_datasets, read_episodes, read_info
 from ingest.robocoin.platforms import load_platforms
@@ -20,21 +20,7 @@ NATIVE_ID_MAX = 200  # activescale.workspace's limit on the part after "robocoin
 
 def dataset_names(roots: list[Path]) -> dict[Path, str]:
     """Folder name of each dataset; folders that share a name get parent folders prefixed until unique."""
-    depth = dict.fromkeys(roots, 0)
-
-    def name(root: Path) -> str:
-        parents = [p.name for p in root.parents if p.name][: depth[root]][::-1]
-        return safe_native_id("-".join([*parents, root.name]))
-
-    while True:
-        names = {r: name(r) for r in roots}
-        values = list(names.values())
-        clashes = {n for n in values if values.count(n) > 1}
-        deeper = [r for r in roots if names[r] in clashes and depth[r] < len(r.parents)]
-        if not clashes or not deeper:
-            return names
-        for r in deeper:
-            depth[r] += 1
+    return unique_native_ids(roots)
 
 
 def episode_id(dataset_name: str, episode_index: int) -> str:

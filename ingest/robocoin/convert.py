@@ -54,6 +54,7 @@ from ingest.common import (
     write_episode,
 )
 from ingest.errors import IngestError
+from ingest.runner import Outcome
 from ingest.robocoin.dataset import DatasetInfo, read_info, read_jsonl, read_vocabulary
 from ingest.robocoin.errors import (
     AnnotationError,
@@ -114,12 +115,6 @@ class RobocoinJob:
 
     def describe(self) -> str:
         return f"{self.input_path} (episode {self.episode_id})"
-
-
-@dataclass
-class Outcome:
-    status: str  # "ingested" | "skipped"
-    episode: dict | None = None
 
 
 def ingest_episode(job: RobocoinJob) -> Outcome:
