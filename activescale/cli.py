@@ -21,12 +21,35 @@ stages talk only through the workspace (default ./workspace, or $ACTIVESCALE_WOR
 
 
 def _add_workspace(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--workspace", metavar="DIR", help="workspace folder (default ./workspace or $ACTIVESCALE_WORKSPACE)")
+    p.add_argument(
+        "--workspace",
+        metavar="DIR|URI",
+        help="workspace folder or fsspec URI (file://, s3://bucket/ws with s3fs installed, memory:// with --workers 1; "
+        "default ./workspace or $ACTIVESCALE_WORKSPACE)",
+    )
 
 
 def _add_executor(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, metavar="N", help=f"parallel episodes (default: cores = {default_workers()})")
-    p.add_argument("--executor", choices=EXECUTORS, default="local", help="where episodes run (default local process pool)")
+    p.add_argument("--executor", choices=EXECUTORS, default="local", help="where episodes run: local (default) is a process pool; ray makes every episode a Ray task (pip install 'activescale[ray]')")
+    p.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="with --executor ray: the cluster to run on, 'auto' (the cluster this machine belongs to) or ray://HOST:10001; "
+        "omitted, a local Ray instance with --workers CPUs is started and stopped again. Cluster nodes need activescale "
+        "installed and must see the input and workspace paths (give absolute paths on a shared filesystem)",
+    )
+
+    def size(text: str) -> int:
+        from activescale.executors import parse_memory
+
+        try:
+            return parse_memory(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    p.add_argument("--ray-task-memory", type=size, default=None, metavar="SIZE", help="with --executor ray: memory declared per episode task, e.g. 4GiB (default 2GiB)")
+    p.add_argument("--ray-task-cpus", type=float, default=None, metavar="N", help="with --executor ray: CPUs declared per episode task (default 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -301,9 +324,24 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _run_ingest(source: str, stage, jobs: list, ws: Workspace, args) -> int:
     """Run a converter's jobs with the executor options and report; exit 1 when any episode failed."""
+    from activescale.executors import ExecutorError, RayOptions
     from ingest.runner import run_ingest
 
-    summary = run_ingest(source, stage, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress)
+    ray_flags = [f for f, v in (("--ray-address", args.ray_address), ("--ray-task-memory", args.ray_task_memory), ("--ray-task-cpus", args.ray_task_cpus)) if v is not None]
+    if ray_flags and args.executor != "ray":
+        print(f"activescale: error: {', '.join(ray_flags)} go with --executor ray", file=sys.stderr)
+        return 2
+    ray_options = None
+    if args.executor == "ray":
+        given = {"address": args.ray_address, "task_memory": args.ray_task_memory, "task_cpus": args.ray_task_cpus}
+        ray_options = RayOptions(**{k: v for k, v in given.items() if v is not None})
+    try:
+        summary = run_ingest(
+            source, stage, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress, ray_options=ray_options
+        )
+    except ExecutorError as exc:
+        print(f"activescale: error: {exc}", file=sys.stderr)
+        return 2
     print(summary.report())
     if not summary.ok:
         print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
@@ -577,6 +615,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     from export.lerobot import ExportError
     from ingest.errors import IngestError
+    from activescale.storage import StorageError
     from activescale.workspace import WorkspaceError
 
     try:
@@ -620,7 +659,7 @@ def main(argv: list[str] | None = None) -> int:
             return _export_lerobot(args)
         if args.command == "view":
             return _view(args)
-    except (IngestError, ExportError, WorkspaceError, FileNotFoundError) as exc:
+    except (IngestError, ExportError, WorkspaceError, StorageError, FileNotFoundError) as exc:
         print(f"activescale: error: {exc}", file=sys.stderr)
         return 2
     raise AssertionError(f"unhandled command {args}")

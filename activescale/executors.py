@@ -2,10 +2,24 @@
 
 `run` applies a stage (a plain function of one job) to every job and yields `(job, result, error)` as
 each finishes, so the caller records successes and failures as they come. A failing job never stops
-the others. `--executor local` is a process pool; `workers=1` runs in this process.
+the others.
+
+- `executor="local"`: a process pool of `workers` processes; `workers=1` runs in this process.
+- `executor="ray"`: every job is one Ray task declaring `RayOptions.task_cpus` CPUs and
+  `task_memory` bytes. Without `RayOptions.address` a local Ray instance is started with
+  `workers` CPUs (× task_cpus) and a small object store, and shut down at the end; with an address
+  (`auto`, `ray://head:10001`) the run joins that cluster, whose nodes must have activescale installed
+  (or be given a `runtime_env`) and see the input and workspace paths. A Ray session already open in
+  this process is reused and left running. `ray` is imported only here, only for this executor.
+
+Either way a job that raises becomes the same `JobError` (kind and reason are computed where the job
+ran, by `_call`), and a worker that dies (segfault, OOM kill, lost node) fails only its own job.
 """
 
+import logging
+import math
 import os
+import re
 import sys
 import traceback
 from collections.abc import Callable, Iterable, Iterator
@@ -16,7 +30,17 @@ from typing import Any
 
 from tqdm import tqdm
 
-EXECUTORS = ("local",)
+EXECUTORS = ("local", "ray")
+
+GiB = 1 << 30
+MiB = 1 << 20
+DEFAULT_RAY_TASK_MEMORY = 2 * GiB  # declared per episode; Ray schedules no more tasks on a node than its memory allows
+LOCAL_RAY_OBJECT_STORE = 384 * MiB  # stage results are catalog rows (small); frames and media go to the workspace
+RAY_INSTALL_HINT = "pip install 'activescale[ray]'"
+
+
+class ExecutorError(RuntimeError):
+    """The executor itself cannot run (Ray missing, cluster unreachable, a task that fits no node)."""
 
 
 @dataclass
@@ -26,8 +50,30 @@ class JobError:
     detail: str  # traceback, for logs
 
 
+@dataclass(frozen=True)
+class RayOptions:
+    address: str | None = None  # None: a local Ray instance; "auto" or "ray://host:10001": a cluster
+    task_cpus: float = 1.0  # CPUs declared per task (episode)
+    task_memory: int = DEFAULT_RAY_TASK_MEMORY  # bytes declared per task
+    object_store_memory: int = LOCAL_RAY_OBJECT_STORE  # local instance only
+    max_retries: int = 1  # retries of a task whose worker died (not of a job that raised)
+    runtime_env: dict | None = None  # e.g. {"pip": [...]} when the cluster lacks activescale
+
+
 def default_workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+_UNITS = {"": 1, "b": 1, "k": 1000, "kb": 1000, "kib": 1 << 10, "m": 1000**2, "mb": 1000**2, "mib": MiB, "g": 1000**3, "gb": 1000**3, "gib": GiB}
+
+
+def parse_memory(text: str) -> int:
+    """'2GiB', '512MiB', '1.5G', '3000000000' → bytes (K/M/G and KB/MB/GB are powers of 1000)."""
+    m = re.fullmatch(r"\s*([0-9]+(?:\.[0-9]+)?)\s*([a-zA-Z]*)\s*", str(text))
+    unit = m.group(2).lower() if m else None
+    if m is None or unit not in _UNITS or float(m.group(1)) <= 0:
+        raise ValueError(f"memory must be a positive size like 2GiB, 512MiB or a byte count, got {text!r}")
+    return int(float(m.group(1)) * _UNITS[unit])
 
 
 def _error(job: Any, exc: BaseException) -> JobError:
@@ -55,10 +101,14 @@ def run(
     executor: str = "local",
     desc: str = "episodes",
     progress: bool = True,
+    ray_options: RayOptions | None = None,
 ) -> Iterator[tuple[Any, Any, JobError | None]]:
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; choose one of {EXECUTORS}")
     jobs = list(jobs)
+    if executor == "ray":
+        yield from _run_ray(stage, jobs, workers, ray_options or RayOptions(), desc, progress)
+        return
     workers = min(workers or default_workers(), max(1, len(jobs)))
     bar = tqdm(total=len(jobs), desc=desc, unit="ep", disable=not progress or not jobs, file=sys.stderr)
     try:
@@ -83,3 +133,113 @@ def run(
                     yield job, result, err
     finally:
         bar.close()
+
+
+# -- Ray -------------------------------------------------------------------------------------------
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError as exc:
+        raise ExecutorError(f"--executor ray needs Ray, an optional dependency: {RAY_INSTALL_HINT}") from exc
+    return ray
+
+
+def start_local_ray(num_cpus: int, object_store_memory: int = LOCAL_RAY_OBJECT_STORE) -> None:
+    """Start a local Ray instance in this process: `num_cpus` CPUs, a small object store, no dashboard.
+    `run` reuses it (and leaves it running) until `ray.shutdown()`."""
+    ray = _import_ray()
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # a local instance reports nothing anywhere
+    ray.init(
+        address="local",  # a new instance even where RAY_ADDRESS names a cluster
+        num_cpus=num_cpus,
+        object_store_memory=object_store_memory,
+        include_dashboard=False,
+        logging_level=logging.WARNING,
+        log_to_driver=True,  # workers' warnings (e.g. a dropped span) still reach the terminal
+    )
+
+
+def _connect(ray, workers: int, options: RayOptions) -> bool:
+    """Join or start Ray; True when this call started the session (and so must end it)."""
+    if ray.is_initialized():
+        return False
+    if options.address is None:
+        start_local_ray(max(1, math.ceil(workers * options.task_cpus)), options.object_store_memory)
+        problem = _unfit(ray, options)
+        if problem:
+            ray.shutdown()
+            raise ExecutorError(problem)
+        return True
+    try:
+        ray.init(
+            address=options.address,
+            logging_level=logging.WARNING,
+            log_to_driver=True,
+            runtime_env=options.runtime_env,
+        )
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise ExecutorError(f"cannot connect to the Ray cluster at {options.address!r}: {exc}") from exc
+    return True
+
+
+def _unfit(ray, options: RayOptions) -> str | None:
+    """Why a task fits no node (it would wait forever), or None. Checked on a local instance; a cluster
+    may autoscale, so there Ray's own 'infeasible task' warning has to do."""
+    nodes = [n["Resources"] for n in ray.nodes() if n.get("Alive")]
+    if any(r.get("CPU", 0) >= options.task_cpus and r.get("memory", 0) >= options.task_memory for r in nodes):
+        return None
+    have = ", ".join(f"{r.get('CPU', 0):g} CPUs / {r.get('memory', 0) / GiB:.1f} GiB" for r in nodes)
+    return (
+        f"a Ray task declaring {options.task_cpus:g} CPUs and {options.task_memory / GiB:.2f} GiB fits no node "
+        f"({have}); lower --ray-task-memory / --ray-task-cpus"
+    )
+
+
+def _run_ray(stage, jobs: list, workers: int | None, options: RayOptions, desc: str, progress: bool):
+    ray = _import_ray()
+    if not jobs:
+        return
+    local_workers = min(workers or default_workers(), max(1, len(jobs)))
+    started = _connect(ray, local_workers, options)
+    pending: dict = {}  # ObjectRef -> job
+    bar = tqdm(total=len(jobs), desc=desc, unit="ep", disable=not progress or not jobs, file=sys.stderr)
+    try:
+        if workers is None and options.address is not None:
+            slots = int(ray.cluster_resources().get("CPU", 1) // options.task_cpus)
+        else:
+            slots = local_workers
+        window = 2 * max(1, slots)  # enough queued that no CPU idles between tasks, never all jobs at once
+        task = ray.remote(_call).options(
+            num_cpus=options.task_cpus,
+            memory=options.task_memory,
+            max_retries=options.max_retries,
+            retry_exceptions=False,  # _call turns a job's exception into its JobError; only lost workers retry
+        )
+        todo = iter(jobs)
+        while True:
+            for job in todo:
+                pending[task.remote(stage, job)] = job
+                if len(pending) >= window:
+                    break
+            if not pending:
+                break
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                job = pending.pop(ref)
+                try:
+                    result, err = ray.get(ref)
+                except ray.exceptions.RayTaskError as exc:  # raised outside _call's net (BaseException, unpickling)
+                    cause = exc.cause if isinstance(getattr(exc, "cause", None), BaseException) else exc
+                    result, err = None, _error(job, cause)
+                except ray.exceptions.RayError as exc:  # the worker died (OOM kill, segfault, lost node)
+                    result, err = None, _error(job, exc)
+                bar.update()
+                yield job, result, err
+    finally:
+        bar.close()
+        for ref in pending:  # the caller stopped early (Ctrl-C, an error recording a result)
+            ray.cancel(ref)
+        if started:
+            ray.shutdown()

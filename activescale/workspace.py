@@ -1,13 +1,19 @@
-"""The workspace folder (ARCHITECTURE.md §3): catalog, frame tables and media of ingested episodes.
+"""The workspace (ARCHITECTURE.md §3): catalog, frame tables and media of ingested episodes.
 
-Every write is atomic (temporary name in the same folder, then rename), so a crash leaves either the
-old file or the new one, never half of one.
+A workspace is a local folder or any fsspec URI (`file://`, `memory://`, `s3://…`): every file goes
+through its `Storage` (activescale.storage). Every write is atomic (temporary name, then rename or
+move), so a crash leaves either the old file or the new one, never half of one.
+
+The catalog is `catalog/episodes.parquet` and `catalog/failures.parquet` plus a journal,
+`catalog/pending/*.parquet`: while ingest runs, each finished episode (or failure) is written there at
+once as a one-row file, and compacted into the two tables every few seconds and at the end. Readers
+(`episodes()`, `failures()`, `known_hashes()`) apply pending entries over the tables, so a run that was
+killed keeps every episode it had recorded, and a rerun skips exactly those.
 """
 
 import os
 import re
-import shutil
-import tempfile
+import time
 import uuid
 from collections.abc import Iterable
 from contextlib import contextmanager
@@ -17,8 +23,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
+from activescale.storage import Storage, StorageError, local_staged_dir, is_uri
 
 DEFAULT_WORKSPACE = "workspace"
+EPISODES_REL = "catalog/episodes.parquet"
+FAILURES_REL = "catalog/failures.parquet"
+PENDING_REL = "catalog/pending"
+_INPUT_KEY = b"activescale.input_path"
 _ID_PART = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,199}$")
 
 
@@ -62,8 +73,20 @@ def unique_native_ids(paths: list[Path], label=lambda p: p.name) -> dict[Path, s
             depth[p] += 1
 
 
+def workspace_location(where: str | os.PathLike | None) -> str | os.PathLike:
+    """What `--workspace` gave, else $ACTIVESCALE_WORKSPACE, else ./workspace (a path or a URI)."""
+    return where or os.environ.get("ACTIVESCALE_WORKSPACE") or DEFAULT_WORKSPACE
+
+
 def workspace_root(path: str | os.PathLike | None) -> Path:
-    return Path(path or os.environ.get("ACTIVESCALE_WORKSPACE") or DEFAULT_WORKSPACE)
+    """The local folder of a workspace given as a path (URIs: use `Workspace(...).storage`)."""
+    where = workspace_location(path)
+    if is_uri(where):
+        return Storage.at(where).local_root
+    return Path(where)
+
+
+# Local-path helpers (kept for callers that write local files); workspace code uses `Storage`.
 
 
 def atomic_write_table(table: pa.Table, path: Path) -> None:
@@ -89,33 +112,69 @@ def atomic_write_text(text: str, path: Path) -> None:
 @contextmanager
 def staged_dir(final: Path):
     """Yield a temporary sibling folder; on success it replaces `final` whole, on error it vanishes."""
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
-    try:
+    with local_staged_dir(Path(final)) as tmp:
         yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old = None
-    if final.exists():
-        old = final.with_name(f".{final.name}.{uuid.uuid4().hex}.old")
-        os.replace(final, old)
-    os.replace(tmp, final)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 class Workspace:
-    def __init__(self, root: str | os.PathLike | None = None) -> None:
-        self.root = workspace_root(root)
+    """A workspace at a local path or URI (default ./workspace or $ACTIVESCALE_WORKSPACE).
+
+    Local workspaces keep the Path API (`root`, `path(rel)`); code that must also work on other
+    filesystems goes through `storage` (or `exists`, `read_table`, `write_table`, `local_path`,
+    `staged_dir` here). `uri` is the location as given (for messages); `location` is what re-opens
+    the same workspace in another process (jobs carry it).
+    """
+
+    def __init__(self, root: str | os.PathLike | Storage | None = None) -> None:
+        where = workspace_location(root)
+        try:
+            self.storage = Storage.at(where)
+        except StorageError as exc:
+            raise WorkspaceError(f"workspace {exc}") from exc
+
+    def __repr__(self) -> str:
+        return f"Workspace({self.uri!r})"
 
     @property
-    def episodes_path(self) -> Path:
-        return self.root / "catalog" / "episodes.parquet"
+    def uri(self) -> str:
+        """The location as given (a path or a URI): pass it to jobs so workers re-open this workspace."""
+        return self.storage.uri
 
     @property
-    def failures_path(self) -> Path:
-        return self.root / "catalog" / "failures.parquet"
+    def location(self) -> str:
+        """Where another process re-opens this workspace (what jobs carry): the absolute folder for a
+        local workspace (a Ray worker's working folder is not the driver's), else the URI."""
+        return self.storage.location
+
+    @property
+    def is_local(self) -> bool:
+        return self.storage.is_local
+
+    @property
+    def root(self) -> Path:
+        """The local folder; a `WorkspaceError` for a workspace on another filesystem."""
+        if not self.storage.is_local:
+            raise WorkspaceError(f"workspace {self.uri} is not a local folder: this step reads it through local paths")
+        return self.storage.local_root
+
+    def path(self, relpath: str) -> Path:
+        """The local path of `relpath` (local workspaces only; elsewhere use `storage` / `local_path`)."""
+        return self.root / relpath
+
+    def join(self, relpath: str = "") -> str:
+        """Where `relpath` is, for messages (a path or a URI)."""
+        return self.storage.join(relpath)
+
+    def _location(self, relpath: str) -> Path | str:
+        return self.storage.local_root / relpath if self.is_local else self.join(relpath)
+
+    @property
+    def episodes_path(self) -> Path | str:
+        return self._location(EPISODES_REL)
+
+    @property
+    def failures_path(self) -> Path | str:
+        return self._location(FAILURES_REL)
 
     def frames_relpath(self, episode_id: str) -> str:
         source, native = split_episode_id(episode_id)
@@ -125,46 +184,181 @@ class Workspace:
         source, native = split_episode_id(episode_id)
         return f"media/{source}/{native}"
 
-    def path(self, relpath: str) -> Path:
-        return self.root / relpath
+    # -- files, whatever the filesystem ---------------------------------------------------------------
 
-    # -- catalog ---------------------------------------------------------------------------------
+    def exists(self, relpath: str) -> bool:
+        return self.storage.exists(relpath)
+
+    def read_table(self, relpath: str, **kwargs) -> pa.Table:
+        return self.storage.read_table(relpath, **kwargs)
+
+    def write_table(self, table: pa.Table, relpath: str, **kwargs) -> None:
+        self.storage.write_table(table, relpath, **kwargs)
+
+    def local_path(self, relpath: str):
+        """Context manager: a local file with `relpath`'s bytes (the file itself when local)."""
+        return self.storage.local_path(relpath)
+
+    def staged_dir(self, relpath: str):
+        """Context manager: a local folder that replaces the folder `relpath` whole on success."""
+        return self.storage.staged_dir(relpath)
+
+    def scratch_dir(self) -> Path | None:
+        """A local folder for temporaries to be placed into the workspace (the workspace folder itself when
+        local, so placing them is a hard link; None = the system's temporary folder)."""
+        if not self.is_local:
+            return None
+        self.storage.local_root.mkdir(parents=True, exist_ok=True)
+        return self.storage.local_root
+
+    # -- catalog ------------------------------------------------------------------------------------
+
+    def _read_catalog(self, relpath: str, schema: pa.Schema) -> pa.Table:
+        if not self.storage.exists(relpath):
+            return schema.empty_table()
+        try:
+            return self.storage.read_table(relpath, schema=schema)
+        except (pa.ArrowException, OSError) as exc:
+            raise WorkspaceError(f"{self.join(relpath)}: unreadable catalog: {exc}") from exc
+
+    def _pending(self) -> list[tuple[str, str, dict, str]]:
+        """Journal entries not compacted yet, oldest first: (relpath, kind, row, input path)."""
+        entries = []
+        for rel in self.storage.glob(f"{PENDING_REL}/*.parquet"):
+            kind = rel.rsplit(".", 2)[-2]
+            if kind not in ("episode", "failure"):
+                continue
+            schema = schemas.EPISODE if kind == "episode" else schemas.FAILURE
+            try:
+                table = self.storage.read_table(rel)
+                rows = pa.Table.from_pylist(table.to_pylist(), schema=schema).to_pylist()
+            except (pa.ArrowException, OSError, KeyError, TypeError, ValueError) as exc:
+                raise WorkspaceError(f"{self.join(rel)}: unreadable catalog journal entry (delete it to drop that row): {exc}") from exc
+            if len(rows) != 1:
+                raise WorkspaceError(f"{self.join(rel)}: a catalog journal entry holds {len(rows)} rows, expected 1")
+            row = rows[0]
+            input_path = ((table.schema.metadata or {}).get(_INPUT_KEY) or b"").decode() or row["input_path"]
+            entries.append((rel, kind, row, input_path))
+        return entries
+
+    def _merged(self, *, rows: Iterable[dict] = (), failed: Iterable[dict] = (), succeeded_inputs: Iterable[str] = ()):
+        """The catalog with the journal applied, then `succeeded_inputs` (their failures forgotten), then
+        `rows` (upserted) and `failed` (recorded). Returns (episodes, failures, episodes_changed,
+        failures_changed, pending relpaths). Every step is "set or delete by key" (episode id; a failure's
+        input path), so applying the journal again over its own result changes nothing."""
+        episodes = {r["episode_id"]: r for r in self._read_catalog(EPISODES_REL, schemas.EPISODE).to_pylist()}
+        failures: dict[str, list[dict]] = {}  # by input path
+        for f in self._read_catalog(FAILURES_REL, schemas.FAILURE).to_pylist():
+            failures.setdefault(f["input_path"], []).append(f)
+        episodes_changed = failures_changed = False
+
+        def forget(input_path: str) -> None:
+            nonlocal failures_changed
+            failures_changed |= failures.pop(input_path, None) is not None
+
+        def fail(row: dict) -> None:
+            nonlocal failures_changed
+            failures[row["input_path"]] = [row]
+            failures_changed = True
+
+        pending = self._pending()
+        for _, kind, row, input_path in pending:
+            if kind == "episode":
+                episodes[row["episode_id"]] = row
+                episodes_changed = True
+                forget(input_path)
+            else:
+                fail(row)
+        for input_path in succeeded_inputs:
+            forget(input_path)
+        for row in rows:
+            episodes[row["episode_id"]] = row
+            episodes_changed = True
+        for row in failed:
+            fail(row)
+        ordered = [episodes[k] for k in sorted(episodes)]
+        flat = sorted((f for group in failures.values() for f in group), key=lambda f: (f["episode_id"] or "", f["input_path"] or ""))
+        return ordered, flat, episodes_changed, failures_changed, [rel for rel, *_ in pending]
 
     def episodes(self) -> pa.Table:
-        if not self.episodes_path.exists():
-            return schemas.EPISODE.empty_table()
-        try:
-            return pq.read_table(self.episodes_path, schema=schemas.EPISODE)
-        except (pa.ArrowException, OSError) as exc:
-            raise WorkspaceError(f"{self.episodes_path}: unreadable catalog: {exc}") from exc
+        """Every catalogued episode, sorted by id (journal entries of a running or killed ingest included)."""
+        rows, *_ = self._merged()
+        return pa.Table.from_pylist(rows, schema=schemas.EPISODE)
 
     def failures(self) -> pa.Table:
-        if not self.failures_path.exists():
-            return schemas.FAILURE.empty_table()
-        return pq.read_table(self.failures_path, schema=schemas.FAILURE)
+        _, rows, *_ = self._merged()
+        return pa.Table.from_pylist(rows, schema=schemas.FAILURE)
 
     def known_hashes(self) -> dict[str, str]:
         table = self.episodes().select(["episode_id", "content_hash"]).to_pylist()
         return {r["episode_id"]: r["content_hash"] for r in table}
 
+    def compact(self, *, rows: Iterable[dict] = (), failed: Iterable[dict] = (), succeeded_inputs: Iterable[str] = ()) -> None:
+        """Merge the journal (and the given changes) into episodes.parquet / failures.parquet, then delete
+        the journal entries merged. Tables are written before entries are deleted; a crash in between
+        only means the same entries are applied again, which changes nothing."""
+        episodes, failures, episodes_changed, failures_changed, pending = self._merged(
+            rows=rows, failed=failed, succeeded_inputs=succeeded_inputs
+        )
+        if episodes_changed:
+            self.storage.write_table(pa.Table.from_pylist(episodes, schema=schemas.EPISODE), EPISODES_REL)
+        if failures_changed:
+            self.storage.write_table(pa.Table.from_pylist(failures, schema=schemas.FAILURE), FAILURES_REL)
+        for rel in pending:
+            self.storage.remove(rel)
+
     def upsert_episodes(self, rows: Iterable[dict]) -> None:
         """Add or replace catalog rows by episode id (kept sorted by id)."""
         rows = list(rows)
-        if not rows:
-            return
-        new = {r["episode_id"]: r for r in rows}
-        kept = [r for r in self.episodes().to_pylist() if r["episode_id"] not in new]
-        merged = sorted([*kept, *new.values()], key=lambda r: r["episode_id"])
-        atomic_write_table(pa.Table.from_pylist(merged, schema=schemas.EPISODE), self.episodes_path)
+        if rows:
+            self.compact(rows=rows)
 
     def update_failures(self, failed: Iterable[dict], succeeded_inputs: Iterable[str]) -> None:
         """Record new failures; forget old ones for inputs that now failed again or succeeded."""
-        failed = list(failed)
-        drop = {r["input_path"] for r in failed} | set(succeeded_inputs)
-        if not failed and not drop:
-            return
-        existing = self.failures().to_pylist()
-        kept = [r for r in existing if r["input_path"] not in drop]
-        if not failed and len(kept) == len(existing):
-            return
-        atomic_write_table(pa.Table.from_pylist([*kept, *failed], schema=schemas.FAILURE), self.failures_path)
+        failed, succeeded_inputs = list(failed), list(succeeded_inputs)
+        if failed or succeeded_inputs:
+            self.compact(failed=failed, succeeded_inputs=succeeded_inputs)
+
+    def journal(self) -> "CatalogJournal":
+        return CatalogJournal(self)
+
+
+class CatalogJournal:
+    """The driver's record of one ingest run: one small atomic file per finished episode or failure,
+    written the moment its result arrives (after the worker wrote the episode's frame table and media),
+    compacted into the catalog tables by `compact()`."""
+
+    def __init__(self, workspace: Workspace) -> None:
+        self.workspace = workspace
+        # Names sort by run start, then order of arrival: the journal replays in the order it was written.
+        self.run = f"{time.time_ns():020d}-{uuid.uuid4().hex[:8]}"
+        self.seq = 0
+        self.succeeded_inputs: list[str] = []
+        self.written = 0  # entries since the last compaction
+
+    def _write(self, kind: str, table: pa.Table) -> None:
+        rel = f"{PENDING_REL}/{self.run}-{self.seq:09d}.{kind}.parquet"
+        self.seq += 1
+        self.workspace.storage.write_table(table, rel)
+        self.written += 1
+
+    def episode(self, row: dict, input_path: str) -> None:
+        """An ingested episode (its files are complete): its catalog row; forgets failures of `input_path`."""
+        table = pa.Table.from_pylist([row], schema=schemas.EPISODE)
+        self._write("episode", table.replace_schema_metadata({_INPUT_KEY: input_path.encode()}))
+
+    def failure(self, row: dict) -> None:
+        self._write("failure", pa.Table.from_pylist([row], schema=schemas.FAILURE))
+
+    def skipped(self, input_path: str) -> None:
+        """An unchanged input: its old failure rows are forgotten at the next compaction. Kept in memory
+        only: a rerun finds the input unchanged again and does the same."""
+        self.succeeded_inputs.append(input_path)
+
+    def compact(self, *, always: bool = False) -> None:
+        """Merge the journal into the catalog tables (`always`: even when this run wrote nothing, so
+        entries left by a killed run are merged too)."""
+        if always or self.written or self.succeeded_inputs:
+            self.workspace.compact(succeeded_inputs=self.succeeded_inputs)
+        self.succeeded_inputs = []
+        self.written = 0

@@ -26,7 +26,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 import schemas
-from activescale.workspace import Workspace, atomic_write_table
+from activescale.workspace import Workspace
 from curation.embed import Embedder, EmbeddingError
 from curation.quality import quality_from_frames, window_frames
 from curation.tags import EpisodeText, Lexicon, load_lexicon, tag_texts, tagger_name
@@ -183,7 +183,8 @@ def refresh_catalog(
     min_frames = window_frames()
     for row in rows:
         if recompute_quality or row.get("clips") is None or row.get("clip_min_frames") != min_frames:
-            row.update(quality_from_frames(ws.path(row["frames_path"]), row))
+            with ws.local_path(row["frames_path"]) as frames:
+                row.update(quality_from_frames(frames, row))
             changed[row["episode_id"]] = row
             done.requality += 1
     tagger = tagger_name(lexicon)
@@ -342,7 +343,7 @@ def prioritize(texts: list[str], tasks: dict[str, str], embedder: Embedder) -> t
 @dataclass
 class CurateResult:
     name: str
-    path: Path | None  # None when nothing was kept (no selection written)
+    path: Path | str | None  # None when nothing was kept (no selection written); a URI string off local disk
     candidates: pl.DataFrame  # every candidate with failed, kept, priority, reasons
     filters: list[str]
     where: str | None
@@ -399,7 +400,8 @@ def curate(
         lexicon = load_lexicon(lexicon_files)
     except ValueError as exc:
         raise CurationError(str(exc)) from exc
-    embedder = Embedder(ws.root / EMBEDDING_CACHE)
+    # The embedding cache is a local file: a workspace elsewhere keeps its vectors in memory only.
+    embedder = Embedder(ws.root / EMBEDDING_CACHE if ws.is_local else None)
     catalog, refresh = refresh_catalog(ws, lexicon, embedder, retag=retag, recompute_quality=recompute_quality)
     candidates = evaluate(candidate_clips(catalog), presets, filters, where)
 
@@ -434,6 +436,7 @@ def curate(
             },
             schema=schemas.SELECTION,
         )
-        path = ws.root / "selections" / f"{name}.parquet"
-        atomic_write_table(selection, path)
+        rel = f"selections/{name}.parquet"
+        ws.write_table(selection, rel)
+        path = ws.path(rel) if ws.is_local else ws.join(rel)
     return CurateResult(name, path, candidates, list(filters), where, tasks, refresh, presets)

@@ -3,14 +3,13 @@
 A converter turns its native arrays into an `EpisodeArrays` (the 23-D contract, per ARCHITECTURE.md
 §2.1) and hands it with its camera files to `write_episode`, which checks the values, writes the frame
 table atomically and places the mp4s in the workspace *without re-encoding them* (hard link where
-the filesystem allows it, else a byte copy), so an episode is either fully in the workspace or not
-at all.
+the filesystem allows it, else a byte copy; on a remote workspace an upload of the checked local
+copy), so an episode is either fully in the workspace or not at all.
 """
 
 import hashlib
 import os
 import shutil
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -19,10 +18,9 @@ from typing import BinaryIO
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 import schemas
-from activescale.workspace import Workspace, staged_dir
+from activescale.workspace import Workspace
 from curation.quality import episode_quality
 from curation.tags import tag_episode
 from export.video import VideoError, probe
@@ -280,33 +278,30 @@ def write_episode(
     n = ep.frames
     frames_rel = ws.frames_relpath(meta.episode_id)
     media_rel = ws.media_relpath(meta.episode_id)
-    frames_path = ws.path(frames_rel)
-    frames_path.parent.mkdir(parents=True, exist_ok=True)
-    frames_tmp = frames_path.with_name(f".{frames_path.name}.{uuid.uuid4().hex}.tmp")
+    table = frame_table(meta.episode_id, ep, schema, meta.fps)
     rows = []
-    try:
-        pq.write_table(frame_table(meta.episode_id, ep, schema, meta.fps), frames_tmp)
-        with staged_dir(ws.path(media_rel)) as media_tmp:
-            for camera in cameras:
-                dest = media_tmp / f"{camera.role}.mp4"
-                try:
-                    place_file(camera, dest)
-                except OSError as exc:
-                    raise VideoFileError(f"{camera.label}: cannot copy: {exc}") from exc
-                except VideoError as exc:
-                    raise VideoFileError(f"{camera.label}: cannot encode: {exc}") from exc
-                try:
-                    info = probe(dest, count_frames=True)
-                except VideoError as exc:
-                    raise VideoFileError(f"{camera.label}: unreadable or truncated video ({exc})") from exc
-                if info.codec not in COPYABLE_CODECS:
-                    raise VideoFileError(f"{camera.label}: codec {info.codec} is not one LeRobot decodes {COPYABLE_CODECS}")
-                if info.frame_count != n:
-                    raise VideoFileError(f"{camera.label}: {info.frame_count} video frames but {n} state frames")
-                rows.append(_camera_row(camera, media_rel, info, n))
-        os.replace(frames_tmp, frames_path)
-    finally:
-        frames_tmp.unlink(missing_ok=True)
+    # The media folder is staged locally (a sibling in a local workspace) and checked there, then
+    # replaces the old one whole; the frame table follows. The catalog row (written by the runner
+    # after this returns) is the last thing to appear, so it never points at incomplete files.
+    with ws.staged_dir(media_rel) as media_tmp:
+        for camera in cameras:
+            dest = media_tmp / f"{camera.role}.mp4"
+            try:
+                place_file(camera, dest)
+            except OSError as exc:
+                raise VideoFileError(f"{camera.label}: cannot copy: {exc}") from exc
+            except VideoError as exc:
+                raise VideoFileError(f"{camera.label}: cannot encode: {exc}") from exc
+            try:
+                info = probe(dest, count_frames=True)
+            except VideoError as exc:
+                raise VideoFileError(f"{camera.label}: unreadable or truncated video ({exc})") from exc
+            if info.codec not in COPYABLE_CODECS:
+                raise VideoFileError(f"{camera.label}: codec {info.codec} is not one LeRobot decodes {COPYABLE_CODECS}")
+            if info.frame_count != n:
+                raise VideoFileError(f"{camera.label}: {info.frame_count} video frames but {n} state frames")
+            rows.append(_camera_row(camera, media_rel, info, n))
+    ws.write_table(table, frames_rel)
     pos_jump, rot_jump = pose_jumps(ep)
     quality = episode_quality(
         embodiment=meta.embodiment,

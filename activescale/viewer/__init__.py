@@ -36,13 +36,13 @@ DEFAULT_SERVE_PORT = 9876
 
 def default_rrd_path(*, workspace: Workspace | None = None, episode_id: str | None = None, export: Path | None = None,
                      shard: str | None = None, episode_index: int | None = None, window: int | None = None) -> Path:  # fmt: skip
-    """`<parent>/views/<source>/<id>.rrd` for a workspace episode, `<parent>/views/<export name>/<shard>/
+    """`<parent>/views/<source>/<id>.rrd` for a workspace episode (./views for a workspace off local disk), `<parent>/views/<export name>/<shard>/
     episode-<N>.rrd` for an exported one; `-window-<t>` appended when a window is shown."""
     suffix = f"-window-{window}" if window is not None else ""
     if workspace is not None and episode_id is not None:
         source, native = split_episode_id(episode_id)
-        root = workspace.root.resolve()
-        return root.parent / "views" / source / f"{native}{suffix}.rrd"
+        parent = workspace.root.resolve().parent if workspace.is_local else Path.cwd()  # remote: ./views
+        return parent / "views" / source / f"{native}{suffix}.rrd"
     if export is None or episode_index is None:
         raise ValueError("default_rrd_path needs a workspace episode or an exported one")
     export = export.resolve()

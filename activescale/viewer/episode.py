@@ -122,12 +122,12 @@ def _check_consecutive(frame_index: np.ndarray, where: str) -> None:
 
 def _unknown_episode(episode_id: str, ws: Workspace, known: list[str]) -> ViewError:
     if not known:
-        return ViewError(f"no episodes in workspace {ws.root} ({ws.episodes_path} is missing or empty): run `activescale ingest` first")
+        return ViewError(f"no episodes in workspace {ws.uri} ({ws.episodes_path} is missing or empty): run `activescale ingest` first")
     close = difflib.get_close_matches(episode_id, known, n=3, cutoff=0.5)
     shown = ", ".join(close or known[:5])
     return ViewError(
-        f"unknown episode {episode_id!r} in workspace {ws.root} ({'did you mean' if close else 'it has e.g.'}: {shown}); "
-        f"list all {len(known)} with: activescale view --list --workspace {ws.root}"
+        f"unknown episode {episode_id!r} in workspace {ws.uri} ({'did you mean' if close else 'it has e.g.'}: {shown}); "
+        f"list all {len(known)} with: activescale view --list --workspace {ws.uri}"
     )
 
 
@@ -135,8 +135,8 @@ def list_workspace(workspace: Workspace) -> str:
     """One line per catalog episode: the id to pass to `view`, and what it holds."""
     rows = workspace.episodes().select(["episode_id", "embodiment", "frame_count", "fps", "cameras"]).to_pylist()
     if not rows:
-        return f"no episodes in workspace {workspace.root} (run `activescale ingest` first)"
-    lines = [f"{len(rows)} episode(s) in workspace {workspace.root}:"]
+        return f"no episodes in workspace {workspace.uri} (run `activescale ingest` first)"
+    lines = [f"{len(rows)} episode(s) in workspace {workspace.uri}:"]
     for r in rows:
         cams = ",".join(c["role"] for c in r["cameras"])
         lines.append(f"  {r['episode_id']}  {r['embodiment']}, {r['frame_count']} frames at {r['fps']} fps, cameras {cams}")
@@ -164,6 +164,26 @@ def list_export(export: str | Path) -> str:
     return "\n".join(lines)
 
 
+_DOWNLOADS: list[Path] = []
+
+
+def _local_video(workspace: Workspace, relpath: str) -> Path:
+    """The mp4 as a local file (Rerun reads it when the recording is written): the workspace's own file,
+    or for a workspace elsewhere a download kept until this process ends."""
+    if workspace.is_local:
+        return workspace.path(relpath)
+    import atexit
+    import shutil
+    import tempfile
+
+    if not _DOWNLOADS:
+        _DOWNLOADS.append(Path(tempfile.mkdtemp(prefix="activescale-view-")))
+        atexit.register(shutil.rmtree, _DOWNLOADS[0], True)
+    dest = _DOWNLOADS[0] / relpath
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    return workspace.storage.download(relpath, dest)
+
+
 def load_workspace_episode(workspace: Workspace, episode_id: str) -> Episode:
     """An ingested episode: its catalog row, its frame table and its media files."""
     split_episode_id(episode_id)  # a malformed id is a WorkspaceError before any file is read
@@ -172,23 +192,24 @@ def load_workspace_episode(workspace: Workspace, episode_id: str) -> Episode:
     if not rows:
         raise _unknown_episode(episode_id, workspace, catalog.column("episode_id").to_pylist())
     ep = rows[0]
-    frames_path = workspace.path(ep["frames_path"])
-    if not frames_path.exists():
+    frames_path = workspace.join(ep["frames_path"])
+    if not workspace.exists(ep["frames_path"]):
         raise ViewError(f"{episode_id}: frame table missing: {frames_path} (re-ingest with --force)")
-    roles = [c["role"] for c in ep["cameras"]]
+    placed = [c for c in ep["cameras"] if c["media_path"]]  # catalog-only streams have no media in the workspace
+    roles = [c["role"] for c in placed]
     columns = [
         "frame_index", "timestamp", "state", "state_mask", "action", "action_mask", "camera_pose",
         "camera_pose_valid", "base_velocity", "base_velocity_valid", *(f"{r}.video_frame" for r in roles),
     ]  # fmt: skip
-    table = pq.read_table(frames_path, columns=columns)
+    table = workspace.read_table(ep["frames_path"], columns=columns)
     if table.num_rows != ep["frame_count"]:
         raise ViewError(f"{episode_id}: {frames_path} has {table.num_rows} rows, the catalog says {ep['frame_count']} frames")
     _check_consecutive(_flat(table, "frame_index", np.int64), str(frames_path))
     cameras = []
-    for cam in ep["cameras"]:
-        video = workspace.path(cam["media_path"])
-        if not video.exists():
-            raise ViewError(f"{episode_id}: {cam['role']} video missing: {video} (re-ingest with --force)")
+    for cam in placed:
+        if not workspace.exists(cam["media_path"]):
+            raise ViewError(f"{episode_id}: {cam['role']} video missing: {workspace.join(cam['media_path'])} (re-ingest with --force)")
+        video = _local_video(workspace, cam["media_path"])
         intrinsics = tuple(float(cam[k]) for k in ("fx", "fy", "cx", "cy")) if cam["fx"] else None
         video_frame = table.column(f"{cam['role']}.video_frame").combine_chunks()
         if video_frame.null_count:
@@ -196,7 +217,7 @@ def load_workspace_episode(workspace: Workspace, episode_id: str) -> Episode:
         cameras.append(Camera(cam["role"], video, int(cam["width"]), int(cam["height"]), intrinsics, video_frame.to_numpy().astype(np.int64)))
     return Episode(
         recording_id=episode_id,
-        origin=f"workspace {workspace.root}",
+        origin=f"workspace {workspace.uri}",
         source=ep["source"],
         embodiment=ep["embodiment"],
         robot_type=ep["robot_type"] or "",

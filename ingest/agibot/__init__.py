@@ -38,7 +38,7 @@ def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[i
             AgibotJob(
                 input_path=anchor.label if anchor else f"episode {eid}",
                 episode_id=episode_id,
-                workspace=str(workspace.root),
+                workspace=workspace.location,
                 files=files,
                 task=entries.get(eid, (None, None))[1],
                 config=config,
@@ -54,7 +54,7 @@ def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[i
             AgibotJob(
                 input_path=tar,
                 episode_id=f"{SOURCE}/{safe_native_id('unsafe-' + Path(tar).stem)}",
-                workspace=str(workspace.root),
+                workspace=workspace.location,
                 files=files,
                 task=None,
                 config=config,

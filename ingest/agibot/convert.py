@@ -112,7 +112,7 @@ def _ingest(job: AgibotJob) -> Outcome:
         raise MissingFileError("no proprio_stats.h5 for this episode in the release")
     ws = Workspace(job.workspace)
     content_hash = hash_files([(r.label, r.open) for r in _inputs(job)])
-    if not job.force and job.known_hash == content_hash and ws.path(ws.frames_relpath(job.episode_id)).exists():
+    if not job.force and job.known_hash == content_hash and ws.exists(ws.frames_relpath(job.episode_id)):
         return Outcome("skipped")
 
     cameras = []

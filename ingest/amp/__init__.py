@@ -27,7 +27,7 @@ def plan_jobs(paths, workspace: Workspace, rig: Rig, *, codec: str, force: bool,
         AmpJob(
             input_path=str(bag),
             episode_id=eid,
-            workspace=str(workspace.root),
+            workspace=workspace.location,
             rig=rig,
             codec=codec,
             force=force,

@@ -7,8 +7,6 @@ episode's decoded video is never held in memory.
 """
 
 import hashlib
-import os
-import uuid
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from functools import partial
@@ -16,12 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 from rosbags.highlevel import AnyReader
 
 import schemas
 from activescale import __version__
-from activescale.workspace import Workspace, staged_dir
+from activescale.workspace import Workspace
 from curation.quality import episode_quality
 from curation.tags import tag_episode
 from export.video import StreamEncoder, VideoError, codec_by_name
@@ -123,7 +120,7 @@ def _ingest(job: AmpJob) -> Outcome:
     ws = Workspace(job.workspace)
     frames_rel = ws.frames_relpath(job.episode_id)
     content_hash = hash_input(path)
-    if not job.force and job.known_hash == content_hash and ws.path(frames_rel).exists():
+    if not job.force and job.known_hash == content_hash and ws.exists(frames_rel):
         return Outcome("skipped")
     rig = job.rig
     with open_bag(path) as reader:
@@ -133,19 +130,13 @@ def _ingest(job: AmpJob) -> Outcome:
         grid_abs, image_matches = _build_grid(streams, rig)
         columns, quality = _frame_columns(streams, intrinsics, grid_abs, image_matches, rig)
         media_rel = ws.media_relpath(job.episode_id)
-        frames_path = ws.path(frames_rel)
-        frames_path.parent.mkdir(parents=True, exist_ok=True)
-        frames_tmp = frames_path.with_name(f".{frames_path.name}.{uuid.uuid4().hex}.tmp")
-        try:
-            table = _frame_table(job.episode_id, columns, image_matches, rig)
-            pq.write_table(table, frames_tmp)
-            with staged_dir(ws.path(media_rel)) as media_tmp:
-                cameras = _encode_cameras(
-                    reader, conns, streams, intrinsics, image_matches, media_tmp, media_rel, rig, job.codec
-                )
-            os.replace(frames_tmp, frames_path)
-        finally:
-            frames_tmp.unlink(missing_ok=True)
+        table = _frame_table(job.episode_id, columns, image_matches, rig)
+        # Media staged (locally) and swapped in whole, then the frame table; the catalog row comes last.
+        with ws.staged_dir(media_rel) as media_tmp:
+            cameras = _encode_cameras(
+                reader, conns, streams, intrinsics, image_matches, media_tmp, media_rel, rig, job.codec
+            )
+        ws.write_table(table, frames_rel)
     n = len(grid_abs)
     task = job.task if job.task is not None else rig.task
     curation_figures = episode_quality(

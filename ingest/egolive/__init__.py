@@ -49,7 +49,7 @@ def plan_jobs(paths, workspace: Workspace, layout: Layout, *, force: bool = Fals
             EgoliveJob(
                 input_path=str(folder),
                 episode_id=episode_id,
-                workspace=str(workspace.root),
+                workspace=workspace.location,
                 layout=layout,
                 force=force,
                 known_hash=known.get(episode_id),

@@ -113,7 +113,7 @@ def _ingest(job: EgoliveJob) -> Outcome:
     folder = EpisodeFolder(job.input_path, layout)
     ws = Workspace(job.workspace)
     digest = content_hash(folder)  # also fails early, naming the file, when a required one is missing
-    if not job.force and job.known_hash == digest and ws.path(ws.frames_relpath(job.episode_id)).exists():
+    if not job.force and job.known_hash == digest and ws.exists(ws.frames_relpath(job.episode_id)):
         return Outcome("skipped")
 
     info = folder.meta()

@@ -32,5 +32,5 @@ def plan_jobs(paths, workspace: Workspace, config: EgoverseConfig, *, force: boo
     jobs = []
     for path in find_episodes(paths):
         eid = f"{SOURCE}/{safe_native_id(path.stem)}"
-        jobs.append(EgoverseJob(str(path), eid, str(workspace.root), config, force, known.get(eid)))
+        jobs.append(EgoverseJob(str(path), eid, workspace.location, config, force, known.get(eid)))
     return jobs

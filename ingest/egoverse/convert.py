@@ -213,7 +213,7 @@ def _ingest(job: EgoverseJob) -> Outcome:
     path = Path(job.input_path)
     ws = Workspace(job.workspace)
     digest = content_hash(path)
-    if not job.force and job.known_hash == digest and ws.path(ws.frames_relpath(job.episode_id)).exists():
+    if not job.force and job.known_hash == digest and ws.exists(ws.frames_relpath(job.episode_id)):
         return Outcome("skipped")
     try:
         with warnings.catch_warnings():  # VariableLengthBytes is flagged as "not yet in the v3 spec"

@@ -50,7 +50,7 @@ def plan_jobs(paths, workspace: Workspace, *, force: bool = False, platforms_fil
                 RobocoinJob(
                     input_path=str(exc.path or root / "meta"),
                     episode_id=f"{SOURCE}/{names[root]}",
-                    workspace=str(workspace.root),
+                    workspace=workspace.location,
                     dataset_root=str(root),
                     episode_index=-1,
                     episode_json="{}",
@@ -65,7 +65,7 @@ def plan_jobs(paths, workspace: Workspace, *, force: bool = False, platforms_fil
                 RobocoinJob(
                     input_path=str(parquet),
                     episode_id=eid,
-                    workspace=str(workspace.root),
+                    workspace=workspace.location,
                     dataset_root=str(root),
                     episode_index=entry["episode_index"],
                     episode_json=json.dumps(entry, sort_keys=True),

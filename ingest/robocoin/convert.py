@@ -139,7 +139,7 @@ def _ingest(job: RobocoinJob) -> Outcome:
     videos = _camera_videos(info, platform, job.episode_index)
     ws = Workspace(job.workspace)
     content_hash = _content_hash(root, parquet, videos, job.episode_json, platform)
-    if not job.force and job.known_hash == content_hash and ws.path(ws.frames_relpath(job.episode_id)).exists():
+    if not job.force and job.known_hash == content_hash and ws.exists(ws.frames_relpath(job.episode_id)):
         return Outcome("skipped")
 
     try:
@@ -225,10 +225,10 @@ def _content_hash(root: Path, parquet: Path, videos: dict, episode_json: str, pl
     return hash_files(parts)
 
 
-def _scratch_dir(ws: Workspace) -> Path:
-    """Re-encoded files are written inside the workspace so placing them is a hard link, not a copy."""
-    ws.root.mkdir(parents=True, exist_ok=True)
-    return ws.root
+def _scratch_dir(ws: Workspace) -> Path | None:
+    """Re-encoded files are written inside a local workspace so placing them is a hard link, not a copy
+    (a remote workspace: the system's temporary folder, the file is uploaded from there)."""
+    return ws.scratch_dir()
 
 
 def _playable_camera(role: str, path: Path, scratch: Path, fps: int) -> CameraFile:

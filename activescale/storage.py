@@ -1,0 +1,507 @@
+"""Where workspace (and export) files live: a local folder or any fsspec filesystem, behind one facade.
+
+`Storage.at(x)` takes a local path, a `file://` URI or any fsspec URI (`memory://…`, `s3://bucket/…`,
+`gs://…`, chained ones such as `simplecache::s3://…`) and gives an object that reads and writes
+files by *relative* path (`"catalog/episodes.parquet"`), so no code above it assumes a local disk.
+
+Guarantees:
+- `write_table`, `write_text`, `write_bytes` and `put_file` never leave a half-written file under the
+  final name. Locally: a hidden temporary name in the same folder, then `os.replace` (atomic). On
+  other filesystems: a hidden temporary key in the same folder, then a move; on object stores (S3,
+  GCS) a key becomes visible only once its upload is complete, so readers see the old bytes or the new.
+- `staged_dir(rel)` yields a local folder; when the block succeeds it replaces the folder `rel` whole.
+  Locally that is a sibling folder and two renames (the old one is moved aside first). Elsewhere the
+  files are uploaded to a hidden temporary prefix first, then the old folder is deleted and the new
+  files are moved in one by one: each file appears whole, but the *folder* is not replaced
+  atomically — for a moment it can be missing or hold only some files. Callers therefore write the
+  catalog row that points at a folder only after `staged_dir` has returned.
+- On an error nothing of the new folder or file is left (temporaries are removed, best effort).
+- Names starting with "." are temporaries: `glob` and `listdir` leave them out.
+
+`memory://` is fsspec's in-process filesystem: it exists in one Python process only, so a
+`memory://` workspace works with `--workers 1` (no worker processes, no Ray) and vanishes at exit;
+it is for tests. `s3://`, `gs://`, … need their fsspec package (s3fs, gcsfs, …) installed.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import tempfile
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path, PurePosixPath
+from typing import IO
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+_URI = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
+LOCAL_PROTOCOLS = ("file", "local")
+PROCESS_LOCAL_PROTOCOLS = ("memory",)  # filesystems that exist in one process only
+
+
+class StorageError(OSError):
+    """A storage location that cannot be opened, read or written; names the location and the problem."""
+
+
+class StorageFileNotFoundError(StorageError, FileNotFoundError):
+    """A file or folder that does not exist."""
+
+
+def is_uri(where: str | os.PathLike) -> bool:
+    """True for `scheme://…` and chained fsspec URLs (`a::b://…`); False for plain paths."""
+    return isinstance(where, str) and (bool(_URI.match(where)) or "::" in where)
+
+
+def _tmp_name(name: str) -> str:
+    return f".{name}.{uuid.uuid4().hex}.tmp"
+
+
+def _missing_package(protocol: str) -> str | None:
+    try:
+        from fsspec.registry import known_implementations
+    except ImportError:  # pragma: no cover - fsspec always has it
+        return None
+    entry = known_implementations.get(protocol)
+    if not entry:
+        return None
+    return entry["class"].split(".", 1)[0]
+
+
+class Storage:
+    """Files under one root, addressed by relative POSIX paths. Build one with `Storage.at`."""
+
+    def __init__(self, uri: str, fs, root: str, local_root: Path | None = None) -> None:
+        self.uri = uri  # what the user gave, for messages
+        self.fs = fs  # an fsspec filesystem (LocalFileSystem for local roots)
+        self.root = root  # the root as a path of `fs` (no protocol)
+        self._local_root = local_root
+        self._arrow_fs = None
+
+    # -- construction ------------------------------------------------------------------------------
+
+    @classmethod
+    def at(cls, where: str | os.PathLike | Storage) -> Storage:
+        """A local path, `file://` URI or any fsspec URI → Storage; raises `StorageError`."""
+        if isinstance(where, Storage):
+            return where
+        if not is_uri(where):
+            return cls._for_local(str(where), Path(where))
+        text = str(where)
+        protocol = text.split("://", 1)[0].split("::")[-1] if "://" in text else text.split("::")[0]
+        if protocol in LOCAL_PROTOCOLS and "::" not in text:
+            from fsspec.implementations.local import LocalFileSystem
+
+            return cls._for_local(text, Path(LocalFileSystem._strip_protocol(text)))
+        try:
+            from fsspec.core import url_to_fs
+
+            fs, root = url_to_fs(text)
+        except ImportError as exc:
+            package = _missing_package(protocol)
+            need = f"the package {package} (`pip install {package}`)" if package else "a package that is not installed"
+            raise StorageError(f"{text}: the {protocol}:// filesystem needs {need}: {exc}") from exc
+        except ValueError as exc:
+            if "protocol" in str(exc).lower():
+                raise StorageError(
+                    f"{text}: unknown filesystem protocol {protocol!r} (no fsspec implementation; give a local "
+                    f"path, file://, memory://, s3:// (package s3fs), gs:// (gcsfs), …): {exc}"
+                ) from exc
+            raise StorageError(f"{text}: cannot open this location: {exc}") from exc
+        except Exception as exc:  # credentials, bad options: whatever the implementation raises
+            raise StorageError(f"{text}: cannot open this location: {type(exc).__name__}: {exc}") from exc
+        root = root.rstrip("/") or root
+        return cls(text, fs, root)
+
+    @classmethod
+    def _for_local(cls, uri: str, path: Path) -> Storage:
+        from fsspec.implementations.local import LocalFileSystem
+
+        return cls(uri, LocalFileSystem(), str(path), path)
+
+    # -- what it is --------------------------------------------------------------------------------
+
+    @property
+    def is_local(self) -> bool:
+        return self._local_root is not None
+
+    @property
+    def location(self) -> str:
+        """What re-opens this storage in another process (`Storage.at(location)`): the absolute folder
+        when local (a worker's working folder may differ), else the URI."""
+        return str(self._local_root.absolute()) if self.is_local else self.uri
+
+    @property
+    def process_local(self) -> bool:
+        """A filesystem that exists in this process only (memory://): no worker process can see it."""
+        protocol = self.fs.protocol
+        protocols = (protocol,) if isinstance(protocol, str) else tuple(protocol)
+        return any(p in PROCESS_LOCAL_PROTOCOLS for p in protocols)
+
+    @property
+    def local_root(self) -> Path:
+        if self._local_root is None:
+            raise StorageError(f"{self.uri} is not a local folder (it is a {self.fs.protocol} filesystem)")
+        return self._local_root
+
+    @property
+    def arrow_fs(self):
+        """A pyarrow filesystem for `arrow_path(rel)` (native for local roots, fsspec-backed otherwise)."""
+        if self._arrow_fs is None:
+            import pyarrow.fs as pafs
+
+            self._arrow_fs = pafs.LocalFileSystem() if self.is_local else pafs.PyFileSystem(pafs.FSSpecHandler(self.fs))
+        return self._arrow_fs
+
+    def arrow_path(self, rel: str) -> str:
+        return str(self._local(rel)) if self.is_local else self._p(rel)
+
+    def join(self, rel: str = "") -> str:
+        """The full location of `rel`, for messages (a local path, or the URI with `/rel`)."""
+        rel = self._rel(rel)
+        if self.is_local:
+            return str(self._local_root / rel) if rel else str(self._local_root)
+        return f"{self.uri.rstrip('/')}/{rel}" if rel else self.uri
+
+    def __repr__(self) -> str:
+        return f"Storage({self.uri!r})"
+
+    def __str__(self) -> str:
+        return self.uri
+
+    # -- paths -------------------------------------------------------------------------------------
+
+    def _rel(self, rel: str | os.PathLike) -> str:
+        text = str(rel).replace("\\", "/")
+        parts = [p for p in PurePosixPath(text).parts if p not in ("", ".")]
+        if text.startswith("/") or ".." in parts:
+            raise StorageError(f"{self.uri}: {str(rel)!r} is not a relative path inside the storage root")
+        return "/".join(parts)
+
+    def _local(self, rel: str) -> Path:
+        rel = self._rel(rel)
+        return self._local_root / rel if rel else self._local_root
+
+    def _p(self, rel: str) -> str:
+        rel = self._rel(rel)
+        return f"{self.root}/{rel}" if rel else self.root
+
+    def _error(self, rel: str, doing: str, exc: BaseException) -> StorageError:
+        kind = StorageFileNotFoundError if isinstance(exc, FileNotFoundError) else StorageError
+        detail = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc) or type(exc).__name__
+        return kind(f"{self.join(rel)}: cannot {doing}: {detail}")
+
+    # -- reading -----------------------------------------------------------------------------------
+
+    def exists(self, rel: str) -> bool:
+        try:
+            return self._local(rel).exists() if self.is_local else bool(self.fs.exists(self._p(rel)))
+        except StorageError:
+            raise
+        except Exception as exc:
+            raise self._error(rel, "check whether it exists", exc) from exc
+
+    def isdir(self, rel: str) -> bool:
+        try:
+            return self._local(rel).is_dir() if self.is_local else bool(self.fs.isdir(self._p(rel)))
+        except StorageError:
+            raise
+        except Exception as exc:
+            raise self._error(rel, "check whether it is a folder", exc) from exc
+
+    def size(self, rel: str) -> int:
+        try:
+            return self._local(rel).stat().st_size if self.is_local else int(self.fs.size(self._p(rel)))
+        except StorageError:
+            raise
+        except Exception as exc:
+            raise self._error(rel, "read its size", exc) from exc
+
+    def open(self, rel: str, mode: str = "rb") -> IO:
+        """An open file. Writing through it is NOT atomic: prefer `write_*` / `put_file` / `staged_dir`."""
+        try:
+            if self.is_local:
+                path = self._local(rel)
+                if any(c in mode for c in "wax"):
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                return open(path, mode)
+            return self.fs.open(self._p(rel), mode)
+        except StorageError:
+            raise
+        except Exception as exc:
+            raise self._error(rel, f"open (mode {mode})", exc) from exc
+
+    def read_bytes(self, rel: str) -> bytes:
+        with self.open(rel, "rb") as f:
+            try:
+                return f.read()
+            except Exception as exc:
+                raise self._error(rel, "read", exc) from exc
+
+    def read_text(self, rel: str, encoding: str = "utf-8") -> str:
+        return self.read_bytes(rel).decode(encoding)
+
+    def read_table(self, rel: str, **kwargs) -> pa.Table:
+        """A parquet file (`pq.read_table` keyword arguments: columns, schema, filters, …)."""
+        try:
+            if self.is_local:
+                return pq.read_table(self._local(rel), **kwargs)
+            return pq.read_table(self._p(rel), filesystem=self.arrow_fs, **kwargs)
+        except StorageError:
+            raise
+        except (OSError, pa.ArrowException) as exc:
+            raise self._error(rel, "read the parquet file", exc) from exc
+
+    def read_schema(self, rel: str) -> pa.Schema:
+        try:
+            if self.is_local:
+                return pq.read_schema(self._local(rel))
+            return pq.read_schema(self._p(rel), filesystem=self.arrow_fs)
+        except StorageError:
+            raise
+        except (OSError, pa.ArrowException) as exc:
+            raise self._error(rel, "read the parquet schema", exc) from exc
+
+    def glob(self, pattern: str) -> list[str]:
+        """Relative paths matching `pattern` (fsspec/pathlib glob; `**` recurses), sorted; temporaries
+        (any part starting with '.') left out."""
+        pattern = self._rel(pattern)
+        try:
+            if self.is_local:
+                found = [p.relative_to(self._local_root).as_posix() for p in self._local_root.glob(pattern)]
+            else:
+                prefix = self.root.rstrip("/") + "/"
+                found = [p[len(prefix) :] if p.startswith(prefix) else p for p in self.fs.glob(prefix + pattern)]
+        except StorageError:
+            raise
+        except Exception as exc:
+            raise self._error(pattern, "list files", exc) from exc
+        return sorted(p for p in found if not any(part.startswith(".") for part in p.split("/")))
+
+    def listdir(self, rel: str = "") -> list[str]:
+        """Names in the folder `rel` (files and folders), sorted; [] when it does not exist."""
+        try:
+            if self.is_local:
+                folder = self._local(rel)
+                names = [p.name for p in folder.iterdir()] if folder.is_dir() else []
+            else:
+                path = self._p(rel)
+                if not self.fs.isdir(path):
+                    return []
+                names = [PurePosixPath(str(p).rstrip("/")).name for p in self.fs.ls(path, detail=False)]
+        except StorageError:
+            raise
+        except FileNotFoundError:
+            return []
+        except Exception as exc:
+            raise self._error(rel, "list the folder", exc) from exc
+        return sorted(n for n in names if n and not n.startswith("."))
+
+    def download(self, rel: str, dest: str | os.PathLike) -> Path:
+        """Copy `rel` to the local file `dest` (which is overwritten)."""
+        dest = Path(dest)
+        try:
+            if self.is_local:
+                shutil.copyfile(self._local(rel), dest)
+            else:
+                self.fs.get_file(self._p(rel), str(dest))
+        except StorageError:
+            raise
+        except Exception as exc:
+            raise self._error(rel, f"download it to {dest}", exc) from exc
+        return dest
+
+    @contextmanager
+    def local_path(self, rel: str) -> Iterator[Path]:
+        """A local file holding `rel`'s bytes, for libraries that need a real file (PyAV, h5py): the file
+        itself for a local root, else a temporary download removed when the block ends. Read only."""
+        if self.is_local:
+            yield self._local(rel)  # not checked: the reader's own error names the file
+            return
+        folder = Path(tempfile.mkdtemp(prefix="activescale-get-"))
+        try:
+            yield self.download(rel, folder / (PurePosixPath(self._rel(rel)).name or "file"))
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+
+    # -- writing -----------------------------------------------------------------------------------
+
+    def makedirs(self, rel: str = "") -> None:
+        try:
+            if self.is_local:
+                self._local(rel).mkdir(parents=True, exist_ok=True)
+            else:
+                self.fs.makedirs(self._p(rel), exist_ok=True)
+        except StorageError:
+            raise
+        except Exception as exc:
+            raise self._error(rel, "create the folder", exc) from exc
+
+    def _atomic(self, rel: str, write, doing: str) -> None:
+        """Run `write(target)` on a temporary sibling (a local Path, or an open binary file for other
+        filesystems), then move it to `rel`."""
+        if not self._rel(rel):
+            raise StorageError(f"{self.uri}: cannot {doing} the storage root itself")
+        if self.is_local:
+            path = self._local(rel)
+            tmp = path.with_name(_tmp_name(path.name))
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                write(tmp)
+                os.replace(tmp, path)
+            except StorageError:
+                raise
+            except OSError as exc:
+                raise self._error(rel, doing, exc) from exc
+            finally:
+                tmp.unlink(missing_ok=True)
+            return
+        final = self._p(rel)
+        parent, name = final.rsplit("/", 1)
+        tmp = f"{parent}/{_tmp_name(name)}"
+        try:
+            self.fs.makedirs(parent, exist_ok=True)
+            with self.fs.open(tmp, "wb") as f:
+                write(f)
+            self.fs.mv(tmp, final)
+        except BaseException as exc:
+            self._discard(tmp)
+            if isinstance(exc, OSError) and not isinstance(exc, StorageError):
+                raise self._error(rel, doing, exc) from exc
+            raise
+
+    def _discard(self, path: str, recursive: bool = False) -> None:
+        try:
+            if self.fs.exists(path):
+                self.fs.rm(path, recursive=recursive)
+        except Exception:
+            pass
+
+    def write_table(self, table: pa.Table, rel: str, **kwargs) -> None:
+        """Write a parquet file atomically (`pq.write_table` keyword arguments)."""
+
+        def write(target):
+            pq.write_table(table, target, **kwargs)
+
+        self._atomic(rel, write, "write the parquet file")
+
+    def write_bytes(self, data: bytes, rel: str) -> None:
+        def write(target):
+            if isinstance(target, Path):
+                target.write_bytes(data)
+            else:
+                target.write(data)
+
+        self._atomic(rel, write, "write")
+
+    def write_text(self, text: str, rel: str, encoding: str = "utf-8") -> None:
+        self.write_bytes(text.encode(encoding), rel)
+
+    def put_file(self, local: str | os.PathLike, rel: str, *, link: bool = True) -> None:
+        """Place the local file at `rel` atomically: a hard link when `link` and the root is local on the
+        same filesystem (no bytes copied), else a copy / upload."""
+        local = Path(local)
+        if self.is_local:
+
+            def write(tmp: Path):
+                if link:
+                    try:
+                        os.link(local, tmp)
+                        return
+                    except OSError:
+                        pass
+                shutil.copyfile(local, tmp)
+
+            self._atomic(rel, write, f"place {local}")
+            return
+        final = self._p(rel)
+        parent, name = final.rsplit("/", 1)
+        tmp = f"{parent}/{_tmp_name(name)}"
+        try:
+            self.fs.makedirs(parent, exist_ok=True)
+            self.fs.put_file(str(local), tmp)
+            self.fs.mv(tmp, final)
+        except Exception as exc:
+            self._discard(tmp)
+            raise self._error(rel, f"upload {local}", exc) from exc
+
+    def remove(self, rel: str, recursive: bool = False, missing_ok: bool = True) -> None:
+        """Delete a file (or, with `recursive`, a folder and everything in it)."""
+        try:
+            if self.is_local:
+                path = self._local(rel)
+                if path.is_dir() and not path.is_symlink():
+                    shutil.rmtree(path) if recursive else path.rmdir()
+                else:
+                    path.unlink()
+            else:
+                path = self._p(rel)
+                if not self.fs.exists(path):
+                    raise FileNotFoundError(2, "no such file or folder")
+                self.fs.rm(path, recursive=recursive)
+        except FileNotFoundError as exc:
+            if not missing_ok:
+                raise self._error(rel, "delete", exc) from exc
+        except StorageError:
+            raise
+        except Exception as exc:
+            raise self._error(rel, "delete", exc) from exc
+
+    @contextmanager
+    def staged_dir(self, rel: str) -> Iterator[Path]:
+        """A local temporary folder; when the block succeeds it replaces the folder `rel` whole, when it
+        raises nothing is left. Locally it is a hidden sibling of `rel` (so hard links into it work) and the
+        swap is two renames; elsewhere see the module docstring (files appear whole, the folder not at once)."""
+        if not self._rel(rel):
+            raise StorageError(f"{self.uri}: cannot replace the storage root itself")
+        if self.is_local:
+            with local_staged_dir(self._local(rel)) as tmp:
+                yield tmp
+            return
+        tmp = Path(tempfile.mkdtemp(prefix="activescale-stage-"))
+        try:
+            yield tmp
+            self._replace_remote_dir(rel, tmp)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+    def _replace_remote_dir(self, rel: str, local: Path) -> None:
+        final = self._p(rel)
+        parent, name = final.rsplit("/", 1)
+        staging = f"{parent}/{_tmp_name(name)}"
+        files = sorted(p.relative_to(local).as_posix() for p in local.rglob("*") if p.is_file())
+        try:
+            self.fs.makedirs(staging, exist_ok=True)
+            for f in files:  # 1. everything uploaded before the old folder is touched
+                self.fs.put_file(str(local / f), f"{staging}/{f}")
+            if self.fs.exists(final):  # 2. the old folder goes
+                self.fs.rm(final, recursive=True)
+            self.fs.makedirs(final, exist_ok=True)
+            for f in files:  # 3. each file moves in whole
+                self.fs.mv(f"{staging}/{f}", f"{final}/{f}")
+        except Exception as exc:
+            raise self._error(rel, "upload the folder", exc) from exc
+        finally:
+            self._discard(staging, recursive=True)
+
+
+@contextmanager
+def local_staged_dir(final: Path) -> Iterator[Path]:
+    """Yield a temporary sibling folder; on success it replaces `final` whole, on error it vanishes."""
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = None
+    if final.exists():
+        old = final.with_name(f".{final.name}.{uuid.uuid4().hex}.old")
+        os.replace(final, old)
+    os.replace(tmp, final)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
