@@ -289,7 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
     lerobot.add_argument("--fps", type=int, metavar="F", help="export at F fps: every k-th frame of sources recorded at k*F fps (video re-encoded once; next-frame actions recomputed on the kept frames)")
     lerobot.add_argument("--concat-videos", action="store_true", help="re-mux each camera's episodes into ~200 MB files (LeRobot's default layout, fewer files for the Hub) instead of one linked file per episode")
     lerobot.add_argument("--shard-frames", type=int, default=None, metavar="N", help="frames per shard before a source is split (default 200000)")
-    lerobot.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_executor(lerobot)  # each episode's piece is a task; one writer per shard merges them
     lerobot.add_argument(
         "--check",
         metavar="DIR",
@@ -444,9 +444,11 @@ def _export_lerobot(args) -> int:
         resize=resize,
         fps=args.fps,
         concat_videos=args.concat_videos,
+        executor=args.executor,
+        workers=args.workers,
     )
     print(summary.report())
-    return 0
+    return 0 if summary.ok else 1
 
 
 def _view(args) -> int:

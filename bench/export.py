@@ -5,15 +5,18 @@ exported 640×480 AV1 cameras) is ingested once into a workspace, then
   (a) the workspace's `frames/` and `media/` are copied with `cp -r` (the baseline: moving the bytes once);
   (b) `activescale export lerobot` writes the LeRobot v3.0 shard + mixture.json (stream copy, stats);
   (c) the same export again: every shard is unchanged, so it is kept (the resume path).
-It prints seconds and the ratio (b) / (a). Target: ≤ 3×.
+(a) and (b) alternate `--repeats` times (each export into a fresh folder, each copy to a fresh one) and
+the medians are compared, so a burst of load on the machine moves both or neither. It prints seconds
+and the ratio (b) / (a). Target: ≤ 3×.
 
-    .venv/bin/python bench/export.py [--seconds 30] [--episodes 3]
+    .venv/bin/python bench/export.py [--seconds 30] [--episodes 3] [--repeats 5]
 """
 
 import argparse
 import json
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -42,6 +45,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=30.0)
     p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="activescale-bench-export-"))
     try:
@@ -53,10 +57,15 @@ def main() -> None:
         exported = [ws / "frames", ws / "media"]
         size = folder_bytes(*exported)
         subprocess.run(["sync"], check=False)
-        (tmp / "copy").mkdir()
-        t_cp = timed(lambda: subprocess.run(["cp", "-r", *map(str, exported), str(tmp / "copy")], check=True))
-        t_export = timed(lambda: cli(["export", "lerobot", "--workspace", str(ws), "--out", str(tmp / "export"), "--no-progress"]))
-        t_resume = timed(lambda: cli(["export", "lerobot", "--workspace", str(ws), "--out", str(tmp / "export"), "--no-progress"]))
+        copies, exports = [], []
+        for i in range(args.repeats):
+            (tmp / f"copy{i}").mkdir()
+            copies.append(timed(lambda: subprocess.run(["cp", "-r", *map(str, exported), str(tmp / f"copy{i}")], check=True)))
+            exports.append(timed(lambda: cli(["export", "lerobot", "--workspace", str(ws), "--out", str(tmp / f"export{i}"), "--no-progress"])))
+            shutil.rmtree(tmp / f"copy{i}")
+        t_cp, t_export = statistics.median(copies), statistics.median(exports)
+        last = tmp / f"export{args.repeats - 1}"
+        t_resume = timed(lambda: cli(["export", "lerobot", "--workspace", str(ws), "--out", str(last), "--no-progress"]))
         print(
             json.dumps(
                 {
@@ -64,8 +73,11 @@ def main() -> None:
                     "episodes": args.episodes,
                     "frames_per_episode": frames,
                     "workspace_mib": round(size / 2**20, 1),
+                    "repeats": args.repeats,
                     "cp_r_s": round(t_cp, 3),
                     "export_s": round(t_export, 3),
+                    "cp_r_runs_s": [round(t, 3) for t in copies],
+                    "export_runs_s": [round(t, 3) for t in exports],
                     "export_over_cp": round(t_export / t_cp, 2),
                     "rerun_unchanged_s": round(t_resume, 3),
                 },

@@ -2,8 +2,16 @@
 
 Written with pyarrow and PyAV directly (ARCHITECTURE.md §5): frame tables become `data/` parquet,
 workspace mp4s are stream-copied into `videos/` (no decode, no encode), and `meta/` is written to
-the v3.0 layout that `lerobot.datasets.LeRobotDataset` reads. A shard is built in a hidden folder
-beside its final place and renamed into it when complete.
+the v3.0 layout that `lerobot.datasets.LeRobotDataset` reads.
+
+Two steps, so any executor can run the first (ARCHITECTURE.md §6):
+  1. `export_episode` — a plain function of one episode: its rows for the shard, the re-encode it
+     needs (a clip, `--resize`, `--fps`; nothing otherwise), its image histograms and its training
+     window values for the statistics. It writes a *piece* under `<out>/<name>/.pieces/`, whole or
+     not at all, so a killed export rerun redoes only the episodes without one.
+  2. `_assemble_shard` — a single writer per shard merges the pieces in episode order: global
+     indices, video files (hard-linked when they already fit, re-muxed otherwise), exact statistics.
+     The shard is built in a hidden folder beside its final place and renamed into it when complete.
 """
 
 import json
@@ -12,7 +20,6 @@ import shutil
 import tempfile
 import uuid
 from dataclasses import dataclass, field
-from fractions import Fraction
 from pathlib import Path
 
 import av
@@ -21,21 +28,19 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
-from activescale import __version__
-from activescale.workspace import Workspace, atomic_write_text
-from export.stats import image_stats, vector_stats
-from export.video import CODECS, StreamCopyWriter, StreamEncoder, VideoError, codec_by_name, probe
+from activescale import __version__, executors
+from activescale.workspace import Workspace, atomic_write_text, staged_dir
+from export.stats import histogram_stats, vector_stats
+from export.video import CODECS, StreamCopyWriter, StreamEncoder, VideoError, codec_by_name, media_facts, probe
 from transforms.balance import mixture_weights
 from transforms.normalize import MaskedStats
-from transforms.window import WindowSpec, gather_windows
+from transforms.window import WindowSpec, chunk_weights, gather_windows
 
 CODEBASE_VERSION = "v3.0"
 CHUNKS_SIZE = 1000
 DATA_FILE_SIZE_MB = 100
 VIDEO_FILE_SIZE_MB = 200
 DEFAULT_SHARD_FRAMES = 200_000
-IMAGE_STAT_SAMPLES = 6  # frames decoded per episode and camera for image stats (the only decoding export does)
-IMAGE_STAT_WIDTH = 160
 WINDOW = WindowSpec()  # history −48, −32, −16, 0 and a 50-step action chunk (ARCHITECTURE.md §4)
 EMBODIMENT_GROUP = {"robot": "robot", "human": "human"}
 
@@ -70,6 +75,8 @@ STAT_MASKS = {
     "observation.camera_pose": "observation.camera_pose_valid",
     "observation.base_velocity": "observation.base_velocity_valid",
 }
+DICTIONARY_COLUMNS = ["episode_index", "task_index", "subtask_index", "observation.state_mask", "action_mask",
+                      "observation.camera_pose_valid", "observation.base_velocity_valid"]
 DEFAULT_FEATURES = {
     "timestamp": _feature("float32", (1,), None),
     "frame_index": _feature("int64", (1,), None),
@@ -95,12 +102,21 @@ class ShardPlan:
 class ExportSummary:
     root: Path
     shards: list[dict] = field(default_factory=list)
+    failed: list[dict] = field(default_factory=list)  # episode_id, shard, error, reason
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
 
     def report(self) -> str:
         lines = [f"exported {len(self.shards)} shard(s) to {self.root}"]
         for s in self.shards:
             kept = " (unchanged, kept)" if s.get("kept") else ""
             lines.append(f"  {s['name']}: {s['source']} ({s['group']}), {s['episodes']} episodes, {s['frames']} frames, cameras {', '.join(s['cameras'])}{kept}")
+        if self.failed:
+            shards = sorted({f["shard"] for f in self.failed})
+            lines.append(f"FAILED: {len(self.failed)} episode(s); shard(s) {', '.join(shards)} not written, mixture.json not written")
+            lines += [f"  FAILED {f['episode_id']}: {f['reason']}" for f in self.failed]
         return "\n".join(lines)
 
 
@@ -145,38 +161,6 @@ def _cameras_of(plan: ShardPlan) -> list[str]:
     return [r for r in schemas.CAMERA_ROLES if r in (roles or set())]
 
 
-def _sample_frames(path: Path, frame_indices: np.ndarray, fps: int) -> list[np.ndarray]:
-    """A few frames (downsampled) for image statistics: the keyframe at or before each index.
-
-    Taking the keyframe the seek lands on, rather than decoding forward to the exact index, makes one
-    decode per sample whatever the source's GOP; which frames are sampled does not matter for stats.
-    """
-    out = []
-    with av.open(str(path)) as container:
-        stream = container.streams.video[0]
-        tb = stream.time_base
-        for k in frame_indices:
-            container.seek(int(float(k) / fps / tb), stream=stream, backward=True, any_frame=False)
-            frame = next(container.decode(stream), None)
-            if frame is not None:
-                h = max(1, round(frame.height * IMAGE_STAT_WIDTH / frame.width))
-                out.append(frame.to_ndarray(format="rgb24", width=IMAGE_STAT_WIDTH, height=h))
-    return out
-
-
-def _fits_as_is(source: Path, fps: int, frames: int) -> bool:
-    """True when the mp4 can be placed as it is: exactly `frames` packets at k/fps from 0 (so
-    LeRobot's from_timestamp = 0 addresses frame k at k/fps). A demux, no decode."""
-    with av.open(str(source)) as container:
-        stream = container.streams.video[0]
-        ticks = Fraction(stream.time_base) * fps
-        pts = sorted(p.pts for p in container.demux(stream) if p.size and p.pts is not None)
-    if len(pts) != frames:
-        return False
-    expected = [round(k / ticks) for k in range(frames)]  # frame k's pts in the stream's time base
-    return all(abs(a - b) <= 1 for a, b in zip(pts, expected))
-
-
 class _VideoFiles:
     """One camera's `videos/<key>/chunk-XXX/file-YYY.mp4` sequence.
 
@@ -201,19 +185,21 @@ class _VideoFiles:
         if self.file >= CHUNKS_SIZE:
             self.chunk, self.file = self.chunk + 1, 0
 
-    def append(self, source: Path, expected_frames: int) -> dict:
+    def append(self, source: Path, expected_frames: int, on_grid: bool) -> dict:
+        """Place one episode's mp4; `on_grid`: it holds `expected_frames` frames at k/fps from 0
+        (measured when it entered the workspace, or by the episode's export stage)."""
         if not self.concat:
-            return self._place(source, expected_frames)
+            return self._place(source, expected_frames, on_grid)
         return self._append_concat(source, expected_frames)
 
-    def _place(self, source: Path, expected_frames: int) -> dict:
+    def _place(self, source: Path, expected_frames: int, on_grid: bool) -> dict:
         if self.used:
             self._next_file()
         self.used = True
         path = self._path()
         path.parent.mkdir(parents=True, exist_ok=True)
         self.first_file = self.first_file or path
-        if _fits_as_is(source, self.fps, expected_frames):
+        if on_grid:
             try:
                 os.link(source, path)
             except OSError:  # another filesystem: a plain byte copy
@@ -336,18 +322,167 @@ def _reencode(source: Path, start: int, end: int, size: tuple[int, int], fps: in
     return out
 
 
-def _write_shard(
+# -- step 1: one episode's piece (any executor) ---------------------------------------------------
+
+PIECES = ".pieces"  # under the mixture folder; one subfolder per shard being written
+
+
+@dataclass(frozen=True)
+class EpisodeExportJob:
+    """One episode of one shard for `export_episode`; plain data, so executors can ship it anywhere."""
+
+    workspace: str
+    episode: dict  # the catalog row; `_clip` = [start, end) frames when exporting a selection
+    shard: str
+    position: int  # its episode_index in the shard
+    roles: tuple[str, ...]
+    fps: int
+    resize: tuple[int, int] | None
+    piece_dir: str
+
+    @property
+    def episode_id(self) -> str:
+        return self.episode["episode_id"]
+
+    def describe(self) -> str:
+        return f"episode {self.episode_id} (shard {self.shard})"
+
+
+def export_episode(job: EpisodeExportJob) -> dict:
+    """The stage: write the episode's piece (rows, re-encoded videos if any, window values) and
+    return its record. A piece is written whole or not at all, and one already there is reused."""
+    piece = Path(job.piece_dir)
+    record = piece / "piece.json"
+    if record.exists():  # this episode finished in an earlier, interrupted run
+        return json.loads(record.read_text())
+    with staged_dir(piece) as tmp:
+        out = _episode_piece(Workspace(job.workspace), job, tmp)
+        (tmp / "piece.json").write_text(json.dumps(out))
+    return out
+
+
+def _episode_columns(ws: Workspace, ep: dict, fps: int) -> tuple[dict[str, np.ndarray], int, int, int]:
+    """The episode's feature columns as exported (clip, every `step`-th frame, next-frame actions
+    recomputed on the kept frames); returns (columns, clip start, clip end, step)."""
+    frames, clip_start, clip_end, step = _episode_table(ws, ep, fps)
+    if not np.array_equal(_column(frames, "frame_index", None), np.arange(clip_start, clip_end, step)):
+        raise ExportError(f"{ep['episode_id']}: frame_index is not consecutive from 0")
+    cols = {}
+    for key, (src, feat) in VECTOR_FEATURES.items():
+        width = feat["shape"][0] if feat["shape"] != [1] else None
+        cols[key] = _column(frames, src, width).astype(np.dtype(feat["dtype"]))
+    cols["action"], cols["action_mask"] = _next_frame_actions(
+        cols["action"], cols["action_mask"], cols["observation.state"], cols["observation.state_mask"],
+        (ep.get("action_next_frame_dims") or []) if step > 1 else [],
+    )
+    return cols, clip_start, clip_end, step
+
+
+def window_arrays(cols: dict[str, np.ndarray], human: bool) -> dict[str, np.ndarray]:
+    """The values of the episode's training windows (every frame a window start), as rows with
+    masks and integer weights, for the per-source normalization statistics.
+
+    Human windows are re-anchored, so every window's values differ: one row per window position.
+    Robot windows only repeat frames (fixed robot frames), so each frame is one row weighted by how
+    many windows hold it (`chunk_weights`) — the same statistics, exactly, without the K× copy.
+    """
+    state, state_mask = cols["observation.state"].astype(np.float64), cols["observation.state_mask"].astype(bool)
+    action, action_mask = cols["action"].astype(np.float64), cols["action_mask"].astype(bool)
+    n = len(state)
+    if not human:
+        return {
+            "state": state, "state_mask": state_mask, "state_weight": np.ones(n, np.int64),
+            "action": action, "action_mask": action_mask, "action_weight": chunk_weights(n, WINDOW),
+        }
+    w = gather_windows(
+        state, state_mask, action, action_mask, cols["observation.camera_pose"], cols["observation.camera_pose_valid"], WINDOW, reanchor=True
+    )
+    return {
+        "state": w.state, "state_mask": w.state_mask, "state_weight": np.ones(n, np.int64),
+        "action": w.action.reshape(-1, schemas.STATE_DIM), "action_mask": w.action_mask.reshape(-1, schemas.STATE_DIM),
+        "action_weight": np.ones(n * WINDOW.chunk_length, np.int64),
+    }
+
+
+def _add_windows(state: MaskedStats, action: MaskedStats, arrays) -> None:
+    state.add(arrays["state"], arrays["state_mask"], arrays["state_weight"])
+    action.add(arrays["action"], arrays["action_mask"], arrays["action_weight"])
+
+
+def _workspace_video_facts(media: Path, cam: dict, frames: int, fps: int) -> dict:
+    """Grid and histogram facts of a workspace mp4: from the catalog when they were measured at ingest
+    and the file has not changed size since; measured now otherwise (a demux and a few decodes)."""
+    recorded = cam.get("timestamps_on_grid") is not None and cam.get("image_histogram") and cam.get("media_bytes") is not None
+    if recorded and cam["frame_count"] == frames and media.stat().st_size == cam["media_bytes"]:
+        return {k: cam[k] for k in ("timestamps_on_grid", "image_histogram", "image_histogram_frames")}
+    try:
+        facts = media_facts(media, frames, fps)
+    except VideoError as exc:
+        raise ExportError(str(exc)) from exc
+    if facts["frame_count"] != frames:
+        raise ExportError(f"{media}: has {facts['frame_count']} video frames, the frame table has {frames} rows")
+    return {k: facts[k] for k in ("timestamps_on_grid", "image_histogram", "image_histogram_frames")}
+
+
+def _episode_piece(ws: Workspace, job: EpisodeExportJob, tmp: Path) -> dict:
+    ep = job.episode
+    cols, clip_start, clip_end, step = _episode_columns(ws, ep, job.fps)
+    n = len(cols["observation.state"])
+    spans = len(ep["subtasks"] or [])
+    if cols["subtask_index"].max(initial=-1) >= spans:
+        raise ExportError(f"{ep['episode_id']}: subtask_index {cols['subtask_index'].max()} but the episode has {spans} subtasks")
+    # An internal file read once by the shard writer: no dictionary pages or statistics (float columns
+    # would only pay for them), no compression.
+    pq.write_table(_arrow_table(cols), tmp / "data.parquet", compression="none", use_dictionary=False, write_statistics=False)
+    np.savez(tmp / "windows.npz", **window_arrays(cols, ep["embodiment"] == "human"))
+    whole = (clip_start, clip_end) == (0, ep["frame_count"]) and step == 1
+    cams = {c["role"]: c for c in ep["cameras"]}
+    videos = {}
+    for role in job.roles:
+        cam = cams[role]
+        media = ws.path(cam["media_path"])
+        if not media.exists():
+            raise ExportError(f"{ep['episode_id']}: media file missing: {media}")
+        native = (cam["height"], cam["width"])
+        shape = tuple(job.resize) if job.resize else native
+        if whole and shape == native:  # used as it is: nothing decoded when ingest measured it
+            videos[role] = {"file": cam["media_path"], "in": "workspace", "shape": list(shape), "codec": cam["codec"],
+                            **_workspace_video_facts(media, cam, n, job.fps)}
+            continue
+        # a clip, a new size or a lower fps: the one re-encode, of just the frames kept
+        out = _reencode(media, clip_start, clip_end, shape, job.fps, cam["codec"], tmp / f"{role}.mp4", step)
+        facts = media_facts(out, n, job.fps)
+        if facts["frame_count"] != n:
+            raise ExportError(f"{media}: re-encoded {facts['frame_count']} frames for {n} rows")
+        videos[role] = {"file": out.name, "in": "piece", "shape": list(shape), "codec": probe(out).codec,
+                        **{k: facts[k] for k in ("timestamps_on_grid", "image_histogram", "image_histogram_frames")}}
+    return {"episode_id": ep["episode_id"], "frames": n, "clip": [clip_start, clip_end], "videos": videos}
+
+
+def _arrow_table(cols: dict[str, np.ndarray]) -> pa.Table:
+    arrays = {}
+    for key, arr in cols.items():
+        if arr.ndim == 2:
+            arrays[key] = pa.FixedSizeListArray.from_arrays(pa.array(arr.reshape(-1)), arr.shape[1])
+        else:
+            arrays[key] = pa.array(arr)
+    return pa.table(arrays)
+
+
+# -- step 2: the single writer of a shard ---------------------------------------------------------
+
+
+def _assemble_shard(
     ws: Workspace,
     plan: ShardPlan,
+    roles: list[str],
+    fps: int,
+    pieces: list[tuple[Path, dict]],
     dest: Path,
-    stats_stride: int = 1,
-    resize: tuple[int, int] | None = None,
-    fps: int | None = None,
     concat_videos: bool = False,
-) -> dict:
-    scratch = dest.parent / "reencoded"  # inside the shard's hidden temporary folder
-    fps = fps or _shard_fps(plan)
-    roles = _cameras_of(plan)
+) -> tuple[dict, MaskedStats, MaskedStats]:
+    """Merge the shard's episode pieces, in order, into a LeRobot v3.0 dataset at `dest`; returns
+    the shard's manifest entry and its window statistics accumulators."""
     tasks: dict[str, int] = {}
     for ep in plan.episodes:
         tasks.setdefault(ep["task"] or "", len(tasks))
@@ -361,50 +496,39 @@ def _write_shard(
     videos = {role: _VideoFiles(dest, video_key(role), fps, concat_videos) for role in roles}
     episode_rows = []
     collected: dict[str, list[np.ndarray]] = {k: [] for k in [*VECTOR_FEATURES, *DEFAULT_FEATURES]}
-    image_samples: dict[str, list[np.ndarray]] = {role: [] for role in roles}
+    histograms = {role: np.zeros(3 * 256, dtype=np.int64) for role in roles}
+    histogram_frames = dict.fromkeys(roles, 0)
     camera_shapes: dict[str, tuple[int, int]] = {}
+    window_state, window_action = MaskedStats(schemas.STATE_DIM), MaskedStats(schemas.STATE_DIM)
     writer = None
     index = 0
     try:
-        for episode_index, ep in enumerate(plan.episodes):
-            frames, clip_start, clip_end, step = _episode_table(ws, ep, fps)  # a clip is its own episode
-            if not np.array_equal(_column(frames, "frame_index", None), np.arange(clip_start, clip_end, step)):
-                raise ExportError(f"{ep['episode_id']}: frame_index is not consecutive from 0")
-            n = frames.num_rows
-            frame_index = np.arange(n, dtype=np.int64)
+        for episode_index, (ep, (piece_dir, piece)) in enumerate(zip(plan.episodes, pieces, strict=True)):
+            if piece["episode_id"] != ep["episode_id"]:
+                raise ExportError(f"{piece_dir}: piece of {piece['episode_id']}, expected {ep['episode_id']}")
+            table = pq.read_table(piece_dir / "data.parquet")
+            n = table.num_rows
             cols = {}
-            for key, (src, feat) in VECTOR_FEATURES.items():
-                width = feat["shape"][0] if feat["shape"] != [1] else None
-                arr = _column(frames, src, width)
-                dtype = np.dtype(feat["dtype"])
-                cols[key] = arr.astype(dtype)
-            cols["action"], cols["action_mask"] = _next_frame_actions(
-                cols["action"], cols["action_mask"], cols["observation.state"], cols["observation.state_mask"],
-                (ep.get("action_next_frame_dims") or []) if step > 1 else [],
-            )
+            for key, (_, feat) in VECTOR_FEATURES.items():
+                cols[key] = _column(table, key, feat["shape"][0] if feat["shape"] != [1] else None)
+            frame_index = np.arange(n, dtype=np.int64)
             cols["timestamp"] = (frame_index / fps).astype(np.float32)
             cols["frame_index"] = frame_index
             cols["episode_index"] = np.full(n, episode_index, dtype=np.int64)
             cols["index"] = np.arange(index, index + n, dtype=np.int64)
             cols["task_index"] = np.full(n, tasks[ep["task"] or ""], dtype=np.int64)
             # Frame tables index the episode's own span list; the shard indexes its subtask table.
-            local = cols["subtask_index"].astype(np.int64)
             to_shard = np.array([subtasks[span["text"]] for span in ep["subtasks"] or []] + [-1], dtype=np.int64)
-            if local.max(initial=-1) >= len(to_shard) - 1:
-                raise ExportError(f"{ep['episode_id']}: subtask_index {local.max()} but the episode has {len(to_shard) - 1} subtasks")
-            cols["subtask_index"] = to_shard[local]  # -1 maps to the trailing -1
-            arrays = {}
-            for key, arr in cols.items():
-                if arr.ndim == 2:
-                    arrays[key] = pa.FixedSizeListArray.from_arrays(pa.array(arr.reshape(-1)), arr.shape[1])
-                else:
-                    arrays[key] = pa.array(arr)
-            table = pa.table(arrays)
+            cols["subtask_index"] = to_shard[cols["subtask_index"].astype(np.int64)]  # -1 maps to the trailing -1
+            table = _arrow_table(cols)
             if writer is None:
-                writer = pq.ParquetWriter(data_path, table.schema, compression="snappy")
+                # dictionary pages only where values repeat (float vectors never do: they would be tried and dropped)
+                writer = pq.ParquetWriter(data_path, table.schema, compression="snappy", use_dictionary=DICTIONARY_COLUMNS)
             writer.write_table(table)  # one row group per episode, as LeRobot writes it
             for key, arr in cols.items():
                 collected[key].append(arr)
+            with np.load(piece_dir / "windows.npz") as arrays:
+                _add_windows(window_state, window_action, arrays)
 
             row = {
                 "episode_index": episode_index,
@@ -415,22 +539,15 @@ def _write_shard(
                 "dataset_from_index": index,
                 "dataset_to_index": index + n,
             }
-            cams = {c["role"]: c for c in ep["cameras"]}
             for role in roles:
-                media = ws.path(cams[role]["media_path"])
-                if not media.exists():
-                    raise ExportError(f"{ep['episode_id']}: media file missing: {media}")
-                shape = resize or (cams[role]["height"], cams[role]["width"])
+                video = piece["videos"][role]
+                shape = tuple(video["shape"])
                 if camera_shapes.setdefault(role, shape) != shape:
                     raise ExportError(f"{ep['episode_id']}: {role} is {shape}, other episodes are {camera_shapes[role]}")
-                whole = (clip_start, clip_end) == (0, ep["frame_count"]) and step == 1
-                if not whole or shape != (cams[role]["height"], cams[role]["width"]):
-                    # a clip, a new size or a lower fps: the one re-encode, of just the frames kept
-                    out = scratch / f"{episode_index}-{role}.mp4"
-                    media = _reencode(media, clip_start, clip_end, shape, fps, cams[role]["codec"], out, step)
-                row.update(videos[role].append(media, n))
-                picks = np.unique(np.linspace(0, n - 1, min(n, IMAGE_STAT_SAMPLES)).round().astype(int))
-                image_samples[role].extend(_sample_frames(media, picks, fps))
+                media = ws.path(video["file"]) if video["in"] == "workspace" else piece_dir / video["file"]
+                row.update(videos[role].append(media, n, video["timestamps_on_grid"]))
+                histograms[role] += np.asarray(video["image_histogram"], dtype=np.int64)
+                histogram_frames[role] += video["image_histogram_frames"]
             row["meta/episodes/chunk_index"] = 0
             row["meta/episodes/file_index"] = 0
             episode_rows.append(row)
@@ -451,7 +568,6 @@ def _write_shard(
     for role in roles:
         info = probe(videos[role].first_file)
         h, w = camera_shapes[role]
-        codec = next(c["codec"] for c in plan.episodes[0]["cameras"] if c["role"] == role)
         features[video_key(role)] = {
             "dtype": "video",
             "shape": [h, w, 3],
@@ -459,7 +575,7 @@ def _write_shard(
             "info": {
                 "video.height": h,
                 "video.width": w,
-                "video.codec": info.codec or codec,
+                "video.codec": info.codec or pieces[0][1]["videos"][role]["codec"],
                 "video.pix_fmt": info.pix_fmt,
                 "video.fps": fps,
                 "video.channels": 3,
@@ -495,11 +611,11 @@ def _write_shard(
             if mask.ndim == 1 and arr.ndim == 2:
                 mask = np.repeat(mask[:, None], arr.shape[1], axis=1)
         stats[key] = vector_stats(arr.astype(np.float64), mask)
-    for role, samples in image_samples.items():
-        stats[video_key(role)] = image_stats(samples)
+    for role in roles:
+        stats[video_key(role)] = histogram_stats(histograms[role].reshape(3, 256), histogram_frames[role])
     (meta / "stats.json").write_text(json.dumps(stats, indent=4))
 
-    return {
+    shard = {
         "name": plan.name,
         "path": plan.name,
         "source": plan.source,
@@ -512,39 +628,13 @@ def _write_shard(
         "episode_ids": [e["episode_id"] for e in plan.episodes],
         "clips": [list(e.get("_clip") or (0, e["frame_count"])) for e in plan.episodes],  # [start, end) frames
     }
-
+    return shard, window_state, window_action
 
 def _shard_fps(plan: ShardPlan) -> int:
     fps_values = {e["fps"] for e in plan.episodes}
     if len(fps_values) != 1:
         raise ExportError(f"shard {plan.name}: episodes have different fps {sorted(fps_values)} (pass --fps to convert)")
     return fps_values.pop()
-
-
-def _window_stats(ws: Workspace, plan: ShardPlan, stride: int = 1, fps: int | None = None) -> tuple[MaskedStats, MaskedStats]:
-    """State and action statistics of the shard's training windows (human: re-anchored).
-
-    Read from the workspace frame tables (vectors only, no video), so a resumed export recomputes them
-    cheaply for shards it keeps.
-    """
-    state, action = MaskedStats(schemas.STATE_DIM), MaskedStats(schemas.STATE_DIM)
-    fps = fps or _shard_fps(plan)
-    for ep in plan.episodes:
-        names = ["state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid"]
-        table, _, _, step = _episode_table(ws, ep, fps, names)
-        widths = {"state": 23, "state_mask": 23, "action": 23, "action_mask": 23, "camera_pose": 9, "camera_pose_valid": None}
-        cols = {name: _column(table, name, widths[name]) for name in names}
-        dims = (ep.get("action_next_frame_dims") or []) if step > 1 else []
-        cols["action"], cols["action_mask"] = _next_frame_actions(cols["action"], cols["action_mask"], cols["state"], cols["state_mask"], dims)
-        windows = gather_windows(
-            cols["state"], cols["state_mask"], cols["action"], cols["action_mask"], cols["camera_pose"], cols["camera_pose_valid"],
-            WINDOW,
-            reanchor=ep["embodiment"] == "human",  # human poses are re-expressed per window; robots stay put
-            starts=np.arange(0, table.num_rows, stride),
-        )
-        state.add(windows.state, windows.state_mask)
-        action.add(windows.action, windows.action_mask)
-    return state, action
 
 
 def _signature(plan: ShardPlan, resize, fps, concat_videos) -> str:
@@ -599,6 +689,52 @@ def _selected(ws: Workspace, name: str, episodes: list[dict]) -> list[dict]:
     return out
 
 
+def _kept_shard(root: Path, plan: ShardPlan, signature: str) -> dict | None:
+    """The manifest entry of a shard already at its place with this signature (a rerun keeps it)."""
+    final = root / plan.name
+    record = final / SHARD_RECORD
+    if not (record.exists() and (final / "meta" / "info.json").exists()):
+        return None
+    try:
+        stored = json.loads(record.read_text())
+        return stored["shard"] if stored.get("signature") == signature else None
+    except (ValueError, KeyError):
+        return None
+
+
+def _kept_window_stats(ws: Workspace, plan: ShardPlan, fps: int) -> tuple[MaskedStats, MaskedStats]:
+    """Window statistics of a kept shard, recomputed from the workspace frame tables (vectors only)."""
+    state, action = MaskedStats(schemas.STATE_DIM), MaskedStats(schemas.STATE_DIM)
+    for ep in plan.episodes:
+        cols, *_ = _episode_columns(ws, ep, fps)
+        _add_windows(state, action, window_arrays(cols, ep["embodiment"] == "human"))
+    return state, action
+
+
+def _swap_in(root: Path, plan: ShardPlan, build) -> object:
+    """Build a shard in a hidden sibling folder with `build(folder)`, then rename it into place; the
+    old shard stays whole until the new one is complete, and a failed build leaves nothing."""
+    final = root / plan.name
+    tmp = Path(tempfile.mkdtemp(prefix=f".{plan.name}.", suffix=".tmp", dir=root))
+    try:
+        result = build(tmp / "shard")
+    except (VideoError, OSError, pa.ArrowException) as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise ExportError(f"shard {plan.name}: {exc}") from exc
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = None
+    if final.exists():
+        old = root / f".{plan.name}.{uuid.uuid4().hex}.old"
+        final.rename(old)
+    (tmp / "shard").rename(final)
+    shutil.rmtree(tmp, ignore_errors=True)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+    return result
+
+
 def export_lerobot(
     workspace: Workspace,
     out: Path,
@@ -610,8 +746,16 @@ def export_lerobot(
     resize: tuple[int, int] | None = None,
     fps: int | None = None,
     concat_videos: bool = False,
+    executor: str = "local",
+    workers: int | None = None,
+    executor_options: dict | None = None,
 ) -> ExportSummary:
-    """Write `out/name/` from the workspace (or from `selections/<selection>.parquet` of it)."""
+    """Write `out/name/` from the workspace (or from `selections/<selection>.parquet` of it).
+
+    Episodes become pieces on `executor` (each a task); shards whose signature is unchanged are kept.
+    An episode that fails is reported and its shard is not written (never a shard missing an
+    episode); the other shards are, and `mixture.json` is only written when every shard is whole.
+    """
     from tqdm import tqdm
 
     episodes = workspace.episodes().to_pylist()
@@ -619,53 +763,73 @@ def export_lerobot(
         raise ExportError(f"{workspace.episodes_path}: no episodes to export (run `activescale ingest` first)")
     if selection is not None:
         episodes = _selected(workspace, selection, episodes)
+    for ep in episodes:  # an fps that cannot be reached is a wrong option, not a bad episode
+        if fps is not None and ep["fps"] % fps:
+            raise ExportError(f"{ep['episode_id']}: recorded at {ep['fps']} fps, which {fps} fps does not divide (frames are selected, not invented)")
     root = Path(out) / name
     root.mkdir(parents=True, exist_ok=True)
     plans = plan_shards(episodes, shard_frames)
-    shards = []
-    for plan in tqdm(plans, desc="export lerobot", unit="shard", disable=not progress):
-        final = root / plan.name
-        signature = _signature(plan, resize, fps, concat_videos)
-        record = final / SHARD_RECORD
-        kept = None
-        if record.exists() and (final / "meta" / "info.json").exists():
-            try:
-                stored = json.loads(record.read_text())
-                kept = stored["shard"] if stored.get("signature") == signature else None
-            except (ValueError, KeyError):
-                kept = None
-        if kept is not None:  # a rerun resumes: this shard is already exactly what would be written
-            shard = kept
+    signatures = {plan.name: _signature(plan, resize, fps, concat_videos) for plan in plans}
+    kept = {plan.name: k for plan in plans if (k := _kept_shard(root, plan, signatures[plan.name])) is not None}
+    layout = {}  # shard -> (fps, camera roles, pieces folder)
+    jobs = []
+    for plan in plans:
+        plan_fps, roles = fps or _shard_fps(plan), _cameras_of(plan)
+        pieces_dir = root / PIECES / f"{plan.name}-{signatures[plan.name][:16]}"
+        layout[plan.name] = (plan_fps, roles, pieces_dir)
+        if plan.name in kept:
+            continue
+        for position, ep in enumerate(plan.episodes):
+            piece = str(pieces_dir / f"{position:06d}")
+            jobs.append(EpisodeExportJob(str(workspace.root), ep, plan.name, position, tuple(roles), plan_fps, resize, piece))
+    # Episodes used as they are take a few file reads each: run them here unless told otherwise
+    # (starting worker processes would cost more than the work); re-encodes use every core.
+    reencodes = resize is not None or fps is not None or selection is not None
+    if workers is None and executor == "local" and not reencodes:
+        workers = 1
+    pieces: dict[str, dict[int, dict]] = {plan.name: {} for plan in plans}
+    failed = []
+    for job, piece, error in executors.run(
+        export_episode, jobs, workers=workers, executor=executor, desc="export episodes", progress=progress, **(executor_options or {})
+    ):
+        if error is not None:
+            failed.append({"episode_id": job.episode_id, "shard": job.shard, "error": error.kind, "reason": error.reason})
         else:
-            tmp = Path(tempfile.mkdtemp(prefix=f".{plan.name}.", suffix=".tmp", dir=root))
-            try:
-                shard = _write_shard(workspace, plan, tmp / "shard", resize=resize, fps=fps, concat_videos=concat_videos)
-                atomic_write_text(json.dumps({"signature": signature, "shard": shard}, indent=1), tmp / "shard" / SHARD_RECORD)
-            except (VideoError, OSError, pa.ArrowException) as exc:
-                shutil.rmtree(tmp, ignore_errors=True)
-                raise ExportError(f"shard {plan.name}: {exc}") from exc
-            except BaseException:
-                shutil.rmtree(tmp, ignore_errors=True)
-                raise
-            old = None
-            if final.exists():  # swap: the old shard stays whole until the new one is in place
-                old = root / f".{plan.name}.{uuid.uuid4().hex}.old"
-                final.rename(old)
-            (tmp / "shard").rename(final)
-            shutil.rmtree(tmp, ignore_errors=True)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-        shard = dict(shard)
+            pieces[job.shard][job.position] = piece
+
+    shards = []
+    broken = {f["shard"] for f in failed}
+    for plan in tqdm(plans, desc="export shards", unit="shard", disable=not progress):
+        plan_fps, roles, pieces_dir = layout[plan.name]
+        if plan.name in broken:
+            continue
+        if plan.name in kept:
+            shard = dict(kept[plan.name])
+            state, action = _kept_window_stats(workspace, plan, plan_fps)
+        else:
+            ordered = [(pieces_dir / f"{i:06d}", pieces[plan.name][i]) for i in range(len(plan.episodes))]
+
+            def build(folder: Path, plan=plan, ordered=ordered, plan_fps=plan_fps, roles=roles):
+                made = _assemble_shard(workspace, plan, roles, plan_fps, ordered, folder, concat_videos)
+                atomic_write_text(json.dumps({"signature": signatures[plan.name], "shard": made[0]}, indent=1), folder / SHARD_RECORD)
+                return made
+
+            shard, state, action = _swap_in(root, plan, build)
+            shutil.rmtree(pieces_dir, ignore_errors=True)  # the shard holds everything now
         if selection is not None:  # curate's priority per clip, aligned with "clips": a sampling weight for a trainer
             shard["clip_priority"] = [e.get("_priority") for e in plan.episodes]
-        shard["_kept"] = kept is not None
-        shard["_window_stats"] = _window_stats(workspace, plan, fps=fps)
+        shard["_kept"] = plan.name in kept
+        shard["_window_stats"] = (state, action)
         shards.append(shard)
-    # Shards of an earlier export that this one no longer has would mislead a reader of the folder.
+    if failed:  # shards that are whole stay (a rerun keeps them); no manifest that would omit data
+        return ExportSummary(root=root, shards=[{**s, "kept": s["_kept"]} for s in shards], failed=failed)
+
+    # Shards and pieces of an earlier export that this one no longer has would mislead a reader.
     names = {s["name"] for s in shards}
     for stale in root.iterdir():
         if stale.is_dir() and not stale.name.startswith(".") and stale.name not in names and (stale / "meta" / "info.json").exists():
             shutil.rmtree(stale)
+    shutil.rmtree(root / PIECES, ignore_errors=True)
     for shard, weight in zip(shards, mixture_weights(shards)):
         shard["weight"] = float(weight)
     manifest = {

@@ -2,39 +2,67 @@
 
 Masked values (mask False) are left out of every statistic, so a dimension a source does not have
 never drags the normalization toward its placeholder zeros.
+
+Image statistics come from 256-bin histograms per channel of a few sampled frames per episode and
+camera. A histogram is exact for uint8 pixels and merges by addition, so the workspace stores one per
+camera at ingest (`image_histogram`) and export adds them up without decoding anything.
 """
 
 import numpy as np
 
-from transforms.stats import QUANTILES, STAT_KEYS, vector_stats  # noqa: F401 (re-exported)
+from transforms.stats import QUANTILE_KEYS, QUANTILES, STAT_KEYS, vector_stats  # noqa: F401 (re-exported)
+
+IMAGE_STAT_SAMPLES = 6  # frames sampled per episode and camera for image stats
+IMAGE_STAT_WIDTH = 160  # sampled frames are scaled to this width (aspect kept) before counting
 
 
-def image_stats(samples: list[np.ndarray]) -> dict[str, list]:
-    """Per-channel statistics of RGB uint8 samples `[H, W, 3]`, in [0, 1], shaped (3, 1, 1) like LeRobot.
+def image_sample_indices(frames: int) -> np.ndarray:
+    """Which frames of an episode are sampled for image statistics (evenly spread, ends included)."""
+    return np.unique(np.linspace(0, frames - 1, min(frames, IMAGE_STAT_SAMPLES)).round().astype(int))
 
-    Computed from a 256-bin histogram per channel, which is exact for uint8 pixels (quantiles use
-    numpy's default linear interpolation between order statistics) and far cheaper than sorting them.
-    """
+
+def image_histogram(samples: list[np.ndarray]) -> np.ndarray:
+    """`[3, 256]` pixel counts per RGB channel of uint8 samples `[H, W, 3]`."""
+    if not samples:
+        return np.zeros((3, 256), dtype=np.int64)
     pixels = np.concatenate([s.reshape(-1, 3) for s in samples], axis=0)
-    n = len(pixels)
+    return np.stack([np.bincount(pixels[:, c], minlength=256) for c in range(3)]).astype(np.int64)
+
+
+def histogram_stats(counts: np.ndarray, samples: int) -> dict[str, list]:
+    """Per-channel statistics from `[3, 256]` counts, in [0, 1], shaped (3, 1, 1) like LeRobot.
+
+    Quantiles interpolate linearly between order statistics (numpy's default), read off the
+    cumulative counts, so they equal numpy's on the pixels themselves.
+    """
+    counts = np.asarray(counts, dtype=np.float64).reshape(3, 256)
     levels = np.arange(256, dtype=np.float64)
-    stats: dict[str, list] = {k: [] for k in ("min", "max", "mean", "std", *(f"q{int(round(q * 100)):02d}" for q in QUANTILES))}
+    stats: dict[str, list] = {k: [] for k in ("min", "max", "mean", "std", *QUANTILE_KEYS)}
     for c in range(3):
-        counts = np.bincount(pixels[:, c], minlength=256).astype(np.float64)
-        present = np.flatnonzero(counts)
-        mean = float(counts @ levels) / n
+        n = counts[c].sum()
+        if n == 0:
+            for values in stats.values():
+                values.append(0.0)
+            continue
+        present = np.flatnonzero(counts[c])
+        mean = float(counts[c] @ levels) / n
         stats["min"].append(present[0] / 255.0)
         stats["max"].append(present[-1] / 255.0)
         stats["mean"].append(mean / 255.0)
-        stats["std"].append(float(np.sqrt(counts @ (levels - mean) ** 2 / n)) / 255.0)
-        cum = np.cumsum(counts)
-        for q in QUANTILES:
+        stats["std"].append(float(np.sqrt(counts[c] @ (levels - mean) ** 2 / n)) / 255.0)
+        cum = np.cumsum(counts[c])
+        for key, q in zip(QUANTILE_KEYS, QUANTILES):
             h = (n - 1) * q
             lo = int(np.floor(h))
             # the k-th smallest pixel (0-based) is the first level whose cumulative count exceeds k
             v_lo = float(np.searchsorted(cum, lo, side="right"))
             v_hi = float(np.searchsorted(cum, min(lo + 1, n - 1), side="right"))
-            stats[f"q{int(round(q * 100)):02d}"].append((v_lo + (h - lo) * (v_hi - v_lo)) / 255.0)
+            stats[key].append((v_lo + (h - lo) * (v_hi - v_lo)) / 255.0)
     out = {k: np.asarray(v).reshape(3, 1, 1).tolist() for k, v in stats.items()}
-    out["count"] = [len(samples)]
+    out["count"] = [int(samples)]
     return out
+
+
+def image_stats(samples: list[np.ndarray]) -> dict[str, list]:
+    """Per-channel statistics of RGB uint8 samples `[H, W, 3]` (see `histogram_stats`)."""
+    return histogram_stats(image_histogram(samples), len(samples))

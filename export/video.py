@@ -289,3 +289,58 @@ class StreamCopyWriter:
 
     def close(self) -> None:
         self._container.close()
+
+
+def sample_frames(path, frame_indices, fps: int, width: int) -> list[np.ndarray]:
+    """RGB frames scaled to `width` for statistics: the keyframe at or before each index.
+
+    Taking the keyframe the seek lands on, rather than decoding forward to the exact index, makes one
+    decode per sample whatever the source's GOP; which frames are sampled does not matter for stats.
+    """
+    out = []
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        tb = stream.time_base
+        for k in frame_indices:
+            container.seek(int(float(k) / fps / tb), stream=stream, backward=True, any_frame=False)
+            frame = next(container.decode(stream), None)
+            if frame is not None:
+                h = max(1, round(frame.height * width / frame.width))
+                out.append(frame.to_ndarray(format="rgb24", width=width, height=h))
+    return out
+
+
+def frame_grid_pts(path, fps: int) -> tuple[int, bool]:
+    """(frame count, whether frame k sits at k/fps from 0 within one time-base tick) — a demux, no
+    decode. On the grid, LeRobot's `from_timestamp = 0` addresses frame k at k/fps, so the file can be
+    placed in an export as it is."""
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        pts = np.array([p.pts for p in container.demux(stream) if p.size and p.pts is not None], dtype=np.int64)
+        tb = Fraction(stream.time_base)
+    pts.sort()
+    # frame k's pts in the stream's time base: k / fps / tb, rounded (integers: k·den / (fps·num))
+    k = np.arange(len(pts), dtype=np.int64)
+    expected = (2 * k * tb.denominator + fps * tb.numerator) // (2 * fps * tb.numerator)
+    return len(pts), bool(np.all(np.abs(pts - expected) <= 1))
+
+
+def media_facts(path, frames: int, fps: int) -> dict:
+    """What export needs to know of a workspace mp4, measured once when it enters the workspace:
+    its demuxed frame count, whether it can be linked into a shard as it is (`frames` packets on the
+    k/fps grid), its size (so a changed file is noticed), and the pixel histogram of the sampled
+    frames (image statistics). Raises VideoError on a file that cannot be demuxed or decoded."""
+    from export.stats import IMAGE_STAT_WIDTH, image_histogram, image_sample_indices
+
+    try:
+        count, on_grid = frame_grid_pts(path, fps)
+        samples = sample_frames(path, image_sample_indices(frames), fps, IMAGE_STAT_WIDTH) if frames and count else []
+    except (av.FFmpegError, IndexError) as exc:
+        raise VideoError(f"{path}: not a readable video: {exc}") from exc
+    return {
+        "frame_count": count,
+        "media_bytes": os.stat(path).st_size,
+        "timestamps_on_grid": bool(on_grid and count == frames),
+        "image_histogram": image_histogram(samples).reshape(-1).tolist(),
+        "image_histogram_frames": len(samples),
+    }

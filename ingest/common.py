@@ -25,7 +25,7 @@ import schemas
 from activescale.workspace import Workspace, staged_dir
 from curation.quality import episode_quality
 from curation.tags import tag_episode
-from export.video import VideoError, probe
+from export.video import VideoError, media_facts, probe
 from ingest.errors import IngestError
 from transforms import se3
 
@@ -220,7 +220,7 @@ def hash_files(parts: list[tuple[str, Callable[[], BinaryIO]]]) -> str:
     return f"sha256:{digest.hexdigest()}"
 
 
-def _camera_row(camera: CameraFile, media_rel: str, info, frames: int) -> dict:
+def _camera_row(camera: CameraFile, media_rel: str, info, frames: int, facts: dict) -> dict:
     return {
         "role": camera.role,
         "topic": camera.label,
@@ -235,9 +235,10 @@ def _camera_row(camera: CameraFile, media_rel: str, info, frames: int) -> dict:
         "distortion_model": camera.distortion_model,
         "distortion": list(camera.distortion),
         "frame_count": frames,
-        "source_frame_count": info.frame_count,
+        "source_frame_count": facts["frame_count"],
         "dropped_frames": 0,
         "source_missing_frames": 0,
+        **{k: v for k, v in facts.items() if k != "frame_count"},  # media_bytes, timestamps_on_grid, image_histogram…
     }
 
 
@@ -296,14 +297,15 @@ def write_episode(
                 except VideoError as exc:
                     raise VideoFileError(f"{camera.label}: cannot encode: {exc}") from exc
                 try:
-                    info = probe(dest, count_frames=True)
+                    info = probe(dest)
+                    facts = media_facts(dest, n, meta.fps)  # demuxes every packet: a truncated file is caught
                 except VideoError as exc:
                     raise VideoFileError(f"{camera.label}: unreadable or truncated video ({exc})") from exc
                 if info.codec not in COPYABLE_CODECS:
                     raise VideoFileError(f"{camera.label}: codec {info.codec} is not one LeRobot decodes {COPYABLE_CODECS}")
-                if info.frame_count != n:
-                    raise VideoFileError(f"{camera.label}: {info.frame_count} video frames but {n} state frames")
-                rows.append(_camera_row(camera, media_rel, info, n))
+                if facts["frame_count"] != n:
+                    raise VideoFileError(f"{camera.label}: {facts['frame_count']} video frames but {n} state frames")
+                rows.append(_camera_row(camera, media_rel, info, n, facts))
         os.replace(frames_tmp, frames_path)
     finally:
         frames_tmp.unlink(missing_ok=True)

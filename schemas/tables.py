@@ -52,6 +52,11 @@ CAMERA = pa.struct(
         ("source_frame_count", pa.int64()),
         ("dropped_frames", pa.int64()),  # grid ticks with no source frame within tolerance
         ("source_missing_frames", pa.int64()),  # frames the camera skipped at its own rate (gaps)
+        # Measured when the mp4 enters the workspace (export.video.media_facts), so export decodes nothing:
+        ("media_bytes", pa.int64()),  # file size then; a different size now means the file changed
+        ("timestamps_on_grid", pa.bool_()),  # frame k at k/fps from 0: linkable into a shard as it is
+        ("image_histogram", pa.list_(pa.int64())),  # [3 × 256] RGB pixel counts of the sampled frames
+        ("image_histogram_frames", pa.int32()),  # how many frames were sampled
     ]
 )
 

@@ -179,11 +179,17 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
     def boom(*args, **kwargs):
         raise OSError("disk full (simulated)")
 
-    monkeypatch.setattr(lerobot_export, "_write_shard", boom)
+    monkeypatch.setattr(lerobot_export, "_assemble_shard", boom)
     assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"]) == 2
     assert (out / "robots/amp-0000/meta/info.json").exists()
-    assert not [p for p in (out / "robots").iterdir() if p.name.startswith(".")]
+    # Only the finished episode pieces stay hidden beside it (each whole, with its record), for the rerun.
+    assert [p.name for p in (out / "robots").iterdir() if p.name.startswith(".")] == [lerobot_export.PIECES]
+    pieces = [p for p in (out / "robots" / lerobot_export.PIECES).glob("*/*") if p.is_dir()]
+    assert pieces and all((p / "piece.json").exists() for p in pieces)
     monkeypatch.undo()
+    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"]) == 0
+    assert not [p for p in (out / "robots").iterdir() if p.name.startswith(".")]
+    assert json.loads((out / "robots/mixture.json").read_text()) == json.loads((root / "mixture.json").read_text())
     assert cli(["export", "lerobot", "--check", str(out / "robots")]) == 0
 
 
@@ -245,3 +251,40 @@ def test_default_layout_links_each_episode_video_unchanged(mixture):
     exported = root / f"amp-0000/videos/{key}/chunk-000/file-{file:03d}.mp4"
     source = ws.path(next(c["media_path"] for c in ep["cameras"] if c["role"] == "front"))
     assert exported.read_bytes() == source.read_bytes()
+
+
+def test_export_decodes_nothing_when_ingest_measured_the_media_and_remeasures_a_changed_file(mixture, tmp_path, monkeypatch):
+    import shutil
+
+    import export.lerobot as lerobot_export
+    from export.stats import IMAGE_STAT_WIDTH, image_histogram, image_sample_indices
+    from export.video import frame_grid_pts, sample_frames
+
+    ws, _ = mixture
+    for ep in ws.episodes().to_pylist():  # what ingest recorded equals an independent measurement of the file
+        for cam in (c for c in ep["cameras"] if c["media_path"]):
+            path = ws.path(cam["media_path"])
+            count, on_grid = frame_grid_pts(path, ep["fps"])
+            assert cam["media_bytes"] == path.stat().st_size and count == ep["frame_count"]
+            assert cam["timestamps_on_grid"] is on_grid
+            samples = sample_frames(path, image_sample_indices(ep["frame_count"]), ep["fps"], IMAGE_STAT_WIDTH)
+            assert cam["image_histogram"] == image_histogram(samples).reshape(-1).tolist()
+            assert cam["image_histogram_frames"] == len(samples)
+
+    copy = tmp_path / "ws"
+    shutil.copytree(ws.root, copy)
+    measured = []
+
+    def spy(path, frames, fps):
+        measured.append(str(path))
+        return real(path, frames, fps)
+
+    real = lerobot_export.media_facts
+    monkeypatch.setattr(lerobot_export, "media_facts", spy)
+    assert cli(["export", "lerobot", "--workspace", str(copy), "--out", str(tmp_path / "a"), "--no-progress"]) == 0
+    assert measured == []  # every stat and the link decision came from the catalog
+    episode = Workspace(copy).episodes().to_pylist()[0]
+    changed = copy / next(c["media_path"] for c in episode["cameras"] if c["media_path"])
+    changed.write_bytes(changed.read_bytes() + b"\0" * 16)  # same frames, different file: measured again
+    assert cli(["export", "lerobot", "--workspace", str(copy), "--out", str(tmp_path / "b"), "--no-progress"]) == 0
+    assert measured == [str(changed)]

@@ -25,3 +25,26 @@ def test_vector_stats_leave_masked_values_out():
     mask = np.array([[True, True], [True, False], [True, True]])
     stats = vector_stats(values, mask)
     assert stats["mean"] == [3.0, 6.0] and stats["max"] == [5.0, 7.0] and stats["count"] == [3, 2]
+
+
+def test_weighted_statistics_equal_those_of_the_expanded_values():
+    rng = np.random.default_rng(3)
+    values = rng.normal(size=(300, 5))
+    mask = rng.random((300, 5)) > 0.25
+    weights = rng.integers(0, 7, 300)
+    got = vector_stats(values, mask, weights)
+    want = vector_stats(np.repeat(values, weights, axis=0), np.repeat(mask, weights, axis=0))
+    for key in want:
+        np.testing.assert_allclose(got[key], want[key], rtol=1e-12, atol=1e-12, err_msg=key)
+    with np.testing.assert_raises(ValueError):
+        vector_stats(values, mask, -weights - 1)
+
+
+def test_histogram_stats_merge_by_adding_counts():
+    from export.stats import histogram_stats, image_histogram
+
+    rng = np.random.default_rng(11)
+    a = [rng.integers(0, 256, (9, 16, 3), dtype=np.uint8) for _ in range(3)]
+    b = [rng.integers(40, 90, (9, 16, 3), dtype=np.uint8) for _ in range(2)]
+    merged = histogram_stats(image_histogram(a) + image_histogram(b), 5)
+    assert merged == image_stats(a + b)

@@ -136,3 +136,22 @@ def test_balanced_sampler_draws_human_and_robot_one_to_one_whatever_their_sizes(
     assert np.array_equal(again[0], shard) and np.array_equal(again[1], frame)
     custom = mixture_weights([{**shards[0]}, {**shards[1], "source_weight": 1}, {**shards[2], "source_weight": 1}])
     np.testing.assert_allclose(custom, [0.5, 0.25, 0.25])
+
+
+def test_robot_window_statistics_are_frame_statistics_weighted_by_chunk_membership():
+    from transforms.window import chunk_weights
+
+    rng = np.random.default_rng(5)
+    n, spec = 137, WindowSpec()
+    state, action = rng.normal(size=(n, 23)), rng.normal(size=(n, 23))
+    state_mask, action_mask = rng.random((n, 23)) > 0.1, rng.random((n, 23)) > 0.3
+    cam, cam_valid = np.tile([0, 0, 0, 0, 0, 0, 1, 1, 1], (n, 1)).astype(float), np.ones(n, bool)
+    for starts in (None, np.arange(0, n, 4)):
+        w = gather_windows(state, state_mask, action, action_mask, cam, cam_valid, spec, reanchor=False, starts=starts)
+        brute = MaskedStats(23)
+        brute.add(w.action, w.action_mask)
+        weighted = MaskedStats(23)
+        weighted.add(action, action_mask, chunk_weights(n, spec, starts))
+        want, got = brute.result(), weighted.result()
+        for key in want:
+            np.testing.assert_allclose(got[key], want[key], rtol=1e-12, atol=1e-12, err_msg=key)

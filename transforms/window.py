@@ -177,3 +177,16 @@ def _pose_dims() -> NDArray[np.bool_]:
     for block in POSE_BLOCKS:
         dims[block] = True
     return dims
+
+
+def chunk_weights(n: int, spec: WindowSpec, starts: ArrayLike | None = None) -> NDArray[np.int64]:
+    """How many windows' action chunks hold frame j (padding excluded), for windows at `starts`.
+
+    Windows that are not re-anchored (robot sources) only repeat frames, so their statistics are the
+    frames' statistics with these weights (state: weight 1 per start) — exact, without the K× copy.
+    """
+    t = np.arange(n) if starts is None else np.asarray(starts, dtype=np.int64)
+    starts_up_to = np.cumsum(np.bincount(t, minlength=n)[:n])  # starts ≤ j
+    j = np.arange(n)
+    before = j - spec.chunk_length  # starts ≤ j − K cannot reach frame j
+    return starts_up_to - np.where(before >= 0, starts_up_to[np.clip(before, 0, None)], 0)

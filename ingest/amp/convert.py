@@ -24,7 +24,7 @@ from activescale import __version__
 from activescale.workspace import Workspace, staged_dir
 from curation.quality import episode_quality
 from curation.tags import tag_episode
-from export.video import StreamEncoder, VideoError, codec_by_name
+from export.video import StreamEncoder, VideoError, codec_by_name, media_facts
 from ingest.amp import messages as m
 from ingest.amp.bag import bag_files, open_bag
 from ingest.amp.errors import (
@@ -482,6 +482,9 @@ def _encode_cameras(reader, conns, streams, intrinsics, matches, media_tmp: Path
     for role in schemas.CAMERA_ROLES:
         if written[role] != n:
             raise BagReadError(f"{role}: wrote {written[role]} video frames for {n} grid ticks")
+        facts = media_facts(media_tmp / f"{role}.mp4", n, rig.fps)  # checked from the file, not assumed
+        if facts.pop("frame_count") != n:
+            raise BagReadError(f"{role}: the encoded mp4 does not hold {n} frames")
         cam = intrinsics[role]
         cameras.append(
             {
@@ -501,6 +504,7 @@ def _encode_cameras(reader, conns, streams, intrinsics, matches, media_tmp: Path
                 "source_frame_count": int(np.count_nonzero(uses[role])),
                 "dropped_frames": int(matches[role].dropped.sum()),
                 "source_missing_frames": sync.count_missing_frames(streams[role].stamps, rig.fps),
+                **facts,  # media_bytes, timestamps_on_grid, image histogram (export decodes nothing)
             }
         )
     return cameras
