@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from activescale import __version__, exit_now
-from activescale.executors import EXECUTORS, default_workers
+from activescale.executors import EXECUTORS, ExecutorError, default_workers
 from activescale.workspace import Workspace
 
 EPILOG = """\
@@ -454,6 +454,21 @@ def _curate(args) -> int:
     return 0 if result.path is not None else 1
 
 
+def _executor_options(args) -> dict | None:
+    """`executors.run` keyword arguments from the executor flags; None (after an error message) when
+    Ray flags come without `--executor ray`."""
+    from activescale.executors import RayOptions
+
+    ray_flags = [f for f, v in (("--ray-address", args.ray_address), ("--ray-task-memory", args.ray_task_memory), ("--ray-task-cpus", args.ray_task_cpus)) if v is not None]
+    if ray_flags and args.executor != "ray":
+        print(f"activescale: error: {', '.join(ray_flags)} go with --executor ray", file=sys.stderr)
+        return None
+    if args.executor != "ray":
+        return {}
+    given = {"address": args.ray_address, "task_memory": args.ray_task_memory, "task_cpus": args.ray_task_cpus}
+    return {"ray_options": RayOptions(**{k: v for k, v in given.items() if v is not None})}
+
+
 def _export_lerobot(args) -> int:
     if args.check:
         from export.check import check_export
@@ -462,6 +477,10 @@ def _export_lerobot(args) -> int:
         print(report.text())
         return 0 if report.ok else 1
     from export.lerobot import DEFAULT_SHARD_FRAMES, export_lerobot
+
+    options = _executor_options(args)
+    if options is None:
+        return 2
 
     resize = None
     if args.resize:
@@ -474,7 +493,7 @@ def _export_lerobot(args) -> int:
         resize = (h, w)
     summary = export_lerobot(
         Workspace(args.workspace),
-        Path(args.out),
+        args.out,
         args.name,
         shard_frames=args.shard_frames or DEFAULT_SHARD_FRAMES,
         progress=not args.no_progress,
@@ -484,6 +503,7 @@ def _export_lerobot(args) -> int:
         concat_videos=args.concat_videos,
         executor=args.executor,
         workers=args.workers,
+        executor_options=options,
     )
     print(summary.report())
     return 0 if summary.ok else 1
@@ -661,7 +681,7 @@ def main(argv: list[str] | None = None) -> int:
             return _export_lerobot(args)
         if args.command == "view":
             return _view(args)
-    except (IngestError, ExportError, WorkspaceError, StorageError, FileNotFoundError) as exc:
+    except (IngestError, ExportError, WorkspaceError, StorageError, ExecutorError, FileNotFoundError) as exc:
         print(f"activescale: error: {exc}", file=sys.stderr)
         return 2
     raise AssertionError(f"unhandled command {args}")

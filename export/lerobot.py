@@ -17,8 +17,6 @@ Two steps, so any executor can run the first (ARCHITECTURE.md §6):
 import json
 import os
 import shutil
-import tempfile
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,7 +27,8 @@ import pyarrow.parquet as pq
 
 import schemas
 from activescale import __version__, executors
-from activescale.workspace import Workspace, atomic_write_text, staged_dir
+from activescale.storage import Storage, StorageError
+from activescale.workspace import Workspace
 from export.stats import histogram_stats, vector_stats
 from export.video import CODECS, StreamCopyWriter, StreamEncoder, VideoError, codec_by_name, media_facts, probe
 from transforms.balance import mixture_weights
@@ -251,7 +250,7 @@ def _episode_table(ws: Workspace, ep: dict, fps: int, columns: list[str] | None 
 
     Returns (table, clip start, clip end, step); the table's frame_index is the source's.
     """
-    table = pq.read_table(ws.path(ep["frames_path"]), columns=columns)
+    table = ws.read_table(ep["frames_path"], columns=columns)
     total = table.num_rows
     if total != ep["frame_count"]:
         raise ExportError(f"{ep['episode_id']}: frame table has {total} rows, catalog says {ep['frame_count']}")
@@ -331,14 +330,15 @@ PIECES = ".pieces"  # under the mixture folder; one subfolder per shard being wr
 class EpisodeExportJob:
     """One episode of one shard for `export_episode`; plain data, so executors can ship it anywhere."""
 
-    workspace: str
+    workspace: str  # a path or URI another process re-opens (Workspace.location)
     episode: dict  # the catalog row; `_clip` = [start, end) frames when exporting a selection
     shard: str
     position: int  # its episode_index in the shard
     roles: tuple[str, ...]
     fps: int
     resize: tuple[int, int] | None
-    piece_dir: str
+    out: str  # the export's storage (a path or URI)
+    piece: str  # the piece's folder, relative to `out`
 
     @property
     def episode_id(self) -> str:
@@ -351,14 +351,14 @@ class EpisodeExportJob:
 def export_episode(job: EpisodeExportJob) -> dict:
     """The stage: write the episode's piece (rows, re-encoded videos if any, window values) and
     return its record. A piece is written whole or not at all, and one already there is reused."""
-    piece = Path(job.piece_dir)
-    record = piece / "piece.json"
-    if record.exists():  # this episode finished in an earlier, interrupted run
-        return json.loads(record.read_text())
-    with staged_dir(piece) as tmp:
-        out = _episode_piece(Workspace(job.workspace), job, tmp)
-        (tmp / "piece.json").write_text(json.dumps(out))
-    return out
+    out = Storage.at(job.out)
+    record = f"{job.piece}/piece.json"
+    if out.exists(record):  # this episode finished in an earlier, interrupted run
+        return json.loads(out.read_text(record))
+    with out.staged_dir(job.piece) as tmp:
+        piece = _episode_piece(Workspace(job.workspace), job, tmp)
+        (tmp / "piece.json").write_text(json.dumps(piece))
+    return piece
 
 
 def _episode_columns(ws: Workspace, ep: dict, fps: int) -> tuple[dict[str, np.ndarray], int, int, int]:
@@ -409,18 +409,20 @@ def _add_windows(state: MaskedStats, action: MaskedStats, arrays) -> None:
     action.add(arrays["action"], arrays["action_mask"], arrays["action_weight"])
 
 
-def _workspace_video_facts(media: Path, cam: dict, frames: int, fps: int) -> dict:
+def _workspace_video_facts(ws: Workspace, cam: dict, frames: int, fps: int) -> dict:
     """Grid and histogram facts of a workspace mp4: from the catalog when they were measured at ingest
     and the file has not changed size since; measured now otherwise (a demux and a few decodes)."""
+    rel = cam["media_path"]
     recorded = cam.get("timestamps_on_grid") is not None and cam.get("image_histogram") and cam.get("media_bytes") is not None
-    if recorded and cam["frame_count"] == frames and media.stat().st_size == cam["media_bytes"]:
+    if recorded and cam["frame_count"] == frames and ws.storage.size(rel) == cam["media_bytes"]:
         return {k: cam[k] for k in ("timestamps_on_grid", "image_histogram", "image_histogram_frames")}
     try:
-        facts = media_facts(media, frames, fps)
+        with ws.local_path(rel) as media:
+            facts = media_facts(media, frames, fps)
     except VideoError as exc:
         raise ExportError(str(exc)) from exc
     if facts["frame_count"] != frames:
-        raise ExportError(f"{media}: has {facts['frame_count']} video frames, the frame table has {frames} rows")
+        raise ExportError(f"{ws.join(rel)}: has {facts['frame_count']} video frames, the frame table has {frames} rows")
     return {k: facts[k] for k in ("timestamps_on_grid", "image_histogram", "image_histogram_frames")}
 
 
@@ -440,17 +442,17 @@ def _episode_piece(ws: Workspace, job: EpisodeExportJob, tmp: Path) -> dict:
     videos = {}
     for role in job.roles:
         cam = cams[role]
-        media = ws.path(cam["media_path"])
-        if not media.exists():
-            raise ExportError(f"{ep['episode_id']}: media file missing: {media}")
+        if not ws.exists(cam["media_path"]):
+            raise ExportError(f"{ep['episode_id']}: media file missing: {ws.join(cam['media_path'])}")
         native = (cam["height"], cam["width"])
         shape = tuple(job.resize) if job.resize else native
         if whole and shape == native:  # used as it is: nothing decoded when ingest measured it
             videos[role] = {"file": cam["media_path"], "in": "workspace", "shape": list(shape), "codec": cam["codec"],
-                            **_workspace_video_facts(media, cam, n, job.fps)}
+                            **_workspace_video_facts(ws, cam, n, job.fps)}
             continue
         # a clip, a new size or a lower fps: the one re-encode, of just the frames kept
-        out = _reencode(media, clip_start, clip_end, shape, job.fps, cam["codec"], tmp / f"{role}.mp4", step)
+        with ws.local_path(cam["media_path"]) as media:
+            out = _reencode(media, clip_start, clip_end, shape, job.fps, cam["codec"], tmp / f"{role}.mp4", step)
         facts = media_facts(out, n, job.fps)
         if facts["frame_count"] != n:
             raise ExportError(f"{media}: re-encoded {facts['frame_count']} frames for {n} rows")
@@ -477,7 +479,8 @@ def _assemble_shard(
     plan: ShardPlan,
     roles: list[str],
     fps: int,
-    pieces: list[tuple[Path, dict]],
+    out: Storage,
+    pieces: list[tuple[str, dict]],
     dest: Path,
     concat_videos: bool = False,
 ) -> tuple[dict, MaskedStats, MaskedStats]:
@@ -505,8 +508,8 @@ def _assemble_shard(
     try:
         for episode_index, (ep, (piece_dir, piece)) in enumerate(zip(plan.episodes, pieces, strict=True)):
             if piece["episode_id"] != ep["episode_id"]:
-                raise ExportError(f"{piece_dir}: piece of {piece['episode_id']}, expected {ep['episode_id']}")
-            table = pq.read_table(piece_dir / "data.parquet")
+                raise ExportError(f"{out.join(piece_dir)}: piece of {piece['episode_id']}, expected {ep['episode_id']}")
+            table = out.read_table(f"{piece_dir}/data.parquet")
             n = table.num_rows
             cols = {}
             for key, (_, feat) in VECTOR_FEATURES.items():
@@ -527,7 +530,7 @@ def _assemble_shard(
             writer.write_table(table)  # one row group per episode, as LeRobot writes it
             for key, arr in cols.items():
                 collected[key].append(arr)
-            with np.load(piece_dir / "windows.npz") as arrays:
+            with out.local_path(f"{piece_dir}/windows.npz") as path, np.load(path) as arrays:
                 _add_windows(window_state, window_action, arrays)
 
             row = {
@@ -544,8 +547,10 @@ def _assemble_shard(
                 shape = tuple(video["shape"])
                 if camera_shapes.setdefault(role, shape) != shape:
                     raise ExportError(f"{ep['episode_id']}: {role} is {shape}, other episodes are {camera_shapes[role]}")
-                media = ws.path(video["file"]) if video["in"] == "workspace" else piece_dir / video["file"]
-                row.update(videos[role].append(media, n, video["timestamps_on_grid"]))
+                # a local file to link or re-mux (a download where the workspace or export is remote)
+                store, rel = (ws.storage, video["file"]) if video["in"] == "workspace" else (out, f"{piece_dir}/{video['file']}")
+                with store.local_path(rel) as media:
+                    row.update(videos[role].append(media, n, video["timestamps_on_grid"]))
                 histograms[role] += np.asarray(video["image_histogram"], dtype=np.int64)
                 histogram_frames[role] += video["image_histogram_frames"]
             row["meta/episodes/chunk_index"] = 0
@@ -670,11 +675,12 @@ def _normalization(shards: list[dict]) -> dict:
 
 def _selected(ws: Workspace, name: str, episodes: list[dict]) -> list[dict]:
     """The catalog rows a selection names, one per clip (`_clip` = [start, end) frames)."""
-    path = ws.root / "selections" / f"{name}.parquet"
-    if not path.exists():
-        have = sorted(p.stem for p in (ws.root / "selections").glob("*.parquet")) if (ws.root / "selections").exists() else []
+    rel = f"selections/{name}.parquet"
+    path = ws.join(rel)
+    if not ws.exists(rel):
+        have = sorted(Path(p).stem for p in ws.storage.glob("selections/*.parquet"))
         raise ExportError(f"{path}: no selection named {name!r} (have {have or 'none'}; run `activescale curate` first)")
-    rows = pq.read_table(path).to_pylist()
+    rows = ws.read_table(rel).to_pylist()
     by_id = {e["episode_id"]: e for e in episodes}
     out = []
     for r in rows:
@@ -689,14 +695,13 @@ def _selected(ws: Workspace, name: str, episodes: list[dict]) -> list[dict]:
     return out
 
 
-def _kept_shard(root: Path, plan: ShardPlan, signature: str) -> dict | None:
+def _kept_shard(out: Storage, plan: ShardPlan, signature: str) -> dict | None:
     """The manifest entry of a shard already at its place with this signature (a rerun keeps it)."""
-    final = root / plan.name
-    record = final / SHARD_RECORD
-    if not (record.exists() and (final / "meta" / "info.json").exists()):
+    record = f"{plan.name}/{SHARD_RECORD}"
+    if not (out.exists(record) and out.exists(f"{plan.name}/meta/info.json")):
         return None
     try:
-        stored = json.loads(record.read_text())
+        stored = json.loads(out.read_text(record))
         return stored["shard"] if stored.get("signature") == signature else None
     except (ValueError, KeyError):
         return None
@@ -711,33 +716,19 @@ def _kept_window_stats(ws: Workspace, plan: ShardPlan, fps: int) -> tuple[Masked
     return state, action
 
 
-def _swap_in(root: Path, plan: ShardPlan, build) -> object:
-    """Build a shard in a hidden sibling folder with `build(folder)`, then rename it into place; the
-    old shard stays whole until the new one is complete, and a failed build leaves nothing."""
-    final = root / plan.name
-    tmp = Path(tempfile.mkdtemp(prefix=f".{plan.name}.", suffix=".tmp", dir=root))
+def _swap_in(out: Storage, plan: ShardPlan, build) -> object:
+    """Build a shard in a local staging folder with `build(folder)`, then put it in place (locally a
+    rename: the old shard stays whole until the new one is complete); a failed build leaves nothing."""
     try:
-        result = build(tmp / "shard")
+        with out.staged_dir(plan.name) as folder:
+            return build(folder)
     except (VideoError, OSError, pa.ArrowException) as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
         raise ExportError(f"shard {plan.name}: {exc}") from exc
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old = None
-    if final.exists():
-        old = root / f".{plan.name}.{uuid.uuid4().hex}.old"
-        final.rename(old)
-    (tmp / "shard").rename(final)
-    shutil.rmtree(tmp, ignore_errors=True)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-    return result
 
 
 def export_lerobot(
     workspace: Workspace,
-    out: Path,
+    out: str | Path,
     name: str,
     *,
     shard_frames: int = DEFAULT_SHARD_FRAMES,
@@ -766,22 +757,28 @@ def export_lerobot(
     for ep in episodes:  # an fps that cannot be reached is a wrong option, not a bad episode
         if fps is not None and ep["fps"] % fps:
             raise ExportError(f"{ep['episode_id']}: recorded at {ep['fps']} fps, which {fps} fps does not divide (frames are selected, not invented)")
-    root = Path(out) / name
-    root.mkdir(parents=True, exist_ok=True)
+    try:
+        store = Storage.at(f"{str(out).rstrip('/')}/{name}")
+        store.makedirs()
+    except StorageError as exc:
+        raise ExportError(f"export folder: {exc}") from exc
+    if store.process_local and (executor != "local" or (workers or 1) > 1):
+        raise ExportError(f"{store.uri} exists in this process only: export to it with --workers 1 (no worker processes, no Ray)")
+    root = store.local_root if store.is_local else store.uri
     plans = plan_shards(episodes, shard_frames)
     signatures = {plan.name: _signature(plan, resize, fps, concat_videos) for plan in plans}
-    kept = {plan.name: k for plan in plans if (k := _kept_shard(root, plan, signatures[plan.name])) is not None}
+    kept = {plan.name: k for plan in plans if (k := _kept_shard(store, plan, signatures[plan.name])) is not None}
     layout = {}  # shard -> (fps, camera roles, pieces folder)
     jobs = []
     for plan in plans:
         plan_fps, roles = fps or _shard_fps(plan), _cameras_of(plan)
-        pieces_dir = root / PIECES / f"{plan.name}-{signatures[plan.name][:16]}"
+        pieces_dir = f"{PIECES}/{plan.name}-{signatures[plan.name][:16]}"
         layout[plan.name] = (plan_fps, roles, pieces_dir)
         if plan.name in kept:
             continue
         for position, ep in enumerate(plan.episodes):
-            piece = str(pieces_dir / f"{position:06d}")
-            jobs.append(EpisodeExportJob(str(workspace.root), ep, plan.name, position, tuple(roles), plan_fps, resize, piece))
+            piece = f"{pieces_dir}/{position:06d}"
+            jobs.append(EpisodeExportJob(workspace.location, ep, plan.name, position, tuple(roles), plan_fps, resize, store.location, piece))
     # Episodes used as they are take a few file reads each: run them here unless told otherwise
     # (starting worker processes would cost more than the work); re-encodes use every core.
     reencodes = resize is not None or fps is not None or selection is not None
@@ -807,15 +804,15 @@ def export_lerobot(
             shard = dict(kept[plan.name])
             state, action = _kept_window_stats(workspace, plan, plan_fps)
         else:
-            ordered = [(pieces_dir / f"{i:06d}", pieces[plan.name][i]) for i in range(len(plan.episodes))]
+            ordered = [(f"{pieces_dir}/{i:06d}", pieces[plan.name][i]) for i in range(len(plan.episodes))]
 
             def build(folder: Path, plan=plan, ordered=ordered, plan_fps=plan_fps, roles=roles):
-                made = _assemble_shard(workspace, plan, roles, plan_fps, ordered, folder, concat_videos)
-                atomic_write_text(json.dumps({"signature": signatures[plan.name], "shard": made[0]}, indent=1), folder / SHARD_RECORD)
+                made = _assemble_shard(workspace, plan, roles, plan_fps, store, ordered, folder, concat_videos)
+                (folder / SHARD_RECORD).write_text(json.dumps({"signature": signatures[plan.name], "shard": made[0]}, indent=1))
                 return made
 
-            shard, state, action = _swap_in(root, plan, build)
-            shutil.rmtree(pieces_dir, ignore_errors=True)  # the shard holds everything now
+            shard, state, action = _swap_in(store, plan, build)
+            store.remove(pieces_dir, recursive=True)  # the shard holds everything now
         if selection is not None:  # curate's priority per clip, aligned with "clips": a sampling weight for a trainer
             shard["clip_priority"] = [e.get("_priority") for e in plan.episodes]
         shard["_kept"] = plan.name in kept
@@ -826,10 +823,10 @@ def export_lerobot(
 
     # Shards and pieces of an earlier export that this one no longer has would mislead a reader.
     names = {s["name"] for s in shards}
-    for stale in root.iterdir():
-        if stale.is_dir() and not stale.name.startswith(".") and stale.name not in names and (stale / "meta" / "info.json").exists():
-            shutil.rmtree(stale)
-    shutil.rmtree(root / PIECES, ignore_errors=True)
+    for stale in store.listdir():  # hidden names (temporaries, pieces) are not listed
+        if stale not in names and store.exists(f"{stale}/meta/info.json"):
+            store.remove(stale, recursive=True)
+    store.remove(PIECES, recursive=True)
     for shard, weight in zip(shards, mixture_weights(shards)):
         shard["weight"] = float(weight)
     manifest = {
@@ -851,5 +848,5 @@ def export_lerobot(
         "normalization": _normalization(shards),
         "shards": [{k: v for k, v in s.items() if not k.startswith("_")} for s in shards],
     }
-    atomic_write_text(json.dumps(manifest, indent=2), root / "mixture.json")
+    store.write_text(json.dumps(manifest, indent=2), "mixture.json")
     return ExportSummary(root=root, shards=[{**m, "kept": s["_kept"]} for m, s in zip(manifest["shards"], shards)])

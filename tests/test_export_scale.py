@@ -1,0 +1,106 @@
+"""Export as pieces + one writer (issue 9): same shards on any storage, and a killed export resumes.
+
+1. A workspace and an export on fsspec's `memory://` (no local path anywhere) give the same files,
+   byte for byte, as a local workspace exported to a local folder.
+2. A real `activescale export lerobot` process is SIGKILLed once its first episode piece is written;
+   the rerun with the same arguments reuses the finished pieces (they are not redone) and ends with
+   exactly the files of an uninterrupted export.
+"""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+import export.lerobot as lerobot_export
+from activescale.cli import main as cli
+from activescale.storage import Storage
+from ingest.agibot.sample import EpisodeSpec, write_sample_release
+
+REPO = Path(__file__).resolve().parents[1]
+EPISODES = [EpisodeSpec(390, 100 + i, 36 + 2 * i) for i in range(6)]
+
+
+@pytest.fixture(scope="module")
+def release(tmp_path_factory):
+    return write_sample_release(tmp_path_factory.mktemp("release") / "agibot", EPISODES, width=64, height=48)
+
+
+@pytest.fixture(scope="module")
+def local_ws(release, tmp_path_factory):
+    ws = tmp_path_factory.mktemp("local") / "ws"
+    assert cli(["ingest", "agibot", str(release), "--workspace", str(ws), "--workers", "1", "--no-progress"]) == 0
+    return ws
+
+
+def files_of(store: Storage, prefix: str = "") -> dict[str, str]:
+    """sha256 of every file under `prefix` (hidden names included), by relative path."""
+    out = {}
+    base = store.fs._strip_protocol(store.join(prefix)).rstrip("/")
+    for path in store.fs.find(base):
+        rel = path[len(base) + 1 :]
+        with store.fs.open(path, "rb") as f:
+            out[rel] = hashlib.sha256(f.read()).hexdigest()
+    return out
+
+
+def test_memory_workspace_and_export_equal_local_ones_byte_for_byte(release, local_ws, tmp_path):
+    mem = f"memory://activescale-{uuid.uuid4().hex[:8]}"
+    assert cli(["ingest", "agibot", str(release), "--workspace", f"{mem}/ws", "--workers", "1", "--no-progress"]) == 0
+    assert cli(["export", "lerobot", "--workspace", f"{mem}/ws", "--out", f"{mem}/export", "--workers", "1", "--no-progress"]) == 0
+    assert cli(["export", "lerobot", "--workspace", str(local_ws), "--out", str(tmp_path / "export"), "--no-progress"]) == 0
+    remote, local = files_of(Storage.at(f"{mem}/export/mixture")), files_of(Storage.at(str(tmp_path / "export" / "mixture")))
+    assert sorted(remote) == sorted(local) and "mixture.json" in local and "agibot-0000/meta/info.json" in local
+    assert remote == local
+    # More than one process cannot see memory://: refused before anything runs, not silently lost.
+    assert cli(["export", "lerobot", "--workspace", f"{mem}/ws", "--out", f"{mem}/export2", "--workers", "2", "--no-progress"]) == 2
+
+
+def test_killed_export_reuses_finished_pieces_and_resumes_to_the_same_files(local_ws, tmp_path):
+    out = tmp_path / "killed"
+    # --resize re-encodes every camera of every episode: slow enough to be killed in the middle.
+    args = ["export", "lerobot", "--workspace", str(local_ws), "--out", str(out), "--resize", "32x32", "--workers", "1", "--no-progress"]
+    proc = subprocess.Popen([sys.executable, "-m", "activescale.cli", *args], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    pieces = out / "mixture" / lerobot_export.PIECES
+    deadline = time.monotonic() + 120
+    try:
+        while not list(pieces.glob("*/*/piece.json")):
+            assert proc.poll() is None, f"the export ended before it could be killed: {proc.stderr.read().decode()}"
+            assert time.monotonic() < deadline, "no piece was written in time"
+            time.sleep(0.002)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # no cleanup runs
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert not (out / "mixture" / "mixture.json").exists() and not (out / "mixture" / "agibot-0000").exists()
+    finished = {p.parent: p.stat().st_mtime_ns for p in pieces.glob("*/*/piece.json")}
+    assert 0 < len(finished) < len(EPISODES)
+
+    redone = []
+    real = lerobot_export._episode_piece
+
+    def spy(ws, job, tmp):
+        redone.append(job.piece)
+        return real(ws, job, tmp)
+
+    lerobot_export._episode_piece = spy
+    try:
+        assert cli(args) == 0
+    finally:
+        lerobot_export._episode_piece = real
+    assert len(redone) == len(EPISODES) - len(finished)  # the finished pieces were reused, not redone
+    assert not {str(Path(p).name) for p in redone} & {p.name for p in finished}
+    assert not pieces.exists()
+
+    reference = tmp_path / "uninterrupted"
+    assert cli([*args[:5], str(reference), *args[6:]]) == 0
+    assert files_of(Storage.at(str(out / "mixture"))) == files_of(Storage.at(str(reference / "mixture")))
+    manifest = json.loads((out / "mixture" / "mixture.json").read_text())
+    assert [s["episodes"] for s in manifest["shards"]] == [len(EPISODES)]
