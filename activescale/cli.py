@@ -37,7 +37,7 @@ def _add_executor(p: argparse.ArgumentParser) -> None:
         metavar="ADDR",
         help="with --executor ray: the cluster to run on, 'auto' (the cluster this machine belongs to) or ray://HOST:10001; "
         "omitted, a local Ray instance with --workers CPUs is started and stopped again. Cluster nodes need activescale "
-        "installed and must see the input and workspace paths (give absolute paths on a shared filesystem)",
+        "installed and must see the input and workspace paths (absolute paths on a shared filesystem, or a workspace URI)",
     )
 
     def size(text: str) -> int:
@@ -49,7 +49,17 @@ def _add_executor(p: argparse.ArgumentParser) -> None:
             raise argparse.ArgumentTypeError(str(exc)) from None
 
     p.add_argument("--ray-task-memory", type=size, default=None, metavar="SIZE", help="with --executor ray: memory declared per episode task, e.g. 4GiB (default 2GiB)")
-    p.add_argument("--ray-task-cpus", type=float, default=None, metavar="N", help="with --executor ray: CPUs declared per episode task (default 1)")
+
+    def cpus(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = 0.0
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"CPUs must be a positive number, got {text!r}")
+        return value
+
+    p.add_argument("--ray-task-cpus", type=cpus, default=None, metavar="N", help="with --executor ray: CPUs declared per episode task (default 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 

@@ -59,6 +59,10 @@ class RayOptions:
     max_retries: int = 1  # retries of a task whose worker died (not of a job that raised)
     runtime_env: dict | None = None  # e.g. {"pip": [...]} when the cluster lacks activescale
 
+    def __post_init__(self) -> None:
+        if not self.task_cpus > 0 or not self.task_memory > 0:
+            raise ExecutorError(f"a Ray task must declare some CPUs and memory, got {self.task_cpus} CPUs, {self.task_memory} bytes")
+
 
 def default_workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
