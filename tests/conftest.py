@@ -10,6 +10,18 @@ os.environ.setdefault("SVT_LOG", "1")
 def sample_root(tmp_path_factory):
     return tmp_path_factory.mktemp("amp")
 
+@pytest.fixture(scope="session")
+def ray_session():
+    """One real local Ray instance (2 CPUs) for every test that needs one; `executors.run` reuses it."""
+    import ray
+
+    from activescale import executors
+
+    executors.start_local_ray(num_cpus=2)
+    yield ray
+    ray.shutdown()  # before pytest_unconfigure below ends the process
+
+
 _EXIT_STATUS = {}
 
 

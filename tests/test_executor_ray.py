@@ -1,6 +1,6 @@
 """`--executor ray` on a real local Ray instance (2 CPUs) gives the workspace `--executor local` gives.
 
-One Ray instance serves the whole test session (started by the `ray_session` fixture, which
+One Ray instance serves the whole test session (started by conftest's `ray_session` fixture, which
 `executors.run` finds and reuses, and shut down by it before pytest's own exit). Every source is
 ingested twice from the same inputs, locally and on Ray, into two workspaces that must then agree:
 catalog rows (all columns but `ingested_at`), frame tables (content hash), media (bytes), failures.
@@ -15,7 +15,7 @@ import sys
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-import ray  # the ray group (make setup installs it): pip install 'activescale[ray]'
+import ray  # noqa: F401 -- the ray group (make setup installs it): pip install 'activescale[ray]'
 
 from activescale import executors
 from activescale.cli import main as cli
@@ -38,13 +38,6 @@ EGOVERSE = [
     egoverse.EpisodeSpec("2026-03-16-00-00-05-000000", frames=70, width=96, height=72, faults=("corrupt_jpeg",), annotations=()),
 ]
 BAD = {"agibot/352-700102": "VideoFileError", "egoverse/2026-03-16-00-00-05-000000": "ImageDecodeError"}
-
-
-@pytest.fixture(scope="session")
-def ray_session():
-    executors.start_local_ray(num_cpus=2)
-    yield ray
-    ray.shutdown()  # before conftest's pytest_unconfigure ends the process
 
 
 @pytest.fixture(scope="module")

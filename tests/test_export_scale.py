@@ -104,3 +104,37 @@ def test_killed_export_reuses_finished_pieces_and_resumes_to_the_same_files(loca
     assert files_of(Storage.at(str(out / "mixture"))) == files_of(Storage.at(str(reference / "mixture")))
     manifest = json.loads((out / "mixture" / "mixture.json").read_text())
     assert [s["episodes"] for s in manifest["shards"]] == [len(EPISODES)]
+
+
+@pytest.mark.parametrize("options", [[], ["--resize", "32x32"]], ids=["linked", "reencoded"])
+def test_export_on_ray_gives_the_local_files(ray_session, local_ws, tmp_path, options):
+    for executor, workers in (("local", "1"), ("ray", "2")):
+        argv = ["export", "lerobot", "--workspace", str(local_ws), "--out", str(tmp_path / executor), *options, "--shard-frames", "90"]
+        assert cli([*argv, "--executor", executor, "--workers", workers, "--no-progress"]) == 0
+    local, on_ray = (files_of(Storage.at(str(tmp_path / e / "mixture"))) for e in ("local", "ray"))
+    assert len([f for f in local if f.endswith("meta/info.json")]) > 1  # several shards, each from several pieces
+    assert on_ray == local
+
+
+def test_an_episode_that_fails_on_ray_is_reported_as_locally_and_only_its_shard_is_missing(ray_session, local_ws, tmp_path):
+    import shutil
+
+    from activescale.workspace import Workspace
+
+    broken = tmp_path / "ws"
+    shutil.copytree(local_ws, broken)
+    ws = Workspace(broken)
+    victim = ws.episodes().to_pylist()[2]
+    (broken / next(c["media_path"] for c in victim["cameras"] if c["media_path"])).unlink()
+    results = {}
+    for executor, workers in (("local", 1), ("ray", 2)):
+        summary = lerobot_export.export_lerobot(ws, tmp_path / executor, "mixture", shard_frames=90, executor=executor, workers=workers, progress=False)
+        results[executor] = summary
+        assert not summary.ok and not (tmp_path / executor / "mixture" / "mixture.json").exists()
+    assert results["ray"].failed == results["local"].failed
+    (failure,) = results["local"].failed
+    assert failure["episode_id"] == victim["episode_id"] and "media file missing" in failure["reason"]
+    written = {s["name"] for s in results["local"].shards}
+    assert failure["shard"] not in written and written == {s["name"] for s in results["ray"].shards} and written
+    for executor in ("local", "ray"):  # the whole shards are in place; the broken one is not
+        assert {p.name for p in (tmp_path / executor / "mixture").iterdir() if not p.name.startswith(".")} == written
