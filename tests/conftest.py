@@ -10,9 +10,10 @@ os.environ.setdefault("SVT_LOG", "1")
 def sample_root(tmp_path_factory):
     return tmp_path_factory.mktemp("amp")
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def ray_session():
-    """One real local Ray instance (2 CPUs) for every test that needs one; `executors.run` reuses it."""
+    """A real local Ray instance (2 CPUs) for a test module; `executors.run` reuses it. Shut down after
+    the module, so later tests (the trainer's forked data loaders) do not run beside Ray's threads."""
     import ray
 
     from activescale import executors

@@ -1,6 +1,6 @@
 """`--executor ray` on a real local Ray instance (2 CPUs) gives the workspace `--executor local` gives.
 
-One Ray instance serves the whole test session (started by conftest's `ray_session` fixture, which
+One Ray instance serves the whole module (started by conftest's `ray_session` fixture, which
 `executors.run` finds and reuses, and shut down by it before pytest's own exit). Every source is
 ingested twice from the same inputs, locally and on Ray, into two workspaces that must then agree:
 catalog rows (all columns but `ingested_at`), frame tables (content hash), media (bytes), failures.
