@@ -1,4 +1,5 @@
-"""Benchmark ingest scale-out: 1 and 2 workers, `--executor local` and a local Ray, N and 4N episodes.
+"""Benchmark scale-out: ingest with 1 and 2 workers, `--executor local` and a local Ray, N and 4N
+episodes; and the export of the N- and 4N-episode workspaces, locally and on Ray.
 
 One run, same machine, same generated inputs, every ingest into a fresh workspace:
   - AgiBot sample release (videos copied, never re-encoded: hashing, h5 reading, pose math, demux
@@ -12,6 +13,8 @@ slower than ingesting). For each source: local with 1 worker (the baseline), loc
 of its workers (their imports) happen once per CPU count, outside the timed ingests (which find and
 reuse the instance), and are reported apart: a cluster pays them once. Local runs include starting
 their spawned pool, as every command does.
+Each 2-worker workspace is then exported (`export lerobot`, stream copy: local runs in-process, Ray
+with 2 CPUs), so the export's wall(4N) / wall(N) is reported too.
 Prints JSON: episodes/s, frames/s, ratios to the baseline, and wall(4N) / wall(N) (target ≤ 4.4).
 
     .venv/bin/python bench/scale.py [--agibot-episodes 24] [--egoverse-episodes 8] [--seconds 10]
@@ -86,6 +89,17 @@ def ingest(source: str, inputs: Path, ws: Path, executor: str, workers: int) -> 
     return {"episodes": len(rows), "frames": frames, "wall_s": round(wall, 3), "episodes_per_s": round(len(rows) / wall, 3), "frames_per_s": round(frames / wall, 1)}
 
 
+def export(ws: Path, out: Path, executor: str, workers: int) -> dict:
+    argv = ["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--no-progress", "--executor", executor]
+    if executor == "ray":
+        argv += ["--workers", str(workers)]
+    rc = {}
+    wall = timed(lambda: rc.update(rc=cli(argv)))
+    if rc["rc"] != 0:
+        raise SystemExit(f"export of {ws} --executor {executor} failed")
+    return {"wall_s": round(wall, 3)}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--agibot-episodes", type=int, default=24, help="N for AgiBot (the second size is 4N)")
@@ -111,8 +125,13 @@ def main() -> None:
         runs: dict[str, dict] = {s: {} for s in sources}
         count = iter(range(1000))
 
+        exports: dict[str, dict] = {s: {} for s in sources}
+
         def one(source, size, executor, workers):
-            runs[source][f"{executor}_w{workers}_{size}ep"] = ingest(source, inputs[source][size], tmp / f"ws{next(count)}", executor, workers)
+            ws = tmp / f"ws{next(count)}"
+            runs[source][f"{executor}_w{workers}_{size}ep"] = ingest(source, inputs[source][size], ws, executor, workers)
+            if workers == 2:
+                exports[source][f"{executor}_{size}ep"] = export(ws, tmp / f"export-{ws.name}", executor, workers)
 
         for source in sources:
             one(source, sizes[source], "local", 1)
@@ -139,6 +158,7 @@ def main() -> None:
                 "wall_4N_over_N_ray_w2": round(r[f"ray_w2_{big}ep"]["wall_s"] / r[f"ray_w2_{n}ep"]["wall_s"], 2),
                 # (4N - N) episodes over the extra wall time: per-episode cost without the fixed start-up
                 "marginal_episodes_per_s": {e: marginal(3 * n, r[f"{e}_w2_{big}ep"]["wall_s"] - r[f"{e}_w2_{n}ep"]["wall_s"]) for e in ("local", "ray")},
+                "export_wall_4N_over_N": {e: round(exports[source][f"{e}_{big}ep"]["wall_s"] / exports[source][f"{e}_{n}ep"]["wall_s"], 2) for e in ("local", "ray")},
             }
         print(
             json.dumps(
@@ -152,6 +172,7 @@ def main() -> None:
                     "generate_s": round(generate_s, 1),
                     "ray_start_s": ray_start,
                     "runs": runs,
+                    "exports": exports,
                     "summary": summary,
                 },
                 indent=2,

@@ -16,6 +16,7 @@ Two steps, so any executor can run the first (ARCHITECTURE.md §6):
 
 import json
 import os
+from datetime import UTC, datetime
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -324,6 +325,7 @@ def _reencode(source: Path, start: int, end: int, size: tuple[int, int], fps: in
 # -- step 1: one episode's piece (any executor) ---------------------------------------------------
 
 PIECES = ".pieces"  # under the mixture folder; one subfolder per shard being written
+FAILURES = "failures.parquet"  # beside mixture.json while some episode cannot be exported (schemas.FAILURE)
 
 
 @dataclass(frozen=True)
@@ -790,7 +792,8 @@ def export_lerobot(
         export_episode, jobs, workers=workers, executor=executor, desc="export episodes", progress=progress, **(executor_options or {})
     ):
         if error is not None:
-            failed.append({"episode_id": job.episode_id, "shard": job.shard, "error": error.kind, "reason": error.reason})
+            failed.append({"episode_id": job.episode_id, "shard": job.shard, "source": job.episode["source"],
+                           "input_path": job.episode["input_path"], "error": error.kind, "reason": error.reason})
         else:
             pieces[job.shard][job.position] = piece
 
@@ -819,7 +822,11 @@ def export_lerobot(
         shard["_window_stats"] = (state, action)
         shards.append(shard)
     if failed:  # shards that are whole stay (a rerun keeps them); no manifest that would omit data
+        now = datetime.now(UTC).replace(microsecond=0)
+        rows = [{**{k: f[k] for k in ("source", "input_path", "episode_id", "error", "reason")}, "stage": "export", "failed_at": now} for f in failed]
+        store.write_table(pa.Table.from_pylist(rows, schema=schemas.FAILURE), FAILURES)
         return ExportSummary(root=root, shards=[{**s, "kept": s["_kept"]} for s in shards], failed=failed)
+    store.remove(FAILURES)  # an earlier run's failures are fixed now
 
     # Shards and pieces of an earlier export that this one no longer has would mislead a reader.
     names = {s["name"] for s in shards}

@@ -17,6 +17,7 @@ import time
 import uuid
 from pathlib import Path
 
+import pyarrow.parquet as pq
 import pytest
 
 import export.lerobot as lerobot_export
@@ -136,5 +137,13 @@ def test_an_episode_that_fails_on_ray_is_reported_as_locally_and_only_its_shard_
     assert failure["episode_id"] == victim["episode_id"] and "media file missing" in failure["reason"]
     written = {s["name"] for s in results["local"].shards}
     assert failure["shard"] not in written and written == {s["name"] for s in results["ray"].shards} and written
-    for executor in ("local", "ray"):  # the whole shards are in place; the broken one is not
-        assert {p.name for p in (tmp_path / executor / "mixture").iterdir() if not p.name.startswith(".")} == written
+    for executor in ("local", "ray"):  # the whole shards are in place, the broken one is not; the failure is on disk
+        folder = tmp_path / executor / "mixture"
+        assert {p.name for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")} == written
+        recorded = pq.read_table(folder / lerobot_export.FAILURES).to_pylist()
+        assert [(r["episode_id"], r["stage"], r["error"], r["reason"]) for r in recorded] == [(failure["episode_id"], "export", failure["error"], failure["reason"])]
+    # Fixed input: the rerun writes the missing shard, keeps the others, and forgets the failure.
+    shutil.copyfile(local_ws / next(c["media_path"] for c in victim["cameras"] if c["media_path"]), broken / next(c["media_path"] for c in victim["cameras"] if c["media_path"]))
+    summary = lerobot_export.export_lerobot(ws, tmp_path / "local", "mixture", shard_frames=90, progress=False)
+    assert summary.ok and {s["name"] for s in summary.shards if s["kept"]} == written
+    assert not (tmp_path / "local" / "mixture" / lerobot_export.FAILURES).exists() and (tmp_path / "local" / "mixture" / "mixture.json").exists()
