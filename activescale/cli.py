@@ -29,8 +29,9 @@ def _add_workspace(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_executor(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--workers", type=int, default=None, metavar="N", help=f"parallel episodes (default: cores = {default_workers()})")
+def _add_executor(p: argparse.ArgumentParser, workers_default: str | None = None) -> None:
+    default = workers_default or f"cores = {default_workers()}"
+    p.add_argument("--workers", type=int, default=None, metavar="N", help=f"parallel episodes (default: {default})")
     p.add_argument("--executor", choices=EXECUTORS, default="local", help="where episodes run: local (default) is a process pool; ray makes every episode a Ray task (pip install 'activescale[ray]')")
     p.add_argument(
         "--ray-address",
@@ -315,14 +316,15 @@ def build_parser() -> argparse.ArgumentParser:
         "Workspace videos are stream-copied, never re-encoded.",
     )
     _add_workspace(lerobot)
-    lerobot.add_argument("--out", default="export", metavar="DIR", help="export folder (default ./export)")
+    lerobot.add_argument("--out", default="export", metavar="DIR|URI", help="export folder or fsspec URI like --workspace (default ./export)")
     lerobot.add_argument("--name", default="mixture", help="name of this export (default mixture)")
     lerobot.add_argument("--selection", metavar="NAME", help="export only what selections/NAME.parquet lists (written by `activescale curate`), clips included")
     lerobot.add_argument("--resize", metavar="HxW", help="re-encode every camera once to this size, e.g. 224x224 (default: stream copy)")
     lerobot.add_argument("--fps", type=int, metavar="F", help="export at F fps: every k-th frame of sources recorded at k*F fps (video re-encoded once; next-frame actions recomputed on the kept frames)")
     lerobot.add_argument("--concat-videos", action="store_true", help="re-mux each camera's episodes into ~200 MB files (LeRobot's default layout, fewer files for the Hub) instead of one linked file per episode")
     lerobot.add_argument("--shard-frames", type=int, default=None, metavar="N", help="frames per shard before a source is split (default 200000)")
-    _add_executor(lerobot)  # each episode's piece is a task; one writer per shard merges them
+    # each episode's piece is a task; one writer per shard merges them
+    _add_executor(lerobot, f"1, in this process, when nothing is re-encoded; cores = {default_workers()} with --resize, --fps or --selection")
     lerobot.add_argument(
         "--check",
         metavar="DIR",
