@@ -399,16 +399,16 @@ def window_arrays(cols: dict[str, np.ndarray], human: bool) -> dict[str, np.ndar
     w = gather_windows(
         state, state_mask, action, action_mask, cols["observation.camera_pose"], cols["observation.camera_pose_valid"], WINDOW, reanchor=True
     )
-    return {
-        "state": w.state, "state_mask": w.state_mask, "state_weight": np.ones(n, np.int64),
+    return {  # no weights: every row counts once (and the quantiles take numpy's O(n) selection path)
+        "state": w.state, "state_mask": w.state_mask,
         "action": w.action.reshape(-1, schemas.STATE_DIM), "action_mask": w.action_mask.reshape(-1, schemas.STATE_DIM),
-        "action_weight": np.ones(n * WINDOW.chunk_length, np.int64),
     }
 
 
 def _add_windows(state: MaskedStats, action: MaskedStats, arrays) -> None:
-    state.add(arrays["state"], arrays["state_mask"], arrays["state_weight"])
-    action.add(arrays["action"], arrays["action_mask"], arrays["action_weight"])
+    """Add `window_arrays` output (a dict, or the piece's npz) to the accumulators."""
+    state.add(arrays["state"], arrays["state_mask"], arrays["state_weight"] if "state_weight" in arrays else None)
+    action.add(arrays["action"], arrays["action_mask"], arrays["action_weight"] if "action_weight" in arrays else None)
 
 
 def _workspace_video_facts(ws: Workspace, cam: dict, frames: int, fps: int) -> dict:
