@@ -359,7 +359,9 @@ def export_episode(job: EpisodeExportJob) -> dict:
         return json.loads(out.read_text(record))
     with out.staged_dir(job.piece) as tmp:
         piece = _episode_piece(Workspace(job.workspace), job, tmp)
-        (tmp / "piece.json").write_text(json.dumps(piece))
+    # The record comes last, on its own: on an object store the folder's files appear one by one, so
+    # only a record written after all of them proves the piece complete.
+    out.write_text(json.dumps(piece), record)
     return piece
 
 
