@@ -61,7 +61,9 @@ CODECS: dict[str, VideoCodec] = {
     # LeRobot's default: small files, slow to encode on CPUs.
     "av1": VideoCodec(name="av1", encoder="libsvtav1", g=2, crf=30, preset=12),
     # ~3× faster to encode and much faster to decode, ~2× larger files.
-    "h264": VideoCodec(name="h264", encoder="libx264", g=2, crf=23, preset="veryfast"),
+    # x264's output depends on its thread count, which by default follows the machine's cores: pinned,
+    # so the same frames give the same bytes on every machine (a laptop, a pool worker, a Ray node).
+    "h264": VideoCodec(name="h264", encoder="libx264", g=2, crf=23, preset="veryfast", extra={"threads": "4"}),
 }
 
 
