@@ -13,8 +13,8 @@ slower than ingesting). For each source: local with 1 worker (the baseline), loc
 of its workers (their imports) happen once per CPU count, outside the timed ingests (which find and
 reuse the instance), and are reported apart: a cluster pays them once. Local runs include starting
 their spawned pool, as every command does.
-Each 2-worker workspace is then exported (`export lerobot`, stream copy: local runs in-process, Ray
-with 2 CPUs), so the export's wall(4N) / wall(N) is reported too.
+Each 2-worker workspace is then exported 3 times (`export lerobot`, stream copy: local runs
+in-process, Ray with 2 CPUs; the median counts), so the export's wall(4N) / wall(N) is reported too.
 Prints JSON: episodes/s, frames/s, ratios to the baseline, and wall(4N) / wall(N) (target ≤ 4.4).
 
     .venv/bin/python bench/scale.py [--agibot-episodes 24] [--egoverse-episodes 8] [--seconds 10]
@@ -89,15 +89,21 @@ def ingest(source: str, inputs: Path, ws: Path, executor: str, workers: int) -> 
     return {"episodes": len(rows), "frames": frames, "wall_s": round(wall, 3), "episodes_per_s": round(len(rows) / wall, 3), "frames_per_s": round(frames / wall, 1)}
 
 
-def export(ws: Path, out: Path, executor: str, workers: int) -> dict:
-    argv = ["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--no-progress", "--executor", executor]
-    if executor == "ray":
-        argv += ["--workers", str(workers)]
-    rc = {}
-    wall = timed(lambda: rc.update(rc=cli(argv)))
-    if rc["rc"] != 0:
-        raise SystemExit(f"export of {ws} --executor {executor} failed")
-    return {"wall_s": round(wall, 3)}
+def export(ws: Path, out: Path, executor: str, workers: int, repeats: int = 3) -> dict:
+    """Median wall time of `repeats` exports of `ws`, each into a fresh folder (an export takes about a
+    second, so one burst of load on a shared machine would otherwise decide the ratio)."""
+    import statistics
+
+    walls = []
+    for i in range(repeats):
+        argv = ["export", "lerobot", "--workspace", str(ws), "--out", f"{out}-{i}", "--no-progress", "--executor", executor]
+        if executor == "ray":
+            argv += ["--workers", str(workers)]
+        rc = {}
+        walls.append(timed(lambda: rc.update(rc=cli(argv))))
+        if rc["rc"] != 0:
+            raise SystemExit(f"export of {ws} --executor {executor} failed")
+    return {"wall_s": round(statistics.median(walls), 3), "runs_s": [round(w, 3) for w in walls]}
 
 
 def main() -> None:
