@@ -49,6 +49,14 @@ class ExportError(RuntimeError):
     """The workspace cannot be exported (missing frames or media, inconsistent episodes)."""
 
 
+class EpisodeExportError(ExportError):
+    """One episode cannot be exported; the message names the episode and the file."""
+
+    def __init__(self, message: str, *, path: str, episode: str) -> None:
+        super().__init__(message)
+        self.path, self.episode = path, episode  # executors report a located error as it is
+
+
 def video_key(role: str) -> str:
     return f"observation.images.{role}"
 
@@ -116,7 +124,7 @@ class ExportSummary:
         if self.failed:
             shards = sorted({f["shard"] for f in self.failed})
             lines.append(f"FAILED: {len(self.failed)} episode(s); shard(s) {', '.join(shards)} not written, mixture.json not written")
-            lines += [f"  FAILED {f['episode_id']}: {f['reason']}" for f in self.failed]
+            lines += [f"  FAILED {f['episode_id']}: {f['reason'].removeprefix(f['episode_id'] + ': ')}" for f in self.failed]
         return "\n".join(lines)
 
 
@@ -357,8 +365,12 @@ def export_episode(job: EpisodeExportJob) -> dict:
     record = f"{job.piece}/piece.json"
     if out.exists(record):  # this episode finished in an earlier, interrupted run
         return json.loads(out.read_text(record))
-    with out.staged_dir(job.piece) as tmp:
-        piece = _episode_piece(Workspace(job.workspace), job, tmp)
+    try:
+        with out.staged_dir(job.piece) as tmp:
+            piece = _episode_piece(Workspace(job.workspace), job, tmp)
+    except (ExportError, VideoError, OSError, pa.ArrowException) as exc:
+        message = str(exc) if job.episode_id in str(exc) else f"{job.episode_id}: {exc}"
+        raise EpisodeExportError(message, path=job.episode["frames_path"], episode=job.episode_id) from exc
     # The record comes last, on its own: on an object store the folder's files appear one by one, so
     # only a record written after all of them proves the piece complete.
     out.write_text(json.dumps(piece), record)
