@@ -800,8 +800,35 @@ def export_lerobot(
     reencodes = resize is not None or fps is not None or selection is not None
     if workers is None and executor == "local" and not reencodes:
         workers = 1
+    by_name = {plan.name: plan for plan in plans}
     pieces: dict[str, dict[int, dict]] = {plan.name: {} for plan in plans}
+    waiting = {plan.name: len(plan.episodes) for plan in plans if plan.name not in kept}
+    written: dict[str, dict] = {}
     failed = []
+
+    def finish(plan: ShardPlan, state: MaskedStats, action: MaskedStats, shard: dict) -> None:
+        if selection is not None:  # curate's priority per clip, aligned with "clips": a sampling weight for a trainer
+            shard["clip_priority"] = [e.get("_priority") for e in plan.episodes]
+        shard["_kept"] = plan.name in kept
+        shard["_window_stats"] = (state, action)
+        written[plan.name] = shard
+
+    def assemble(plan: ShardPlan) -> None:
+        """The single writer of one shard, as soon as its last piece is in: so only the pieces of the
+        shards still being exported are on disk at any time."""
+        plan_fps, roles, pieces_dir = layout[plan.name]
+        ordered = [(f"{pieces_dir}/{i:06d}", pieces[plan.name][i]) for i in range(len(plan.episodes))]
+
+        def build(folder: Path):
+            made = _assemble_shard(workspace, plan, roles, plan_fps, store, ordered, folder, concat_videos)
+            (folder / SHARD_RECORD).write_text(json.dumps({"signature": signatures[plan.name], "shard": made[0]}, indent=1))
+            return made
+
+        shard, state, action = _swap_in(store, plan, build)
+        store.remove(pieces_dir, recursive=True)  # the shard holds everything now
+        pieces[plan.name].clear()
+        finish(plan, state, action, shard)
+
     for job, piece, error in executors.run(
         export_episode, jobs, workers=workers, executor=executor, desc="export episodes", progress=progress, **(executor_options or {})
     ):
@@ -810,31 +837,12 @@ def export_lerobot(
                            "input_path": job.episode["input_path"], "error": error.kind, "reason": error.reason})
         else:
             pieces[job.shard][job.position] = piece
-
-    shards = []
-    broken = {f["shard"] for f in failed}
-    for plan in tqdm(plans, desc="export shards", unit="shard", disable=not progress):
-        plan_fps, roles, pieces_dir = layout[plan.name]
-        if plan.name in broken:
-            continue
-        if plan.name in kept:
-            shard = dict(kept[plan.name])
-            state, action = _kept_window_stats(workspace, plan, plan_fps)
-        else:
-            ordered = [(f"{pieces_dir}/{i:06d}", pieces[plan.name][i]) for i in range(len(plan.episodes))]
-
-            def build(folder: Path, plan=plan, ordered=ordered, plan_fps=plan_fps, roles=roles):
-                made = _assemble_shard(workspace, plan, roles, plan_fps, store, ordered, folder, concat_videos)
-                (folder / SHARD_RECORD).write_text(json.dumps({"signature": signatures[plan.name], "shard": made[0]}, indent=1))
-                return made
-
-            shard, state, action = _swap_in(store, plan, build)
-            store.remove(pieces_dir, recursive=True)  # the shard holds everything now
-        if selection is not None:  # curate's priority per clip, aligned with "clips": a sampling weight for a trainer
-            shard["clip_priority"] = [e.get("_priority") for e in plan.episodes]
-        shard["_kept"] = plan.name in kept
-        shard["_window_stats"] = (state, action)
-        shards.append(shard)
+        waiting[job.shard] -= 1
+        if waiting[job.shard] == 0 and not any(f["shard"] == job.shard for f in failed):
+            assemble(by_name[job.shard])
+    for plan in tqdm([p for p in plans if p.name in kept], desc="kept shards", unit="shard", disable=not progress):
+        finish(plan, *_kept_window_stats(workspace, plan, layout[plan.name][0]), dict(kept[plan.name]))
+    shards = [written[plan.name] for plan in plans if plan.name in written]  # plan order
     if failed:  # shards that are whole stay (a rerun keeps them); no manifest that would omit data
         now = datetime.now(UTC).replace(microsecond=0)
         rows = [{**{k: f[k] for k in ("source", "input_path", "episode_id", "error", "reason")}, "stage": "export", "failed_at": now} for f in failed]
