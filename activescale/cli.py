@@ -334,26 +334,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _run_ingest(source: str, stage, jobs: list, ws: Workspace, args) -> int:
-    """Run a converter's jobs with the executor options and report; exit 1 when any episode failed."""
-    from activescale.executors import ExecutorError, RayOptions
-    from ingest.runner import run_ingest
+def _executor_options(args) -> dict | None:
+    """`executors.run` keyword arguments from the executor flags; None (after an error message) when
+    Ray flags come without `--executor ray`."""
+    from activescale.executors import RayOptions
 
     ray_flags = [f for f, v in (("--ray-address", args.ray_address), ("--ray-task-memory", args.ray_task_memory), ("--ray-task-cpus", args.ray_task_cpus)) if v is not None]
     if ray_flags and args.executor != "ray":
         print(f"activescale: error: {', '.join(ray_flags)} go with --executor ray", file=sys.stderr)
+        return None
+    if args.executor != "ray":
+        return {}
+    given = {"address": args.ray_address, "task_memory": args.ray_task_memory, "task_cpus": args.ray_task_cpus}
+    return {"ray_options": RayOptions(**{k: v for k, v in given.items() if v is not None})}
+
+
+def _run_ingest(source: str, stage, jobs: list, ws: Workspace, args) -> int:
+    """Run a converter's jobs with the executor options and report; exit 1 when any episode failed."""
+    from ingest.runner import run_ingest
+
+    options = _executor_options(args)
+    if options is None:
         return 2
-    ray_options = None
-    if args.executor == "ray":
-        given = {"address": args.ray_address, "task_memory": args.ray_task_memory, "task_cpus": args.ray_task_cpus}
-        ray_options = RayOptions(**{k: v for k, v in given.items() if v is not None})
-    try:
-        summary = run_ingest(
-            source, stage, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress, ray_options=ray_options
-        )
-    except ExecutorError as exc:
-        print(f"activescale: error: {exc}", file=sys.stderr)
-        return 2
+    # an ExecutorError (no ray, a task that fits no node) ends in main's handler: exit 2
+    summary = run_ingest(source, stage, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress, **options)
     print(summary.report())
     if not summary.ok:
         print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
@@ -464,21 +468,6 @@ def _curate(args) -> int:
         atomic_write_text(html_report(result), Path(args.report))
         print(f"report: {args.report}")
     return 0 if result.path is not None else 1
-
-
-def _executor_options(args) -> dict | None:
-    """`executors.run` keyword arguments from the executor flags; None (after an error message) when
-    Ray flags come without `--executor ray`."""
-    from activescale.executors import RayOptions
-
-    ray_flags = [f for f, v in (("--ray-address", args.ray_address), ("--ray-task-memory", args.ray_task_memory), ("--ray-task-cpus", args.ray_task_cpus)) if v is not None]
-    if ray_flags and args.executor != "ray":
-        print(f"activescale: error: {', '.join(ray_flags)} go with --executor ray", file=sys.stderr)
-        return None
-    if args.executor != "ray":
-        return {}
-    given = {"address": args.ray_address, "task_memory": args.ray_task_memory, "task_cpus": args.ray_task_cpus}
-    return {"ray_options": RayOptions(**{k: v for k, v in given.items() if v is not None})}
 
 
 def _export_lerobot(args) -> int:

@@ -333,6 +333,7 @@ def _reencode(source: Path, start: int, end: int, size: tuple[int, int], fps: in
 # -- step 1: one episode's piece (any executor) ---------------------------------------------------
 
 PIECES = ".pieces"  # under the mixture folder; one subfolder per shard being written
+PIECE_VIDEO_FACTS = ("timestamps_on_grid", "image_histogram", "image_histogram_frames")  # of export.video.media_facts
 FAILURES = "failures.parquet"  # beside mixture.json while some episode cannot be exported (schemas.FAILURE)
 
 
@@ -421,8 +422,8 @@ def window_arrays(cols: dict[str, np.ndarray], human: bool) -> dict[str, np.ndar
 
 def _add_windows(state: MaskedStats, action: MaskedStats, arrays) -> None:
     """Add `window_arrays` output (a dict, or the piece's npz) to the accumulators."""
-    state.add(arrays["state"], arrays["state_mask"], arrays["state_weight"] if "state_weight" in arrays else None)
-    action.add(arrays["action"], arrays["action_mask"], arrays["action_weight"] if "action_weight" in arrays else None)
+    state.add(arrays["state"], arrays["state_mask"], arrays.get("state_weight"))
+    action.add(arrays["action"], arrays["action_mask"], arrays.get("action_weight"))
 
 
 def _workspace_video_facts(ws: Workspace, cam: dict, frames: int, fps: int) -> dict:
@@ -431,7 +432,7 @@ def _workspace_video_facts(ws: Workspace, cam: dict, frames: int, fps: int) -> d
     rel = cam["media_path"]
     recorded = cam.get("timestamps_on_grid") is not None and cam.get("image_histogram") and cam.get("media_bytes") is not None
     if recorded and cam["frame_count"] == frames and ws.storage.size(rel) == cam["media_bytes"]:
-        return {k: cam[k] for k in ("timestamps_on_grid", "image_histogram", "image_histogram_frames")}
+        return {k: cam[k] for k in PIECE_VIDEO_FACTS}
     try:
         with ws.local_path(rel) as media:
             facts = media_facts(media, frames, fps)
@@ -439,7 +440,7 @@ def _workspace_video_facts(ws: Workspace, cam: dict, frames: int, fps: int) -> d
         raise ExportError(str(exc)) from exc
     if facts["frame_count"] != frames:
         raise ExportError(f"{ws.join(rel)}: has {facts['frame_count']} video frames, the frame table has {frames} rows")
-    return {k: facts[k] for k in ("timestamps_on_grid", "image_histogram", "image_histogram_frames")}
+    return {k: facts[k] for k in PIECE_VIDEO_FACTS}
 
 
 def _episode_piece(ws: Workspace, job: EpisodeExportJob, tmp: Path) -> dict:
@@ -471,9 +472,9 @@ def _episode_piece(ws: Workspace, job: EpisodeExportJob, tmp: Path) -> dict:
             out = _reencode(media, clip_start, clip_end, shape, job.fps, cam["codec"], tmp / f"{role}.mp4", step)
         facts = media_facts(out, n, job.fps)
         if facts["frame_count"] != n:
-            raise ExportError(f"{media}: re-encoded {facts['frame_count']} frames for {n} rows")
+            raise ExportError(f"{ws.join(cam['media_path'])}: re-encoded {facts['frame_count']} frames for {n} rows")
         videos[role] = {"file": out.name, "in": "piece", "shape": list(shape), "codec": probe(out).codec,
-                        **{k: facts[k] for k in ("timestamps_on_grid", "image_histogram", "image_histogram_frames")}}
+                        **{k: facts[k] for k in PIECE_VIDEO_FACTS}}
     return {"episode_id": ep["episode_id"], "frames": n, "clip": [clip_start, clip_end], "videos": videos}
 
 
