@@ -3,9 +3,15 @@
 For each shard: it loads with `LeRobotDataset` (offline, PyAV); `info.json` totals equal the episode
 table and the data rows; each episode's rows have frame_index 0..n-1 and timestamp = frame_index/fps;
 each camera's mp4 holds exactly `length` packets between the episode's from/to timestamps and a
-sample of frames decodes through LeRobot; `stats.json` equals statistics recomputed from the data.
-For the mixture: every listed shard exists with the frames and episodes the manifest says, and the
-weights sum to 1. Returns the problems found (empty = healthy).
+sample of frames decodes through LeRobot; `stats.json` and every episode's `stats/*` columns equal
+statistics recomputed from the data.
+
+LeRobot's own validation paths run too, so a shard LeRobot's tools reject never passes: the stats
+validation its aggregation runs (`aggregate_stats`) on `stats.json` and on the per-episode columns its
+delete / split / merge tools rebuild `stats.json` from; the pre-processor a policy builds from the
+shard's features and stats (ACT's, as `lerobot-train` makes it) on a batch; and, for a mixture,
+`MultiLeRobotDataset` over every shard. For the mixture: every listed shard exists with the frames and
+episodes the manifest says, and the weights sum to 1. Returns the problems found (empty = healthy).
 """
 
 import json
@@ -18,7 +24,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from export.stats import vector_stats
+import schemas
+from export.stats import STAT_KEYS, feature_stats, fill_unsupervised
 
 DECODE_SAMPLES = 3  # frames per camera decoded through LeRobot
 
@@ -100,16 +107,121 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
         except Exception as exc:
             problems.append(f"{name}: frame {pick} does not decode: {type(exc).__name__}: {exc}")
     stats = json.loads((shard / "meta/stats.json").read_text())
-    for key, mask_key in (("observation.state", "observation.state_mask"), ("action", "action_mask")):
+    _check_policy_inputs(ds, problems)
+    missing = [k for k in schemas.EXPORT_FEATURES.values() if k not in info["features"]]
+    _check_lerobot_stats(shard, info, stats, data if not missing else None, problems)
+    if missing:
+        problems.append(f"{name}: has no feature {', '.join(missing)} (an export of another activescale version?)")
+        report.shards.append(name)
+        return {"frames": len(data), "episodes": len(lengths)}
+    for key in (schemas.EXPORT_FEATURES["state"], schemas.EXPORT_FEATURES["action"]):
         values = np.stack(data[key].to_numpy()).astype(np.float64)
-        mask = np.stack(data[mask_key].to_numpy()).astype(bool)
-        want = vector_stats(values, mask)
+        mask = np.stack(data[schemas.EXPORT_VALIDITY[key]].to_numpy()).astype(bool)
+        want, _ = feature_stats(values, mask)
         for stat in ("mean", "std", "min", "max", "q01", "q99"):
             if not np.allclose(stats[key][stat], want[stat], atol=1e-5, rtol=1e-5):
                 problems.append(f"{name}: stats.json {key}.{stat} differs from the data")
                 break
     report.shards.append(name)
     return {"frames": len(data), "episodes": len(lengths)}
+
+
+def _stat_features(info: dict) -> list[str]:
+    """The features LeRobot keeps statistics of (all but text)."""
+    return [k for k, f in info["features"].items() if f["dtype"] not in ("string", "language")]
+
+
+def _check_lerobot_stats(shard: Path, info: dict, stats: dict, data, problems: list[str]) -> None:
+    """stats.json and meta/episodes' stats/* columns through LeRobot's own validation, and (given the
+    shard's rows as `data`) the per-episode state/action statistics against each episode's rows."""
+    from lerobot.datasets.compute_stats import aggregate_stats
+    from lerobot.datasets.io_utils import cast_stats_to_numpy
+
+    name = shard.name
+    for key in _stat_features(info):
+        missing = [s for s in STAT_KEYS if s not in stats.get(key, {})]
+        if missing:
+            problems.append(f"{name}: stats.json has no {', '.join(missing)} for {key} (LeRobot normalizes from them)")
+    try:
+        aggregate_stats([cast_stats_to_numpy(stats)])
+    except (ValueError, TypeError, KeyError) as exc:
+        problems.append(f"{name}: stats.json is rejected by LeRobot's stats validation: {exc}")
+    episodes = pa.concat_tables([pq.read_table(p) for p in sorted((shard / "meta" / "episodes").rglob("*.parquet"))])
+    columns = set(episodes.column_names)
+    absent = [f"stats/{k}/{s}" for k in _stat_features(info) for s in STAT_KEYS if f"stats/{k}/{s}" not in columns]
+    if absent:
+        problems.append(f"{name}: meta/episodes lacks {len(absent)} per-episode statistics column(s), e.g. {absent[0]} "
+                        "(LeRobot's delete / split / merge rebuild stats.json from them)")
+        return
+    rows = episodes.to_pylist()
+    per_episode = [{k: {s: row[f"stats/{k}/{s}"] for s in STAT_KEYS} for k in _stat_features(info)} for row in rows]
+    try:
+        aggregate_stats([cast_stats_to_numpy(e) for e in per_episode])
+    except (ValueError, TypeError, KeyError) as exc:
+        problems.append(f"{name}: meta/episodes statistics are rejected by LeRobot's stats validation: {exc}")
+        return
+    if data is None:  # the features to recompute from are not there (reported by the caller)
+        return
+    for row, ep_stats in zip(rows, per_episode):
+        rows_of = data[data["episode_index"] == row["episode_index"]]
+        for key in (schemas.EXPORT_FEATURES["state"], schemas.EXPORT_FEATURES["action"]):
+            want, valid = feature_stats(np.stack(rows_of[key].to_numpy()), np.stack(rows_of[schemas.EXPORT_VALIDITY[key]].to_numpy()))
+            want = fill_unsupervised(want, valid, stats[key])
+            bad = [s for s in STAT_KEYS if not np.allclose(ep_stats[key][s], want[s], atol=1e-5, rtol=1e-5)]
+            if bad:
+                problems.append(f"{name}: episode {row['episode_index']}: meta/episodes stats/{key}/{bad[0]} differs from its rows")
+                break
+
+
+def _check_policy_inputs(ds, problems: list[str]) -> None:
+    """The shard's features as a LeRobot policy takes them: every STATE/ACTION feature numeric, and the
+    pre-/post-processor `lerobot-train` builds (ACT's: normalize inputs, unnormalize actions) running
+    on a batch of two frames with the shard's stats."""
+    import torch
+    from lerobot.configs.types import FeatureType
+    from lerobot.policies import make_pre_post_processors
+    from lerobot.policies.act.configuration_act import ACTConfig
+    from lerobot.utils.collate import lerobot_collate_fn
+    from lerobot.utils.feature_utils import dataset_to_policy_features
+
+    name = ds.root.name
+    features = dataset_to_policy_features(ds.meta.features)
+    for key, feature in features.items():
+        dtype = ds.meta.features[key]["dtype"]
+        if feature.type in (FeatureType.STATE, FeatureType.ACTION) and dtype not in ("float32", "float64", "float16"):
+            problems.append(f"{name}: feature {key} ({dtype}) is a policy {feature.type.value} input by its name, "
+                            "and LeRobot's normalizer cannot take it (masks belong outside observation.* / action*)")
+    actions = [k for k, f in features.items() if f.type is FeatureType.ACTION]
+    if actions != ["action"]:
+        problems.append(f"{name}: policies need exactly one action feature named 'action', the shard has {actions}")
+    try:
+        config = ACTConfig(device="cpu", pretrained_backbone_weights=None)
+        config.output_features = {k: f for k, f in features.items() if f.type is FeatureType.ACTION}
+        config.input_features = {k: f for k, f in features.items() if k not in config.output_features}
+        config.validate_features()
+        preprocess, postprocess = make_pre_post_processors(config, dataset_stats=ds.meta.stats)
+        batch = preprocess(lerobot_collate_fn([ds[0], ds[len(ds) - 1]]))
+        for key in config.input_features:
+            if key in batch and isinstance(batch[key], torch.Tensor) and not torch.isfinite(batch[key].float()).all():
+                problems.append(f"{name}: {key} is not finite after LeRobot's normalization")
+        postprocess(batch["action"])
+    except Exception as exc:  # whatever LeRobot raises is the finding
+        problems.append(f"{name}: LeRobot's policy pre-processor fails on the shard: {type(exc).__name__}: {exc}")
+
+
+def _check_multi_dataset(root: Path, paths: list[str], problems: list[str]) -> None:
+    """`MultiLeRobotDataset` over every shard (it aggregates their stats.json the way merges do)."""
+    import logging
+
+    from lerobot.datasets import MultiLeRobotDataset
+
+    # it warns once per shard that cameras not in every shard are left out: expected in a mixture
+    logging.getLogger("lerobot.datasets.multi_dataset").setLevel(logging.ERROR)
+    try:
+        multi = MultiLeRobotDataset(paths, root=root, video_backend="pyav")
+        multi[len(multi) - 1]
+    except Exception as exc:  # whatever LeRobot raises is the finding
+        problems.append(f"mixture: MultiLeRobotDataset over its {len(paths)} shards fails: {type(exc).__name__}: {exc}")
 
 
 def check_export(root: Path) -> CheckReport:
@@ -134,6 +246,9 @@ def check_export(root: Path) -> CheckReport:
                 f"{entry['name']}: mixture.json says {entry['episodes']} episodes / {entry['frames']} frames, "
                 f"the shard has {found['episodes']} / {found['frames']}"
             )
+    present = [e["path"] for e in manifest.get("shards", []) if (root / e["path"] / "meta" / "info.json").exists()]
+    if present:
+        _check_multi_dataset(root, present, report.problems)
     total = sum(s.get("weight", 0.0) for s in manifest.get("shards", []))
     if manifest.get("shards") and abs(total - 1.0) > 1e-6:
         report.problems.append(f"mixture.json: shard weights sum to {total:.6f}, not 1")

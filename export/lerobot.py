@@ -30,7 +30,7 @@ import schemas
 from activescale import __version__, executors
 from activescale.storage import Storage, StorageError
 from activescale.workspace import Workspace
-from export.stats import histogram_stats, vector_stats
+from export.stats import STAT_KEYS, feature_stats, fill_unsupervised, histogram_stats
 from export.video import CODECS, StreamCopyWriter, StreamEncoder, VideoError, codec_by_name, media_facts, probe
 from transforms.balance import mixture_weights
 from transforms.normalize import MaskedStats
@@ -41,6 +41,7 @@ CHUNKS_SIZE = 1000
 DATA_FILE_SIZE_MB = 100
 VIDEO_FILE_SIZE_MB = 200
 DEFAULT_SHARD_FRAMES = 200_000
+SHARD_FORMAT = 2  # what a shard's files look like for given inputs; a rerun rebuilds shards of another format
 WINDOW = WindowSpec()  # history −48, −32, −16, 0 and a 50-step action chunk (ARCHITECTURE.md §4)
 EMBODIMENT_GROUP = {"robot": "robot", "human": "human"}
 
@@ -65,26 +66,28 @@ def _feature(dtype: str, shape: tuple[int, ...], names) -> dict:
     return {"dtype": dtype, "shape": list(shape), "names": names}
 
 
+_EXPORTED = schemas.EXPORT_FEATURES
+STATE, STATE_VALID = _EXPORTED["state"], _EXPORTED["state_mask"]
+ACTION, ACTION_VALID = _EXPORTED["action"], _EXPORTED["action_mask"]
+CAMERA_POSE, CAMERA_POSE_VALID = _EXPORTED["camera_pose"], _EXPORTED["camera_pose_valid"]
+_POSE23, _POSE9 = list(schemas.STATE_NAMES), list(schemas.CAMERA_POSE_NAMES)
+# exported feature -> (frame-table column, LeRobot feature entry); masks are bool under `valid.` (schemas)
 VECTOR_FEATURES = {
-    "observation.state": ("state", _feature("float32", (schemas.STATE_DIM,), list(schemas.STATE_NAMES))),
-    "observation.state_mask": ("state_mask", _feature("bool", (schemas.STATE_DIM,), list(schemas.STATE_NAMES))),
-    "action": ("action", _feature("float32", (schemas.STATE_DIM,), list(schemas.STATE_NAMES))),
-    "action_mask": ("action_mask", _feature("bool", (schemas.STATE_DIM,), list(schemas.STATE_NAMES))),
-    "observation.camera_pose": ("camera_pose", _feature("float32", (schemas.CAMERA_POSE_DIM,), list(schemas.CAMERA_POSE_NAMES))),
-    "observation.camera_pose_valid": ("camera_pose_valid", _feature("bool", (1,), None)),
-    "observation.base_velocity": ("base_velocity", _feature("float32", (2,), list(schemas.BASE_VELOCITY_NAMES))),
-    "observation.base_velocity_valid": ("base_velocity_valid", _feature("bool", (1,), None)),
-    "subtask_index": ("subtask_index", _feature("int64", (1,), None)),
+    _EXPORTED[column]: (column, _feature(dtype, shape, names))
+    for column, dtype, shape, names in (
+        ("state", "float32", (schemas.STATE_DIM,), _POSE23),
+        ("state_mask", "bool", (schemas.STATE_DIM,), _POSE23),
+        ("action", "float32", (schemas.STATE_DIM,), _POSE23),
+        ("action_mask", "bool", (schemas.STATE_DIM,), _POSE23),
+        ("camera_pose", "float32", (schemas.CAMERA_POSE_DIM,), _POSE9),
+        ("camera_pose_valid", "bool", (1,), None),
+        ("base_velocity", "float32", (2,), list(schemas.BASE_VELOCITY_NAMES)),
+        ("base_velocity_valid", "bool", (1,), None),
+        ("subtask_index", "int64", (1,), None),
+    )
 }
-# What masks which feature in the statistics.
-STAT_MASKS = {
-    "observation.state": "observation.state_mask",
-    "action": "action_mask",
-    "observation.camera_pose": "observation.camera_pose_valid",
-    "observation.base_velocity": "observation.base_velocity_valid",
-}
-DICTIONARY_COLUMNS = ["episode_index", "task_index", "subtask_index", "observation.state_mask", "action_mask",
-                      "observation.camera_pose_valid", "observation.base_velocity_valid"]
+STAT_MASKS = dict(schemas.EXPORT_VALIDITY)  # what masks which feature in the statistics
+DICTIONARY_COLUMNS = ["episode_index", "task_index", "subtask_index", *STAT_MASKS.values()]
 DEFAULT_FEATURES = {
     "timestamp": _feature("float32", (1,), None),
     "frame_index": _feature("int64", (1,), None),
@@ -388,8 +391,8 @@ def _episode_columns(ws: Workspace, ep: dict, fps: int) -> tuple[dict[str, np.nd
     for key, (src, feat) in VECTOR_FEATURES.items():
         width = feat["shape"][0] if feat["shape"] != [1] else None
         cols[key] = _column(frames, src, width).astype(np.dtype(feat["dtype"]))
-    cols["action"], cols["action_mask"] = _next_frame_actions(
-        cols["action"], cols["action_mask"], cols["observation.state"], cols["observation.state_mask"],
+    cols[ACTION], cols[ACTION_VALID] = _next_frame_actions(
+        cols[ACTION], cols[ACTION_VALID], cols[STATE], cols[STATE_VALID],
         (ep.get("action_next_frame_dims") or []) if step > 1 else [],
     )
     return cols, clip_start, clip_end, step
@@ -403,8 +406,8 @@ def window_arrays(cols: dict[str, np.ndarray], human: bool) -> dict[str, np.ndar
     Robot windows only repeat frames (fixed robot frames), so each frame is one row weighted by how
     many windows hold it (`chunk_weights`) — the same statistics, exactly, without the K× copy.
     """
-    state, state_mask = cols["observation.state"].astype(np.float64), cols["observation.state_mask"].astype(bool)
-    action, action_mask = cols["action"].astype(np.float64), cols["action_mask"].astype(bool)
+    state, state_mask = cols[STATE].astype(np.float64), cols[STATE_VALID].astype(bool)
+    action, action_mask = cols[ACTION].astype(np.float64), cols[ACTION_VALID].astype(bool)
     n = len(state)
     if not human:
         return {
@@ -412,7 +415,7 @@ def window_arrays(cols: dict[str, np.ndarray], human: bool) -> dict[str, np.ndar
             "action": action, "action_mask": action_mask, "action_weight": chunk_weights(n, WINDOW),
         }
     w = gather_windows(
-        state, state_mask, action, action_mask, cols["observation.camera_pose"], cols["observation.camera_pose_valid"], WINDOW, reanchor=True
+        state, state_mask, action, action_mask, cols[CAMERA_POSE], cols[CAMERA_POSE_VALID], WINDOW, reanchor=True
     )
     return {  # no weights: every row counts once (and the quantiles take numpy's O(n) selection path)
         "state": w.state, "state_mask": w.state_mask,
@@ -446,7 +449,7 @@ def _workspace_video_facts(ws: Workspace, cam: dict, frames: int, fps: int) -> d
 def _episode_piece(ws: Workspace, job: EpisodeExportJob, tmp: Path) -> dict:
     ep = job.episode
     cols, clip_start, clip_end, step = _episode_columns(ws, ep, job.fps)
-    n = len(cols["observation.state"])
+    n = len(cols[STATE])
     spans = len(ep["subtasks"] or [])
     if cols["subtask_index"].max(initial=-1) >= spans:
         raise ExportError(f"{ep['episode_id']}: subtask_index {cols['subtask_index'].max()} but the episode has {spans} subtasks")
@@ -515,6 +518,7 @@ def _assemble_shard(
     data_path.parent.mkdir(parents=True)
     videos = {role: _VideoFiles(dest, video_key(role), fps, concat_videos) for role in roles}
     episode_rows = []
+    episode_stats: list[dict[str, tuple[dict, list[int] | None]]] = []  # per episode: feature -> (stats, valid counts)
     collected: dict[str, list[np.ndarray]] = {k: [] for k in [*VECTOR_FEATURES, *DEFAULT_FEATURES]}
     histograms = {role: np.zeros(3 * 256, dtype=np.int64) for role in roles}
     histogram_frames = dict.fromkeys(roles, 0)
@@ -547,6 +551,7 @@ def _assemble_shard(
             writer.write_table(table)  # one row group per episode, as LeRobot writes it
             for key, arr in cols.items():
                 collected[key].append(arr)
+            episode_stats.append({key: feature_stats(arr, cols.get(STAT_MASKS.get(key))) for key, arr in cols.items()})
             with out.local_path(f"{piece_dir}/windows.npz") as path, np.load(path) as arrays:
                 _add_windows(window_state, window_action, arrays)
 
@@ -570,6 +575,7 @@ def _assemble_shard(
                     row.update(videos[role].append(media, n, video["timestamps_on_grid"]))
                 histograms[role] += np.asarray(video["image_histogram"], dtype=np.int64)
                 histogram_frames[role] += video["image_histogram_frames"]
+                episode_stats[-1][video_key(role)] = (histogram_stats(video["image_histogram"], video["image_histogram_frames"]), None)
             row["meta/episodes/chunk_index"] = 0
             row["meta/episodes/file_index"] = 0
             episode_rows.append(row)
@@ -582,8 +588,7 @@ def _assemble_shard(
 
     # meta/
     meta = dest / "meta"
-    (meta / "episodes" / "chunk-000").mkdir(parents=True)
-    pq.write_table(pa.Table.from_pylist(episode_rows), meta / "episodes" / "chunk-000" / "file-000.parquet")
+    meta.mkdir()
     _write_indexed_table(tasks, "task", "task_index", meta / "tasks.parquet")
     _write_indexed_table(subtasks, "subtask", "subtask_index", meta / "subtasks.parquet")
     features = {key: feat for key, (_, feat) in VECTOR_FEATURES.items()}
@@ -623,19 +628,33 @@ def _assemble_shard(
     }
     (meta / "info.json").write_text(json.dumps(info_json, indent=4))
 
-    merged = {k: np.concatenate(v) for k, v in collected.items()}
-    stats = {}
-    for key, arr in merged.items():
+    # Statistics exact over the shard, masked values excluded, in LeRobot's shape; the same per episode
+    # in meta/episodes' stats/* columns, from which LeRobot's edit and merge tools rebuild stats.json.
+    stats, valid_counts = {}, {}
+    for key in [k for k in features if k in collected]:
+        arr = np.concatenate(collected[key])
         mask_key = STAT_MASKS.get(key)
-        mask = None
-        if mask_key:
-            mask = merged[mask_key]
-            if mask.ndim == 1 and arr.ndim == 2:
-                mask = np.repeat(mask[:, None], arr.shape[1], axis=1)
-        stats[key] = vector_stats(arr.astype(np.float64), mask)
+        stats[key], counted = feature_stats(arr, np.concatenate(collected[mask_key]) if mask_key else None)
+        if counted is not None:
+            valid_counts[key] = counted
     for role in roles:
         stats[video_key(role)] = histogram_stats(histograms[role].reshape(3, 256), histogram_frames[role])
+    stats = {key: stats[key] for key in features if key in stats}  # LeRobot's order: that of the features
     (meta / "stats.json").write_text(json.dumps(stats, indent=4))
+    (meta / "episodes" / "chunk-000").mkdir(parents=True)
+    for row, per_feature in zip(episode_rows, episode_stats, strict=True):
+        stats_columns = {}
+        for key in stats:
+            values, counted = per_feature[key]
+            if counted is not None:
+                values = fill_unsupervised(values, counted, stats[key])
+            stats_columns.update({f"stats/{key}/{stat}": values[stat] for stat in STAT_KEYS})
+        tail = {k: row.pop(k) for k in ("meta/episodes/chunk_index", "meta/episodes/file_index")}
+        row.update(stats_columns)
+        row.update(tail)  # LeRobot's column order: bookkeeping, videos, stats, then the episodes file
+    pq.write_table(pa.Table.from_pylist(episode_rows, schema=_episodes_schema(episode_rows[0], features)),
+                   meta / "episodes" / "chunk-000" / "file-000.parquet")
+    (meta / ACTIVESCALE_STATS).write_text(json.dumps(_stats_notes(index, valid_counts), indent=1))
 
     shard = {
         "name": plan.name,
@@ -652,6 +671,46 @@ def _assemble_shard(
     }
     return shard, window_state, window_action
 
+ACTIVESCALE_STATS = "activescale_stats.json"  # under meta/: what LeRobot's stats.json has no place for
+
+
+def _episodes_schema(row: dict, features: dict) -> pa.Schema:
+    """meta/episodes' columns with the types LeRobot's own writer gives them (stats as float lists,
+    image stats nested (3, 1, 1), counts as int64 lists), whatever Python values a column holds."""
+    fields = []
+    for name, value in row.items():
+        if name.startswith("stats/"):
+            _, key, stat = name.split("/")
+            if stat == "count":
+                kind = pa.list_(pa.int64())
+            elif features[key]["dtype"] in ("video", "image"):
+                kind = pa.list_(pa.list_(pa.list_(pa.float64())))
+            else:
+                kind = pa.list_(pa.float64())
+        elif name == "tasks":
+            kind = pa.list_(pa.string())
+        else:
+            kind = pa.float64() if isinstance(value, float) else pa.int64()
+        fields.append(pa.field(name, kind))
+    return pa.schema(fields)
+
+
+def _stats_notes(frames: int, valid_counts: dict[str, list[int]]) -> dict:
+    """meta/activescale_stats.json: the per-dimension valid counts LeRobot's (1,)-shaped `count` cannot
+    hold, and how the statistics beside it were computed."""
+    return {
+        "format": "activescale-stats/1",
+        "frames": frames,
+        "valid_count": valid_counts,
+        "masks": {key: STAT_MASKS[key] for key in valid_counts},
+        "method": "exact over the shard: masked values excluded from min, max, mean, std and the quantiles "
+                  "(numpy's linear interpolation); count = frames, as LeRobot defines it",
+        "episode_stats": "meta/episodes stats/* columns are the same per episode; a dimension with no valid value "
+                         "in an episode carries the shard's statistics of that dimension there, so LeRobot's "
+                         "frame-weighted merge is not pulled toward a placeholder",
+    }
+
+
 def _shard_fps(plan: ShardPlan) -> int:
     fps_values = {e["fps"] for e in plan.episodes}
     if len(fps_values) != 1:
@@ -665,6 +724,7 @@ def _signature(plan: ShardPlan, resize, fps, concat_videos) -> str:
 
     parts = {
         "exporter": __version__,
+        "shard_format": SHARD_FORMAT,
         "resize": list(resize) if resize else None,
         "fps": fps,
         "concat_videos": concat_videos,

@@ -66,3 +66,41 @@ def histogram_stats(counts: np.ndarray, samples: int) -> dict[str, list]:
 def image_stats(samples: list[np.ndarray]) -> dict[str, list]:
     """Per-channel statistics of RGB uint8 samples `[H, W, 3]` (see `histogram_stats`)."""
     return histogram_stats(image_histogram(samples), len(samples))
+
+
+def feature_stats(values: np.ndarray, valid: np.ndarray | None = None) -> tuple[dict[str, list], list[int] | None]:
+    """One feature's statistics in the shape LeRobot writes and validates, and, for a masked feature,
+    how many values of each dimension are valid.
+
+    Masked values are left out of min … q99; `count` is LeRobot's: the number of rows, shape (1,)
+    (its aggregation weights whole features by it and rejects any other shape). A `valid` of shape
+    `[N]` masks whole rows of a `[N, D]` feature.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    if valid is None:
+        return vector_stats(v), None
+    mask = np.asarray(valid, dtype=bool)
+    if mask.ndim == 1 and v.ndim == 2:
+        mask = np.repeat(mask[:, None], v.shape[1], axis=1)
+    stats = vector_stats(v, mask)
+    valid_count = [int(c) for c in stats["count"]]
+    stats["count"] = [int(len(v))]
+    return stats, valid_count
+
+
+def fill_unsupervised(episode: dict[str, list], valid_count: list[int], shard: dict[str, list]) -> dict[str, list]:
+    """An episode's statistics with each dimension that has no valid value in it taken from the shard.
+
+    LeRobot merges per-episode statistics weighted by each episode's frame count, whatever its mask;
+    a placeholder there (zeros) would pull every merged mean, min and max of that dimension toward it.
+    The shard's own statistics of the dimension are the neutral choice LeRobot's format allows.
+    """
+    empty = [j for j, c in enumerate(valid_count) if c == 0]
+    if not empty:
+        return episode
+    out = {k: list(v) for k, v in episode.items()}
+    for key, values in out.items():
+        if key != "count":
+            for j in empty:
+                values[j] = shard[key][j]
+    return out

@@ -6,6 +6,7 @@ import av
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+import torch
 from lerobot.datasets import LeRobotDataset
 
 import schemas
@@ -49,7 +50,7 @@ def test_shard_loads_with_features_shapes_and_lengths(exported):
     assert item["episode_index"].item() == 1 and item["frame_index"].item() == 5
     assert item["task"] == "open the drawer"
     assert tuple(item["observation.images.front"].shape) == (3, 480, 640)
-    assert item["observation.state_mask"].dtype.is_floating_point is False
+    assert item["valid.observation.state"].dtype == torch.bool
 
 
 def test_values_equal_the_workspace_frame_table(exported):

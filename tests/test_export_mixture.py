@@ -54,7 +54,7 @@ def test_every_shard_loads_with_its_episodes_and_groups_are_balanced(mixture):
         assert tuple(last["observation.images.front"].shape) in ((3, 48, 64), (3, 64, 64))
         frames = pq.read_table(ws.path(eps[-1]["frames_path"]))
         want = np.asarray(frames.column("action_mask").to_pylist()[-1])
-        np.testing.assert_array_equal(last["action_mask"].numpy(), want)
+        np.testing.assert_array_equal(last["valid.action"].numpy(), want)
         assert last["task"] == (eps[-1]["task"] or "")
 
 

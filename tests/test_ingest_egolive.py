@@ -286,7 +286,7 @@ def test_export_of_a_front_only_human_source_loads_in_lerobot(release, tmp_path)
     assert ds.meta.total_episodes == len(GOOD)
     assert [int(x) for x in ds.meta.episodes["length"]] == [e["frame_count"] for e in catalog]
     assert "observation.images.front" in ds.meta.features and "observation.images.left_wrist" not in ds.meta.features
-    for key in ("observation.state", "observation.state_mask", "action", "action_mask", "observation.camera_pose", "subtask_index"):
+    for key in ("observation.state", "valid.observation.state", "action", "valid.action", "observation.camera_pose", "subtask_index"):
         assert key in ds.meta.features
     assert any(s.get("group") == "human" for s in mixture["shards"])
     start = int(ds.meta.episodes["dataset_from_index"][0])

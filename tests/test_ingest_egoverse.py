@@ -132,7 +132,9 @@ def test_sentinel_and_zero_rows_are_masked_and_left_out_of_statistics(ingested, 
     stats = json.loads((out / "h/egoverse-0000/meta/stats.json").read_text())
     states = np.concatenate([frames(ws, eid)["state"] for eid in sorted(rows(ws))])
     masks = np.concatenate([frames(ws, eid)["state_mask"] for eid in sorted(rows(ws))])
-    assert stats["observation.state"]["count"][0] == int(masks[:, 0].sum()) < len(states)
+    assert stats["observation.state"]["count"] == [len(states)]  # LeRobot's count: rows
+    valid = json.loads((out / "h/egoverse-0000/meta/activescale_stats.json").read_text())["valid_count"]
+    assert valid["observation.state"][0] == int(masks[:, 0].sum()) < len(states)
     np.testing.assert_allclose(stats["observation.state"]["mean"][0], states[masks[:, 0], 0].mean(), atol=1e-6)
     np.testing.assert_allclose(stats["observation.state"]["min"][7], states[masks[:, 7], 7].min(), atol=1e-6)
 
@@ -201,5 +203,5 @@ def test_export_loads_in_lerobot(ingested, tmp_path):
     assert "observation.images.left_wrist" not in ds.meta.features  # humans have only the head camera
     item = ds[25]
     assert tuple(item["observation.images.front"].shape) == (3, H, W)
-    assert item["observation.state_mask"][0].item() is False  # frame 25: left hand lost (sentinel)
+    assert item["valid.observation.state"][0].item() is False  # frame 25: left hand lost (sentinel)
     assert item["task"] == "Fold the shirt on the table into a square."

@@ -389,7 +389,7 @@ def test_export_loads_in_lerobot_with_features_shapes_and_lengths(exported):
     assert [int(x) for x in ds.meta.episodes["length"]] == [e["frame_count"] for e in catalog]
     assert len(ds) == sum(e["frame_count"] for e in catalog)
     shapes = {k: tuple(v["shape"]) for k, v in ds.meta.features.items()}
-    assert shapes["observation.state"] == (23,) and shapes["action"] == (23,) and shapes["action_mask"] == (23,)
+    assert shapes["observation.state"] == (23,) and shapes["action"] == (23,) and shapes["valid.action"] == (23,)
     for role in schemas.CAMERA_ROLES:
         assert ds.meta.features[f"observation.images.{role}"]["dtype"] == "video"
         assert shapes[f"observation.images.{role}"] == (48, 64, 3)
@@ -402,7 +402,7 @@ def test_export_loads_in_lerobot_with_features_shapes_and_lengths(exported):
     assert tuple(item["observation.images.front"].shape) == (3, 48, 64)
     state = _array(_frames_of(ws, second["episode_id"]), "state")
     np.testing.assert_array_equal(item["observation.state"].numpy(), state[5].astype(np.float32))
-    assert not bool(item["observation.camera_pose_valid"])
+    assert not bool(item["valid.observation.camera_pose"])
 
 
 def test_exported_mp4_holds_the_source_packets_unchanged(exported, ingested):

@@ -291,7 +291,7 @@ def test_infer_gives_a_denormalized_chunk_in_the_source_frame_and_its_throughput
     # de-anchor): it must be the episode's own world-frame actions again.
     table = pq.read_table(mixture.root / "egoverse-0000/data/chunk-000/file-000.parquet").to_pydict()
     raw = np.asarray(table["action"])[20:70]
-    raw_mask = np.asarray(table["action_mask"])[20:70]
+    raw_mask = np.asarray(table["valid.action"])[20:70]
     recorded = np.array([[np.nan if v is None else v for v in row] for row in r["recorded_action"]])[: len(raw)]
     for block in (slice(0, 7), slice(7, 14), slice(14, 21)):
         rows = raw_mask[:, block].all(axis=1)

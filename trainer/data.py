@@ -25,11 +25,13 @@ import pyarrow.parquet as pq
 import torch
 import torch.nn.functional as F
 
+import schemas
 from transforms.balance import BalancedSampler
 from transforms.normalize import MODES, normalize
 from transforms.window import Windows, WindowSpec, earliest_usable, reanchor_windows
 
 WRIST_ROLES = ("left_wrist", "right_wrist")
+_F = schemas.EXPORT_FEATURES  # frame-table column -> the shard's LeRobot feature
 MIXTURE_FORMAT = "activescale-mixture/1"
 
 
@@ -102,6 +104,11 @@ def select_shards(mixture: Mixture, sources: tuple[str, ...] | None, groups: tup
     for s in shards:
         if not (mixture.root / s["path"] / "meta" / "info.json").exists():
             raise TrainerError(f"shard {s['name']}: {mixture.root / s['path']} is not a LeRobot dataset (meta/info.json missing)")
+        features = json.loads((mixture.root / s["path"] / "meta" / "info.json").read_text()).get("features", {})
+        missing = [key for key in _F.values() if key not in features]
+        if missing:
+            raise TrainerError(f"shard {s['name']}: has no {', '.join(missing)} (exported by an older activescale?); "
+                               "export the workspace again")
         if mixture.history_key not in s.get("cameras", []):
             raise TrainerError(f"shard {s['name']}: has no {mixture.history_key}, the camera the window's history is taken from")
     return shards
@@ -262,10 +269,10 @@ class MixtureDataset(torch.utils.data.Dataset):
             chunk = [k / fps for k in range(self.window.chunk_length)]
             delta = {
                 self.mixture.history_key: history,
-                "observation.camera_pose": history,
-                "observation.camera_pose_valid": history,
-                "action": chunk,
-                "action_mask": chunk,
+                _F["camera_pose"]: history,
+                _F["camera_pose_valid"]: history,
+                _F["action"]: chunk,
+                _F["action_mask"]: chunk,
             }
             self._datasets[shard] = LeRobotDataset(f"activescale/{s['name']}", root=self.mixture.root / s["path"], delta_timestamps=delta, video_backend="pyav")
         return self._datasets[shard]
@@ -283,12 +290,12 @@ class MixtureDataset(torch.utils.data.Dataset):
 
         history_pad = item[f"{self.mixture.history_key}_is_pad"].numpy()
         windows = Windows(
-            camera_history=item["observation.camera_pose"].numpy()[None].astype(np.float64),
-            camera_history_valid=(item["observation.camera_pose_valid"].numpy().reshape(-1) & ~item["observation.camera_pose_is_pad"].numpy())[None],
-            state=item["observation.state"].numpy()[None].astype(np.float64),
-            state_mask=item["observation.state_mask"].numpy()[None],
-            action=item["action"].numpy()[None].astype(np.float64),
-            action_mask=(item["action_mask"].numpy() & ~item["action_is_pad"].numpy()[:, None])[None],
+            camera_history=item[_F["camera_pose"]].numpy()[None].astype(np.float64),
+            camera_history_valid=(item[_F["camera_pose_valid"]].numpy().reshape(-1) & ~item[f"{_F['camera_pose']}_is_pad"].numpy())[None],
+            state=item[_F["state"]].numpy()[None].astype(np.float64),
+            state_mask=item[_F["state_mask"]].numpy()[None],
+            action=item[_F["action"]].numpy()[None].astype(np.float64),
+            action_mask=(item[_F["action_mask"]].numpy() & ~item[f"{_F['action']}_is_pad"].numpy()[:, None])[None],
             anchor_found=np.zeros(1, dtype=bool),
         )
         reanchor = self.reanchor[shard["name"]]

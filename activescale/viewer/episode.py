@@ -242,17 +242,8 @@ def _ordered(cameras: list[Camera]) -> list[Camera]:
 
 # -- export ----------------------------------------------------------------------------------------
 
-# LeRobot feature name -> workspace frame-table name (export/lerobot.py VECTOR_FEATURES, reversed).
-_EXPORT_VECTORS = {
-    "state": "observation.state",
-    "state_mask": "observation.state_mask",
-    "action": "action",
-    "action_mask": "action_mask",
-    "camera_pose": "observation.camera_pose",
-    "camera_pose_valid": "observation.camera_pose_valid",
-    "base_velocity": "observation.base_velocity",
-    "base_velocity_valid": "observation.base_velocity_valid",
-}
+# workspace frame-table name -> LeRobot feature name of an export
+_EXPORT_VECTORS = {column: schemas.EXPORT_FEATURES[column] for column in _VECTOR_NAMES}
 _IMAGE_PREFIX = "observation.images."
 
 
