@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml
 	@$(PYTHON_312) -c 'import sys; assert sys.version_info >= (3, 12), f"Python >= 3.12 needed, found {sys.version.split()[0]} at {sys.executable}"'
 	test -x $(PY) || $(PYTHON_312) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev,ray]'
+	$(PY) -m pip install --quiet -e '.[dev,ray,lerobot-train]'
 	touch $(STAMP)
 
 setup: $(STAMP)
