@@ -671,6 +671,7 @@ def _assemble_shard(
     }
     return shard, window_state, window_action
 
+
 ACTIVESCALE_STATS = "activescale_stats.json"  # under meta/: what LeRobot's stats.json has no place for
 
 
