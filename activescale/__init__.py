@@ -3,7 +3,7 @@
 import os as _os
 import sys as _sys
 
-__version__ = "0.1.0"
+from core import __version__  # noqa: F401 (the distribution's version, kept in the ground package)
 
 
 def exit_now(code: int) -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from activescale import __version__, exit_now
 from activescale.executors import EXECUTORS, ExecutorError, default_workers
-from activescale.workspace import Workspace
+from core.workspace import Workspace
 
 EPILOG = """\
 stages talk only through the workspace (default ./workspace, or $ACTIVESCALE_WORKSPACE):
@@ -186,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
             "long (human; a lost track makes two clips) or a whole robot episode with actions.\n\n"
             "Each episode carries scene tags (indoor, outdoor, household, kitchen, retail, ...) and activity tags\n"
             "(manipulation, navigation, ...) derived at ingest from its scene/task/subtask text by the lexicon\n"
-            "(curation/lexicon.toml; text it cannot place goes to a local all-MiniLM-L6-v2 compared with tag\n"
+            "(core/lexicon.toml; text it cannot place goes to a local all-MiniLM-L6-v2 compared with tag\n"
             "descriptions), each with its reason, and quality figures per episode and clip. Catalogs from before\n"
             "curation, or tagged with another lexicon, are brought up to date first.\n\n"
             "--filter PRESET (curation/presets.toml; repeat to require several) and --where SQL drop clips. Kept\n"
@@ -218,7 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     curate.add_argument("--report", metavar="FILE.html", help="also write the report with histograms as one self-contained HTML file")
     curate.add_argument("--retag", action="store_true", help="re-derive every episode's tags (else only where the lexicon changed)")
     curate.add_argument("--recompute-quality", action="store_true", help="recompute quality figures and clips from the frame tables (else only where missing)")
-    curate.add_argument("--lexicon", action="append", default=[], metavar="FILE", help="lexicon TOML merged over curation/lexicon.toml (re-tags the catalog with it)")
+    curate.add_argument("--lexicon", action="append", default=[], metavar="FILE", help="lexicon TOML merged over core/lexicon.toml (re-tags the catalog with it)")
     curate.add_argument("--presets", action="append", default=[], metavar="FILE", help="presets TOML merged over curation/presets.toml")
     curate.add_argument("--list-presets", action="store_true", help="print the presets and downstream tasks, and exit")
 
@@ -463,7 +463,7 @@ def _curate(args) -> int:
         return 2
     print(text_report(result))
     if args.report:
-        from activescale.workspace import atomic_write_text
+        from core.workspace import atomic_write_text
 
         atomic_write_text(html_report(result), Path(args.report))
         print(f"report: {args.report}")
@@ -511,7 +511,7 @@ def _export_lerobot(args) -> int:
 
 
 def _view(args) -> int:
-    from activescale.viewer import (
+    from viewer import (
         ViewError,
         default_rrd_path,
         list_export,
@@ -638,8 +638,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     from export.lerobot import ExportError
     from ingest.errors import IngestError
-    from activescale.storage import StorageError
-    from activescale.workspace import WorkspaceError
+    from core.storage import StorageError
+    from core.workspace import WorkspaceError
 
     try:
         if args.command == "ingest" and args.source == "amp":

@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from activescale import executors  # noqa: E402
 from activescale.cli import main as cli  # noqa: E402
-from activescale.workspace import Workspace  # noqa: E402
+from core.workspace import Workspace  # noqa: E402
 from ingest_robot import scaled_release  # noqa: E402
 
 FPS = 30

@@ -34,8 +34,8 @@ sys.path.insert(0, str(ROOT))
 os.environ.setdefault("CI", "1")  # the rerun CLI (rrd verify) skips analytics
 
 from activescale.cli import main as cli  # noqa: E402
-from activescale.viewer import load_workspace_episode, write_recording  # noqa: E402
-from activescale.workspace import Workspace  # noqa: E402
+from viewer import load_workspace_episode, write_recording  # noqa: E402
+from core.workspace import Workspace  # noqa: E402
 from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag  # noqa: E402
 
 EPISODE = "amp/view_bench"

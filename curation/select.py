@@ -26,10 +26,10 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 import schemas
-from activescale.workspace import Workspace
+from core.workspace import Workspace
 from curation.embed import Embedder, EmbeddingError
 from curation.quality import quality_from_frames, window_frames
-from curation.tags import EpisodeText, Lexicon, load_lexicon, tag_texts, tagger_name
+from core.tags import EpisodeText, Lexicon, load_lexicon, tag_texts, tagger_name
 
 SHIPPED_PRESETS = Path(__file__).with_name("presets.toml")
 EMBEDDING_CACHE = "cache/text_embeddings.parquet"

@@ -25,7 +25,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
-from export.stats import STAT_KEYS, feature_stats, fill_unsupervised
+from transforms.stats import STAT_KEYS, feature_stats, fill_unsupervised
 
 DECODE_SAMPLES = 3  # frames per camera decoded through LeRobot
 

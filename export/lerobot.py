@@ -27,11 +27,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
-from activescale import __version__, executors
-from activescale.storage import Storage, StorageError
-from activescale.workspace import Workspace
-from export.stats import STAT_KEYS, feature_stats, fill_unsupervised, histogram_stats
-from export.video import CODECS, StreamCopyWriter, StreamEncoder, VideoError, codec_by_name, media_facts, probe
+from activescale import executors
+from core import __version__
+from core.storage import Storage, StorageError
+from core.workspace import Workspace
+from transforms.stats import STAT_KEYS, feature_stats, fill_unsupervised, histogram_stats
+from core.video import CODECS, StreamCopyWriter, StreamEncoder, VideoError, codec_by_name, media_facts, probe
 from transforms.balance import mixture_weights
 from transforms.normalize import MaskedStats
 from transforms.window import WindowSpec, chunk_weights, gather_windows
@@ -336,7 +337,7 @@ def _reencode(source: Path, start: int, end: int, size: tuple[int, int], fps: in
 # -- step 1: one episode's piece (any executor) ---------------------------------------------------
 
 PIECES = ".pieces"  # under the mixture folder; one subfolder per shard being written
-PIECE_VIDEO_FACTS = ("timestamps_on_grid", "image_histogram", "image_histogram_frames")  # of export.video.media_facts
+PIECE_VIDEO_FACTS = ("timestamps_on_grid", "image_histogram", "image_histogram_frames")  # of core.video.media_facts
 FAILURES = "failures.parquet"  # beside mixture.json while some episode cannot be exported (schemas.FAILURE)
 
 

@@ -20,10 +20,10 @@ import numpy as np
 import pyarrow as pa
 
 import schemas
-from activescale.workspace import Workspace
-from curation.quality import episode_quality
-from curation.tags import tag_episode
-from export.video import VideoError, media_facts, probe
+from core.workspace import Workspace
+from transforms.quality import episode_quality
+from core.tags import tag_episode
+from core.video import VideoError, media_facts, probe
 from ingest.errors import IngestError
 from transforms import se3
 

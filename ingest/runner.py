@@ -5,7 +5,7 @@ ingested episodes in `catalog/episodes.parquet` and failures in `catalog/failure
 
 Resumable: the stage writes an episode's frame table and media completely before it returns; the
 moment its result reaches this driver, the episode's catalog row (or the failure's) is written as its
-own small file in the workspace's journal (`catalog/pending/`, see activescale.workspace). The journal
+own small file in the workspace's journal (`catalog/pending/`, see core.workspace). The journal
 is compacted into the two tables every `COMPACT_EVERY_S` seconds and at the end. A run killed at any
 point (driver, workers, the whole machine) keeps every episode whose row was written, and the catalog
 readers see those rows, so a rerun with the same arguments skips exactly them. An episode whose
@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
 from activescale import executors
-from activescale.workspace import Workspace, WorkspaceError
+from core.workspace import Workspace, WorkspaceError
 
 COMPACT_EVERY_S = 5.0
 FLUSH_EVERY_S = COMPACT_EVERY_S  # the former name

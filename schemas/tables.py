@@ -31,7 +31,7 @@ CLIP = pa.struct(
         ("has_subtask_text", pa.bool_()),  # a subtask span with text overlaps the clip
     ]
 )
-"""A trainable stretch of an episode (curation/quality.py): for humans a run of valid camera poses
+"""A trainable stretch of an episode (transforms/quality.py): for humans a run of valid camera poses
 at least one training window long, for robots the whole episode when it has actions."""
 
 CAMERA = pa.struct(
@@ -52,7 +52,7 @@ CAMERA = pa.struct(
         ("source_frame_count", pa.int64()),
         ("dropped_frames", pa.int64()),  # grid ticks with no source frame within tolerance
         ("source_missing_frames", pa.int64()),  # frames the camera skipped at its own rate (gaps)
-        # Measured when the mp4 enters the workspace (export.video.media_facts), so export decodes nothing:
+        # Measured when the mp4 enters the workspace (core.video.media_facts), so export decodes nothing:
         ("media_bytes", pa.int64()),  # file size then; a different size now means the file changed
         ("timestamps_on_grid", pa.bool_()),  # frame k at k/fps from 0: linkable into a shard as it is
         ("image_histogram", pa.list_(pa.int64())),  # [3 × 256] RGB pixel counts of the sampled frames
@@ -88,7 +88,7 @@ EPISODE = pa.schema(
         ("dropped_frames", pa.int64()),
         ("max_position_jump_m", pa.float64()),
         ("max_rotation_jump_rad", pa.float64()),
-        # Curation quality figures (curation/quality.py), from the frame arrays at ingest.
+        # Curation quality figures (transforms/quality.py), from the frame arrays at ingest.
         ("max_camera_position_jump_m", pa.float64()),
         ("max_camera_rotation_jump_rad", pa.float64()),
         ("longest_valid_run", pa.int64()),  # frames of the longest run of valid camera poses

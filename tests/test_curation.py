@@ -11,10 +11,10 @@ import pytest
 
 import schemas
 from activescale.cli import main as cli
-from activescale.workspace import Workspace
+from core.workspace import Workspace
 from curation.embed import Embedder
-from curation.quality import episode_quality, window_frames
-from curation.tags import EpisodeText, LexiconError, load_lexicon, tag_texts
+from transforms.quality import episode_quality, window_frames
+from core.tags import EpisodeText, LexiconError, load_lexicon, tag_texts
 from transforms.window import WindowSpec
 
 

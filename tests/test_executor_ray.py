@@ -19,7 +19,7 @@ import ray  # noqa: F401 -- the ray group (make setup installs it): pip install 
 
 from activescale import executors
 from activescale.cli import main as cli
-from activescale.workspace import Workspace
+from core.workspace import Workspace
 from ingest.agibot import sample as agibot
 from ingest.egoverse import sample as egoverse
 

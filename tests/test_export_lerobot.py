@@ -11,7 +11,7 @@ from lerobot.datasets import LeRobotDataset
 
 import schemas
 from activescale.cli import main as cli
-from activescale.workspace import Workspace
+from core.workspace import Workspace
 from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
 
 

@@ -8,7 +8,7 @@ import pytest
 from lerobot.datasets import LeRobotDataset
 
 from activescale.cli import main as cli
-from activescale.workspace import Workspace
+from core.workspace import Workspace
 from ingest.agibot.sample import EpisodeSpec, write_sample_release
 from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
 from ingest.egolive.sample import EpisodeSpec as EgoliveSpec
@@ -257,8 +257,8 @@ def test_export_decodes_nothing_when_ingest_measured_the_media_and_remeasures_a_
     import shutil
 
     import export.lerobot as lerobot_export
-    from export.stats import IMAGE_STAT_WIDTH, image_histogram, image_sample_indices
-    from export.video import frame_grid_pts, sample_frames
+    from transforms.stats import IMAGE_STAT_WIDTH, image_histogram, image_sample_indices
+    from core.video import frame_grid_pts, sample_frames
 
     ws, _ = mixture
     for ep in ws.episodes().to_pylist():  # what ingest recorded equals an independent measurement of the file

@@ -22,7 +22,7 @@ import pytest
 
 import export.lerobot as lerobot_export
 from activescale.cli import main as cli
-from activescale.storage import Storage
+from core.storage import Storage
 from ingest.agibot.sample import EpisodeSpec, write_sample_release
 
 REPO = Path(__file__).resolve().parents[1]
@@ -120,7 +120,7 @@ def test_export_on_ray_gives_the_local_files(ray_session, local_ws, tmp_path, op
 def test_an_episode_that_fails_on_ray_is_reported_as_locally_and_only_its_shard_is_missing(ray_session, local_ws, tmp_path):
     import shutil
 
-    from activescale.workspace import Workspace
+    from core.workspace import Workspace
 
     broken = tmp_path / "ws"
     shutil.copytree(local_ws, broken)

@@ -16,7 +16,7 @@ from lerobot.datasets import LeRobotDataset
 
 import schemas
 from activescale.cli import main as cli
-from activescale.workspace import Workspace
+from core.workspace import Workspace
 from ingest.agibot import sample as S
 
 W, H, N = 64, 48, 45

@@ -8,8 +8,8 @@ from scipy.spatial.transform import Rotation
 
 import schemas
 from activescale.cli import main as cli
-from activescale.workspace import Workspace
-from export.video import probe
+from core.workspace import Workspace
+from core.video import probe
 from ingest.amp.rig import load_rig
 from ingest.amp.sample import CAMERA_INTRINSICS, NS, TOPICS, SampleSpec, bag_path_for, joint_trajectory, write_sample_bag
 from tests.dh import dh_flange

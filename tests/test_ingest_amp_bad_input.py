@@ -4,7 +4,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from activescale.cli import main as cli
-from activescale.workspace import Workspace
+from core.workspace import Workspace
 from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
 
 BAD = {

@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 
 import schemas
 from activescale.cli import main as cli
-from activescale.workspace import Workspace
+from core.workspace import Workspace
 from ingest.egolive import sample as S
 from ingest.egolive.layout import load_layout
 

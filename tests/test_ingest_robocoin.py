@@ -15,7 +15,7 @@ from lerobot.datasets import LeRobotDataset
 
 import schemas
 from activescale.cli import main as cli
-from activescale.workspace import Workspace
+from core.workspace import Workspace
 from export.lerobot import export_lerobot
 from ingest.robocoin import dataset_names, plan_jobs
 from ingest.robocoin.convert import FRAME_SCHEMA, ingest_episode

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from export.stats import QUANTILES, image_stats, vector_stats
+from transforms.stats import QUANTILES, image_stats, vector_stats
 
 
 def test_image_stats_from_histograms_equal_numpy_on_the_pixels():
@@ -41,7 +41,7 @@ def test_weighted_statistics_equal_those_of_the_expanded_values():
 
 
 def test_histogram_stats_merge_by_adding_counts():
-    from export.stats import histogram_stats, image_histogram
+    from transforms.stats import histogram_stats, image_histogram
 
     rng = np.random.default_rng(11)
     a = [rng.integers(0, 256, (9, 16, 3), dtype=np.uint8) for _ in range(3)]

@@ -25,8 +25,8 @@ import pytest
 
 import schemas
 from activescale.cli import main as cli
-from activescale.storage import Storage, StorageError, StorageFileNotFoundError
-from activescale.workspace import PENDING_REL, Workspace
+from core.storage import Storage, StorageError, StorageFileNotFoundError
+from core.workspace import PENDING_REL, Workspace
 from ingest.agibot import sample as S
 from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
 
@@ -251,7 +251,7 @@ def test_agibot_ingest_into_memory_local_and_file_uri_is_identical(agibot_releas
     assert_same_workspace(ws_uri, ws_local)
     assert (tmp_path / "uri" / "catalog" / "episodes.parquet").exists()  # file:// is the local folder
     # The viewer reads a remote workspace too (videos come as local copies for Rerun).
-    from activescale.viewer import load_workspace_episode
+    from viewer import load_workspace_episode
 
     eid = f"agibot/{AGIBOT_GOOD[0].task_id}-{AGIBOT_GOOD[0].episode_id}"
     viewed = load_workspace_episode(ws_mem, eid)

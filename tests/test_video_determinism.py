@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 
-from export.video import StreamEncoder, codec_by_name
+from core.video import StreamEncoder, codec_by_name
 
 CORES = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
 

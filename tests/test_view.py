@@ -17,9 +17,9 @@ from rerun.chunk import RrdReader
 
 import schemas
 from activescale.cli import main as cli
-from activescale.viewer import serve_command
-from activescale.viewer.recording import GRIPPER_WIDTH, series_path
-from activescale.workspace import Workspace
+from viewer import serve_command
+from viewer.recording import GRIPPER_WIDTH, series_path
+from core.workspace import Workspace
 from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
 from ingest.egoverse.sample import EpisodeSpec as EgoverseSpec
 from ingest.egoverse.sample import write_sample_episode as write_egoverse
@@ -294,7 +294,7 @@ def test_robot_window_stays_in_the_robot_frame(data, tmp_path):
 def test_lost_camera_pose_hides_the_frustum_and_a_short_video_is_refused(data, tmp_path):
     from dataclasses import replace
 
-    from activescale.viewer import ViewError, load_workspace_episode, write_recording
+    from viewer import ViewError, load_workspace_episode, write_recording
 
     ws, _ = data
     episode = load_workspace_episode(ws, HUMAN)

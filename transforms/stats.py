@@ -7,6 +7,10 @@ Values may carry integer weights (how many times each one occurs): the result is
 same call on the expanded array — quantiles interpolate between order statistics of the expanded
 data, as numpy's default does — without building it. Robot training windows use this: every frame's
 action is in up to K chunks, so window statistics are frame statistics with weights.
+
+Image statistics come from 256-bin histograms per channel of a few sampled frames per episode and
+camera. A histogram is exact for uint8 pixels and merges by addition, so the workspace stores one per
+camera at ingest (`image_histogram`) and export adds them up without decoding anything.
 """
 
 import numpy as np
@@ -74,3 +78,97 @@ def vector_stats(values: np.ndarray, mask: np.ndarray | None = None, weights: np
     if mask is not None and scalar:
         result["count"] = [int(count[0])]
     return result
+
+
+IMAGE_STAT_SAMPLES = 6  # frames sampled per episode and camera for image stats
+IMAGE_STAT_WIDTH = 160  # sampled frames are scaled to this width (aspect kept) before counting
+
+
+def image_sample_indices(frames: int) -> np.ndarray:
+    """Which frames of an episode are sampled for image statistics (evenly spread, ends included)."""
+    return np.unique(np.linspace(0, frames - 1, min(frames, IMAGE_STAT_SAMPLES)).round().astype(int))
+
+
+def image_histogram(samples: list[np.ndarray]) -> np.ndarray:
+    """`[3, 256]` pixel counts per RGB channel of uint8 samples `[H, W, 3]`."""
+    if not samples:
+        return np.zeros((3, 256), dtype=np.int64)
+    pixels = np.concatenate([s.reshape(-1, 3) for s in samples], axis=0)
+    return np.stack([np.bincount(pixels[:, c], minlength=256) for c in range(3)]).astype(np.int64)
+
+
+def histogram_stats(counts: np.ndarray, samples: int) -> dict[str, list]:
+    """Per-channel statistics from `[3, 256]` counts, in [0, 1], shaped (3, 1, 1) like LeRobot.
+
+    Quantiles interpolate linearly between order statistics (numpy's default), read off the
+    cumulative counts, so they equal numpy's on the pixels themselves.
+    """
+    counts = np.asarray(counts, dtype=np.float64).reshape(3, 256)
+    levels = np.arange(256, dtype=np.float64)
+    stats: dict[str, list] = {k: [] for k in ("min", "max", "mean", "std", *QUANTILE_KEYS)}
+    for c in range(3):
+        n = counts[c].sum()
+        if n == 0:
+            for values in stats.values():
+                values.append(0.0)
+            continue
+        present = np.flatnonzero(counts[c])
+        mean = float(counts[c] @ levels) / n
+        stats["min"].append(present[0] / 255.0)
+        stats["max"].append(present[-1] / 255.0)
+        stats["mean"].append(mean / 255.0)
+        stats["std"].append(float(np.sqrt(counts[c] @ (levels - mean) ** 2 / n)) / 255.0)
+        cum = np.cumsum(counts[c])
+        for key, q in zip(QUANTILE_KEYS, QUANTILES):
+            h = (n - 1) * q
+            lo = int(np.floor(h))
+            # the k-th smallest pixel (0-based) is the first level whose cumulative count exceeds k
+            v_lo = float(np.searchsorted(cum, lo, side="right"))
+            v_hi = float(np.searchsorted(cum, min(lo + 1, n - 1), side="right"))
+            stats[key].append((v_lo + (h - lo) * (v_hi - v_lo)) / 255.0)
+    out = {k: np.asarray(v).reshape(3, 1, 1).tolist() for k, v in stats.items()}
+    out["count"] = [int(samples)]
+    return out
+
+
+def image_stats(samples: list[np.ndarray]) -> dict[str, list]:
+    """Per-channel statistics of RGB uint8 samples `[H, W, 3]` (see `histogram_stats`)."""
+    return histogram_stats(image_histogram(samples), len(samples))
+
+
+def feature_stats(values: np.ndarray, valid: np.ndarray | None = None) -> tuple[dict[str, list], list[int] | None]:
+    """One feature's statistics in the shape LeRobot writes and validates, and, for a masked feature,
+    how many values of each dimension are valid.
+
+    Masked values are left out of min … q99; `count` is LeRobot's: the number of rows, shape (1,)
+    (its aggregation weights whole features by it and rejects any other shape). A `valid` of shape
+    `[N]` masks whole rows of a `[N, D]` feature.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    if valid is None:
+        return vector_stats(v), None
+    mask = np.asarray(valid, dtype=bool)
+    if mask.ndim == 1 and v.ndim == 2:
+        mask = np.repeat(mask[:, None], v.shape[1], axis=1)
+    stats = vector_stats(v, mask)
+    valid_count = [int(c) for c in stats["count"]]
+    stats["count"] = [int(len(v))]
+    return stats, valid_count
+
+
+def fill_unsupervised(episode: dict[str, list], valid_count: list[int], shard: dict[str, list]) -> dict[str, list]:
+    """An episode's statistics with each dimension that has no valid value in it taken from the shard.
+
+    LeRobot merges per-episode statistics weighted by each episode's frame count, whatever its mask;
+    a placeholder there (zeros) would pull every merged mean, min and max of that dimension toward it.
+    The shard's own statistics of the dimension are the neutral choice LeRobot's format allows.
+    """
+    empty = [j for j, c in enumerate(valid_count) if c == 0]
+    if not empty:
+        return episode
+    out = {k: list(v) for k, v in episode.items()}
+    for key, values in out.items():
+        if key != "count":
+            for j in empty:
+                values[j] = shard[key][j]
+    return out

@@ -6,7 +6,7 @@
 
 from pathlib import Path
 
-from activescale.workspace import Workspace, safe_native_id
+from core.workspace import Workspace, safe_native_id
 from ingest.agibot.config import AgibotConfig
 from ingest.agibot.layout import EpisodeFiles, index_release, load_task_info
 

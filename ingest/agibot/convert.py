@@ -24,8 +24,8 @@ import numpy as np
 import pyarrow as pa
 
 import schemas
-from activescale.workspace import Workspace
-from export.video import VideoError, probe
+from core.workspace import Workspace
+from core.video import VideoError, probe
 from ingest.agibot.config import AgibotConfig
 from ingest.agibot.errors import (
     ActionLongerThanStateError,

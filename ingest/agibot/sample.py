@@ -18,7 +18,7 @@ import h5py
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from export.video import CODECS, StreamEncoder
+from core.video import CODECS, StreamEncoder
 from ingest.amp.sample import SceneRenderer
 
 FPS = 30

@@ -5,7 +5,7 @@
 
 from pathlib import Path
 
-from activescale.workspace import Workspace, unique_native_ids
+from core.workspace import Workspace, unique_native_ids
 from ingest.amp.bag import find_bags
 from ingest.amp.rig import Rig
 

@@ -17,11 +17,11 @@ import pyarrow as pa
 from rosbags.highlevel import AnyReader
 
 import schemas
-from activescale import __version__
-from activescale.workspace import Workspace
-from curation.quality import episode_quality
-from curation.tags import tag_episode
-from export.video import StreamEncoder, VideoError, codec_by_name, media_facts
+from core import __version__
+from core.workspace import Workspace
+from transforms.quality import episode_quality
+from core.tags import tag_episode
+from core.video import StreamEncoder, VideoError, codec_by_name, media_facts
 from ingest.amp import messages as m
 from ingest.amp.bag import bag_files, open_bag
 from ingest.amp.errors import (
@@ -166,7 +166,7 @@ def _ingest(job: AmpJob) -> Outcome:
         "action_next_frame_dims": list(range(21)),  # realized poses at t+1; grippers are the teleop command
         "cameras": cameras,
         **quality,
-        **curation_figures,  # camera jumps, wrist coverage, text/action presence, clips (curation/quality.py)
+        **curation_figures,  # camera jumps, wrist coverage, text/action presence, clips (transforms/quality.py)
         "frames_path": frames_rel,
         "input_path": str(path),
         "content_hash": content_hash,

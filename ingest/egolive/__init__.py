@@ -12,7 +12,7 @@ root) and names them `egolive/<folder name>`; `ingest_episode` (in `convert`) is
 from fnmatch import fnmatch
 from pathlib import Path
 
-from activescale.workspace import Workspace, unique_native_ids
+from core.workspace import Workspace, unique_native_ids
 from ingest.egolive.layout import Layout
 
 SOURCE = "egolive"

@@ -37,9 +37,9 @@ import pyarrow as pa
 from scipy.spatial.transform import Rotation
 
 import schemas
-from activescale import __version__
-from activescale.workspace import Workspace
-from export.video import CODECS, StreamEncoder, VideoError, probe
+from core import __version__
+from core.workspace import Workspace
+from core.video import CODECS, StreamEncoder, VideoError, probe
 from ingest.common import (
     CameraFile,
     EpisodeArrays,

@@ -22,7 +22,7 @@ import h5py
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from export.video import CODECS, StreamEncoder
+from core.video import CODECS, StreamEncoder
 
 SOURCE_FPS = 60
 T0_NS = 1_745_000_000 * 10**9  # capture clock of the sample recordings

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from export.video import CODECS
+from core.video import CODECS
 from ingest.egoverse.errors import EgoverseConfigError
 
 

@@ -29,8 +29,8 @@ import zarr
 from zarr.errors import UnstableSpecificationWarning
 
 import schemas
-from activescale.workspace import Workspace
-from export.video import StreamEncoder, codec_by_name
+from core.workspace import Workspace
+from core.video import StreamEncoder, codec_by_name
 from ingest.common import (
     CameraFile,
     EpisodeArrays,

@@ -9,13 +9,13 @@ with `--platforms FILE`.
 import json
 from pathlib import Path
 
-from activescale.workspace import Workspace, safe_native_id, unique_native_ids
+from core.workspace import Workspace, safe_native_id, unique_native_ids
 from ingest.errors import IngestError
 from ingest.robocoin.dataset import find_datasets, read_episodes, read_info
 from ingest.robocoin.platforms import load_platforms
 
 SOURCE = "robocoin"
-NATIVE_ID_MAX = 200  # activescale.workspace's limit on the part after "robocoin/"
+NATIVE_ID_MAX = 200  # core.workspace's limit on the part after "robocoin/"
 
 
 def dataset_names(roots: list[Path]) -> dict[Path, str]:

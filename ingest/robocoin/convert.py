@@ -40,9 +40,9 @@ import pyarrow.parquet as pq
 from scipy.spatial.transform import Rotation
 
 import schemas
-from activescale import __version__
-from activescale.workspace import Workspace
-from export.video import CODECS, StreamEncoder, VideoError, probe
+from core import __version__
+from core.workspace import Workspace
+from core.video import CODECS, StreamEncoder, VideoError, probe
 from ingest.common import (
     COPYABLE_CODECS,
     CameraFile,

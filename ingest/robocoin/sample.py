@@ -24,7 +24,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from export.video import CODECS, StreamEncoder, VideoCodec
+from core.video import CODECS, StreamEncoder, VideoCodec
 from ingest.robocoin.platforms import load_platforms, normalized
 
 FAULTS = ("unknown_platform", "frame_count_mismatch", "truncated_mp4", "nan_pose", "missing_column", "no_action")

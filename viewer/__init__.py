@@ -12,8 +12,8 @@ import sys
 import uuid
 from pathlib import Path
 
-from activescale.viewer.episode import Episode, ViewError, list_export, list_workspace, load_exported_episode, load_workspace_episode
-from activescale.workspace import Workspace, split_episode_id
+from viewer.episode import Episode, ViewError, list_export, list_workspace, load_exported_episode, load_workspace_episode
+from core.workspace import Workspace, split_episode_id
 
 __all__ = [
     "Episode",
@@ -61,7 +61,7 @@ def _stream(ep: Episode):
 
 def write_recording(ep: Episode, path: Path, *, window: int | None = None) -> Path:
     """Log `ep` into an .rrd at `path` (written under a temporary name, renamed when complete)."""
-    from activescale.viewer.recording import build_blueprint, log_episode
+    from viewer.recording import build_blueprint, log_episode
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -81,7 +81,7 @@ def write_recording(ep: Episode, path: Path, *, window: int | None = None) -> Pa
 
 def spawn_viewer(ep: Episode, *, window: int | None = None) -> None:
     """Start a native viewer (needs a display) and stream the episode into it."""
-    from activescale.viewer.recording import build_blueprint, log_episode
+    from viewer.recording import build_blueprint, log_episode
 
     rec = _stream(ep)
     rec.spawn()

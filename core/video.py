@@ -332,7 +332,7 @@ def media_facts(path, frames: int, fps: int) -> dict:
     its demuxed frame count, whether it can be linked into a shard as it is (`frames` packets on the
     k/fps grid), its size (so a changed file is noticed), and the pixel histogram of the sampled
     frames (image statistics). Raises VideoError on a file that cannot be demuxed or decoded."""
-    from export.stats import IMAGE_STAT_WIDTH, image_histogram, image_sample_indices
+    from transforms.stats import IMAGE_STAT_WIDTH, image_histogram, image_sample_indices
 
     try:
         count, on_grid = frame_grid_pts(path, fps)

@@ -29,7 +29,7 @@ import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
 import schemas
-from activescale.viewer.episode import Camera, Episode, ViewError
+from viewer.episode import Camera, Episode, ViewError
 from transforms.window import gather_windows, window_index
 
 APPLICATION_ID = "activescale"

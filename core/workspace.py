@@ -1,7 +1,7 @@
 """The workspace (ARCHITECTURE.md §3): catalog, frame tables and media of ingested episodes.
 
 A workspace is a local folder or any fsspec URI (`file://`, `memory://`, `s3://…`): every file goes
-through its `Storage` (activescale.storage). Every write is atomic (temporary name, then rename or
+through its `Storage` (core.storage). Every write is atomic (temporary name, then rename or
 move), so a crash leaves either the old file or the new one, never half of one.
 
 The catalog is `catalog/episodes.parquet` and `catalog/failures.parquet` plus a journal,
@@ -23,7 +23,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
-from activescale.storage import Storage, StorageError, local_staged_dir, is_uri
+from core.storage import Storage, StorageError, local_staged_dir, is_uri
 
 DEFAULT_WORKSPACE = "workspace"
 EPISODES_REL = "catalog/episodes.parquet"

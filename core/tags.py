@@ -2,7 +2,7 @@
 
 No source records indoor/outdoor or household/retail (reference/ego_formats.md §1.5, §4.3), so tags
 come from text: the scene/environment text, the task instruction and the subtask texts. First the
-lexicon (`curation/lexicon.toml`, extensible): words and phrases per tag, implications (a kitchen is in
+lexicon (`core/lexicon.toml`, extensible): words and phrases per tag, implications (a kitchen is in
 a home, indoors) blocked by what the text itself names (a restaurant kitchen is no home). Text the
 lexicon cannot place goes to a semantic classifier: the sentence embedding of the text against each
 tag's description and examples (all-MiniLM-L6-v2, see `curation.embed`), accepted only above a
@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 SHIPPED_LEXICON = Path(__file__).with_name("lexicon.toml")
+SEMANTIC_MODEL = "all-MiniLM-L6-v2"  # the sentence model `curation.embed` loads for the classifier
 KINDS = ("scene", "activity")
 GROUPS = {"scene": ("setting", "venue", "room"), "activity": ("activity",)}
 TAG_KEYS = {"kind", "group", "words", "implies", "conflicts", "places", "semantic", "description", "examples"}
@@ -404,9 +405,7 @@ def tag_texts(texts: Sequence[EpisodeText], lexicon: Lexicon, embedder=None) -> 
 def tagger_name(lexicon: Lexicon, complete: bool = True) -> str:
     """What the catalog's `tagger` records; `curate` re-tags rows whose tagger differs from its own
     (another lexicon, or text still waiting for the semantic classifier)."""
-    from curation.embed import MODEL_NAME
-
-    return f"lexicon:{lexicon.signature}+{MODEL_NAME if complete else 'semantic-pending'}"
+    return f"lexicon:{lexicon.signature}+{SEMANTIC_MODEL if complete else 'semantic-pending'}"
 
 
 def tag_episode(scene_text: str | None, task: str | None, subtasks) -> dict:

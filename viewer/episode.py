@@ -17,7 +17,7 @@ import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 import schemas
-from activescale.workspace import Workspace, split_episode_id
+from core.workspace import Workspace, split_episode_id
 from transforms.window import WindowSpec
 
 # What an export writes beside LeRobot's own meta files (export/lerobot.py's SHARD_RECORD); named here,
