@@ -6,8 +6,15 @@ import sys
 from pathlib import Path
 
 from activescale import __version__, exit_now
-from activescale.executors import EXECUTORS, ExecutorError, default_workers
+from activescale.executors import EXECUTORS, default_workers
+from core.errors import ActivescaleError
 from core.workspace import Workspace
+from ingest import SOURCES
+from ingest.converter import converter
+
+
+class UsageError(ActivescaleError):
+    """A wrong argument or option: exit status 2, like argparse's own errors."""
 
 EPILOG = """\
 stages talk only through the workspace (default ./workspace, or $ACTIVESCALE_WORKSPACE):
@@ -29,9 +36,20 @@ def _add_workspace(p: argparse.ArgumentParser) -> None:
     )
 
 
+def positive_int(text: str) -> int:
+    """argparse type: an integer ≥ 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 def _add_executor(p: argparse.ArgumentParser, workers_default: str | None = None) -> None:
     default = workers_default or f"cores = {default_workers()}"
-    p.add_argument("--workers", type=int, default=None, metavar="N", help=f"parallel episodes (default: {default})")
+    p.add_argument("--workers", type=positive_int, default=None, metavar="N", help=f"parallel episodes (default: {default})")
     p.add_argument("--executor", choices=EXECUTORS, default="local", help="where episodes run: local (default) is a process pool; ray makes every episode a Ray task (pip install 'activescale[ray]')")
     p.add_argument(
         "--ray-address",
@@ -64,6 +82,27 @@ def _add_executor(p: argparse.ArgumentParser, workers_default: str | None = None
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _add_ingest(sub, common: argparse.ArgumentParser) -> None:
+    """`activescale ingest SOURCE` for every registered converter (ingest.SOURCES)."""
+    ingest = sub.add_parser("ingest", help="convert raw recordings into the workspace")
+    ingest_sub = ingest.add_subparsers(dest="source", required=True, metavar="SOURCE")
+    for name in SOURCES:
+        spec = converter(name)
+        p = ingest_sub.add_parser(name, parents=[common], help=spec.help, description=spec.description)
+        p.add_argument("paths", nargs="+", metavar=spec.inputs_metavar, help=spec.inputs_help)
+        _add_workspace(p)
+        former = ", ".join(spec.settings_aliases)
+        p.add_argument(
+            "--settings", *spec.settings_aliases, dest="settings", metavar="FILE",
+            help=f"TOML merged over the shipped {spec.settings_file.name} (see `activescale settings {name}`; "
+            f"{former} is the former name of this flag)",
+        )
+        for option in spec.options:
+            p.add_argument(option.flag, help=option.help, **option.kwargs)
+        p.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
+        _add_executor(p)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="activescale",
@@ -73,112 +112,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"activescale {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log details")
+    # -v also after the subcommand (SUPPRESS: a subcommand without it keeps the top-level value)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS, help="log details")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    ingest = sub.add_parser("ingest", help="convert raw recordings into the workspace")
-    ingest_sub = ingest.add_subparsers(dest="source", required=True, metavar="SOURCE")
-    amp = ingest_sub.add_parser(
-        "amp",
-        help="AMP ROS bags (ROS 1 .bag, ROS 2 folders, .mcap, .db3)",
-        description=(
-            "Ingest AMP ROS bags: one bag (or rosbag2 folder) = one episode. Cameras are synchronised to the "
-            "rig's fps grid and encoded once into media/amp/<episode>/<camera>.mp4; joints are interpolated, "
-            "poses computed by Piper forward kinematics in F_U and stored as the 23-D state/action. "
-            "Episodes already ingested from the same bytes are skipped unless --force."
-        ),
-    )
-    amp.add_argument("paths", nargs="+", metavar="PATH", help="bag files, rosbag2 folders, or folders holding them (searched recursively)")
-    _add_workspace(amp)
-    amp.add_argument("--rig", metavar="FILE", help="rig TOML merged over the shipped default (see `activescale rig amp`)")
-    amp.add_argument("--codec", choices=("av1", "h264"), default="av1", help="video codec (default av1, LeRobot's default; h264 encodes ~3x faster)")
-    amp.add_argument("--task", help="instruction text stored for every episode of this run")
-    amp.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
-    _add_executor(amp)
-
-    agibot = ingest_sub.add_parser(
-        "agibot",
-        help="AgiBot World Alpha/Beta releases (extracted folders or the Hub's .tar shards)",
-        description=(
-            "Ingest an AgiBot World release: task_info/, observations/, proprio_stats/, parameters/ (either "
-            "parameters nesting), extracted or as the published .tar shards (members are read in place; names "
-            "that are absolute or climb out with '..' are refused). Flange poses (xyzw) and the head camera's "
-            "aligned extrinsics become the 23-D state; commands placed by their action/*/index arrays become the "
-            "action, masked where never sent. head_color/hand_left_color/hand_right_color are copied (never "
-            "re-encoded) as front/left_wrist/right_wrist; other streams are listed in the catalog. "
-            "Simulation (DigitalWorld) files and episodes whose action is longer than their state are refused."
-        ),
-    )
-    agibot.add_argument("paths", nargs="+", metavar="ROOT", help="release folder(s) or .tar shard(s)")
-    _add_workspace(agibot)
-    agibot.add_argument("--tasks", metavar="ID,...", help="only these task ids (comma separated)")
-    agibot.add_argument("--config", metavar="FILE", help="TOML merged over the shipped defaults (see `activescale rig agibot`)")
-    agibot.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
-    _add_executor(agibot)
-
-    egoverse = ingest_sub.add_parser(
-        "egoverse",
-        help="EgoVerse human episodes (Zarr v3 <episode_hash>.zarr groups)",
-        description=(
-            "Ingest EgoVerse episodes: every <episode_hash>.zarr group under each ROOT is one episode "
-            "egoverse/<episode_hash>. Arrays are cut to attrs.total_frames; poses (xyz + wxyz on disk) become "
-            "xyzw; 1e9-sentinel and all-zero rows are 'not tracked' and masked. State = left/right wrist (or "
-            "palm, see --config) and the head camera in the SLAM world frame, grippers masked; action = the "
-            "next frame's poses. The JPEG frames are encoded once into media/egoverse/<episode>/front.mp4. "
-            "annotation_v1 spans become subtasks (end exclusive, per the EgoVerse spec)."
-        ),
-    )
-    egoverse.add_argument("paths", nargs="+", metavar="ROOT", help=".zarr groups, or folders holding them (searched recursively)")
-    _add_workspace(egoverse)
-    egoverse.add_argument("--config", metavar="FILE", help="TOML merged over the shipped defaults (see `activescale rig egoverse`)")
-    egoverse.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
-    _add_executor(egoverse)
-
-    robocoin = ingest_sub.add_parser(
-        "robocoin",
-        help="RoboCOIN releases (LeRobot v2.1 dataset folders, one per robot and task)",
-        description=(
-            "Ingest RoboCOIN datasets: every folder holding meta/info.json under each ROOT (searched recursively), "
-            "one workspace episode per line of its meta/episodes.jsonl, id robocoin/<folder>-<episode:06d>. "
-            "The unified end-effector poses (eef_sim_pose_*, xyz + extrinsic xyz Euler) become xyz + xyzw "
-            "quaternions of the 23-D state/action, gripper_open_scale_* (1 = open) the gripper openings; the "
-            "camera pose is masked (RoboCOIN has none), and so is an absent action column. Subtask and scene "
-            "indices become spans and texts from annotations/*.jsonl. mp4s are copied without re-encoding "
-            "(a codec LeRobot cannot decode is re-encoded once to AV1). Which video key is front/left_wrist/"
-            "right_wrist and which arms exist comes from the robot_type's entry in the shipped "
-            "ingest/robocoin/platforms.toml; add or override entries with --platforms FILE. "
-            "Episodes already ingested from the same bytes are skipped unless --force."
-        ),
-    )
-    robocoin.add_argument("paths", nargs="+", metavar="ROOT", help="dataset folders, or folders holding them")
-    _add_workspace(robocoin)
-    robocoin.add_argument(
-        "--platforms", metavar="FILE", help="TOML with [platform.<robot_type>] tables, merged over the shipped platforms.toml"
-    )
-    robocoin.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
-    _add_executor(robocoin)
-
-    egolive = ingest_sub.add_parser(
-        "egolive",
-        help="EgoLive episode folders, read with the project's ASSUMED layout (ingest/egolive/layout.toml)",
-        description=(
-            "Ingest EgoLive episode folders (the layout's folder_glob, default episode_*, searched under each ROOT), "
-            "id egolive/<folder>. EgoLive's on-disk format is NOT public: file names, keys, columns, quaternion "
-            "order and frames come from the project's assumed layout, ingest/egolive/layout.toml "
-            "(`activescale rig egolive` prints it); pass your edited copy with --layout FILE once the real "
-            "release is known. 60 fps becomes 30 by taking every 2nd left-video frame (encoded once to AV1 as "
-            "front; the right camera is listed in the catalog only); wrist and camera poses (world/SLAM frame, "
-            "xyzw) are interpolated at those frames' times, masked where tracking dropped out; grippers masked; "
-            "action = next frame. Episodes already ingested from the same bytes and layout are skipped unless --force."
-        ),
-    )
-    egolive.add_argument("paths", nargs="+", metavar="ROOT", help="episode folders, or folders holding them")
-    _add_workspace(egolive)
-    egolive.add_argument("--layout", metavar="FILE", help="layout TOML merged over the shipped assumption (see `activescale rig egolive`)")
-    egolive.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
-    _add_executor(egolive)
-
+    _add_ingest(sub, common)
     curate = sub.add_parser(
         "curate",
+        parents=[common],
         help="tag, filter and rank clips of the workspace into selections/<name>.parquet",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
@@ -224,6 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     view = sub.add_parser(
         "view",
+        parents=[common],
         help="inspect one episode (workspace or export) in Rerun",
         description=(
             "Log one episode as a Rerun recording (recording id = episode id; timelines frame and time): each camera "
@@ -250,6 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     train = sub.add_parser(
         "train",
+        parents=[common],
         help="train the bundled camera-token policy on an exported mixture",
         description=(
             "Train the small camera-token policy (trainer/) on a mixture.json: shards read with LeRobot and the manifest's "
@@ -285,6 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     infer = sub.add_parser(
         "infer",
+        parents=[common],
         help="predict an action chunk with a trained checkpoint and report action-generation throughput",
         description=(
             "Build the training sample of one frame of an exported episode, generate a 50-step action chunk (flow matching, "
@@ -304,13 +249,21 @@ def build_parser() -> argparse.ArgumentParser:
     infer.add_argument("--threads", type=int, metavar="N", help="torch CPU threads (default torch's)")
     infer.add_argument("--out", metavar="FILE.json", help="also write the chunk, recorded chunk and timing as JSON")
 
-    rig = sub.add_parser("rig", help="print the default rig file of a source, to copy and edit")
-    rig.add_argument("source", choices=("amp", "agibot", "egoverse", "egolive"))
+    settings = sub.add_parser(
+        "settings",
+        aliases=["rig"],
+        parents=[common],
+        help="print a source's shipped settings file (rig, config, platforms or layout), to copy and edit",
+        description="Print the shipped settings of SOURCE. Pass an edited copy (only what differs) to "
+        "`activescale ingest SOURCE --settings FILE`: it is merged over the shipped file (core.settings).",
+    )
+    settings.add_argument("source", choices=SOURCES, metavar="SOURCE", help=f"one of {', '.join(SOURCES)}")
 
     export = sub.add_parser("export", help="write training datasets from the workspace")
     export_sub = export.add_subparsers(dest="format", required=True, metavar="FORMAT")
     lerobot = export_sub.add_parser(
         "lerobot",
+        parents=[common],
         help="LeRobot v3.0 shards + mixture.json",
         description="Write export/<name>/: one LeRobot v3.0 dataset per shard (per source) and mixture.json. "
         "Workspace videos are stream-copied, never re-encoded.",
@@ -322,7 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
     lerobot.add_argument("--resize", metavar="HxW", help="re-encode every camera once to this size, e.g. 224x224 (default: stream copy)")
     lerobot.add_argument("--fps", type=int, metavar="F", help="export at F fps: every k-th frame of sources recorded at k*F fps (video re-encoded once; next-frame actions recomputed on the kept frames)")
     lerobot.add_argument("--concat-videos", action="store_true", help="re-mux each camera's episodes into ~200 MB files (LeRobot's default layout, fewer files for the Hub) instead of one linked file per episode")
-    lerobot.add_argument("--shard-frames", type=int, default=None, metavar="N", help="frames per shard before a source is split (default 200000)")
+    lerobot.add_argument("--shard-frames", type=positive_int, default=None, metavar="N", help="frames per shard before a source is split (default 200000)")
     # each episode's piece is a task; one writer per shard merges them
     _add_executor(lerobot, f"1, in this process, when nothing is re-encoded; cores = {default_workers()} with --resize, --fps or --selection")
     lerobot.add_argument(
@@ -334,133 +287,64 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _executor_options(args) -> dict | None:
-    """`executors.run` keyword arguments from the executor flags; None (after an error message) when
-    Ray flags come without `--executor ray`."""
+def _executor_options(args) -> dict:
+    """`executors.run` keyword arguments from the executor flags (Ray flags need `--executor ray`)."""
     from activescale.executors import RayOptions
 
     ray_flags = [f for f, v in (("--ray-address", args.ray_address), ("--ray-task-memory", args.ray_task_memory), ("--ray-task-cpus", args.ray_task_cpus)) if v is not None]
     if ray_flags and args.executor != "ray":
-        print(f"activescale: error: {', '.join(ray_flags)} go with --executor ray", file=sys.stderr)
-        return None
+        raise UsageError(f"{', '.join(ray_flags)} go with --executor ray")
     if args.executor != "ray":
         return {}
     given = {"address": args.ray_address, "task_memory": args.ray_task_memory, "task_cpus": args.ray_task_cpus}
     return {"ray_options": RayOptions(**{k: v for k, v in given.items() if v is not None})}
 
 
-def _run_ingest(source: str, stage, jobs: list, ws: Workspace, args) -> int:
-    """Run a converter's jobs with the executor options and report; exit 1 when any episode failed."""
-    from ingest.runner import run_ingest
+def _ingest(args) -> int:
+    """`activescale ingest SOURCE`: plan the converter's jobs, run them, report; exit 1 when any episode failed."""
+    from activescale.pipeline import run_ingest
 
+    spec = converter(args.source)
     options = _executor_options(args)
-    if options is None:
-        return 2
-    # an ExecutorError (no ray, a task that fits no node) ends in main's handler: exit 2
-    summary = run_ingest(source, stage, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress, **options)
+    ws = Workspace(args.workspace)
+    settings = spec.load_settings(args.settings)
+    jobs = spec.plan(args.paths, ws, settings, force=args.force, **{o.dest: getattr(args, o.dest) for o in spec.options})
+    if not jobs:
+        raise UsageError(spec.nothing_found(args.paths, settings))
+    summary = run_ingest(spec.name, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress, **options)
     print(summary.report())
     if not summary.ok:
         print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
     return 0 if summary.ok else 1
 
 
-def _ingest_amp(args) -> int:
-    from ingest.amp import SOURCE, plan_jobs
-    from ingest.amp.convert import ingest_episode
-    from ingest.amp.rig import load_rig
-    ws = Workspace(args.workspace)
-    rig = load_rig(args.rig)
-    jobs = plan_jobs(args.paths, ws, rig, codec=args.codec, force=args.force, task=args.task)
-    if not jobs:
-        print(f"no bags found under {' '.join(args.paths)}", file=sys.stderr)
-        return 1
-    return _run_ingest(SOURCE, ingest_episode, jobs, ws, args)
-
-
-def _ingest_agibot(args) -> int:
-    from ingest.agibot import SOURCE, plan_jobs
-    from ingest.agibot.config import load_config
-    from ingest.agibot.convert import ingest_episode
-    ws = Workspace(args.workspace)
-    try:
-        tasks = {int(t) for t in args.tasks.split(",") if t.strip()} if args.tasks else None
-    except ValueError:
-        print(f"activescale: error: --tasks must be comma-separated integers, got {args.tasks!r}", file=sys.stderr)
-        return 2
-    jobs = plan_jobs(args.paths, ws, load_config(args.config), tasks=tasks, force=args.force)
-    if not jobs:
-        print(f"no AgiBot episodes found under {' '.join(args.paths)}", file=sys.stderr)
-        return 1
-    return _run_ingest(SOURCE, ingest_episode, jobs, ws, args)
-
-
-def _ingest_egoverse(args) -> int:
-    from ingest.egoverse import SOURCE, plan_jobs
-    from ingest.egoverse.config import load_config
-    from ingest.egoverse.convert import ingest_episode
-    ws = Workspace(args.workspace)
-    jobs = plan_jobs(args.paths, ws, load_config(args.config), force=args.force)
-    if not jobs:
-        print(f"no EgoVerse episodes (*.zarr groups) found under {' '.join(args.paths)}", file=sys.stderr)
-        return 1
-    return _run_ingest(SOURCE, ingest_episode, jobs, ws, args)
-
-
-def _ingest_robocoin(args) -> int:
-    from ingest.robocoin import SOURCE, plan_jobs
-    from ingest.robocoin.convert import ingest_episode
-    ws = Workspace(args.workspace)
-    jobs = plan_jobs(args.paths, ws, force=args.force, platforms_file=args.platforms)
-    if not jobs:
-        print(f"no RoboCOIN datasets (folders with meta/info.json) found under {' '.join(args.paths)}", file=sys.stderr)
-        return 1
-    return _run_ingest(SOURCE, ingest_episode, jobs, ws, args)
-
-
-def _ingest_egolive(args) -> int:
-    from ingest.egolive import SOURCE, plan_jobs
-    from ingest.egolive.convert import ingest_episode
-    from ingest.egolive.layout import load_layout
-    ws = Workspace(args.workspace)
-    layout = load_layout(args.layout)
-    jobs = plan_jobs(args.paths, ws, layout, force=args.force)
-    if not jobs:
-        print(f"no EgoLive episode folders ({layout.folder_glob}) found under {' '.join(args.paths)}", file=sys.stderr)
-        return 1
-    return _run_ingest(SOURCE, ingest_episode, jobs, ws, args)
-
-
 def _curate(args) -> int:
     from curation.report import html_report, text_report
-    from curation.select import CurationError, curate, load_presets, read_task_descriptions
+    from curation.select import curate, load_presets, read_task_descriptions
 
-    try:
-        if args.list_presets:
-            presets = load_presets(args.presets)
-            print("\n".join(p.describe() for p in presets.presets.values()))
-            print("downstream tasks (default --prioritize):")
-            print("\n".join(f"    {name}: {text}" for name, text in presets.downstream.items()))
-            return 0
-        tasks = None
-        if args.prioritize:
-            tasks = {text if len(text) <= 40 else text[:39] + "…": text for text in args.prioritize}
-        elif args.prioritize_file:
-            tasks = read_task_descriptions(args.prioritize_file)
-        result = curate(
-            Workspace(args.workspace),
-            filters=args.filters,
-            where=args.where,
-            tasks=tasks,
-            prioritize_clips=not args.no_priority,
-            name=args.name,
-            retag=args.retag,  # a --lexicon other than the catalog's re-tags by itself
-            recompute_quality=args.recompute_quality,
-            lexicon_files=args.lexicon,
-            preset_files=args.presets,
-        )
-    except CurationError as exc:
-        print(f"activescale: error: {exc}", file=sys.stderr)
-        return 2
+    if args.list_presets:
+        presets = load_presets(args.presets)
+        print("\n".join(p.describe() for p in presets.presets.values()))
+        print("downstream tasks (default --prioritize):")
+        print("\n".join(f"    {name}: {text}" for name, text in presets.downstream.items()))
+        return 0
+    tasks = None
+    if args.prioritize:
+        tasks = {text if len(text) <= 40 else text[:39] + "…": text for text in args.prioritize}
+    elif args.prioritize_file:
+        tasks = read_task_descriptions(args.prioritize_file)
+    result = curate(
+        Workspace(args.workspace),
+        filters=args.filters,
+        where=args.where,
+        tasks=tasks,
+        prioritize_clips=not args.no_priority,
+        name=args.name,
+        retag=args.retag,  # a --lexicon other than the catalog's re-tags by itself
+        recompute_quality=args.recompute_quality,
+        lexicon_files=args.lexicon,
+        preset_files=args.presets,
+    )
     print(text_report(result))
     if args.report:
         from core.workspace import atomic_write_text
@@ -477,26 +361,22 @@ def _export_lerobot(args) -> int:
         report = check_export(Path(args.check))
         print(report.text())
         return 0 if report.ok else 1
-    from export.lerobot import DEFAULT_SHARD_FRAMES, export_lerobot
+    from activescale.pipeline import export_lerobot
 
     options = _executor_options(args)
-    if options is None:
-        return 2
-
     resize = None
     if args.resize:
         try:
             h, w = (int(v) for v in args.resize.lower().split("x"))
             assert h > 0 and w > 0 and h % 2 == 0 and w % 2 == 0
         except (ValueError, AssertionError):
-            print(f"activescale: error: --resize wants HxW with even positive numbers (yuv420p), got {args.resize!r}", file=sys.stderr)
-            return 2
+            raise UsageError(f"--resize wants HxW with even positive numbers (yuv420p), got {args.resize!r}") from None
         resize = (h, w)
     summary = export_lerobot(
         Workspace(args.workspace),
         args.out,
         args.name,
-        shard_frames=args.shard_frames or DEFAULT_SHARD_FRAMES,
+        shard_frames=args.shard_frames,
         progress=not args.no_progress,
         selection=args.selection,
         resize=resize,
@@ -512,7 +392,6 @@ def _export_lerobot(args) -> int:
 
 def _view(args) -> int:
     from viewer import (
-        ViewError,
         default_rrd_path,
         list_export,
         list_workspace,
@@ -524,38 +403,31 @@ def _view(args) -> int:
         write_recording,
     )
 
-    def usage(message: str) -> int:
-        print(f"activescale view: error: {message}", file=sys.stderr)
-        return 2
-
     if args.list:
         print(list_export(args.export) if args.export else list_workspace(Workspace(args.workspace)))
         return 0
     if args.spawn and (args.save or args.serve):
-        return usage("--spawn streams to a viewer; it does not combine with --save or --serve")
-    try:
-        if args.export:
-            if args.episode_id:
-                return usage("give either EPISODE_ID (workspace) or --export DIR --shard NAME --episode N, not both")
-            if args.episode is None:
-                return usage("--export needs --episode N (the episode_index inside the shard)")
-            episode = load_exported_episode(args.export, args.shard, args.episode)
-            default = default_rrd_path(export=Path(args.export), shard=args.shard, episode_index=args.episode, window=args.window)
-        else:
-            if not args.episode_id:
-                return usage("name an episode: activescale view EPISODE_ID [--workspace DIR], or --export DIR --shard NAME --episode N")
-            if args.shard or args.episode is not None:
-                return usage("--shard and --episode go with --export DIR")
-            ws = Workspace(args.workspace)
-            episode = load_workspace_episode(ws, args.episode_id)
-            default = default_rrd_path(workspace=ws, episode_id=args.episode_id, window=args.window)
-        if args.spawn:
-            spawn_viewer(episode, window=args.window)
-            print(f"streamed {episode.recording_id} ({episode.frames} frames) to a new Rerun viewer")
-            return 0
-        path = write_recording(episode, Path(args.save) if args.save else default, window=args.window)
-    except ViewError as exc:
-        return usage(str(exc))
+        raise UsageError("--spawn streams to a viewer; it does not combine with --save or --serve")
+    if args.export:
+        if args.episode_id:
+            raise UsageError("give either EPISODE_ID (workspace) or --export DIR --shard NAME --episode N, not both")
+        if args.episode is None:
+            raise UsageError("--export needs --episode N (the episode_index inside the shard)")
+        episode = load_exported_episode(args.export, args.shard, args.episode)
+        default = default_rrd_path(export=Path(args.export), shard=args.shard, episode_index=args.episode, window=args.window)
+    else:
+        if not args.episode_id:
+            raise UsageError("name an episode: activescale view EPISODE_ID [--workspace DIR], or --export DIR --shard NAME --episode N")
+        if args.shard or args.episode is not None:
+            raise UsageError("--shard and --episode go with --export DIR")
+        ws = Workspace(args.workspace)
+        episode = load_workspace_episode(ws, args.episode_id)
+        default = default_rrd_path(workspace=ws, episode_id=args.episode_id, window=args.window)
+    if args.spawn:
+        spawn_viewer(episode, window=args.window)
+        print(f"streamed {episode.recording_id} ({episode.frames} frames) to a new Rerun viewer")
+        return 0
+    path = write_recording(episode, Path(args.save) if args.save else default, window=args.window)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): recording {episode.recording_id}, {episode.frames} frames")
     if args.serve:
         print(f"serving on {serve_url(args.port)} (loopback only); open it with:  rerun {serve_url(args.port)}   (Ctrl-C stops)", flush=True)
@@ -565,28 +437,21 @@ def _view(args) -> int:
 
 
 def _train(args) -> int:
-    from trainer.data import TrainerError
     from trainer.model import ModelConfig
     from trainer.train import TrainOptions, train
 
     for flag, value in (("--steps", args.steps), ("--batch-size", args.batch_size), ("--save-every", args.save_every)):
         if value < 1:
-            print(f"activescale: error: {flag} must be at least 1, got {value}", file=sys.stderr)
-            return 2
+            raise UsageError(f"{flag} must be at least 1, got {value}")
     try:
         model = ModelConfig(dim=args.dim, depth=args.depth, expert_depth=args.expert_depth, heads=args.heads, image_size=args.image_size, patch_size=args.patch_size)
     except ValueError as exc:
-        print(f"activescale: error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(str(exc)) from exc
     options = TrainOptions(
         mixture=args.mixture, preset=args.preset, steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, norm=args.norm,
         save_every=args.save_every, workers=args.workers, device=args.device, threads=args.threads, init=args.init, model=model,
     )
-    try:
-        result = train(options, args.out, resume=args.resume, progress=not args.no_progress)
-    except TrainerError as exc:
-        print(f"activescale: error: {exc}", file=sys.stderr)
-        return 2
+    result = train(options, args.out, resume=args.resume, progress=not args.no_progress)
     print(f"trained --preset {args.preset} to step {result.step}: " + ", ".join(f"{k} {v:.4f}" for k, v in result.losses.items()))
     print(f"  checkpoint {result.checkpoint}\n  metrics    {result.metrics}\n  loss curve {result.loss_curve}")
     return 0
@@ -597,19 +462,13 @@ def _infer(args) -> int:
 
     import torch
 
-    from trainer.data import TrainerError
     from trainer.infer import infer
 
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.flow_steps < 1 or args.repeats < 1:
-        print("activescale: error: --flow-steps and --repeats must be at least 1", file=sys.stderr)
-        return 2
-    try:
-        r = infer(args.checkpoint, args.mixture, args.episode, frame=args.frame, device=args.device, flow_steps=args.flow_steps, repeats=args.repeats, seed=args.seed)
-    except TrainerError as exc:
-        print(f"activescale: error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError("--flow-steps and --repeats must be at least 1")
+    r = infer(args.checkpoint, args.mixture, args.episode, frame=args.frame, device=args.device, flow_steps=args.flow_steps, repeats=args.repeats, seed=args.seed)
     print(f"checkpoint {r['checkpoint']} (step {r['checkpoint_step']}, preset {r['preset']})")
     print(f"episode {r['episode']} in {r['shard']} ({r['source']}, {r['group']}), frame {r['frame']} of {r['episode_frames']} at {r['fps']} fps")
     print(f"action chunk {len(r['action'])} x {len(r['names'])}, de-normalized, in {r['reference_frame']}")
@@ -633,59 +492,28 @@ def run() -> None:
     exit_now(main())
 
 
+COMMANDS = {"ingest": _ingest, "curate": _curate, "view": _view, "train": _train, "infer": _infer}
+
+
+def _settings(args) -> int:
+    print(converter(args.source).settings_text(), end="")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    from export.lerobot import ExportError
-    from ingest.errors import IngestError
-    from core.storage import StorageError
-    from core.workspace import WorkspaceError
-
+    if args.command in ("settings", "rig"):
+        command = _settings
+    elif args.command == "export":
+        command = {"lerobot": _export_lerobot}[args.format]
+    else:
+        command = COMMANDS[args.command]
     try:
-        if args.command == "ingest" and args.source == "amp":
-            return _ingest_amp(args)
-        if args.command == "ingest" and args.source == "agibot":
-            return _ingest_agibot(args)
-        if args.command == "ingest" and args.source == "egoverse":
-            return _ingest_egoverse(args)
-        if args.command == "ingest" and args.source == "robocoin":
-            return _ingest_robocoin(args)
-        if args.command == "ingest" and args.source == "egolive":
-            return _ingest_egolive(args)
-        if args.command == "rig" and args.source == "egolive":
-            from ingest.egolive.layout import default_layout_text
-
-            print(default_layout_text(), end="")
-            return 0
-        if args.command == "rig" and args.source == "egoverse":
-            from ingest.egoverse.config import default_config_text
-
-            print(default_config_text(), end="")
-            return 0
-        if args.command == "rig" and args.source == "agibot":
-            from ingest.agibot.config import default_config_text
-
-            print(default_config_text(), end="")
-            return 0
-        if args.command == "rig":
-            from ingest.amp.rig import default_rig_text
-
-            print(default_rig_text(), end="")
-            return 0
-        if args.command == "train":
-            return _train(args)
-        if args.command == "infer":
-            return _infer(args)
-        if args.command == "curate":
-            return _curate(args)
-        if args.command == "export" and args.format == "lerobot":
-            return _export_lerobot(args)
-        if args.command == "view":
-            return _view(args)
-    except (IngestError, ExportError, WorkspaceError, StorageError, ExecutorError, FileNotFoundError) as exc:
+        return command(args)
+    except ActivescaleError as exc:  # every error that crosses a package boundary: one line, exit 2
         print(f"activescale: error: {exc}", file=sys.stderr)
         return 2
-    raise AssertionError(f"unhandled command {args}")
 
 
 if __name__ == "__main__":

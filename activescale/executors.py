@@ -30,6 +30,8 @@ from typing import Any
 
 from tqdm import tqdm
 
+from core.errors import ActivescaleError
+
 EXECUTORS = ("local", "ray")
 
 GiB = 1 << 30
@@ -39,7 +41,7 @@ LOCAL_RAY_OBJECT_STORE = 384 * MiB  # stage results are catalog rows (small); fr
 RAY_INSTALL_HINT = "pip install 'activescale[ray]'"
 
 
-class ExecutorError(RuntimeError):
+class ExecutorError(ActivescaleError, RuntimeError):
     """The executor itself cannot run (Ray missing, cluster unreachable, a task that fits no node)."""
 
 

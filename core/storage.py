@@ -38,12 +38,14 @@ from typing import IO
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from core.errors import ActivescaleError
+
 _URI = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
 LOCAL_PROTOCOLS = ("file", "local")
 PROCESS_LOCAL_PROTOCOLS = ("memory",)  # filesystems that exist in one process only
 
 
-class StorageError(OSError):
+class StorageError(ActivescaleError, OSError):
     """A storage location that cannot be opened, read or written; names the location and the problem."""
 
 

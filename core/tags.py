@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from core.errors import ActivescaleError
+
 SHIPPED_LEXICON = Path(__file__).with_name("lexicon.toml")
 SEMANTIC_MODEL = "all-MiniLM-L6-v2"  # the sentence model `curation.embed` loads for the classifier
 KINDS = ("scene", "activity")
@@ -39,7 +41,7 @@ SETTINGS = {
 }
 
 
-class LexiconError(ValueError):
+class LexiconError(ActivescaleError, ValueError):
     """A lexicon file that is unreadable or breaks the lexicon's form."""
 
 

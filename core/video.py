@@ -20,12 +20,14 @@ from pathlib import Path
 import av
 import numpy as np
 
+from core.errors import ActivescaleError
+
 logging.getLogger("libav").setLevel(logging.ERROR)
 # SVT-AV1 prints its banner straight to stderr unless told otherwise (1 = errors only).
 os.environ.setdefault("SVT_LOG", "1")
 
 
-class VideoError(RuntimeError):
+class VideoError(ActivescaleError, RuntimeError):
     """A video that cannot be encoded, opened or copied."""
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from core.errors import ActivescaleError
 import schemas
 from core.storage import Storage, StorageError, local_staged_dir, is_uri
 
@@ -33,7 +34,7 @@ _INPUT_KEY = b"activescale.input_path"
 _ID_PART = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,199}$")
 
 
-class WorkspaceError(RuntimeError):
+class WorkspaceError(ActivescaleError, RuntimeError):
     """A workspace that is missing, unreadable, or asked to hold an unsafe name."""
 
 

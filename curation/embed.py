@@ -19,6 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from core.errors import ActivescaleError
 from core.tags import SEMANTIC_MODEL
 from core.workspace import atomic_write_table
 
@@ -32,7 +33,7 @@ _lock = threading.Lock()
 _model = None
 
 
-class EmbeddingError(RuntimeError):
+class EmbeddingError(ActivescaleError, RuntimeError):
     """The sentence embedding model cannot be loaded (package missing or damaged)."""
 
 

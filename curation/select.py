@@ -25,6 +25,7 @@ import polars as pl
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from core.errors import ActivescaleError
 import schemas
 from core.workspace import Workspace
 from curation.embed import Embedder, EmbeddingError
@@ -51,7 +52,7 @@ CLIP_FIELDS = [f.name for f in schemas.CLIP]
 
 
 
-class CurationError(RuntimeError):
+class CurationError(ActivescaleError, RuntimeError):
     """Curation cannot run as asked (unknown preset, bad --where, bad files, no catalog)."""
 
 

@@ -4,7 +4,8 @@ Written with pyarrow and PyAV directly (ARCHITECTURE.md §5): frame tables becom
 workspace mp4s are stream-copied into `videos/` (no decode, no encode), and `meta/` is written to
 the v3.0 layout that `lerobot.datasets.LeRobotDataset` reads.
 
-Two steps, so any executor can run the first (ARCHITECTURE.md §6):
+Two steps, so any executor can run the first (ARCHITECTURE.md §6); `plan_export` plans them and the
+app runs the episodes between (`activescale.pipeline.export_lerobot`):
   1. `export_episode` — a plain function of one episode: its rows for the shard, the re-encode it
      needs (a clip, `--resize`, `--fps`; nothing otherwise), its image histograms and its training
      window values for the statistics. It writes a *piece* under `<out>/<name>/.pieces/`, whole or
@@ -26,8 +27,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from core.errors import ActivescaleError
 import schemas
-from activescale import executors
 from core import __version__
 from core.storage import Storage, StorageError
 from core.workspace import Workspace
@@ -47,7 +48,7 @@ WINDOW = WindowSpec()  # history −48, −32, −16, 0 and a 50-step action chu
 EMBODIMENT_GROUP = {"robot": "robot", "human": "human"}
 
 
-class ExportError(RuntimeError):
+class ExportError(ActivescaleError, RuntimeError):
     """The workspace cannot be exported (missing frames or media, inconsistent episodes)."""
 
 
@@ -805,29 +806,137 @@ def _swap_in(out: Storage, plan: ShardPlan, build) -> object:
         raise ExportError(f"shard {plan.name}: {exc}") from exc
 
 
-def export_lerobot(
+@dataclass
+class LeRobotExport:
+    """A planned `export lerobot`: the episodes to run (`jobs`, each for `export_episode` on any
+    executor), then `collect` for every result as it arrives (a shard is assembled by its single
+    writer as soon as its last piece is in) and `finish` for the kept shards, the failures and the
+    manifest. The app runs the jobs in between (`activescale.pipeline.export_lerobot`)."""
+
+    workspace: Workspace
+    store: Storage
+    plans: list[ShardPlan]
+    jobs: list[EpisodeExportJob]
+    selection: str | None
+    reencodes: bool  # some episode is re-encoded (a clip, --resize, --fps)
+    concat_videos: bool
+    signatures: dict[str, str]
+    kept: dict[str, dict]  # shard name -> its manifest entry, for shards already in place and unchanged
+    layout: dict[str, tuple[int, list[str], str]]  # shard -> (fps, camera roles, pieces folder)
+    pieces: dict[str, dict[int, dict]] = field(default_factory=dict)
+    waiting: dict[str, int] = field(default_factory=dict)
+    written: dict[str, dict] = field(default_factory=dict)
+    failed: list[dict] = field(default_factory=list)
+
+    @property
+    def root(self):
+        return self.store.local_root if self.store.is_local else self.store.uri
+
+    def workers(self, executor: str, workers: int | None) -> int | None:
+        """Episodes used as they are take a few file reads each: run them in this process unless told
+        otherwise (starting worker processes would cost more than the work); re-encodes use every core."""
+        if self.store.process_local and (executor != "local" or (workers or 1) > 1):
+            raise ExportError(f"{self.store.uri} exists in this process only: export to it with --workers 1 (no worker processes, no Ray)")
+        if workers is None and executor == "local" and not self.reencodes:
+            return 1
+        return workers
+
+    def collect(self, job: EpisodeExportJob, piece: dict | None, error) -> None:
+        """One episode's result (`error`: the executor's JobError, or None)."""
+        if error is not None:
+            self.failed.append({"episode_id": job.episode_id, "shard": job.shard, "source": job.episode["source"],
+                                "input_path": job.episode["input_path"], "error": error.kind, "reason": error.reason})
+        else:
+            self.pieces[job.shard][job.position] = piece
+        self.waiting[job.shard] -= 1
+        if self.waiting[job.shard] == 0 and not any(f["shard"] == job.shard for f in self.failed):
+            self._assemble(next(p for p in self.plans if p.name == job.shard))
+
+    def _done(self, plan: ShardPlan, state: MaskedStats, action: MaskedStats, shard: dict) -> None:
+        if self.selection is not None:  # curate's priority per clip, aligned with "clips": a sampling weight for a trainer
+            shard["clip_priority"] = [e.get("_priority") for e in plan.episodes]
+        shard["_kept"] = plan.name in self.kept
+        shard["_window_stats"] = (state, action)
+        self.written[plan.name] = shard
+
+    def _assemble(self, plan: ShardPlan) -> None:
+        """The single writer of one shard, as soon as its last piece is in: so only the pieces of the
+        shards still being exported are on disk at any time."""
+        plan_fps, roles, pieces_dir = self.layout[plan.name]
+        ordered = [(f"{pieces_dir}/{i:06d}", self.pieces[plan.name][i]) for i in range(len(plan.episodes))]
+
+        def build(folder: Path):
+            made = _assemble_shard(self.workspace, plan, roles, plan_fps, self.store, ordered, folder, self.concat_videos)
+            (folder / SHARD_RECORD).write_text(json.dumps({"signature": self.signatures[plan.name], "shard": made[0]}, indent=1))
+            return made
+
+        shard, state, action = _swap_in(self.store, plan, build)
+        self.store.remove(pieces_dir, recursive=True)  # the shard holds everything now
+        self.pieces[plan.name].clear()
+        self._done(plan, state, action, shard)
+
+    def finish(self, progress: bool = True) -> ExportSummary:
+        """Kept shards' statistics, then the failures or the manifest."""
+        from tqdm import tqdm
+
+        store = self.store
+        kept_plans = [p for p in self.plans if p.name in self.kept]
+        for plan in tqdm(kept_plans, desc="kept shards", unit="shard", disable=not progress or not kept_plans):
+            self._done(plan, *_kept_window_stats(self.workspace, plan, self.layout[plan.name][0]), dict(self.kept[plan.name]))
+        shards = [self.written[plan.name] for plan in self.plans if plan.name in self.written]  # plan order
+        if self.failed:  # shards that are whole stay (a rerun keeps them); no manifest that would omit data
+            now = datetime.now(UTC).replace(microsecond=0)
+            rows = [{**{k: f[k] for k in ("source", "input_path", "episode_id", "error", "reason")}, "stage": "export", "failed_at": now}
+                    for f in self.failed]
+            store.write_table(pa.Table.from_pylist(rows, schema=schemas.FAILURE), FAILURES)
+            return ExportSummary(root=self.root, shards=[{**s, "kept": s["_kept"]} for s in shards], failed=self.failed)
+        store.remove(FAILURES)  # an earlier run's failures are fixed now
+
+        # Shards and pieces of an earlier export that this one no longer has would mislead a reader.
+        names = {s["name"] for s in shards}
+        for stale in store.listdir():  # hidden names (temporaries, pieces) are not listed
+            if stale not in names and store.exists(f"{stale}/meta/info.json"):
+                store.remove(stale, recursive=True)
+        store.remove(PIECES, recursive=True)
+        for shard, weight in zip(shards, mixture_weights(shards)):
+            shard["weight"] = float(weight)
+        manifest = {
+            "format": "activescale-mixture/1",
+            "exporter": f"activescale {__version__}",
+            "window": {
+                "history_offsets": list(WINDOW.history_offsets),
+                "history_camera": video_key("front"),
+                "chunk_length": WINDOW.chunk_length,
+                "reanchor_groups": ["human"],  # poses re-expressed in the anchor camera frame per window
+                "anchor": "earliest history frame inside the episode with a valid camera pose",
+            },
+            "vector_layout": {
+                "state_names": list(schemas.STATE_NAMES),
+                "camera_pose_names": list(schemas.CAMERA_POSE_NAMES),
+                "base_velocity_names": list(schemas.BASE_VELOCITY_NAMES),
+            },
+            "group_weights": {g: 1.0 / len({s["group"] for s in shards}) for g in sorted({s["group"] for s in shards})},
+            "normalization": _normalization(shards),
+            "shards": [{k: v for k, v in s.items() if not k.startswith("_")} for s in shards],
+        }
+        store.write_text(json.dumps(manifest, indent=2), "mixture.json")
+        return ExportSummary(root=self.root, shards=[{**m, "kept": s["_kept"]} for m, s in zip(manifest["shards"], shards)])
+
+
+def plan_export(
     workspace: Workspace,
     out: str | Path,
     name: str,
     *,
     shard_frames: int = DEFAULT_SHARD_FRAMES,
-    progress: bool = True,
     selection: str | None = None,
     resize: tuple[int, int] | None = None,
     fps: int | None = None,
     concat_videos: bool = False,
-    executor: str = "local",
-    workers: int | None = None,
-    executor_options: dict | None = None,
-) -> ExportSummary:
-    """Write `out/name/` from the workspace (or from `selections/<selection>.parquet` of it).
-
-    Episodes become pieces on `executor` (each a task); shards whose signature is unchanged are kept.
-    An episode that fails is reported and its shard is not written (never a shard missing an
-    episode); the other shards are, and `mixture.json` is only written when every shard is whole.
-    """
-    from tqdm import tqdm
-
+) -> LeRobotExport:
+    """Plan `out/name/` from the workspace (or from `selections/<selection>.parquet` of it): shards,
+    their signatures, the shards a rerun keeps, and one job per episode of the others. Nothing is
+    written but the export folder itself."""
     episodes = workspace.episodes().to_pylist()
     if not episodes:
         raise ExportError(f"{workspace.episodes_path}: no episodes to export (run `activescale ingest` first)")
@@ -841,13 +950,10 @@ def export_lerobot(
         store.makedirs()
     except StorageError as exc:
         raise ExportError(f"export folder: {exc}") from exc
-    if store.process_local and (executor != "local" or (workers or 1) > 1):
-        raise ExportError(f"{store.uri} exists in this process only: export to it with --workers 1 (no worker processes, no Ray)")
-    root = store.local_root if store.is_local else store.uri
     plans = plan_shards(episodes, shard_frames)
     signatures = {plan.name: _signature(plan, resize, fps, concat_videos) for plan in plans}
     kept = {plan.name: k for plan in plans if (k := _kept_shard(store, plan, signatures[plan.name])) is not None}
-    layout = {}  # shard -> (fps, camera roles, pieces folder)
+    layout = {}
     jobs = []
     for plan in plans:
         plan_fps, roles = fps or _shard_fps(plan), _cameras_of(plan)
@@ -858,87 +964,10 @@ def export_lerobot(
         for position, ep in enumerate(plan.episodes):
             piece = f"{pieces_dir}/{position:06d}"
             jobs.append(EpisodeExportJob(workspace.location, ep, plan.name, position, tuple(roles), plan_fps, resize, store.location, piece))
-    # Episodes used as they are take a few file reads each: run them here unless told otherwise
-    # (starting worker processes would cost more than the work); re-encodes use every core.
-    reencodes = resize is not None or fps is not None or selection is not None
-    if workers is None and executor == "local" and not reencodes:
-        workers = 1
-    by_name = {plan.name: plan for plan in plans}
-    pieces: dict[str, dict[int, dict]] = {plan.name: {} for plan in plans}
-    waiting = {plan.name: len(plan.episodes) for plan in plans if plan.name not in kept}
-    written: dict[str, dict] = {}
-    failed = []
-
-    def finish(plan: ShardPlan, state: MaskedStats, action: MaskedStats, shard: dict) -> None:
-        if selection is not None:  # curate's priority per clip, aligned with "clips": a sampling weight for a trainer
-            shard["clip_priority"] = [e.get("_priority") for e in plan.episodes]
-        shard["_kept"] = plan.name in kept
-        shard["_window_stats"] = (state, action)
-        written[plan.name] = shard
-
-    def assemble(plan: ShardPlan) -> None:
-        """The single writer of one shard, as soon as its last piece is in: so only the pieces of the
-        shards still being exported are on disk at any time."""
-        plan_fps, roles, pieces_dir = layout[plan.name]
-        ordered = [(f"{pieces_dir}/{i:06d}", pieces[plan.name][i]) for i in range(len(plan.episodes))]
-
-        def build(folder: Path):
-            made = _assemble_shard(workspace, plan, roles, plan_fps, store, ordered, folder, concat_videos)
-            (folder / SHARD_RECORD).write_text(json.dumps({"signature": signatures[plan.name], "shard": made[0]}, indent=1))
-            return made
-
-        shard, state, action = _swap_in(store, plan, build)
-        store.remove(pieces_dir, recursive=True)  # the shard holds everything now
-        pieces[plan.name].clear()
-        finish(plan, state, action, shard)
-
-    for job, piece, error in executors.run(
-        export_episode, jobs, workers=workers, executor=executor, desc="export episodes", progress=progress, **(executor_options or {})
-    ):
-        if error is not None:
-            failed.append({"episode_id": job.episode_id, "shard": job.shard, "source": job.episode["source"],
-                           "input_path": job.episode["input_path"], "error": error.kind, "reason": error.reason})
-        else:
-            pieces[job.shard][job.position] = piece
-        waiting[job.shard] -= 1
-        if waiting[job.shard] == 0 and not any(f["shard"] == job.shard for f in failed):
-            assemble(by_name[job.shard])
-    for plan in tqdm([p for p in plans if p.name in kept], desc="kept shards", unit="shard", disable=not progress):
-        finish(plan, *_kept_window_stats(workspace, plan, layout[plan.name][0]), dict(kept[plan.name]))
-    shards = [written[plan.name] for plan in plans if plan.name in written]  # plan order
-    if failed:  # shards that are whole stay (a rerun keeps them); no manifest that would omit data
-        now = datetime.now(UTC).replace(microsecond=0)
-        rows = [{**{k: f[k] for k in ("source", "input_path", "episode_id", "error", "reason")}, "stage": "export", "failed_at": now} for f in failed]
-        store.write_table(pa.Table.from_pylist(rows, schema=schemas.FAILURE), FAILURES)
-        return ExportSummary(root=root, shards=[{**s, "kept": s["_kept"]} for s in shards], failed=failed)
-    store.remove(FAILURES)  # an earlier run's failures are fixed now
-
-    # Shards and pieces of an earlier export that this one no longer has would mislead a reader.
-    names = {s["name"] for s in shards}
-    for stale in store.listdir():  # hidden names (temporaries, pieces) are not listed
-        if stale not in names and store.exists(f"{stale}/meta/info.json"):
-            store.remove(stale, recursive=True)
-    store.remove(PIECES, recursive=True)
-    for shard, weight in zip(shards, mixture_weights(shards)):
-        shard["weight"] = float(weight)
-    manifest = {
-        "format": "activescale-mixture/1",
-        "exporter": f"activescale {__version__}",
-        "window": {
-            "history_offsets": list(WINDOW.history_offsets),
-            "history_camera": video_key("front"),
-            "chunk_length": WINDOW.chunk_length,
-            "reanchor_groups": ["human"],  # poses re-expressed in the anchor camera frame per window
-            "anchor": "earliest history frame inside the episode with a valid camera pose",
-        },
-        "vector_layout": {
-            "state_names": list(schemas.STATE_NAMES),
-            "camera_pose_names": list(schemas.CAMERA_POSE_NAMES),
-            "base_velocity_names": list(schemas.BASE_VELOCITY_NAMES),
-        },
-        "group_weights": {g: 1.0 / len({s["group"] for s in shards}) for g in sorted({s["group"] for s in shards})},
-        "normalization": _normalization(shards),
-        "shards": [{k: v for k, v in s.items() if not k.startswith("_")} for s in shards],
-    }
-    store.write_text(json.dumps(manifest, indent=2), "mixture.json")
-    return ExportSummary(root=root, shards=[{**m, "kept": s["_kept"]} for m, s in zip(manifest["shards"], shards)])
+    return LeRobotExport(
+        workspace=workspace, store=store, plans=plans, jobs=jobs, selection=selection,
+        reencodes=resize is not None or fps is not None or selection is not None, concat_videos=concat_videos,
+        signatures=signatures, kept=kept, layout=layout,
+        pieces={plan.name: {} for plan in plans},
+        waiting={plan.name: len(plan.episodes) for plan in plans if plan.name not in kept},
+    )

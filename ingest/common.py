@@ -24,7 +24,7 @@ from core.workspace import Workspace
 from transforms.quality import episode_quality
 from core.tags import tag_episode
 from core.video import VideoError, media_facts, probe
-from ingest.errors import IngestError
+from ingest.errors import IngestError, VideoFileError
 from transforms import se3
 
 # Codecs LeRobot (PyAV / torchcodec on FFmpeg) decodes: these are copied as they are.
@@ -33,10 +33,6 @@ COPYABLE_CODECS = ("av1", "h264", "hevc", "vp9")
 
 class EpisodeDataError(IngestError):
     """Arrays that break the contract: wrong shapes, NaN, non-unit quaternions."""
-
-
-class VideoFileError(IngestError):
-    """A camera file that is unreadable, truncated, or whose frame count differs from the state's."""
 
 
 def fixed_list(values: np.ndarray, dtype=np.float32) -> pa.FixedSizeListArray:

@@ -1,7 +1,9 @@
 """Errors shared by every converter. Each names the input file, the episode and the problem."""
 
+from core.errors import ActivescaleError
 
-class IngestError(Exception):
+
+class IngestError(ActivescaleError):
     """An input that cannot be turned into an episode. The other episodes carry on."""
 
     def __init__(self, problem: str, *, path: str | None = None, episode: str | None = None) -> None:
@@ -23,3 +25,11 @@ class IngestError(Exception):
         if self.episode:
             where.append(f"episode {self.episode}")
         return ": ".join([*where, self.problem])
+
+
+class VideoFileError(IngestError):
+    """A camera file that is unreadable, truncated, or whose frame count differs from the state's."""
+
+
+class InputNotFoundError(IngestError, FileNotFoundError):
+    """A path given on the command line that does not exist."""

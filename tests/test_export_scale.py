@@ -21,6 +21,7 @@ import pyarrow.parquet as pq
 import pytest
 
 import export.lerobot as lerobot_export
+from activescale.pipeline import export_lerobot
 from activescale.cli import main as cli
 from core.storage import Storage
 from ingest.agibot.sample import EpisodeSpec, write_sample_release
@@ -129,7 +130,7 @@ def test_an_episode_that_fails_on_ray_is_reported_as_locally_and_only_its_shard_
     (broken / next(c["media_path"] for c in victim["cameras"] if c["media_path"])).unlink()
     results = {}
     for executor, workers in (("local", 1), ("ray", 2)):
-        summary = lerobot_export.export_lerobot(ws, tmp_path / executor, "mixture", shard_frames=90, executor=executor, workers=workers, progress=False)
+        summary = export_lerobot(ws, tmp_path / executor, "mixture", shard_frames=90, executor=executor, workers=workers, progress=False)
         results[executor] = summary
         assert not summary.ok and not (tmp_path / executor / "mixture" / "mixture.json").exists()
     assert results["ray"].failed == results["local"].failed
@@ -144,6 +145,6 @@ def test_an_episode_that_fails_on_ray_is_reported_as_locally_and_only_its_shard_
         assert [(r["episode_id"], r["stage"], r["error"], r["reason"]) for r in recorded] == [(failure["episode_id"], "export", failure["error"], failure["reason"])]
     # Fixed input: the rerun writes the missing shard, keeps the others, and forgets the failure.
     shutil.copyfile(local_ws / next(c["media_path"] for c in victim["cameras"] if c["media_path"]), broken / next(c["media_path"] for c in victim["cameras"] if c["media_path"]))
-    summary = lerobot_export.export_lerobot(ws, tmp_path / "local", "mixture", shard_frames=90, progress=False)
+    summary = export_lerobot(ws, tmp_path / "local", "mixture", shard_frames=90, progress=False)
     assert summary.ok and {s["name"] for s in summary.shards if s["kept"]} == written
     assert not (tmp_path / "local" / "mixture" / lerobot_export.FAILURES).exists() and (tmp_path / "local" / "mixture" / "mixture.json").exists()

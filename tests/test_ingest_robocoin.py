@@ -16,9 +16,9 @@ from lerobot.datasets import LeRobotDataset
 import schemas
 from activescale.cli import main as cli
 from core.workspace import Workspace
-from export.lerobot import export_lerobot
+from activescale.pipeline import export_lerobot
 from ingest.robocoin import dataset_names, plan_jobs
-from ingest.robocoin.convert import FRAME_SCHEMA, ingest_episode
+from ingest.robocoin.convert import FRAME_SCHEMA
 from ingest.robocoin.errors import PlatformFileError, UnknownPlatformError
 from ingest.robocoin.platforms import load_platforms
 from ingest.robocoin.sample import (
@@ -30,7 +30,7 @@ from ingest.robocoin.sample import (
     main_scene,
     write_sample_dataset,
 )
-from ingest.runner import run_ingest
+from activescale.pipeline import run_ingest
 
 FPS = 30
 FRAMES = 40
@@ -326,7 +326,7 @@ def test_single_arm_platform_masks_the_missing_arm(tmp_path):
     data = tmp_path / "data"
     write_sample_dataset(data / "piper_pick_block", robot_type="piper", episodes=1, frames=FRAMES, fps=FPS)
     ws = Workspace(tmp_path / "ws")
-    summary = run_ingest("robocoin", ingest_episode, plan_jobs([data], ws), ws, workers=1, progress=False)
+    summary = run_ingest("robocoin", plan_jobs([data], ws), ws, workers=1, progress=False)
     assert summary.ok, summary.report()
     (row,) = ws.episodes().to_pylist()
     assert sorted(c["role"] for c in row["cameras"]) == ["front", "right_wrist"]
@@ -373,8 +373,10 @@ def test_unreadable_meta_and_missing_files_fail_alone(tmp_path, capsys):
     assert failures["robocoin/broken_meta"]["error"] == "DatasetLayoutError"
     assert "not readable JSON" in failures["robocoin/broken_meta"]["reason"]
     assert "codebase_version v3.0" in failures["robocoin/v30_dataset"]["reason"]
-    assert cli(["ingest", "robocoin", str(tmp_path / "ws"), "--workspace", str(tmp_path / "ws2"), "--no-progress"]) == 1
-    assert "no RoboCOIN datasets" in capsys.readouterr().err
+    capsys.readouterr()
+    # nothing to ingest is a wrong argument: exit 2 with the command's one error form
+    assert cli(["ingest", "robocoin", str(tmp_path / "ws"), "--workspace", str(tmp_path / "ws2"), "--no-progress"]) == 2
+    assert capsys.readouterr().err.startswith("activescale: error: no RoboCOIN datasets")
 
 
 def test_datasets_with_the_same_folder_name_get_distinct_ids(tmp_path):

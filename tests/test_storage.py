@@ -286,8 +286,7 @@ def test_amp_ingest_into_memory_equals_local(tmp_path):
 def test_killed_ingest_keeps_finished_episodes_and_resumes(agibot_release, tmp_path):
     from ingest.agibot import plan_jobs
     from ingest.agibot.config import load_config
-    from ingest.agibot.convert import ingest_episode
-    from ingest.runner import run_ingest
+    from activescale.pipeline import run_ingest
 
     ws_dir = tmp_path / "killed"
     command = [sys.executable, "-m", "activescale.cli", "ingest", "agibot", str(agibot_release), "--workspace", str(ws_dir), "--workers", "1", "--no-progress"]
@@ -317,7 +316,7 @@ def test_killed_ingest_keeps_finished_episodes_and_resumes(agibot_release, tmp_p
 
     # The rerun, with the same arguments: exactly the recorded episodes are skipped.
     jobs = plan_jobs([str(agibot_release)], ws, load_config(None))
-    summary = run_ingest("agibot", ingest_episode, jobs, ws, workers=1, progress=False)
+    summary = run_ingest("agibot", jobs, ws, workers=1, progress=False)
     assert set(summary.skipped) == finished
     assert set(summary.ingested) == everything - finished
     assert [f["episode_id"] for f in summary.failed] == ["agibot/352-700102"]

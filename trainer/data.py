@@ -25,6 +25,7 @@ import pyarrow.parquet as pq
 import torch
 import torch.nn.functional as F
 
+from core.errors import ActivescaleError
 import schemas
 from transforms.balance import BalancedSampler
 from transforms.normalize import MODES, normalize
@@ -35,7 +36,7 @@ _F = schemas.EXPORT_FEATURES  # frame-table column -> the shard's LeRobot featur
 MIXTURE_FORMAT = "activescale-mixture/1"
 
 
-class TrainerError(RuntimeError):
+class TrainerError(ActivescaleError, RuntimeError):
     """A mixture, preset, checkpoint or option the trainer cannot work with; the message says why."""
 
 

@@ -16,6 +16,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
+from core.errors import ActivescaleError
 import schemas
 from core.workspace import Workspace, split_episode_id
 from transforms.window import WindowSpec
@@ -26,7 +27,7 @@ SHARD_RECORD = "meta/activescale_shard.json"
 MIXTURE_FILE = "mixture.json"
 
 
-class ViewError(RuntimeError):
+class ViewError(ActivescaleError, RuntimeError):
     """An episode that cannot be found or read for viewing; the message says what to do instead."""
 
 

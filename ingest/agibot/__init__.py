@@ -1,14 +1,15 @@
 """AgiBot World (Alpha / Beta) releases → workspace episodes, videos copied, never re-encoded.
 
 `plan_jobs` indexes a release (extracted folders and/or the Hub's `.tar` shards) and names its episodes
-`agibot/<task>-<episode>`; `ingest_episode` (in `convert`) is the stage.
+`agibot/<task>-<episode>`; `convert.convert` turns one into an episode.
 """
 
 from pathlib import Path
 
 from core.workspace import Workspace, safe_native_id
-from ingest.agibot.config import AgibotConfig
+from ingest.agibot.config import AgibotConfig, load_config
 from ingest.agibot.layout import EpisodeFiles, index_release, load_task_info
+from ingest.converter import Converter, Option
 
 SOURCE = "agibot"
 
@@ -61,3 +62,43 @@ def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[i
             )
         )
     return jobs
+
+
+def _task_ids(text: str) -> set[int]:
+    """`--tasks 327,390` as a set of task ids."""
+    import argparse
+
+    try:
+        return {int(t) for t in text.split(",") if t.strip()}
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be comma-separated integers, got {text!r}") from None
+
+
+def _convert(job):
+    from ingest.agibot.convert import convert
+
+    return convert(job)
+
+
+CONVERTER = Converter(
+    name=SOURCE,
+    help="AgiBot World Alpha/Beta releases (extracted folders or the Hub's .tar shards)",
+    description=(
+        "Ingest an AgiBot World release: task_info/, observations/, proprio_stats/, parameters/ (either "
+        "parameters nesting), extracted or as the published .tar shards (members are read in place; names "
+        "that are absolute or climb out with '..' are refused). Flange poses (xyzw) and the head camera's "
+        "aligned extrinsics become the 23-D state; commands placed by their action/*/index arrays become the "
+        "action, masked where never sent. head_color/hand_left_color/hand_right_color are copied (never "
+        "re-encoded) as front/left_wrist/right_wrist; other streams are listed in the catalog. "
+        "Simulation (DigitalWorld) files and episodes whose action is longer than their state are refused."
+    ),
+    inputs_metavar="ROOT",
+    inputs_help="release folder(s) or .tar shard(s)",
+    settings_file=Path(__file__).with_name("default_agibot.toml"),
+    settings_aliases=("--config",),
+    load_settings=load_config,
+    plan=plan_jobs,
+    convert=_convert,
+    nothing_found=lambda paths, config: f"no AgiBot episodes found under {' '.join(map(str, paths))}",
+    options=(Option("--tasks", "only these task ids (comma separated)", {"metavar": "ID,...", "type": _task_ids}),),
+)

@@ -1,14 +1,13 @@
 """AgiBot ingest settings: the shipped `default_agibot.toml`, with a user file merged over it."""
 
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import schemas
+from core.settings import load_settings, unit_quaternion_pose
 from ingest.agibot.errors import AgibotConfigError
 
 
@@ -27,35 +26,20 @@ class AgibotConfig:
     source_file: str
 
 
+SHIPPED_CONFIG = Path(__file__).with_name("default_agibot.toml")
+
+
 def default_config_text() -> str:
-    return resources.files("ingest.agibot").joinpath("default_agibot.toml").read_text()
-
-
-def _merge(base: dict, override: dict) -> dict:
-    out = dict(base)
-    for key, value in override.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
-    return out
+    return SHIPPED_CONFIG.read_text()
 
 
 def _pose(value: Any, where: str) -> tuple[float, ...]:
-    pose = np.asarray(value, dtype=np.float64)
-    if pose.shape != (7,) or not np.all(np.isfinite(pose)) or abs(np.linalg.norm(pose[3:]) - 1) > 1e-3:
-        raise AgibotConfigError(f"{where} must be [x, y, z, qx, qy, qz, qw] with a unit quaternion, got {value!r}")
-    return tuple(float(v) for v in pose)
+    return unit_quaternion_pose(value, where, AgibotConfigError)
 
 
 def load_config(path: str | Path | None = None) -> AgibotConfig:
-    data = tomllib.loads(default_config_text())
-    source = "default"
-    if path is not None:
-        try:
-            data = _merge(data, tomllib.loads(Path(path).read_text()))
-        except FileNotFoundError as exc:
-            raise AgibotConfigError(f"config file not found: {path}") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise AgibotConfigError(f"config file {path} is not valid TOML: {exc}") from exc
-        source = str(path)
+    """The shipped settings, with the file at `path` (if any) merged over them (`core.settings`)."""
+    data, source = load_settings(SHIPPED_CONFIG, path, error=AgibotConfigError, what="config file")
     try:
         cameras = {str(k): str(v) for k, v in data["cameras"].items()}
         unknown = set(cameras) - set(schemas.CAMERA_ROLES)

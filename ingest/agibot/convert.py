@@ -17,6 +17,7 @@ Frames are the source's own 30 Hz frames: camera frame k is row k, and each mp4 
 
 import json
 from dataclasses import dataclass
+from typing import ClassVar
 from pathlib import Path
 
 import h5py
@@ -47,8 +48,8 @@ from ingest.common import (
     spans_to_subtask_index,
     write_episode,
 )
+from ingest.converter import EpisodeJob, Outcome
 from ingest.errors import IngestError
-from ingest.runner import Outcome
 from transforms import se3
 
 SOURCE = "agibot"
@@ -70,28 +71,12 @@ RAW_COLUMNS = [
 FRAME_SCHEMA = schemas.frame_schema_with(RAW_COLUMNS)
 
 
-@dataclass
-class AgibotJob:
-    input_path: str
-    episode_id: str
-    workspace: str
+@dataclass(frozen=True, kw_only=True)
+class AgibotJob(EpisodeJob):
+    source: ClassVar[str] = SOURCE
     files: EpisodeFiles
     task: dict | None
     config: AgibotConfig
-    force: bool = False
-    known_hash: str | None = None
-    planning_error: str | None = None  # e.g. an unreadable task_info JSON
-
-    def describe(self) -> str:
-        return f"{self.input_path} (episode {self.episode_id})"
-
-
-def ingest_episode(job: AgibotJob) -> Outcome:
-    """The stage: a plain function of one episode. Raises an `IngestError` naming file and episode."""
-    try:
-        return _ingest(job)
-    except IngestError as exc:
-        raise exc.located(path=job.input_path, episode=job.episode_id)
 
 
 def _inputs(job: AgibotJob) -> list[FileRef]:
@@ -101,18 +86,17 @@ def _inputs(job: AgibotJob) -> list[FileRef]:
     return [r for r in refs if r is not None]
 
 
-def _ingest(job: AgibotJob) -> Outcome:
+def convert(job: AgibotJob) -> Outcome:
+    """One episode of the release (`ingest.converter.ingest_episode` runs it and locates its errors)."""
     files, cfg = job.files, job.config
     if files.unsafe_members:
         tail = " — nothing of this episode was ingested" if files.episode_id >= 0 else " — these members name no episode and were skipped"
         raise TarMemberError("; ".join(files.unsafe_members) + tail)
-    if job.planning_error:
-        raise IngestError(job.planning_error)
     if files.proprio is None:
         raise MissingFileError("no proprio_stats.h5 for this episode in the release")
     ws = Workspace(job.workspace)
     content_hash = hash_files([(r.label, r.open) for r in _inputs(job)])
-    if not job.force and job.known_hash == content_hash and ws.exists(ws.frames_relpath(job.episode_id)):
+    if job.unchanged(ws, content_hash):
         return Outcome("skipped")
 
     cameras = []

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import BinaryIO
 
+from ingest.errors import InputNotFoundError
+
 _VIDEO = re.compile(r"(?:^|/)(?:(\d+)/)?(\d+)/videos/([^/]+\.mp4)$")
 _PROPRIO = re.compile(r"(?:^|/)(?:(\d+)/)?(\d+)/(proprio_stats\.h5|proprio_states\.h5)$")
 _PARAMS = re.compile(r"(?:^|/)(?:(\d+)/)?(\d+)/(?:parameters/)?camera/([^/]+\.json)$")
@@ -166,7 +168,7 @@ def index_release(roots: list[Path]) -> ReleaseIndex:
     for root in roots:
         root = Path(root)
         if not root.exists():
-            raise FileNotFoundError(f"{root}: no such file or folder")
+            raise InputNotFoundError(f"{root}: no such file or folder")
         files = [root] if root.is_file() else sorted(p for p in root.rglob("*") if p.is_file())
         for path in files:
             rel = path.name if root.is_file() else path.relative_to(root).as_posix()

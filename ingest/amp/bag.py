@@ -13,6 +13,7 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.typesys import Stores, get_typestore
 
 from ingest.amp.errors import BagReadError
+from ingest.errors import InputNotFoundError
 
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 
@@ -27,7 +28,7 @@ def find_bags(paths: list[str | Path]) -> list[Path]:
     for raw in paths:
         path = Path(raw)
         if not path.exists():
-            raise FileNotFoundError(f"{path}: no such file or folder")
+            raise InputNotFoundError(f"{path}: no such file or folder")
         if path.is_file():
             if path.suffix not in BAG_SUFFIXES:
                 raise BagReadError(f"not a bag (expected {', '.join(BAG_SUFFIXES)})", path=str(path))

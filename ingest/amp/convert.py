@@ -8,6 +8,7 @@ episode's decoded video is never held in memory.
 
 import hashlib
 from dataclasses import dataclass
+from typing import ClassVar
 from datetime import UTC, datetime
 from functools import partial
 from pathlib import Path
@@ -34,8 +35,8 @@ from ingest.amp.errors import (
 )
 from ingest.amp.kinematics import piper
 from ingest.amp.rig import ARMS, Rig
+from ingest.converter import EpisodeJob, Outcome
 from ingest.errors import IngestError
-from ingest.runner import Outcome
 from transforms import se3, sync
 
 SOURCE = "amp"
@@ -44,21 +45,12 @@ COMMAND_MAX_GAP_NS = 250_000_000  # a command/odometry tick further than this fr
 REQUIRED_SIGNALS = ("left_arm", "right_arm", "camera_arm")
 
 
-@dataclass(frozen=True)
-class AmpJob:
-    """One episode's work: everything the stage needs, picklable for any executor."""
-
-    input_path: str
-    episode_id: str
-    workspace: str
+@dataclass(frozen=True, kw_only=True)
+class AmpJob(EpisodeJob):
+    source: ClassVar[str] = SOURCE
     rig: Rig
     codec: str = "av1"
-    force: bool = False
-    known_hash: str | None = None
     task: str | None = None
-
-    def describe(self) -> str:
-        return f"{self.input_path} (episode {self.episode_id})"
 
 
 class _Stream:
@@ -105,22 +97,13 @@ def hash_input(path: Path) -> str:
     return f"sha256:{digest.hexdigest()}"
 
 
-def ingest_episode(job: AmpJob) -> Outcome:
-    """The stage: a plain function of one episode. Raises an `IngestError` naming file and episode."""
-    try:
-        return _ingest(job)
-    except IngestError as exc:
-        raise exc.located(path=job.input_path, episode=job.episode_id)
-    except VideoError as exc:
-        raise BagReadError(str(exc), path=job.input_path, episode=job.episode_id) from exc
-
-
-def _ingest(job: AmpJob) -> Outcome:
+def convert(job: AmpJob) -> Outcome:
+    """One bag → one episode (`ingest.converter.ingest_episode` runs it and locates its errors)."""
     path = Path(job.input_path)
     ws = Workspace(job.workspace)
     frames_rel = ws.frames_relpath(job.episode_id)
     content_hash = hash_input(path)
-    if not job.force and job.known_hash == content_hash and ws.exists(frames_rel):
+    if job.unchanged(ws, content_hash):
         return Outcome("skipped")
     rig = job.rig
     with open_bag(path) as reader:

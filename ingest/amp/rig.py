@@ -4,14 +4,13 @@ A TOML file; the shipped `default_rig.toml` documents every key. A user rig is m
 default, so it only needs the keys it changes.
 """
 
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from core.settings import load_settings, unit_quaternion_pose
 from ingest.amp.errors import RigError
 from schemas import CAMERA_ROLES
 
@@ -58,45 +57,20 @@ class Rig:
         return self.topics.get(role) or None
 
 
-def _merge(base: dict, override: dict) -> dict:
-    out = dict(base)
-    for key, value in override.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
-    return out
+SHIPPED_RIG = Path(__file__).with_name("default_rig.toml")
 
 
 def _pose(value: Any, where: str) -> tuple[float, ...]:
-    try:
-        pose = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise RigError(f"{where} must be [x, y, z, qx, qy, qz, qw], got {value!r}") from exc
-    if pose.shape != (7,) or not np.all(np.isfinite(pose)):
-        raise RigError(f"{where} must be 7 finite numbers [x, y, z, qx, qy, qz, qw], got {value!r}")
-    norm = np.linalg.norm(pose[3:])
-    if abs(norm - 1.0) > 1e-3:
-        raise RigError(f"{where}: quaternion (xyzw) has norm {norm:.4f}, expected 1")
-    pose[3:] /= norm
-    return tuple(float(v) for v in pose)
+    return unit_quaternion_pose(value, where, RigError)
 
 
 def default_rig_text() -> str:
-    return resources.files("ingest.amp").joinpath("default_rig.toml").read_text()
+    return SHIPPED_RIG.read_text()
 
 
 def load_rig(path: str | Path | None = None) -> Rig:
-    """The default rig, with the file at `path` (if any) merged over it."""
-    data = tomllib.loads(default_rig_text())
-    source = "default"
-    if path is not None:
-        path = Path(path)
-        try:
-            user = tomllib.loads(path.read_text())
-        except FileNotFoundError as exc:
-            raise RigError(f"rig file not found: {path}") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise RigError(f"rig file {path} is not valid TOML: {exc}") from exc
-        data = _merge(data, user)
-        source = str(path)
+    """The default rig, with the file at `path` (if any) merged over it (`core.settings`)."""
+    data, source = load_settings(SHIPPED_RIG, path, error=RigError, what="rig file")
     try:
         return _parse(data, source)
     except KeyError as exc:

@@ -29,6 +29,7 @@ published format; see layout.toml); this module only resamples and maps onto the
 import io
 import logging
 from dataclasses import dataclass
+from typing import ClassVar
 from pathlib import Path
 
 import av
@@ -53,7 +54,7 @@ from ingest.common import (
 from ingest.egolive.errors import CorruptVideoError, FrameCountMismatchError, FrameRateError, TrajectoryCoverageError
 from ingest.egolive.layout import HAND_SIDES, KEYPOINTS, MANO_PARTS, EpisodeFolder, HandTrack, Layout, PoseTrack, Span
 from ingest.errors import IngestError
-from ingest.runner import Outcome
+from ingest.converter import EpisodeJob, Outcome
 from transforms import se3
 
 SOURCE = "egolive"
@@ -80,25 +81,10 @@ RAW_COLUMNS = [
 FRAME_SCHEMA = schemas.frame_schema_with(RAW_COLUMNS)
 
 
-@dataclass
-class EgoliveJob:
-    input_path: str  # the episode folder
-    episode_id: str
-    workspace: str
+@dataclass(frozen=True, kw_only=True)
+class EgoliveJob(EpisodeJob):
+    source: ClassVar[str] = SOURCE
     layout: Layout
-    force: bool = False
-    known_hash: str | None = None
-
-    def describe(self) -> str:
-        return f"{self.input_path} (episode {self.episode_id})"
-
-
-def ingest_episode(job: EgoliveJob) -> Outcome:
-    """The stage: a plain function of one episode. Raises an `IngestError` naming file and episode."""
-    try:
-        return _ingest(job)
-    except IngestError as exc:
-        raise exc.located(path=job.input_path, episode=job.episode_id)
 
 
 def content_hash(folder: EpisodeFolder) -> str:
@@ -108,12 +94,13 @@ def content_hash(folder: EpisodeFolder) -> str:
     return hash_files(parts)
 
 
-def _ingest(job: EgoliveJob) -> Outcome:
+def convert(job: EgoliveJob) -> Outcome:
+    """One episode folder (`ingest.converter.ingest_episode` runs it and locates its errors)."""
     layout = job.layout
     folder = EpisodeFolder(job.input_path, layout)
     ws = Workspace(job.workspace)
     digest = content_hash(folder)  # also fails early, naming the file, when a required one is missing
-    if not job.force and job.known_hash == digest and ws.exists(ws.frames_relpath(job.episode_id)):
+    if job.unchanged(ws, digest):
         return Outcome("skipped")
 
     info = folder.meta()

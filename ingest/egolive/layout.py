@@ -17,15 +17,14 @@ converter (`convert.py`) works on what the readers return:
 """
 
 import json
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
 
+from core.settings import load_settings, unit_quaternion_pose
 from ingest.egolive.errors import (
     FileFormatError,
     FrameCountMismatchError,
@@ -147,15 +146,11 @@ class Layout:
         return dict(self.files)[role]
 
 
+SHIPPED_LAYOUT = Path(__file__).with_name("layout.toml")
+
+
 def default_layout_text() -> str:
-    return resources.files("ingest.egolive").joinpath("layout.toml").read_text()
-
-
-def _merge(base: dict, override: dict) -> dict:
-    out = dict(base)
-    for key, value in override.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
-    return out
+    return SHIPPED_LAYOUT.read_text()
 
 
 def _unit(value: Any, where: str) -> int:
@@ -186,24 +181,13 @@ def _columns(values: Any, count: int, csv: CsvLayout, where: str) -> tuple[Colum
 
 
 def _pose(value: Any, where: str) -> tuple[float, ...]:
-    pose = np.asarray(value, dtype=np.float64)
-    if pose.shape != (7,) or not np.all(np.isfinite(pose)) or abs(np.linalg.norm(pose[3:]) - 1) > 1e-6:
-        raise LayoutFileError(f"{where} must be [x, y, z, qx, qy, qz, qw] with a unit quaternion, got {value!r}")
-    return tuple(float(v) for v in pose)
+    return unit_quaternion_pose(value, where, LayoutFileError)
 
 
 def load_layout(path: str | Path | None = None) -> Layout:
     """The shipped layout.toml, with the user's file (if any) merged over it."""
-    data = tomllib.loads(default_layout_text())
-    source = "default layout"
-    if path is not None:
-        try:
-            data = _merge(data, tomllib.loads(Path(path).read_text()))
-        except FileNotFoundError as exc:
-            raise LayoutFileError(f"layout file not found: {path}") from exc
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise LayoutFileError(f"layout file {path} is not valid TOML: {exc}") from exc
-        source = str(path)
+    data, source = load_settings(SHIPPED_LAYOUT, path, error=LayoutFileError, what="layout file")
+    source = "default layout" if path is None else source
     try:
         return _parse(data, source)
     except KeyError as exc:

@@ -1,10 +1,9 @@
 """EgoVerse ingest settings: the shipped `default_egoverse.toml`, with a user file merged over it."""
 
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
+from core.settings import load_settings
 from core.video import CODECS
 from ingest.egoverse.errors import EgoverseConfigError
 
@@ -20,21 +19,16 @@ class EgoverseConfig:
     source_file: str
 
 
+SHIPPED_CONFIG = Path(__file__).with_name("default_egoverse.toml")
+
+
 def default_config_text() -> str:
-    return resources.files("ingest.egoverse").joinpath("default_egoverse.toml").read_text()
+    return SHIPPED_CONFIG.read_text()
 
 
 def load_config(path: str | Path | None = None) -> EgoverseConfig:
-    data = tomllib.loads(default_config_text())
-    source = "default"
-    if path is not None:
-        try:
-            data.update(tomllib.loads(Path(path).read_text()))
-        except FileNotFoundError as exc:
-            raise EgoverseConfigError(f"config file not found: {path}") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise EgoverseConfigError(f"config file {path} is not valid TOML: {exc}") from exc
-        source = str(path)
+    """The shipped settings, with the file at `path` (if any) merged over them (`core.settings`)."""
+    data, source = load_settings(SHIPPED_CONFIG, path, error=EgoverseConfigError, what="config file")
     choices = {"hand_pose": ("wrist", "palm"), "annotation_end": ("exclusive", "inclusive"), "codec": tuple(CODECS)}
     for key, allowed in choices.items():
         if data.get(key) not in allowed:

@@ -19,6 +19,7 @@ import json
 import logging
 import warnings
 from dataclasses import dataclass
+from typing import ClassVar
 from functools import partial
 from pathlib import Path
 
@@ -48,7 +49,7 @@ from ingest.egoverse.errors import (
     ZarrLayoutError,
 )
 from ingest.errors import IngestError
-from ingest.runner import Outcome
+from ingest.converter import EpisodeJob, Outcome
 from transforms import se3
 
 SOURCE = "egoverse"
@@ -72,17 +73,10 @@ RAW_COLUMNS = [
 FRAME_SCHEMA = schemas.frame_schema_with(RAW_COLUMNS)
 
 
-@dataclass
-class EgoverseJob:
-    input_path: str
-    episode_id: str
-    workspace: str
+@dataclass(frozen=True, kw_only=True)
+class EgoverseJob(EpisodeJob):
+    source: ClassVar[str] = SOURCE
     config: EgoverseConfig
-    force: bool = False
-    known_hash: str | None = None
-
-    def describe(self) -> str:
-        return f"{self.input_path} (episode {self.episode_id})"
 
 
 def embodiment_arms(name: str) -> tuple[str, ...]:
@@ -107,14 +101,6 @@ def content_hash(path: Path) -> str:
             while chunk := f.read(8 << 20):
                 digest.update(chunk)
     return f"sha256:{digest.hexdigest()}"
-
-
-def ingest_episode(job: EgoverseJob) -> Outcome:
-    """The stage: a plain function of one episode. Raises an `IngestError` naming file and episode."""
-    try:
-        return _ingest(job)
-    except IngestError as exc:
-        raise exc.located(path=job.input_path, episode=job.episode_id)
 
 
 def _array(group, key: str, n: int, width: int | None = None, required: bool = True) -> np.ndarray | None:
@@ -208,12 +194,13 @@ def _spans(group, n: int, end_rule: str, label: str) -> list[dict]:
     return out
 
 
-def _ingest(job: EgoverseJob) -> Outcome:
+def convert(job: EgoverseJob) -> Outcome:
+    """One Zarr episode (`ingest.converter.ingest_episode` runs it and locates its errors)."""
     cfg = job.config
     path = Path(job.input_path)
     ws = Workspace(job.workspace)
     digest = content_hash(path)
-    if not job.force and job.known_hash == digest and ws.exists(ws.frames_relpath(job.episode_id)):
+    if job.unchanged(ws, digest):
         return Outcome("skipped")
     try:
         with warnings.catch_warnings():  # VariableLengthBytes is flagged as "not yet in the v3 spec"

@@ -1,9 +1,9 @@
 """RoboCOIN (LeRobot v2.1 releases, one folder per robot and task) → workspace episodes.
 
 `plan_jobs` finds every dataset folder (one holding `meta/info.json`) and makes one job per episode of
-its `meta/episodes.jsonl`; `ingest_episode` (in `convert`) is the stage. What a release cannot say
+its `meta/episodes.jsonl`; `convert.convert` turns one into an episode. What a release cannot say
 about its robot (camera roles, arms, pose columns) comes from `platforms.toml`, which a user extends
-with `--platforms FILE`.
+with `--settings FILE` (or `--platforms FILE`).
 """
 
 import json
@@ -12,7 +12,9 @@ from pathlib import Path
 from core.workspace import Workspace, safe_native_id, unique_native_ids
 from ingest.errors import IngestError
 from ingest.robocoin.dataset import find_datasets, read_episodes, read_info
-from ingest.robocoin.platforms import load_platforms
+from ingest.converter import Converter
+from ingest.robocoin.errors import DatasetLayoutError
+from ingest.robocoin.platforms import Platforms, load_platforms
 
 SOURCE = "robocoin"
 NATIVE_ID_MAX = 200  # core.workspace's limit on the part after "robocoin/"
@@ -28,15 +30,15 @@ def episode_id(dataset_name: str, episode_index: int) -> str:
     return f"{SOURCE}/{safe_native_id(dataset_name[: NATIVE_ID_MAX - len(suffix)] + suffix)}"
 
 
-def plan_jobs(paths, workspace: Workspace, *, force: bool = False, platforms_file: str | Path | None = None):
-    """One job per episode of every dataset under `paths`.
+def plan_jobs(paths, workspace: Workspace, platforms: Platforms | None = None, *, force: bool = False):
+    """One job per episode of every dataset under `paths` (`platforms`: the shipped table if None).
 
     A dataset whose meta files cannot be read becomes one job that fails with the reason, so it is
     recorded in failures.parquet while the other datasets are ingested.
     """
     from ingest.robocoin.convert import RobocoinJob
 
-    platforms = load_platforms(platforms_file)
+    platforms = platforms if platforms is not None else load_platforms()
     roots = find_datasets(paths)
     names = dataset_names(roots)
     known = workspace.known_hashes()
@@ -55,7 +57,7 @@ def plan_jobs(paths, workspace: Workspace, *, force: bool = False, platforms_fil
                     episode_index=-1,
                     episode_json="{}",
                     platforms=platforms,
-                    plan_problem=exc.problem,
+                    planning_error=exc.problem,
                 )
             )
             continue
@@ -75,3 +77,36 @@ def plan_jobs(paths, workspace: Workspace, *, force: bool = False, platforms_fil
                 )
             )
     return jobs
+
+
+def _convert(job):
+    from ingest.robocoin.convert import convert
+
+    return convert(job)
+
+
+CONVERTER = Converter(
+    name=SOURCE,
+    help="RoboCOIN releases (LeRobot v2.1 dataset folders, one per robot and task)",
+    description=(
+        "Ingest RoboCOIN datasets: every folder holding meta/info.json under each ROOT (searched recursively), "
+        "one workspace episode per line of its meta/episodes.jsonl, id robocoin/<folder>-<episode:06d>. "
+        "The unified end-effector poses (eef_sim_pose_*, xyz + extrinsic xyz Euler) become xyz + xyzw "
+        "quaternions of the 23-D state/action, gripper_open_scale_* (1 = open) the gripper openings; the "
+        "camera pose is masked (RoboCOIN has none), and so is an absent action column. Subtask and scene "
+        "indices become spans and texts from annotations/*.jsonl. mp4s are copied without re-encoding "
+        "(a codec LeRobot cannot decode is re-encoded once to AV1). Which video key is front/left_wrist/"
+        "right_wrist and which arms exist comes from the robot_type's entry in the shipped "
+        "ingest/robocoin/platforms.toml; add or override entries with --settings FILE (a user entry's cameras "
+        "table replaces the shipped one). Episodes already ingested from the same bytes are skipped unless --force."
+    ),
+    inputs_metavar="ROOT",
+    inputs_help="dataset folders, or folders holding them",
+    settings_file=Path(__file__).with_name("platforms.toml"),
+    settings_aliases=("--platforms",),
+    load_settings=load_platforms,
+    plan=plan_jobs,
+    convert=_convert,
+    nothing_found=lambda paths, platforms: f"no RoboCOIN datasets (folders with meta/info.json) found under {' '.join(map(str, paths))}",
+    planning_failure=DatasetLayoutError,
+)

@@ -30,6 +30,7 @@ import json
 import os
 import tempfile
 from dataclasses import dataclass
+from typing import ClassVar
 from pathlib import Path
 
 import av
@@ -54,7 +55,7 @@ from ingest.common import (
     write_episode,
 )
 from ingest.errors import IngestError
-from ingest.runner import Outcome
+from ingest.converter import EpisodeJob, Outcome
 from ingest.robocoin.dataset import DatasetInfo, read_info, read_jsonl, read_vocabulary
 from ingest.robocoin.errors import (
     AnnotationError,
@@ -98,38 +99,19 @@ RAW_COLUMNS = [
 FRAME_SCHEMA = schemas.frame_schema_with(RAW_COLUMNS)
 
 
-@dataclass(frozen=True)
-class RobocoinJob:
-    """One episode's work, picklable for any executor."""
+@dataclass(frozen=True, kw_only=True)
+class RobocoinJob(EpisodeJob):
+    """`input_path` is the episode's parquet (unique per episode, so failures are tracked per episode)."""
 
-    input_path: str  # the episode's parquet (unique per episode, so failures are tracked per episode)
-    episode_id: str
-    workspace: str
+    source: ClassVar[str] = SOURCE
     dataset_root: str
     episode_index: int
     episode_json: str  # its meta/episodes.jsonl line
     platforms: Platforms
-    force: bool = False
-    known_hash: str | None = None
-    plan_problem: str | None = None  # the dataset's meta files could not be read when planning
-
-    def describe(self) -> str:
-        return f"{self.input_path} (episode {self.episode_id})"
 
 
-def ingest_episode(job: RobocoinJob) -> Outcome:
-    """The stage: a plain function of one episode. Raises an `IngestError` naming file and episode."""
-    try:
-        return _ingest(job)
-    except IngestError as exc:
-        raise exc.located(path=job.input_path, episode=job.episode_id)
-    except VideoError as exc:
-        raise VideoFileError(str(exc), path=job.input_path, episode=job.episode_id) from exc
-
-
-def _ingest(job: RobocoinJob) -> Outcome:
-    if job.plan_problem is not None:
-        raise DatasetLayoutError(job.plan_problem)
+def convert(job: RobocoinJob) -> Outcome:
+    """One episode of a dataset (`ingest.converter.ingest_episode` runs it and locates its errors)."""
     root = Path(job.dataset_root)
     info = read_info(root)
     platform = job.platforms.resolve(info.robot_type, root, info.video_keys())
@@ -139,7 +121,7 @@ def _ingest(job: RobocoinJob) -> Outcome:
     videos = _camera_videos(info, platform, job.episode_index)
     ws = Workspace(job.workspace)
     content_hash = _content_hash(root, parquet, videos, job.episode_json, platform)
-    if not job.force and job.known_hash == content_hash and ws.exists(ws.frames_relpath(job.episode_id)):
+    if job.unchanged(ws, content_hash):
         return Outcome("skipped")
 
     try:

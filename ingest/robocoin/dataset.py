@@ -16,6 +16,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from ingest.errors import InputNotFoundError
 from ingest.robocoin.errors import AnnotationError, DatasetLayoutError
 
 SUPPORTED_VERSIONS = ("v2.0", "v2.1")
@@ -30,7 +31,7 @@ def find_datasets(paths) -> list[Path]:
     for raw in paths:
         path = Path(raw)
         if not path.exists():
-            raise FileNotFoundError(f"{path}: no such folder")
+            raise InputNotFoundError(f"{path}: no such folder")
         if not path.is_dir():
             raise DatasetLayoutError("not a folder: give a RoboCOIN dataset folder or a folder holding them", path=str(path))
         for folder, dirs, _ in os.walk(path):

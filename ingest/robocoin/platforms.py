@@ -8,14 +8,17 @@ over it, table by table and key by key.
 import re
 import tomllib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from core.settings import merge, read_toml
 from ingest.robocoin.errors import PlatformFileError, UnknownPlatformError
 from schemas import CAMERA_ROLES
 
 SHIPPED_FILE = "ingest/robocoin/platforms.toml"  # as named to users in error messages
+SHIPPED_PLATFORMS = Path(__file__).with_name("platforms.toml")
+# a user platform entry replaces these tables of the shipped entry whole, so a camera role can be removed
+WHOLE_TABLES = ("cameras",)
 ARM_NAMES = ("left", "right")
 COLUMN_KEYS = ("pose_state", "pose_action", "gripper_state", "gripper_action")
 ENTRY_KEYS = {"cameras", "arms", "licence", "aliases", *COLUMN_KEYS}
@@ -104,14 +107,7 @@ def _draft_cameras(video_keys: list[str]) -> dict[str, str]:
 
 
 def shipped_text() -> str:
-    return resources.files("ingest.robocoin").joinpath("platforms.toml").read_text()
-
-
-def _merge(base: dict, override: dict) -> dict:
-    out = dict(base)
-    for key, value in override.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
-    return out
+    return SHIPPED_PLATFORMS.read_text()
 
 
 def _merge_platform_tables(base: dict, override: dict, source: str) -> dict:
@@ -127,7 +123,7 @@ def _merge_platform_tables(base: dict, override: dict, source: str) -> dict:
         if not isinstance(value, dict):
             raise PlatformFileError(f"{source}: platform.{key} must be a table")
         target = by_norm.get(norm, key)
-        out[target] = _merge(out.get(target, {}), value)
+        out[target] = merge(out.get(target, {}), value, whole=WHOLE_TABLES)
     return out
 
 
@@ -169,14 +165,7 @@ def _parse_entry(name: str, entry: dict, defaults: dict, source: str) -> Platfor
 
 
 def _read(path: Path) -> dict:
-    try:
-        return tomllib.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise PlatformFileError(f"platforms file not found: {path}") from exc
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PlatformFileError(f"platforms file {path} cannot be read: {exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise PlatformFileError(f"platforms file {path} is not valid TOML: {exc}") from exc
+    return read_toml(path, PlatformFileError, "platforms file")
 
 
 def load_platforms(user_file: str | Path | None = None) -> Platforms:
@@ -192,7 +181,7 @@ def load_platforms(user_file: str | Path | None = None) -> Platforms:
         unknown = sorted(set(user) - {"defaults", "platform"})
         if unknown:
             raise PlatformFileError(f"{source}: unknown top-level keys {unknown}; use [defaults] and [platform.<robot_type>]")
-        defaults = _merge(defaults, user.get("defaults", {}))
+        defaults = merge(defaults, user.get("defaults", {}), whole=WHOLE_TABLES)
         tables = _merge_platform_tables(tables, user.get("platform", {}), source)
         files.append(source)
     bad_defaults = sorted(set(defaults) - ENTRY_KEYS)

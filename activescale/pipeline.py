@@ -1,7 +1,9 @@
-"""Running a converter over many episodes and recording the outcome in the workspace catalog.
+"""The wiring of stages to executors: the app decides where a stage's per-episode function runs.
 
-Shared by every source: the converter supplies the jobs and the stage function; this records
-ingested episodes in `catalog/episodes.parquet` and failures in `catalog/failures.parquet`.
+Ingest: a converter's `plan` supplies the jobs and `ingest.converter.ingest_episode` is the stage;
+this runs them on an executor and records ingested episodes in `catalog/episodes.parquet` and
+failures in `catalog/failures.parquet`. Export: `export.lerobot` plans the episodes of each shard and
+assembles a shard from its pieces; this runs `export_episode` on the executor in between.
 
 Resumable: the stage writes an episode's frame table and media completely before it returns; the
 moment its result reaches this driver, the episode's catalog row (or the failure's) is written as its
@@ -13,23 +15,15 @@ files were written but whose row was not is simply done again (its files are rep
 """
 
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
 from activescale import executors
 from core.workspace import Workspace, WorkspaceError
+from ingest.converter import ingest_episode
 
 COMPACT_EVERY_S = 5.0
-FLUSH_EVERY_S = COMPACT_EVERY_S  # the former name
-
-
-@dataclass
-class Outcome:
-    """What a converter's stage returns for one episode."""
-
-    status: str  # "ingested" | "skipped" (input unchanged since it was ingested)
-    episode: dict | None = None  # the catalog row, when ingested
 
 
 @dataclass
@@ -62,7 +56,6 @@ def check_reachable(workspace: Workspace, jobs: list, workers: int | None, execu
 
 def run_ingest(
     source: str,
-    stage: Callable,
     jobs: Iterable,
     workspace: Workspace,
     *,
@@ -71,15 +64,15 @@ def run_ingest(
     progress: bool = True,
     **executor_options,
 ) -> IngestSummary:
-    """Run `stage` over `jobs` with the executor and record every result as it arrives.
-    `executor_options` go to `executors.run` (e.g. a Ray address)."""
+    """Run a converter's `jobs` through `ingest_episode` with the executor and record every result as
+    it arrives. `executor_options` go to `executors.run` (e.g. a Ray address)."""
     jobs = list(jobs)
     check_reachable(workspace, jobs, workers, executor)
     summary = IngestSummary()
     journal = workspace.journal()
     last_compact = time.monotonic()
     results = executors.run(
-        stage, jobs, workers=workers, executor=executor, desc=f"ingest {source}", progress=progress, **executor_options
+        ingest_episode, jobs, workers=workers, executor=executor, desc=f"ingest {source}", progress=progress, **executor_options
     )
     for job, outcome, error in results:
         if error is not None:
@@ -105,3 +98,35 @@ def run_ingest(
             last_compact = time.monotonic()
     journal.compact(always=True)
     return summary
+
+
+def export_lerobot(
+    workspace: Workspace,
+    out,
+    name: str,
+    *,
+    shard_frames: int | None = None,
+    progress: bool = True,
+    selection: str | None = None,
+    resize: tuple[int, int] | None = None,
+    fps: int | None = None,
+    concat_videos: bool = False,
+    executor: str = "local",
+    workers: int | None = None,
+    executor_options: dict | None = None,
+):
+    """`activescale export lerobot`: plan the export, run every episode's `export_episode` on the
+    executor (each shard assembled as its last piece comes in), then write the manifest.
+
+    Shards whose signature is unchanged are kept. An episode that fails is reported and its shard is
+    not written (never a shard missing an episode); the other shards are, and `mixture.json` is only
+    written when every shard is whole."""
+    from export.lerobot import DEFAULT_SHARD_FRAMES, export_episode, plan_export
+
+    export = plan_export(workspace, out, name, shard_frames=shard_frames or DEFAULT_SHARD_FRAMES, selection=selection,
+                         resize=resize, fps=fps, concat_videos=concat_videos)
+    results = executors.run(export_episode, export.jobs, workers=export.workers(executor, workers), executor=executor,
+                            desc="export episodes", progress=progress, **(executor_options or {}))
+    for job, piece, error in results:
+        export.collect(job, piece, error)
+    return export.finish(progress)

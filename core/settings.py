@@ -1,0 +1,85 @@
+"""Settings files: a source's shipped TOML defaults with a user file merged over them.
+
+One rule for every source (`activescale settings <source>` prints the defaults, `--settings FILE`
+passes a user file):
+
+- Tables merge key by key, at every depth; a value the user gives (a number, a string, an array)
+  replaces the shipped one. A user file therefore lists only what differs.
+- Tables a source names as *whole* (for RoboCOIN, a platform's `cameras`; patterns like
+  `platform.*.cameras`) are replaced by the user's table of that name, so an entry can be removed.
+
+Poses in settings are `[x, y, z, qx, qy, qz, qw]`; `unit_quaternion_pose` checks every one the same way
+(finite, quaternion norm within `QUATERNION_TOLERANCE` of 1) and returns it normalized.
+"""
+
+import fnmatch
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from core.errors import ActivescaleError
+
+QUATERNION_TOLERANCE = 1e-3  # |‖q‖ − 1| allowed in a settings file (values typed by hand, rounded)
+
+
+class SettingsError(ActivescaleError):
+    """A settings file that is missing, not valid TOML, or holds a value of the wrong kind."""
+
+
+def merge(base: dict, override: dict, whole: tuple[str, ...] = (), _path: str = "") -> dict:
+    """`override` merged over `base` by the rule above (`whole`: dotted patterns of replaced tables)."""
+    out = dict(base)
+    for key, value in override.items():
+        path = f"{_path}.{key}" if _path else str(key)
+        replaced = any(fnmatch.fnmatchcase(path, pattern) for pattern in whole)
+        if isinstance(value, dict) and isinstance(out.get(key), dict) and not replaced:
+            out[key] = merge(out[key], value, whole, path)
+        else:
+            out[key] = value
+    return out
+
+
+def read_toml(path: str | Path, error: type[ActivescaleError] = SettingsError, what: str = "settings file") -> dict:
+    """A TOML file as a dict; a missing, unreadable or invalid file raises `error` naming it."""
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise error(f"{what} not found: {path}") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{what} {path} cannot be read as UTF-8 text: {exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{what} {path} is not valid TOML: {exc}") from exc
+
+
+def load_settings(
+    shipped: str | Path,
+    user: str | Path | None = None,
+    *,
+    whole: tuple[str, ...] = (),
+    error: type[ActivescaleError] = SettingsError,
+    what: str = "settings file",
+) -> tuple[dict, str]:
+    """The shipped defaults with the user file merged over them, and the label of what was read
+    ("default", or the user file's path) for messages and provenance."""
+    data = read_toml(shipped, error, what)
+    if user is None:
+        return data, "default"
+    return merge(data, read_toml(user, error, what), whole), str(user)
+
+
+def unit_quaternion_pose(value: Any, where: str, error: type[ActivescaleError] = SettingsError) -> tuple[float, ...]:
+    """`[x, y, z, qx, qy, qz, qw]` with finite numbers and a unit quaternion (normalized on return)."""
+    try:
+        pose = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise error(f"{where} must be [x, y, z, qx, qy, qz, qw], got {value!r}") from exc
+    if pose.shape != (7,) or not np.all(np.isfinite(pose)):
+        raise error(f"{where} must be 7 finite numbers [x, y, z, qx, qy, qz, qw], got {value!r}")
+    norm = np.linalg.norm(pose[3:])
+    if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+        raise error(f"{where}: quaternion (xyzw) has norm {norm:.4f}, expected 1 (within {QUATERNION_TOLERANCE})")
+    pose[3:] /= norm
+    return tuple(float(v) for v in pose)

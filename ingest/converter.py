@@ -1,0 +1,106 @@
+"""The converter protocol: what every source offers the app, and the one stage function executors run.
+
+A source is a package `ingest/<source>/` whose `__init__.py` defines `CONVERTER`, a `Converter`:
+its name and help, its settings file (shipped defaults, `core.settings` merges a user file over
+them), the run options its command takes, `plan` (inputs → one `EpisodeJob` per episode, nothing
+written) and `convert` (one job → its frame table, media and catalog row). The app lists the sources
+of `ingest.SOURCES`, builds `activescale ingest <source>` from each `Converter` and runs `plan`'s jobs
+through `ingest_episode` on an executor; a converter knows nothing of executors or the CLI
+(datatrove's split between a step and the executor that runs it).
+"""
+
+import importlib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+from core.video import VideoError
+from core.workspace import Workspace
+from ingest.errors import IngestError, VideoFileError
+
+
+@dataclass
+class Outcome:
+    """What a converter's stage returns for one episode."""
+
+    status: str  # "ingested" | "skipped" (input unchanged since it was ingested)
+    episode: dict | None = None  # the catalog row, when ingested
+
+
+@dataclass(frozen=True, kw_only=True)
+class EpisodeJob:
+    """One episode's work: plain data, picklable for any executor. A source's job class adds what
+    its `convert` needs (settings, located files) and names its source."""
+
+    source: ClassVar[str]
+    input_path: str  # the file or folder failures are reported against
+    episode_id: str
+    workspace: str  # a path or URI another process re-opens (Workspace.location)
+    force: bool = False
+    known_hash: str | None = None  # the content hash the catalog has for this episode
+    planning_error: str | None = None  # what planning found wrong (e.g. unreadable metadata); the episode fails with it
+
+    def describe(self) -> str:
+        return f"{self.input_path} (episode {self.episode_id})"
+
+    def unchanged(self, workspace: Workspace, content_hash: str) -> bool:
+        """The episode was ingested from these very bytes and is still there: skip it (unless --force)."""
+        return not self.force and self.known_hash == content_hash and workspace.exists(workspace.frames_relpath(self.episode_id))
+
+
+@dataclass(frozen=True)
+class Option:
+    """A run option of `activescale ingest <source>` (argparse's add_argument, declared as data)."""
+
+    flag: str
+    help: str
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def dest(self) -> str:
+        return self.kwargs.get("dest", self.flag.lstrip("-").replace("-", "_"))
+
+
+@dataclass(frozen=True)
+class Converter:
+    name: str
+    help: str  # one line for `activescale ingest --help`
+    description: str  # the command's --help text
+    inputs_metavar: str
+    inputs_help: str
+    settings_file: Path  # the shipped defaults; `activescale settings <source>` prints them
+    settings_aliases: tuple[str, ...]  # former names of --settings for this source (users' scripts use them)
+    load_settings: Callable[[str | Path | None], Any]  # user file (or None) -> the source's typed settings
+    plan: Callable[..., list[EpisodeJob]]  # (paths, workspace, settings, *, force, **options) -> jobs
+    convert: Callable[[EpisodeJob], Outcome]  # the stage body; raises IngestError
+    nothing_found: Callable[[Sequence[str], Any], str]  # (paths, settings) -> the message when plan finds nothing
+    options: tuple[Option, ...] = ()
+    video_error: type[IngestError] = VideoFileError  # what a video error that `convert` let through becomes
+    planning_failure: type[IngestError] = IngestError  # what a job's `planning_error` is raised as
+
+    def settings_text(self) -> str:
+        return self.settings_file.read_text()
+
+
+def converter(source: str) -> Converter:
+    """The registered converter of `source` (see ingest.SOURCES)."""
+    from ingest import SOURCES
+
+    if source not in SOURCES:
+        raise KeyError(f"no converter for source {source!r} (known: {', '.join(SOURCES)})")
+    return importlib.import_module(f"ingest.{source}").CONVERTER
+
+
+def ingest_episode(job: EpisodeJob) -> Outcome:
+    """The stage every executor runs: a plain function of one episode. Raises an `IngestError` that
+    names the file and the episode."""
+    spec = converter(job.source)
+    try:
+        if job.planning_error:
+            raise spec.planning_failure(job.planning_error)
+        return spec.convert(job)
+    except IngestError as exc:
+        raise exc.located(path=job.input_path, episode=job.episode_id)
+    except VideoError as exc:  # a source video that cannot be read, probed or encoded
+        raise spec.video_error(str(exc), path=job.input_path, episode=job.episode_id) from exc
