@@ -17,7 +17,7 @@ from activescale.cli import main as cli
 
 
 def write_samples(bags: Path) -> list[Path]:
-    from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
+    from samples.amp import SampleSpec, bag_path_for, write_sample_bag
 
     variants = [("ros1", "jpeg", 0), ("ros2-mcap", "jpeg", 1), ("ros1", "rgb8", 2), ("mcap", "png", 3)]
     paths = []
@@ -28,20 +28,20 @@ def write_samples(bags: Path) -> list[Path]:
 
 
 def write_agibot_sample(root: Path) -> Path:
-    from ingest.agibot.sample import EpisodeSpec, write_sample_release
+    from samples.agibot import EpisodeSpec, write_sample_release
 
     specs = [EpisodeSpec(390, 648640, 90), EpisodeSpec(390, 648641, 90, commanded=(10, 80))]
     return write_sample_release(root, specs, width=320, height=240, packed=True)
 
 
 def write_robocoin_sample(root: Path) -> Path:
-    from ingest.robocoin.sample import write_sample_dataset
+    from samples.robocoin import write_sample_dataset
 
     return write_sample_dataset(root / "alpha_bot_2_press_the_button", robot_type="alpha_bot_2", episodes=2, frames=90)
 
 
 def write_egoverse_sample(root: Path) -> Path:
-    from ingest.egoverse.sample import EpisodeSpec, write_sample_episode
+    from samples.egoverse import EpisodeSpec, write_sample_episode
 
     write_sample_episode(root, EpisodeSpec("2026-03-15-14-22-10-000000", width=320, height=240))
     write_sample_episode(
@@ -52,7 +52,7 @@ def write_egoverse_sample(root: Path) -> Path:
 
 
 def write_egolive_sample(root: Path) -> Path:
-    from ingest.egolive.sample import EpisodeSpec, write_sample_release
+    from samples.egolive import EpisodeSpec, write_sample_release
 
     specs = [EpisodeSpec("episode_0001"), EpisodeSpec("episode_0002", domain="retail", scene="supermarket shelf", task="Restock the shelf")]
     return write_sample_release(root, specs, size=128)

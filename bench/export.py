@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from activescale.cli import main as cli  # noqa: E402
-from ingest.agibot.sample import EpisodeSpec, write_sample_release  # noqa: E402
+from samples.agibot import EpisodeSpec, write_sample_release  # noqa: E402
 
 
 def timed(fn) -> float:

@@ -31,7 +31,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from rosbags.highlevel import AnyReader  # noqa: E402
 
-from ingest.amp.sample import TOPICS, SampleSpec, write_sample_bag  # noqa: E402
+from samples.amp import TOPICS, SampleSpec, write_sample_bag  # noqa: E402
 
 ROLES = ("front", "left_wrist", "right_wrist")
 AV1 = {"g": "2", "crf": "30", "preset": "12"}

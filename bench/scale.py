@@ -49,14 +49,14 @@ def timed(fn) -> float:
 
 
 def make_agibot(root: Path, unique: int, n: int, frames: int) -> dict[int, Path]:
-    from ingest.agibot.sample import EpisodeSpec, write_sample_release
+    from samples.agibot import EpisodeSpec, write_sample_release
 
     base = write_sample_release(root / "agibot", [EpisodeSpec(390, 648640 + i, frames) for i in range(unique)], width=320, height=240)
     return {size: scaled_release(base, root / f"agibot-{size}", size // unique) for size in (n, 4 * n)}
 
 
 def make_egoverse(root: Path, unique: int, n: int, frames: int) -> dict[int, Path]:
-    from ingest.egoverse.sample import EpisodeSpec, write_sample_episode
+    from samples.egoverse import EpisodeSpec, write_sample_episode
 
     base = [write_sample_episode(root / "egoverse", EpisodeSpec(f"2026-03-15-14-00-{i:02d}-000000", frames=frames, annotations=())) for i in range(unique)]
     out = {}

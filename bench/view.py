@@ -36,7 +36,7 @@ os.environ.setdefault("CI", "1")  # the rerun CLI (rrd verify) skips analytics
 from activescale.cli import main as cli  # noqa: E402
 from viewer import load_workspace_episode, write_recording  # noqa: E402
 from core.workspace import Workspace  # noqa: E402
-from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag  # noqa: E402
+from samples.amp import SampleSpec, bag_path_for, write_sample_bag  # noqa: E402
 
 EPISODE = "amp/view_bench"
 

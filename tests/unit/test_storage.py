@@ -27,10 +27,10 @@ import schemas
 from activescale.cli import main as cli
 from core.storage import Storage, StorageError, StorageFileNotFoundError
 from core.workspace import PENDING_REL, Workspace
-from ingest.agibot import sample as S
-from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
+from samples import agibot as S
+from samples.amp import SampleSpec, bag_path_for, write_sample_bag
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 AGIBOT_GOOD = [S.EpisodeSpec(327, 648640 + i, 40) for i in range(8)]
 AGIBOT_BAD = S.EpisodeSpec(352, 700102, 40, faults=("truncated_mp4",))
 

@@ -12,13 +12,13 @@ import pytest
 import torch
 
 from activescale.cli import main as cli
-from ingest.agibot.sample import EpisodeSpec, write_sample_release
-from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
-from ingest.egolive.sample import EpisodeSpec as EgoliveSpec
-from ingest.egolive.sample import write_sample_release as write_egolive
-from ingest.egoverse.sample import EpisodeSpec as EgoverseSpec
-from ingest.egoverse.sample import write_sample_episode as write_egoverse
-from ingest.robocoin.sample import write_sample_dataset
+from samples.agibot import EpisodeSpec, write_sample_release
+from samples.amp import SampleSpec, bag_path_for, write_sample_bag
+from samples.egolive import EpisodeSpec as EgoliveSpec
+from samples.egolive import write_sample_release as write_egolive
+from samples.egoverse import EpisodeSpec as EgoverseSpec
+from samples.egoverse import write_sample_episode as write_egoverse
+from samples.robocoin import write_sample_dataset
 from trainer.data import BalancedBatches, Mixture, MixtureDataset, SampleSettings, collate, select_shards, subtask_vocabulary
 from trainer.model import CameraTokenPolicy, ModelConfig, block_causal_mask
 from trainer.objective import PRESETS, loss_terms, sample_flow

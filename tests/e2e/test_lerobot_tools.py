@@ -41,11 +41,11 @@ BIN = Path(sys.executable).parent
 def exports(tmp_path_factory):
     """A workspace of all five sources (two episodes each, small frames), exported twice: `whole`
     (one shard per source, both episodes) and `single` (one shard per episode, two per source)."""
-    from ingest.agibot.sample import EpisodeSpec as AgibotEpisode, write_sample_release as write_agibot
-    from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
-    from ingest.egolive.sample import EpisodeSpec as EgoliveEpisode, write_sample_release as write_egolive
-    from ingest.egoverse.sample import EpisodeSpec as EgoverseEpisode, write_sample_episode
-    from ingest.robocoin.sample import write_sample_dataset
+    from samples.agibot import EpisodeSpec as AgibotEpisode, write_sample_release as write_agibot
+    from samples.amp import SampleSpec, bag_path_for, write_sample_bag
+    from samples.egolive import EpisodeSpec as EgoliveEpisode, write_sample_release as write_egolive
+    from samples.egoverse import EpisodeSpec as EgoverseEpisode, write_sample_episode
+    from samples.robocoin import write_sample_dataset
 
     root = tmp_path_factory.mktemp("lerobot_tools")
     ws = root / "workspace"

@@ -3,7 +3,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ingest.amp.kinematics import piper
-from tests.dh import dh_flange
+from tests.unit.dh import dh_flange
 
 
 @pytest.mark.parametrize("variant", ["piper-2026", "piper-2025"])

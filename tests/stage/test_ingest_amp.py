@@ -11,8 +11,8 @@ from activescale.cli import main as cli
 from core.workspace import Workspace
 from core.video import probe
 from ingest.amp.rig import load_rig
-from ingest.amp.sample import CAMERA_INTRINSICS, NS, TOPICS, SampleSpec, bag_path_for, joint_trajectory, write_sample_bag
-from tests.dh import dh_flange
+from samples.amp import CAMERA_INTRINSICS, NS, TOPICS, SampleSpec, bag_path_for, joint_trajectory, write_sample_bag
+from tests.unit.dh import dh_flange
 
 DURATION = 2.5
 GOOD = [("ros1", "jpeg"), ("ros2-mcap", "bgr8"), ("ros2-sqlite", "png"), ("mcap", "rgb8")]
@@ -151,7 +151,7 @@ def test_action_is_next_pose_and_commanded_gripper(ingested):
     np.testing.assert_array_equal(action[:-1, :21], state[1:, :21])
     np.testing.assert_array_equal(action[-1, :21], state[-1, :21])
     t = (ep["start_time_ns"] + frames.column("timestamp").to_numpy() - spec.start_ns) / NS
-    from ingest.amp.sample import COMMAND_LEAD_S
+    from samples.amp import COMMAND_LEAD_S
 
     cmd = joint_trajectory("left", t + COMMAND_LEAD_S)[:, 6] / 0.07
     np.testing.assert_allclose(action[:, schemas.LEFT_GRIPPER], np.clip(cmd, 0, 1), atol=1e-4)

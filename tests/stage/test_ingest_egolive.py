@@ -1,6 +1,6 @@
 """`activescale ingest egolive`: EgoLive-like episode folders (the project's ASSUMED layout) → workspace → LeRobot.
 
-Fixtures are written with PyAV and h5py by ingest.egolive.sample; expected values come from the
+Fixtures are written with PyAV and h5py by samples.egolive; expected values come from the
 sample's analytic trajectories evaluated at the times read back from the input files, and from
 independent numpy formulas (textbook quaternion → matrix, bracketing by explicit search), never
 from the converter.
@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 import schemas
 from activescale.cli import main as cli
 from core.workspace import Workspace
-from ingest.egolive import sample as S
+from samples import egolive as S
 from ingest.egolive.layout import load_layout
 
 SIZE = 64

@@ -20,8 +20,8 @@ import ray  # noqa: F401 -- the ray group (make setup installs it): pip install 
 from activescale import executors
 from activescale.cli import main as cli
 from core.workspace import Workspace
-from ingest.agibot import sample as agibot
-from ingest.egoverse import sample as egoverse
+from samples import agibot as agibot
+from samples import egoverse as egoverse
 
 
 AGIBOT = [

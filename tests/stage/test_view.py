@@ -20,9 +20,9 @@ from activescale.cli import main as cli
 from viewer import serve_command
 from viewer.recording import GRIPPER_WIDTH, series_path
 from core.workspace import Workspace
-from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
-from ingest.egoverse.sample import EpisodeSpec as EgoverseSpec
-from ingest.egoverse.sample import write_sample_episode as write_egoverse
+from samples.amp import SampleSpec, bag_path_for, write_sample_bag
+from samples.egoverse import EpisodeSpec as EgoverseSpec
+from samples.egoverse import write_sample_episode as write_egoverse
 from transforms.window import WindowSpec, gather_windows, window_index
 
 HUMAN = "egoverse/2026-03-15-14-22-10-000000"

@@ -12,7 +12,7 @@ from lerobot.datasets import LeRobotDataset
 import schemas
 from activescale.cli import main as cli
 from core.workspace import Workspace
-from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
+from samples.amp import SampleSpec, bag_path_for, write_sample_bag
 
 
 @pytest.fixture(scope="module")

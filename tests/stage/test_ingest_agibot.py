@@ -1,6 +1,6 @@
 """`activescale ingest agibot`: AgiBot World releases (folders and tar shards) → workspace → LeRobot.
 
-Fixtures are written in the real layout with h5py and PyAV (ingest.agibot.sample); expected values
+Fixtures are written in the real layout with h5py and PyAV (samples.agibot); expected values
 come from the sample's own analytic functions and independent numpy formulas, not from the converter.
 """
 
@@ -17,7 +17,7 @@ from lerobot.datasets import LeRobotDataset
 import schemas
 from activescale.cli import main as cli
 from core.workspace import Workspace
-from ingest.agibot import sample as S
+from samples import agibot as S
 
 W, H, N = 64, 48, 45
 GOOD = [

@@ -210,9 +210,9 @@ EGOLIVE = {
 
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory):
-    from ingest.agibot.sample import EpisodeSpec as AgibotSpec
-    from ingest.agibot.sample import write_sample_release as write_agibot
-    from ingest.egolive.sample import EpisodeSpec, write_sample_release
+    from samples.agibot import EpisodeSpec as AgibotSpec
+    from samples.agibot import write_sample_release as write_agibot
+    from samples.egolive import EpisodeSpec, write_sample_release
 
     root = tmp_path_factory.mktemp("curation")
     specs = [

@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 from zarr.core.dtype import VariableLengthBytes
 from zarr.errors import UnstableSpecificationWarning
 
-from ingest.amp.sample import SceneRenderer
+from samples.amp import SceneRenderer
 
 PAD = 100  # EgoVerse's writer pads the time axis to a multiple of its 100-frame chunks
 SENTINEL = 1e9

@@ -24,9 +24,9 @@ import export.lerobot as lerobot_export
 from activescale.pipeline import export_lerobot
 from activescale.cli import main as cli
 from core.storage import Storage
-from ingest.agibot.sample import EpisodeSpec, write_sample_release
+from samples.agibot import EpisodeSpec, write_sample_release
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 EPISODES = [EpisodeSpec(390, 100 + i, 36 + 2 * i) for i in range(6)]
 
 

@@ -21,7 +21,7 @@ from ingest.robocoin import dataset_names, plan_jobs
 from ingest.robocoin.convert import FRAME_SCHEMA
 from ingest.robocoin.errors import PlatformFileError, UnknownPlatformError
 from ingest.robocoin.platforms import load_platforms
-from ingest.robocoin.sample import (
+from samples.robocoin import (
     SCENES,
     TASKS,
     UNKNOWN_ROBOT_TYPE,

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from core.video import CODECS, StreamEncoder
-from ingest.amp.sample import SceneRenderer
+from samples.amp import SceneRenderer
 
 FPS = 30
 VIDEOS = ("head_color", "hand_left_color", "hand_right_color", "head_center_fisheye_color")

@@ -16,7 +16,7 @@ from lerobot.datasets import LeRobotDataset
 import schemas
 from activescale.cli import main as cli
 from core.workspace import Workspace
-from ingest.egoverse import sample as S
+from samples import egoverse as S
 from ingest.egoverse.convert import embodiment_arms
 from ingest.egoverse.errors import EmbodimentError
 

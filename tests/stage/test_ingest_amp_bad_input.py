@@ -5,7 +5,7 @@ import pytest
 
 from activescale.cli import main as cli
 from core.workspace import Workspace
-from ingest.amp.sample import SampleSpec, bag_path_for, write_sample_bag
+from samples.amp import SampleSpec, bag_path_for, write_sample_bag
 
 BAD = {
     # name: (format, spec changes, expected error class, words in the reason)
