@@ -16,6 +16,7 @@ from ingest.converter import converter
 class UsageError(ActivescaleError):
     """A wrong argument or option: exit status 2, like argparse's own errors."""
 
+
 EPILOG = """\
 stages talk only through the workspace (default ./workspace, or $ACTIVESCALE_WORKSPACE):
   activescale ingest amp ./bags          ROS bags -> workspace (catalog, frame tables, mp4s)
@@ -49,14 +50,23 @@ def positive_int(text: str) -> int:
 
 def _add_executor(p: argparse.ArgumentParser, workers_default: str | None = None) -> None:
     default = workers_default or f"cores = {default_workers()}"
-    p.add_argument("--workers", type=positive_int, default=None, metavar="N", help=f"parallel episodes (default: {default})")
-    p.add_argument("--executor", choices=EXECUTORS, default="local", help="where episodes run: local (default) is a process pool; ray makes every episode a Ray task (pip install 'activescale[ray]')")
+    p.add_argument(
+        "--workers", type=positive_int, default=None, metavar="N", help=f"parallel episodes (default: {default})"
+    )
+    p.add_argument(
+        "--executor",
+        choices=EXECUTORS,
+        default="local",
+        help="where episodes run: local (default) is a process pool; ray makes every episode a Ray task "
+        "(pip install 'activescale[ray]')",
+    )
     p.add_argument(
         "--ray-address",
         metavar="ADDR",
-        help="with --executor ray: the cluster to run on, 'auto' (the cluster this machine belongs to) or ray://HOST:10001; "
-        "omitted, a local Ray instance with --workers CPUs is started and stopped again. Cluster nodes need activescale "
-        "installed and must see the input and workspace paths (absolute paths on a shared filesystem, or a workspace URI)",
+        help="with --executor ray: the cluster to run on, 'auto' (the cluster this machine belongs to) or "
+        "ray://HOST:10001; omitted, a local Ray instance with --workers CPUs is started and stopped again. Cluster "
+        "nodes need activescale installed and must see the input and workspace paths (absolute paths on a shared "
+        "filesystem, or a workspace URI)",
     )
 
     def size(text: str) -> int:
@@ -67,7 +77,13 @@ def _add_executor(p: argparse.ArgumentParser, workers_default: str | None = None
         except ValueError as exc:
             raise argparse.ArgumentTypeError(str(exc)) from None
 
-    p.add_argument("--ray-task-memory", type=size, default=None, metavar="SIZE", help="with --executor ray: memory declared per episode task, e.g. 4GiB (default 2GiB)")
+    p.add_argument(
+        "--ray-task-memory",
+        type=size,
+        default=None,
+        metavar="SIZE",
+        help="with --executor ray: memory declared per episode task, e.g. 4GiB (default 2GiB)",
+    )
 
     def cpus(text: str) -> float:
         try:
@@ -78,7 +94,13 @@ def _add_executor(p: argparse.ArgumentParser, workers_default: str | None = None
             raise argparse.ArgumentTypeError(f"CPUs must be a positive number, got {text!r}")
         return value
 
-    p.add_argument("--ray-task-cpus", type=cpus, default=None, metavar="N", help="with --executor ray: CPUs declared per episode task (default 1)")
+    p.add_argument(
+        "--ray-task-cpus",
+        type=cpus,
+        default=None,
+        metavar="N",
+        help="with --executor ray: CPUs declared per episode task (default 1)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -93,7 +115,10 @@ def _add_ingest(sub, common: argparse.ArgumentParser) -> None:
         _add_workspace(p)
         former = ", ".join(spec.settings_aliases)
         p.add_argument(
-            "--settings", *spec.settings_aliases, dest="settings", metavar="FILE",
+            "--settings",
+            *spec.settings_aliases,
+            dest="settings",
+            metavar="FILE",
             help=f"TOML merged over the shipped {spec.settings_file.name} (see `activescale settings {name}`; "
             f"{former} is the former name of this flag)",
         )
@@ -142,7 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
             "  activescale curate --filter indoor-household\n"
             "  activescale curate --filter indoor-household --where \"source = 'egoverse' AND duration_s > 10\"\n"
             "  activescale curate --filter valid --where \"array_contains(scene_tags, 'kitchen')\" --name kitchen\n"
-            "  activescale curate --filter indoor-household --prioritize \"open the drawer and take out the cup\" --report hh.html\n"
+            '  activescale curate --filter indoor-household --prioritize "open the drawer and take out the cup" '
+            "--report hh.html\n"
             "--where columns: every catalog column (source, embodiment, duration_s, task, scene_text, scene_tags,\n"
             "activity_tags, wrist_coverage, has_task_text, ...) and per clip clip_start, clip_end, clip_frames,\n"
             "clip_duration_s, clip_camera_valid_fraction, clip_max_camera_position_jump_m,\n"
@@ -150,18 +176,54 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     _add_workspace(curate)
-    curate.add_argument("--filter", dest="filters", action="append", default=[], metavar="PRESET", help="keep clips that pass this preset (repeatable: all must pass); see --list-presets")
-    curate.add_argument("--where", metavar="SQL", help="keep clips where this Polars SQL predicate over catalog and clip columns holds")
+    curate.add_argument(
+        "--filter",
+        dest="filters",
+        action="append",
+        default=[],
+        metavar="PRESET",
+        help="keep clips that pass this preset (repeatable: all must pass); see --list-presets",
+    )
+    curate.add_argument(
+        "--where", metavar="SQL", help="keep clips where this Polars SQL predicate over catalog and clip columns holds"
+    )
     ranking = curate.add_mutually_exclusive_group()
-    ranking.add_argument("--prioritize", action="append", metavar="TEXT", help="downstream task description to rank clips by (repeatable; default: the paper's five task families)")
-    ranking.add_argument("--prioritize-file", metavar="FILE", help="task descriptions, one per line ('Name: description'), or TOML [downstream.<name>] description = ...")
-    ranking.add_argument("--no-priority", action="store_true", help="do not rank (priority 1 for every clip; loads no model)")
+    ranking.add_argument(
+        "--prioritize",
+        action="append",
+        metavar="TEXT",
+        help="downstream task description to rank clips by (repeatable; default: the paper's five task families)",
+    )
+    ranking.add_argument(
+        "--prioritize-file",
+        metavar="FILE",
+        help="task descriptions, one per line ('Name: description'), or TOML [downstream.<name>] description = ...",
+    )
+    ranking.add_argument(
+        "--no-priority", action="store_true", help="do not rank (priority 1 for every clip; loads no model)"
+    )
     curate.add_argument("--name", help="selection name (default: the filters joined by '+', else 'curated')")
-    curate.add_argument("--report", metavar="FILE.html", help="also write the report with histograms as one self-contained HTML file")
-    curate.add_argument("--retag", action="store_true", help="re-derive every episode's tags (else only where the lexicon changed)")
-    curate.add_argument("--recompute-quality", action="store_true", help="recompute quality figures and clips from the frame tables (else only where missing)")
-    curate.add_argument("--lexicon", action="append", default=[], metavar="FILE", help="lexicon TOML merged over core/lexicon.toml (re-tags the catalog with it)")
-    curate.add_argument("--presets", action="append", default=[], metavar="FILE", help="presets TOML merged over curation/presets.toml")
+    curate.add_argument(
+        "--report", metavar="FILE.html", help="also write the report with histograms as one self-contained HTML file"
+    )
+    curate.add_argument(
+        "--retag", action="store_true", help="re-derive every episode's tags (else only where the lexicon changed)"
+    )
+    curate.add_argument(
+        "--recompute-quality",
+        action="store_true",
+        help="recompute quality figures and clips from the frame tables (else only where missing)",
+    )
+    curate.add_argument(
+        "--lexicon",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="lexicon TOML merged over core/lexicon.toml (re-tags the catalog with it)",
+    )
+    curate.add_argument(
+        "--presets", action="append", default=[], metavar="FILE", help="presets TOML merged over curation/presets.toml"
+    )
     curate.add_argument("--list-presets", action="store_true", help="print the presets and downstream tasks, and exit")
 
     view = sub.add_parser(
@@ -179,52 +241,130 @@ def build_parser() -> argparse.ArgumentParser:
             "sources re-anchored in the anchor camera frame)."
         ),
     )
-    view.add_argument("episode_id", nargs="?", metavar="EPISODE_ID", help="workspace episode id <source>/<id> (the episode_id column of catalog/episodes.parquet)")
+    view.add_argument(
+        "episode_id",
+        nargs="?",
+        metavar="EPISODE_ID",
+        help="workspace episode id <source>/<id> (the episode_id column of catalog/episodes.parquet)",
+    )
     _add_workspace(view)
-    view.add_argument("--export", metavar="DIR", help="an export folder (export/<name>, holding mixture.json) or one shard folder")
+    view.add_argument(
+        "--export", metavar="DIR", help="an export folder (export/<name>, holding mixture.json) or one shard folder"
+    )
     view.add_argument("--shard", metavar="NAME", help="shard folder inside --export, e.g. amp-0000")
     view.add_argument("--episode", type=int, metavar="N", help="episode_index inside the shard")
     view.add_argument("--window", type=int, metavar="T", help="also show the training window at frame T")
-    view.add_argument("--save", metavar="FILE.rrd", help="where to write the recording (default views/... beside the workspace or export)")
-    view.add_argument("--spawn", action="store_true", help="stream into a native Rerun viewer instead of a file (needs a display)")
-    view.add_argument("--serve", action="store_true", help="write the .rrd, then serve it over gRPC on 127.0.0.1 only until Ctrl-C")
+    view.add_argument(
+        "--save",
+        metavar="FILE.rrd",
+        help="where to write the recording (default views/... beside the workspace or export)",
+    )
+    view.add_argument(
+        "--spawn", action="store_true", help="stream into a native Rerun viewer instead of a file (needs a display)"
+    )
+    view.add_argument(
+        "--serve", action="store_true", help="write the .rrd, then serve it over gRPC on 127.0.0.1 only until Ctrl-C"
+    )
     view.add_argument("--port", type=int, default=9876, help="port for --serve (default 9876)")
-    view.add_argument("--list", action="store_true", help="list the episodes of the workspace (or of --export DIR) and exit")
+    view.add_argument(
+        "--list", action="store_true", help="list the episodes of the workspace (or of --export DIR) and exit"
+    )
 
     train = sub.add_parser(
         "train",
         parents=[common],
         help="train the bundled camera-token policy on an exported mixture",
         description=(
-            "Train the small camera-token policy (trainer/) on a mixture.json: shards read with LeRobot and the manifest's "
-            "window (front history t-48, t-32, t-16, t; 50-step action chunk), human windows re-anchored, state/action "
-            "normalized per source, masked dimensions and padding left out of every loss. "
-            "--preset mid co-trains human and robot shards 1:1 with L = L_subtask^H + 0.2 L_flow^H + L_flow^R + 0.2 L_cam; "
-            "--preset post trains on the AMP shards only with L = L_flow + 0.2 L_cam (--init CKPT starts from a mid run). "
-            "The FAST token objective is not implemented. Writes OUT/checkpoints/step-N.pt every --save-every steps and "
-            "at the end, OUT/metrics.jsonl (one line per step), OUT/loss_curve.png; --resume continues a run exactly."
+            "Train the small camera-token policy (trainer/) on a mixture.json: shards read with LeRobot and the "
+            "manifest's window (front history t-48, t-32, t-16, t; 50-step action chunk), human windows re-anchored, "
+            "state/action normalized per source, masked dimensions and padding left out of every loss. "
+            "--preset mid co-trains human and robot shards 1:1 with "
+            "L = L_subtask^H + 0.2 L_flow^H + L_flow^R + 0.2 L_cam; "
+            "--preset post trains on the AMP shards only with L = L_flow + 0.2 L_cam "
+            "(--init CKPT starts from a mid run). "
+            "The FAST token objective is not implemented. Writes OUT/checkpoints/step-N.pt every --save-every steps "
+            "and at the end, OUT/metrics.jsonl (one line per step), OUT/loss_curve.png; "
+            "--resume continues a run exactly."
         ),
     )
-    train.add_argument("--mixture", required=True, metavar="FILE", help="mixture.json (or its folder) written by `activescale export lerobot`")
-    train.add_argument("--preset", required=True, choices=("mid", "post"), help="mid: human+robot co-training 1:1; post: AMP shards only")
-    train.add_argument("--steps", type=int, required=True, metavar="N", help="optimisation steps in total (a resumed run stops at N too)")
+    train.add_argument(
+        "--mixture",
+        required=True,
+        metavar="FILE",
+        help="mixture.json (or its folder) written by `activescale export lerobot`",
+    )
+    train.add_argument(
+        "--preset",
+        required=True,
+        choices=("mid", "post"),
+        help="mid: human+robot co-training 1:1; post: AMP shards only",
+    )
+    train.add_argument(
+        "--steps",
+        type=int,
+        required=True,
+        metavar="N",
+        help="optimisation steps in total (a resumed run stops at N too)",
+    )
     train.add_argument("--batch-size", type=int, default=8, metavar="B", help="samples per step (default 8)")
     train.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where the model runs (default cpu)")
-    train.add_argument("--out", required=True, metavar="DIR", help="run folder: checkpoints/, metrics.jsonl, loss_curve.png, config.json")
-    train.add_argument("--init", metavar="CKPT", help="start from this checkpoint's weights and architecture (e.g. post-training from a mid run)")
-    train.add_argument("--resume", nargs="?", const="latest", metavar="CKPT", help="continue from CKPT, or (no value) from the newest checkpoint in --out; the run keeps its saved options but --steps/--device/--workers")
-    train.add_argument("--lr", type=float, default=3e-4, help="peak AdamW learning rate (default 3e-4; warm-up, then cosine to 10%%)")
-    train.add_argument("--seed", type=int, default=0, help="seed of the initialisation, batches and flow noise (default 0)")
-    train.add_argument("--norm", choices=("quantile", "mean_std"), default="quantile", help="state/action normalization from the manifest's per-source stats (default quantile: q01/q99 to -1/+1)")
-    train.add_argument("--save-every", type=int, default=500, metavar="N", help="checkpoint every N steps (default 500) and at the end")
-    train.add_argument("--workers", type=int, default=2, metavar="N", help="data-loading processes (default 2; 0 loads in the main process)")
-    train.add_argument("--threads", type=int, metavar="N", help="torch CPU threads (default torch's; 1 is fastest for the tiny default model)")
+    train.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="run folder: checkpoints/, metrics.jsonl, loss_curve.png, config.json",
+    )
+    train.add_argument(
+        "--init",
+        metavar="CKPT",
+        help="start from this checkpoint's weights and architecture (e.g. post-training from a mid run)",
+    )
+    train.add_argument(
+        "--resume",
+        nargs="?",
+        const="latest",
+        metavar="CKPT",
+        help="continue from CKPT, or (no value) from the newest checkpoint in --out; the run keeps its saved options "
+        "but --steps/--device/--workers",
+    )
+    train.add_argument(
+        "--lr", type=float, default=3e-4, help="peak AdamW learning rate (default 3e-4; warm-up, then cosine to 10%%)"
+    )
+    train.add_argument(
+        "--seed", type=int, default=0, help="seed of the initialisation, batches and flow noise (default 0)"
+    )
+    train.add_argument(
+        "--norm",
+        choices=("quantile", "mean_std"),
+        default="quantile",
+        help="state/action normalization from the manifest's per-source stats (default quantile: q01/q99 to -1/+1)",
+    )
+    train.add_argument(
+        "--save-every", type=int, default=500, metavar="N", help="checkpoint every N steps (default 500) and at the end"
+    )
+    train.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        metavar="N",
+        help="data-loading processes (default 2; 0 loads in the main process)",
+    )
+    train.add_argument(
+        "--threads",
+        type=int,
+        metavar="N",
+        help="torch CPU threads (default torch's; 1 is fastest for the tiny default model)",
+    )
     train.add_argument("--dim", type=int, default=64, help="token width (default 64)")
     train.add_argument("--depth", type=int, default=2, help="prefix transformer layers (default 2)")
     train.add_argument("--expert-depth", type=int, default=2, help="action-expert layers (default 2)")
     train.add_argument("--heads", type=int, default=4, help="attention heads (default 4)")
-    train.add_argument("--image-size", type=int, default=32, help="every view is resized to this square size (default 32)")
-    train.add_argument("--patch-size", type=int, default=8, help="image patch size (default 8: 16 tokens per view at 32x32)")
+    train.add_argument(
+        "--image-size", type=int, default=32, help="every view is resized to this square size (default 32)"
+    )
+    train.add_argument(
+        "--patch-size", type=int, default=8, help="image patch size (default 8: 16 tokens per view at 32x32)"
+    )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     infer = sub.add_parser(
@@ -232,19 +372,35 @@ def build_parser() -> argparse.ArgumentParser:
         parents=[common],
         help="predict an action chunk with a trained checkpoint and report action-generation throughput",
         description=(
-            "Build the training sample of one frame of an exported episode, generate a 50-step action chunk (flow matching, "
-            "Euler steps from noise), de-normalize it with the source's statistics and put it in the source's frame (robot "
-            "frame; human chunks mapped back from the anchor camera frame to the recording's world frame). Then time "
-            "repeated generations on the device: actions/s = chunk length x chunks / seconds (the paper's throughput metric)."
+            "Build the training sample of one frame of an exported episode, generate a 50-step action chunk "
+            "(flow matching, Euler steps from noise), de-normalize it with the source's statistics and put it in the "
+            "source's frame (robot frame; human chunks mapped back from the anchor camera frame to the recording's "
+            "world frame). Then time repeated generations on the device: actions/s = chunk length x chunks / seconds "
+            "(the paper's throughput metric)."
         ),
     )
-    infer.add_argument("--checkpoint", required=True, metavar="CKPT", help="a checkpoint file, or a run folder (its newest checkpoint)")
-    infer.add_argument("--mixture", required=True, metavar="FILE", help="mixture.json (or its folder) holding the episode")
-    infer.add_argument("--episode", required=True, metavar="EPISODE_ID", help="episode id as in the manifest's episode_ids, e.g. amp/<name>")
-    infer.add_argument("--frame", type=int, metavar="T", help="frame of the episode (default: the first with a full history, 48)")
-    infer.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to run and time the model (default cpu)")
+    infer.add_argument(
+        "--checkpoint", required=True, metavar="CKPT", help="a checkpoint file, or a run folder (its newest checkpoint)"
+    )
+    infer.add_argument(
+        "--mixture", required=True, metavar="FILE", help="mixture.json (or its folder) holding the episode"
+    )
+    infer.add_argument(
+        "--episode",
+        required=True,
+        metavar="EPISODE_ID",
+        help="episode id as in the manifest's episode_ids, e.g. amp/<name>",
+    )
+    infer.add_argument(
+        "--frame", type=int, metavar="T", help="frame of the episode (default: the first with a full history, 48)"
+    )
+    infer.add_argument(
+        "--device", choices=("cpu", "cuda"), default="cpu", help="where to run and time the model (default cpu)"
+    )
     infer.add_argument("--flow-steps", type=int, default=10, metavar="N", help="Euler integration steps (default 10)")
-    infer.add_argument("--repeats", type=int, default=20, metavar="N", help="timed generations after 2 warm-up ones (default 20)")
+    infer.add_argument(
+        "--repeats", type=int, default=20, metavar="N", help="timed generations after 2 warm-up ones (default 20)"
+    )
     infer.add_argument("--seed", type=int, default=0, help="seed of the initial noise (default 0)")
     infer.add_argument("--threads", type=int, metavar="N", help="torch CPU threads (default torch's)")
     infer.add_argument("--out", metavar="FILE.json", help="also write the chunk, recorded chunk and timing as JSON")
@@ -269,15 +425,47 @@ def build_parser() -> argparse.ArgumentParser:
         "Workspace videos are stream-copied, never re-encoded.",
     )
     _add_workspace(lerobot)
-    lerobot.add_argument("--out", default="export", metavar="DIR|URI", help="export folder or fsspec URI like --workspace (default ./export)")
+    lerobot.add_argument(
+        "--out",
+        default="export",
+        metavar="DIR|URI",
+        help="export folder or fsspec URI like --workspace (default ./export)",
+    )
     lerobot.add_argument("--name", default="mixture", help="name of this export (default mixture)")
-    lerobot.add_argument("--selection", metavar="NAME", help="export only what selections/NAME.parquet lists (written by `activescale curate`), clips included")
-    lerobot.add_argument("--resize", metavar="HxW", help="re-encode every camera once to this size, e.g. 224x224 (default: stream copy)")
-    lerobot.add_argument("--fps", type=int, metavar="F", help="export at F fps: every k-th frame of sources recorded at k*F fps (video re-encoded once; next-frame actions recomputed on the kept frames)")
-    lerobot.add_argument("--concat-videos", action="store_true", help="re-mux each camera's episodes into ~200 MB files (LeRobot's default layout, fewer files for the Hub) instead of one linked file per episode")
-    lerobot.add_argument("--shard-frames", type=positive_int, default=None, metavar="N", help="frames per shard before a source is split (default 200000)")
+    lerobot.add_argument(
+        "--selection",
+        metavar="NAME",
+        help="export only what selections/NAME.parquet lists (written by `activescale curate`), clips included",
+    )
+    lerobot.add_argument(
+        "--resize", metavar="HxW", help="re-encode every camera once to this size, e.g. 224x224 (default: stream copy)"
+    )
+    lerobot.add_argument(
+        "--fps",
+        type=int,
+        metavar="F",
+        help="export at F fps: every k-th frame of sources recorded at k*F fps (video re-encoded once; "
+        "next-frame actions recomputed on the kept frames)",
+    )
+    lerobot.add_argument(
+        "--concat-videos",
+        action="store_true",
+        help="re-mux each camera's episodes into ~200 MB files (LeRobot's default layout, fewer files for the Hub) "
+        "instead of one linked file per episode",
+    )
+    lerobot.add_argument(
+        "--shard-frames",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="frames per shard before a source is split (default 200000)",
+    )
     # each episode's piece is a task; one writer per shard merges them
-    _add_executor(lerobot, f"1, in this process, when nothing is re-encoded; cores = {default_workers()} with --resize, --fps or --selection")
+    _add_executor(
+        lerobot,
+        f"1, in this process, when nothing is re-encoded; cores = {default_workers()} "
+        "with --resize, --fps or --selection",
+    )
     lerobot.add_argument(
         "--check",
         metavar="DIR",
@@ -291,7 +479,15 @@ def _executor_options(args) -> dict:
     """`executors.run` keyword arguments from the executor flags (Ray flags need `--executor ray`)."""
     from activescale.executors import RayOptions
 
-    ray_flags = [f for f, v in (("--ray-address", args.ray_address), ("--ray-task-memory", args.ray_task_memory), ("--ray-task-cpus", args.ray_task_cpus)) if v is not None]
+    ray_flags = [
+        f
+        for f, v in (
+            ("--ray-address", args.ray_address),
+            ("--ray-task-memory", args.ray_task_memory),
+            ("--ray-task-cpus", args.ray_task_cpus),
+        )
+        if v is not None
+    ]
     if ray_flags and args.executor != "ray":
         raise UsageError(f"{', '.join(ray_flags)} go with --executor ray")
     if args.executor != "ray":
@@ -308,10 +504,14 @@ def _ingest(args) -> int:
     options = _executor_options(args)
     ws = Workspace(args.workspace)
     settings = spec.load_settings(args.settings)
-    jobs = spec.plan(args.paths, ws, settings, force=args.force, **{o.dest: getattr(args, o.dest) for o in spec.options})
+    jobs = spec.plan(
+        args.paths, ws, settings, force=args.force, **{o.dest: getattr(args, o.dest) for o in spec.options}
+    )
     if not jobs:
         raise UsageError(spec.nothing_found(args.paths, settings))
-    summary = run_ingest(spec.name, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress, **options)
+    summary = run_ingest(
+        spec.name, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress, **options
+    )
     print(summary.report())
     if not summary.ok:
         print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
@@ -414,10 +614,15 @@ def _view(args) -> int:
         if args.episode is None:
             raise UsageError("--export needs --episode N (the episode_index inside the shard)")
         episode = load_exported_episode(args.export, args.shard, args.episode)
-        default = default_rrd_path(export=Path(args.export), shard=args.shard, episode_index=args.episode, window=args.window)
+        default = default_rrd_path(
+            export=Path(args.export), shard=args.shard, episode_index=args.episode, window=args.window
+        )
     else:
         if not args.episode_id:
-            raise UsageError("name an episode: activescale view EPISODE_ID [--workspace DIR], or --export DIR --shard NAME --episode N")
+            raise UsageError(
+                "name an episode: activescale view EPISODE_ID [--workspace DIR], "
+                "or --export DIR --shard NAME --episode N"
+            )
         if args.shard or args.episode is not None:
             raise UsageError("--shard and --episode go with --export DIR")
         ws = Workspace(args.workspace)
@@ -428,9 +633,15 @@ def _view(args) -> int:
         print(f"streamed {episode.recording_id} ({episode.frames} frames) to a new Rerun viewer")
         return 0
     path = write_recording(episode, Path(args.save) if args.save else default, window=args.window)
-    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): recording {episode.recording_id}, {episode.frames} frames")
+    print(
+        f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): recording {episode.recording_id}, {episode.frames} frames"
+    )
     if args.serve:
-        print(f"serving on {serve_url(args.port)} (loopback only); open it with:  rerun {serve_url(args.port)}   (Ctrl-C stops)", flush=True)
+        print(
+            f"serving on {serve_url(args.port)} (loopback only); "
+            f"open it with:  rerun {serve_url(args.port)}   (Ctrl-C stops)",
+            flush=True,
+        )
         return serve_recording(path, args.port)
     print(f"open it with:  rerun {path}")
     return 0
@@ -444,15 +655,36 @@ def _train(args) -> int:
         if value < 1:
             raise UsageError(f"{flag} must be at least 1, got {value}")
     try:
-        model = ModelConfig(dim=args.dim, depth=args.depth, expert_depth=args.expert_depth, heads=args.heads, image_size=args.image_size, patch_size=args.patch_size)
+        model = ModelConfig(
+            dim=args.dim,
+            depth=args.depth,
+            expert_depth=args.expert_depth,
+            heads=args.heads,
+            image_size=args.image_size,
+            patch_size=args.patch_size,
+        )
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     options = TrainOptions(
-        mixture=args.mixture, preset=args.preset, steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, norm=args.norm,
-        save_every=args.save_every, workers=args.workers, device=args.device, threads=args.threads, init=args.init, model=model,
+        mixture=args.mixture,
+        preset=args.preset,
+        steps=args.steps,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        seed=args.seed,
+        norm=args.norm,
+        save_every=args.save_every,
+        workers=args.workers,
+        device=args.device,
+        threads=args.threads,
+        init=args.init,
+        model=model,
     )
     result = train(options, args.out, resume=args.resume, progress=not args.no_progress)
-    print(f"trained --preset {args.preset} to step {result.step}: " + ", ".join(f"{k} {v:.4f}" for k, v in result.losses.items()))
+    print(
+        f"trained --preset {args.preset} to step {result.step}: "
+        + ", ".join(f"{k} {v:.4f}" for k, v in result.losses.items())
+    )
     print(f"  checkpoint {result.checkpoint}\n  metrics    {result.metrics}\n  loss curve {result.loss_curve}")
     return 0
 
@@ -468,9 +700,21 @@ def _infer(args) -> int:
         torch.set_num_threads(args.threads)
     if args.flow_steps < 1 or args.repeats < 1:
         raise UsageError("--flow-steps and --repeats must be at least 1")
-    r = infer(args.checkpoint, args.mixture, args.episode, frame=args.frame, device=args.device, flow_steps=args.flow_steps, repeats=args.repeats, seed=args.seed)
+    r = infer(
+        args.checkpoint,
+        args.mixture,
+        args.episode,
+        frame=args.frame,
+        device=args.device,
+        flow_steps=args.flow_steps,
+        repeats=args.repeats,
+        seed=args.seed,
+    )
     print(f"checkpoint {r['checkpoint']} (step {r['checkpoint_step']}, preset {r['preset']})")
-    print(f"episode {r['episode']} in {r['shard']} ({r['source']}, {r['group']}), frame {r['frame']} of {r['episode_frames']} at {r['fps']} fps")
+    print(
+        f"episode {r['episode']} in {r['shard']} ({r['source']}, {r['group']}), "
+        f"frame {r['frame']} of {r['episode_frames']} at {r['fps']} fps"
+    )
     print(f"action chunk {len(r['action'])} x {len(r['names'])}, de-normalized, in {r['reference_frame']}")
     for k in (0, len(r["action"]) - 1):
         print(f"  a[t+{k}]: " + " ".join(f"{r['names'][d]}={r['action'][k][d]:+.3f}" for d in r["supervised_dims"]))
@@ -478,7 +722,8 @@ def _infer(args) -> int:
         print(f"  mean |predicted - recorded| over supervised entries: {r['mean_abs_error']:.4f}")
     print(
         f"action generation: {r['actions_per_second']:.1f} actions/s on {r['device']} "
-        f"({r['chunks_timed']} chunks of {len(r['action'])} in {r['seconds']:.3f} s, {r['chunk_latency_ms']:.1f} ms per chunk, "
+        f"({r['chunks_timed']} chunks of {len(r['action'])} in {r['seconds']:.3f} s, "
+        f"{r['chunk_latency_ms']:.1f} ms per chunk, "
         f"{r['flow_steps']} flow steps, batch 1)"
     )
     if args.out:
@@ -502,7 +747,9 @@ def _settings(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
+    )
     if args.command in ("settings", "rig"):
         command = _settings
     elif args.command == "export":

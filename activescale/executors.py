@@ -63,14 +63,28 @@ class RayOptions:
 
     def __post_init__(self) -> None:
         if not self.task_cpus > 0 or not self.task_memory > 0:
-            raise ExecutorError(f"a Ray task must declare some CPUs and memory, got {self.task_cpus} CPUs, {self.task_memory} bytes")
+            raise ExecutorError(
+                f"a Ray task must declare some CPUs and memory, got {self.task_cpus} CPUs, {self.task_memory} bytes"
+            )
 
 
 def default_workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
 
 
-_UNITS = {"": 1, "b": 1, "k": 1000, "kb": 1000, "kib": 1 << 10, "m": 1000**2, "mb": 1000**2, "mib": MiB, "g": 1000**3, "gb": 1000**3, "gib": GiB}
+_UNITS = {
+    "": 1,
+    "b": 1,
+    "k": 1000,
+    "kb": 1000,
+    "kib": 1 << 10,
+    "m": 1000**2,
+    "mb": 1000**2,
+    "mib": MiB,
+    "g": 1000**3,
+    "gb": 1000**3,
+    "gib": GiB,
+}
 
 
 def parse_memory(text: str) -> int:

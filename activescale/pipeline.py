@@ -72,7 +72,13 @@ def run_ingest(
     journal = workspace.journal()
     last_compact = time.monotonic()
     results = executors.run(
-        ingest_episode, jobs, workers=workers, executor=executor, desc=f"ingest {source}", progress=progress, **executor_options
+        ingest_episode,
+        jobs,
+        workers=workers,
+        executor=executor,
+        desc=f"ingest {source}",
+        progress=progress,
+        **executor_options,
     )
     for job, outcome, error in results:
         if error is not None:
@@ -123,10 +129,25 @@ def export_lerobot(
     written when every shard is whole."""
     from export.lerobot import DEFAULT_SHARD_FRAMES, export_episode, plan_export
 
-    export = plan_export(workspace, out, name, shard_frames=shard_frames or DEFAULT_SHARD_FRAMES, selection=selection,
-                         resize=resize, fps=fps, concat_videos=concat_videos)
-    results = executors.run(export_episode, export.jobs, workers=export.workers(executor, workers), executor=executor,
-                            desc="export episodes", progress=progress, **(executor_options or {}))
+    export = plan_export(
+        workspace,
+        out,
+        name,
+        shard_frames=shard_frames or DEFAULT_SHARD_FRAMES,
+        selection=selection,
+        resize=resize,
+        fps=fps,
+        concat_videos=concat_videos,
+    )
+    results = executors.run(
+        export_episode,
+        export.jobs,
+        workers=export.workers(executor, workers),
+        executor=executor,
+        desc="export episodes",
+        progress=progress,
+        **(executor_options or {}),
+    )
     for job, piece, error in results:
         export.collect(job, piece, error)
     return export.finish(progress)

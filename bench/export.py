@@ -50,7 +50,9 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="activescale-bench-export-"))
     try:
         frames = int(args.seconds * 30)
-        release = write_sample_release(tmp / "release", [EpisodeSpec(390, 648640 + i, frames) for i in range(args.episodes)])
+        release = write_sample_release(
+            tmp / "release", [EpisodeSpec(390, 648640 + i, frames) for i in range(args.episodes)]
+        )
         ws = tmp / "ws"
         if cli(["ingest", "agibot", str(release), "--workspace", str(ws), "--no-progress"]) != 0:
             raise SystemExit("ingest failed")
@@ -60,12 +62,22 @@ def main() -> None:
         copies, exports = [], []
         for i in range(args.repeats):
             (tmp / f"copy{i}").mkdir()
-            copies.append(timed(lambda: subprocess.run(["cp", "-r", *map(str, exported), str(tmp / f"copy{i}")], check=True)))
-            exports.append(timed(lambda: cli(["export", "lerobot", "--workspace", str(ws), "--out", str(tmp / f"export{i}"), "--no-progress"])))
+            copies.append(
+                timed(lambda i=i: subprocess.run(["cp", "-r", *map(str, exported), str(tmp / f"copy{i}")], check=True))
+            )
+            exports.append(
+                timed(
+                    lambda i=i: cli(
+                        ["export", "lerobot", "--workspace", str(ws), "--out", str(tmp / f"export{i}"), "--no-progress"]
+                    )
+                )
+            )
             shutil.rmtree(tmp / f"copy{i}")
         t_cp, t_export = statistics.median(copies), statistics.median(exports)
         last = tmp / f"export{args.repeats - 1}"
-        t_resume = timed(lambda: cli(["export", "lerobot", "--workspace", str(ws), "--out", str(last), "--no-progress"]))
+        t_resume = timed(
+            lambda: cli(["export", "lerobot", "--workspace", str(ws), "--out", str(last), "--no-progress"])
+        )
         print(
             json.dumps(
                 {

@@ -13,7 +13,6 @@ Also (d) ingest with --codec h264, and (e) peak memory of ingest for a short and
 import argparse
 import json
 import os
-import resource
 import shutil
 import subprocess
 import sys
@@ -70,12 +69,21 @@ def lerobot_writer(frames: dict[str, list[np.ndarray]], out: Path) -> float:
     from lerobot.datasets import LeRobotDataset
 
     h, w = frames["front"][0].shape[:2]
-    features = {f"observation.images.{r}": {"dtype": "video", "shape": (h, w, 3), "names": ["height", "width", "channels"]} for r in ROLES}
+    features = {
+        f"observation.images.{r}": {"dtype": "video", "shape": (h, w, 3), "names": ["height", "width", "channels"]}
+        for r in ROLES
+    }
     features["observation.state"] = {"dtype": "float32", "shape": (23,), "names": None}
     t0 = time.perf_counter()
     ds = LeRobotDataset.create("bench/amp", fps=30, features=features, root=out / "lerobot", use_videos=True)
     for k in range(len(frames["front"])):
-        ds.add_frame({**{f"observation.images.{r}": frames[r][k] for r in ROLES}, "observation.state": np.zeros(23, np.float32), "task": "bench"})
+        ds.add_frame(
+            {
+                **{f"observation.images.{r}": frames[r][k] for r in ROLES},
+                "observation.state": np.zeros(23, np.float32),
+                "task": "bench",
+            }
+        )
     ds.save_episode()
     ds.finalize()
     return time.perf_counter() - t0
@@ -87,7 +95,8 @@ def ingest(bag: Path, ws: Path, codec: str) -> tuple[float, int, float]:
         "import resource, sys, time\n"
         "from activescale.cli import main\n"
         "t = time.perf_counter()\n"
-        f"rc = main(['ingest', 'amp', {str(bag)!r}, '--workspace', {str(ws)!r}, '--workers', '1', '--codec', {codec!r}, '--no-progress', '--force'])\n"
+        f"rc = main(['ingest', 'amp', {str(bag)!r}, '--workspace', {str(ws)!r}, '--workers', '1', "
+        f"'--codec', {codec!r}, '--no-progress', '--force'])\n"
         "dt = time.perf_counter() - t\n"
         "import pyarrow.parquet as pq\n"
         f"n = pq.read_table({str(ws / 'catalog' / 'episodes.parquet')!r}).column('frame_count')[0].as_py()\n"
@@ -95,7 +104,7 @@ def ingest(bag: Path, ws: Path, codec: str) -> tuple[float, int, float]:
         "sys.exit(rc)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
-    line = next(l for l in out.stdout.splitlines() if l.startswith("RESULT"))
+    line = next(ln for ln in out.stdout.splitlines() if ln.startswith("RESULT"))
     _, dt, n, rss = line.split()
     return float(dt), int(n), float(rss)
 
@@ -114,7 +123,13 @@ def main() -> None:
     try:
         if args.memory_only:
             args.frames = 0
-        bag = None if args.memory_only else write_sample_bag(tmp / "bench.bag", "ros1", SampleSpec(duration_s=args.frames / 30 + 0.5, drop_probability=0.0, seed=5))
+        bag = (
+            None
+            if args.memory_only
+            else write_sample_bag(
+                tmp / "bench.bag", "ros1", SampleSpec(duration_s=args.frames / 30 + 0.5, drop_probability=0.0, seed=5)
+            )
+        )
         if bag is not None:
             t_ingest, n, rss = ingest(bag, tmp / "ws_av1", "av1")
             frames = decoded_frames(bag, n)
@@ -128,7 +143,9 @@ def main() -> None:
             )
             if not args.skip_lerobot:
                 t_lerobot = lerobot_writer(frames, tmp)
-                results.update(lerobot_writer_fps=n / t_lerobot, ingest_over_lerobot_writer=(n / t_ingest) / (n / t_lerobot))
+                results.update(
+                    lerobot_writer_fps=n / t_lerobot, ingest_over_lerobot_writer=(n / t_ingest) / (n / t_lerobot)
+                )
             del frames
         if not args.skip_memory:
             for label, minutes in (("short", args.short_min), ("long", args.long_min)):

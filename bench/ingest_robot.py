@@ -58,8 +58,14 @@ def run_once(release: Path, work: Path, workers: list[str]) -> dict[str, float]:
     t_cp = timed(lambda: subprocess.run(["cp", "-r", str(release), str(work / "copy")], check=True))
     rc = {}
     ws, out = work / "ws", work / "export"
-    t_ingest = timed(lambda: rc.update(ingest=cli(["ingest", "agibot", str(release), "--workspace", str(ws), "--no-progress", *workers])))
-    t_export = timed(lambda: rc.update(export=cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--no-progress"])))
+    t_ingest = timed(
+        lambda: rc.update(
+            ingest=cli(["ingest", "agibot", str(release), "--workspace", str(ws), "--no-progress", *workers])
+        )
+    )
+    t_export = timed(
+        lambda: rc.update(export=cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--no-progress"]))
+    )
     if rc != {"ingest": 0, "export": 0}:
         raise SystemExit(f"ingest/export failed: {rc}")
     return {"bytes": folder_bytes(release), "cp": t_cp, "ingest": t_ingest, "export": t_export}

@@ -34,10 +34,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+from ingest_robot import scaled_release  # noqa: E402
+
 from activescale import executors  # noqa: E402
 from activescale.cli import main as cli  # noqa: E402
 from core.workspace import Workspace  # noqa: E402
-from ingest_robot import scaled_release  # noqa: E402
 
 FPS = 30
 
@@ -51,18 +52,28 @@ def timed(fn) -> float:
 def make_agibot(root: Path, unique: int, n: int, frames: int) -> dict[int, Path]:
     from samples.agibot import EpisodeSpec, write_sample_release
 
-    base = write_sample_release(root / "agibot", [EpisodeSpec(390, 648640 + i, frames) for i in range(unique)], width=320, height=240)
+    base = write_sample_release(
+        root / "agibot", [EpisodeSpec(390, 648640 + i, frames) for i in range(unique)], width=320, height=240
+    )
     return {size: scaled_release(base, root / f"agibot-{size}", size // unique) for size in (n, 4 * n)}
 
 
 def make_egoverse(root: Path, unique: int, n: int, frames: int) -> dict[int, Path]:
     from samples.egoverse import EpisodeSpec, write_sample_episode
 
-    base = [write_sample_episode(root / "egoverse", EpisodeSpec(f"2026-03-15-14-00-{i:02d}-000000", frames=frames, annotations=())) for i in range(unique)]
+    base = [
+        write_sample_episode(
+            root / "egoverse", EpisodeSpec(f"2026-03-15-14-00-{i:02d}-000000", frames=frames, annotations=())
+        )
+        for i in range(unique)
+    ]
     out = {}
     for size in (n, 4 * n):
         for i in range(size):  # the same bytes under new episode names
-            shutil.copytree(base[i % unique], root / f"egoverse-{size}" / f"2026-03-16-{i // 3600:02d}-{i // 60 % 60:02d}-{i % 60:02d}-000000.zarr")
+            shutil.copytree(
+                base[i % unique],
+                root / f"egoverse-{size}" / f"2026-03-16-{i // 3600:02d}-{i // 60 % 60:02d}-{i % 60:02d}-000000.zarr",
+            )
         out[size] = root / f"egoverse-{size}"
     return out
 
@@ -81,12 +92,35 @@ def _warm(_) -> None:
 
 def ingest(source: str, inputs: Path, ws: Path, executor: str, workers: int) -> dict:
     rc = {}
-    wall = timed(lambda: rc.update(rc=cli(["ingest", source, str(inputs), "--workspace", str(ws), "--no-progress", "--executor", executor, "--workers", str(workers)])))
+    wall = timed(
+        lambda: rc.update(
+            rc=cli(
+                [
+                    "ingest",
+                    source,
+                    str(inputs),
+                    "--workspace",
+                    str(ws),
+                    "--no-progress",
+                    "--executor",
+                    executor,
+                    "--workers",
+                    str(workers),
+                ]
+            )
+        )
+    )
     rows = Workspace(ws).episodes().to_pylist()
     if rc["rc"] != 0:
         raise SystemExit(f"ingest {source} --executor {executor} --workers {workers} failed")
     frames = sum(r["frame_count"] for r in rows)
-    return {"episodes": len(rows), "frames": frames, "wall_s": round(wall, 3), "episodes_per_s": round(len(rows) / wall, 3), "frames_per_s": round(frames / wall, 1)}
+    return {
+        "episodes": len(rows),
+        "frames": frames,
+        "wall_s": round(wall, 3),
+        "episodes_per_s": round(len(rows) / wall, 3),
+        "frames_per_s": round(frames / wall, 1),
+    }
 
 
 def export(ws: Path, out: Path, executor: str, workers: int, repeats: int = 3) -> dict:
@@ -96,11 +130,21 @@ def export(ws: Path, out: Path, executor: str, workers: int, repeats: int = 3) -
 
     walls = []
     for i in range(repeats):
-        argv = ["export", "lerobot", "--workspace", str(ws), "--out", f"{out}-{i}", "--no-progress", "--executor", executor]
+        argv = [
+            "export",
+            "lerobot",
+            "--workspace",
+            str(ws),
+            "--out",
+            f"{out}-{i}",
+            "--no-progress",
+            "--executor",
+            executor,
+        ]
         if executor == "ray":
             argv += ["--workers", str(workers)]
         rc = {}
-        walls.append(timed(lambda: rc.update(rc=cli(argv))))
+        walls.append(timed(lambda rc=rc, argv=argv: rc.update(rc=cli(argv))))
         if rc["rc"] != 0:
             raise SystemExit(f"export of {ws} --executor {executor} failed")
     return {"wall_s": round(statistics.median(walls), 3), "runs_s": [round(w, 3) for w in walls]}
@@ -110,7 +154,9 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--agibot-episodes", type=int, default=24, help="N for AgiBot (the second size is 4N)")
     p.add_argument("--egoverse-episodes", type=int, default=8, help="N for EgoVerse (the second size is 4N)")
-    p.add_argument("--unique", type=int, default=2, help="episodes generated per source; the rest are copies under new ids")
+    p.add_argument(
+        "--unique", type=int, default=2, help="episodes generated per source; the rest are copies under new ids"
+    )
     p.add_argument("--seconds", type=float, default=10.0, help="length of each episode")
     p.add_argument("--sources", default="agibot,egoverse")
     args = p.parse_args()
@@ -135,7 +181,9 @@ def main() -> None:
 
         def one(source, size, executor, workers):
             ws = tmp / f"ws{next(count)}"
-            runs[source][f"{executor}_w{workers}_{size}ep"] = ingest(source, inputs[source][size], ws, executor, workers)
+            runs[source][f"{executor}_w{workers}_{size}ep"] = ingest(
+                source, inputs[source][size], ws, executor, workers
+            )
             if workers == 2:
                 exports[source][f"{executor}_{size}ep"] = export(ws, tmp / f"export-{ws.name}", executor, workers)
 
@@ -145,8 +193,15 @@ def main() -> None:
             one(source, 4 * sizes[source], "local", 2)
         ray_start = {}
         for cpus in (1, 2):
-            ray_start[f"{cpus}cpu_instance"] = round(timed(lambda: executors.start_local_ray(cpus)), 2)
-            ray_start[f"{cpus}cpu_workers_warm"] = round(timed(lambda: list(executors.run(_warm, range(2 * cpus), workers=cpus, executor="ray", progress=False))), 2)
+            ray_start[f"{cpus}cpu_instance"] = round(timed(lambda cpus=cpus: executors.start_local_ray(cpus)), 2)
+            ray_start[f"{cpus}cpu_workers_warm"] = round(
+                timed(
+                    lambda cpus=cpus: list(
+                        executors.run(_warm, range(2 * cpus), workers=cpus, executor="ray", progress=False)
+                    )
+                ),
+                2,
+            )
             try:
                 for source in sources:
                     one(source, sizes[source], "ray", cpus)
@@ -163,8 +218,14 @@ def main() -> None:
                 "wall_4N_over_N_local_w2": round(r[f"local_w2_{big}ep"]["wall_s"] / r[f"local_w2_{n}ep"]["wall_s"], 2),
                 "wall_4N_over_N_ray_w2": round(r[f"ray_w2_{big}ep"]["wall_s"] / r[f"ray_w2_{n}ep"]["wall_s"], 2),
                 # (4N - N) episodes over the extra wall time: per-episode cost without the fixed start-up
-                "marginal_episodes_per_s": {e: marginal(3 * n, r[f"{e}_w2_{big}ep"]["wall_s"] - r[f"{e}_w2_{n}ep"]["wall_s"]) for e in ("local", "ray")},
-                "export_wall_4N_over_N": {e: round(exports[source][f"{e}_{big}ep"]["wall_s"] / exports[source][f"{e}_{n}ep"]["wall_s"], 2) for e in ("local", "ray")},
+                "marginal_episodes_per_s": {
+                    e: marginal(3 * n, r[f"{e}_w2_{big}ep"]["wall_s"] - r[f"{e}_w2_{n}ep"]["wall_s"])
+                    for e in ("local", "ray")
+                },
+                "export_wall_4N_over_N": {
+                    e: round(exports[source][f"{e}_{big}ep"]["wall_s"] / exports[source][f"{e}_{n}ep"]["wall_s"], 2)
+                    for e in ("local", "ray")
+                },
             }
         print(
             json.dumps(

@@ -34,9 +34,9 @@ sys.path.insert(0, str(ROOT))
 os.environ.setdefault("CI", "1")  # the rerun CLI (rrd verify) skips analytics
 
 from activescale.cli import main as cli  # noqa: E402
-from viewer import load_workspace_episode, write_recording  # noqa: E402
 from core.workspace import Workspace  # noqa: E402
 from samples.amp import SampleSpec, bag_path_for, write_sample_bag  # noqa: E402
+from viewer import load_workspace_episode, write_recording  # noqa: E402
 
 EPISODE = "amp/view_bench"
 
@@ -47,9 +47,29 @@ def build(workdir: Path, minutes: float, width: int, height: int) -> Workspace:
         print(f"reusing {ws.root}")
         return ws
     t0 = time.perf_counter()
-    bag = write_sample_bag(bag_path_for(workdir / "bags", EPISODE.split("/")[1], "ros1"), "ros1", SampleSpec(duration_s=minutes * 60, width=width, height=height, seed=1, drop_probability=0.0))
+    bag = write_sample_bag(
+        bag_path_for(workdir / "bags", EPISODE.split("/")[1], "ros1"),
+        "ros1",
+        SampleSpec(duration_s=minutes * 60, width=width, height=height, seed=1, drop_probability=0.0),
+    )
     t1 = time.perf_counter()
-    if cli(["ingest", "amp", str(bag), "--workspace", str(ws.root), "--codec", "h264", "--workers", "1", "--no-progress"]) != 0:
+    if (
+        cli(
+            [
+                "ingest",
+                "amp",
+                str(bag),
+                "--workspace",
+                str(ws.root),
+                "--codec",
+                "h264",
+                "--workers",
+                "1",
+                "--no-progress",
+            ]
+        )
+        != 0
+    ):
         raise SystemExit("ingest failed")
     print(f"built {ws.root}: bag {t1 - t0:.0f} s, ingest {time.perf_counter() - t1:.0f} s")
     return ws
@@ -62,7 +82,8 @@ def cpu_seconds() -> float:
 
 
 def timed(fn):
-    """(wall seconds, CPU seconds, result): on a shared machine the wall time moves with the load, CPU time much less."""
+    """(wall seconds, CPU seconds, result): on a shared machine the wall time moves with the load, CPU time much
+    less."""
     c0, t0 = cpu_seconds(), time.perf_counter()
     out = fn()
     return time.perf_counter() - t0, cpu_seconds() - c0, out
@@ -77,8 +98,12 @@ def main() -> None:
     p.add_argument("--minutes", type=float, default=5.0)
     p.add_argument("--width", type=int, default=320)
     p.add_argument("--height", type=int, default=240)
-    p.add_argument("--workdir", type=Path, help="keep the bag and workspace here and reuse them (default: a temporary folder)")
-    p.add_argument("--repeat", type=int, default=3, help="runs of each measurement; the best and the median are printed")
+    p.add_argument(
+        "--workdir", type=Path, help="keep the bag and workspace here and reuse them (default: a temporary folder)"
+    )
+    p.add_argument(
+        "--repeat", type=int, default=3, help="runs of each measurement; the best and the median are printed"
+    )
     args = p.parse_args()
     workdir = args.workdir or Path(tempfile.mkdtemp(prefix="activescale-bench-view-"))
     workdir.mkdir(parents=True, exist_ok=True)
@@ -97,8 +122,21 @@ def main() -> None:
         measure("(a) load catalog row + frame table", lambda: load_workspace_episode(ws, EPISODE))
         measure("(b) log + write .rrd", lambda: write_recording(load_workspace_episode(ws, EPISODE), out / "a.rrd"))
         t = episode.frames // 2
-        measure(f"(b) log + write .rrd, --window {t}", lambda: write_recording(load_workspace_episode(ws, EPISODE), out / "w.rrd", window=t))
-        command = [sys.executable, "-m", "activescale.cli", "view", EPISODE, "--workspace", str(ws.root), "--save", str(out / "c.rrd")]
+        measure(
+            f"(b) log + write .rrd, --window {t}",
+            lambda: write_recording(load_workspace_episode(ws, EPISODE), out / "w.rrd", window=t),
+        )
+        command = [
+            sys.executable,
+            "-m",
+            "activescale.cli",
+            "view",
+            EPISODE,
+            "--workspace",
+            str(ws.root),
+            "--save",
+            str(out / "c.rrd"),
+        ]
         measure("(c) whole command, fresh process", lambda: subprocess.run(command, check=True, capture_output=True))
         for name in ("a.rrd", "w.rrd", "c.rrd"):
             verify(out / name)
@@ -106,10 +144,14 @@ def main() -> None:
         print(
             f"\nepisode {EPISODE}: {episode.frames} frames ({episode.frames / episode.fps / 60:.1f} min), "
             f"{len(episode.cameras)} cameras {args.width}x{args.height}, media {media / 1e6:.1f} MB, "
-            f".rrd {(out / 'a.rrd').stat().st_size / 1e6:.1f} MB; {os.cpu_count()} cores; best / median of {args.repeat}"
+            f".rrd {(out / 'a.rrd').stat().st_size / 1e6:.1f} MB; {os.cpu_count()} cores; "
+            f"best / median of {args.repeat}"
         )
         print(f"load average before the run: {load_before}, after: {os.getloadavg()[0]:.2f}")
-        print(f"| {'what':<40} | best wall s | median wall s | median CPU s |\n|{'-' * 42}|-------------|---------------|--------------|")
+        print(
+            f"| {'what':<40} | best wall s | median wall s | median CPU s |\n"
+            f"|{'-' * 42}|-------------|---------------|--------------|"
+        )
         for name, best, median, cpu in rows:
             print(f"| {name:<40} | {best:11.2f} | {median:13.2f} | {cpu:12.2f} |")
     finally:

@@ -244,7 +244,12 @@ class TagResult:
     semantic_pending: bool = False  # the lexicon left text unplaced and no classifier was run
 
     def catalog_fields(self, tagger: str) -> dict:
-        return {"scene_tags": self.scene_tags, "activity_tags": self.activity_tags, "tag_reasons": self.reasons, "tagger": tagger}
+        return {
+            "scene_tags": self.scene_tags,
+            "activity_tags": self.activity_tags,
+            "tag_reasons": self.reasons,
+            "tagger": tagger,
+        }
 
 
 def _field_text(lexicon: Lexicon, text: str) -> str:
@@ -263,9 +268,7 @@ def match_words(lexicon: Lexicon, kind: str, text: str) -> dict[str, list[str]]:
             found += [(m.start(), m.end(), tag.name, m.group(0)) for m in tag.pattern.finditer(text)]
     out: dict[str, list[str]] = {}
     for start, end, name, words in found:
-        beaten = any(
-            other != name and e - s > end - start and s < end and start < e for s, e, other, _ in found
-        )
+        beaten = any(other != name and e - s > end - start and s < end and start < e for s, e, other, _ in found)
         if not beaten and words not in out.setdefault(name, []):
             out[name].append(words)
     return {k: v for k, v in out.items() if v}

@@ -4,8 +4,8 @@
 crf=30, preset=12). `StreamEncoder` encodes frames as they come, in a background thread behind a
 bounded queue: the producer blocks when the encoder falls behind, so no frame is ever dropped and at
 most `queue_size` frames are held. `write_deferred` queues a function that makes the frame (e.g. a
-JPEG decode), so decoding runs on the camera's own thread and the queue holds compressed bytes. `append_stream_copy` concatenates mp4 files without
-re-encoding.
+JPEG decode), so decoding runs on the camera's own thread and the queue holds compressed bytes.
+`append_stream_copy` concatenates mp4 files without re-encoding.
 """
 
 import logging

@@ -22,9 +22,9 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from core.errors import ActivescaleError
 import schemas
-from core.storage import Storage, StorageError, local_staged_dir, is_uri
+from core.errors import ActivescaleError
+from core.storage import Storage, StorageError, is_uri, local_staged_dir
 
 DEFAULT_WORKSPACE = "workspace"
 EPISODES_REL = "catalog/episodes.parquet"
@@ -234,7 +234,9 @@ class Workspace:
                 table = self.storage.read_table(rel)
                 rows = pa.Table.from_pylist(table.to_pylist(), schema=schema).to_pylist()
             except (pa.ArrowException, OSError, KeyError, TypeError, ValueError) as exc:
-                raise WorkspaceError(f"{self.join(rel)}: unreadable catalog journal entry (delete it to drop that row): {exc}") from exc
+                raise WorkspaceError(
+                    f"{self.join(rel)}: unreadable catalog journal entry (delete it to drop that row): {exc}"
+                ) from exc
             if len(rows) != 1:
                 raise WorkspaceError(f"{self.join(rel)}: a catalog journal entry holds {len(rows)} rows, expected 1")
             row = rows[0]
@@ -278,7 +280,10 @@ class Workspace:
         for row in failed:
             fail(row)
         ordered = [episodes[k] for k in sorted(episodes)]
-        flat = sorted((f for group in failures.values() for f in group), key=lambda f: (f["episode_id"] or "", f["input_path"] or ""))
+        flat = sorted(
+            (f for group in failures.values() for f in group),
+            key=lambda f: (f["episode_id"] or "", f["input_path"] or ""),
+        )
         return ordered, flat, episodes_changed, failures_changed, [rel for rel, *_ in pending]
 
     def episodes(self) -> pa.Table:
@@ -294,7 +299,9 @@ class Workspace:
         table = self.episodes().select(["episode_id", "content_hash"]).to_pylist()
         return {r["episode_id"]: r["content_hash"] for r in table}
 
-    def compact(self, *, rows: Iterable[dict] = (), failed: Iterable[dict] = (), succeeded_inputs: Iterable[str] = ()) -> None:
+    def compact(
+        self, *, rows: Iterable[dict] = (), failed: Iterable[dict] = (), succeeded_inputs: Iterable[str] = ()
+    ) -> None:
         """Merge the journal (and the given changes) into episodes.parquet / failures.parquet, then delete
         the journal entries merged. Tables are written before entries are deleted; a crash in between
         only means the same entries are applied again, which changes nothing."""

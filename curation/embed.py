@@ -91,7 +91,11 @@ class Embedder:
         if missing:
             model = load_model()
             vectors = model.encode(
-                missing, batch_size=BATCH_SIZE, normalize_embeddings=True, convert_to_numpy=True, show_progress_bar=False
+                missing,
+                batch_size=BATCH_SIZE,
+                normalize_embeddings=True,
+                convert_to_numpy=True,
+                show_progress_bar=False,
             )
             self._vectors.update(zip(missing, np.asarray(vectors, dtype=np.float32)))
             self._dirty = True
@@ -114,4 +118,3 @@ class Embedder:
         )
         atomic_write_table(table, self.cache_path)
         self._dirty = False
-

@@ -8,6 +8,7 @@ from core.errors import ActivescaleError
 from transforms.quality import episode_quality, window_frames  # noqa: F401 (window_frames re-exported for curation)
 from transforms.window import WindowSpec
 
+
 class CurationInputError(ActivescaleError, FileNotFoundError):
     """A frame table the catalog names that cannot be read."""
 
@@ -26,7 +27,9 @@ def quality_from_frames(frames_path, episode: dict, spec: WindowSpec = WindowSpe
     try:
         table = pq.read_table(frames_path, columns=list(FRAME_COLUMNS))
     except (OSError, pa.ArrowException) as exc:
-        raise CurationInputError(f"{frames_path}: cannot read the frame table of {episode['episode_id']}: {exc}") from exc
+        raise CurationInputError(
+            f"{frames_path}: cannot read the frame table of {episode['episode_id']}: {exc}"
+        ) from exc
     return episode_quality(
         embodiment=episode["embodiment"],
         state_mask=_fixed_width(table, "state_mask"),

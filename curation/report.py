@@ -25,8 +25,16 @@ class Summary:
 
 
 def _tag_counts(frame: pl.DataFrame) -> pl.DataFrame:
-    tags = frame.select(tag=pl.concat_list(pl.col("scene_tags").fill_null([]), pl.col("activity_tags").fill_null([]))).explode("tag")
-    return tags.drop_nulls().group_by("tag").agg(clips=pl.len()).sort(["clips", "tag"], descending=[True, False]).head(TOP_TAGS)
+    tags = frame.select(
+        tag=pl.concat_list(pl.col("scene_tags").fill_null([]), pl.col("activity_tags").fill_null([]))
+    ).explode("tag")
+    return (
+        tags.drop_nulls()
+        .group_by("tag")
+        .agg(clips=pl.len())
+        .sort(["clips", "tag"], descending=[True, False])
+        .head(TOP_TAGS)
+    )
 
 
 def summarize(result: CurateResult) -> Summary:
@@ -44,7 +52,9 @@ def summarize(result: CurateResult) -> Summary:
             hours_kept=pl.col("hours_kept").fill_null(0).sum(),
         )
         .join(
-            c.group_by("source").agg(clips=pl.col("has_clip").sum(), clips_kept=(pl.col("kept") & pl.col("has_clip")).sum()),
+            c.group_by("source").agg(
+                clips=pl.col("has_clip").sum(), clips_kept=(pl.col("kept") & pl.col("has_clip")).sum()
+            ),
             on="source",
         )
         .with_columns(hours_dropped=pl.col("hours") - pl.col("hours_kept"))
@@ -54,12 +64,20 @@ def summarize(result: CurateResult) -> Summary:
         c.filter(~pl.col("kept"))
         .explode("failed")
         .group_by("failed")
-        .agg(clips=pl.col("has_clip").sum(), episodes=pl.col("episode_id").n_unique(), hours=pl.col("clip_duration_s").sum() / 3600)
+        .agg(
+            clips=pl.col("has_clip").sum(),
+            episodes=pl.col("episode_id").n_unique(),
+            hours=pl.col("clip_duration_s").sum() / 3600,
+        )
         .rename({"failed": "reason"})
         .sort(["clips", "reason"], descending=[True, False])
     )
     in_clips = c.filter(pl.col("has_clip")).group_by("episode_id").agg(clip_s=pl.col("clip_duration_s").sum())
-    outside = episodes.join(in_clips, on="episode_id", how="inner").select((pl.col("duration_s") - pl.col("clip_s")).sum()).item()
+    outside = (
+        episodes.join(in_clips, on="episode_id", how="inner")
+        .select((pl.col("duration_s") - pl.col("clip_s")).sum())
+        .item()
+    )
     top = kept.sort(["priority", "episode_id"], descending=[True, False]).head(TOP_CLIPS)
     return Summary(
         per_source=per_source,
@@ -82,7 +100,8 @@ def _headline(result: CurateResult) -> list[str]:
     ranked = f"priority: nearest of {', '.join(result.tasks)}" if result.tasks else "priority: not ranked"
     lines = [
         f"selection {result.name}: kept {len(kept)} clip(s) of {kept_eps} episode(s), {kept_h:.3f} h; "
-        f"dropped {dropped['has_clip'].sum()} clip(s), {all_eps - kept_eps} episode(s) entirely, {all_h - kept_h:.3f} h",
+        f"dropped {dropped['has_clip'].sum()} clip(s), {all_eps - kept_eps} episode(s) entirely, "
+        f"{all_h - kept_h:.3f} h",
         f"  -> {result.path}" if result.path else "  nothing kept: no selection written",
         f"  filters: {', '.join(result.filters) or 'none'}{where}; {ranked}",
     ]
@@ -97,7 +116,10 @@ def _headline(result: CurateResult) -> list[str]:
 def text_report(result: CurateResult) -> str:
     s = summarize(result)
     lines = _headline(result)
-    lines += ["", f"{'source':<12}{'episodes kept/all':>19}{'clips kept/all':>16}{'hours kept':>12}{'hours dropped':>15}"]
+    lines += [
+        "",
+        f"{'source':<12}{'episodes kept/all':>19}{'clips kept/all':>16}{'hours kept':>12}{'hours dropped':>15}",
+    ]
     for r in s.per_source.iter_rows(named=True):
         lines.append(
             f"{r['source']:<12}{r['episodes_kept']:>10}/{r['episodes']:<8}{r['clips_kept']:>8}/{r['clips']:<7}"
@@ -115,7 +137,10 @@ def text_report(result: CurateResult) -> str:
     if len(s.top_clips) and result.tasks:
         lines += ["", "highest priority:"]
         for r in s.top_clips.iter_rows(named=True):
-            lines.append(f"  {r['priority']:.2f}  {r['episode_id']} [{r['clip_start']}, {r['clip_end']})  {(r['task'] or '')[:60]}")
+            lines.append(
+                f"  {r['priority']:.2f}  {r['episode_id']} [{r['clip_start']}, {r['clip_end']})  "
+                f"{(r['task'] or '')[:60]}"
+            )
     return "\n".join(lines)
 
 
@@ -131,7 +156,10 @@ def svg_histogram(title: str, series: dict[str, np.ndarray], bins: np.ndarray, u
     top = max([int(c.max()) for c in counts.values() if len(c)] + [1])
     slot = (width - 2 * pad) / (len(bins) - 1)
     bar = slot / (len(series) + 1)
-    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" role="img" aria-label="{html.escape(title)}">']
+    parts = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" role="img" '
+        f'aria-label="{html.escape(title)}">'
+    ]
     parts.append(f'<text x="{pad}" y="16" font-size="13" font-weight="bold">{html.escape(title)}</text>')
     base = height - bottom
     parts.append(f'<line x1="{pad}" y1="{base}" x2="{width - pad}" y2="{base}" stroke="#444"/>')
@@ -140,15 +168,22 @@ def svg_histogram(title: str, series: dict[str, np.ndarray], bins: np.ndarray, u
             h = (base - 28) * n / top
             x = pad + i * slot + (k + 0.5) * bar
             parts.append(
-                f'<rect x="{x:.1f}" y="{base - h:.1f}" width="{bar:.1f}" height="{h:.1f}" fill="{COLOURS.get(label, "#888")}">'
-                f"<title>{html.escape(label)}: {n} in [{bins[i]:.3g}, {bins[i + 1]:.3g}){html.escape(unit)}</title></rect>"
+                f'<rect x="{x:.1f}" y="{base - h:.1f}" width="{bar:.1f}" height="{h:.1f}" '
+                f'fill="{COLOURS.get(label, "#888")}">'
+                f"<title>{html.escape(label)}: {n} in [{bins[i]:.3g}, {bins[i + 1]:.3g}){html.escape(unit)}"
+                "</title></rect>"
             )
         parts.append(
-            f'<text x="{width - pad - 120 + 60 * k}" y="16" font-size="11" fill="{COLOURS.get(label, "#888")}">■ {html.escape(label)}</text>'
+            f'<text x="{width - pad - 120 + 60 * k}" y="16" font-size="11" fill="{COLOURS.get(label, "#888")}">'
+            f"■ {html.escape(label)}</text>"
         )
     for i in range(0, len(bins), max(1, (len(bins) - 1) // 5)):
-        parts.append(f'<text x="{pad + i * slot:.1f}" y="{base + 14}" font-size="10" text-anchor="middle">{bins[i]:.3g}</text>')
-    parts.append(f'<text x="{width / 2}" y="{height - 4}" font-size="10" text-anchor="middle">{html.escape(unit.strip())}</text>')
+        parts.append(
+            f'<text x="{pad + i * slot:.1f}" y="{base + 14}" font-size="10" text-anchor="middle">{bins[i]:.3g}</text>'
+        )
+    parts.append(
+        f'<text x="{width / 2}" y="{height - 4}" font-size="10" text-anchor="middle">{html.escape(unit.strip())}</text>'
+    )
     parts.append(f'<text x="{pad - 4}" y="{base - (base - 28):.1f}" font-size="10" text-anchor="end">{top}</text>')
     parts.append("</svg>")
     return "".join(parts)
@@ -177,29 +212,44 @@ def html_report(result: CurateResult) -> str:
     longest = float(max(c["clip_duration_s"].max() or 1.0, 1.0))
     jump_top = float(max(c["clip_max_camera_position_jump_m"].max() or 0.0, 0.2))
     figures = [
-        svg_histogram("priority of kept clips", {"kept": kept["priority"].fill_null(0).to_numpy()}, np.linspace(0, 1, 11)),
+        svg_histogram(
+            "priority of kept clips", {"kept": kept["priority"].fill_null(0).to_numpy()}, np.linspace(0, 1, 11)
+        ),
         svg_histogram("clip duration", both("clip_duration_s"), np.linspace(0, longest, 11), " s"),
-        svg_histogram("largest camera step per clip", both("clip_max_camera_position_jump_m"), np.linspace(0, jump_top, 11), " m"),
+        svg_histogram(
+            "largest camera step per clip", both("clip_max_camera_position_jump_m"), np.linspace(0, jump_top, 11), " m"
+        ),
         svg_histogram("wrist coverage per clip", both("clip_wrist_coverage"), np.linspace(0, 1, 11)),
     ]
     outside = pl.DataFrame(
-        {"reason": [f"outside every clip (invalid camera pose, runs < {window_frames()} frames)"], "clips": [None], "episodes": [None], "hours": [s.outside_clips_hours]},
+        {
+            "reason": [f"outside every clip (invalid camera pose, runs < {window_frames()} frames)"],
+            "clips": [None],
+            "episodes": [None],
+            "hours": [s.outside_clips_hours],
+        },
         schema=s.per_reason.schema,
     )
     top_clips = s.top_clips.with_columns(pl.col("task").fill_null("").str.slice(0, 80))
     style = (
         "body{font-family:system-ui,sans-serif;margin:2em;max-width:1100px;color:#222}"
-        "table{border-collapse:collapse;margin:0.5em 0 1.5em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}"
+        "table{border-collapse:collapse;margin:0.5em 0 1.5em}"
+        "td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}"
         "th{background:#f2f2f2}.figs{display:flex;flex-wrap:wrap;gap:12px}pre{background:#f7f7f7;padding:8px}"
     )
     sections = [
         f"<h1>activescale curate: {html.escape(result.name)}</h1>",
         "<pre>" + html.escape("\n".join(_headline(result))) + "</pre>",
-        "<h2>Per source</h2>", _table(s.per_source),
+        "<h2>Per source</h2>",
+        _table(s.per_source),
         "<h2>Dropped, per reason</h2><p>A clip may fail several checks; each is counted.</p>",
         _table(pl.concat([s.per_reason, outside])),
-        "<h2>Histograms</h2>", '<div class="figs">' + "".join(figures) + "</div>",
-        "<h2>Top tags</h2><h3>kept clips</h3>", _table(s.kept_tags), "<h3>dropped clips</h3>", _table(s.dropped_tags),
+        "<h2>Histograms</h2>",
+        '<div class="figs">' + "".join(figures) + "</div>",
+        "<h2>Top tags</h2><h3>kept clips</h3>",
+        _table(s.kept_tags),
+        "<h3>dropped clips</h3>",
+        _table(s.dropped_tags),
     ]
     if result.tasks:
         tasks = pl.DataFrame({"task family": list(result.tasks), "description": list(result.tasks.values())})
@@ -208,4 +258,8 @@ def html_report(result: CurateResult) -> str:
     if filters:
         sections += ["<h2>Filters</h2>", "<pre>" + html.escape("\n".join(filters)) + "</pre>"]
     body = "\n".join(sections)
-    return f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>curate {html.escape(result.name)}</title><style>{style}</style></head>\n<body>\n{body}\n</body></html>\n'
+    return (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f"<title>curate {html.escape(result.name)}</title><style>{style}</style></head>\n"
+        f"<body>\n{body}\n</body></html>\n"
+    )

@@ -25,12 +25,12 @@ import polars as pl
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from core.errors import ActivescaleError
 import schemas
+from core.errors import ActivescaleError
+from core.tags import EpisodeText, Lexicon, load_lexicon, tag_texts, tagger_name
 from core.workspace import Workspace
 from curation.embed import Embedder, EmbeddingError
 from curation.quality import quality_from_frames, window_frames
-from core.tags import EpisodeText, Lexicon, load_lexicon, tag_texts, tagger_name
 
 SHIPPED_PRESETS = Path(__file__).with_name("presets.toml")
 EMBEDDING_CACHE = "cache/text_embeddings.parquet"
@@ -49,7 +49,6 @@ RULES = {
     "min_clip_s": float,
 }
 CLIP_FIELDS = [f.name for f in schemas.CLIP]
-
 
 
 class CurationError(ActivescaleError, RuntimeError):
@@ -108,7 +107,9 @@ def _preset(name: str, entry: dict, label: str) -> Preset:
         if bad:
             raise CurationError(f"{where}.{embodiment}: unknown checks {sorted(bad)} (known: {sorted(RULES)})")
         for key, kind in RULES.items():
-            if key in checks and not (isinstance(checks[key], kind) or (kind is float and isinstance(checks[key], int))):
+            if key in checks and not (
+                isinstance(checks[key], kind) or (kind is float and isinstance(checks[key], int))
+            ):
                 raise CurationError(f"{where}.{embodiment}.{key}: expected a {kind.__name__}, got {checks[key]!r}")
         rules[embodiment] = checks
     return Preset(name, str(entry.get("description", "")), embodiments, rules)
@@ -121,7 +122,9 @@ def load_presets(extra: Sequence[str | Path] = ()) -> Presets:
         data = _read_toml(path)
         unknown = set(data) - {"preset", "downstream"}
         if unknown:
-            raise CurationError(f"{path}: unknown top-level keys {sorted(unknown)} (expected [preset.<name>], [downstream.<name>])")
+            raise CurationError(
+                f"{path}: unknown top-level keys {sorted(unknown)} (expected [preset.<name>], [downstream.<name>])"
+            )
         for name, entry in data.get("preset", {}).items():
             presets[name] = _preset(name, entry, str(path))
         for name, entry in data.get("downstream", {}).items():
@@ -250,8 +253,14 @@ def _checks(preset: str, embodiment: str, rules: dict) -> list[tuple[pl.Expr, st
         out.append((~tags.list.contains(tag), f"{tag}"))
     limits = {
         "min_camera_valid_fraction": (lambda v: pl.col("clip_camera_valid_fraction") >= v, "camera valid < {:g}"),
-        "max_camera_position_jump_m": (lambda v: pl.col("clip_max_camera_position_jump_m") <= v, "camera jump > {:g} m"),
-        "max_camera_rotation_jump_rad": (lambda v: pl.col("clip_max_camera_rotation_jump_rad") <= v, "camera rotation jump > {:g} rad"),
+        "max_camera_position_jump_m": (
+            lambda v: pl.col("clip_max_camera_position_jump_m") <= v,
+            "camera jump > {:g} m",
+        ),
+        "max_camera_rotation_jump_rad": (
+            lambda v: pl.col("clip_max_camera_rotation_jump_rad") <= v,
+            "camera rotation jump > {:g} rad",
+        ),
         "min_wrist_coverage": (lambda v: pl.col("clip_wrist_coverage") >= v, "wrist coverage < {:g}"),
         "min_clip_s": (lambda v: pl.col("clip_duration_s") >= v, "clip < {:g} s"),
     }
@@ -279,7 +288,9 @@ def evaluate(candidates: pl.DataFrame, presets: Presets, filters: Sequence[str],
     for name in filters:
         preset = presets.presets.get(name)
         if preset is None:
-            raise CurationError(f"no preset named {name!r} (have {', '.join(sorted(presets.presets))}; see --list-presets)")
+            raise CurationError(
+                f"no preset named {name!r} (have {', '.join(sorted(presets.presets))}; see --list-presets)"
+            )
         reasons.append(
             pl.when(~pl.col("embodiment").is_in(list(preset.embodiments))).then(
                 pl.format(f"{name}: {{}} episodes not kept", pl.col("embodiment"))
@@ -364,13 +375,16 @@ def _kept_reasons(row: dict, filters: Sequence[str], presets: Presets, where: st
     why = {r["tag"]: r["reason"] for r in row.get("tag_reasons") or []}
     for name in filters:
         checks = presets.presets[name].rules.get(row["embodiment"], {})
-        reasons.append(f"filter {name}: passed {len(checks)} {row['embodiment']} check(s) ({', '.join(checks) or 'none'})")
+        reasons.append(
+            f"filter {name}: passed {len(checks)} {row['embodiment']} check(s) ({', '.join(checks) or 'none'})"
+        )
         reasons += [f"{tag}: {why.get(tag, '?')}" for tag in checks.get("require_tags", [])]
     if where:
         reasons.append(f"where {where}")
     reasons.append(
         f"clip [{row['clip_start']}, {row['clip_end']}): camera valid {row['clip_camera_valid_fraction']:.2f}, "
-        f"largest camera step {row['clip_max_camera_position_jump_m']:.3f} m / {row['clip_max_camera_rotation_jump_rad']:.3f} rad, "
+        f"largest camera step {row['clip_max_camera_position_jump_m']:.3f} m / "
+        f"{row['clip_max_camera_rotation_jump_rad']:.3f} rad, "
         f"wrist coverage {row['clip_wrist_coverage']:.2f}"
     )
     return list(dict.fromkeys(reasons))
@@ -396,7 +410,9 @@ def curate(
     presets = load_presets(preset_files)
     for f in filters:
         if f not in presets.presets:
-            raise CurationError(f"no preset named {f!r} (have {', '.join(sorted(presets.presets))}; see --list-presets)")
+            raise CurationError(
+                f"no preset named {f!r} (have {', '.join(sorted(presets.presets))}; see --list-presets)"
+            )
     try:
         lexicon = load_lexicon(lexicon_files)
     except ValueError as exc:
@@ -420,7 +436,9 @@ def curate(
         priority, priority_reasons = np.ones(len(rows)), ["priority 1: not ranked (--no-priority)"] * len(rows)
     embedder.save()
     reasons = [[*_kept_reasons(r, filters, presets, where), pr] for r, pr in zip(rows, priority_reasons)]
-    kept = kept.with_columns(priority=pl.Series(priority, dtype=pl.Float64), reasons=pl.Series(reasons, dtype=pl.List(pl.String)))
+    kept = kept.with_columns(
+        priority=pl.Series(priority, dtype=pl.Float64), reasons=pl.Series(reasons, dtype=pl.List(pl.String))
+    )
     candidates = candidates.join(
         kept.select(["episode_id", "clip_start", "priority", "reasons"]), on=["episode_id", "clip_start"], how="left"
     )

@@ -41,7 +41,9 @@ class CheckReport:
         return not self.problems
 
     def text(self) -> str:
-        head = f"checked {len(self.shards)} shard(s) in {self.root}: " + ("OK" if self.ok else f"{len(self.problems)} problem(s)")
+        head = f"checked {len(self.shards)} shard(s) in {self.root}: " + (
+            "OK" if self.ok else f"{len(self.problems)} problem(s)"
+        )
         return "\n".join([head, *(f"  PROBLEM {p}" for p in self.problems)])
 
 
@@ -70,7 +72,10 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
     data = pa.concat_tables([pq.read_table(p) for p in sorted((shard / "data").rglob("*.parquet"))]).to_pandas()
     lengths = [int(x) for x in episodes["length"]]
     if info["total_frames"] != sum(lengths) or len(data) != sum(lengths):
-        problems.append(f"{name}: info.json says {info['total_frames']} frames, episodes sum to {sum(lengths)}, data has {len(data)} rows")
+        problems.append(
+            f"{name}: info.json says {info['total_frames']} frames, episodes sum to {sum(lengths)}, "
+            f"data has {len(data)} rows"
+        )
     if info["total_episodes"] != len(lengths):
         problems.append(f"{name}: info.json says {info['total_episodes']} episodes, meta/episodes has {len(lengths)}")
     video_keys = [k for k, f in info["features"].items() if f.get("dtype") == "video"]
@@ -86,7 +91,9 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
             problems.append(f"{name}: episode {ep}: timestamps are not frame_index / {fps}")
         for key in video_keys:
             path = shard / info["video_path"].format(
-                video_key=key, chunk_index=int(row[f"videos/{key}/chunk_index"]), file_index=int(row[f"videos/{key}/file_index"])
+                video_key=key,
+                chunk_index=int(row[f"videos/{key}/chunk_index"]),
+                file_index=int(row[f"videos/{key}/file_index"]),
             )
             start, end = float(row[f"videos/{key}/from_timestamp"]), float(row[f"videos/{key}/to_timestamp"])
             try:
@@ -95,7 +102,9 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
                 problems.append(f"{name}: episode {ep}: {key}: {path.name} unreadable ({exc})")
                 continue
             if count != n:
-                problems.append(f"{name}: episode {ep}: {key} has {count} frames in [{start:.3f}, {end:.3f}) s, the episode {n}")
+                problems.append(
+                    f"{name}: episode {ep}: {key} has {count} frames in [{start:.3f}, {end:.3f}) s, the episode {n}"
+                )
     first = [int(x) for x in episodes["dataset_from_index"]]
     for pick in sorted({first[0], first[-1] + lengths[-1] - 1, len(data) // 2})[:DECODE_SAMPLES]:
         try:
@@ -103,7 +112,9 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
             for key in video_keys:
                 h, w = info["features"][key]["shape"][:2]
                 if tuple(item[key].shape) != (3, h, w):
-                    problems.append(f"{name}: frame {pick}: {key} decodes as {tuple(item[key].shape)}, expected (3, {h}, {w})")
+                    problems.append(
+                        f"{name}: frame {pick}: {key} decodes as {tuple(item[key].shape)}, expected (3, {h}, {w})"
+                    )
         except Exception as exc:
             problems.append(f"{name}: frame {pick} does not decode: {type(exc).__name__}: {exc}")
     stats = json.loads((shard / "meta/stats.json").read_text())
@@ -150,8 +161,10 @@ def _check_lerobot_stats(shard: Path, info: dict, stats: dict, data, problems: l
     columns = set(episodes.column_names)
     absent = [f"stats/{k}/{s}" for k in _stat_features(info) for s in STAT_KEYS if f"stats/{k}/{s}" not in columns]
     if absent:
-        problems.append(f"{name}: meta/episodes lacks {len(absent)} per-episode statistics column(s), e.g. {absent[0]} "
-                        "(LeRobot's delete / split / merge rebuild stats.json from them)")
+        problems.append(
+            f"{name}: meta/episodes lacks {len(absent)} per-episode statistics column(s), e.g. {absent[0]} "
+            "(LeRobot's delete / split / merge rebuild stats.json from them)"
+        )
         return
     rows = episodes.to_pylist()
     per_episode = [{k: {s: row[f"stats/{k}/{s}"] for s in STAT_KEYS} for k in _stat_features(info)} for row in rows]
@@ -165,11 +178,15 @@ def _check_lerobot_stats(shard: Path, info: dict, stats: dict, data, problems: l
     for row, ep_stats in zip(rows, per_episode):
         rows_of = data[data["episode_index"] == row["episode_index"]]
         for key in (schemas.EXPORT_FEATURES["state"], schemas.EXPORT_FEATURES["action"]):
-            want, valid = feature_stats(np.stack(rows_of[key].to_numpy()), np.stack(rows_of[schemas.EXPORT_VALIDITY[key]].to_numpy()))
+            want, valid = feature_stats(
+                np.stack(rows_of[key].to_numpy()), np.stack(rows_of[schemas.EXPORT_VALIDITY[key]].to_numpy())
+            )
             want = fill_unsupervised(want, valid, stats[key])
             bad = [s for s in STAT_KEYS if not np.allclose(ep_stats[key][s], want[s], atol=1e-5, rtol=1e-5)]
             if bad:
-                problems.append(f"{name}: episode {row['episode_index']}: meta/episodes stats/{key}/{bad[0]} differs from its rows")
+                problems.append(
+                    f"{name}: episode {row['episode_index']}: meta/episodes stats/{key}/{bad[0]} differs from its rows"
+                )
                 break
 
 
@@ -189,8 +206,10 @@ def _check_policy_inputs(ds, problems: list[str]) -> None:
     for key, feature in features.items():
         dtype = ds.meta.features[key]["dtype"]
         if feature.type in (FeatureType.STATE, FeatureType.ACTION) and dtype not in ("float32", "float64", "float16"):
-            problems.append(f"{name}: feature {key} ({dtype}) is a policy {feature.type.value} input by its name, "
-                            "and LeRobot's normalizer cannot take it (masks belong outside observation.* / action*)")
+            problems.append(
+                f"{name}: feature {key} ({dtype}) is a policy {feature.type.value} input by its name, "
+                "and LeRobot's normalizer cannot take it (masks belong outside observation.* / action*)"
+            )
     actions = [k for k, f in features.items() if f.type is FeatureType.ACTION]
     if actions != ["action"]:
         problems.append(f"{name}: policies need exactly one action feature named 'action', the shard has {actions}")

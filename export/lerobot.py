@@ -17,9 +17,9 @@ app runs the episodes between (`activescale.pipeline.export_lerobot`):
 
 import json
 import os
-from datetime import UTC, datetime
 import shutil
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
 
 import av
@@ -27,15 +27,15 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from core.errors import ActivescaleError
 import schemas
 from core import __version__
+from core.errors import ActivescaleError
 from core.storage import Storage, StorageError
-from core.workspace import Workspace
-from transforms.stats import STAT_KEYS, feature_stats, fill_unsupervised, histogram_stats
 from core.video import CODECS, StreamCopyWriter, StreamEncoder, VideoError, codec_by_name, media_facts, probe
+from core.workspace import Workspace
 from transforms.balance import mixture_weights
 from transforms.normalize import MaskedStats
+from transforms.stats import STAT_KEYS, feature_stats, fill_unsupervised, histogram_stats
 from transforms.window import WindowSpec, chunk_weights, gather_windows
 
 CODEBASE_VERSION = "v3.0"
@@ -125,11 +125,19 @@ class ExportSummary:
         lines = [f"exported {len(self.shards)} shard(s) to {self.root}"]
         for s in self.shards:
             kept = " (unchanged, kept)" if s.get("kept") else ""
-            lines.append(f"  {s['name']}: {s['source']} ({s['group']}), {s['episodes']} episodes, {s['frames']} frames, cameras {', '.join(s['cameras'])}{kept}")
+            lines.append(
+                f"  {s['name']}: {s['source']} ({s['group']}), {s['episodes']} episodes, {s['frames']} frames, "
+                f"cameras {', '.join(s['cameras'])}{kept}"
+            )
         if self.failed:
             shards = sorted({f["shard"] for f in self.failed})
-            lines.append(f"FAILED: {len(self.failed)} episode(s); shard(s) {', '.join(shards)} not written, mixture.json not written")
-            lines += [f"  FAILED {f['episode_id']}: {f['reason'].removeprefix(f['episode_id'] + ': ')}" for f in self.failed]
+            lines.append(
+                f"FAILED: {len(self.failed)} episode(s); shard(s) {', '.join(shards)} not written, "
+                "mixture.json not written"
+            )
+            lines += [
+                f"  FAILED {f['episode_id']}: {f['reason'].removeprefix(f['episode_id'] + ': ')}" for f in self.failed
+            ]
         return "\n".join(lines)
 
 
@@ -224,7 +232,9 @@ class _VideoFiles:
             finally:
                 writer.close()
             if writer.frames != expected_frames:
-                raise ExportError(f"{source}: has {writer.frames} video frames, the frame table has {expected_frames} rows")
+                raise ExportError(
+                    f"{source}: has {writer.frames} video frames, the frame table has {expected_frames} rows"
+                )
         return {
             f"videos/{self.key}/chunk_index": self.chunk,
             f"videos/{self.key}/file_index": self.file,
@@ -259,7 +269,9 @@ class _VideoFiles:
             self.writer.close()
 
 
-def _episode_table(ws: Workspace, ep: dict, fps: int, columns: list[str] | None = None) -> tuple[pa.Table, int, int, int]:
+def _episode_table(
+    ws: Workspace, ep: dict, fps: int, columns: list[str] | None = None
+) -> tuple[pa.Table, int, int, int]:
     """The rows of one exported episode: its clip, every `step`-th frame for a lower `fps`.
 
     Returns (table, clip start, clip end, step); the table's frame_index is the source's.
@@ -272,7 +284,10 @@ def _episode_table(ws: Workspace, ep: dict, fps: int, columns: list[str] | None 
     if not 0 <= start < end <= total:
         raise ExportError(f"{ep['episode_id']}: clip [{start}, {end}) is outside its {total} frames")
     if ep["fps"] % fps:
-        raise ExportError(f"{ep['episode_id']}: recorded at {ep['fps']} fps, which {fps} fps does not divide (frames are selected, not invented)")
+        raise ExportError(
+            f"{ep['episode_id']}: recorded at {ep['fps']} fps, which {fps} fps does not divide "
+            "(frames are selected, not invented)"
+        )
     step = ep["fps"] // fps
     table = table.slice(start, end - start)
     if step > 1:
@@ -280,7 +295,9 @@ def _episode_table(ws: Workspace, ep: dict, fps: int, columns: list[str] | None 
     return table, start, end, step
 
 
-def _next_frame_actions(action: np.ndarray, action_mask: np.ndarray, state: np.ndarray, state_mask: np.ndarray, dims: list[int]):
+def _next_frame_actions(
+    action: np.ndarray, action_mask: np.ndarray, state: np.ndarray, state_mask: np.ndarray, dims: list[int]
+):
     """Recompute the "state at the next frame" action dims on the kept frames (after an fps change)."""
     if not dims:
         return action, action_mask
@@ -296,21 +313,39 @@ def _write_indexed_table(mapping: dict[str, int], index_name: str, column: str, 
     tasks.parquet as), written with pyarrow and pandas' own schema metadata, so pandas need not be imported."""
     pandas_meta = {
         "index_columns": [index_name],
-        "column_indexes": [{"name": None, "field_name": None, "pandas_type": "unicode", "numpy_type": "object", "metadata": {"encoding": "UTF-8"}}],
+        "column_indexes": [
+            {
+                "name": None,
+                "field_name": None,
+                "pandas_type": "unicode",
+                "numpy_type": "object",
+                "metadata": {"encoding": "UTF-8"},
+            }
+        ],
         "columns": [
             {"name": column, "field_name": column, "pandas_type": "int64", "numpy_type": "int64", "metadata": None},
-            {"name": index_name, "field_name": index_name, "pandas_type": "unicode", "numpy_type": "object", "metadata": None},
+            {
+                "name": index_name,
+                "field_name": index_name,
+                "pandas_type": "unicode",
+                "numpy_type": "object",
+                "metadata": None,
+            },
         ],
         "attributes": {},
         "creator": {"library": "pyarrow", "version": pa.__version__},
         "pandas_version": "2.0.0",
     }
-    schema = pa.schema([(column, pa.int64()), (index_name, pa.string())], metadata={b"pandas": json.dumps(pandas_meta).encode()})
+    schema = pa.schema(
+        [(column, pa.int64()), (index_name, pa.string())], metadata={b"pandas": json.dumps(pandas_meta).encode()}
+    )
     table = pa.table({column: list(mapping.values()), index_name: list(mapping.keys())}, schema=schema)
     pq.write_table(table, path)
 
 
-def _reencode(source: Path, start: int, end: int, size: tuple[int, int], fps: int, codec: str, out: Path, step: int = 1) -> Path:
+def _reencode(
+    source: Path, start: int, end: int, size: tuple[int, int], fps: int, codec: str, out: Path, step: int = 1
+) -> Path:
     """Frames start, start + step, … < end of `source`, resized to `size` (H, W), encoded once into `out`.
 
     Frames are counted in decode order (the workspace's mp4s hold exactly one frame per row), so the
@@ -394,7 +429,10 @@ def _episode_columns(ws: Workspace, ep: dict, fps: int) -> tuple[dict[str, np.nd
         width = feat["shape"][0] if feat["shape"] != [1] else None
         cols[key] = _column(frames, src, width).astype(np.dtype(feat["dtype"]))
     cols[ACTION], cols[ACTION_VALID] = _next_frame_actions(
-        cols[ACTION], cols[ACTION_VALID], cols[STATE], cols[STATE_VALID],
+        cols[ACTION],
+        cols[ACTION_VALID],
+        cols[STATE],
+        cols[STATE_VALID],
         (ep.get("action_next_frame_dims") or []) if step > 1 else [],
     )
     return cols, clip_start, clip_end, step
@@ -413,15 +451,21 @@ def window_arrays(cols: dict[str, np.ndarray], human: bool) -> dict[str, np.ndar
     n = len(state)
     if not human:
         return {
-            "state": state, "state_mask": state_mask, "state_weight": np.ones(n, np.int64),
-            "action": action, "action_mask": action_mask, "action_weight": chunk_weights(n, WINDOW),
+            "state": state,
+            "state_mask": state_mask,
+            "state_weight": np.ones(n, np.int64),
+            "action": action,
+            "action_mask": action_mask,
+            "action_weight": chunk_weights(n, WINDOW),
         }
     w = gather_windows(
         state, state_mask, action, action_mask, cols[CAMERA_POSE], cols[CAMERA_POSE_VALID], WINDOW, reanchor=True
     )
     return {  # no weights: every row counts once (and the quantiles take numpy's O(n) selection path)
-        "state": w.state, "state_mask": w.state_mask,
-        "action": w.action.reshape(-1, schemas.STATE_DIM), "action_mask": w.action_mask.reshape(-1, schemas.STATE_DIM),
+        "state": w.state,
+        "state_mask": w.state_mask,
+        "action": w.action.reshape(-1, schemas.STATE_DIM),
+        "action_mask": w.action_mask.reshape(-1, schemas.STATE_DIM),
     }
 
 
@@ -435,7 +479,9 @@ def _workspace_video_facts(ws: Workspace, cam: dict, frames: int, fps: int) -> d
     """Grid and histogram facts of a workspace mp4: from the catalog when they were measured at ingest
     and the file has not changed size since; measured now otherwise (a demux and a few decodes)."""
     rel = cam["media_path"]
-    recorded = cam.get("timestamps_on_grid") is not None and cam.get("image_histogram") and cam.get("media_bytes") is not None
+    recorded = (
+        cam.get("timestamps_on_grid") is not None and cam.get("image_histogram") and cam.get("media_bytes") is not None
+    )
     if recorded and cam["frame_count"] == frames and ws.storage.size(rel) == cam["media_bytes"]:
         return {k: cam[k] for k in PIECE_VIDEO_FACTS}
     try:
@@ -454,10 +500,14 @@ def _episode_piece(ws: Workspace, job: EpisodeExportJob, tmp: Path) -> dict:
     n = len(cols[STATE])
     spans = len(ep["subtasks"] or [])
     if cols["subtask_index"].max(initial=-1) >= spans:
-        raise ExportError(f"{ep['episode_id']}: subtask_index {cols['subtask_index'].max()} but the episode has {spans} subtasks")
+        raise ExportError(
+            f"{ep['episode_id']}: subtask_index {cols['subtask_index'].max()} but the episode has {spans} subtasks"
+        )
     # An internal file read once by the shard writer: no dictionary pages or statistics (float columns
     # would only pay for them), no compression.
-    pq.write_table(_arrow_table(cols), tmp / "data.parquet", compression="none", use_dictionary=False, write_statistics=False)
+    pq.write_table(
+        _arrow_table(cols), tmp / "data.parquet", compression="none", use_dictionary=False, write_statistics=False
+    )
     np.savez(tmp / "windows.npz", **window_arrays(cols, ep["embodiment"] == "human"))
     whole = (clip_start, clip_end) == (0, ep["frame_count"]) and step == 1
     cams = {c["role"]: c for c in ep["cameras"]}
@@ -469,8 +519,13 @@ def _episode_piece(ws: Workspace, job: EpisodeExportJob, tmp: Path) -> dict:
         native = (cam["height"], cam["width"])
         shape = tuple(job.resize) if job.resize else native
         if whole and shape == native:  # used as it is: nothing decoded when ingest measured it
-            videos[role] = {"file": cam["media_path"], "in": "workspace", "shape": list(shape), "codec": cam["codec"],
-                            **_workspace_video_facts(ws, cam, n, job.fps)}
+            videos[role] = {
+                "file": cam["media_path"],
+                "in": "workspace",
+                "shape": list(shape),
+                "codec": cam["codec"],
+                **_workspace_video_facts(ws, cam, n, job.fps),
+            }
             continue
         # a clip, a new size or a lower fps: the one re-encode, of just the frames kept
         with ws.local_path(cam["media_path"]) as media:
@@ -478,8 +533,13 @@ def _episode_piece(ws: Workspace, job: EpisodeExportJob, tmp: Path) -> dict:
         facts = media_facts(out, n, job.fps)
         if facts["frame_count"] != n:
             raise ExportError(f"{ws.join(cam['media_path'])}: re-encoded {facts['frame_count']} frames for {n} rows")
-        videos[role] = {"file": out.name, "in": "piece", "shape": list(shape), "codec": probe(out).codec,
-                        **{k: facts[k] for k in PIECE_VIDEO_FACTS}}
+        videos[role] = {
+            "file": out.name,
+            "in": "piece",
+            "shape": list(shape),
+            "codec": probe(out).codec,
+            **{k: facts[k] for k in PIECE_VIDEO_FACTS},
+        }
     return {"episode_id": ep["episode_id"], "frames": n, "clip": [clip_start, clip_end], "videos": videos}
 
 
@@ -549,7 +609,9 @@ def _assemble_shard(
             table = _arrow_table(cols)
             if writer is None:
                 # dictionary pages only where values repeat (float vectors never do: they would be tried and dropped)
-                writer = pq.ParquetWriter(data_path, table.schema, compression="snappy", use_dictionary=DICTIONARY_COLUMNS)
+                writer = pq.ParquetWriter(
+                    data_path, table.schema, compression="snappy", use_dictionary=DICTIONARY_COLUMNS
+                )
             writer.write_table(table)  # one row group per episode, as LeRobot writes it
             for key, arr in cols.items():
                 collected[key].append(arr)
@@ -570,14 +632,21 @@ def _assemble_shard(
                 video = piece["videos"][role]
                 shape = tuple(video["shape"])
                 if camera_shapes.setdefault(role, shape) != shape:
-                    raise ExportError(f"{ep['episode_id']}: {role} is {shape}, other episodes are {camera_shapes[role]}")
+                    raise ExportError(
+                        f"{ep['episode_id']}: {role} is {shape}, other episodes are {camera_shapes[role]}"
+                    )
                 # a local file to link or re-mux (a download where the workspace or export is remote)
-                store, rel = (ws.storage, video["file"]) if video["in"] == "workspace" else (out, f"{piece_dir}/{video['file']}")
+                store, rel = (
+                    (ws.storage, video["file"]) if video["in"] == "workspace" else (out, f"{piece_dir}/{video['file']}")
+                )
                 with store.local_path(rel) as media:
                     row.update(videos[role].append(media, n, video["timestamps_on_grid"]))
                 histograms[role] += np.asarray(video["image_histogram"], dtype=np.int64)
                 histogram_frames[role] += video["image_histogram_frames"]
-                episode_stats[-1][video_key(role)] = (histogram_stats(video["image_histogram"], video["image_histogram_frames"]), None)
+                episode_stats[-1][video_key(role)] = (
+                    histogram_stats(video["image_histogram"], video["image_histogram_frames"]),
+                    None,
+                )
             row["meta/episodes/chunk_index"] = 0
             row["meta/episodes/file_index"] = 0
             episode_rows.append(row)
@@ -654,8 +723,10 @@ def _assemble_shard(
         tail = {k: row.pop(k) for k in ("meta/episodes/chunk_index", "meta/episodes/file_index")}
         row.update(stats_columns)
         row.update(tail)  # LeRobot's column order: bookkeeping, videos, stats, then the episodes file
-    pq.write_table(pa.Table.from_pylist(episode_rows, schema=_episodes_schema(episode_rows[0], features)),
-                   meta / "episodes" / "chunk-000" / "file-000.parquet")
+    pq.write_table(
+        pa.Table.from_pylist(episode_rows, schema=_episodes_schema(episode_rows[0], features)),
+        meta / "episodes" / "chunk-000" / "file-000.parquet",
+    )
     (meta / ACTIVESCALE_STATS).write_text(json.dumps(_stats_notes(index, valid_counts), indent=1))
 
     shard = {
@@ -707,17 +778,19 @@ def _stats_notes(frames: int, valid_counts: dict[str, list[int]]) -> dict:
         "valid_count": valid_counts,
         "masks": {key: STAT_MASKS[key] for key in valid_counts},
         "method": "exact over the shard: masked values excluded from min, max, mean, std and the quantiles "
-                  "(numpy's linear interpolation); count = frames, as LeRobot defines it",
+        "(numpy's linear interpolation); count = frames, as LeRobot defines it",
         "episode_stats": "meta/episodes stats/* columns are the same per episode; a dimension with no valid value "
-                         "in an episode carries the shard's statistics of that dimension there, so LeRobot's "
-                         "frame-weighted merge is not pulled toward a placeholder",
+        "in an episode carries the shard's statistics of that dimension there, so LeRobot's "
+        "frame-weighted merge is not pulled toward a placeholder",
     }
 
 
 def _shard_fps(plan: ShardPlan) -> int:
     fps_values = {e["fps"] for e in plan.episodes}
     if len(fps_values) != 1:
-        raise ExportError(f"shard {plan.name}: episodes have different fps {sorted(fps_values)} (pass --fps to convert)")
+        raise ExportError(
+            f"shard {plan.name}: episodes have different fps {sorted(fps_values)} (pass --fps to convert)"
+        )
     return fps_values.pop()
 
 
@@ -731,7 +804,9 @@ def _signature(plan: ShardPlan, resize, fps, concat_videos) -> str:
         "resize": list(resize) if resize else None,
         "fps": fps,
         "concat_videos": concat_videos,
-        "episodes": [[e["episode_id"], e["content_hash"], list(e.get("_clip") or (0, e["frame_count"]))] for e in plan.episodes],
+        "episodes": [
+            [e["episode_id"], e["content_hash"], list(e.get("_clip") or (0, e["frame_count"]))] for e in plan.episodes
+        ],
     }
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
 
@@ -759,7 +834,9 @@ def _selected(ws: Workspace, name: str, episodes: list[dict]) -> list[dict]:
     path = ws.join(rel)
     if not ws.exists(rel):
         have = sorted(Path(p).stem for p in ws.storage.glob("selections/*.parquet"))
-        raise ExportError(f"{path}: no selection named {name!r} (have {have or 'none'}; run `activescale curate` first)")
+        raise ExportError(
+            f"{path}: no selection named {name!r} (have {have or 'none'}; run `activescale curate` first)"
+        )
     rows = ws.read_table(rel).to_pylist()
     by_id = {e["episode_id"]: e for e in episodes}
     out = []
@@ -769,7 +846,9 @@ def _selected(ws: Workspace, name: str, episodes: list[dict]) -> list[dict]:
             raise ExportError(f"{path}: selects {r['episode_id']!r}, which is not in the workspace catalog")
         start = r.get("clip_start") or 0
         end = r.get("clip_end") if r.get("clip_end") is not None else ep["frame_count"]
-        out.append({**ep, "_clip": (int(start), int(end)), "_frames": int(end) - int(start), "_priority": r.get("priority")})
+        out.append(
+            {**ep, "_clip": (int(start), int(end)), "_frames": int(end) - int(start), "_priority": r.get("priority")}
+        )
     if not out:
         raise ExportError(f"{path}: the selection is empty")
     return out
@@ -836,7 +915,10 @@ class LeRobotExport:
         """Episodes used as they are take a few file reads each: run them in this process unless told
         otherwise (starting worker processes would cost more than the work); re-encodes use every core."""
         if self.store.process_local and (executor != "local" or (workers or 1) > 1):
-            raise ExportError(f"{self.store.uri} exists in this process only: export to it with --workers 1 (no worker processes, no Ray)")
+            raise ExportError(
+                f"{self.store.uri} exists in this process only: export to it with --workers 1 "
+                "(no worker processes, no Ray)"
+            )
         if workers is None and executor == "local" and not self.reencodes:
             return 1
         return workers
@@ -844,8 +926,16 @@ class LeRobotExport:
     def collect(self, job: EpisodeExportJob, piece: dict | None, error) -> None:
         """One episode's result (`error`: the executor's JobError, or None)."""
         if error is not None:
-            self.failed.append({"episode_id": job.episode_id, "shard": job.shard, "source": job.episode["source"],
-                                "input_path": job.episode["input_path"], "error": error.kind, "reason": error.reason})
+            self.failed.append(
+                {
+                    "episode_id": job.episode_id,
+                    "shard": job.shard,
+                    "source": job.episode["source"],
+                    "input_path": job.episode["input_path"],
+                    "error": error.kind,
+                    "reason": error.reason,
+                }
+            )
         else:
             self.pieces[job.shard][job.position] = piece
         self.waiting[job.shard] -= 1
@@ -853,7 +943,9 @@ class LeRobotExport:
             self._assemble(next(p for p in self.plans if p.name == job.shard))
 
     def _done(self, plan: ShardPlan, state: MaskedStats, action: MaskedStats, shard: dict) -> None:
-        if self.selection is not None:  # curate's priority per clip, aligned with "clips": a sampling weight for a trainer
+        if (
+            self.selection is not None
+        ):  # curate's priority per clip, aligned with "clips": a sampling weight for a trainer
             shard["clip_priority"] = [e.get("_priority") for e in plan.episodes]
         shard["_kept"] = plan.name in self.kept
         shard["_window_stats"] = (state, action)
@@ -866,8 +958,12 @@ class LeRobotExport:
         ordered = [(f"{pieces_dir}/{i:06d}", self.pieces[plan.name][i]) for i in range(len(plan.episodes))]
 
         def build(folder: Path):
-            made = _assemble_shard(self.workspace, plan, roles, plan_fps, self.store, ordered, folder, self.concat_videos)
-            (folder / SHARD_RECORD).write_text(json.dumps({"signature": self.signatures[plan.name], "shard": made[0]}, indent=1))
+            made = _assemble_shard(
+                self.workspace, plan, roles, plan_fps, self.store, ordered, folder, self.concat_videos
+            )
+            (folder / SHARD_RECORD).write_text(
+                json.dumps({"signature": self.signatures[plan.name], "shard": made[0]}, indent=1)
+            )
             return made
 
         shard, state, action = _swap_in(self.store, plan, build)
@@ -882,12 +978,20 @@ class LeRobotExport:
         store = self.store
         kept_plans = [p for p in self.plans if p.name in self.kept]
         for plan in tqdm(kept_plans, desc="kept shards", unit="shard", disable=not progress or not kept_plans):
-            self._done(plan, *_kept_window_stats(self.workspace, plan, self.layout[plan.name][0]), dict(self.kept[plan.name]))
+            self._done(
+                plan, *_kept_window_stats(self.workspace, plan, self.layout[plan.name][0]), dict(self.kept[plan.name])
+            )
         shards = [self.written[plan.name] for plan in self.plans if plan.name in self.written]  # plan order
         if self.failed:  # shards that are whole stay (a rerun keeps them); no manifest that would omit data
             now = datetime.now(UTC).replace(microsecond=0)
-            rows = [{**{k: f[k] for k in ("source", "input_path", "episode_id", "error", "reason")}, "stage": "export", "failed_at": now}
-                    for f in self.failed]
+            rows = [
+                {
+                    **{k: f[k] for k in ("source", "input_path", "episode_id", "error", "reason")},
+                    "stage": "export",
+                    "failed_at": now,
+                }
+                for f in self.failed
+            ]
             store.write_table(pa.Table.from_pylist(rows, schema=schemas.FAILURE), FAILURES)
             return ExportSummary(root=self.root, shards=[{**s, "kept": s["_kept"]} for s in shards], failed=self.failed)
         store.remove(FAILURES)  # an earlier run's failures are fixed now
@@ -920,7 +1024,9 @@ class LeRobotExport:
             "shards": [{k: v for k, v in s.items() if not k.startswith("_")} for s in shards],
         }
         store.write_text(json.dumps(manifest, indent=2), "mixture.json")
-        return ExportSummary(root=self.root, shards=[{**m, "kept": s["_kept"]} for m, s in zip(manifest["shards"], shards)])
+        return ExportSummary(
+            root=self.root, shards=[{**m, "kept": s["_kept"]} for m, s in zip(manifest["shards"], shards)]
+        )
 
 
 def plan_export(
@@ -944,7 +1050,10 @@ def plan_export(
         episodes = _selected(workspace, selection, episodes)
     for ep in episodes:  # an fps that cannot be reached is a wrong option, not a bad episode
         if fps is not None and ep["fps"] % fps:
-            raise ExportError(f"{ep['episode_id']}: recorded at {ep['fps']} fps, which {fps} fps does not divide (frames are selected, not invented)")
+            raise ExportError(
+                f"{ep['episode_id']}: recorded at {ep['fps']} fps, which {fps} fps does not divide "
+                "(frames are selected, not invented)"
+            )
     try:
         store = Storage.at(f"{str(out).rstrip('/')}/{name}")
         store.makedirs()
@@ -963,11 +1072,22 @@ def plan_export(
             continue
         for position, ep in enumerate(plan.episodes):
             piece = f"{pieces_dir}/{position:06d}"
-            jobs.append(EpisodeExportJob(workspace.location, ep, plan.name, position, tuple(roles), plan_fps, resize, store.location, piece))
+            jobs.append(
+                EpisodeExportJob(
+                    workspace.location, ep, plan.name, position, tuple(roles), plan_fps, resize, store.location, piece
+                )
+            )
     return LeRobotExport(
-        workspace=workspace, store=store, plans=plans, jobs=jobs, selection=selection,
-        reencodes=resize is not None or fps is not None or selection is not None, concat_videos=concat_videos,
-        signatures=signatures, kept=kept, layout=layout,
+        workspace=workspace,
+        store=store,
+        plans=plans,
+        jobs=jobs,
+        selection=selection,
+        reencodes=resize is not None or fps is not None or selection is not None,
+        concat_videos=concat_videos,
+        signatures=signatures,
+        kept=kept,
+        layout=layout,
         pieces={plan.name: {} for plan in plans},
         waiting={plan.name: len(plan.episodes) for plan in plans if plan.name not in kept},
     )

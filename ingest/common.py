@@ -20,12 +20,12 @@ import numpy as np
 import pyarrow as pa
 
 import schemas
-from core.workspace import Workspace
-from transforms.quality import episode_quality
 from core.tags import tag_episode
 from core.video import VideoError, media_facts, probe
+from core.workspace import Workspace
 from ingest.errors import IngestError, VideoFileError
 from transforms import se3
+from transforms.quality import episode_quality
 
 # Codecs LeRobot (PyAV / torchcodec on FFmpeg) decodes: these are copied as they are.
 COPYABLE_CODECS = ("av1", "h264", "hevc", "vp9")

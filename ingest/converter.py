@@ -10,6 +10,7 @@ through `ingest_episode` on an executor; a converter knows nothing of executors 
 """
 
 import importlib
+import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,7 +47,11 @@ class EpisodeJob:
 
     def unchanged(self, workspace: Workspace, content_hash: str) -> bool:
         """The episode was ingested from these very bytes and is still there: skip it (unless --force)."""
-        return not self.force and self.known_hash == content_hash and workspace.exists(workspace.frames_relpath(self.episode_id))
+        return (
+            not self.force
+            and self.known_hash == content_hash
+            and workspace.exists(workspace.frames_relpath(self.episode_id))
+        )
 
 
 @dataclass(frozen=True)
@@ -64,6 +69,11 @@ class Option:
 
 @dataclass(frozen=True)
 class Converter:
+    """A source as the app sees it. What it says about itself (help, description, inputs, its settings
+    file and the flag names it had before `--settings`, the "nothing found" message) is data in the
+    package's `source.toml`; the code it offers is `plan`, `load_settings` and, by convention,
+    `ingest.<name>.convert.convert`, imported only where an episode runs."""
+
     name: str
     help: str  # one line for `activescale ingest --help`
     description: str  # the command's --help text
@@ -73,11 +83,35 @@ class Converter:
     settings_aliases: tuple[str, ...]  # former names of --settings for this source (users' scripts use them)
     load_settings: Callable[[str | Path | None], Any]  # user file (or None) -> the source's typed settings
     plan: Callable[..., list[EpisodeJob]]  # (paths, workspace, settings, *, force, **options) -> jobs
-    convert: Callable[[EpisodeJob], Outcome]  # the stage body; raises IngestError
-    nothing_found: Callable[[Sequence[str], Any], str]  # (paths, settings) -> the message when plan finds nothing
+    nothing_found_message: str  # str.format template: {paths} the inputs given, {settings} the loaded settings
     options: tuple[Option, ...] = ()
     video_error: type[IngestError] = VideoFileError  # what a video error that `convert` let through becomes
     planning_failure: type[IngestError] = IngestError  # what a job's `planning_error` is raised as
+
+    @classmethod
+    def declare(cls, package: str, **code) -> "Converter":
+        """The converter of `package` (`ingest.<name>`): its `source.toml` plus the code given."""
+        folder = Path(importlib.import_module(package).__file__).parent
+        with open(folder / "source.toml", "rb") as f:
+            about = tomllib.load(f)
+        return cls(
+            name=package.rpartition(".")[2],
+            help=about["help"],
+            description=about["description"],
+            inputs_metavar=about["inputs"]["metavar"],
+            inputs_help=about["inputs"]["help"],
+            settings_file=folder / about["settings"]["file"],
+            settings_aliases=tuple(about["settings"]["former_flags"]),
+            nothing_found_message=about["nothing_found"],
+            **code,
+        )
+
+    def convert(self, job: EpisodeJob) -> Outcome:
+        """The stage body of one episode (`ingest.<name>.convert.convert`); raises IngestError."""
+        return importlib.import_module(f"ingest.{self.name}.convert").convert(job)
+
+    def nothing_found(self, paths: Sequence[str], settings: Any) -> str:
+        return self.nothing_found_message.format(paths=" ".join(map(str, paths)), settings=settings)
 
     def settings_text(self) -> str:
         return self.settings_file.read_text()
@@ -101,6 +135,7 @@ def ingest_episode(job: EpisodeJob) -> Outcome:
             raise spec.planning_failure(job.planning_error)
         return spec.convert(job)
     except IngestError as exc:
-        raise exc.located(path=job.input_path, episode=job.episode_id)
+        exc.located(path=job.input_path, episode=job.episode_id)
+        raise
     except VideoError as exc:  # a source video that cannot be read, probed or encoded
         raise spec.video_error(str(exc), path=job.input_path, episode=job.episode_id) from exc

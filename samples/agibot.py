@@ -35,7 +35,17 @@ FAULTS = (
     "no_extrinsics",  # no aligned head extrinsics: camera pose masked
     "dexhand",  # effector position is 12 hand joints: grippers masked
 )
-HEAD_INTRINSICS = {"fx": 606.5, "fy": 605.8, "ppx": 322.1, "ppy": 241.7, "k1": 0.01, "k2": -0.02, "p1": 0.0, "p2": 0.0, "k3": 0.0}
+HEAD_INTRINSICS = {
+    "fx": 606.5,
+    "fy": 605.8,
+    "ppx": 322.1,
+    "ppy": 241.7,
+    "k1": 0.01,
+    "k2": -0.02,
+    "p1": 0.0,
+    "p2": 0.0,
+    "k3": 0.0,
+}
 GRIPPER_FULL_MM = 120.0
 
 
@@ -43,7 +53,10 @@ def flange_pose(arm: int, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Flange position [N, 3] (m) and xyzw quaternion [N, 4] of arm 0 (left) / 1 (right) at frames k."""
     t = np.asarray(k, dtype=np.float64) / FPS
     side = 1.0 if arm == 0 else -1.0
-    pos = np.stack([0.45 + 0.1 * np.sin(0.7 * t), side * (0.25 + 0.05 * np.cos(0.5 * t)), 0.9 + 0.08 * np.sin(0.3 * t + arm)], axis=1)
+    pos = np.stack(
+        [0.45 + 0.1 * np.sin(0.7 * t), side * (0.25 + 0.05 * np.cos(0.5 * t)), 0.9 + 0.08 * np.sin(0.3 * t + arm)],
+        axis=1,
+    )
     rotvec = np.stack([0.3 * np.sin(0.4 * t), 1.2 + 0.2 * np.cos(0.6 * t), side * 0.5 * np.sin(0.2 * t)], axis=1)
     return pos, Rotation.from_rotvec(rotvec).as_quat()
 
@@ -198,7 +211,12 @@ def task_info(task_id: int, specs: list[EpisodeSpec]) -> list[dict]:
                     if s.episode_id % 2
                     else [
                         {"start_frame": 0, "end_frame": third, "action_text": "Pick up the cup.", "skill": "Pick"},
-                        {"start_frame": third, "end_frame": 2 * third, "action_text": "Place the cup on the plate.", "skill": "Place"},
+                        {
+                            "start_frame": third,
+                            "end_frame": 2 * third,
+                            "action_text": "Place the cup on the plate.",
+                            "skill": "Place",
+                        },
                     ]
                 },
             }
@@ -241,7 +259,10 @@ def write_sample_release(
         _write_params(params, s, width, height)
     if packed:
         for kind in ("observations", "proprio_stats", "parameters"):
-            pack_folder(root / kind, root / kind / f"{min(s.episode_id for s in episodes)}-{max(s.episode_id for s in episodes)}.tar")
+            pack_folder(
+                root / kind,
+                root / kind / f"{min(s.episode_id for s in episodes)}-{max(s.episode_id for s in episodes)}.tar",
+            )
     return root
 
 
@@ -265,3 +286,10 @@ def add_tar_member(tar_path: Path, name: str, data: bytes) -> None:
         info = tarfile.TarInfo(name)
         info.size = len(data)
         tar.addfile(info, io.BytesIO(data))
+
+
+def write_demo(out: Path) -> tuple[Path, list[str], str]:
+    """The demo's AgiBot World release (packed into .tar shards like the Hub's) under `out/agibot`."""
+    specs = [EpisodeSpec(390, 648640, 90), EpisodeSpec(390, 648641, 90, commanded=(10, 80))]
+    root = write_sample_release(out / "agibot", specs, width=320, height=240, packed=True)
+    return root, [], f"a sample AgiBot World release (tar shards) in {root}"

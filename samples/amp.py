@@ -93,7 +93,9 @@ class SceneRenderer:
         for _ in range(12):  # furniture-like blocks
             x, y = rng.integers(0, width * 2 - 80), rng.integers(0, height * 2 - 80)
             colour = tuple(int(c) for c in rng.integers(30, 230, 3))
-            cv2.rectangle(tex, (int(x), int(y)), (int(x + rng.integers(40, 300)), int(y + rng.integers(40, 200))), colour, -1)
+            cv2.rectangle(
+                tex, (int(x), int(y)), (int(x + rng.integers(40, 300)), int(y + rng.integers(40, 200))), colour, -1
+            )
         self.texture = cv2.GaussianBlur(tex, (0, 0), 1.2)
         self.grain = [rng.normal(0, 3, (height, width, 1)).astype(np.int16) for _ in range(4)]
         self.colours = [tuple(int(c) for c in rng.integers(0, 255, 3)) for _ in range(3)]
@@ -153,7 +155,9 @@ class _Sink:
         if self.ros1:
             self.writer.write(conn, log_ns, self.typestore.serialize_ros1(msg, msgtype))
         elif self.fmt == "mcap":
-            self.writer.add_message(conn, log_time=log_ns, data=bytes(self.typestore.serialize_cdr(msg, msgtype)), publish_time=log_ns)
+            self.writer.add_message(
+                conn, log_time=log_ns, data=bytes(self.typestore.serialize_cdr(msg, msgtype)), publish_time=log_ns
+            )
         else:
             self.writer.write(conn, log_ns, self.typestore.serialize_cdr(msg, msgtype))
 
@@ -224,14 +228,17 @@ def write_sample_bag(path: str | Path, fmt: str = "ros1", spec: SampleSpec = Sam
     image_kind = "raw-bayer" if "unknown_encoding" in faults else spec.image
     image_type = "sensor_msgs/msg/CompressedImage" if image_kind in ("jpeg", "png") else "sensor_msgs/msg/Image"
     role_types = {
-        **{c: image_type for c in ("front", "left_wrist", "right_wrist")},
+        **dict.fromkeys(("front", "left_wrist", "right_wrist"), image_type),
         **{f"{c}_info": "sensor_msgs/msg/CameraInfo" for c in ("front", "left_wrist", "right_wrist")},
         **{f"{a}_arm": "sensor_msgs/msg/JointState" for a in ("left", "right", "camera")},
         **{f"{a}_arm_command": "sensor_msgs/msg/JointState" for a in ("left", "right", "camera")},
         "base": "nav_msgs/msg/Odometry",
     }
     conns = {role: sink.connection(TOPICS[role], role_types[role]) for role in stamps}
-    renderers = {c: SceneRenderer(spec.seed * 10 + i, spec.width, spec.height) for i, c in enumerate(("front", "left_wrist", "right_wrist"))}
+    renderers = {
+        c: SceneRenderer(spec.seed * 10 + i, spec.width, spec.height)
+        for i, c in enumerate(("front", "left_wrist", "right_wrist"))
+    }
     scale = spec.width / 640
     fx, fy = CAMERA_INTRINSICS["fx"] * scale, CAMERA_INTRINSICS["fy"] * scale
     cx, cy = CAMERA_INTRINSICS["cx"] * scale, CAMERA_INTRINSICS["cy"] * scale
@@ -259,7 +266,11 @@ def write_sample_bag(path: str | Path, fmt: str = "ros1", spec: SampleSpec = Sam
                 header = _header(ts, sink.ros1, stamp, frame_id, i)
                 rgb = renderers[role].frame((stamp - spec.start_ns) / NS, i)
                 if image_kind in ("jpeg", "png"):
-                    ext, params = (".jpg", [cv2.IMWRITE_JPEG_QUALITY, spec.jpeg_quality]) if image_kind == "jpeg" else (".png", [cv2.IMWRITE_PNG_COMPRESSION, 1])
+                    ext, params = (
+                        (".jpg", [cv2.IMWRITE_JPEG_QUALITY, spec.jpeg_quality])
+                        if image_kind == "jpeg"
+                        else (".png", [cv2.IMWRITE_PNG_COMPRESSION, 1])
+                    )
                     ok, buf = cv2.imencode(ext, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
                     msg = types[rtype](header=header, format=image_kind, data=buf.reshape(-1))
                 else:
@@ -269,29 +280,73 @@ def write_sample_bag(path: str | Path, fmt: str = "ros1", spec: SampleSpec = Sam
                         enc, data, step = "bgr8", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), spec.width * 3
                     else:
                         enc, data, step = "rgb8", rgb, spec.width * 3
-                    msg = types[rtype](header=header, height=spec.height, width=spec.width, encoding=enc, is_bigendian=0, step=step, data=np.ascontiguousarray(data).reshape(-1))
+                    msg = types[rtype](
+                        header=header,
+                        height=spec.height,
+                        width=spec.width,
+                        encoding=enc,
+                        is_bigendian=0,
+                        step=step,
+                        data=np.ascontiguousarray(data).reshape(-1),
+                    )
             elif role.endswith("_info"):
                 header = _header(ts, sink.ros1, stamp, f"camera_{role[0]}_color_optical_frame", i)
                 K = np.array([fx, 0, cx, 0, fy, cy, 0, 0, 1], dtype=np.float64)
                 R = np.eye(3).reshape(-1)
                 P = np.array([fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0], dtype=np.float64)
-                roi = types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
-                fields = dict(D=np.array(DISTORTION), K=K, R=R, P=P) if sink.ros1 else dict(d=np.array(DISTORTION), k=K, r=R, p=P)
-                msg = types[rtype](header=header, height=spec.height, width=spec.width, distortion_model="plumb_bob", binning_x=0, binning_y=0, roi=roi, **fields)
+                roi = types["sensor_msgs/msg/RegionOfInterest"](
+                    x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+                )
+                fields = (
+                    dict(D=np.array(DISTORTION), K=K, R=R, P=P)
+                    if sink.ros1
+                    else dict(d=np.array(DISTORTION), k=K, r=R, p=P)
+                )
+                msg = types[rtype](
+                    header=header,
+                    height=spec.height,
+                    width=spec.width,
+                    distortion_model="plumb_bob",
+                    binning_x=0,
+                    binning_y=0,
+                    roi=roi,
+                    **fields,
+                )
             elif role == "base":
                 header = _header(ts, sink.ros1, stamp, "odom", i)
                 v, w = base_trajectory(np.array([(stamp - spec.start_ns) / NS]))[0]
                 V3, Tw = types["geometry_msgs/msg/Vector3"], types["geometry_msgs/msg/Twist"]
                 pose = types["geometry_msgs/msg/PoseWithCovariance"](
-                    pose=types["geometry_msgs/msg/Pose"](position=types["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0), orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
+                    pose=types["geometry_msgs/msg/Pose"](
+                        position=types["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
+                        orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                    ),
                     covariance=np.zeros(36),
                 )
-                twist = types["geometry_msgs/msg/TwistWithCovariance"](twist=Tw(linear=V3(x=float(v), y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=float(w))), covariance=np.zeros(36))
+                twist = types["geometry_msgs/msg/TwistWithCovariance"](
+                    twist=Tw(linear=V3(x=float(v), y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=float(w))),
+                    covariance=np.zeros(36),
+                )
                 msg = types[rtype](header=header, child_frame_id="base_link", pose=pose, twist=twist)
             else:
                 header = _header(ts, sink.ros1, stamp, "", i)
-                msg = types[rtype](header=header, name=joint_names, position=joints(role, i), velocity=zeros7, effort=zeros7)
+                msg = types[rtype](
+                    header=header, name=joint_names, position=joints(role, i), velocity=zeros7, effort=zeros7
+                )
             sink.write(conns[role], rtype, log_ns, msg)
     finally:
         sink.close()
     return path
+
+
+def write_demo(out: Path) -> tuple[Path, list[str], str]:
+    """The demo's AMP bags (ROS 1 and ROS 2/MCAP, JPEG and raw images) under `out/bags`: the folder
+    to ingest, the ingest options, and what was written."""
+    bags = out / "bags"
+    variants = [("ros1", "jpeg", 0), ("ros2-mcap", "jpeg", 1), ("ros1", "rgb8", 2), ("mcap", "png", 3)]
+    paths = []
+    for fmt, image, seed in variants:
+        path = bag_path_for(bags, f"amp_demo_{seed:02d}_{fmt.replace('-', '_')}_{image}", fmt)
+        paths.append(write_sample_bag(path, fmt, SampleSpec(duration_s=4.0, image=image, seed=seed)))
+    written = "\n".join([f"sample AMP bags in {bags}", *(f"  {p}" for p in paths)])
+    return bags, ["--task", "find the cup behind the box and put it in the basket"], written

@@ -32,7 +32,15 @@ FRAME_JITTER_NS = 800_000  # capture times wobble around the nominal 1/60 s grid
 CAMERA_CLOCK_OFFSET_NS = 5_000_000  # SLAM rows are stamped on another (IMU) clock phase
 CAMERA_JITTER_NS = 1_500_000
 HAND_CLOCK_OFFSET_NS = -4_000_000  # hand rows are stamped a little before their frames
-FAULTS = ("non_unit_quaternion", "missing_file:<name>", "truncated_video", "non_monotonic", "span_outside", "frame_count_mismatch", "camera_jump")
+FAULTS = (
+    "non_unit_quaternion",
+    "missing_file:<name>",
+    "truncated_video",
+    "non_monotonic",
+    "span_outside",
+    "frame_count_mismatch",
+    "camera_jump",
+)
 CAMERA_JUMP_M = (0.6, 0.0, 0.0)  # "camera_jump": SLAM relocalises halfway through and the trajectory jumps this far
 NON_UNIT_ROW = 10  # the left-hand row made non-unit by the fault (outside the default dropouts)
 
@@ -70,7 +78,9 @@ def camera_pose(t: np.ndarray) -> np.ndarray:
     t = np.asarray(t, dtype=np.float64)
     pos = np.stack([0.15 * np.sin(2.0 * t), 0.1 * np.cos(1.7 * t) - 0.2, 1.55 + 0.04 * np.sin(2.3 * t)], axis=1)
     look = Rotation.from_euler("xyz", [-np.pi / 2 - 0.4, 0.0, 0.0])  # optical z forward and down, y down
-    wobble = Rotation.from_rotvec(np.stack([0.25 * np.sin(1.5 * t), 0.1 * np.cos(1.3 * t), 0.3 * np.sin(0.9 * t + 0.5)], axis=1))
+    wobble = Rotation.from_rotvec(
+        np.stack([0.25 * np.sin(1.5 * t), 0.1 * np.cos(1.3 * t), 0.3 * np.sin(0.9 * t + 0.5)], axis=1)
+    )
     return np.concatenate([pos, (wobble * look).as_quat()], axis=1)
 
 
@@ -80,9 +90,16 @@ def wrist_pose(side: str, t: np.ndarray) -> np.ndarray:
     s = 1.0 if side == "left" else -1.0
     phase = 0.0 if side == "left" else 1.3
     pos = np.stack(
-        [s * 0.22 + 0.12 * np.sin(2.1 * t + phase), 0.35 + 0.1 * np.cos(1.8 * t + phase), 1.05 + 0.08 * np.sin(2.5 * t)], axis=1
+        [
+            s * 0.22 + 0.12 * np.sin(2.1 * t + phase),
+            0.35 + 0.1 * np.cos(1.8 * t + phase),
+            1.05 + 0.08 * np.sin(2.5 * t),
+        ],
+        axis=1,
     )
-    rotvec = np.stack([0.4 * np.sin(1.9 * t + phase), s * (1.0 + 0.3 * np.cos(1.4 * t)), 0.5 * np.sin(1.1 * t + phase)], axis=1)
+    rotvec = np.stack(
+        [0.4 * np.sin(1.9 * t + phase), s * (1.0 + 0.3 * np.cos(1.4 * t)), 0.5 * np.sin(1.1 * t + phase)], axis=1
+    )
     return np.concatenate([pos, Rotation.from_rotvec(rotvec).as_quat()], axis=1)
 
 
@@ -243,7 +260,13 @@ def write_episode(root: Path, spec: EpisodeSpec, size: int = 64) -> Path:
             spans.append({"start_frame": spec.frames - 20, "end_frame": spec.frames + 30, "text": "wipe the counter"})
         p.write_text(json.dumps(spans, indent=1))
     if p := wanted("meta.json"):
-        meta = {"task": spec.task, "domain": spec.domain, "scene": spec.scene, "fps": SOURCE_FPS, "license": "CC-BY-4.0"}
+        meta = {
+            "task": spec.task,
+            "domain": spec.domain,
+            "scene": spec.scene,
+            "fps": SOURCE_FPS,
+            "license": "CC-BY-4.0",
+        }
         p.write_text(json.dumps(meta, indent=1))
     return folder
 
@@ -255,3 +278,13 @@ def write_sample_release(root: str | Path, episodes: list[EpisodeSpec], size: in
     for spec in episodes:
         write_episode(root, spec, size)
     return root
+
+
+def write_demo(out: Path) -> tuple[Path, list[str], str]:
+    """The demo's EgoLive episodes (the project's assumed layout: stereo 60 fps) under `out/egolive`."""
+    specs = [
+        EpisodeSpec("episode_0001"),
+        EpisodeSpec("episode_0002", domain="retail", scene="supermarket shelf", task="Restock the shelf"),
+    ]
+    root = write_sample_release(out / "egolive", specs, size=128)
+    return root, [], f"sample EgoLive episodes (the project's assumed layout: stereo 60 fps) in {root}"

@@ -111,7 +111,9 @@ def _write_sample_episode(root: Path, spec: EpisodeSpec) -> Path:
     renderer = SceneRenderer(zlib.crc32(spec.episode_hash.encode()) % 1000, spec.width, spec.height)
     blobs = []
     for i in range(n):
-        ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(renderer.frame(i / 30, i), cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85])
+        ok, jpg = cv2.imencode(
+            ".jpg", cv2.cvtColor(renderer.frame(i / 30, i), cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85]
+        )
         blobs.append(jpg.tobytes())
     if "corrupt_jpeg" in faults:
         blobs[10] = blobs[10][:200]
@@ -135,7 +137,9 @@ def _write_sample_episode(root: Path, spec: EpisodeSpec) -> Path:
             else:
                 rows[slice(*spec.zero_frames)] = 0.0
             numeric(f"{side}.{key}", rows)
-        keypoints = np.repeat(hand_pose(side, "wrist", k)[0], 21, axis=1) + np.tile(np.linspace(0, 0.1, 21).repeat(3), (n, 1))
+        keypoints = np.repeat(hand_pose(side, "wrist", k)[0], 21, axis=1) + np.tile(
+            np.linspace(0, 0.1, 21).repeat(3), (n, 1)
+        )
         numeric(f"{side}.obs_keypoints", keypoints)
     numeric("obs_rgb_timestamps_ns", (1_768_000_000 * 10**9 + k * (10**9 // 30)).astype(np.float64)[:, None])
 
@@ -155,10 +159,25 @@ def _write_sample_episode(root: Path, spec: EpisodeSpec) -> Path:
         "intrinsics": {"front_1": INTRINSICS},
         "extrinsics": None,
         "features": {
-            "images.front_1": {"dtype": "jpeg", "shape": [spec.height, spec.width, 3], "names": ["height", "width", "channel"]},
+            "images.front_1": {
+                "dtype": "jpeg",
+                "shape": [spec.height, spec.width, 3],
+                "names": ["height", "width", "channel"],
+            },
             "annotations": {"dtype": "json", "format": "annotation_v1"},
         },
         **(spec.scene or {}),
     }
     g.attrs.update(attrs)
     return path
+
+
+def write_demo(out: Path) -> tuple[Path, list[str], str]:
+    """The demo's EgoVerse (Zarr v3) episodes under `out/egoverse`."""
+    root = out / "egoverse"
+    write_sample_episode(root, EpisodeSpec("2026-03-15-14-22-10-000000", width=320, height=240))
+    scene = {"scene_desc": "home kitchen counter"}
+    write_sample_episode(
+        root, EpisodeSpec("2026-03-15-14-30-00-000000", embodiment="aria_bimanual", width=320, height=240, scene=scene)
+    )
+    return root, [], f"sample EgoVerse episodes (Zarr v3) in {root}"

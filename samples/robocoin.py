@@ -253,7 +253,7 @@ def write_sample_dataset(
         grip_action = np.stack([gripper_open_scale(arm, t_next, episode + seed) for arm in ("left", "right")], axis=1)
         joints = np.sin(np.arange(1, 8)[None, :] * 0.3 * t[:, None] + episode)
         state_parts = []
-        for i, arm in enumerate(("left", "right")):
+        for i, _arm in enumerate(("left", "right")):
             sdk_pose = pose_state[:, 6 * i : 6 * i + 6] + np.array([0.1, 0.0, -0.3, 0.0, 0.0, 0.0])  # SDK frame differs
             state_parts += [joints + i, sdk_pose, np.clip(grip_state[:, i : i + 1], 0, 1)]
         observation_state = np.concatenate(state_parts, axis=1)
@@ -329,22 +329,33 @@ def write_sample_dataset(
     }
     features = {
         **{
-            key: {"dtype": "video", "shape": [HEIGHT, WIDTH, 3], "names": ["height", "width", "channels"], "info": video_info}
+            key: {
+                "dtype": "video",
+                "shape": [HEIGHT, WIDTH, 3],
+                "names": ["height", "width", "channels"],
+                "info": video_info,
+            }
             for key in video_keys
         },
         "observation.state": _vector_feature("float32", STATE_WIDTH, names_state),
         "action": _vector_feature("float32", STATE_WIDTH, names_state),
         "eef_sim_pose_state": _vector_feature("float32", 12, POSE_NAMES),
         "eef_sim_pose_action": _vector_feature("float32", 12, POSE_NAMES),
-        "gripper_open_scale_state": _vector_feature("float32", 2, ["left_gripper_open_scale", "right_gripper_open_scale"]),
-        "gripper_open_scale_action": _vector_feature("float32", 2, ["left_gripper_open_scale", "right_gripper_open_scale"]),
+        "gripper_open_scale_state": _vector_feature(
+            "float32", 2, ["left_gripper_open_scale", "right_gripper_open_scale"]
+        ),
+        "gripper_open_scale_action": _vector_feature(
+            "float32", 2, ["left_gripper_open_scale", "right_gripper_open_scale"]
+        ),
         "subtask_annotation": _vector_feature("int32", 5, None),
         "scene_annotation": _vector_feature("int32", 1, None),
         "gripper_mode_state": _vector_feature("int32", 2, ["left_gripper_mode", "right_gripper_mode"]),
         "gripper_mode_action": _vector_feature("int32", 2, ["left_gripper_mode", "right_gripper_mode"]),
         "eef_direction_state": _vector_feature("int32", 2, ["left_eef_direction", "right_eef_direction"]),
-        **{name: _vector_feature("float32" if name == "timestamp" else "int64", 1, None)
-           for name in ("timestamp", "frame_index", "episode_index", "index", "task_index")},
+        **{
+            name: _vector_feature("float32" if name == "timestamp" else "int64", 1, None)
+            for name in ("timestamp", "frame_index", "episode_index", "index", "task_index")
+        },
     }
     info = {
         "codebase_version": "v2.1",
@@ -366,8 +377,24 @@ def write_sample_dataset(
     _jsonl(root / "meta" / "episodes_stats.jsonl", stats_rows)
     _jsonl(root / "meta" / "tasks.jsonl", [{"task_index": i, "task": task} for i, task in enumerate(TASKS)])
     annotations = root / "annotations"
-    _jsonl(annotations / "subtask_annotations.jsonl", [{"subtask_index": i, "subtask": s} for i, s in enumerate(SUBTASKS)])
+    _jsonl(
+        annotations / "subtask_annotations.jsonl", [{"subtask_index": i, "subtask": s} for i, s in enumerate(SUBTASKS)]
+    )
     _jsonl(annotations / "scene_annotations.jsonl", [{"scene_index": i, "scene": s} for i, s in enumerate(SCENES)])
-    _jsonl(annotations / "gripper_mode_annotation.jsonl", [{"gripper_mode_index": i, "gripper_mode": s} for i, s in enumerate(GRIPPER_MODES)])
-    _jsonl(annotations / "eef_direction_annotation.jsonl", [{"eef_direction_index": i, "eef_direction": s} for i, s in enumerate(DIRECTIONS)])
+    _jsonl(
+        annotations / "gripper_mode_annotation.jsonl",
+        [{"gripper_mode_index": i, "gripper_mode": s} for i, s in enumerate(GRIPPER_MODES)],
+    )
+    _jsonl(
+        annotations / "eef_direction_annotation.jsonl",
+        [{"eef_direction_index": i, "eef_direction": s} for i, s in enumerate(DIRECTIONS)],
+    )
     return root
+
+
+def write_demo(out: Path) -> tuple[Path, list[str], str]:
+    """The demo's RoboCOIN (LeRobot v2.1) dataset under `out/robocoin`."""
+    root = write_sample_dataset(
+        out / "robocoin" / "alpha_bot_2_press_the_button", robot_type="alpha_bot_2", episodes=2, frames=90
+    )
+    return root, [], f"a sample RoboCOIN (LeRobot v2.1) dataset in {root}"

@@ -4,6 +4,7 @@ See ARCHITECTURE.md §2–§3. Nothing here depends on any other activescale pac
 """
 
 from schemas.layout import (
+    BASE_VELOCITY_NAMES,
     CAMERA_POSE_DIM,
     CAMERA_POSE_NAMES,
     CAMERA_ROLES,
@@ -16,7 +17,6 @@ from schemas.layout import (
     RIGHT_GRIPPER,
     STATE_DIM,
     STATE_NAMES,
-    BASE_VELOCITY_NAMES,
 )
 from schemas.tables import (
     CAMERA,

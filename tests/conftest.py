@@ -10,6 +10,7 @@ os.environ.setdefault("SVT_LOG", "1")
 def sample_root(tmp_path_factory):
     return tmp_path_factory.mktemp("amp")
 
+
 @pytest.fixture(scope="module")
 def ray_session():
     """A real local Ray instance (2 CPUs) for a test module; `executors.run` reuses it. Shut down after

@@ -25,8 +25,8 @@ import pyarrow.parquet as pq
 import torch
 import torch.nn.functional as F
 
-from core.errors import ActivescaleError
 import schemas
+from core.errors import ActivescaleError
 from transforms.balance import BalancedSampler
 from transforms.normalize import MODES, normalize
 from transforms.window import Windows, WindowSpec, earliest_usable, reanchor_windows
@@ -91,27 +91,38 @@ class Mixture:
         raise TrainerError(f"episode {episode_id!r} is in no shard of {self.root / 'mixture.json'} (it has {known})")
 
 
-def select_shards(mixture: Mixture, sources: tuple[str, ...] | None, groups: tuple[str, ...], preset: str) -> list[dict]:
+def select_shards(
+    mixture: Mixture, sources: tuple[str, ...] | None, groups: tuple[str, ...], preset: str
+) -> list[dict]:
     """The manifest's shards a preset trains on: those of `sources` (None = all), with every group in
     `groups` present (a preset that co-trains human and robot data needs both)."""
     shards = [s for s in mixture.manifest["shards"] if sources is None or s["source"] in sources]
     manifest = mixture.root / "mixture.json"
     if not shards:
         have = sorted({s["source"] for s in mixture.manifest["shards"]})
-        raise TrainerError(f"--preset {preset} trains on {', '.join(sources or ())} shards, but {manifest} has none (its sources: {', '.join(have) or 'none'})")
+        raise TrainerError(
+            f"--preset {preset} trains on {', '.join(sources or ())} shards, but {manifest} has none "
+            f"(its sources: {', '.join(have) or 'none'})"
+        )
     for group in groups:
         if not any(s["group"] == group for s in shards):
             raise TrainerError(f"--preset {preset} needs {group} shards, but {manifest} has none")
     for s in shards:
         if not (mixture.root / s["path"] / "meta" / "info.json").exists():
-            raise TrainerError(f"shard {s['name']}: {mixture.root / s['path']} is not a LeRobot dataset (meta/info.json missing)")
+            raise TrainerError(
+                f"shard {s['name']}: {mixture.root / s['path']} is not a LeRobot dataset (meta/info.json missing)"
+            )
         features = json.loads((mixture.root / s["path"] / "meta" / "info.json").read_text()).get("features", {})
         missing = [key for key in _F.values() if key not in features]
         if missing:
-            raise TrainerError(f"shard {s['name']}: has no {', '.join(missing)} (exported by an older activescale?); "
-                               "export the workspace again")
+            raise TrainerError(
+                f"shard {s['name']}: has no {', '.join(missing)} (exported by an older activescale?); "
+                "export the workspace again"
+            )
         if mixture.history_key not in s.get("cameras", []):
-            raise TrainerError(f"shard {s['name']}: has no {mixture.history_key}, the camera the window's history is taken from")
+            raise TrainerError(
+                f"shard {s['name']}: has no {mixture.history_key}, the camera the window's history is taken from"
+            )
     return shards
 
 
@@ -163,7 +174,13 @@ class BalancedBatches:
         self.members = {g: [i for i, s in enumerate(shards) if s["group"] == g] for g in self.groups}
         # Within a group, a shard's share is its manifest weight (what export computed, or a curated override).
         self.descriptions = [
-            {"name": s["name"], "group": s["group"], "frames": int(s["frames"]), "source_weight": float(s.get("weight", s["frames"]))} for s in shards
+            {
+                "name": s["name"],
+                "group": s["group"],
+                "frames": int(s["frames"]),
+                "source_weight": float(s.get("weight", s["frames"])),
+            }
+            for s in shards
         ]
 
     def group_counts(self, step: int) -> np.ndarray:
@@ -182,7 +199,9 @@ class BalancedBatches:
             if not count:
                 continue
             members = self.members[group]
-            sampler = BalancedSampler([self.descriptions[i] for i in members], seed=derived_seed(self.seed, step, g + 1))
+            sampler = BalancedSampler(
+                [self.descriptions[i] for i in members], seed=derived_seed(self.seed, step, g + 1)
+            )
             shard, frame = sampler.draw(int(count))
             keys += [(members[int(s)], int(f)) for s, f in zip(shard, frame)]
         return keys
@@ -275,7 +294,12 @@ class MixtureDataset(torch.utils.data.Dataset):
                 _F["action"]: chunk,
                 _F["action_mask"]: chunk,
             }
-            self._datasets[shard] = LeRobotDataset(f"activescale/{s['name']}", root=self.mixture.root / s["path"], delta_timestamps=delta, video_backend="pyav")
+            self._datasets[shard] = LeRobotDataset(
+                f"activescale/{s['name']}",
+                root=self.mixture.root / s["path"],
+                delta_timestamps=delta,
+                video_backend="pyav",
+            )
         return self._datasets[shard]
 
     def episode_start(self, shard: int, episode_index: int) -> tuple[int, int]:
@@ -292,7 +316,9 @@ class MixtureDataset(torch.utils.data.Dataset):
         history_pad = item[f"{self.mixture.history_key}_is_pad"].numpy()
         windows = Windows(
             camera_history=item[_F["camera_pose"]].numpy()[None].astype(np.float64),
-            camera_history_valid=(item[_F["camera_pose_valid"]].numpy().reshape(-1) & ~item[f"{_F['camera_pose']}_is_pad"].numpy())[None],
+            camera_history_valid=(
+                item[_F["camera_pose_valid"]].numpy().reshape(-1) & ~item[f"{_F['camera_pose']}_is_pad"].numpy()
+            )[None],
             state=item[_F["state"]].numpy()[None].astype(np.float64),
             state_mask=item[_F["state_mask"]].numpy()[None],
             action=item[_F["action"]].numpy()[None].astype(np.float64),
@@ -355,7 +381,9 @@ def _first_frame(inside: np.ndarray, camera_valid: np.ndarray) -> np.ndarray:
 
 def _resize(images: torch.Tensor, size: int) -> torch.Tensor:
     """[N,3,h,w] in [0,1] → [N,3,size,size] (squashed, not cropped: every view keeps its whole field)."""
-    return F.interpolate(images.float(), size=(size, size), mode="bilinear", antialias=True, align_corners=False).clamp_(0.0, 1.0)
+    return F.interpolate(
+        images.float(), size=(size, size), mode="bilinear", antialias=True, align_corners=False
+    ).clamp_(0.0, 1.0)
 
 
 def collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:

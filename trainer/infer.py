@@ -17,17 +17,19 @@ import numpy as np
 import torch
 
 import schemas
-from transforms import se3
-from transforms.normalize import unnormalize
-from transforms.window import POSE_BLOCKS, reanchor_vectors
 from trainer.data import Mixture, MixtureDataset, SampleSettings, TrainerError, collate
 from trainer.model import CameraTokenPolicy, ModelConfig
 from trainer.train import device_of, load_checkpoint, to_device
+from transforms import se3
+from transforms.normalize import unnormalize
+from transforms.window import POSE_BLOCKS, reanchor_vectors
 
 WARMUP_CHUNKS = 2
 
 
-def to_source_frame(chunk: np.ndarray, stats: dict, norm: str, anchor_pose: np.ndarray | None, mask: np.ndarray | None = None) -> np.ndarray:
+def to_source_frame(
+    chunk: np.ndarray, stats: dict, norm: str, anchor_pose: np.ndarray | None, mask: np.ndarray | None = None
+) -> np.ndarray:
     """A normalized `[K, 23]` chunk → de-normalized, unit quaternions, and (human) world-frame poses.
     Only the source's supervised dimensions (and `mask`, if given) are mapped between frames."""
     action = unnormalize(chunk, stats, norm)
@@ -83,7 +85,9 @@ def infer(
     anchor = sample["anchor_pose"].numpy().astype(np.float64) if reanchored else None
     action = to_source_frame(chunk, stats["action"], settings.norm, anchor)
     recorded_mask = sample["action_mask"].numpy()
-    recorded = to_source_frame(sample["action"].numpy().astype(np.float64), stats["action"], settings.norm, anchor, recorded_mask)
+    recorded = to_source_frame(
+        sample["action"].numpy().astype(np.float64), stats["action"], settings.norm, anchor, recorded_mask
+    )
     recorded[~recorded_mask] = np.nan
 
     def sync() -> None:

@@ -56,7 +56,9 @@ class ModelConfig:
         if self.dim % self.heads:
             raise ValueError(f"dim {self.dim} is not divisible by heads {self.heads}")
         if self.image_size % self.patch_size or self.patch_size % 2:
-            raise ValueError(f"image size {self.image_size} must be a multiple of an even patch size, got patch {self.patch_size}")
+            raise ValueError(
+                f"image size {self.image_size} must be a multiple of an even patch size, got patch {self.patch_size}"
+            )
 
     @property
     def patches(self) -> int:
@@ -240,7 +242,13 @@ class CameraTokenPolicy(nn.Module):
         return self.action_out(self.expert_norm(x))
 
     @torch.no_grad()
-    def generate(self, batch: dict[str, torch.Tensor], steps: int = 10, noise: torch.Tensor | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
+    def generate(
+        self,
+        batch: dict[str, torch.Tensor],
+        steps: int = 10,
+        noise: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
         """A normalized action chunk `[B, K, A]`: Euler integration of the flow from τ = 1 (noise) to 0.
         The camera and subtask heads are not run (the camera head is training-only, as in the paper)."""
         c = self.config

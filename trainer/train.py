@@ -21,7 +21,17 @@ from pathlib import Path
 
 import torch
 
-from trainer.data import BalancedBatches, Mixture, MixtureDataset, SampleSettings, TrainerError, collate, derived_seed, select_shards, subtask_vocabulary
+from trainer.data import (
+    BalancedBatches,
+    Mixture,
+    MixtureDataset,
+    SampleSettings,
+    TrainerError,
+    collate,
+    derived_seed,
+    select_shards,
+    subtask_vocabulary,
+)
 from trainer.model import CameraTokenPolicy, ModelConfig
 from trainer.objective import PRESETS, Preset, loss_terms
 from trainer.plot import write_loss_curve
@@ -95,7 +105,10 @@ def load_checkpoint(path: str | Path) -> dict:
     try:
         ckpt = torch.load(file, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for a damaged or foreign file
-        raise TrainerError(f"{file}: cannot be read as a checkpoint, damaged or not written by `activescale train` ({type(exc).__name__})") from exc
+        raise TrainerError(
+            f"{file}: cannot be read as a checkpoint, damaged or not written by `activescale train` "
+            f"({type(exc).__name__})"
+        ) from exc
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise TrainerError(f"{file}: not an activescale trainer checkpoint (format {CHECKPOINT_FORMAT!r})")
     ckpt["path"] = str(file)
@@ -133,7 +146,9 @@ def _check_window(model_config: ModelConfig, mixture: Mixture, what: str) -> Non
         )
 
 
-def train(options: TrainOptions, out: str | Path, resume: str | Path | None = None, progress: bool = True, log=print) -> TrainResult:
+def train(
+    options: TrainOptions, out: str | Path, resume: str | Path | None = None, progress: bool = True, log=print
+) -> TrainResult:
     """Train (or, with `resume`, continue) a run in `out`. `resume` is a checkpoint, a run folder, or
     "latest" for the newest checkpoint under `out`. A resumed run keeps the checkpoint's options except
     steps, device, workers, threads and save_every."""
@@ -143,13 +158,23 @@ def train(options: TrainOptions, out: str | Path, resume: str | Path | None = No
     ckpt_dir = out / "checkpoints"
     state = None
     if resume is None and any(ckpt_dir.glob("step-*.pt")):
-        raise TrainerError(f"{out} already holds a run ({ckpt_dir}); pass --resume to continue it, or choose another --out")
+        raise TrainerError(
+            f"{out} already holds a run ({ckpt_dir}); pass --resume to continue it, or choose another --out"
+        )
     if resume is not None:
         state = load_checkpoint(out if resume == "latest" else resume)
         saved = TrainOptions(**{**state["options"], "model": ModelConfig.from_dict(state["options"]["model"])})
         if saved.preset != options.preset:
             raise TrainerError(f"{state['path']} was trained with --preset {saved.preset}, not {options.preset}")
-        options = replace(saved, mixture=options.mixture, steps=options.steps, device=options.device, workers=options.workers, save_every=options.save_every, threads=options.threads)
+        options = replace(
+            saved,
+            mixture=options.mixture,
+            steps=options.steps,
+            device=options.device,
+            workers=options.workers,
+            save_every=options.save_every,
+            threads=options.threads,
+        )
     preset = preset_of(options.preset)
     device = device_of(options.device)
     if options.threads:
@@ -162,9 +187,19 @@ def train(options: TrainOptions, out: str | Path, resume: str | Path | None = No
         log(f"--init {options.init} ignored: resuming {state['path']} (its weights already hold the initialisation)")
     if state is None and options.init:
         init = load_checkpoint(options.init)
-        options = replace(options, model=ModelConfig.from_dict(init["options"]["model"]))  # the architecture is the checkpoint's
+        options = replace(
+            options, model=ModelConfig.from_dict(init["options"]["model"])
+        )  # the architecture is the checkpoint's
     if state is None and init is None:
-        options = replace(options, model=replace(options.model, history=len(mixture.window.history_offsets), chunk_length=mixture.window.chunk_length, subtask_vocab=subtask_vocabulary(mixture, shards)))
+        options = replace(
+            options,
+            model=replace(
+                options.model,
+                history=len(mixture.window.history_offsets),
+                chunk_length=mixture.window.chunk_length,
+                subtask_vocab=subtask_vocabulary(mixture, shards),
+            ),
+        )
     _check_window(options.model, mixture, state["path"] if state else init["path"] if init else "the model")
 
     model = build_model(options.model, options.seed)
@@ -184,7 +219,9 @@ def train(options: TrainOptions, out: str | Path, resume: str | Path | None = No
     elif init is not None:
         log(f"initialised from {init['path']} (step {init['step']}, preset {init['options']['preset']})")
 
-    settings = SampleSettings(options.model.image_size, options.model.text_length, options.model.text_buckets, options.norm)
+    settings = SampleSettings(
+        options.model.image_size, options.model.text_length, options.model.text_buckets, options.norm
+    )
     normalization = mixture.normalization({s["source"] for s in shards})
     dataset = MixtureDataset(mixture, shards, normalization, settings, options.model.subtask_vocab)
     group_weights = {g: w for g, w in mixture.manifest.get("group_weights", {}).items() if g in preset.groups} or None
@@ -193,7 +230,12 @@ def train(options: TrainOptions, out: str | Path, resume: str | Path | None = No
     out.mkdir(parents=True, exist_ok=True)
     metrics_path = out / "metrics.jsonl"
     _keep_metrics_until(metrics_path, step)
-    run_info = {"options": options.to_dict(), "preset": asdict(preset), "shards": [s["name"] for s in shards], "mixture": str(mixture.root / "mixture.json")}
+    run_info = {
+        "options": options.to_dict(),
+        "preset": asdict(preset),
+        "shards": [s["name"] for s in shards],
+        "mixture": str(mixture.root / "mixture.json"),
+    }
     (out / "config.json").write_text(json.dumps(run_info, indent=2))
 
     def save() -> Path:
@@ -228,7 +270,14 @@ def train(options: TrainOptions, out: str | Path, resume: str | Path | None = No
     checkpoint = Path(state["path"]) if state is not None else None  # what holds the current step
     model.train()
     started = time.perf_counter()
-    bar = tqdm(total=options.steps, initial=step, desc=f"train {preset.name}", unit="step", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(
+        total=options.steps,
+        initial=step,
+        desc=f"train {preset.name}",
+        unit="step",
+        disable=not progress,
+        dynamic_ncols=True,
+    )
     with metrics_path.open("a") as metrics:
         for batch in loader:
             batch = to_device(batch, device)
@@ -237,14 +286,24 @@ def train(options: TrainOptions, out: str | Path, resume: str | Path | None = No
                 group["lr"] = lr
             terms = loss_terms(model, batch, preset, generator=noise_generator(options.seed, step))
             if not torch.isfinite(terms["total"]):
-                raise TrainerError(f"step {step + 1}: loss is not finite ({ {k: round(float(v.detach()), 4) for k, v in terms.items()} }); check the mixture's statistics")
+                raise TrainerError(
+                    f"step {step + 1}: loss is not finite "
+                    f"({ {k: round(float(v.detach()), 4) for k, v in terms.items()} }); "
+                    "check the mixture's statistics"
+                )
             optimizer.zero_grad(set_to_none=True)
             terms["total"].backward()
             grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), options.grad_clip)
             optimizer.step()
             step += 1
             last = {k: float(v.detach()) for k, v in terms.items()}
-            row = {"step": step, "lr": lr, "grad_norm": float(grad_norm), **last, "seconds": round(time.perf_counter() - started, 3)}
+            row = {
+                "step": step,
+                "lr": lr,
+                "grad_norm": float(grad_norm),
+                **last,
+                "seconds": round(time.perf_counter() - started, 3),
+            }
             metrics.write(json.dumps(row) + "\n")
             metrics.flush()
             bar.set_postfix({k: f"{v:.3f}" for k, v in last.items()}, refresh=False)

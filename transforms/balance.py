@@ -18,7 +18,7 @@ def mixture_weights(shards: list[dict], group_weights: dict[str, float] | None =
     each shard's share is its `source_weight` (default its frame count) over the group's total.
     """
     groups = sorted({s["group"] for s in shards})
-    gw = {g: 1.0 for g in groups} if group_weights is None else {g: float(group_weights.get(g, 0.0)) for g in groups}
+    gw = dict.fromkeys(groups, 1.0) if group_weights is None else {g: float(group_weights.get(g, 0.0)) for g in groups}
     total = sum(gw.values())
     if total <= 0:
         raise ValueError(f"group weights {group_weights} give no mass to the groups present {groups}")

@@ -56,7 +56,9 @@ class MaskedStats:
         values, masks = np.concatenate(self._values), np.concatenate(self._masks)
         if all(w is None for w in self._weights):
             return vector_stats(values, masks)
-        weights = np.concatenate([np.ones(len(v), np.int64) if w is None else w for v, w in zip(self._values, self._weights)])
+        weights = np.concatenate(
+            [np.ones(len(v), np.int64) if w is None else w for v, w in zip(self._values, self._weights)]
+        )
         return vector_stats(values, masks, weights)
 
 

@@ -96,7 +96,5 @@ def rotation_angle_between(q_a: ArrayLike, q_b: ArrayLike) -> NDArray[np.float64
     """Geodesic angle (rad) between rotations given as xyzw quaternion batches."""
     qa = np.asarray(q_a, dtype=np.float64)
     qb = np.asarray(q_b, dtype=np.float64)
-    dots = np.abs(np.einsum("...i,...i->...", qa, qb)) / (
-        np.linalg.norm(qa, axis=-1) * np.linalg.norm(qb, axis=-1)
-    )
+    dots = np.abs(np.einsum("...i,...i->...", qa, qb)) / (np.linalg.norm(qa, axis=-1) * np.linalg.norm(qb, axis=-1))
     return 2.0 * np.arccos(np.clip(dots, -1.0, 1.0))

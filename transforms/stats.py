@@ -37,7 +37,9 @@ def _weighted_column(col: np.ndarray, weights: np.ndarray) -> dict[str, float]:
     return out
 
 
-def vector_stats(values: np.ndarray, mask: np.ndarray | None = None, weights: np.ndarray | None = None) -> dict[str, list]:
+def vector_stats(
+    values: np.ndarray, mask: np.ndarray | None = None, weights: np.ndarray | None = None
+) -> dict[str, list]:
     """Per-dimension statistics of `values[N, D]` (or `[N]`), ignoring entries where `mask` is False
     (and non-finite ones). `weights[N]` (non-negative integers) counts each row that many times.
     An all-masked dimension gets zeros, not NaN."""

@@ -43,8 +43,7 @@ def check_monotonic(stamps: ArrayLike, stream: str) -> NDArray[np.int64]:
         i = int(bad[0])
         kind = "duplicated" if steps[i] == 0 else "non-monotonic"
         raise TimeSyncError(
-            f"{stream}: {kind} timestamps ({len(bad)} times; first at message {i + 1}: "
-            f"{s[i + 1]} ns after {s[i]} ns)"
+            f"{stream}: {kind} timestamps ({len(bad)} times; first at message {i + 1}: {s[i + 1]} ns after {s[i]} ns)"
         )
     return s
 

@@ -41,7 +41,9 @@ class WindowIndex:
     anchor_found: NDArray[np.bool_]  # [T]
 
 
-def window_index(n: int, spec: WindowSpec, camera_valid: ArrayLike | None = None, starts: ArrayLike | None = None) -> WindowIndex:
+def window_index(
+    n: int, spec: WindowSpec, camera_valid: ArrayLike | None = None, starts: ArrayLike | None = None
+) -> WindowIndex:
     """Windows at frames `starts` (default: every frame) of an n-frame episode."""
     t = np.arange(n) if starts is None else np.asarray(starts, dtype=np.int64)
     offsets = np.asarray(spec.history_offsets, dtype=np.int64)

@@ -12,8 +12,15 @@ import sys
 import uuid
 from pathlib import Path
 
-from viewer.episode import Episode, ViewError, list_export, list_workspace, load_exported_episode, load_workspace_episode
 from core.workspace import Workspace, split_episode_id
+from viewer.episode import (
+    Episode,
+    ViewError,
+    list_export,
+    list_workspace,
+    load_exported_episode,
+    load_workspace_episode,
+)
 
 __all__ = [
     "Episode",
@@ -34,10 +41,12 @@ LOOPBACK = "127.0.0.1"
 DEFAULT_SERVE_PORT = 9876
 
 
-def default_rrd_path(*, workspace: Workspace | None = None, episode_id: str | None = None, export: Path | None = None,
-                     shard: str | None = None, episode_index: int | None = None, window: int | None = None) -> Path:  # fmt: skip
-    """`<parent>/views/<source>/<id>.rrd` for a workspace episode (./views for a workspace off local disk), `<parent>/views/<export name>/<shard>/
-    episode-<N>.rrd` for an exported one; `-window-<t>` appended when a window is shown."""
+def default_rrd_path(*, workspace: Workspace | None = None, episode_id: str | None = None,
+                     export: Path | None = None, shard: str | None = None, episode_index: int | None = None,
+                     window: int | None = None) -> Path:  # fmt: skip
+    """`<parent>/views/<source>/<id>.rrd` for a workspace episode (./views for a workspace off local disk),
+    `<parent>/views/<export name>/<shard>/episode-<N>.rrd` for an exported one; `-window-<t>` appended when a
+    window is shown."""
     suffix = f"-window-{window}" if window is not None else ""
     if workspace is not None and episode_id is not None:
         source, native = split_episode_id(episode_id)
@@ -47,7 +56,13 @@ def default_rrd_path(*, workspace: Workspace | None = None, episode_id: str | No
         raise ValueError("default_rrd_path needs a workspace episode or an exported one")
     export = export.resolve()
     if shard is None:  # DIR is a shard folder itself
-        return export.parent.parent / "views" / export.parent.name / export.name / f"episode-{episode_index:06d}{suffix}.rrd"
+        return (
+            export.parent.parent
+            / "views"
+            / export.parent.name
+            / export.name
+            / f"episode-{episode_index:06d}{suffix}.rrd"
+        )
     return export.parent / "views" / export.name / shard / f"episode-{episode_index:06d}{suffix}.rrd"
 
 
@@ -117,7 +132,17 @@ def serve_command(rrd: Path, port: int = DEFAULT_SERVE_PORT) -> list[str]:
     """
     size = rrd.stat().st_size
     memory = max(1 << 30, 2 * size)  # the server holds the whole recording for late viewers
-    return [*rerun_cli(), "--serve-grpc", "--bind", LOOPBACK, "--port", str(port), "--server-memory-limit", f"{memory >> 20}MiB", str(rrd)]
+    return [
+        *rerun_cli(),
+        "--serve-grpc",
+        "--bind",
+        LOOPBACK,
+        "--port",
+        str(port),
+        "--server-memory-limit",
+        f"{memory >> 20}MiB",
+        str(rrd),
+    ]
 
 
 def serve_url(port: int = DEFAULT_SERVE_PORT) -> str:
@@ -126,6 +151,7 @@ def serve_url(port: int = DEFAULT_SERVE_PORT) -> str:
 
 def serve_recording(rrd: Path, port: int = DEFAULT_SERVE_PORT) -> int:
     """Serve an .rrd on loopback until interrupted (Ctrl-C); returns the server's exit status."""
+
     def stop(signum, frame):
         raise SystemExit(128 + signum)
 

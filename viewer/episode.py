@@ -16,8 +16,8 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
-from core.errors import ActivescaleError
 import schemas
+from core.errors import ActivescaleError
 from core.workspace import Workspace, split_episode_id
 from transforms.window import WindowSpec
 
@@ -115,7 +115,9 @@ def _vectors(table: pa.Table, names: dict[str, str]) -> dict[str, np.ndarray]:
 
 def _check_consecutive(frame_index: np.ndarray, where: str) -> None:
     if not np.array_equal(frame_index, np.arange(len(frame_index))):
-        raise ViewError(f"{where}: frame_index is not 0, 1, 2, … (the frame table is damaged; re-ingest or re-export it)")
+        raise ViewError(
+            f"{where}: frame_index is not 0, 1, 2, … (the frame table is damaged; re-ingest or re-export it)"
+        )
 
 
 # -- workspace -------------------------------------------------------------------------------------
@@ -123,11 +125,15 @@ def _check_consecutive(frame_index: np.ndarray, where: str) -> None:
 
 def _unknown_episode(episode_id: str, ws: Workspace, known: list[str]) -> ViewError:
     if not known:
-        return ViewError(f"no episodes in workspace {ws.uri} ({ws.episodes_path} is missing or empty): run `activescale ingest` first")
+        return ViewError(
+            f"no episodes in workspace {ws.uri} ({ws.episodes_path} is missing or empty): "
+            "run `activescale ingest` first"
+        )
     close = difflib.get_close_matches(episode_id, known, n=3, cutoff=0.5)
     shown = ", ".join(close or known[:5])
     return ViewError(
-        f"unknown episode {episode_id!r} in workspace {ws.uri} ({'did you mean' if close else 'it has e.g.'}: {shown}); "
+        f"unknown episode {episode_id!r} in workspace {ws.uri} "
+        f"({'did you mean' if close else 'it has e.g.'}: {shown}); "
         f"list all {len(known)} with: activescale view --list --workspace {ws.uri}"
     )
 
@@ -140,7 +146,9 @@ def list_workspace(workspace: Workspace) -> str:
     lines = [f"{len(rows)} episode(s) in workspace {workspace.uri}:"]
     for r in rows:
         cams = ",".join(c["role"] for c in r["cameras"])
-        lines.append(f"  {r['episode_id']}  {r['embodiment']}, {r['frame_count']} frames at {r['fps']} fps, cameras {cams}")
+        lines.append(
+            f"  {r['episode_id']}  {r['embodiment']}, {r['frame_count']} frames at {r['fps']} fps, cameras {cams}"
+        )
     return "\n".join(lines)
 
 
@@ -156,7 +164,11 @@ def list_export(export: str | Path) -> str:
         record = (_read_json(root / SHARD_RECORD) or {}).get("shard") or {}
         ids = record.get("episode_ids") or []
         meta_files = sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
-        episodes = pa.concat_tables([pq.read_table(p, columns=["episode_index", "length"]) for p in meta_files]).to_pylist() if meta_files else []
+        episodes = (
+            pa.concat_tables([pq.read_table(p, columns=["episode_index", "length"]) for p in meta_files]).to_pylist()
+            if meta_files
+            else []
+        )
         lines.append(f"shard {root.name} ({record.get('group', '?')}): {len(episodes)} episode(s)")
         for e in episodes:
             i = e["episode_index"]
@@ -204,18 +216,32 @@ def load_workspace_episode(workspace: Workspace, episode_id: str) -> Episode:
     ]  # fmt: skip
     table = workspace.read_table(ep["frames_path"], columns=columns)
     if table.num_rows != ep["frame_count"]:
-        raise ViewError(f"{episode_id}: {frames_path} has {table.num_rows} rows, the catalog says {ep['frame_count']} frames")
+        raise ViewError(
+            f"{episode_id}: {frames_path} has {table.num_rows} rows, the catalog says {ep['frame_count']} frames"
+        )
     _check_consecutive(_flat(table, "frame_index", np.int64), str(frames_path))
     cameras = []
     for cam in placed:
         if not workspace.exists(cam["media_path"]):
-            raise ViewError(f"{episode_id}: {cam['role']} video missing: {workspace.join(cam['media_path'])} (re-ingest with --force)")
+            raise ViewError(
+                f"{episode_id}: {cam['role']} video missing: {workspace.join(cam['media_path'])} "
+                "(re-ingest with --force)"
+            )
         video = _local_video(workspace, cam["media_path"])
         intrinsics = tuple(float(cam[k]) for k in ("fx", "fy", "cx", "cy")) if cam["fx"] else None
         video_frame = table.column(f"{cam['role']}.video_frame").combine_chunks()
         if video_frame.null_count:
             raise ViewError(f"{episode_id}: {cam['role']}.video_frame has {video_frame.null_count} empty rows")
-        cameras.append(Camera(cam["role"], video, int(cam["width"]), int(cam["height"]), intrinsics, video_frame.to_numpy().astype(np.int64)))
+        cameras.append(
+            Camera(
+                cam["role"],
+                video,
+                int(cam["width"]),
+                int(cam["height"]),
+                intrinsics,
+                video_frame.to_numpy().astype(np.int64),
+            )
+        )
     return Episode(
         recording_id=episode_id,
         origin=f"workspace {workspace.uri}",
@@ -233,7 +259,16 @@ def load_workspace_episode(workspace: Workspace, episode_id: str) -> Episode:
     )
 
 
-_VECTOR_NAMES = ("state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid", "base_velocity", "base_velocity_valid")
+_VECTOR_NAMES = (
+    "state",
+    "state_mask",
+    "action",
+    "action_mask",
+    "camera_pose",
+    "camera_pose_valid",
+    "base_velocity",
+    "base_velocity_valid",
+)
 
 
 def _ordered(cameras: list[Camera]) -> list[Camera]:
@@ -252,7 +287,10 @@ def _shard_dir(export: Path, shard: str | None) -> Path:
     if shard is None:
         if (export / "meta" / "info.json").exists():
             return export  # DIR is a shard itself
-        raise ViewError(f"{export}: a mixture folder; name one of its shards with --shard ({', '.join(_shards_in(export)) or 'none found'})")
+        raise ViewError(
+            f"{export}: a mixture folder; name one of its shards with --shard "
+            f"({', '.join(_shards_in(export)) or 'none found'})"
+        )
     if "/" in shard or shard in ("", ".", ".."):
         raise ViewError(f"--shard wants a shard folder name such as amp-0000, got {shard!r}")
     path = export / shard
@@ -291,10 +329,16 @@ def _spans(subtask_index: np.ndarray, text_of: dict[int, str]) -> list[Subtask]:
     change = np.flatnonzero(np.diff(subtask_index)) + 1
     starts = np.concatenate([[0], change])
     ends = np.concatenate([change, [len(subtask_index)]])
-    return [Subtask(int(s), int(e), text_of.get(int(subtask_index[s]), f"subtask {int(subtask_index[s])}")) for s, e in zip(starts, ends) if subtask_index[s] >= 0]
+    return [
+        Subtask(int(s), int(e), text_of.get(int(subtask_index[s]), f"subtask {int(subtask_index[s])}"))
+        for s, e in zip(starts, ends)
+        if subtask_index[s] >= 0
+    ]
 
 
-def _front_intrinsics(camera_pose: np.ndarray, valid: np.ndarray, width: int, height: int) -> tuple[float, float, float, float] | None:
+def _front_intrinsics(
+    camera_pose: np.ndarray, valid: np.ndarray, width: int, height: int
+) -> tuple[float, float, float, float] | None:
     """Pinhole from the stored fov (export keeps no intrinsics): fx = W / (2 tan(fov_x / 2)), principal
     point at the image centre. Unknown when no frame has a valid camera pose (fov is masked with it)."""
     rows = np.flatnonzero(valid)
@@ -341,14 +385,22 @@ def load_exported_episode(export: str | Path, shard: str | None, episode_index: 
     match = episodes.filter(pc.equal(episodes["episode_index"], episode_index)).to_pylist()
     if not match:
         count = episodes.num_rows
-        raise ViewError(f"{root.name}: no episode {episode_index}; the shard has episodes 0..{count - 1}" if count else f"{root.name}: the shard has no episodes")
+        raise ViewError(
+            f"{root.name}: no episode {episode_index}; the shard has episodes 0..{count - 1}"
+            if count
+            else f"{root.name}: the shard has no episodes"
+        )
     meta = match[0]
 
-    data_path = root / info["data_path"].format(chunk_index=meta["data/chunk_index"], file_index=meta["data/file_index"])
+    data_path = root / info["data_path"].format(
+        chunk_index=meta["data/chunk_index"], file_index=meta["data/file_index"]
+    )
     table = pq.read_table(data_path, filters=[("episode_index", "=", episode_index)])
     table = table.sort_by("frame_index")
     if table.num_rows != meta["length"]:
-        raise ViewError(f"{data_path}: episode {episode_index} has {table.num_rows} rows, meta/episodes says {meta['length']}")
+        raise ViewError(
+            f"{data_path}: episode {episode_index} has {table.num_rows} rows, meta/episodes says {meta['length']}"
+        )
     frame_index = _flat(table, "frame_index", np.int64)
     _check_consecutive(frame_index, f"{data_path} episode {episode_index}")
     vectors = _vectors(table, _EXPORT_VECTORS)
@@ -365,12 +417,28 @@ def load_exported_episode(export: str | Path, shard: str | None, episode_index: 
         if feature.get("dtype") != "video" or not key.startswith(_IMAGE_PREFIX):
             continue
         role = key.removeprefix(_IMAGE_PREFIX)
-        video = root / info["video_path"].format(video_key=key, chunk_index=meta[f"videos/{key}/chunk_index"], file_index=meta[f"videos/{key}/file_index"])
+        video = root / info["video_path"].format(
+            video_key=key, chunk_index=meta[f"videos/{key}/chunk_index"], file_index=meta[f"videos/{key}/file_index"]
+        )
         if not video.exists():
             raise ViewError(f"{root.name} episode {episode_index}: {role} video missing: {video}")
         height, width = int(feature["shape"][0]), int(feature["shape"][1])
-        intrinsics = _front_intrinsics(vectors["camera_pose"], vectors["camera_pose_valid"], width, height) if role == "front" else None
-        cameras.append(Camera(role, video, width, height, intrinsics, np.arange(n, dtype=np.int64), float(meta[f"videos/{key}/from_timestamp"])))
+        intrinsics = (
+            _front_intrinsics(vectors["camera_pose"], vectors["camera_pose_valid"], width, height)
+            if role == "front"
+            else None
+        )
+        cameras.append(
+            Camera(
+                role,
+                video,
+                width,
+                height,
+                intrinsics,
+                np.arange(n, dtype=np.int64),
+                float(meta[f"videos/{key}/from_timestamp"]),
+            )
+        )
 
     group = record.get("group") or ("human" if (info.get("robot_type") or "").startswith("human") else "robot")
     source = record.get("source") or root.name.rsplit("-", 1)[0]

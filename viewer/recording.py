@@ -29,8 +29,8 @@ import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
 import schemas
-from viewer.episode import Camera, Episode, ViewError
 from transforms.window import gather_windows, window_index
+from viewer.episode import Camera, Episode, ViewError
 
 APPLICATION_ID = "activescale"
 FRAME_TIMELINE = "frame"
@@ -117,7 +117,9 @@ def _video_asset(path) -> rr.AssetVideo:
     with pa.OSFile(str(path)) as f:
         data = f.read_buffer()
     content = pa.Array.from_buffers(pa.uint8(), data.size, [None, data])
-    blob = pa.ListArray.from_arrays(pa.array([0, data.size], pa.int32()), content, type=rr.components.BlobBatch._ARROW_DATATYPE)
+    blob = pa.ListArray.from_arrays(
+        pa.array([0, data.size], pa.int32()), content, type=rr.components.BlobBatch._ARROW_DATATYPE
+    )
     return rr.AssetVideo(contents=blob, media_type=rr.components.MediaType.guess_from_path(path))
 
 
@@ -162,11 +164,19 @@ def _log_hands(rec: rr.RecordingStream, ep: Episode, timeline: _Timeline) -> Non
         rows = np.flatnonzero(valid)
         pose = ep.state[rows, dims]
         path = f"world/{block}"
-        rec.send_columns(path, indexes=timeline.at(rows), columns=rr.Transform3D.columns(translation=pose[:, :3], quaternion=pose[:, 3:7]))
+        rec.send_columns(
+            path,
+            indexes=timeline.at(rows),
+            columns=rr.Transform3D.columns(translation=pose[:, :3], quaternion=pose[:, 3:7]),
+        )
         if valid.all():
             rec.log(path, rr.TransformAxes3D(AXIS_LENGTH), static=True)
         else:  # the transform holds its last valid value; zero-length axes hide it while masked
-            rec.send_columns(path, indexes=timeline.at(), columns=rr.TransformAxes3D.columns(axis_length=np.where(valid, AXIS_LENGTH, 0.0)))
+            rec.send_columns(
+                path,
+                indexes=timeline.at(),
+                columns=rr.TransformAxes3D.columns(axis_length=np.where(valid, AXIS_LENGTH, 0.0)),
+            )
         _log_trajectory(rec, block, ep.state[:, dims][:, :3], valid)
         _log_gripper(rec, ep, block, timeline)
     camera_valid = ep.camera_pose_valid
@@ -174,10 +184,16 @@ def _log_hands(rec: rr.RecordingStream, ep: Episode, timeline: _Timeline) -> Non
         _log_trajectory(rec, "camera", ep.camera_pose[:, :3], camera_valid)
 
 
-def _log_trajectory(rec: rr.RecordingStream, block: str, positions: NDArray[np.float64], valid: NDArray[np.bool_]) -> None:
+def _log_trajectory(
+    rec: rr.RecordingStream, block: str, positions: NDArray[np.float64], valid: NDArray[np.bool_]
+) -> None:
     strips = _path_strips(positions, valid)
     if strips is not None:
-        rec.log(f"world/trajectories/{block}", rr.LineStrips3D(strips, colors=[BLOCK_COLORS[block]], radii=[TRAJECTORY_RADIUS]), static=True)
+        rec.log(
+            f"world/trajectories/{block}",
+            rr.LineStrips3D(strips, colors=[BLOCK_COLORS[block]], radii=[TRAJECTORY_RADIUS]),
+            static=True,
+        )
 
 
 def _log_gripper(rec: rr.RecordingStream, ep: Episode, block: str, timeline: _Timeline) -> None:
@@ -199,7 +215,9 @@ def _log_gripper(rec: rr.RecordingStream, ep: Episode, block: str, timeline: _Ti
     )
     strips = _strips(fingers, np.full(len(half), 4))
     # Every frame gets a row; a masked frame's row holds no strip, so the fingers vanish while masked.
-    columns = rr.LineStrips3D.columns(strips=strips, colors=np.tile(BLOCK_COLORS[block], (len(half), 1))).partition(valid.astype(np.int64))
+    columns = rr.LineStrips3D.columns(strips=strips, colors=np.tile(BLOCK_COLORS[block], (len(half), 1))).partition(
+        valid.astype(np.int64)
+    )
     rec.send_columns(f"world/{block}/gripper", indexes=timeline.at(), columns=columns)
 
 
@@ -212,7 +230,11 @@ def _log_camera(rec: rr.RecordingStream, ep: Episode, cam: Camera, timeline: _Ti
         valid = ep.camera_pose_valid
         rows = np.flatnonzero(valid)
         pose = ep.camera_pose[rows, :7]
-        rec.send_columns(path, indexes=timeline.at(rows), columns=rr.Transform3D.columns(translation=pose[:, :3], quaternion=pose[:, 3:7]))
+        rec.send_columns(
+            path,
+            indexes=timeline.at(rows),
+            columns=rr.Transform3D.columns(translation=pose[:, :3], quaternion=pose[:, 3:7]),
+        )
         if not valid.all():  # the pose holds its last valid value; a transparent frustum marks the gap
             frustum_colors = np.where(valid[:, None], color, 0).astype(np.uint8)
     if cam.intrinsics is not None:
@@ -237,14 +259,18 @@ def _log_camera(rec: rr.RecordingStream, ep: Episode, cam: Camera, timeline: _Ti
     if len(frames) and (frames.min() < 0 or frames.max() >= len(pts)):
         raise ViewError(
             f"{cam.video_path}: {cam.role} has {len(pts) - first} video frames from the episode's start, the frame "
-            f"table refers to frame {int(cam.video_frame.max())}: video and frame table disagree (re-ingest or re-export)"
+            f"table refers to frame {int(cam.video_frame.max())}: video and frame table disagree "
+            "(re-ingest or re-export)"
         )
     logged.video_pts_ns[cam.role] = pts[frames]
     rec.send_columns(video_path, indexes=timeline.at(), columns=rr.VideoFrameReference.columns_nanos(pts[frames]))
 
 
 def _log_series(rec: rr.RecordingStream, ep: Episode, timeline: _Timeline, logged: Logged) -> None:
-    for kind, values, mask, width in (("state", ep.state, ep.state_mask, 2.0), ("action", ep.action, ep.action_mask, 1.0)):
+    for kind, values, mask, width in (
+        ("state", ep.state, ep.state_mask, 2.0),
+        ("action", ep.action, ep.action_mask, 1.0),
+    ):
         for dim, name in enumerate(schemas.STATE_NAMES):
             rows = np.flatnonzero(mask[:, dim])
             if not len(rows):
@@ -252,7 +278,11 @@ def _log_series(rec: rr.RecordingStream, ep: Episode, timeline: _Timeline, logge
             block, field_name = name.split(".", 1)
             logged.series_blocks.add(block)
             path = series_path(kind, name)
-            rec.log(path, rr.SeriesLines(names=[f"{kind} {name}"], colors=[FIELD_COLORS[field_name]], widths=[width]), static=True)
+            rec.log(
+                path,
+                rr.SeriesLines(names=[f"{kind} {name}"], colors=[FIELD_COLORS[field_name]], widths=[width]),
+                static=True,
+            )
             rec.send_columns(path, indexes=timeline.at(rows), columns=rr.Scalars.columns(scalars=values[rows, dim]))
     rows = np.flatnonzero(ep.base_velocity_valid)
     if len(rows):
@@ -260,13 +290,21 @@ def _log_series(rec: rr.RecordingStream, ep: Episode, timeline: _Timeline, logge
         for i, name in enumerate(schemas.BASE_VELOCITY_NAMES):
             path = f"plots/base_velocity/{name}"
             unit = "m/s" if name == "v" else "rad/s"
-            rec.log(path, rr.SeriesLines(names=[f"base {name} [{unit}]"], colors=[FIELD_COLORS[name]], widths=[2.0]), static=True)
-            rec.send_columns(path, indexes=timeline.at(rows), columns=rr.Scalars.columns(scalars=ep.base_velocity[rows, i]))
+            rec.log(
+                path,
+                rr.SeriesLines(names=[f"base {name} [{unit}]"], colors=[FIELD_COLORS[name]], widths=[2.0]),
+                static=True,
+            )
+            rec.send_columns(
+                path, indexes=timeline.at(rows), columns=rr.Scalars.columns(scalars=ep.base_velocity[rows, i])
+            )
 
 
 def _log_text(rec: rr.RecordingStream, ep: Episode, timeline: _Timeline) -> None:
     if ep.task:
-        rec.send_columns("text/task", indexes=timeline.at([0]), columns=rr.TextLog.columns(text=[f"task: {ep.task}"], level=["INFO"]))
+        rec.send_columns(
+            "text/task", indexes=timeline.at([0]), columns=rr.TextLog.columns(text=[f"task: {ep.task}"], level=["INFO"])
+        )
     spans = [s for s in ep.subtasks if 0 <= s.start < ep.frames]
     if spans:
         texts = [f"subtask {i + 1}/{len(spans)}: {s.text} (frames {s.start}–{s.end - 1})" for i, s in enumerate(spans)]
@@ -299,7 +337,9 @@ def _episode_markdown(ep: Episode) -> str:
         k = ", ".join(f"{v:.2f}" for v in cam.intrinsics) if cam.intrinsics else "unknown"
         lines.append(f"| {cam.role} | {cam.width}×{cam.height} | {k} |")
     if ep.subtasks:
-        lines += ["", "| subtask | frames |", "|---|---|"] + [f"| {s.text} | {s.start}–{s.end - 1} |" for s in ep.subtasks]
+        lines += ["", "| subtask | frames |", "|---|---|"] + [
+            f"| {s.text} | {s.start}–{s.end - 1} |" for s in ep.subtasks
+        ]
     return "\n".join(lines)
 
 
@@ -336,30 +376,57 @@ def _log_window(rec: rr.RecordingStream, ep: Episode, t: int, timeline: _Timelin
         pose = w.camera_history[0, i, :7]
         rec.log(path, rr.Transform3D(translation=pose[:3], quaternion=pose[3:7]), static=True)
         if front is not None and front.intrinsics is not None:
-            rec.log(path, rr.Pinhole(image_from_camera=front.image_from_camera(), resolution=[front.width, front.height], camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=IMAGE_PLANE_DISTANCE), static=True)
+            rec.log(
+                path,
+                rr.Pinhole(
+                    image_from_camera=front.image_from_camera(),
+                    resolution=[front.width, front.height],
+                    camera_xyz=rr.ViewCoordinates.RDF,
+                    image_plane_distance=IMAGE_PLANE_DISTANCE,
+                ),
+                static=True,
+            )
         if front_video is not None:
             timestamp = rr.components.VideoTimestamp(nanoseconds=int(logged.video_pts_ns["front"][frame]))
-            rec.log(f"{path}/video", rr.VideoFrameReference(timestamp=timestamp, video_reference=front_video), static=True)
+            rec.log(
+                f"{path}/video", rr.VideoFrameReference(timestamp=timestamp, video_reference=front_video), static=True
+            )
         logged.window_history.append(path)
 
     if w.anchor_found[0]:
         position = int(np.flatnonzero(w.camera_history_valid[0])[0])  # the anchor rule: earliest usable
         pose = w.camera_history[0, position, :7]
-        rec.log("window/anchor", rr.Transform3D(translation=pose[:3], quaternion=pose[3:7]), rr.TransformAxes3D(2 * AXIS_LENGTH), static=True)
+        rec.log(
+            "window/anchor",
+            rr.Transform3D(translation=pose[:3], quaternion=pose[3:7]),
+            rr.TransformAxes3D(2 * AXIS_LENGTH),
+            static=True,
+        )
 
     for block, dims in POSE_BLOCKS.items():
         if w.state_mask[0, dims].all():
             pose = w.state[0, dims]
-            rec.log(f"window/state/{block}", rr.Transform3D(translation=pose[:3], quaternion=pose[3:7]), rr.TransformAxes3D(AXIS_LENGTH), static=True)
+            rec.log(
+                f"window/state/{block}",
+                rr.Transform3D(translation=pose[:3], quaternion=pose[3:7]),
+                rr.TransformAxes3D(AXIS_LENGTH),
+                static=True,
+            )
         valid = w.action_mask[0][:, dims].all(axis=1)
         if valid.any():
             positions = w.action[0][:, dims][:, :3]
             fade = np.linspace(1.0, 0.35, len(positions))[valid, None]  # later steps of the chunk paler
             colors = (np.array(BLOCK_COLORS[block]) * fade).astype(np.uint8)
-            rec.log(f"window/action_chunk/{block}", rr.Points3D(positions[valid], colors=colors, radii=[0.004]), static=True)
+            rec.log(
+                f"window/action_chunk/{block}", rr.Points3D(positions[valid], colors=colors, radii=[0.004]), static=True
+            )
             strips = _path_strips(positions, valid)
             if strips is not None:
-                rec.log(f"window/action_chunk/{block}", rr.LineStrips3D(strips, colors=[BLOCK_COLORS[block]], radii=[TRAJECTORY_RADIUS]), static=True)
+                rec.log(
+                    f"window/action_chunk/{block}",
+                    rr.LineStrips3D(strips, colors=[BLOCK_COLORS[block]], radii=[TRAJECTORY_RADIUS]),
+                    static=True,
+                )
 
     # The chunk as series on the episode's own frames t … t+K−1, so it lines up with the raw action.
     inside = np.flatnonzero(index.chunk_valid[0])
@@ -370,20 +437,39 @@ def _log_window(rec: rr.RecordingStream, ep: Episode, t: int, timeline: _Timelin
             continue
         path = "window/" + series_path("action", name)
         block, field_name = name.split(".", 1)
-        rec.log(path, rr.SeriesLines(names=[f"window action {name}"], colors=[FIELD_COLORS[field_name]], widths=[2.0]), static=True)
-        rec.send_columns(path, indexes=timeline.at(index.chunk[0, steps]), columns=rr.Scalars.columns(scalars=w.action[0, steps, dim]))
+        rec.log(
+            path,
+            rr.SeriesLines(names=[f"window action {name}"], colors=[FIELD_COLORS[field_name]], widths=[2.0]),
+            static=True,
+        )
+        rec.send_columns(
+            path,
+            indexes=timeline.at(index.chunk[0, steps]),
+            columns=rr.Scalars.columns(scalars=w.action[0, steps, dim]),
+        )
 
     history = ", ".join(
-        f"{_offset_name(o)} = frame {int(index.history[0, i])}{'' if w.camera_history_valid[0, i] else ' (padding/invalid)'}"
+        f"{_offset_name(o)} = frame {int(index.history[0, i])}"
+        f"{'' if w.camera_history_valid[0, i] else ' (padding/invalid)'}"
         for i, o in enumerate(spec.history_offsets)
     )
-    anchor = f"frame {int(index.anchor[0])}" if w.anchor_found[0] else "none (no valid history camera pose: pose supervision dropped)"
+    anchor = (
+        f"frame {int(index.anchor[0])}"
+        if w.anchor_found[0]
+        else "none (no valid history camera pose: pose supervision dropped)"
+    )
+    pose_frame = (
+        "the anchor camera (OpenCV optical), re-anchored"
+        if ep.reanchored
+        else "the robot frame (robots are not re-anchored)"
+    )
     summary = [
         f"## training window at frame {t}",
         f"- history ({len(spec.history_offsets)} front-camera frames): {history}",
         f"- anchor: {anchor}",
-        f"- frame of every pose here: {'the anchor camera (OpenCV optical), re-anchored' if ep.reanchored else 'the robot frame (robots are not re-anchored)'}",
-        f"- action chunk: frames {t}–{t + spec.chunk_length - 1} ({len(chunk_frames)} inside the episode, {spec.chunk_length - len(chunk_frames)} padding)",
+        f"- frame of every pose here: {pose_frame}",
+        f"- action chunk: frames {t}–{t + spec.chunk_length - 1} ({len(chunk_frames)} inside the episode, "
+        f"{spec.chunk_length - len(chunk_frames)} padding)",
     ]
     rec.log("window/summary", rr.TextDocument("\n".join(summary), media_type=rr.MediaType.MARKDOWN), static=True)
 
@@ -396,10 +482,17 @@ def build_blueprint(ep: Episode, logged: Logged) -> rrb.Blueprint:
     spatial = [rrb.Spatial3DView(origin="world", name=f"3D: {ep.reference_frame or 'reference frame'}")]
     if logged.window_frame is not None:
         spatial.append(rrb.Spatial3DView(origin="window", name=f"training window t={logged.window_frame}"))
-    cameras = rrb.Horizontal(*[rrb.Spatial2DView(origin=path, name=role) for role, path in logged.camera_paths.items()], name="cameras")
+    cameras = rrb.Horizontal(
+        *[rrb.Spatial2DView(origin=path, name=role) for role, path in logged.camera_paths.items()], name="cameras"
+    )
     below = [cameras]
     if logged.window_history:
-        below.append(rrb.Horizontal(*[rrb.Spatial2DView(origin=p, name=f"history {p.rsplit('/', 1)[1]}") for p in logged.window_history], name="window history"))
+        below.append(
+            rrb.Horizontal(
+                *[rrb.Spatial2DView(origin=p, name=f"history {p.rsplit('/', 1)[1]}") for p in logged.window_history],
+                name="window history",
+            )
+        )
 
     series = []
     for name, blocks in SERIES_GROUPS:
@@ -410,13 +503,22 @@ def build_blueprint(ep: Episode, logged: Logged) -> rrb.Blueprint:
         series.append(rrb.TimeSeriesView(origin="plots/base_velocity", name="base (v, ω)"))
     if logged.window_frame is not None:
         series.append(rrb.TimeSeriesView(origin="window/plots", name=f"window action chunk t={logged.window_frame}"))
-    text = [rrb.TextLogView(origin="text", name="task and subtasks"), rrb.TextDocumentView(origin="episode", name="episode")]
+    text = [
+        rrb.TextLogView(origin="text", name="task and subtasks"),
+        rrb.TextDocumentView(origin="episode", name="episode"),
+    ]
     if logged.window_frame is not None:
         text.append(rrb.TextDocumentView(origin="window/summary", name="window"))
 
     window_tab = len(spatial) - 1  # open on the window when one was asked for
-    left = rrb.Vertical(rrb.Tabs(*spatial, active_tab=window_tab), rrb.Tabs(*below, active_tab=len(below) - 1), row_shares=[3, 2])
-    right = rrb.Vertical(rrb.Tabs(*series, active_tab=len(series) - 1 if logged.window_frame is not None else 0), rrb.Tabs(*text), row_shares=[3, 1])
+    left = rrb.Vertical(
+        rrb.Tabs(*spatial, active_tab=window_tab), rrb.Tabs(*below, active_tab=len(below) - 1), row_shares=[3, 2]
+    )
+    right = rrb.Vertical(
+        rrb.Tabs(*series, active_tab=len(series) - 1 if logged.window_frame is not None else 0),
+        rrb.Tabs(*text),
+        row_shares=[3, 1],
+    )
     return rrb.Blueprint(
         rrb.Horizontal(left, right, column_shares=[3, 2]),
         rrb.TimePanel(timeline=FRAME_TIMELINE, fps=float(ep.fps), state="expanded"),

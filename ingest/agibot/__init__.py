@@ -34,7 +34,9 @@ def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[i
         if tasks and task_id not in tasks:
             continue
         episode_id = f"{SOURCE}/{safe_native_id(f'{task_id if task_id is not None else "unknown"}-{eid}')}"
-        anchor = files.proprio or next(iter(files.videos.values()), None) or next(iter(files.camera_params.values()), None)
+        anchor = (
+            files.proprio or next(iter(files.videos.values()), None) or next(iter(files.camera_params.values()), None)
+        )
         jobs.append(
             AgibotJob(
                 input_path=anchor.label if anchor else f"episode {eid}",
@@ -74,31 +76,9 @@ def _task_ids(text: str) -> set[int]:
         raise argparse.ArgumentTypeError(f"must be comma-separated integers, got {text!r}") from None
 
 
-def _convert(job):
-    from ingest.agibot.convert import convert
-
-    return convert(job)
-
-
-CONVERTER = Converter(
-    name=SOURCE,
-    help="AgiBot World Alpha/Beta releases (extracted folders or the Hub's .tar shards)",
-    description=(
-        "Ingest an AgiBot World release: task_info/, observations/, proprio_stats/, parameters/ (either "
-        "parameters nesting), extracted or as the published .tar shards (members are read in place; names "
-        "that are absolute or climb out with '..' are refused). Flange poses (xyzw) and the head camera's "
-        "aligned extrinsics become the 23-D state; commands placed by their action/*/index arrays become the "
-        "action, masked where never sent. head_color/hand_left_color/hand_right_color are copied (never "
-        "re-encoded) as front/left_wrist/right_wrist; other streams are listed in the catalog. "
-        "Simulation (DigitalWorld) files and episodes whose action is longer than their state are refused."
-    ),
-    inputs_metavar="ROOT",
-    inputs_help="release folder(s) or .tar shard(s)",
-    settings_file=Path(__file__).with_name("default_agibot.toml"),
-    settings_aliases=("--config",),
+CONVERTER = Converter.declare(
+    __name__,
     load_settings=load_config,
     plan=plan_jobs,
-    convert=_convert,
-    nothing_found=lambda paths, config: f"no AgiBot episodes found under {' '.join(map(str, paths))}",
     options=(Option("--tasks", "only these task ids (comma separated)", {"metavar": "ID,...", "type": _task_ids}),),
 )

@@ -4,8 +4,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 import schemas
 from core.settings import load_settings, unit_quaternion_pose
 from ingest.agibot.errors import AgibotConfigError
@@ -44,7 +42,9 @@ def load_config(path: str | Path | None = None) -> AgibotConfig:
         cameras = {str(k): str(v) for k, v in data["cameras"].items()}
         unknown = set(cameras) - set(schemas.CAMERA_ROLES)
         if unknown or "front" not in cameras:
-            raise AgibotConfigError(f"{source}: [cameras] needs 'front' and only roles {schemas.CAMERA_ROLES}, got {sorted(cameras)}")
+            raise AgibotConfigError(
+                f"{source}: [cameras] needs 'front' and only roles {schemas.CAMERA_ROLES}, got {sorted(cameras)}"
+            )
         full = float(data["gripper"]["full_opening_mm"])
         if not full > 0:
             raise AgibotConfigError(f"{source}: gripper.full_opening_mm must be > 0")

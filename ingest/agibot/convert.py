@@ -17,16 +17,16 @@ Frames are the source's own 30 Hz frames: camera frame k is row k, and each mp4 
 
 import json
 from dataclasses import dataclass
-from typing import ClassVar
 from pathlib import Path
+from typing import ClassVar
 
 import h5py
 import numpy as np
 import pyarrow as pa
 
 import schemas
-from core.workspace import Workspace
 from core.video import VideoError, probe
+from core.workspace import Workspace
 from ingest.agibot.config import AgibotConfig
 from ingest.agibot.errors import (
     ActionLongerThanStateError,
@@ -49,7 +49,6 @@ from ingest.common import (
     write_episode,
 )
 from ingest.converter import EpisodeJob, Outcome
-from ingest.errors import IngestError
 from transforms import se3
 
 SOURCE = "agibot"
@@ -90,7 +89,11 @@ def convert(job: AgibotJob) -> Outcome:
     """One episode of the release (`ingest.converter.ingest_episode` runs it and locates its errors)."""
     files, cfg = job.files, job.config
     if files.unsafe_members:
-        tail = " — nothing of this episode was ingested" if files.episode_id >= 0 else " — these members name no episode and were skipped"
+        tail = (
+            " — nothing of this episode was ingested"
+            if files.episode_id >= 0
+            else " — these members name no episode and were skipped"
+        )
         raise TarMemberError("; ".join(files.unsafe_members) + tail)
     if files.proprio is None:
         raise MissingFileError("no proprio_stats.h5 for this episode in the release")
@@ -224,7 +227,9 @@ def _placed(h5, key: str, index_keys: list[str], n: int, label: str) -> tuple[np
         return None, np.zeros(n, dtype=bool)
     m = len(values)
     if m > n:
-        raise ActionLongerThanStateError(f"{label}: /{key} has {m} rows but the state has {n} (a known dirty AgiBot episode)")
+        raise ActionLongerThanStateError(
+            f"{label}: /{key} has {m} rows but the state has {n} (a known dirty AgiBot episode)"
+        )
     index = None
     for index_key in index_keys:
         idx = _dataset(h5, index_key, label, required=False)
@@ -283,12 +288,19 @@ def _episode_arrays(h5, files: EpisodeFiles, cfg: AgibotConfig, front: CameraFil
     if np.any(np.diff(ts) <= 0):
         row = int(np.argmax(np.diff(ts) <= 0))
         raise H5LayoutError(f"{label}: /timestamp does not increase at frame {row + 1}")
-    pos = _shaped(np.asarray(_dataset(h5, "state/end/position", label), np.float64), (n, 2, 3), "state/end/position", label)
-    quat = _shaped(np.asarray(_dataset(h5, "state/end/orientation", label), np.float64), (n, 2, 4), "state/end/orientation", label)
+    pos = _shaped(
+        np.asarray(_dataset(h5, "state/end/position", label), np.float64), (n, 2, 3), "state/end/position", label
+    )
+    quat = _shaped(
+        np.asarray(_dataset(h5, "state/end/orientation", label), np.float64), (n, 2, 4), "state/end/orientation", label
+    )
     _unit_quaternions(quat, np.ones(n, dtype=bool), "state/end/orientation", label)
     effector = np.asarray(_dataset(h5, "state/effector/position", label), np.float64)
     if effector.ndim != 2 or len(effector) != n or effector.shape[1] not in (2, 12):
-        raise H5LayoutError(f"{label}: /state/effector/position has shape {list(effector.shape)}, expected [N, 2] (grippers) or [N, 12] (hands)")
+        raise H5LayoutError(
+            f"{label}: /state/effector/position has shape {list(effector.shape)}, "
+            "expected [N, 2] (grippers) or [N, 12] (hands)"
+        )
     has_gripper = effector.shape[1] == 2
 
     tools = [cfg.left_tool_pose, cfg.right_tool_pose]
@@ -373,15 +385,20 @@ def _raw_columns(h5, label: str, n: int, ts: np.ndarray, effector: np.ndarray) -
         "agibot.timestamp_ns": pa.array(ts),
         "agibot.state.joint.position": fixed_list(_raw(h5, "state/joint/position", label, n, 14)),
         "agibot.state.effector.position": pa.ListArray.from_arrays(
-            pa.array(np.arange(0, effector32.size + 1, effector32.shape[1], dtype=np.int32)), pa.array(effector32.reshape(-1))
+            pa.array(np.arange(0, effector32.size + 1, effector32.shape[1], dtype=np.int32)),
+            pa.array(effector32.reshape(-1)),
         ),
         "agibot.state.head.position": fixed_list(_raw(h5, "state/head/position", label, n, 2)),
         "agibot.state.waist.position": fixed_list(_raw(h5, "state/waist/position", label, n, 2)),
         "agibot.state.robot.position": fixed_list(_raw(h5, "state/robot/position", label, n, 3)),
         "agibot.state.robot.orientation": fixed_list(_raw(h5, "state/robot/orientation", label, n, 4)),
-        "agibot.action.joint.position": fixed_list(joint_cmd.reshape(n, -1) if joint_cmd is not None else np.zeros((n, 14))),
+        "agibot.action.joint.position": fixed_list(
+            joint_cmd.reshape(n, -1) if joint_cmd is not None else np.zeros((n, 14))
+        ),
         "agibot.action.joint.valid": pa.array(joint_valid),
-        "agibot.action.head.position": fixed_list(head_cmd.reshape(n, -1) if head_cmd is not None else np.zeros((n, 2))),
+        "agibot.action.head.position": fixed_list(
+            head_cmd.reshape(n, -1) if head_cmd is not None else np.zeros((n, 2))
+        ),
         "agibot.action.head.valid": pa.array(head_valid),
     }
 
@@ -428,9 +445,13 @@ def _head_camera(files: EpisodeFiles, cfg: AgibotConfig, n: int) -> tuple[np.nda
         rot = np.array([e["extrinsic"]["rotation_matrix"] for e in entries], dtype=np.float64)
         trans = np.array([e["extrinsic"]["translation_vector"] for e in entries], dtype=np.float64)
     except (KeyError, TypeError, ValueError) as exc:
-        raise CameraParameterError(f"{ref.label}: expected extrinsic.rotation_matrix (3x3) and translation_vector (3) per frame ({exc})") from exc
+        raise CameraParameterError(
+            f"{ref.label}: expected extrinsic.rotation_matrix (3x3) and translation_vector (3) per frame ({exc})"
+        ) from exc
     if rot.shape != (n, 3, 3) or trans.reshape(n, -1).shape != (n, 3):
-        raise CameraParameterError(f"{ref.label}: rotation {list(rot.shape)}, translation {list(trans.shape)}; expected [N,3,3], [N,3]")
+        raise CameraParameterError(
+            f"{ref.label}: rotation {list(rot.shape)}, translation {list(trans.shape)}; expected [N,3,3], [N,3]"
+        )
     orthonormal = np.abs(np.einsum("nji,njk->nik", rot, rot) - np.eye(3)).max(axis=(1, 2)) < 1e-3
     proper = np.abs(np.linalg.det(rot) - 1.0) < 1e-3
     if not np.all(orthonormal & proper):

@@ -20,7 +20,9 @@ def episode_ids(bags: list[Path]) -> dict[Path, str]:
     return {b: f"{SOURCE}/{names[b]}" for b in bags}
 
 
-def plan_jobs(paths, workspace: Workspace, rig: Rig, *, codec: str = "av1", force: bool = False, task: str | None = None):
+def plan_jobs(
+    paths, workspace: Workspace, rig: Rig, *, codec: str = "av1", force: bool = False, task: str | None = None
+):
     from ingest.amp.convert import AmpJob
 
     bags = find_bags(paths)
@@ -40,37 +42,22 @@ def plan_jobs(paths, workspace: Workspace, rig: Rig, *, codec: str = "av1", forc
     ]
 
 
-def _convert(job):
-    from ingest.amp.convert import convert
-
-    return convert(job)
-
-
 def _load_rig(path):
     from ingest.amp.rig import load_rig
 
     return load_rig(path)
 
 
-CONVERTER = Converter(
-    name=SOURCE,
-    help="AMP ROS bags (ROS 1 .bag, ROS 2 folders, .mcap, .db3)",
-    description=(
-        "Ingest AMP ROS bags: one bag (or rosbag2 folder) = one episode. Cameras are synchronised to the "
-        "rig's fps grid and encoded once into media/amp/<episode>/<camera>.mp4; joints are interpolated, "
-        "poses computed by Piper forward kinematics in F_U and stored as the 23-D state/action. "
-        "Episodes already ingested from the same bytes are skipped unless --force."
-    ),
-    inputs_metavar="PATH",
-    inputs_help="bag files, rosbag2 folders, or folders holding them (searched recursively)",
-    settings_file=Path(__file__).with_name("default_rig.toml"),
-    settings_aliases=("--rig",),
+CONVERTER = Converter.declare(
+    __name__,
     load_settings=_load_rig,
     plan=plan_jobs,
-    convert=_convert,
-    nothing_found=lambda paths, rig: f"no bags found under {' '.join(map(str, paths))}",
     options=(
-        Option("--codec", "video codec (default av1, LeRobot's default; h264 encodes ~3x faster)", {"choices": ("av1", "h264"), "default": "av1"}),
+        Option(
+            "--codec",
+            "video codec (default av1, LeRobot's default; h264 encodes ~3x faster)",
+            {"choices": ("av1", "h264"), "default": "av1"},
+        ),
         Option("--task", "instruction text stored for every episode of this run"),
     ),
     video_error=BagReadError,

@@ -8,10 +8,10 @@ episode's decoded video is never held in memory.
 
 import hashlib
 from dataclasses import dataclass
-from typing import ClassVar
 from datetime import UTC, datetime
 from functools import partial
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pyarrow as pa
@@ -19,10 +19,9 @@ from rosbags.highlevel import AnyReader
 
 import schemas
 from core import __version__
-from core.workspace import Workspace
-from transforms.quality import episode_quality
 from core.tags import tag_episode
 from core.video import StreamEncoder, VideoError, codec_by_name, media_facts
+from core.workspace import Workspace
 from ingest.amp import messages as m
 from ingest.amp.bag import bag_files, open_bag
 from ingest.amp.errors import (
@@ -38,6 +37,7 @@ from ingest.amp.rig import ARMS, Rig
 from ingest.converter import EpisodeJob, Outcome
 from ingest.errors import IngestError
 from transforms import se3, sync
+from transforms.quality import episode_quality
 
 SOURCE = "amp"
 CONVERTER_VERSION = f"activescale-amp/{__version__}"
@@ -165,9 +165,9 @@ def _resolve_connections(reader: AnyReader, rig: Rig) -> dict[str, object]:
     for c in reader.connections:
         by_topic.setdefault(c.topic, c)
     wanted = {
-        **{role: m.IMAGE_TYPES for role in schemas.CAMERA_ROLES},
+        **dict.fromkeys(schemas.CAMERA_ROLES, m.IMAGE_TYPES),
         **{f"{role}_info": (m.CAMERA_INFO,) for role in schemas.CAMERA_ROLES},
-        **{arm: (m.JOINT_STATE,) for arm in REQUIRED_SIGNALS},
+        **dict.fromkeys(REQUIRED_SIGNALS, (m.JOINT_STATE,)),
         **{f"{arm}_command": (m.JOINT_STATE,) for arm in REQUIRED_SIGNALS},
         "base": m.BASE_TYPES,
     }
@@ -245,8 +245,7 @@ def _build_grid(streams: dict[str, _Stream], rig: Rig):
     duration = (end - start) / sync.NS_PER_S
     if duration < rig.min_duration_s:
         raise EpisodeTooShortError(
-            f"only {max(duration, 0.0):.2f} s of data common to all required streams "
-            f"(minimum {rig.min_duration_s:g} s)"
+            f"only {max(duration, 0.0):.2f} s of data common to all required streams (minimum {rig.min_duration_s:g} s)"
         )
     grid = sync.make_grid(start, end, rig.fps)
     matches = {
@@ -335,8 +334,12 @@ def _frame_columns(streams, intrinsics, grid, matches, rig: Rig):
         base_velocity = np.zeros((n, 2))
         base_valid = np.zeros(n, dtype=bool)
 
-    pos_jump = max(float(np.max(np.linalg.norm(np.diff(p[:, :3], axis=0), axis=1), initial=0.0)) for p in poses.values())
-    rot_jump = max(float(np.max(se3.rotation_angle_between(p[1:, 3:], p[:-1, 3:]), initial=0.0)) for p in poses.values())
+    pos_jump = max(
+        float(np.max(np.linalg.norm(np.diff(p[:, :3], axis=0), axis=1), initial=0.0)) for p in poses.values()
+    )
+    rot_jump = max(
+        float(np.max(se3.rotation_angle_between(p[1:, 3:], p[:-1, 3:]), initial=0.0)) for p in poses.values()
+    )
     errors = np.concatenate([matches[r].error_ns for r in schemas.CAMERA_ROLES]) / 1e6
     quality = {
         "camera_pose_valid_fraction": 1.0,
@@ -415,7 +418,9 @@ def _decoded_image(msg, conn, cam: m.Intrinsics) -> tuple[np.ndarray, str]:
     return image, pix_fmt
 
 
-def _encode_cameras(reader, conns, streams, intrinsics, matches, media_tmp: Path, media_rel: str, rig: Rig, codec_name: str):
+def _encode_cameras(
+    reader, conns, streams, intrinsics, matches, media_tmp: Path, media_rel: str, rig: Rig, codec_name: str
+):
     codec = codec_by_name(codec_name)
     n = len(next(iter(matches.values())).index)
     uses = {
@@ -427,7 +432,9 @@ def _encode_cameras(reader, conns, streams, intrinsics, matches, media_tmp: Path
     try:
         for role in schemas.CAMERA_ROLES:
             cam = intrinsics[role]
-            encoders[role] = StreamEncoder(media_tmp / f"{role}.mp4", cam.width, cam.height, rig.fps, codec, queue_size=32)
+            encoders[role] = StreamEncoder(
+                media_tmp / f"{role}.mp4", cam.width, cam.height, rig.fps, codec, queue_size=32
+            )
         image_conns = [conns[r] for r in schemas.CAMERA_ROLES]
         try:
             for conn, _, raw in reader.messages(connections=image_conns):

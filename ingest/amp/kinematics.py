@@ -4,7 +4,7 @@
 Piper_ros_moveit (older firmware, ≡ SDK DH "old"). They differ by about 1 cm (amp_ros.md §2.6).
 """
 
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 
 import numpy as np
@@ -38,6 +38,6 @@ class PiperKinematics:
         return out
 
 
-@lru_cache(maxsize=None)
+@cache
 def piper(variant: str) -> PiperKinematics:
     return PiperKinematics(variant)

@@ -8,8 +8,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from core.settings import load_settings, unit_quaternion_pose
 from ingest.amp.errors import RigError
 from schemas import CAMERA_ROLES

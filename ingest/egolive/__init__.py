@@ -15,8 +15,8 @@ from pathlib import Path
 
 from core.workspace import Workspace, unique_native_ids
 from ingest.converter import Converter
-from ingest.errors import InputNotFoundError
 from ingest.egolive.layout import Layout, load_layout
+from ingest.errors import InputNotFoundError
 
 SOURCE = "egolive"
 
@@ -61,31 +61,8 @@ def plan_jobs(paths, workspace: Workspace, layout: Layout, *, force: bool = Fals
     return jobs
 
 
-def _convert(job):
-    from ingest.egolive.convert import convert
-
-    return convert(job)
-
-
-CONVERTER = Converter(
-    name=SOURCE,
-    help="EgoLive episode folders, read with the project's ASSUMED layout (ingest/egolive/layout.toml)",
-    description=(
-        "Ingest EgoLive episode folders (the layout's folder_glob, default episode_*, searched under each ROOT), "
-        "id egolive/<folder>. EgoLive's on-disk format is NOT public: file names, keys, columns, quaternion "
-        "order and frames come from the project's assumed layout, ingest/egolive/layout.toml "
-        "(`activescale settings egolive` prints it); pass your edited copy with --settings FILE once the real "
-        "release is known. 60 fps becomes 30 by taking every 2nd left-video frame (encoded once to AV1 as "
-        "front; the right camera is listed in the catalog only); wrist and camera poses (world/SLAM frame, "
-        "xyzw) are interpolated at those frames' times, masked where tracking dropped out; grippers masked; "
-        "action = next frame. Episodes already ingested from the same bytes and layout are skipped unless --force."
-    ),
-    inputs_metavar="ROOT",
-    inputs_help="episode folders, or folders holding them",
-    settings_file=Path(__file__).with_name("layout.toml"),
-    settings_aliases=("--layout",),
+CONVERTER = Converter.declare(
+    __name__,
     load_settings=load_layout,
     plan=plan_jobs,
-    convert=_convert,
-    nothing_found=lambda paths, layout: f"no EgoLive episode folders ({layout.folder_glob}) found under {' '.join(map(str, paths))}",
 )

@@ -29,8 +29,8 @@ published format; see layout.toml); this module only resamples and maps onto the
 import io
 import logging
 from dataclasses import dataclass
-from typing import ClassVar
 from pathlib import Path
+from typing import ClassVar
 
 import av
 import numpy as np
@@ -39,8 +39,8 @@ from scipy.spatial.transform import Rotation
 
 import schemas
 from core import __version__
-from core.workspace import Workspace
 from core.video import CODECS, StreamEncoder, VideoError, probe
+from core.workspace import Workspace
 from ingest.common import (
     CameraFile,
     EpisodeArrays,
@@ -51,10 +51,9 @@ from ingest.common import (
     spans_to_subtask_index,
     write_episode,
 )
+from ingest.converter import EpisodeJob, Outcome
 from ingest.egolive.errors import CorruptVideoError, FrameCountMismatchError, FrameRateError, TrajectoryCoverageError
 from ingest.egolive.layout import HAND_SIDES, KEYPOINTS, MANO_PARTS, EpisodeFolder, HandTrack, Layout, PoseTrack, Span
-from ingest.errors import IngestError
-from ingest.converter import EpisodeJob, Outcome
 from transforms import se3
 
 SOURCE = "egolive"
@@ -107,7 +106,8 @@ def convert(job: EgoliveJob) -> Outcome:
     source_fps = info.fps or layout.source_fps
     if source_fps % layout.target_fps:
         raise FrameRateError(
-            f"{folder.file('meta')}: source fps {source_fps} is not a whole multiple of the target fps {layout.target_fps} "
+            f"{folder.file('meta')}: source fps {source_fps} is not a whole multiple of the target fps "
+            f"{layout.target_fps} "
             "(frames are taken by selection; set [timing].target_fps in the layout)"
         )
     step = source_fps // layout.target_fps
@@ -122,7 +122,8 @@ def convert(job: EgoliveJob) -> Outcome:
     frame_ns = folder.frame_timestamps()
     if video.frame_count != len(frame_ns):
         raise FrameCountMismatchError(
-            f"{left_video}: {video.frame_count} video frames but {folder.file('frame_timestamps')} has {len(frame_ns)} timestamps"
+            f"{left_video}: {video.frame_count} video frames but {folder.file('frame_timestamps')} "
+            f"has {len(frame_ns)} timestamps"
         )
 
     source_index = np.arange(0, len(frame_ns), step)
@@ -152,7 +153,11 @@ def convert(job: EgoliveJob) -> Outcome:
         wrist, ok, keypoints, mano = _resample_hand(hand, query_ns, max_gap_ns, cam_pose, cam_ok)
         state[:, HAND_BLOCKS[side]], state_mask[:, HAND_BLOCKS[side]] = wrist, ok[:, None]
         kp_ok = ok & (keypoints is not None)
-        kp = np.where(kp_ok[:, None], keypoints.reshape(n, -1), 0.0) if keypoints is not None else np.zeros((n, KEYPOINTS * 3))
+        kp = (
+            np.where(kp_ok[:, None], keypoints.reshape(n, -1), 0.0)
+            if keypoints is not None
+            else np.zeros((n, KEYPOINTS * 3))
+        )
         extra[f"egolive.{side}_hand.keypoints_3d"] = fixed_list(kp)
         extra[f"egolive.{side}_hand.keypoints_valid"] = pa.array(kp_ok)
         for part in MANO_PARTS:
@@ -162,7 +167,9 @@ def convert(job: EgoliveJob) -> Outcome:
 
     fov_y, fov_x = intrinsics.fov
     camera_pose = np.concatenate([cam_pose, np.tile([fov_y, fov_x], (n, 1))], axis=1)
-    spans = convert_spans(folder.subtasks(), len(frame_ns), step, label=str(folder.file("subtasks")), episode=job.episode_id)
+    spans = convert_spans(
+        folder.subtasks(), len(frame_ns), step, label=str(folder.file("subtasks")), episode=job.episode_id
+    )
     arrays = EpisodeArrays(
         state=state,
         state_mask=state_mask,
@@ -272,7 +279,9 @@ def _resample_hand(hand: HandTrack, query_ns, max_gap_ns, cam_pose, cam_ok):
             t_world_cam = se3.pose_to_matrix(cam_pose[ok])
             wrist[ok] = se3.matrix_to_pose(se3.compose(t_world_cam, se3.pose_to_matrix(wrist[ok])))
             if keypoints is not None:
-                keypoints[ok] = np.einsum("nij,nkj->nki", t_world_cam[:, :3, :3], keypoints[ok]) + t_world_cam[:, None, :3, 3]
+                keypoints[ok] = (
+                    np.einsum("nij,nkj->nki", t_world_cam[:, :3, :3], keypoints[ok]) + t_world_cam[:, None, :3, 3]
+                )
     mano = {part: values[br.nearest] for part, values in (hand.mano or {}).items()}
     return wrist, ok, keypoints, mano
 
@@ -301,7 +310,9 @@ def convert_spans(spans: list[Span], source_frames: int, step: int, *, label: st
             continue
         start, end = -(-span.start // step), -(-span.end // step)
         if start >= end:
-            log.warning("%s: episode %s: subtask span %d %r covers no kept frame; dropped", label, episode, i, span.text)
+            log.warning(
+                "%s: episode %s: subtask span %d %r covers no kept frame; dropped", label, episode, i, span.text
+            )
             continue
         out.append({"start": start, "end": end, "text": span.text, "skill": None})
     return out
@@ -329,7 +340,9 @@ def _front_producer(path: Path, step: int, expected: int, fps: int):
                     encoder.write_deferred(lambda f=frame: (f.to_ndarray(format="rgb24"), "rgb24"))
                     kept += 1
             if kept != expected:
-                raise CorruptVideoError(f"{path}: decoded {kept} of the {expected} frames to keep (truncated or corrupt video)")
+                raise CorruptVideoError(
+                    f"{path}: decoded {kept} of the {expected} frames to keep (truncated or corrupt video)"
+                )
             encoder.close()
             encoder = None
         except av.FFmpegError as exc:

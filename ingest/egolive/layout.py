@@ -162,7 +162,7 @@ def _unit(value: Any, where: str) -> int:
 def _csv(section: dict, where: str) -> CsvLayout:
     delimiter = section["delimiter"]
     if not isinstance(delimiter, str) or not delimiter:
-        raise LayoutFileError(f"{where}.delimiter must be a character or \"whitespace\", got {delimiter!r}")
+        raise LayoutFileError(f'{where}.delimiter must be a character or "whitespace", got {delimiter!r}')
     return CsvLayout(None if delimiter == "whitespace" else delimiter, bool(section["header"]))
 
 
@@ -201,18 +201,26 @@ def _parse(data: dict, source: str) -> Layout:
     names = tuple((role, str(files[role])) for role in FILE_ROLES)
     optional = frozenset(str(r) for r in files.get("optional", []))
     if optional - set(OPTIONAL_ROLES):
-        raise LayoutFileError(f"{source}: [files].optional may list only {list(OPTIONAL_ROLES)}, got {sorted(optional)}")
+        raise LayoutFileError(
+            f"{source}: [files].optional may list only {list(OPTIONAL_ROLES)}, got {sorted(optional)}"
+        )
     timing = data["timing"]
     source_fps, target_fps = int(timing["source_fps"]), int(timing["target_fps"])
     if source_fps <= 0 or target_fps <= 0:
         raise LayoutFileError(f"{source}: [timing] fps must be positive")
     max_gap = float(timing["max_gap_source_frames"])
     if not max_gap >= 1.0:
-        raise LayoutFileError(f"{source}: [timing].max_gap_source_frames must be >= 1 (one source period), got {max_gap}")
+        raise LayoutFileError(
+            f"{source}: [timing].max_gap_source_frames must be >= 1 (one source period), got {max_gap}"
+        )
 
     ft = data["frame_timestamps"]
     ft_csv = _csv(ft, f"{source}: [frame_timestamps]")
-    frame_timestamps = FrameTimestampsLayout(ft_csv, _column(ft["column"], ft_csv, f"{source}: [frame_timestamps].column"), _unit(ft["unit"], f"{source}: [frame_timestamps].unit"))
+    frame_timestamps = FrameTimestampsLayout(
+        ft_csv,
+        _column(ft["column"], ft_csv, f"{source}: [frame_timestamps].column"),
+        _unit(ft["unit"], f"{source}: [frame_timestamps].unit"),
+    )
 
     cp = data["camera_pose"]
     cp_csv = _csv(cp, f"{source}: [camera_pose]")
@@ -224,7 +232,9 @@ def _parse(data: dict, source: str) -> Layout:
         position=_columns(cp["position"], 3, cp_csv, f"{source}: [camera_pose].position"),
         quaternion=_columns(cp["quaternion"], 4, cp_csv, f"{source}: [camera_pose].quaternion"),
         valid=None if valid == "" else _column(valid, cp_csv, f"{source}: [camera_pose].valid"),
-        trajectory_to_left_camera=_pose(cp["trajectory_to_left_camera"], f"{source}: [camera_pose].trajectory_to_left_camera"),
+        trajectory_to_left_camera=_pose(
+            cp["trajectory_to_left_camera"], f"{source}: [camera_pose].trajectory_to_left_camera"
+        ),
     )
 
     c = data["calib"]
@@ -238,7 +248,9 @@ def _parse(data: dict, source: str) -> Layout:
     if h["frame"] not in HAND_FRAMES:
         raise LayoutFileError(f"{source}: [hands].frame must be one of {HAND_FRAMES}, got {h['frame']!r}")
     if sorted(str(h["quat_order"])) != sorted("xyzw") or len(h["quat_order"]) != 4:
-        raise LayoutFileError(f"{source}: [hands].quat_order must be a permutation of 'xyzw' (e.g. 'wxyz'), got {h['quat_order']!r}")
+        raise LayoutFileError(
+            f"{source}: [hands].quat_order must be a permutation of 'xyzw' (e.g. 'wxyz'), got {h['quat_order']!r}"
+        )
     sides = h["sides"]
     hands = HandsLayout(
         timestamps=str(h["timestamps"]),
@@ -254,7 +266,9 @@ def _parse(data: dict, source: str) -> Layout:
         raise LayoutFileError(f"{source}: [hands].wrist_pose and [hands].valid must name keys")
 
     s = data["subtasks"]
-    subtasks = SubtasksLayout(str(s["list_key"]), str(s["start"]), str(s["end"]), str(s["text"]), bool(s["end_inclusive"]))
+    subtasks = SubtasksLayout(
+        str(s["list_key"]), str(s["start"]), str(s["end"]), str(s["text"]), bool(s["end_inclusive"])
+    )
     m = data["meta"]
     meta = MetaLayout(*(str(m[k]) for k in ("task", "domain", "scene", "fps", "licence")))
     return Layout(
@@ -379,7 +393,9 @@ class EpisodeFolder:
             return ""
 
         fps = data.get(keys.fps) if keys.fps else None
-        if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float)) or fps <= 0 or fps != int(fps)):
+        if fps is not None and (
+            isinstance(fps, bool) or not isinstance(fps, (int, float)) or fps <= 0 or fps != int(fps)
+        ):
             raise FileFormatError(f"{path}: {keys.fps!r} = {fps!r} is not a positive whole frame rate")
         return EpisodeInfo(
             task=text(keys.task, required=True),
@@ -408,7 +424,9 @@ class EpisodeFolder:
             try:
                 values[name] = float(entry[field_key])
             except (TypeError, ValueError) as exc:
-                raise FileFormatError(f"{path}: camera {key!r} {field_key!r} = {entry[field_key]!r} is not a number") from exc
+                raise FileFormatError(
+                    f"{path}: camera {key!r} {field_key!r} = {entry[field_key]!r} is not a number"
+                ) from exc
         if not (values["fx"] > 0 and values["fy"] > 0 and values["width"] > 0 and values["height"] > 0):
             raise FileFormatError(f"{path}: camera {key!r} needs positive fx, fy, width, height")
         width, height = video_size or (int(values["width"]), int(values["height"]))
@@ -464,7 +482,9 @@ class EpisodeFolder:
             header = [h.strip() for h in (lines[0].split(csv.delimiter) if csv.delimiter else lines[0].split())]
             missing = [c for c in columns if c not in header]
             if missing:
-                raise MissingKeyError(f"{path}: no column {', '.join(map(repr, missing))} in header {header} (the layout's [{role}])")
+                raise MissingKeyError(
+                    f"{path}: no column {', '.join(map(repr, missing))} in header {header} (the layout's [{role}])"
+                )
             index = [header.index(c) for c in columns]
             lines = lines[1:]
         else:
@@ -533,7 +553,9 @@ class EpisodeFolder:
             pose = _h5(f, pose_key, path).astype(np.float64)
             t = len(pose)
             if pose.ndim != 2 or pose.shape[1] != 7:
-                raise FileFormatError(f"{path}: /{pose_key} has shape {list(pose.shape)}, expected [T, 7] (xyz + quaternion)")
+                raise FileFormatError(
+                    f"{path}: /{pose_key} has shape {list(pose.shape)}, expected [T, 7] (xyz + quaternion)"
+                )
             if h.timestamps:
                 stamps = _monotonic(_h5(f, h.timestamps, path).astype(np.int64).reshape(-1), f"{path}:/{h.timestamps}")
                 if len(stamps) != t:
@@ -542,7 +564,7 @@ class EpisodeFolder:
                 if t != len(frame_ns):
                     raise FrameCountMismatchError(
                         f"{path}: /{pose_key} has {t} rows but the left video has {len(frame_ns)} frames "
-                        "(the layout's [hands].timestamps = \"\" means one row per video frame)"
+                        '(the layout\'s [hands].timestamps = "" means one row per video frame)'
                     )
                 stamps = frame_ns
             valid_key = h.key(h.valid, side)
@@ -558,7 +580,9 @@ class EpisodeFolder:
                 kp_key = h.key(h.keypoints_3d, side)
                 keypoints = _h5(f, kp_key, path).astype(np.float64)
                 if keypoints.shape != (t, KEYPOINTS, 3):
-                    raise FileFormatError(f"{path}: /{kp_key} has shape {list(keypoints.shape)}, expected [{t}, {KEYPOINTS}, 3]")
+                    raise FileFormatError(
+                        f"{path}: /{kp_key} has shape {list(keypoints.shape)}, expected [{t}, {KEYPOINTS}, 3]"
+                    )
                 bad = valid & ~np.isfinite(keypoints).all(axis=(1, 2))
                 if bad.any():
                     raise FileFormatError(f"{path}: /{kp_key} row {int(np.argmax(bad))} (marked valid) is not finite")
@@ -568,7 +592,9 @@ class EpisodeFolder:
                 if isinstance(node, h5py.Dataset):  # optional: absent keys are simply not kept
                     values = np.asarray(node[()], dtype=np.float32)
                     if len(values) != t:
-                        raise FileFormatError(f"{path}: /{h.key(template, side)} has {len(values)} rows, /{pose_key} has {t}")
+                        raise FileFormatError(
+                            f"{path}: /{h.key(template, side)} has {len(values)} rows, /{pose_key} has {t}"
+                        )
                     mano[part] = values.reshape(t, -1)
         poses = np.where(valid[:, None], pose, 0.0)
         return HandTrack(f"{path}:/{pose_key}", stamps, poses, valid, frame=h.frame, keypoints=keypoints, mano=mano)

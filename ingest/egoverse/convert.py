@@ -19,9 +19,9 @@ import json
 import logging
 import warnings
 from dataclasses import dataclass
-from typing import ClassVar
 from functools import partial
 from pathlib import Path
+from typing import ClassVar
 
 import cv2
 import numpy as np
@@ -30,8 +30,8 @@ import zarr
 from zarr.errors import UnstableSpecificationWarning
 
 import schemas
-from core.workspace import Workspace
 from core.video import StreamEncoder, codec_by_name
+from core.workspace import Workspace
 from ingest.common import (
     CameraFile,
     EpisodeArrays,
@@ -41,6 +41,7 @@ from ingest.common import (
     spans_to_subtask_index,
     write_episode,
 )
+from ingest.converter import EpisodeJob, Outcome
 from ingest.egoverse.config import EgoverseConfig
 from ingest.egoverse.errors import (
     EmbodimentError,
@@ -48,8 +49,6 @@ from ingest.egoverse.errors import (
     PoseQuaternionError,
     ZarrLayoutError,
 )
-from ingest.errors import IngestError
-from ingest.converter import EpisodeJob, Outcome
 from transforms import se3
 
 SOURCE = "egoverse"
@@ -156,7 +155,9 @@ def _decode(blob: bytes, frame: int, size: tuple[int, int]) -> tuple[np.ndarray,
     if image is None:
         raise ImageDecodeError(f"{IMAGE_KEY!r} frame {frame}: JPEG bytes do not decode")
     if image.shape[:2] != size:
-        raise ImageDecodeError(f"{IMAGE_KEY!r} frame {frame}: image is {image.shape[1]}x{image.shape[0]}, frame 0 is {size[1]}x{size[0]}")
+        raise ImageDecodeError(
+            f"{IMAGE_KEY!r} frame {frame}: image is {image.shape[1]}x{image.shape[0]}, frame 0 is {size[1]}x{size[0]}"
+        )
     return image, "bgr24"
 
 
@@ -188,7 +189,15 @@ def _spans(group, n: int, end_rule: str, label: str) -> list[dict]:
         if end_rule == "inclusive":
             end += 1
         if not (0 <= start < end <= n):
-            log.warning("%s: annotation %d %r dropped: span [%d, %d) is outside the episode's %d frames", label, i, text, start, end, n)
+            log.warning(
+                "%s: annotation %d %r dropped: span [%d, %d) is outside the episode's %d frames",
+                label,
+                i,
+                text,
+                start,
+                end,
+                n,
+            )
             continue
         out.append({"start": start, "end": end, "text": text, "skill": None})
     return out
@@ -230,10 +239,16 @@ def convert(job: EgoverseJob) -> Outcome:
             pose, tracked = _poses(rows, key, cfg.sentinel_threshold)
         state[:, block], mask[:, block] = pose, tracked[:, None]
         other_rows = _array(group, f"{side}.{HAND_KEYS[other]}", n, 7, required=False)
-        other_pose = _poses(other_rows, f"{side}.{HAND_KEYS[other]}", cfg.sentinel_threshold)[0] if other_rows is not None else np.zeros((n, 7))
+        other_pose = (
+            _poses(other_rows, f"{side}.{HAND_KEYS[other]}", cfg.sentinel_threshold)[0]
+            if other_rows is not None
+            else np.zeros((n, 7))
+        )
         keypoints = _array(group, f"{side}.obs_keypoints", n, 63, required=False)
         raw[f"egoverse.{side}.other_hand_pose"] = fixed_list(other_pose)
-        raw[f"egoverse.{side}.keypoints"] = fixed_list(np.where(tracked[:, None], keypoints, np.nan) if keypoints is not None else np.full((n, 63), np.nan))
+        raw[f"egoverse.{side}.keypoints"] = fixed_list(
+            np.where(tracked[:, None], keypoints, np.nan) if keypoints is not None else np.full((n, 63), np.nan)
+        )
         raw[f"egoverse.{side}.tracked"] = pa.array(tracked)
     head_rows = _array(group, "obs_head_pose", n, 7, required=False)  # Scale-style data has none
     if head_rows is not None:

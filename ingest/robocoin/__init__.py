@@ -10,9 +10,9 @@ import json
 from pathlib import Path
 
 from core.workspace import Workspace, safe_native_id, unique_native_ids
+from ingest.converter import Converter
 from ingest.errors import IngestError
 from ingest.robocoin.dataset import find_datasets, read_episodes, read_info
-from ingest.converter import Converter
 from ingest.robocoin.errors import DatasetLayoutError
 from ingest.robocoin.platforms import Platforms, load_platforms
 
@@ -79,34 +79,9 @@ def plan_jobs(paths, workspace: Workspace, platforms: Platforms | None = None, *
     return jobs
 
 
-def _convert(job):
-    from ingest.robocoin.convert import convert
-
-    return convert(job)
-
-
-CONVERTER = Converter(
-    name=SOURCE,
-    help="RoboCOIN releases (LeRobot v2.1 dataset folders, one per robot and task)",
-    description=(
-        "Ingest RoboCOIN datasets: every folder holding meta/info.json under each ROOT (searched recursively), "
-        "one workspace episode per line of its meta/episodes.jsonl, id robocoin/<folder>-<episode:06d>. "
-        "The unified end-effector poses (eef_sim_pose_*, xyz + extrinsic xyz Euler) become xyz + xyzw "
-        "quaternions of the 23-D state/action, gripper_open_scale_* (1 = open) the gripper openings; the "
-        "camera pose is masked (RoboCOIN has none), and so is an absent action column. Subtask and scene "
-        "indices become spans and texts from annotations/*.jsonl. mp4s are copied without re-encoding "
-        "(a codec LeRobot cannot decode is re-encoded once to AV1). Which video key is front/left_wrist/"
-        "right_wrist and which arms exist comes from the robot_type's entry in the shipped "
-        "ingest/robocoin/platforms.toml; add or override entries with --settings FILE (a user entry's cameras "
-        "table replaces the shipped one). Episodes already ingested from the same bytes are skipped unless --force."
-    ),
-    inputs_metavar="ROOT",
-    inputs_help="dataset folders, or folders holding them",
-    settings_file=Path(__file__).with_name("platforms.toml"),
-    settings_aliases=("--platforms",),
+CONVERTER = Converter.declare(
+    __name__,
     load_settings=load_platforms,
     plan=plan_jobs,
-    convert=_convert,
-    nothing_found=lambda paths, platforms: f"no RoboCOIN datasets (folders with meta/info.json) found under {' '.join(map(str, paths))}",
     planning_failure=DatasetLayoutError,
 )

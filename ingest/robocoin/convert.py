@@ -30,8 +30,8 @@ import json
 import os
 import tempfile
 from dataclasses import dataclass
-from typing import ClassVar
 from pathlib import Path
+from typing import ClassVar
 
 import av
 import numpy as np
@@ -42,8 +42,8 @@ from scipy.spatial.transform import Rotation
 
 import schemas
 from core import __version__
-from core.workspace import Workspace
 from core.video import CODECS, StreamEncoder, VideoError, probe
+from core.workspace import Workspace
 from ingest.common import (
     COPYABLE_CODECS,
     CameraFile,
@@ -54,7 +54,6 @@ from ingest.common import (
     spans_to_subtask_index,
     write_episode,
 )
-from ingest.errors import IngestError
 from ingest.converter import EpisodeJob, Outcome
 from ingest.robocoin.dataset import DatasetInfo, read_info, read_jsonl, read_vocabulary
 from ingest.robocoin.errors import (
@@ -84,6 +83,7 @@ PADDING_TEXTS = ("", "null")  # RoboCOIN pads the 5 subtask slots with "null"
 def _is_padding(text: str | None) -> bool:
     return text is None or text.strip().lower() in PADDING_TEXTS
 
+
 RAW_COLUMNS = [
     pa.field("robocoin.timestamp", pa.float32()),  # s, as recorded
     pa.field("robocoin.frame_index", pa.int64()),
@@ -93,7 +93,11 @@ RAW_COLUMNS = [
     pa.field("robocoin.action", pa.list_(pa.float32())),
     pa.field("robocoin.subtasks", pa.list_(pa.string())),  # every subtask active at the frame
     pa.field("robocoin.scene", pa.string()),
-    *(pa.field(f"robocoin.{label}_{kind}", pa.list_(pa.string())) for label in MOTION_LABELS for kind in ("state", "action")),
+    *(
+        pa.field(f"robocoin.{label}_{kind}", pa.list_(pa.string()))
+        for label in MOTION_LABELS
+        for kind in ("state", "action")
+    ),
 ]
 # The same for every RoboCOIN episode: absent source columns are stored as nulls.
 FRAME_SCHEMA = schemas.frame_schema_with(RAW_COLUMNS)
@@ -158,7 +162,9 @@ def convert(job: RobocoinJob) -> Outcome:
     )
     with tempfile.TemporaryDirectory(prefix=".robocoin-reencode.", dir=_scratch_dir(ws)) as scratch:
         cameras = [_playable_camera(role, path, Path(scratch), info.fps) for role, (_, path) in videos.items()]
-        row = write_episode(ws, meta, arrays, cameras, FRAME_SCHEMA, _catalogued_cameras(info, videos, job.episode_index))
+        row = write_episode(
+            ws, meta, arrays, cameras, FRAME_SCHEMA, _catalogued_cameras(info, videos, job.episode_index)
+        )
     return Outcome("ingested", row)
 
 
@@ -300,7 +306,9 @@ def _check_finite(values: np.ndarray, column: str, names: list[str] | None) -> N
         label = names[col] if names and col < len(names) else f"element {col}"
         value = "NaN" if np.isnan(values[row, col]) else str(values[row, col])
         frames = int(bad.any(axis=1).sum())
-        raise PoseValueError(f"column {column}: {value} in {label} at frame {row} (non-finite values in {frames} frame(s))")
+        raise PoseValueError(
+            f"column {column}: {value} in {label} at frame {row} (non-finite values in {frames} frame(s))"
+        )
 
 
 def _per_arm(values: np.ndarray, per_arm: int, arms: tuple[str, ...], column: str) -> dict[str, np.ndarray]:
@@ -315,7 +323,9 @@ def _per_arm(values: np.ndarray, per_arm: int, arms: tuple[str, ...], column: st
     )
 
 
-def _contract_vector(table: pa.Table, info: DatasetInfo, platform: Platform, kind: str) -> tuple[np.ndarray, np.ndarray]:
+def _contract_vector(
+    table: pa.Table, info: DatasetInfo, platform: Platform, kind: str
+) -> tuple[np.ndarray, np.ndarray]:
     """The 23-D state (kind "state") or action and its mask, from the platform's columns."""
     n = table.num_rows
     values = np.zeros((n, schemas.STATE_DIM))
@@ -360,7 +370,9 @@ def _check_rows(table: pa.Table, entry: dict, episode_index: int) -> int:
         wrong = frame_index != np.arange(n)
         if wrong.any():
             row = int(np.argmax(wrong))
-            raise DatasetLayoutError(f"frame_index is not 0..{n - 1} in row order: row {row} holds frame {frame_index[row]}")
+            raise DatasetLayoutError(
+                f"frame_index is not 0..{n - 1} in row order: row {row} holds frame {frame_index[row]}"
+            )
     if "episode_index" in table.column_names:
         found = np.unique(_matrix(table, "episode_index", np.int64))
         if found.tolist() != [episode_index]:
@@ -371,7 +383,9 @@ def _check_rows(table: pa.Table, entry: dict, episode_index: int) -> int:
 # -- annotations ----------------------------------------------------------------------------------
 
 
-def _lookup_table(vocab: dict[int, str | None], values: np.ndarray, column: str, vocab_path: Path) -> tuple[np.ndarray, np.ndarray]:
+def _lookup_table(
+    vocab: dict[int, str | None], values: np.ndarray, column: str, vocab_path: Path
+) -> tuple[np.ndarray, np.ndarray]:
     """Texts of `values` (object array, same shape) and where they are real labels.
 
     Negative indices and the vocabulary's "null" padding are not labels (text None, flag false).
@@ -386,7 +400,8 @@ def _lookup_table(vocab: dict[int, str | None], values: np.ndarray, column: str,
     if unknown.any():
         row = int(np.argwhere(unknown)[0][0])
         raise AnnotationError(
-            f"column {column}: index {int(values[unknown][0])} at frame {row} is not in {vocab_path} ({len(vocab)} entries)"
+            f"column {column}: index {int(values[unknown][0])} at frame {row} is not in {vocab_path} "
+            f"({len(vocab)} entries)"
         )
     label_lut = np.array([t is not None for t in texts], dtype=bool)
     clipped = np.clip(values, 0, None)
@@ -503,7 +518,9 @@ def _raw_columns(table: pa.Table, annotations: dict) -> dict[str, pa.Array]:
             offsets = pa.array(np.arange(n + 1, dtype=np.int32) * col.type.list_size)
             col = pa.ListArray.from_arrays(offsets, col.flatten().cast(kind.value_type), mask=col.is_null())
         out[name] = col.cast(kind)
-    out["robocoin.subtasks"] = annotations["subtasks"] if annotations["subtasks"] is not None else pa.nulls(n, pa.list_(pa.string()))
+    out["robocoin.subtasks"] = (
+        annotations["subtasks"] if annotations["subtasks"] is not None else pa.nulls(n, pa.list_(pa.string()))
+    )
     out["robocoin.scene"] = annotations["scene"] if annotations["scene"] is not None else pa.nulls(n, pa.string())
     for label in MOTION_LABELS:
         for kind in ("state", "action"):

@@ -33,7 +33,9 @@ def find_datasets(paths) -> list[Path]:
         if not path.exists():
             raise InputNotFoundError(f"{path}: no such folder")
         if not path.is_dir():
-            raise DatasetLayoutError("not a folder: give a RoboCOIN dataset folder or a folder holding them", path=str(path))
+            raise DatasetLayoutError(
+                "not a folder: give a RoboCOIN dataset folder or a folder holding them", path=str(path)
+            )
         for folder, dirs, _ in os.walk(path):
             here = Path(folder)
             if (here / "meta" / "info.json").is_file():
@@ -85,7 +87,9 @@ def read_vocabulary(path: Path, name: str) -> dict[int, str | None]:
             index = int(row[f"{name}_index"])
             text = row[name]
         except (KeyError, TypeError, ValueError) as exc:
-            raise AnnotationError(f"line {number}: expected {{\"{name}_index\": int, \"{name}\": text}}, got {row}", path=str(path)) from exc
+            raise AnnotationError(
+                f'line {number}: expected {{"{name}_index": int, "{name}": text}}, got {row}', path=str(path)
+            ) from exc
         vocab[index] = None if text is None else str(text)
     return vocab
 
@@ -119,14 +123,21 @@ class DatasetInfo:
         try:
             return self.root / template.format(**values)
         except (KeyError, IndexError, ValueError) as exc:
-            raise DatasetLayoutError(f"path template {template!r} has an unknown field {exc}", path=str(self.root / "meta" / "info.json")) from exc
+            raise DatasetLayoutError(
+                f"path template {template!r} has an unknown field {exc}", path=str(self.root / "meta" / "info.json")
+            ) from exc
 
     def data_file(self, episode_index: int) -> Path:
-        return self._format(self.data_path, episode_chunk=episode_index // self.chunks_size, episode_index=episode_index)
+        return self._format(
+            self.data_path, episode_chunk=episode_index // self.chunks_size, episode_index=episode_index
+        )
 
     def video_file(self, video_key: str, episode_index: int) -> Path:
         return self._format(
-            self.video_path, episode_chunk=episode_index // self.chunks_size, episode_index=episode_index, video_key=video_key
+            self.video_path,
+            episode_chunk=episode_index // self.chunks_size,
+            episode_index=episode_index,
+            video_key=video_key,
         )
 
 
@@ -136,7 +147,8 @@ def read_info(root: Path) -> DatasetInfo:
     version = str(info.get("codebase_version", ""))
     if version not in SUPPORTED_VERSIONS:
         raise DatasetLayoutError(
-            f"codebase_version {version or 'missing'}: this converter reads the LeRobot {' / '.join(SUPPORTED_VERSIONS)} "
+            f"codebase_version {version or 'missing'}: this converter reads the LeRobot "
+            f"{' / '.join(SUPPORTED_VERSIONS)} "
             "release layout RoboCOIN publishes (per-episode parquet and mp4)",
             path=str(path),
         )
@@ -151,7 +163,9 @@ def read_info(root: Path) -> DatasetInfo:
     try:
         chunks_size = int(info.get("chunks_size") or DEFAULT_CHUNKS_SIZE)
     except (TypeError, ValueError):
-        raise DatasetLayoutError(f"chunks_size is {info.get('chunks_size')!r}, expected an integer", path=str(path)) from None
+        raise DatasetLayoutError(
+            f"chunks_size is {info.get('chunks_size')!r}, expected an integer", path=str(path)
+        ) from None
     if chunks_size <= 0:
         raise DatasetLayoutError(f"chunks_size is {chunks_size}, expected > 0", path=str(path))
     if not isinstance(info.get("features"), dict):

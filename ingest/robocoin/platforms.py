@@ -156,7 +156,9 @@ def _parse_entry(name: str, entry: dict, defaults: dict, source: str) -> Platfor
         columns[key] = _strings(data[key], f"{where} {key}")[0]
     return Platform(
         name=name,
-        cameras=tuple((role, _strings(cameras[role], f"{where} cameras.{role}")) for role in CAMERA_ROLES if role in cameras),
+        cameras=tuple(
+            (role, _strings(cameras[role], f"{where} cameras.{role}")) for role in CAMERA_ROLES if role in cameras
+        ),
         arms=tuple(a for a in ARM_NAMES if a in arms),
         licence=str(data.get("licence", "")),
         aliases=_strings(data["aliases"], f"{where} aliases") if "aliases" in data else (),
@@ -180,7 +182,9 @@ def load_platforms(user_file: str | Path | None = None) -> Platforms:
         source = str(user_file)
         unknown = sorted(set(user) - {"defaults", "platform"})
         if unknown:
-            raise PlatformFileError(f"{source}: unknown top-level keys {unknown}; use [defaults] and [platform.<robot_type>]")
+            raise PlatformFileError(
+                f"{source}: unknown top-level keys {unknown}; use [defaults] and [platform.<robot_type>]"
+            )
         defaults = merge(defaults, user.get("defaults", {}), whole=WHOLE_TABLES)
         tables = _merge_platform_tables(tables, user.get("platform", {}), source)
         files.append(source)

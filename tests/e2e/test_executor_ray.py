@@ -23,7 +23,6 @@ from core.workspace import Workspace
 from samples import agibot as agibot
 from samples import egoverse as egoverse
 
-
 AGIBOT = [
     agibot.EpisodeSpec(327, 648642, 40),
     agibot.EpisodeSpec(327, 648643, 40, commanded=(5, 30)),
@@ -33,9 +32,13 @@ AGIBOT = [
 SPANS = (("reach for the shirt", 0, 40), ("fold the left sleeve", 30, 90))
 EGOVERSE = [
     egoverse.EpisodeSpec("2026-03-15-14-22-10-000000", frames=90, width=96, height=72, annotations=SPANS),
-    egoverse.EpisodeSpec("2026-03-15-14-30-00-000000", frames=90, width=96, height=72, embodiment="aria_bimanual", annotations=SPANS),
+    egoverse.EpisodeSpec(
+        "2026-03-15-14-30-00-000000", frames=90, width=96, height=72, embodiment="aria_bimanual", annotations=SPANS
+    ),
     # fails mid-encode, in the worker: ImageDecodeError at frame 10
-    egoverse.EpisodeSpec("2026-03-16-00-00-05-000000", frames=70, width=96, height=72, faults=("corrupt_jpeg",), annotations=()),
+    egoverse.EpisodeSpec(
+        "2026-03-16-00-00-05-000000", frames=70, width=96, height=72, faults=("corrupt_jpeg",), annotations=()
+    ),
 ]
 BAD = {"agibot/352-700102": "VideoFileError", "egoverse/2026-03-16-00-00-05-000000": "ImageDecodeError"}
 
@@ -55,7 +58,18 @@ def workspaces(ray_session, tmp_path_factory):
     for executor, workers in (("local", "1"), ("ray", "2")):
         ws = root / f"ws-{executor}"
         for source, path in inputs.items():
-            argv = ["ingest", source, str(path), "--workspace", str(ws), "--workers", workers, "--executor", executor, "--no-progress"]
+            argv = [
+                "ingest",
+                source,
+                str(path),
+                "--workspace",
+                str(ws),
+                "--workers",
+                workers,
+                "--executor",
+                executor,
+                "--no-progress",
+            ]
             rcs[executor, source] = cli(argv)
         out[executor] = ws
     return out, rcs
@@ -76,7 +90,11 @@ def table_hash(path) -> str:
 
 def media(ws) -> dict[str, str]:
     base = ws / "media"
-    return {str(p.relative_to(base)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(base.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(base)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(base.rglob("*"))
+        if p.is_file()
+    }
 
 
 def test_ray_run_reports_like_the_local_run(workspaces):
@@ -128,7 +146,10 @@ def test_dead_worker_fails_only_its_job(ray_session):
         return x * 10
 
     opts = executors.RayOptions(max_retries=0, task_memory=256 * executors.MiB)
-    out = {job: (res, err) for job, res, err in executors.run(stage, range(5), workers=2, executor="ray", progress=False, ray_options=opts)}
+    out = {
+        job: (res, err)
+        for job, res, err in executors.run(stage, range(5), workers=2, executor="ray", progress=False, ray_options=opts)
+    }
     assert {j: r for j, (r, e) in out.items() if e is None} == {0: 0, 1: 10, 4: 40}
     assert out[2][1].kind == "WorkerCrashedError" and out[2][1].reason.startswith("2: WorkerCrashedError")
     assert (out[3][1].kind, out[3][1].reason) == ("ValueError", "3: ValueError: three is bad")  # as locally
@@ -150,7 +171,21 @@ def test_missing_ray_says_how_to_install(monkeypatch):
 
 def test_ray_flags_need_the_ray_executor(tmp_path, capsys):
     release = agibot.write_sample_release(tmp_path / "r", AGIBOT[:1], width=64, height=48)
-    assert cli(["ingest", "agibot", str(release), "--workspace", str(tmp_path / "ws"), "--ray-address", "auto", "--no-progress"]) == 2
+    assert (
+        cli(
+            [
+                "ingest",
+                "agibot",
+                str(release),
+                "--workspace",
+                str(tmp_path / "ws"),
+                "--ray-address",
+                "auto",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     assert "--ray-address go with --executor ray" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         cli(["ingest", "agibot", str(release), "--executor", "ray", "--ray-task-memory", "lots"])

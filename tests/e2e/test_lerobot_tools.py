@@ -41,26 +41,65 @@ BIN = Path(sys.executable).parent
 def exports(tmp_path_factory):
     """A workspace of all five sources (two episodes each, small frames), exported twice: `whole`
     (one shard per source, both episodes) and `single` (one shard per episode, two per source)."""
-    from samples.agibot import EpisodeSpec as AgibotEpisode, write_sample_release as write_agibot
+    from samples.agibot import EpisodeSpec as AgibotEpisode
+    from samples.agibot import write_sample_release as write_agibot
     from samples.amp import SampleSpec, bag_path_for, write_sample_bag
-    from samples.egolive import EpisodeSpec as EgoliveEpisode, write_sample_release as write_egolive
-    from samples.egoverse import EpisodeSpec as EgoverseEpisode, write_sample_episode
+    from samples.egolive import EpisodeSpec as EgoliveEpisode
+    from samples.egolive import write_sample_release as write_egolive
+    from samples.egoverse import EpisodeSpec as EgoverseEpisode
+    from samples.egoverse import write_sample_episode
     from samples.robocoin import write_sample_dataset
 
     root = tmp_path_factory.mktemp("lerobot_tools")
     ws = root / "workspace"
     for seed, fmt in enumerate(("ros1", "mcap")):
-        write_sample_bag(bag_path_for(root / "bags", f"amp_{seed}", fmt), fmt, SampleSpec(duration_s=2.0, width=128, height=96, seed=seed))
-    write_agibot(root / "agibot", [AgibotEpisode(390, 1, 60), AgibotEpisode(390, 2, 60, commanded=(10, 50))], width=128, height=96)
+        write_sample_bag(
+            bag_path_for(root / "bags", f"amp_{seed}", fmt),
+            fmt,
+            SampleSpec(duration_s=2.0, width=128, height=96, seed=seed),
+        )
+    write_agibot(
+        root / "agibot",
+        [AgibotEpisode(390, 1, 60), AgibotEpisode(390, 2, 60, commanded=(10, 50))],
+        width=128,
+        height=96,
+    )
     write_sample_dataset(root / "robocoin" / "alpha_bot_2_press", episodes=2, frames=60)
     for name in ("2026-03-15-14-22-10-000000", "2026-03-15-14-30-00-000000"):
         write_sample_episode(root / "egoverse", EgoverseEpisode(name, width=128, height=96))
-    write_egolive(root / "egolive", [EgoliveEpisode("episode_0001"), EgoliveEpisode("episode_0002", task="Restock the shelf")])
-    for source, folder in (("amp", "bags"), ("agibot", "agibot"), ("robocoin", "robocoin"), ("egoverse", "egoverse"), ("egolive", "egolive")):
+    write_egolive(
+        root / "egolive", [EgoliveEpisode("episode_0001"), EgoliveEpisode("episode_0002", task="Restock the shelf")]
+    )
+    for source, folder in (
+        ("amp", "bags"),
+        ("agibot", "agibot"),
+        ("robocoin", "robocoin"),
+        ("egoverse", "egoverse"),
+        ("egolive", "egolive"),
+    ):
         assert cli(["ingest", source, str(root / folder), "--workspace", str(ws), "--no-progress"]) == 0
     out = root / "export"
-    assert cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "whole", "--no-progress"]) == 0
-    assert cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "single", "--shard-frames", "1", "--no-progress"]) == 0
+    assert (
+        cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "whole", "--no-progress"]) == 0
+    )
+    assert (
+        cli(
+            [
+                "export",
+                "lerobot",
+                "--workspace",
+                str(ws),
+                "--out",
+                str(out),
+                "--name",
+                "single",
+                "--shard-frames",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     return {"whole": out / "whole", "single": out / "single", "tmp": root}
 
 
@@ -92,8 +131,14 @@ def lerobot_rule(parts: list[tuple[dict[str, np.ndarray], int]]) -> dict[str, np
     get = {k: np.stack([s[k] for s, _ in parts]) for k in STATS}
     mean = (get["mean"] * n).sum(0) / n.sum()
     var = ((get["std"] ** 2 + (get["mean"] - mean) ** 2) * n).sum(0) / n.sum()
-    return {"min": get["min"].min(0), "max": get["max"].max(0), "mean": mean, "std": np.sqrt(var),
-            "q01": (get["q01"] * n).sum(0) / n.sum(), "q99": (get["q99"] * n).sum(0) / n.sum()}
+    return {
+        "min": get["min"].min(0),
+        "max": get["max"].max(0),
+        "mean": mean,
+        "std": np.sqrt(var),
+        "q01": (get["q01"] * n).sum(0) / n.sum(),
+        "q99": (get["q99"] * n).sum(0) / n.sum(),
+    }
 
 
 def episode_parts(table: pa.Table, key: str, shard_stats: dict[str, np.ndarray]) -> list[tuple[dict, int]]:
@@ -110,8 +155,13 @@ def episode_parts(table: pa.Table, key: str, shard_stats: dict[str, np.ndarray])
 def assert_stats(stats_json: dict, key: str, want: dict[str, np.ndarray], dims=None, what: str = "") -> None:
     dims = slice(None) if dims is None else dims
     for stat in want:
-        np.testing.assert_allclose(np.asarray(stats_json[key][stat])[dims], want[stat][dims], rtol=1e-5, atol=1e-6,
-                                   err_msg=f"{what} {key}.{stat}")
+        np.testing.assert_allclose(
+            np.asarray(stats_json[key][stat])[dims],
+            want[stat][dims],
+            rtol=1e-5,
+            atol=1e-6,
+            err_msg=f"{what} {key}.{stat}",
+        )
 
 
 def assert_exact_where_fully_valid(dataset_root: Path, what: str) -> int:
@@ -153,14 +203,18 @@ def test_aggregate_datasets_of_two_shards_of_each_source(exports):
         table = _frames(merged_root)
         assert len(merged) == table.num_rows == sum(t.num_rows for t in parts)
         for key in (*VALUE_FEATURES, *VALUE_FEATURES.values(), "observation.camera_pose", "timestamp", "frame_index"):
-            np.testing.assert_array_equal(_array(table, key), np.concatenate([_array(t, key) for t in parts]), err_msg=f"{source} {key}")
+            np.testing.assert_array_equal(
+                _array(table, key), np.concatenate([_array(t, key) for t in parts]), err_msg=f"{source} {key}"
+            )
         item = merged[len(merged) - 1]  # the second shard's last frame decodes from its video
         assert item["episode_index"].item() == 1 and tuple(item["observation.images.front"].shape)[0] == 3
         stats = merged.meta.stats
         stats = {k: {s: np.asarray(v) for s, v in d.items()} for k, d in stats.items()}
         for key, valid_key in VALUE_FEATURES.items():
             shard_parts = [(masked_stats(_array(t, key), _array(t, valid_key).astype(bool)), t.num_rows) for t in parts]
-            shard_parts = [({k: np.nan_to_num(v) for k, v in s.items()}, n) for s, n in shard_parts]  # all-masked: zeros
+            shard_parts = [
+                ({k: np.nan_to_num(v) for k, v in s.items()}, n) for s, n in shard_parts
+            ]  # all-masked: zeros
             assert_stats(stats, key, lerobot_rule(shard_parts), what=f"aggregate {source}")
         assert int(np.asarray(stats["observation.state"]["count"])[0]) == table.num_rows
         exact[source] = assert_exact_where_fully_valid(merged_root, f"aggregate {source}")
@@ -181,8 +235,12 @@ def test_multi_lerobot_dataset_over_every_shard(exports):
         np.testing.assert_allclose(item["observation.state"].numpy(), _array(t, "observation.state")[-1], err_msg=p)
         start += t.num_rows
     shard_stats = [json.loads((whole / p / "meta" / "stats.json").read_text()) for p in paths]
-    want = lerobot_rule([({k: np.asarray(s["action"][k]) for k in STATS}, t.num_rows) for s, t in zip(shard_stats, tables)])
-    assert_stats({k: {s: np.asarray(v) for s, v in d.items()} for k, d in multi.stats.items()}, "action", want, what="multi")
+    want = lerobot_rule(
+        [({k: np.asarray(s["action"][k]) for k in STATS}, t.num_rows) for s, t in zip(shard_stats, tables)]
+    )
+    assert_stats(
+        {k: {s: np.asarray(v) for s, v in d.items()} for k, d in multi.stats.items()}, "action", want, what="multi"
+    )
 
 
 def _edit(*args: str) -> None:
@@ -208,11 +266,33 @@ def test_edit_dataset_delete_and_split_keep_exact_statistics(exports):
         shard = whole / f"{source}-0000"
         original = _frames(shard)
         kept = tmp / f"{source}-deleted"
-        _edit("--repo_id", f"local/{source}", "--root", str(shard), "--new_repo_id", f"local/{source}-deleted",
-              "--new_root", str(kept), "--operation.type", "delete_episodes", "--operation.episode_indices", "[0]")
+        _edit(
+            "--repo_id",
+            f"local/{source}",
+            "--root",
+            str(shard),
+            "--new_repo_id",
+            f"local/{source}-deleted",
+            "--new_root",
+            str(kept),
+            "--operation.type",
+            "delete_episodes",
+            "--operation.episode_indices",
+            "[0]",
+        )
         split = tmp / f"{source}-split"
-        _edit("--repo_id", f"local/{source}", "--root", str(shard), "--new_root", str(split),
-              "--operation.type", "split", "--operation.splits", '{"first": [0], "second": [1]}')
+        _edit(
+            "--repo_id",
+            f"local/{source}",
+            "--root",
+            str(shard),
+            "--new_root",
+            str(split),
+            "--operation.type",
+            "split",
+            "--operation.splits",
+            '{"first": [0], "second": [1]}',
+        )
         for result, episode in ((kept, 1), (split / "first", 0), (split / "second", 1)):
             stats = json.loads((result / "meta" / "stats.json").read_text())
             rows = original.filter(pc.equal(original.column("episode_index"), episode))
@@ -229,9 +309,18 @@ def test_edit_dataset_merge_of_two_shards(exports):
     for source in SOURCES:
         shards = [single / f"{source}-0000", single / f"{source}-0001"]
         out = tmp / source
-        _edit("--new_repo_id", f"local/{source}-merged", "--new_root", str(out), "--operation.type", "merge",
-              "--operation.repo_ids", json.dumps([f"local/{p.name}" for p in shards]),
-              "--operation.roots", json.dumps([str(p) for p in shards]))
+        _edit(
+            "--new_repo_id",
+            f"local/{source}-merged",
+            "--new_root",
+            str(out),
+            "--operation.type",
+            "merge",
+            "--operation.repo_ids",
+            json.dumps([f"local/{p.name}" for p in shards]),
+            "--operation.roots",
+            json.dumps([str(p) for p in shards]),
+        )
         table = _frames(out)
         assert table.num_rows == sum(_frames(p).num_rows for p in shards)
         stats = json.loads((out / "meta" / "stats.json").read_text())
@@ -249,26 +338,59 @@ def test_edit_dataset_merge_of_two_shards(exports):
 def test_edit_dataset_console_script_as_the_readme_shows(exports):
     shard, out = exports["whole"] / "egoverse-0000", exports["tmp"] / "console" / "egoverse-deleted"
     run = subprocess.run(
-        [str(BIN / "lerobot-edit-dataset"), "--repo_id", "local/egoverse", "--root", str(shard),
-         "--new_repo_id", "local/egoverse-deleted", "--new_root", str(out),
-         "--operation.type", "delete_episodes", "--operation.episode_indices", "[1]"],
-        capture_output=True, text=True, timeout=300, env={**os.environ, "HF_HUB_OFFLINE": "1"},
+        [
+            str(BIN / "lerobot-edit-dataset"),
+            "--repo_id",
+            "local/egoverse",
+            "--root",
+            str(shard),
+            "--new_repo_id",
+            "local/egoverse-deleted",
+            "--new_root",
+            str(out),
+            "--operation.type",
+            "delete_episodes",
+            "--operation.episode_indices",
+            "[1]",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "HF_HUB_OFFLINE": "1"},
     )
     assert run.returncode == 0, run.stderr[-3000:]
     rows = _frames(shard)
     rows = rows.filter(pc.equal(rows.column("episode_index"), 0))
     exact = masked_stats(_array(rows, "observation.state"), _array(rows, "valid.observation.state").astype(bool))
     have = np.flatnonzero(~np.isnan(exact["mean"]))
-    assert_stats(json.loads((out / "meta" / "stats.json").read_text()), "observation.state", exact, have, what="console")
+    assert_stats(
+        json.loads((out / "meta" / "stats.json").read_text()), "observation.state", exact, have, what="console"
+    )
 
 
 def _lerobot_train(shard: Path, policy: str, out: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [str(BIN / "lerobot-train"), f"--policy.type={policy}", f"--dataset.repo_id=local/{shard.name}",
-         f"--dataset.root={shard}", "--dataset.video_backend=pyav", "--policy.device=cpu", "--policy.push_to_hub=false",
-         "--policy.pretrained_backbone_weights=null", "--wandb.enable=false", "--steps=2", "--batch_size=2",
-         "--num_workers=0", "--save_checkpoint=false", "--log_freq=1", f"--output_dir={out}"],
-        capture_output=True, text=True, timeout=600, env={**os.environ, "HF_HUB_OFFLINE": "1"},
+        [
+            str(BIN / "lerobot-train"),
+            f"--policy.type={policy}",
+            f"--dataset.repo_id=local/{shard.name}",
+            f"--dataset.root={shard}",
+            "--dataset.video_backend=pyav",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            "--policy.pretrained_backbone_weights=null",
+            "--wandb.enable=false",
+            "--steps=2",
+            "--batch_size=2",
+            "--num_workers=0",
+            "--save_checkpoint=false",
+            "--log_freq=1",
+            f"--output_dir={out}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "HF_HUB_OFFLINE": "1"},
     )
 
 
@@ -289,7 +411,9 @@ def test_lerobot_train_act_runs_two_steps(exports, source):
 @pytest.mark.parametrize("source", ("amp", "egoverse"))
 def test_lerobot_train_diffusion_runs_two_steps(exports, source):
     pytest.importorskip("diffusers", reason="diffusion needs the lerobot-train extra (make setup installs it)")
-    run = _lerobot_train(exports["whole"] / f"{source}-0000", "diffusion", exports["tmp"] / "train" / f"diffusion-{source}")
+    run = _lerobot_train(
+        exports["whole"] / f"{source}-0000", "diffusion", exports["tmp"] / "train" / f"diffusion-{source}"
+    )
     assert run.returncode == 0, (run.stdout + run.stderr)[-4000:]
     losses = _losses(run)
     assert len(losses) == 2 and np.isfinite(losses).all(), losses
@@ -336,7 +460,12 @@ def test_check_fails_on_features_no_policy_can_normalize(exports):
     (shard / "meta" / "info.json").write_text(json.dumps(info))
     for path in (shard / "data").rglob("*.parquet"):
         table = pq.read_table(path)
-        pq.write_table(table.rename_columns(["observation.state_mask" if c == "valid.observation.state" else c for c in table.column_names]), path)
+        pq.write_table(
+            table.rename_columns(
+                ["observation.state_mask" if c == "valid.observation.state" else c for c in table.column_names]
+            ),
+            path,
+        )
     stats = json.loads((shard / "meta" / "stats.json").read_text())
     stats["observation.state_mask"] = stats.pop("valid.observation.state")
     (shard / "meta" / "stats.json").write_text(json.dumps(stats))

@@ -11,10 +11,10 @@ import pytest
 
 import schemas
 from activescale.cli import main as cli
+from core.tags import EpisodeText, LexiconError, load_lexicon, tag_texts
 from core.workspace import Workspace
 from curation.embed import Embedder
 from transforms.quality import episode_quality, window_frames
-from core.tags import EpisodeText, LexiconError, load_lexicon, tag_texts
 from transforms.window import WindowSpec
 
 
@@ -85,7 +85,8 @@ def test_field_labels_are_not_places_and_every_tag_has_its_reason():
 def test_lexicon_is_extensible_and_checked(tmp_path):
     extra = tmp_path / "mine.toml"
     extra.write_text('[tag.household]\nwords = ["granny flat"]\n\n[tag.garage]\nkind = "scene"\ngroup = "room"\n'
-                     'words = ["garage"]\nimplies = ["household", "indoor"]\ndescription = "In the garage of a house."\n')  # fmt: skip
+                     'words = ["garage"]\nimplies = ["household", "indoor"]\n'
+                     'description = "In the garage of a house."\n')  # fmt: skip
     lexicon = load_lexicon([extra])
     assert "home" in lexicon.tags["household"].words and "granny flat" in lexicon.tags["household"].words
     flat, garage = lexicon_tags(EpisodeText("granny flat", "tidy up"), EpisodeText("garage", "sweep"), lexicon=lexicon)
@@ -191,7 +192,9 @@ def test_jumps_are_measured_per_clip_and_robots_keep_whole_episodes():
     assert clip["max_camera_rotation_jump_rad"] == pytest.approx(0.02 / 30, rel=1e-3)
     robot = dict(embodiment="robot", camera_pose=None, camera_pose_valid=None, task="x", subtasks=[])
     short = np.ones((40, 23), dtype=bool)
-    assert [(c["start"], c["end"]) for c in episode_quality(state_mask=short, action_mask=short, **robot)["clips"]] == [(0, 40)]
+    assert [(c["start"], c["end"]) for c in episode_quality(state_mask=short, action_mask=short, **robot)["clips"]] == [
+        (0, 40)
+    ]
     assert episode_quality(state_mask=short, action_mask=np.zeros_like(short), **robot)["clips"] == []
 
 
@@ -199,7 +202,14 @@ def test_jumps_are_measured_per_clip_and_robots_keep_whole_episodes():
 
 EGOLIVE = {
     # name: (frames at 60 fps, domain, scene, task, camera dropout s, faults)
-    "episode_bag": (500, "home_service", "kitchen", "Take the bottle out of the backpack and put it on the table", (3.4, 3.8), ()),
+    "episode_bag": (
+        500,
+        "home_service",
+        "kitchen",
+        "Take the bottle out of the backpack and put it on the table",
+        (3.4, 3.8),
+        (),
+    ),
     "episode_shirt": (400, "home_service", "laundry room", "Fold a shirt", None, ()),
     "episode_store": (400, "retail", "convenience store", "Stock the shelf with drinks", None, ()),
     "episode_garden": (400, "", "outdoor garden", "Pick up the watering can", None, ()),
@@ -237,7 +247,10 @@ def test_ingest_stores_tags_quality_figures_and_clips(workspace):
     valid = pq.read_table(workspace.path(bag["frames_path"]), columns=["camera_pose_valid"]).column(0).to_numpy()
     lost = np.flatnonzero(~valid)
     assert 95 < lost[0] and lost[-1] < 120  # the camera dropout at 3.4–3.8 s (30 fps)
-    assert [(c["start"], c["end"]) for c in bag["clips"]] == [(0, int(lost[0])), (int(lost[-1]) + 1, bag["frame_count"])]
+    assert [(c["start"], c["end"]) for c in bag["clips"]] == [
+        (0, int(lost[0])),
+        (int(lost[-1]) + 1, bag["frame_count"]),
+    ]
     assert bag["longest_valid_run"] == bag["frame_count"] - lost[-1] - 1
     assert {"kitchen", "household", "indoor"} <= set(bag["scene_tags"]) and "manipulation" in bag["activity_tags"]
     assert catalog["egolive/episode_short"]["clips"] == []  # 75 frames: no window fits
@@ -250,7 +263,10 @@ def test_ingest_stores_tags_quality_figures_and_clips(workspace):
 
 def test_indoor_household_keeps_household_clips_and_says_why_the_rest_went(workspace, tmp_path, capsys):
     report = tmp_path / "hh.html"
-    assert cli(["curate", "--workspace", str(workspace.root), "--filter", "indoor-household", "--report", str(report)]) == 0
+    assert (
+        cli(["curate", "--workspace", str(workspace.root), "--filter", "indoor-household", "--report", str(report)])
+        == 0
+    )
     out = capsys.readouterr().out
     rows = _selection(workspace, "indoor-household")
     bag = next(e for e in workspace.episodes().to_pylist() if e["episode_id"] == "egolive/episode_bag")
@@ -263,7 +279,9 @@ def test_indoor_household_keeps_household_clips_and_says_why_the_rest_went(works
     assert pq.read_schema(workspace.root / "selections/indoor-household.parquet").equals(schemas.SELECTION)
     assert all(0.0 <= r["priority"] <= 1.0 for r in rows)
     shirt = next(r for r in rows if r["episode_id"] == "egolive/episode_shirt")
-    assert shirt["reasons"][0].startswith("filter indoor-household: passed 8 human check(s) (require_tags, exclude_tags, ")
+    assert shirt["reasons"][0].startswith(
+        "filter indoor-household: passed 8 human check(s) (require_tags, exclude_tags, "
+    )
     assert shirt["reasons"][1:4] == [
         "indoor: implied by household",
         "household: lexicon: 'home service' in scene_text",
@@ -274,7 +292,8 @@ def test_indoor_household_keeps_household_clips_and_says_why_the_rest_went(works
     # The report: per source, per reason (the jumpy trajectory, the shop, the garden, the short one).
     assert re.search(r"\negolive +2/6 +3/6 ", out)  # episodes kept/all, clips kept/all (the short one has none)
     for reason in ("indoor-household: retail", "indoor-household: not household", "indoor-household: not indoor",
-                   "indoor-household: outdoor", "indoor-household: camera jump > 0.15 m", "no clip: no valid camera run of 98 frames"):  # fmt: skip
+                   "indoor-household: outdoor", "indoor-household: camera jump > 0.15 m",
+                   "no clip: no valid camera run of 98 frames"):  # fmt: skip
         assert reason in out
     assert "top tags, kept clips: " in out
     html = report.read_text()
@@ -290,7 +309,12 @@ def test_where_filters_on_catalog_and_clip_columns(workspace, capsys):
     assert cli(["curate", "--workspace", str(workspace.root), "--where", where, "--name", "long", "--no-priority"]) == 0
     rows = _selection(workspace, "long")
     kept = {(r["episode_id"], r["clip_start"]) for r in rows}
-    assert kept == {("egolive/episode_bag", rows[0]["clip_start"]), ("egolive/episode_shirt", 0), ("egolive/episode_garden", 0), ("egolive/episode_jump", 0)}
+    assert kept == {
+        ("egolive/episode_bag", rows[0]["clip_start"]),
+        ("egolive/episode_shirt", 0),
+        ("egolive/episode_garden", 0),
+        ("egolive/episode_jump", 0),
+    }
     assert rows[0]["clip_start"] > 0  # of the bag's clips only the 136-frame one is over 4 s
     assert all(r["priority"] == 1.0 for r in rows)
     assert f"where: {where}" in capsys.readouterr().out
@@ -298,13 +322,42 @@ def test_where_filters_on_catalog_and_clip_columns(workspace, capsys):
     assert "no_such_column" in capsys.readouterr().err
     assert cli(["curate", "--workspace", str(workspace.root), "--filter", "nope"]) == 2
     assert "no preset named 'nope'" in capsys.readouterr().err
-    assert cli(["curate", "--workspace", str(workspace.root), "--where", "source = 'nowhere'", "--no-priority", "--name", "empty"]) == 1
+    assert (
+        cli(
+            [
+                "curate",
+                "--workspace",
+                str(workspace.root),
+                "--where",
+                "source = 'nowhere'",
+                "--no-priority",
+                "--name",
+                "empty",
+            ]
+        )
+        == 1
+    )
     assert not (workspace.root / "selections/empty.parquet").exists()
 
 
 def test_priority_ranks_the_bag_task_above_folding(workspace):
     bag_task = "Retrieve a bottle from inside a backpack and place it on the table."
-    assert cli(["curate", "--workspace", str(workspace.root), "--filter", "indoor-household", "--prioritize", bag_task, "--name", "bag"]) == 0
+    assert (
+        cli(
+            [
+                "curate",
+                "--workspace",
+                str(workspace.root),
+                "--filter",
+                "indoor-household",
+                "--prioritize",
+                bag_task,
+                "--name",
+                "bag",
+            ]
+        )
+        == 0
+    )
     priority = {(r["episode_id"], r["clip_start"]): r["priority"] for r in _selection(workspace, "bag")}
     bottle = [p for (e, _), p in priority.items() if e == "egolive/episode_bag"]
     shirt = priority[("egolive/episode_shirt", 0)]
@@ -322,8 +375,9 @@ def test_an_old_catalog_is_brought_up_to_date_from_the_frame_tables(workspace, t
     ws = tmp_path / "old"
     shutil.copytree(workspace.root, ws)
     catalog = pq.read_table(ws / "catalog/episodes.parquet")
-    curation_columns = ["activity_tags", "tag_reasons", "tagger", "max_camera_position_jump_m", "max_camera_rotation_jump_rad",
-                        "longest_valid_run", "wrist_coverage", "has_task_text", "has_subtask_text", "has_action", "clip_min_frames", "clips"]  # fmt: skip
+    curation_columns = ["activity_tags", "tag_reasons", "tagger", "max_camera_position_jump_m",
+                        "max_camera_rotation_jump_rad", "longest_valid_run", "wrist_coverage", "has_task_text",
+                        "has_subtask_text", "has_action", "clip_min_frames", "clips"]  # fmt: skip
     pq.write_table(catalog.drop_columns(curation_columns), ws / "catalog/episodes.parquet")
     assert cli(["curate", "--workspace", str(ws), "--filter", "indoor-household", "--no-priority"]) == 0
     assert "7 episode(s) re-tagged, 7 with quality figures recomputed" in capsys.readouterr().out
@@ -332,7 +386,9 @@ def test_an_old_catalog_is_brought_up_to_date_from_the_frame_tables(workspace, t
         again = fresh[episode["episode_id"]]
         assert [(c["start"], c["end"]) for c in again["clips"]] == [(c["start"], c["end"]) for c in episode["clips"]]
         assert again["scene_tags"] == episode["scene_tags"]
-        assert again["max_camera_position_jump_m"] == pytest.approx(episode["max_camera_position_jump_m"], abs=1e-5)  # float32 on disk
+        assert again["max_camera_position_jump_m"] == pytest.approx(
+            episode["max_camera_position_jump_m"], abs=1e-5
+        )  # float32 on disk
     kept = [(r["episode_id"], r["clip_start"]) for r in _selection(Workspace(ws), "indoor-household")]
     assert kept == [(r["episode_id"], r["clip_start"]) for r in _selection(workspace, "indoor-household")]
 
@@ -342,16 +398,39 @@ def test_export_of_a_selection_holds_exactly_its_clips(workspace, tmp_path):
 
     rows = _selection(workspace, "indoor-household")
     out = tmp_path / "export"
-    assert cli(["export", "lerobot", "--workspace", str(workspace.root), "--out", str(out), "--name", "hh", "--selection", "indoor-household", "--no-progress"]) == 0
+    assert (
+        cli(
+            [
+                "export",
+                "lerobot",
+                "--workspace",
+                str(workspace.root),
+                "--out",
+                str(out),
+                "--name",
+                "hh",
+                "--selection",
+                "indoor-household",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     manifest = json.loads((out / "hh/mixture.json").read_text())
-    exported = [(e, *clip, p) for s in manifest["shards"] for e, clip, p in zip(s["episode_ids"], s["clips"], s["clip_priority"])]
+    exported = [
+        (e, *clip, p)
+        for s in manifest["shards"]
+        for e, clip, p in zip(s["episode_ids"], s["clips"], s["clip_priority"])
+    ]
     assert sorted(exported) == sorted((r["episode_id"], r["clip_start"], r["clip_end"], r["priority"]) for r in rows)
     shard = next(s for s in manifest["shards"] if s["source"] == "egolive")
     ds = LeRobotDataset("activescale/egolive-0000", root=out / "hh" / shard["name"], video_backend="pyav")
     human = [r for r in rows if r["episode_id"].startswith("egolive/")]
     assert [int(n) for n in ds.meta.episodes["length"]] == [r["clip_end"] - r["clip_start"] for r in human]
     second = human[1]  # the bag's clip after the lost track
-    frames = pq.read_table(workspace.path(f"frames/egolive/{second['episode_id'].split('/')[1]}.parquet"), columns=["state"])
+    frames = pq.read_table(
+        workspace.path(f"frames/egolive/{second['episode_id'].split('/')[1]}.parquet"), columns=["state"]
+    )
     state = np.asarray(frames.column("state").to_pylist())
     first_of_second = human[0]["clip_end"] - human[0]["clip_start"]
     np.testing.assert_allclose(ds[first_of_second]["observation.state"].numpy(), state[second["clip_start"]], atol=1e-6)

@@ -22,11 +22,43 @@ def exported(tmp_path_factory):
     for i, fmt in enumerate(["ros1", "ros2-mcap", "ros1"]):
         write_sample_bag(bag_path_for(bags, f"ep{i}", fmt), fmt, SampleSpec(duration_s=2.0 + i * 0.5, seed=i))
     ws = root / "ws"
-    assert cli(["ingest", "amp", str(bags), "--workspace", str(ws), "--workers", "2", "--no-progress", "--task", "open the drawer"]) == 0
+    assert (
+        cli(
+            [
+                "ingest",
+                "amp",
+                str(bags),
+                "--workspace",
+                str(ws),
+                "--workers",
+                "2",
+                "--no-progress",
+                "--task",
+                "open the drawer",
+            ]
+        )
+        == 0
+    )
     out = root / "export"
     # LeRobot's default layout (episodes re-muxed into shared files); the per-episode layout is the
     # default and is covered by tests/test_export_mixture.py.
-    assert cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "t", "--concat-videos", "--no-progress"]) == 0
+    assert (
+        cli(
+            [
+                "export",
+                "lerobot",
+                "--workspace",
+                str(ws),
+                "--out",
+                str(out),
+                "--name",
+                "t",
+                "--concat-videos",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     return Workspace(ws), out / "t"
 
 
@@ -89,7 +121,10 @@ def test_history_window_and_action_chunk(exported):
         "activescale/amp-0000",
         root=root / "amp-0000",
         video_backend="pyav",
-        delta_timestamps={"observation.images.front": [k / fps for k in (-48, -32, -16, 0)], "action": [k / fps for k in range(50)]},
+        delta_timestamps={
+            "observation.images.front": [k / fps for k in (-48, -32, -16, 0)],
+            "action": [k / fps for k in range(50)],
+        },
     )
     item = ds[20]
     assert tuple(item["observation.images.front"].shape) == (4, 3, 480, 640)
@@ -106,17 +141,30 @@ def test_manifest_and_stats(exported):
     assert manifest["vector_layout"]["state_names"] == list(schemas.STATE_NAMES)
     assert manifest["window"]["history_offsets"] == [-48, -32, -16, 0] and manifest["window"]["chunk_length"] == 50
     stats = json.loads((root / "amp-0000/meta/stats.json").read_text())
-    state = np.concatenate([
-        np.stack(pq.read_table(ws.path(e["frames_path"])).column("state").to_numpy(zero_copy_only=False))
-        for e in sorted(ws.episodes().to_pylist(), key=lambda e: e["episode_id"])
-    ])
-    np.testing.assert_allclose(stats["observation.state"]["mean"], state.astype(np.float64).mean(axis=0), rtol=1e-6, atol=1e-7)
-    np.testing.assert_allclose(stats["observation.state"]["q99"], np.quantile(state.astype(np.float64), 0.99, axis=0), atol=1e-6)
-    np.testing.assert_allclose(manifest["normalization"]["amp"]["state"]["std"], state.astype(np.float64).std(axis=0), atol=1e-6)
+    state = np.concatenate(
+        [
+            np.stack(pq.read_table(ws.path(e["frames_path"])).column("state").to_numpy(zero_copy_only=False))
+            for e in sorted(ws.episodes().to_pylist(), key=lambda e: e["episode_id"])
+        ]
+    )
+    np.testing.assert_allclose(
+        stats["observation.state"]["mean"], state.astype(np.float64).mean(axis=0), rtol=1e-6, atol=1e-7
+    )
+    np.testing.assert_allclose(
+        stats["observation.state"]["q99"], np.quantile(state.astype(np.float64), 0.99, axis=0), atol=1e-6
+    )
+    np.testing.assert_allclose(
+        manifest["normalization"]["amp"]["state"]["std"], state.astype(np.float64).std(axis=0), atol=1e-6
+    )
     img = np.array(stats["observation.images.front"]["mean"])
     assert img.shape == (3, 1, 1) and np.all((img > 0) & (img < 1))
 
 
 def test_export_without_episodes_is_a_clear_error(tmp_path, capsys):
-    assert cli(["export", "lerobot", "--workspace", str(tmp_path / "empty"), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    assert (
+        cli(
+            ["export", "lerobot", "--workspace", str(tmp_path / "empty"), "--out", str(tmp_path / "o"), "--no-progress"]
+        )
+        == 2
+    )
     assert "no episodes to export" in capsys.readouterr().err

@@ -22,16 +22,32 @@ from samples.robocoin import write_sample_dataset
 def mixture(tmp_path_factory):
     root = tmp_path_factory.mktemp("mixture")
     ws = root / "ws"
-    bag = write_sample_bag(bag_path_for(root / "bags", "m0", "ros1"), "ros1", SampleSpec(duration_s=1.6, width=64, height=48, seed=3))
-    agibot = write_sample_release(root / "agibot", [EpisodeSpec(390, 1, 40), EpisodeSpec(390, 2, 35)], width=64, height=48, packed=True)
-    robocoin = write_sample_dataset(root / "robocoin" / "alpha_bot_2_press", robot_type="alpha_bot_2", episodes=2, frames=30)
-    egoverse = write_egoverse(root / "egoverse", EgoverseSpec("2026-03-15-14-22-10-000000", frames=80, width=64, height=48, annotations=()))
+    bag = write_sample_bag(
+        bag_path_for(root / "bags", "m0", "ros1"), "ros1", SampleSpec(duration_s=1.6, width=64, height=48, seed=3)
+    )
+    agibot = write_sample_release(
+        root / "agibot", [EpisodeSpec(390, 1, 40), EpisodeSpec(390, 2, 35)], width=64, height=48, packed=True
+    )
+    robocoin = write_sample_dataset(
+        root / "robocoin" / "alpha_bot_2_press", robot_type="alpha_bot_2", episodes=2, frames=30
+    )
+    egoverse = write_egoverse(
+        root / "egoverse", EgoverseSpec("2026-03-15-14-22-10-000000", frames=80, width=64, height=48, annotations=())
+    )
     egolive = write_egolive(root / "egolive", [EgoliveSpec("episode_0001", frames=120)], size=64)
-    sources = (["amp", str(bag.parent)], ["agibot", str(agibot)], ["robocoin", str(robocoin)], ["egoverse", str(egoverse.parent)], ["egolive", str(egolive)])
+    sources = (
+        ["amp", str(bag.parent)],
+        ["agibot", str(agibot)],
+        ["robocoin", str(robocoin)],
+        ["egoverse", str(egoverse.parent)],
+        ["egolive", str(egolive)],
+    )
     for args in sources:
         assert cli(["ingest", *args, "--workspace", str(ws), "--workers", "1", "--no-progress"]) == 0
     out = root / "export"
-    assert cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "robots", "--no-progress"]) == 0
+    assert (
+        cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "robots", "--no-progress"]) == 0
+    )
     return Workspace(ws), out / "robots"
 
 
@@ -68,7 +84,12 @@ def test_subtasks_table_maps_frame_subtask_index_to_the_span_text(mixture):
     text_of = {int(i): t for t, i in zip(table.index, table["subtask_index"])}
     data = pq.read_table(shard / "data/chunk-000/file-000.parquet").to_pandas()
     for ep in sorted((e for e in ws.episodes().to_pylist() if e["source"] == "agibot"), key=lambda e: e["episode_id"]):
-        rows = data[data["episode_index"] == sorted(e["episode_id"] for e in ws.episodes().to_pylist() if e["source"] == "agibot").index(ep["episode_id"])]
+        rows = data[
+            data["episode_index"]
+            == sorted(e["episode_id"] for e in ws.episodes().to_pylist() if e["source"] == "agibot").index(
+                ep["episode_id"]
+            )
+        ]
         for span in ep["subtasks"]:
             inside = rows[(rows["frame_index"] >= span["start"]) & (rows["frame_index"] < span["end"])]
             assert {text_of[int(i)] for i in inside["subtask_index"]} == {span["text"]}
@@ -125,7 +146,26 @@ def test_selection_clips_and_resize_reencode_once_with_exact_frame_counts(mixtur
     ]
     pq.write_table(pa.Table.from_pylist(rows, schema=schemas.SELECTION), ws.root / "selections" / "clips.parquet")
     out = tmp_path / "export"
-    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "sel", "--selection", "clips", "--resize", "32x48", "--no-progress"]) == 0
+    assert (
+        cli(
+            [
+                "export",
+                "lerobot",
+                "--workspace",
+                str(ws.root),
+                "--out",
+                str(out),
+                "--name",
+                "sel",
+                "--selection",
+                "clips",
+                "--resize",
+                "32x48",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     manifest = json.loads((out / "sel/mixture.json").read_text())
     assert sorted(s["source"] for s in manifest["shards"]) == ["agibot", "amp"]
     ds = LeRobotDataset("activescale/agibot-0000", root=out / "sel/agibot-0000", video_backend="pyav")
@@ -137,7 +177,22 @@ def test_selection_clips_and_resize_reencode_once_with_exact_frame_counts(mixtur
     amp_ds = LeRobotDataset("activescale/amp-0000", root=out / "sel/amp-0000", video_backend="pyav")
     assert [int(n) for n in amp_ds.meta.episodes["length"]] == [catalog[amp]["frame_count"]]
     assert cli(["export", "lerobot", "--check", str(out / "sel")]) == 0
-    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--selection", "nope", "--no-progress"]) == 2
+    assert (
+        cli(
+            [
+                "export",
+                "lerobot",
+                "--workspace",
+                str(ws.root),
+                "--out",
+                str(out),
+                "--selection",
+                "nope",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
 
 
 def test_every_shard_serves_training_windows(mixture):
@@ -149,7 +204,10 @@ def test_every_shard_serves_training_windows(mixture):
             f"activescale/{shard['name']}",
             root=root / shard["name"],
             video_backend="pyav",
-            delta_timestamps={"observation.images.front": [k / fps for k in (-48, -32, -16, 0)], "action": [k / fps for k in range(50)]},
+            delta_timestamps={
+                "observation.images.front": [k / fps for k in (-48, -32, -16, 0)],
+                "action": [k / fps for k in range(50)],
+            },
         )
         item = ds[len(ds) - 1]
         assert tuple(item["observation.images.front"].shape)[:2] == (4, 3)
@@ -157,7 +215,9 @@ def test_every_shard_serves_training_windows(mixture):
         assert bool(item["action_is_pad"][-1]) and not bool(item["action_is_pad"][0])
 
 
-def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_shard(mixture, tmp_path, capsys, monkeypatch):
+def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_shard(
+    mixture, tmp_path, capsys, monkeypatch
+):
     import shutil
 
     import export.lerobot as lerobot_export
@@ -167,7 +227,10 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
     shutil.copytree(root, out / "robots")
     before = {p: p.stat().st_mtime_ns for p in (out / "robots").rglob("*.mp4")}
     capsys.readouterr()
-    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"]) == 0
+    assert (
+        cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"])
+        == 0
+    )
     assert capsys.readouterr().out.count("(unchanged, kept)") == 5
     assert {p: p.stat().st_mtime_ns for p in (out / "robots").rglob("*.mp4")} == before
     assert json.loads((out / "robots/mixture.json").read_text()) == json.loads((root / "mixture.json").read_text())
@@ -180,14 +243,20 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
         raise OSError("disk full (simulated)")
 
     monkeypatch.setattr(lerobot_export, "_assemble_shard", boom)
-    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"]) == 2
+    assert (
+        cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"])
+        == 2
+    )
     assert (out / "robots/amp-0000/meta/info.json").exists()
     # Only the finished episode pieces stay hidden beside it (each whole, with its record), for the rerun.
     assert [p.name for p in (out / "robots").iterdir() if p.name.startswith(".")] == [lerobot_export.PIECES]
     pieces = [p for p in (out / "robots" / lerobot_export.PIECES).glob("*/*") if p.is_dir()]
     assert pieces and all((p / "piece.json").exists() for p in pieces)
     monkeypatch.undo()
-    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"]) == 0
+    assert (
+        cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"])
+        == 0
+    )
     assert not [p for p in (out / "robots").iterdir() if p.name.startswith(".")]
     assert json.loads((out / "robots/mixture.json").read_text()) == json.loads((root / "mixture.json").read_text())
     assert cli(["export", "lerobot", "--check", str(out / "robots")]) == 0
@@ -202,8 +271,20 @@ def test_human_normalization_is_over_reanchored_windows_robot_over_fixed_frames(
         states, masks = [], []
         for ep in (e for e in ws.episodes().to_pylist() if e["source"] == source):
             t = pq.read_table(ws.path(ep["frames_path"]))
-            col = {c: np.asarray(t.column(c).to_pylist()) for c in ("state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid")}
-            w = gather_windows(col["state"], col["state_mask"], col["action"], col["action_mask"], col["camera_pose"], col["camera_pose_valid"], WindowSpec(), reanchor=reanchor)
+            col = {
+                c: np.asarray(t.column(c).to_pylist())
+                for c in ("state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid")
+            }
+            w = gather_windows(
+                col["state"],
+                col["state_mask"],
+                col["action"],
+                col["action_mask"],
+                col["camera_pose"],
+                col["camera_pose_valid"],
+                WindowSpec(),
+                reanchor=reanchor,
+            )
             states.append(w.state)
             masks.append(w.state_mask)
         s, m = np.concatenate(states), np.concatenate(masks)
@@ -214,14 +295,37 @@ def test_human_normalization_is_over_reanchored_windows_robot_over_fixed_frames(
             np.testing.assert_allclose(got["mean"][d], col.mean(), rtol=1e-5, atol=1e-6)
             np.testing.assert_allclose(got["q99"][d], np.quantile(col, 0.99), rtol=1e-5, atol=1e-6)
     # Re-anchoring changed the human numbers: camera position at its own anchor frame is ~0.
-    raw_cam_x = np.concatenate([np.asarray(pq.read_table(ws.path(e["frames_path"])).column("state").to_pylist())[:, 14] for e in ws.episodes().to_pylist() if e["source"] == "egoverse"])
+    raw_cam_x = np.concatenate(
+        [
+            np.asarray(pq.read_table(ws.path(e["frames_path"])).column("state").to_pylist())[:, 14]
+            for e in ws.episodes().to_pylist()
+            if e["source"] == "egoverse"
+        ]
+    )
     assert abs(manifest["normalization"]["egoverse"]["state"]["mean"][14] - raw_cam_x.mean()) > 1e-3
 
 
 def test_lower_fps_selects_frames_and_recomputes_next_frame_actions(mixture, tmp_path):
     ws, _ = mixture
     out = tmp_path / "export"
-    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "f15", "--fps", "15", "--no-progress"]) == 0
+    assert (
+        cli(
+            [
+                "export",
+                "lerobot",
+                "--workspace",
+                str(ws.root),
+                "--out",
+                str(out),
+                "--name",
+                "f15",
+                "--fps",
+                "15",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     catalog = {e["episode_id"]: e for e in ws.episodes().to_pylist()}
     for source in ("amp", "agibot"):
         ds = LeRobotDataset(f"activescale/{source}-0000", root=out / f"f15/{source}-0000", video_backend="pyav")
@@ -234,12 +338,31 @@ def test_lower_fps_selects_frames_and_recomputes_next_frame_actions(mixture, tmp
         np.testing.assert_allclose(got["observation.state"].numpy(), state[6], atol=1e-6)
         next_dims = catalog[eps[0]]["action_next_frame_dims"]
         kept = [d for d in range(23) if d not in next_dims]
-        np.testing.assert_allclose(got["action"].numpy()[next_dims], state[8][next_dims], atol=1e-6)  # pose at the next kept frame
+        np.testing.assert_allclose(
+            got["action"].numpy()[next_dims], state[8][next_dims], atol=1e-6
+        )  # pose at the next kept frame
         np.testing.assert_allclose(got["action"].numpy()[kept], action[6][kept], atol=1e-6)  # commands stay as sent
         assert got["timestamp"].item() == pytest.approx(3 / 15)
     assert catalog[next(e for e in catalog if e.startswith("amp/"))]["action_next_frame_dims"] == list(range(21))
     assert cli(["export", "lerobot", "--check", str(out / "f15")]) == 0
-    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "f7", "--fps", "7", "--no-progress"]) == 2
+    assert (
+        cli(
+            [
+                "export",
+                "lerobot",
+                "--workspace",
+                str(ws.root),
+                "--out",
+                str(out),
+                "--name",
+                "f7",
+                "--fps",
+                "7",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
 
 
 def test_default_layout_links_each_episode_video_unchanged(mixture):
@@ -253,12 +376,14 @@ def test_default_layout_links_each_episode_video_unchanged(mixture):
     assert exported.read_bytes() == source.read_bytes()
 
 
-def test_export_decodes_nothing_when_ingest_measured_the_media_and_remeasures_a_changed_file(mixture, tmp_path, monkeypatch):
+def test_export_decodes_nothing_when_ingest_measured_the_media_and_remeasures_a_changed_file(
+    mixture, tmp_path, monkeypatch
+):
     import shutil
 
     import export.lerobot as lerobot_export
-    from transforms.stats import IMAGE_STAT_WIDTH, image_histogram, image_sample_indices
     from core.video import frame_grid_pts, sample_frames
+    from transforms.stats import IMAGE_STAT_WIDTH, image_histogram, image_sample_indices
 
     ws, _ = mixture
     for ep in ws.episodes().to_pylist():  # what ingest recorded equals an independent measurement of the file

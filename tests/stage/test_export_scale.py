@@ -21,8 +21,8 @@ import pyarrow.parquet as pq
 import pytest
 
 import export.lerobot as lerobot_export
-from activescale.pipeline import export_lerobot
 from activescale.cli import main as cli
+from activescale.pipeline import export_lerobot
 from core.storage import Storage
 from samples.agibot import EpisodeSpec, write_sample_release
 
@@ -56,20 +56,74 @@ def files_of(store: Storage, prefix: str = "") -> dict[str, str]:
 def test_memory_workspace_and_export_equal_local_ones_byte_for_byte(release, local_ws, tmp_path):
     mem = f"memory://activescale-{uuid.uuid4().hex[:8]}"
     assert cli(["ingest", "agibot", str(release), "--workspace", f"{mem}/ws", "--workers", "1", "--no-progress"]) == 0
-    assert cli(["export", "lerobot", "--workspace", f"{mem}/ws", "--out", f"{mem}/export", "--workers", "1", "--no-progress"]) == 0
-    assert cli(["export", "lerobot", "--workspace", str(local_ws), "--out", str(tmp_path / "export"), "--no-progress"]) == 0
-    remote, local = files_of(Storage.at(f"{mem}/export/mixture")), files_of(Storage.at(str(tmp_path / "export" / "mixture")))
+    assert (
+        cli(
+            [
+                "export",
+                "lerobot",
+                "--workspace",
+                f"{mem}/ws",
+                "--out",
+                f"{mem}/export",
+                "--workers",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    assert (
+        cli(["export", "lerobot", "--workspace", str(local_ws), "--out", str(tmp_path / "export"), "--no-progress"])
+        == 0
+    )
+    remote, local = (
+        files_of(Storage.at(f"{mem}/export/mixture")),
+        files_of(Storage.at(str(tmp_path / "export" / "mixture"))),
+    )
     assert sorted(remote) == sorted(local) and "mixture.json" in local and "agibot-0000/meta/info.json" in local
     assert remote == local
     # More than one process cannot see memory://: refused before anything runs, not silently lost.
-    assert cli(["export", "lerobot", "--workspace", f"{mem}/ws", "--out", f"{mem}/export2", "--workers", "2", "--no-progress"]) == 2
+    assert (
+        cli(
+            [
+                "export",
+                "lerobot",
+                "--workspace",
+                f"{mem}/ws",
+                "--out",
+                f"{mem}/export2",
+                "--workers",
+                "2",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
 
 
 def test_killed_export_reuses_finished_pieces_and_resumes_to_the_same_files(local_ws, tmp_path):
     out = tmp_path / "killed"
     # --resize re-encodes every camera of every episode: slow enough to be killed in the middle.
-    args = ["export", "lerobot", "--workspace", str(local_ws), "--out", str(out), "--resize", "32x32", "--workers", "1", "--no-progress"]
-    proc = subprocess.Popen([sys.executable, "-m", "activescale.cli", *args], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    args = [
+        "export",
+        "lerobot",
+        "--workspace",
+        str(local_ws),
+        "--out",
+        str(out),
+        "--resize",
+        "32x32",
+        "--workers",
+        "1",
+        "--no-progress",
+    ]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "activescale.cli", *args],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
     pieces = out / "mixture" / lerobot_export.PIECES
     deadline = time.monotonic() + 120
     try:
@@ -111,14 +165,26 @@ def test_killed_export_reuses_finished_pieces_and_resumes_to_the_same_files(loca
 @pytest.mark.parametrize("options", [[], ["--resize", "32x32"]], ids=["linked", "reencoded"])
 def test_export_on_ray_gives_the_local_files(ray_session, local_ws, tmp_path, options):
     for executor, workers in (("local", "1"), ("ray", "2")):
-        argv = ["export", "lerobot", "--workspace", str(local_ws), "--out", str(tmp_path / executor), *options, "--shard-frames", "90"]
+        argv = [
+            "export",
+            "lerobot",
+            "--workspace",
+            str(local_ws),
+            "--out",
+            str(tmp_path / executor),
+            *options,
+            "--shard-frames",
+            "90",
+        ]
         assert cli([*argv, "--executor", executor, "--workers", workers, "--no-progress"]) == 0
     local, on_ray = (files_of(Storage.at(str(tmp_path / e / "mixture"))) for e in ("local", "ray"))
     assert len([f for f in local if f.endswith("meta/info.json")]) > 1  # several shards, each from several pieces
     assert on_ray == local
 
 
-def test_an_episode_that_fails_on_ray_is_reported_as_locally_and_only_its_shard_is_missing(ray_session, local_ws, tmp_path):
+def test_an_episode_that_fails_on_ray_is_reported_as_locally_and_only_its_shard_is_missing(
+    ray_session, local_ws, tmp_path
+):
     import shutil
 
     from core.workspace import Workspace
@@ -130,7 +196,9 @@ def test_an_episode_that_fails_on_ray_is_reported_as_locally_and_only_its_shard_
     (broken / next(c["media_path"] for c in victim["cameras"] if c["media_path"])).unlink()
     results = {}
     for executor, workers in (("local", 1), ("ray", 2)):
-        summary = export_lerobot(ws, tmp_path / executor, "mixture", shard_frames=90, executor=executor, workers=workers, progress=False)
+        summary = export_lerobot(
+            ws, tmp_path / executor, "mixture", shard_frames=90, executor=executor, workers=workers, progress=False
+        )
         results[executor] = summary
         assert not summary.ok and not (tmp_path / executor / "mixture" / "mixture.json").exists()
     assert results["ray"].failed == results["local"].failed
@@ -142,9 +210,17 @@ def test_an_episode_that_fails_on_ray_is_reported_as_locally_and_only_its_shard_
         folder = tmp_path / executor / "mixture"
         assert {p.name for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")} == written
         recorded = pq.read_table(folder / lerobot_export.FAILURES).to_pylist()
-        assert [(r["episode_id"], r["stage"], r["error"], r["reason"]) for r in recorded] == [(failure["episode_id"], "export", failure["error"], failure["reason"])]
+        assert [(r["episode_id"], r["stage"], r["error"], r["reason"]) for r in recorded] == [
+            (failure["episode_id"], "export", failure["error"], failure["reason"])
+        ]
     # Fixed input: the rerun writes the missing shard, keeps the others, and forgets the failure.
-    shutil.copyfile(local_ws / next(c["media_path"] for c in victim["cameras"] if c["media_path"]), broken / next(c["media_path"] for c in victim["cameras"] if c["media_path"]))
+    shutil.copyfile(
+        local_ws / next(c["media_path"] for c in victim["cameras"] if c["media_path"]),
+        broken / next(c["media_path"] for c in victim["cameras"] if c["media_path"]),
+    )
     summary = export_lerobot(ws, tmp_path / "local", "mixture", shard_frames=90, progress=False)
     assert summary.ok and {s["name"] for s in summary.shards if s["kept"]} == written
-    assert not (tmp_path / "local" / "mixture" / lerobot_export.FAILURES).exists() and (tmp_path / "local" / "mixture" / "mixture.json").exists()
+    assert (
+        not (tmp_path / "local" / "mixture" / lerobot_export.FAILURES).exists()
+        and (tmp_path / "local" / "mixture" / "mixture.json").exists()
+    )

@@ -141,7 +141,9 @@ def test_actions_placed_by_index_and_never_commanded_frames_masked(release):
     k = np.arange(N)
     sent = (k >= 5) & (k < 40)
     for dims in (slice(0, 14), [21, 22]):
-        np.testing.assert_array_equal(f["action_mask"][:, dims], np.repeat(sent[:, None], f["action_mask"][:, dims].shape[1], 1))
+        np.testing.assert_array_equal(
+            f["action_mask"][:, dims], np.repeat(sent[:, None], f["action_mask"][:, dims].shape[1], 1)
+        )
     assert np.all(f["action"][~sent][:, :14] == 0) and np.all(f["action"][~sent][:, 21:] == 0)  # masked, not faked
     for arm, block in ((0, schemas.LEFT_EE_SLICE), (1, schemas.RIGHT_EE_SLICE)):
         pos, quat = S.commanded_flange_pose(arm, k)
@@ -194,7 +196,9 @@ def test_videos_pass_through_byte_identical_into_workspace_and_export(release, t
         source = rel / "observations/327/648642/videos" / f"{src[cam['role']]}.mp4"
         assert ws.path(cam["media_path"]).read_bytes() == source.read_bytes()
     out = tmp_path / "export"
-    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "m", "--no-progress"]) == 0
+    assert (
+        cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "m", "--no-progress"]) == 0
+    )
     shard = out / "m" / "agibot-0000"
     ds = LeRobotDataset("activescale/agibot-0000", root=shard, video_backend="pyav")
     catalog = sorted(rows(ws).values(), key=lambda e: e["episode_id"])

@@ -8,8 +8,8 @@ from scipy.spatial.transform import Rotation
 
 import schemas
 from activescale.cli import main as cli
-from core.workspace import Workspace
 from core.video import probe
+from core.workspace import Workspace
 from ingest.amp.rig import load_rig
 from samples.amp import CAMERA_INTRINSICS, NS, TOPICS, SampleSpec, bag_path_for, joint_trajectory, write_sample_bag
 from tests.unit.dh import dh_flange
@@ -49,8 +49,14 @@ def episode(ws, eid):
 def header_stamps(path, topic):
     with AnyReader([path]) as reader:
         conns = [c for c in reader.connections if c.topic == topic]
-        return np.array([reader.deserialize(raw, c.msgtype).header.stamp.sec * NS + reader.deserialize(raw, c.msgtype).header.stamp.nanosec
-                         for c, _, raw in reader.messages(connections=conns)], dtype=np.int64)
+        return np.array(
+            [
+                reader.deserialize(raw, c.msgtype).header.stamp.sec * NS
+                + reader.deserialize(raw, c.msgtype).header.stamp.nanosec
+                for c, _, raw in reader.messages(connections=conns)
+            ],
+            dtype=np.int64,
+        )
 
 
 def test_every_format_is_ingested(ingested):
@@ -112,7 +118,11 @@ def test_poses_match_independent_dh_kinematics_in_frame_u(ingested, eid):
     frames = pq.read_table(ws.path(ep["frames_path"]))
     state = np.stack(frames.column("state").to_numpy(zero_copy_only=False))
     expected = _expected_state(ep, frames, rig, spec)
-    for arm, sl in (("left", schemas.LEFT_EE_SLICE), ("right", schemas.RIGHT_EE_SLICE), ("camera", schemas.CAMERA_SLICE)):
+    for arm, sl in (
+        ("left", schemas.LEFT_EE_SLICE),
+        ("right", schemas.RIGHT_EE_SLICE),
+        ("camera", schemas.CAMERA_SLICE),
+    ):
         got = state[:, sl]
         pos_err = np.linalg.norm(got[:, :3] - expected[arm][:, :3, 3], axis=1)
         rot = Rotation.from_quat(got[:, 3:]).inv() * Rotation.from_matrix(expected[arm][:, :3, :3])
@@ -132,7 +142,23 @@ def test_frame_u_offset_is_applied(tmp_path, ingested):
     rig_file = tmp_path / "rig.toml"
     rig_file.write_text("[frame_u]\nbelow_camera_arm_base = 0.0\n")
     ws0 = tmp_path / "ws0"
-    assert cli(["ingest", "amp", str(path), "--workspace", str(ws0), "--rig", str(rig_file), "--workers", "1", "--no-progress"]) == 0
+    assert (
+        cli(
+            [
+                "ingest",
+                "amp",
+                str(path),
+                "--workspace",
+                str(ws0),
+                "--rig",
+                str(rig_file),
+                "--workers",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     a = np.stack(pq.read_table(ws.path("frames/amp/ep0_ros1.parquet")).column("state").to_numpy(zero_copy_only=False))
     b = np.stack(pq.read_table(ws0 / "frames/amp/ep0_ros1.parquet").column("state").to_numpy(zero_copy_only=False))
     for sl in (schemas.LEFT_EE_SLICE, schemas.RIGHT_EE_SLICE, schemas.CAMERA_SLICE):
@@ -181,6 +207,9 @@ def test_rerun_skips_unchanged_and_force_reingests(ingested):
     before = ws.path("frames/amp/ep0_ros1.parquet").stat().st_mtime_ns
     assert cli(["ingest", "amp", str(path), "--workspace", str(ws.root), "--workers", "1", "--no-progress"]) == 0
     assert ws.path("frames/amp/ep0_ros1.parquet").stat().st_mtime_ns == before
-    assert cli(["ingest", "amp", str(path), "--workspace", str(ws.root), "--workers", "1", "--no-progress", "--force"]) == 0
+    assert (
+        cli(["ingest", "amp", str(path), "--workspace", str(ws.root), "--workers", "1", "--no-progress", "--force"])
+        == 0
+    )
     assert ws.path("frames/amp/ep0_ros1.parquet").stat().st_mtime_ns != before
     assert ws.episodes().num_rows == len(specs)

@@ -9,8 +9,18 @@ from samples.amp import SampleSpec, bag_path_for, write_sample_bag
 
 BAD = {
     # name: (format, spec changes, expected error class, words in the reason)
-    "missing_topic": ("ros1", dict(faults=frozenset({"missing:right_arm"})), "MissingTopicError", "/puppet/joint_right"),
-    "no_camera_info": ("ros2-mcap", dict(faults=frozenset({"missing:front_info"})), "CameraInfoError", "/camera_f/color/camera_info"),
+    "missing_topic": (
+        "ros1",
+        dict(faults=frozenset({"missing:right_arm"})),
+        "MissingTopicError",
+        "/puppet/joint_right",
+    ),
+    "no_camera_info": (
+        "ros2-mcap",
+        dict(faults=frozenset({"missing:front_info"})),
+        "CameraInfoError",
+        "/camera_f/color/camera_info",
+    ),
     "nan_joint": ("ros1", dict(faults=frozenset({"nan_joint"})), "JointValueError", "NaN"),
     "out_of_limit": ("ros1", dict(faults=frozenset({"joint_out_of_limit"})), "JointValueError", "joint2"),
     "non_monotonic": ("ros1", dict(faults=frozenset({"non_monotonic"})), "TimestampError", "non-monotonic"),
@@ -69,7 +79,11 @@ def test_good_episode_survives_and_nothing_half_written(outcome):
     _, ws, _, good_bytes = outcome
     assert ws.episodes().column("episode_id").to_pylist() == ["amp/good"]
     assert ws.path("frames/amp/good.parquet").read_bytes() == good_bytes
-    assert pq.read_table(ws.path("frames/amp/good.parquet")).num_rows == ws.episodes().column("frame_count")[0].as_py() > 40
+    assert (
+        pq.read_table(ws.path("frames/amp/good.parquet")).num_rows
+        == ws.episodes().column("frame_count")[0].as_py()
+        > 40
+    )
     leftovers = [p for p in ws.root.rglob("*") if ".tmp" in p.name or p.name.endswith(".old")]
     assert leftovers == []
 

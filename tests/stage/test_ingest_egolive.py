@@ -21,8 +21,8 @@ from scipy.spatial.transform import Rotation
 import schemas
 from activescale.cli import main as cli
 from core.workspace import Workspace
-from samples import egolive as S
 from ingest.egolive.layout import load_layout
+from samples import egolive as S
 
 SIZE = 64
 STEP = 2  # 60 → 30 fps
@@ -30,8 +30,12 @@ POS_TOL = 1e-4  # m: linear interpolation of the analytic motion between 60 Hz s
 ROT_TOL = 2e-4  # rotation-matrix entries
 GOOD = [
     S.EpisodeSpec("episode_0001", 151, faults=("span_outside",)),  # odd count: ceil(151 / 2) = 76 frames
-    S.EpisodeSpec("episode_0002", 120, start_s=4.0, left_dropout=(0, 9), right_dropout=None, camera_dropout_s=(0.3, 0.42)),
-    S.EpisodeSpec("episode_0003", 64, faults=("missing_file:subtasks.json", "missing_file:right.mp4")),  # optional files
+    S.EpisodeSpec(
+        "episode_0002", 120, start_s=4.0, left_dropout=(0, 9), right_dropout=None, camera_dropout_s=(0.3, 0.42)
+    ),
+    S.EpisodeSpec(
+        "episode_0003", 64, faults=("missing_file:subtasks.json", "missing_file:right.mp4")
+    ),  # optional files
 ]
 BAD = {
     "episode_0101": ("non_unit_quaternion", "NonUnitQuaternionError", "hands.h5"),
@@ -52,7 +56,11 @@ def rows(ws: Workspace) -> dict[str, dict]:
 
 def frame_table(ws: Workspace, eid: str) -> dict[str, np.ndarray]:
     table = pq.read_table(ws.path(rows(ws)[eid]["frames_path"]))
-    return {name: np.array(table.column(name).to_pylist(), dtype=object if "mano" in name else None) for name in table.column_names if name != "episode_id"}
+    return {
+        name: np.array(table.column(name).to_pylist(), dtype=object if "mano" in name else None)
+        for name in table.column_names
+        if name != "episode_id"
+    }
 
 
 def quat_matrix(q: np.ndarray) -> np.ndarray:
@@ -141,14 +149,17 @@ def test_60_to_30_fps_by_frame_selection_with_poses_interpolated_at_frame_times(
         np.testing.assert_array_equal(f["egolive.timestamp_ns"], frame_ns[::STEP])
         np.testing.assert_array_equal(f["timestamp"], np.round(np.arange(n) * 1e9 / 30).astype(np.int64))
         t = S.seconds(frame_ns[::STEP])
-        blocks = {"left": (schemas.LEFT_EE_SLICE, S.wrist_pose("left", t)), "right": (schemas.RIGHT_EE_SLICE, S.wrist_pose("right", t)),
+        blocks = {"left": (schemas.LEFT_EE_SLICE, S.wrist_pose("left", t)),
+                  "right": (schemas.RIGHT_EE_SLICE, S.wrist_pose("right", t)),
                   "camera": (schemas.CAMERA_SLICE, S.camera_pose(t))}  # fmt: skip
         for name, (block, expected) in blocks.items():
             ok = f["state_mask"][:, block.start]
             assert ok.sum() > n // 2, name
             got = f["state"][ok][:, block]
             np.testing.assert_allclose(got[:, :3], expected[ok, :3], atol=POS_TOL, err_msg=name)
-            np.testing.assert_allclose(quat_matrix(got[:, 3:]), quat_matrix(expected[ok, 3:]), atol=ROT_TOL, err_msg=name)
+            np.testing.assert_allclose(
+                quat_matrix(got[:, 3:]), quat_matrix(expected[ok, 3:]), atol=ROT_TOL, err_msg=name
+            )
         # Interpolated, not the nearest camera row: that one is several ms away and visibly off.
         ok = f["state_mask"][:, 14]
         nearest = camera_ns[np.abs(camera_ns[None, :] - frame_ns[::STEP][:, None]).argmin(axis=1)]
@@ -171,8 +182,14 @@ def test_dropouts_are_masked_and_their_rows_never_supervise(release):
             "right": bracket_valid(*hands["right"], query),
             "camera": bracket_valid(camera_ns, np.ones(len(camera_ns), bool), query),
         }
-        for name, block in (("left", schemas.LEFT_EE_SLICE), ("right", schemas.RIGHT_EE_SLICE), ("camera", schemas.CAMERA_SLICE)):
-            np.testing.assert_array_equal(f["state_mask"][:, block], np.repeat(expected[name][:, None], 7, 1), err_msg=name)
+        for name, block in (
+            ("left", schemas.LEFT_EE_SLICE),
+            ("right", schemas.RIGHT_EE_SLICE),
+            ("camera", schemas.CAMERA_SLICE),
+        ):
+            np.testing.assert_array_equal(
+                f["state_mask"][:, block], np.repeat(expected[name][:, None], 7, 1), err_msg=name
+            )
             assert np.all(f["state"][~expected[name]][:, block] == 0)  # masked, not faked
         assert not f["state_mask"][:, 21:].any() and not f["action_mask"][:, 21:].any()  # humans: no grippers
         np.testing.assert_array_equal(f["camera_pose_valid"], expected["camera"])
@@ -199,7 +216,9 @@ def test_dropouts_are_masked_and_their_rows_never_supervise(release):
     # The dropout windows of the first episode really are masked (source frames [40, 58) → 30 fps frames 20..28).
     f = frame_table(ws, "egolive/episode_0001")
     assert not f["state_mask"][20:29, 0].any() and f["state_mask"][30:40, 0].all()
-    assert rows(ws)["egolive/episode_0002"]["camera_pose_valid_fraction"] == pytest.approx(camera_valid_fraction(rel, GOOD[1]))
+    assert rows(ws)["egolive/episode_0002"]["camera_pose_valid_fraction"] == pytest.approx(
+        camera_valid_fraction(rel, GOOD[1])
+    )
 
 
 def test_action_is_the_next_frames_pose(release):
@@ -278,7 +297,9 @@ def test_catalog_text_for_curation(release):
 def test_export_of_a_front_only_human_source_loads_in_lerobot(release, tmp_path):
     _, ws, _ = release
     out = tmp_path / "export"
-    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "m", "--no-progress"]) == 0
+    assert (
+        cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "m", "--no-progress"]) == 0
+    )
     mixture = json.loads((out / "m" / "mixture.json").read_text())
     shard = out / "m" / "egolive-0000"
     ds = LeRobotDataset("activescale/egolive-0000", root=shard, video_backend="pyav")
@@ -286,7 +307,14 @@ def test_export_of_a_front_only_human_source_loads_in_lerobot(release, tmp_path)
     assert ds.meta.total_episodes == len(GOOD)
     assert [int(x) for x in ds.meta.episodes["length"]] == [e["frame_count"] for e in catalog]
     assert "observation.images.front" in ds.meta.features and "observation.images.left_wrist" not in ds.meta.features
-    for key in ("observation.state", "valid.observation.state", "action", "valid.action", "observation.camera_pose", "subtask_index"):
+    for key in (
+        "observation.state",
+        "valid.observation.state",
+        "action",
+        "valid.action",
+        "observation.camera_pose",
+        "subtask_index",
+    ):
         assert key in ds.meta.features
     assert any(s.get("group") == "human" for s in mixture["shards"])
     start = int(ds.meta.episodes["dataset_from_index"][0])
@@ -336,7 +364,9 @@ def test_a_user_layout_reads_other_names_tum_seconds_wxyz_and_camera_frame_hands
             r_cam = quat_matrix(t_world_cam[:, 3:])
             # T_cam_wrist = T_world_cam⁻¹ · T_world_wrist, quaternion written wxyz.
             pos = np.einsum("nji,nj->ni", r_cam, world[:, :3] - t_world_cam[:, :3])
-            quat = (Rotation.from_quat(t_world_cam[:, 3:]).inv() * Rotation.from_quat(world[:, 3:])).as_quat()[:, [3, 0, 1, 2]]
+            quat = (Rotation.from_quat(t_world_cam[:, 3:]).inv() * Rotation.from_quat(world[:, 3:])).as_quat()[
+                :, [3, 0, 1, 2]
+            ]
             pose = np.where(valid[:, None], np.concatenate([pos, quat], axis=1), 0.0)
             kp = np.einsum("nji,nkj->nki", r_cam, S.hand_keypoints(side, t) - t_world_cam[:, None, :3])
             h5.create_group(new)
@@ -371,11 +401,29 @@ right = "R"
 """
     )
     ws2 = Workspace(tmp_path / "ws")
-    assert cli(["ingest", "egolive", str(tmp_path / "rel"), "--workspace", str(ws2.root), "--layout", str(layout), "--workers", "1", "--no-progress"]) == 0
+    assert (
+        cli(
+            [
+                "ingest",
+                "egolive",
+                str(tmp_path / "rel"),
+                "--workspace",
+                str(ws2.root),
+                "--layout",
+                str(layout),
+                "--workers",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     a, b = frame_table(ws, f"egolive/{spec.name}"), frame_table(ws2, f"egolive/rec_{spec.name}")
     # Hands in the camera frame are valid only where the camera pose is too.
     for block in (schemas.LEFT_EE_SLICE, schemas.RIGHT_EE_SLICE):
-        np.testing.assert_array_equal(b["state_mask"][:, block.start], a["state_mask"][:, block.start] & a["camera_pose_valid"])
+        np.testing.assert_array_equal(
+            b["state_mask"][:, block.start], a["state_mask"][:, block.start] & a["camera_pose_valid"]
+        )
     np.testing.assert_array_equal(b["state_mask"][:, 14], a["state_mask"][:, 14])
     for block in (schemas.LEFT_EE_SLICE, schemas.RIGHT_EE_SLICE, schemas.CAMERA_SLICE):
         ok = b["state_mask"][:, block.start]
@@ -384,4 +432,6 @@ right = "R"
         np.testing.assert_allclose(quat_matrix(pb[:, 3:]), quat_matrix(pa_[:, 3:]), atol=ROT_TOL)
     np.testing.assert_allclose(b["camera_pose"][:, 7:], a["camera_pose"][:, 7:], atol=1e-7)
     kp_ok = b["egolive.left_hand.keypoints_valid"]
-    np.testing.assert_allclose(b["egolive.left_hand.keypoints_3d"][kp_ok], a["egolive.left_hand.keypoints_3d"][kp_ok], atol=POS_TOL)
+    np.testing.assert_allclose(
+        b["egolive.left_hand.keypoints_3d"][kp_ok], a["egolive.left_hand.keypoints_3d"][kp_ok], atol=POS_TOL
+    )

@@ -16,14 +16,21 @@ from lerobot.datasets import LeRobotDataset
 import schemas
 from activescale.cli import main as cli
 from core.workspace import Workspace
-from samples import egoverse as S
 from ingest.egoverse.convert import embodiment_arms
 from ingest.egoverse.errors import EmbodimentError
+from samples import egoverse as S
 
 W, H = 96, 72
 GOOD = [
     S.EpisodeSpec("2026-03-15-14-22-10-000000", width=W, height=H),
-    S.EpisodeSpec("2026-03-15-14-30-00-000000", width=W, height=H, embodiment="aria_bimanual", faults=("span_outside",), scene={"scene_desc": "home kitchen counter", "lab": "aria"}),
+    S.EpisodeSpec(
+        "2026-03-15-14-30-00-000000",
+        width=W,
+        height=H,
+        embodiment="aria_bimanual",
+        faults=("span_outside",),
+        scene={"scene_desc": "home kitchen counter", "lab": "aria"},
+    ),
     S.EpisodeSpec("2026-03-15-14-40-00-000000", frames=60, width=W, height=H, faults=("no_head_pose",), annotations=()),
 ]
 BAD = {
@@ -58,9 +65,13 @@ def ingested(tmp_path_factory):
     for spec in GOOD:
         S.write_sample_episode(root / "release", spec)
     for ep_hash, (faults, _) in BAD.items():
-        S.write_sample_episode(root / "release", S.EpisodeSpec(ep_hash, frames=70, width=W, height=H, faults=faults, annotations=()))
+        S.write_sample_episode(
+            root / "release", S.EpisodeSpec(ep_hash, frames=70, width=W, height=H, faults=faults, annotations=())
+        )
     ws = Workspace(root / "ws")
-    rc = cli(["ingest", "egoverse", str(root / "release"), "--workspace", str(ws.root), "--workers", "2", "--no-progress"])
+    rc = cli(
+        ["ingest", "egoverse", str(root / "release"), "--workspace", str(ws.root), "--workers", "2", "--no-progress"]
+    )
     return root / "release", ws, rc
 
 
@@ -128,7 +139,9 @@ def test_sentinel_and_zero_rows_are_masked_and_left_out_of_statistics(ingested, 
     np.testing.assert_array_equal(f["action_mask"][:-1, 0], ~lost_left[1:])
     # Export statistics count and average only the tracked rows.
     out = tmp_path / "export"
-    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "h", "--no-progress"]) == 0
+    assert (
+        cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "h", "--no-progress"]) == 0
+    )
     stats = json.loads((out / "h/egoverse-0000/meta/stats.json").read_text())
     states = np.concatenate([frames(ws, eid)["state"] for eid in sorted(rows(ws))])
     masks = np.concatenate([frames(ws, eid)["state_mask"] for eid in sorted(rows(ws))])
@@ -143,7 +156,9 @@ def test_fov_from_intrinsics_and_missing_head_pose_masks_the_camera(ingested):
     _, ws, _ = ingested
     f = frames(ws, f"egoverse/{GOOD[0].episode_hash}")
     fx, fy = S.INTRINSICS[0][0], S.INTRINSICS[1][1]
-    np.testing.assert_allclose(f["camera_pose"][0, 7:], [2 * np.arctan(H / (2 * fy)), 2 * np.arctan(W / (2 * fx))], atol=1e-6)
+    np.testing.assert_allclose(
+        f["camera_pose"][0, 7:], [2 * np.arctan(H / (2 * fy)), 2 * np.arctan(W / (2 * fx))], atol=1e-6
+    )
     assert f["camera_pose_valid"].all()
     front = next(c for c in rows(ws)[f"egoverse/{GOOD[0].episode_hash}"]["cameras"] if c["role"] == "front")
     assert (front["fx"], front["cx"]) == (fx, S.INTRINSICS[0][2])
@@ -180,12 +195,31 @@ def test_annotation_spans_exclusive_and_a_bad_span_is_dropped_with_a_warning(ing
     spec = GOOD[1]
     S.write_sample_episode(tmp_path / "one", spec)
     with caplog.at_level(logging.WARNING):
-        assert cli(["ingest", "egoverse", str(tmp_path / "one"), "--workspace", str(tmp_path / "ws"), "--workers", "1", "--no-progress"]) == 0
+        assert (
+            cli(
+                [
+                    "ingest",
+                    "egoverse",
+                    str(tmp_path / "one"),
+                    "--workspace",
+                    str(tmp_path / "ws"),
+                    "--workers",
+                    "1",
+                    "--no-progress",
+                ]
+            )
+            == 0
+        )
     assert any("walk away" in r.getMessage() and "dropped" in r.getMessage() for r in caplog.records)
 
 
 def test_both_embodiment_naming_schemes_are_human():
-    assert embodiment_arms("aria_bimanual") == embodiment_arms("human_bimanual") == embodiment_arms("MECKA_BIMANUAL") == ("left", "right")
+    assert (
+        embodiment_arms("aria_bimanual")
+        == embodiment_arms("human_bimanual")
+        == embodiment_arms("MECKA_BIMANUAL")
+        == ("left", "right")
+    )
     assert embodiment_arms("human_right_arm") == embodiment_arms("aria_right_arm") == ("right",)
     with pytest.raises(EmbodimentError):
         embodiment_arms("eva_bimanual")
@@ -194,7 +228,9 @@ def test_both_embodiment_naming_schemes_are_human():
 def test_export_loads_in_lerobot(ingested, tmp_path):
     _, ws, _ = ingested
     out = tmp_path / "export"
-    assert cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "h", "--no-progress"]) == 0
+    assert (
+        cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "h", "--no-progress"]) == 0
+    )
     manifest = json.loads((out / "h/mixture.json").read_text())
     assert [(s["source"], s["group"]) for s in manifest["shards"]] == [("egoverse", "human")]
     ds = LeRobotDataset("activescale/egoverse-0000", root=out / "h/egoverse-0000", video_backend="pyav")

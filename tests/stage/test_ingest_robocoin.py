@@ -15,8 +15,8 @@ from lerobot.datasets import LeRobotDataset
 
 import schemas
 from activescale.cli import main as cli
+from activescale.pipeline import export_lerobot, run_ingest
 from core.workspace import Workspace
-from activescale.pipeline import export_lerobot
 from ingest.robocoin import dataset_names, plan_jobs
 from ingest.robocoin.convert import FRAME_SCHEMA
 from ingest.robocoin.errors import PlatformFileError, UnknownPlatformError
@@ -30,7 +30,6 @@ from samples.robocoin import (
     main_scene,
     write_sample_dataset,
 )
-from activescale.pipeline import run_ingest
 
 FPS = 30
 FRAMES = 40
@@ -73,9 +72,15 @@ def _xyzw_matrix(q: np.ndarray) -> np.ndarray:
     x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     return np.stack(
         [
-            1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - z * w),
+            2 * (x * z + y * w),
+            2 * (x * y + z * w),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - x * w),
+            2 * (x * z - y * w),
+            2 * (y * z + x * w),
+            1 - 2 * (x * x + y * y),
         ],
         axis=1,
     ).reshape(-1, 3, 3)
@@ -186,7 +191,7 @@ def _expected_spans(dataset_root, episode: int) -> tuple[list[dict], list[set[in
         row = json.loads(line)
         vocab[row["subtask_index"]] = row["subtask"]
     source = pq.read_table(dataset_root / f"data/chunk-000/episode_{episode:06d}.parquet")
-    per_frame = [set(v for v in slots if vocab[v] != "null") for slots in source.column("subtask_annotation").to_pylist()]
+    per_frame = [{v for v in slots if vocab[v] != "null"} for slots in source.column("subtask_annotation").to_pylist()]
     spans, open_runs = [], {}
     for k, active in enumerate([*per_frame, set()]):
         for index in list(open_runs):
@@ -245,7 +250,9 @@ def test_workspace_mp4s_are_the_source_packets_unchanged(ingested):
         assert cams[role]["codec"] == "av1" and (cams[role]["width"], cams[role]["height"]) == (64, 48)
         assert cams[role]["frame_count"] == FRAMES + 2
     chest = cams["cam_chest_rgb"]  # an unmapped stream: catalogued, not placed
-    assert chest["media_path"] is None and chest["topic"].endswith("observation.images.cam_chest_rgb/episode_000001.mp4")
+    assert chest["media_path"] is None and chest["topic"].endswith(
+        "observation.images.cam_chest_rgb/episode_000001.mp4"
+    )
     assert not ws.path(f"media/robocoin/{GOOD}-000001/cam_chest_rgb.mp4").exists()
 
 
@@ -281,8 +288,14 @@ def test_unknown_platform_says_what_to_add_where(ingested):
     _, ws, data = ingested
     row = {r["episode_id"]: r for r in ws.failures().to_pylist()}["robocoin/unknown_robot-000000"]
     assert row["error"] == "UnknownPlatformError"
-    for words in (repr(UNKNOWN_ROBOT_TYPE), str(data / "unknown_robot"), f'[platform."{UNKNOWN_ROBOT_TYPE}"]',
-                  'front = "observation.images.cam_high_rgb"', "--platforms FILE", "ingest/robocoin/platforms.toml"):
+    for words in (
+        repr(UNKNOWN_ROBOT_TYPE),
+        str(data / "unknown_robot"),
+        f'[platform."{UNKNOWN_ROBOT_TYPE}"]',
+        'front = "observation.images.cam_high_rgb"',
+        "--platforms FILE",
+        "ingest/robocoin/platforms.toml",
+    ):
         assert words in row["reason"]
     leftovers = [p for p in ws.root.rglob("*") if ".tmp" in p.name or p.name.endswith(".old") or "reencode" in p.name]
     assert leftovers == []
@@ -293,14 +306,30 @@ def test_a_user_platforms_file_adds_the_robot(tmp_path):
     write_sample_dataset(data / "unknown_robot", episodes=1, frames=FRAMES, fps=FPS, faults=("unknown_platform",))
     user = tmp_path / "mine.toml"
     user.write_text(
-        f'[platform.{UNKNOWN_ROBOT_TYPE.upper()}]\n'  # matched ignoring case
+        f"[platform.{UNKNOWN_ROBOT_TYPE.upper()}]\n"  # matched ignoring case
         'cameras.front = "observation.images.cam_high_rgb"\n'
         'cameras.left_wrist = "observation.images.cam_left_wrist_rgb"\n'
         'cameras.right_wrist = "observation.images.cam_right_wrist_rgb"\n'
         'licence = "cc-by-4.0"\n'
     )
     ws = tmp_path / "ws"
-    assert cli(["ingest", "robocoin", str(data), "--workspace", str(ws), "--platforms", str(user), "--workers", "1", "--no-progress"]) == 0
+    assert (
+        cli(
+            [
+                "ingest",
+                "robocoin",
+                str(data),
+                "--workspace",
+                str(ws),
+                "--platforms",
+                str(user),
+                "--workers",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     (row,) = Workspace(ws).episodes().to_pylist()
     assert row["robot_type"] == UNKNOWN_ROBOT_TYPE and row["licence"] == "cc-by-4.0"
 

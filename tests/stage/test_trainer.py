@@ -19,7 +19,15 @@ from samples.egolive import write_sample_release as write_egolive
 from samples.egoverse import EpisodeSpec as EgoverseSpec
 from samples.egoverse import write_sample_episode as write_egoverse
 from samples.robocoin import write_sample_dataset
-from trainer.data import BalancedBatches, Mixture, MixtureDataset, SampleSettings, collate, select_shards, subtask_vocabulary
+from trainer.data import (
+    BalancedBatches,
+    Mixture,
+    MixtureDataset,
+    SampleSettings,
+    collate,
+    select_shards,
+    subtask_vocabulary,
+)
 from trainer.model import CameraTokenPolicy, ModelConfig, block_causal_mask
 from trainer.objective import PRESETS, loss_terms, sample_flow
 from trainer.train import TrainOptions, build_model, load_checkpoint, train
@@ -40,10 +48,18 @@ def one_thread():
 def mixture(tmp_path_factory):
     root = tmp_path_factory.mktemp("trainer")
     ws = root / "ws"
-    bag = write_sample_bag(bag_path_for(root / "bags", "m0", "ros1"), "ros1", SampleSpec(duration_s=1.6, width=64, height=48, seed=3))
-    agibot = write_sample_release(root / "agibot", [EpisodeSpec(390, 1, 40), EpisodeSpec(390, 2, 35)], width=64, height=48, packed=True)
-    robocoin = write_sample_dataset(root / "robocoin" / "alpha_bot_2_press", robot_type="alpha_bot_2", episodes=2, frames=30)
-    egoverse = write_egoverse(root / "egoverse", EgoverseSpec("2026-03-15-14-22-10-000000", frames=80, width=64, height=48))
+    bag = write_sample_bag(
+        bag_path_for(root / "bags", "m0", "ros1"), "ros1", SampleSpec(duration_s=1.6, width=64, height=48, seed=3)
+    )
+    agibot = write_sample_release(
+        root / "agibot", [EpisodeSpec(390, 1, 40), EpisodeSpec(390, 2, 35)], width=64, height=48, packed=True
+    )
+    robocoin = write_sample_dataset(
+        root / "robocoin" / "alpha_bot_2_press", robot_type="alpha_bot_2", episodes=2, frames=30
+    )
+    egoverse = write_egoverse(
+        root / "egoverse", EgoverseSpec("2026-03-15-14-22-10-000000", frames=80, width=64, height=48)
+    )
     egolive = write_egolive(root / "egolive", [EgoliveSpec("episode_0001", frames=120)], size=64)
     sources = (
         ["amp", str(bag.parent), "--codec", "h264"],
@@ -61,8 +77,9 @@ def mixture(tmp_path_factory):
 
 def train_args(mixture, out, preset, steps, *extra, workers=0):
     flags = [f"--{k.replace('_', '-')}={v}" for k, v in TINY.items()]
-    return ["train", "--mixture", str(mixture.root / "mixture.json"), "--preset", preset, "--steps", str(steps), "--batch-size", "4",
-            "--out", str(out), "--workers", str(workers), "--no-progress", *flags, *extra]  # fmt: skip
+    return ["train", "--mixture", str(mixture.root / "mixture.json"), "--preset", preset, "--steps", str(steps),
+            "--batch-size", "4", "--out", str(out), "--workers", str(workers), "--no-progress",
+            *flags, *extra]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +124,9 @@ def test_a_few_steps_on_the_sample_mixture_lower_the_loss(mixture, tmp_path):
     shards = select_shards(mixture, preset.sources, preset.groups, "mid")
     vocab = subtask_vocabulary(mixture, shards)
     config = ModelConfig(subtask_vocab=vocab)  # the default size (64-d tokens, 32x32 views): the one users get
-    dataset = MixtureDataset(mixture, shards, mixture.normalization({s["source"] for s in shards}), SampleSettings(config.image_size), vocab)
+    dataset = MixtureDataset(
+        mixture, shards, mixture.normalization({s["source"] for s in shards}), SampleSettings(config.image_size), vocab
+    )
     held_out = collate([dataset[key] for key in BalancedBatches(shards, 12, seed=99).draw(0)])
     noise, tau = sample_flow(held_out["action"], torch.Generator().manual_seed(1))
 
@@ -117,7 +136,12 @@ def test_a_few_steps_on_the_sample_mixture_lower_the_loss(mixture, tmp_path):
             return {k: float(v) for k, v in loss_terms(model, held_out, preset, noise=noise, tau=tau).items()}
 
     before = evaluate(build_model(config, seed=0))
-    result = train(TrainOptions(mixture=str(mixture.root), preset="mid", steps=12, batch_size=8, lr=2e-3, warmup=0), tmp_path, progress=False, log=lambda *_: None)
+    result = train(
+        TrainOptions(mixture=str(mixture.root), preset="mid", steps=12, batch_size=8, lr=2e-3, warmup=0),
+        tmp_path,
+        progress=False,
+        log=lambda *_: None,
+    )
     trained = build_model(config, seed=0)
     trained.load_state_dict(load_checkpoint(result.checkpoint)["model"])
     after = evaluate(trained)
@@ -129,7 +153,7 @@ def test_a_few_steps_on_the_sample_mixture_lower_the_loss(mixture, tmp_path):
 def test_each_loss_term_is_zero_and_gives_no_gradient_where_its_supervision_is_masked():
     config = ModelConfig(**TINY, subtask_vocab=("reach", "grasp", "place"))
     model = CameraTokenPolicy(config)
-    params = [p for p in model.parameters()]
+    params = list(model.parameters())
 
     def grads(batch, preset, term):
         noise, tau = sample_flow(batch["action"], torch.Generator().manual_seed(3))
@@ -152,7 +176,14 @@ def test_each_loss_term_is_zero_and_gives_no_gradient_where_its_supervision_is_m
         return b
 
     batch = synthetic_batch(config)
-    for preset, term in (("mid", "flow_h"), ("mid", "flow_r"), ("mid", "cam"), ("mid", "subtask_h"), ("post", "flow"), ("post", "cam")):
+    for preset, term in (
+        ("mid", "flow_h"),
+        ("mid", "flow_r"),
+        ("mid", "cam"),
+        ("mid", "subtask_h"),
+        ("post", "flow"),
+        ("post", "cam"),
+    ):
         full, full_grad = grads(batch, preset, term)
         assert full[term] > 0 and full_grad > 0, term  # supervised: the term really trains something
         masked, masked_grad = grads(without(batch, term), preset, term)
@@ -183,7 +214,11 @@ def test_attention_is_block_causal_a_camera_token_never_sees_a_later_frame():
             assert (out[:, h:] - base[:, h:]).abs().amax(dim=-1).min() > 1e-4  # this one and later ones see it
 
         # A padded history frame (outside the episode) is seen by no valid token, not even the action expert.
-        padded = {**batch, "front_valid": batch["front_valid"].clone(), "first_frame": torch.zeros_like(batch["first_frame"])}
+        padded = {
+            **batch,
+            "front_valid": batch["front_valid"].clone(),
+            "first_frame": torch.zeros_like(batch["first_frame"]),
+        }
         padded["front_valid"][:, 0] = False
         padded["first_frame"][:, 1] = True
         noisy, tau = torch.randn(3, config.chunk_length, config.action_dim), torch.full((3,), 0.5)
@@ -220,7 +255,13 @@ def test_balanced_batches_hold_human_and_robot_one_to_one(mixture):
     assert set(humans) == {3, 4} and abs(np.mean(humans) / 7 - 0.5) < 0.03
 
     settings = SampleSettings(image_size=16)
-    dataset = MixtureDataset(mixture, shards, mixture.normalization({s["source"] for s in shards}), settings, subtask_vocabulary(mixture, shards))
+    dataset = MixtureDataset(
+        mixture,
+        shards,
+        mixture.normalization({s["source"] for s in shards}),
+        settings,
+        subtask_vocabulary(mixture, shards),
+    )
     batch = collate([dataset[key] for key in draws[0]])
     assert int(batch["human"].sum()) == 4
     assert not batch["wrist_present"][batch["human"]].any() and batch["wrist_present"][~batch["human"]].all()
@@ -247,7 +288,23 @@ def test_post_preset_uses_amp_shards_only_and_starts_from_a_mid_checkpoint(mixtu
     (tmp_path / "no_amp").mkdir()
     (tmp_path / "no_amp" / "mixture.json").write_text(json.dumps(manifest))
     capsys.readouterr()
-    assert cli(["train", "--mixture", str(tmp_path / "no_amp"), "--preset", "post", "--steps", "1", "--out", str(tmp_path / "x"), "--no-progress"]) == 2
+    assert (
+        cli(
+            [
+                "train",
+                "--mixture",
+                str(tmp_path / "no_amp"),
+                "--preset",
+                "post",
+                "--steps",
+                "1",
+                "--out",
+                str(tmp_path / "x"),
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert "--preset post trains on amp shards" in err and "has none" in err
 
@@ -265,13 +322,19 @@ def test_a_checkpoint_resumes_to_the_same_step_and_loss(mid_run, mixture, tmp_pa
     at_two = load_checkpoint(run / "checkpoints" / "step-0000002.pt")
     assert at_two["step"] == 2 and at_two["losses"]["total"] == pytest.approx(full[1]["total"], abs=0)
     # Resume from step 2 (with a loader worker this time: batches do not depend on who loads them).
-    assert cli(train_args(mixture, run, "mid", 4, "--resume", str(run / "checkpoints" / "step-0000002.pt"), workers=1)) == 0
+    assert (
+        cli(train_args(mixture, run, "mid", 4, "--resume", str(run / "checkpoints" / "step-0000002.pt"), workers=1))
+        == 0
+    )
     resumed = metrics(run)
     assert [r["step"] for r in resumed] == [1, 2, 3, 4]
     for a, b in zip(full, resumed):
         for term in ("subtask_h", "flow_h", "flow_r", "cam", "total"):
             assert b[term] == pytest.approx(a[term], rel=1e-6, abs=1e-7), (a["step"], term)
-    uninterrupted, again = load_checkpoint(mid_run / "checkpoints" / "step-0000004.pt"), load_checkpoint(run / "checkpoints" / "step-0000004.pt")
+    uninterrupted, again = (
+        load_checkpoint(mid_run / "checkpoints" / "step-0000004.pt"),
+        load_checkpoint(run / "checkpoints" / "step-0000004.pt"),
+    )
     assert again["step"] == 4
     for name, tensor in uninterrupted["model"].items():
         torch.testing.assert_close(again["model"][name], tensor, rtol=1e-5, atol=1e-6)
@@ -280,7 +343,26 @@ def test_a_checkpoint_resumes_to_the_same_step_and_loss(mid_run, mixture, tmp_pa
 def test_infer_gives_a_denormalized_chunk_in_the_source_frame_and_its_throughput(mixture, mid_run, tmp_path, capsys):
     episode = next(e for s in mixture.manifest["shards"] if s["source"] == "egoverse" for e in s["episode_ids"])
     out = tmp_path / "chunk.json"
-    assert cli(["infer", "--checkpoint", str(mid_run), "--mixture", str(mixture.root), "--episode", episode, "--frame", "20", "--repeats", "3", "--out", str(out)]) == 0
+    assert (
+        cli(
+            [
+                "infer",
+                "--checkpoint",
+                str(mid_run),
+                "--mixture",
+                str(mixture.root),
+                "--episode",
+                episode,
+                "--frame",
+                "20",
+                "--repeats",
+                "3",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "actions/s on cpu" in printed
     r = json.loads(out.read_text())

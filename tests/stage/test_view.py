@@ -17,13 +17,13 @@ from rerun.chunk import RrdReader
 
 import schemas
 from activescale.cli import main as cli
-from viewer import serve_command
-from viewer.recording import GRIPPER_WIDTH, series_path
 from core.workspace import Workspace
 from samples.amp import SampleSpec, bag_path_for, write_sample_bag
 from samples.egoverse import EpisodeSpec as EgoverseSpec
 from samples.egoverse import write_sample_episode as write_egoverse
 from transforms.window import WindowSpec, gather_windows, window_index
+from viewer import serve_command
+from viewer.recording import GRIPPER_WIDTH, series_path
 
 HUMAN = "egoverse/2026-03-15-14-22-10-000000"
 HUMAN_2 = "egoverse/2026-03-15-14-40-00-000000"
@@ -34,17 +34,42 @@ def data(tmp_path_factory):
     """One AMP bag (three cameras, grippers, base) and two EgoVerse episodes (front camera only, hands
     lost for a few frames), ingested and exported twice: per-episode videos and shared (concatenated) ones."""
     root = tmp_path_factory.mktemp("view")
-    write_sample_bag(bag_path_for(root / "bags", "v0", "ros1"), "ros1", SampleSpec(duration_s=2.0, width=64, height=48, seed=0))
+    write_sample_bag(
+        bag_path_for(root / "bags", "v0", "ros1"), "ros1", SampleSpec(duration_s=2.0, width=64, height=48, seed=0)
+    )
     spans = (("reach for the shirt", 5, 40), ("fold it", 40, 80))
     for episode, frames in ((HUMAN, 80), (HUMAN_2, 64)):
-        write_egoverse(root / "egoverse", EgoverseSpec(episode.split("/")[1], frames=frames, width=64, height=48, annotations=spans[: 2 if frames == 80 else 1]))
+        write_egoverse(
+            root / "egoverse",
+            EgoverseSpec(
+                episode.split("/")[1], frames=frames, width=64, height=48, annotations=spans[: 2 if frames == 80 else 1]
+            ),
+        )
     ws = root / "ws"
     common = ["--workspace", str(ws), "--workers", "1", "--no-progress"]
     assert cli(["ingest", "amp", str(root / "bags"), "--codec", "h264", "--task", "open the drawer", *common]) == 0
     assert cli(["ingest", "egoverse", str(root / "egoverse"), *common]) == 0
     export = root / "export"
-    assert cli(["export", "lerobot", "--workspace", str(ws), "--out", str(export), "--name", "mix", "--no-progress"]) == 0
-    assert cli(["export", "lerobot", "--workspace", str(ws), "--out", str(export), "--name", "shared", "--concat-videos", "--no-progress"]) == 0
+    assert (
+        cli(["export", "lerobot", "--workspace", str(ws), "--out", str(export), "--name", "mix", "--no-progress"]) == 0
+    )
+    assert (
+        cli(
+            [
+                "export",
+                "lerobot",
+                "--workspace",
+                str(ws),
+                "--out",
+                str(export),
+                "--name",
+                "shared",
+                "--concat-videos",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     return Workspace(ws), export
 
 
@@ -61,7 +86,13 @@ def _env() -> dict:
 
 
 def verify(path) -> None:
-    done = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(path)], capture_output=True, text=True, env=_env(), timeout=60)
+    done = subprocess.run(
+        [sys.executable, "-m", "rerun", "rrd", "verify", str(path)],
+        capture_output=True,
+        text=True,
+        env=_env(),
+        timeout=60,
+    )
     assert done.returncode == 0, done.stderr
 
 
@@ -80,7 +111,11 @@ class Recording:
             for chunk in reader.store(store=store).stream().to_chunks():
                 row = {k: v[0] for k, v in chunk.to_record_batch().to_pydict().items() if v and v[0] is not None}
                 if "ViewBlueprint:class_identifier" in row:
-                    self.views.append(tuple(row[f"ViewBlueprint:{k}"][0] for k in ("class_identifier", "space_origin", "display_name")))
+                    self.views.append(
+                        tuple(
+                            row[f"ViewBlueprint:{k}"][0] for k in ("class_identifier", "space_origin", "display_name")
+                        )
+                    )
 
     @property
     def entities(self) -> set[str]:
@@ -135,8 +170,20 @@ def test_robot_episode_cameras_poses_series_and_blueprint(data, tmp_path):
     assert len(rec.blueprints) == 1
     # The layout it opens on: the 3D world, every camera, a plot per group of the 23-D vector + base, text.
     views = {(kind, origin) for kind, origin, _ in rec.views}
-    assert {("3D", "world"), ("2D", "world/cameras/front"), ("2D", "cameras/left_wrist"), ("2D", "cameras/right_wrist"), ("TextLog", "text")} <= views
-    assert sorted(name for kind, _, name in rec.views if kind == "TimeSeries") == ["base (v, ω)", "camera", "grippers", "left end effector", "right end effector"]
+    assert {
+        ("3D", "world"),
+        ("2D", "world/cameras/front"),
+        ("2D", "cameras/left_wrist"),
+        ("2D", "cameras/right_wrist"),
+        ("TextLog", "text"),
+    } <= views
+    assert sorted(name for kind, _, name in rec.views if kind == "TimeSeries") == [
+        "base (v, ω)",
+        "camera",
+        "grippers",
+        "left end effector",
+        "right end effector",
+    ]
     ep, cols = frame_table(ws, "amp/v0")
     n = ep["frame_count"]
 
@@ -188,7 +235,9 @@ def test_robot_episode_cameras_poses_series_and_blueprint(data, tmp_path):
     # Gripper fingers spread by the opening; series carry the named 23-D values.
     _, strips = rec.temporal("world/left_ee/gripper", "LineStrips3D:strips")
     (finger,) = strips[t]
-    assert finger[1][1] - finger[2][1] == pytest.approx(GRIPPER_WIDTH * cols["state"][t, schemas.LEFT_GRIPPER], abs=1e-6)
+    assert finger[1][1] - finger[2][1] == pytest.approx(
+        GRIPPER_WIDTH * cols["state"][t, schemas.LEFT_GRIPPER], abs=1e-6
+    )
     for kind in ("state", "action"):
         for dim in (0, 16, schemas.RIGHT_GRIPPER):
             frames, values = rec.temporal(series_path(kind, schemas.STATE_NAMES[dim]), "Scalars:scalars")
@@ -229,14 +278,33 @@ def test_human_episode_draws_no_masked_value(data, tmp_path):
 
     frames, texts = rec.temporal("text/subtasks", "TextLog:text")
     assert frames.tolist() == [s["start"] for s in ep["subtasks"]]
-    assert [t[0] for t in texts] == [f"subtask {i + 1}/2: {s['text']} (frames {s['start']}–{s['end'] - 1})" for i, s in enumerate(ep["subtasks"])]
+    assert [t[0] for t in texts] == [
+        f"subtask {i + 1}/2: {s['text']} (frames {s['start']}–{s['end'] - 1})" for i, s in enumerate(ep["subtasks"])
+    ]
 
 
 def test_exported_human_episode_with_its_training_window(data, tmp_path):
     ws, export = data
     t = 60
     out = tmp_path / "window.rrd"
-    assert cli(["view", "--export", str(export / "mix"), "--shard", "egoverse-0000", "--episode", "0", "--window", str(t), "--save", str(out)]) == 0
+    assert (
+        cli(
+            [
+                "view",
+                "--export",
+                str(export / "mix"),
+                "--shard",
+                "egoverse-0000",
+                "--episode",
+                "0",
+                "--window",
+                str(t),
+                "--save",
+                str(out),
+            ]
+        )
+        == 0
+    )
     verify(out)
     rec = Recording(out)
     assert rec.entry.recording_id == HUMAN
@@ -259,11 +327,15 @@ def test_exported_human_episode_with_its_training_window(data, tmp_path):
     for i, offset in enumerate(spec.history_offsets):
         entity = "window/history/" + ("t" if offset == 0 else f"t{offset}")
         assert bool(want.camera_history_valid[0, i]) == (entity in rec.entities)
-        np.testing.assert_allclose(rec.static(entity, "Transform3D:translation")[0], want.camera_history[0, i, :3], atol=1e-5)
+        np.testing.assert_allclose(
+            rec.static(entity, "Transform3D:translation")[0], want.camera_history[0, i, :3], atol=1e-5
+        )
         assert rec.static(f"{entity}/video", "VideoFrameReference:timestamp") == pts[index.history[0, i]]
     # Re-anchored: the anchor (earliest history frame, t-48) is the origin of the window's frame.
     np.testing.assert_allclose(rec.static("window/anchor", "Transform3D:translation")[0], [0, 0, 0], atol=1e-6)
-    np.testing.assert_allclose(np.abs(rec.static("window/anchor", "Transform3D:quaternion")[0]), [0, 0, 0, 1], atol=1e-6)
+    np.testing.assert_allclose(
+        np.abs(rec.static("window/anchor", "Transform3D:quaternion")[0]), [0, 0, 0, 1], atol=1e-6
+    )
     assert rec.static("window", "ViewCoordinates:xyz") == [[3, 2, 5]]  # RDF: the anchor camera's optical frame
     frames, values = rec.temporal("window/" + series_path("action", "left_ee.x"), "Scalars:scalars")
     steps = np.flatnonzero(want.action_mask[0, :, 0])
@@ -282,10 +354,16 @@ def test_robot_window_stays_in_the_robot_frame(data, tmp_path):
     assert cli(["view", "amp/v0", "--workspace", str(ws.root), "--window", str(t), "--save", str(out)]) == 0
     rec = Recording(out)
     _, cols = frame_table(ws, "amp/v0")
-    np.testing.assert_allclose(rec.static("window/state/left_ee", "Transform3D:translation")[0], cols["state"][t, :3], atol=1e-6)
-    np.testing.assert_allclose(rec.static("window/history/t-16", "Transform3D:translation")[0], cols["camera_pose"][t - 16, :3], atol=1e-6)
+    np.testing.assert_allclose(
+        rec.static("window/state/left_ee", "Transform3D:translation")[0], cols["state"][t, :3], atol=1e-6
+    )
+    np.testing.assert_allclose(
+        rec.static("window/history/t-16", "Transform3D:translation")[0], cols["camera_pose"][t - 16, :3], atol=1e-6
+    )
     assert "window/history/t-48" not in rec.entities  # before the episode: padding, not drawn
-    np.testing.assert_allclose(rec.static("window/anchor", "Transform3D:translation")[0], cols["camera_pose"][t - 16, :3], atol=1e-6)
+    np.testing.assert_allclose(
+        rec.static("window/anchor", "Transform3D:translation")[0], cols["camera_pose"][t - 16, :3], atol=1e-6
+    )
     frames, values = rec.temporal("window/" + series_path("action", "left_gripper.opening"), "Scalars:scalars")
     np.testing.assert_array_equal(frames, np.arange(t, len(cols["state"])))
     np.testing.assert_allclose(np.array(values).ravel(), cols["action"][t:, schemas.LEFT_GRIPPER], atol=1e-6)
@@ -351,7 +429,10 @@ def test_bulk_data_goes_through_send_columns(data, tmp_path, monkeypatch):
 
     monkeypatch.setattr(rr.RecordingStream, "log", counting_log)
     for episode in calls:
-        assert cli(["view", episode, "--workspace", str(ws.root), "--save", str(tmp_path / "a.rrd"), "--window", "10"]) == 0
+        assert (
+            cli(["view", episode, "--workspace", str(ws.root), "--save", str(tmp_path / "a.rrd"), "--window", "10"])
+            == 0
+        )
     assert calls[HUMAN] and all(calls[HUMAN]) and all(calls[HUMAN_2])
     assert len(calls[HUMAN]) == len(calls[HUMAN_2])
 
@@ -379,7 +460,11 @@ def test_default_output_beside_the_workspace_and_clear_errors(data, capsys):
 
     assert cli(["view", "amp/v9", "--workspace", str(ws.root)]) == 2
     err = capsys.readouterr().err
-    assert "unknown episode 'amp/v9'" in err and "amp/v0" in err and f"activescale view --list --workspace {ws.root}" in err
+    assert (
+        "unknown episode 'amp/v9'" in err
+        and "amp/v0" in err
+        and f"activescale view --list --workspace {ws.root}" in err
+    )
     assert cli(["view", "--list", "--workspace", str(ws.root)]) == 0
     listed = capsys.readouterr().out
     assert all(e in listed for e in ("amp/v0", HUMAN, HUMAN_2))

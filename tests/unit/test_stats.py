@@ -16,7 +16,9 @@ def test_image_stats_from_histograms_equal_numpy_on_the_pixels():
     np.testing.assert_allclose(np.ravel(stats["min"]), pixels.min(0))
     np.testing.assert_allclose(np.ravel(stats["max"]), pixels.max(0))
     for q in QUANTILES:
-        np.testing.assert_allclose(np.ravel(stats[f"q{round(q * 100):02d}"]), np.quantile(pixels, q, axis=0), atol=1e-12)
+        np.testing.assert_allclose(
+            np.ravel(stats[f"q{round(q * 100):02d}"]), np.quantile(pixels, q, axis=0), atol=1e-12
+        )
     assert np.shape(stats["mean"]) == (3, 1, 1) and stats["count"] == [4]
 
 

@@ -81,7 +81,7 @@ def test_writes_replace_whole_files_and_leave_no_temporaries(storage):
     class Exploding:  # not a table: writing fails after the temporary file was opened
         pass
 
-    with pytest.raises(Exception):
+    with pytest.raises(AttributeError):  # pyarrow reads `.schema` of what it is given
         storage.write_table(Exploding(), "t.parquet")
     assert storage.read_table("t.parquet").column("x").to_pylist() == [2, 3]  # old bytes kept
     assert len(storage.fs.ls(storage.root, detail=False)) == 1  # and no temporary left
@@ -140,13 +140,15 @@ def test_locations_and_errors(tmp_path):
     mem = Storage.at(memory_uri())
     assert not mem.is_local and mem.process_local and mem.join("x/y").startswith("memory://")
     with pytest.raises(StorageError, match="not a local folder"):
-        mem.local_root
+        _ = mem.local_root
     with pytest.raises(StorageError, match=r"nosuchfs://bucket/ws: unknown filesystem protocol 'nosuchfs'"):
         Storage.at("nosuchfs://bucket/ws")
     try:
         import s3fs  # noqa: F401
     except ImportError:
-        with pytest.raises(StorageError, match=r"s3://bucket/ws: the s3:// filesystem needs the package s3fs \(`pip install s3fs`\)"):
+        with pytest.raises(
+            StorageError, match=r"s3://bucket/ws: the s3:// filesystem needs the package s3fs \(`pip install s3fs`\)"
+        ):
             Storage.at("s3://bucket/ws")
     # The CLI turns it into a one-line error.
     assert cli(["view", "--list", "--workspace", "nosuchfs://bucket/ws"]) == 2
@@ -167,12 +169,22 @@ def test_workspace_on_remote_storage_has_no_local_paths():
 def _episode_row(eid: str, content_hash: str = "sha256:1") -> dict:
     source, native = eid.split("/")
     row = dict.fromkeys(schemas.EPISODE.names)
-    row.update(episode_id=eid, source=source, input_path=f"/in/{native}", content_hash=content_hash, cameras=[], subtasks=[])
+    row.update(
+        episode_id=eid, source=source, input_path=f"/in/{native}", content_hash=content_hash, cameras=[], subtasks=[]
+    )
     return row
 
 
 def _failure_row(eid: str, input_path: str, reason: str = "bad") -> dict:
-    return {"source": "t", "input_path": input_path, "episode_id": eid, "stage": "ingest", "error": "E", "reason": reason, "failed_at": None}
+    return {
+        "source": "t",
+        "input_path": input_path,
+        "episode_id": eid,
+        "stage": "ingest",
+        "error": "E",
+        "reason": reason,
+        "failed_at": None,
+    }
 
 
 @pytest.mark.parametrize("where", ["local", "memory"])
@@ -262,7 +274,10 @@ def test_agibot_ingest_into_memory_local_and_file_uri_is_identical(agibot_releas
     assert cli([*args, "--workspace", mem]) == 1
     assert "ingested 0, skipped 8 (unchanged), failed 1" in capsys.readouterr().out
     # memory:// cannot be shared with worker processes: refused, not silently lost.
-    assert cli(["ingest", "agibot", str(agibot_release), "--workspace", memory_uri(), "--workers", "2", "--no-progress"]) == 2
+    assert (
+        cli(["ingest", "agibot", str(agibot_release), "--workspace", memory_uri(), "--workers", "2", "--no-progress"])
+        == 2
+    )
     assert "use --workers 1" in capsys.readouterr().err
 
 
@@ -273,10 +288,15 @@ def test_amp_ingest_into_memory_equals_local(tmp_path):
     write_sample_bag(bag_path_for(tmp_path / "bags", "ep0", "ros1"), "ros1", spec)
     mem = memory_uri()
     for where in (mem, str(tmp_path / "ws")):
-        assert cli(["ingest", "amp", str(tmp_path / "bags"), "--workspace", where, "--workers", "1", "--no-progress"]) == 0
+        assert (
+            cli(["ingest", "amp", str(tmp_path / "bags"), "--workspace", where, "--workers", "1", "--no-progress"]) == 0
+        )
     ws_mem = Workspace(mem)
     assert ws_mem.episodes().column("episode_id").to_pylist() == ["amp/ep0"]
-    assert sorted(_files(ws_mem)) == ["frames/amp/ep0.parquet", *(f"media/amp/ep0/{r}.mp4" for r in sorted(schemas.CAMERA_ROLES))]
+    assert sorted(_files(ws_mem)) == [
+        "frames/amp/ep0.parquet",
+        *(f"media/amp/ep0/{r}.mp4" for r in sorted(schemas.CAMERA_ROLES)),
+    ]
     assert_same_workspace(ws_mem, Workspace(tmp_path / "ws"))
 
 
@@ -284,13 +304,27 @@ def test_amp_ingest_into_memory_equals_local(tmp_path):
 
 
 def test_killed_ingest_keeps_finished_episodes_and_resumes(agibot_release, tmp_path):
+    from activescale.pipeline import run_ingest
     from ingest.agibot import plan_jobs
     from ingest.agibot.config import load_config
-    from activescale.pipeline import run_ingest
 
     ws_dir = tmp_path / "killed"
-    command = [sys.executable, "-m", "activescale.cli", "ingest", "agibot", str(agibot_release), "--workspace", str(ws_dir), "--workers", "1", "--no-progress"]
-    proc = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    command = [
+        sys.executable,
+        "-m",
+        "activescale.cli",
+        "ingest",
+        "agibot",
+        str(agibot_release),
+        "--workspace",
+        str(ws_dir),
+        "--workers",
+        "1",
+        "--no-progress",
+    ]
+    proc = subprocess.Popen(
+        command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
+    )
     pending = ws_dir / PENDING_REL
     deadline = time.monotonic() + 120
     try:
@@ -323,6 +357,9 @@ def test_killed_ingest_keeps_finished_episodes_and_resumes(agibot_release, tmp_p
     assert {eid: (ws_dir / ws.frames_relpath(eid)).stat().st_mtime_ns for eid in finished} == mtimes  # not redone
 
     reference = tmp_path / "uninterrupted"
-    assert cli(["ingest", "agibot", str(agibot_release), "--workspace", str(reference), "--workers", "1", "--no-progress"]) == 1
+    assert (
+        cli(["ingest", "agibot", str(agibot_release), "--workspace", str(reference), "--workers", "1", "--no-progress"])
+        == 1
+    )
     assert_same_workspace(ws, Workspace(reference))
     assert ws.episodes().column("episode_id").to_pylist() == sorted(everything)  # sorted, as always

@@ -15,7 +15,9 @@ SPEC = WindowSpec()
 
 
 def random_poses(rng, n):
-    return np.concatenate([rng.normal(size=(n, 3)), Rotation.random(n, random_state=rng.integers(1 << 30)).as_quat()], axis=1)
+    return np.concatenate(
+        [rng.normal(size=(n, 3)), Rotation.random(n, random_state=rng.integers(1 << 30)).as_quat()], axis=1
+    )
 
 
 def test_window_index_pads_outside_the_episode_and_anchors_on_the_earliest_valid_history_frame():
