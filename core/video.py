@@ -202,6 +202,37 @@ class StreamEncoder:
             pass
 
 
+def reencode(
+    source: Path, dest: Path, fps: int, codec: VideoCodec, *, step: int = 1, queue_size: int = 8, threads: bool = False
+) -> int:
+    """Decode `source` and encode every `step`-th frame once into `dest`, at the source's size; returns
+    how many frames were written (0 for a video without frames: nothing is written then). A failure
+    aborts the encoder, so no partial file is left; decoding errors propagate as `av.FFmpegError`.
+    `threads`: FFmpeg's frame threads for decoding (worth it for large frames)."""
+    encoder = None
+    written = 0
+    try:
+        with av.open(str(source)) as container:
+            stream = container.streams.video[0]
+            if threads:
+                stream.thread_type = "AUTO"
+            for k, frame in enumerate(container.decode(stream)):
+                if k % step:
+                    continue
+                if encoder is None:
+                    encoder = StreamEncoder(dest, frame.width, frame.height, fps, codec, queue_size=queue_size)
+                # RGB conversion runs on the encoder's thread; the queue holds at most a few frames.
+                encoder.write_deferred(lambda f=frame: (f.to_ndarray(format="rgb24"), "rgb24"))
+                written += 1
+        if encoder is not None:
+            encoder.close()
+            encoder = None
+    finally:
+        if encoder is not None:
+            encoder.abort()
+    return written
+
+
 @dataclass(frozen=True)
 class VideoInfo:
     codec: str

@@ -349,6 +349,18 @@ def next_frame_action(state: np.ndarray, state_mask: np.ndarray) -> tuple[np.nda
     return action, mask
 
 
+def human_episode_arrays(
+    state, state_mask, camera_pose, camera_pose_valid, spans: list[dict], extra
+) -> "EpisodeArrays":
+    """A human episode's arrays: the action is the next frame's state (`next_frame_action`: a human
+    source's only notion of a command), the subtask index comes from the spans."""
+    action, action_mask = next_frame_action(state, state_mask)
+    subtask_index = spans_to_subtask_index(spans, len(state))
+    return EpisodeArrays(
+        state, state_mask, action, action_mask, camera_pose, camera_pose_valid, subtask_index=subtask_index, extra=extra
+    )  # no base motion
+
+
 def spans_to_subtask_index(spans: list[dict], n: int) -> np.ndarray:
     """Per frame, the index of the first span [start, end) covering it, else -1."""
     index = np.full(n, -1, dtype=np.int32)

@@ -34,13 +34,17 @@ class EpisodeJob:
     """One episode's work: plain data, picklable for any executor. A source's job class adds what
     its `convert` needs (settings, located files) and names its source."""
 
-    source: ClassVar[str]
+    source: ClassVar[str]  # the package the job class is declared in: ingest.<source>
     input_path: str  # the file or folder failures are reported against
     episode_id: str
     workspace: str  # a path or URI another process re-opens (Workspace.location)
     force: bool = False
     known_hash: str | None = None  # the content hash the catalog has for this episode
     planning_error: str | None = None  # what planning found wrong (e.g. unreadable metadata); the episode fails with it
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.source = cls.__module__.split(".")[1]
 
     def describe(self) -> str:
         return f"{self.input_path} (episode {self.episode_id})"
@@ -51,6 +55,24 @@ class EpisodeJob:
             not self.force
             and self.known_hash == content_hash
             and workspace.exists(workspace.frames_relpath(self.episode_id))
+        )
+
+
+class JobFactory:
+    """A source's jobs for one run: the workspace, `--force`, the catalog's known content hashes and
+    the settings every job shares are given once; each job adds its input, id and own fields."""
+
+    def __init__(self, job_class: type[EpisodeJob], workspace: Workspace, force: bool, **shared) -> None:
+        self.job_class, self.shared = job_class, {"workspace": workspace.location, "force": force, **shared}
+        self.known = workspace.known_hashes()
+
+    def __call__(self, input_path, episode_id: str, **fields) -> EpisodeJob:
+        return self.job_class(
+            input_path=str(input_path),
+            episode_id=episode_id,
+            known_hash=self.known.get(episode_id),
+            **self.shared,
+            **fields,
         )
 
 

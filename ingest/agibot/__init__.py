@@ -4,19 +4,25 @@
 `agibot/<task>-<episode>`; `convert.convert` turns one into an episode.
 """
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from core.workspace import Workspace, safe_native_id
 from ingest.agibot.config import AgibotConfig, load_config
 from ingest.agibot.layout import EpisodeFiles, index_release, load_task_info
-from ingest.converter import Converter, Option
+from ingest.converter import Converter, EpisodeJob, JobFactory, Option
 
 SOURCE = "agibot"
 
 
-def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[int] | None = None, force: bool = False):
-    from ingest.agibot.convert import AgibotJob
+@dataclass(frozen=True, kw_only=True)
+class AgibotJob(EpisodeJob):
+    files: EpisodeFiles
+    task: dict | None
+    config: AgibotConfig
 
+
+def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[int] | None = None, force: bool = False):
     index = index_release([Path(p) for p in paths])
     entries: dict[int, tuple[int, dict]] = {}
     task_errors: dict[int, str] = {}
@@ -26,7 +32,7 @@ def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[i
                 entries[eid] = (task_id, entry)
         except (ValueError, KeyError, TypeError) as exc:
             task_errors[task_id] = f"{ref.label}: unreadable task_info ({exc})"
-    known = workspace.known_hashes()
+    make = JobFactory(AgibotJob, workspace, force, config=config)
     jobs = []
     for eid, files in sorted(index.episodes.items()):
         task_id = files.task_id if files.task_id is not None else entries.get(eid, (None, None))[0]
@@ -37,32 +43,13 @@ def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[i
         anchor = (
             files.proprio or next(iter(files.videos.values()), None) or next(iter(files.camera_params.values()), None)
         )
-        jobs.append(
-            AgibotJob(
-                input_path=anchor.label if anchor else f"episode {eid}",
-                episode_id=episode_id,
-                workspace=workspace.location,
-                files=files,
-                task=entries.get(eid, (None, None))[1],
-                config=config,
-                force=force,
-                known_hash=known.get(episode_id),
-                planning_error=task_errors.get(task_id),
-            )
-        )
+        task = entries.get(eid, (None, None))[1]
+        input_path = anchor.label if anchor else f"episode {eid}"
+        jobs.append(make(input_path, episode_id, files=files, task=task, planning_error=task_errors.get(task_id)))
     # Refused tar members that name no episode still get a failure row, under their shard's name.
     for tar, messages in sorted(index.unsafe_unplaced.items()):
-        files = EpisodeFiles(None, -1, unsafe_members=messages)
-        jobs.append(
-            AgibotJob(
-                input_path=tar,
-                episode_id=f"{SOURCE}/{safe_native_id('unsafe-' + Path(tar).stem)}",
-                workspace=workspace.location,
-                files=files,
-                task=None,
-                config=config,
-            )
-        )
+        episode_id = f"{SOURCE}/{safe_native_id('unsafe-' + Path(tar).stem)}"
+        jobs.append(make(tar, episode_id, files=EpisodeFiles(None, -1, unsafe_members=messages), task=None))
     return jobs
 
 

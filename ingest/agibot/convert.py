@@ -16,9 +16,7 @@ Frames are the source's own 30 Hz frames: camera frame k is row k, and each mp4 
 """
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
 
 import h5py
 import numpy as np
@@ -27,6 +25,7 @@ import pyarrow as pa
 import schemas
 from core.video import VideoError, probe
 from core.workspace import Workspace
+from ingest.agibot import AgibotJob
 from ingest.agibot.config import AgibotConfig
 from ingest.agibot.errors import (
     ActionLongerThanStateError,
@@ -48,7 +47,7 @@ from ingest.common import (
     spans_to_subtask_index,
     write_episode,
 )
-from ingest.converter import EpisodeJob, Outcome
+from ingest.converter import Outcome
 from transforms import se3
 
 SOURCE = "agibot"
@@ -68,14 +67,6 @@ RAW_COLUMNS = [
     pa.field("agibot.action.head.valid", pa.bool_()),
 ]
 FRAME_SCHEMA = schemas.frame_schema_with(RAW_COLUMNS)
-
-
-@dataclass(frozen=True, kw_only=True)
-class AgibotJob(EpisodeJob):
-    source: ClassVar[str] = SOURCE
-    files: EpisodeFiles
-    task: dict | None
-    config: AgibotConfig
 
 
 def _inputs(job: AgibotJob) -> list[FileRef]:

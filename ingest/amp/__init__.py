@@ -3,13 +3,14 @@
 `plan_jobs` finds the bags and names their episodes; `convert.convert` turns one into an episode.
 """
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from core.workspace import Workspace, unique_native_ids
 from ingest.amp.bag import find_bags
 from ingest.amp.errors import BagReadError
 from ingest.amp.rig import Rig
-from ingest.converter import Converter, Option
+from ingest.converter import Converter, EpisodeJob, JobFactory, Option
 
 SOURCE = "amp"
 
@@ -20,26 +21,18 @@ def episode_ids(bags: list[Path]) -> dict[Path, str]:
     return {b: f"{SOURCE}/{names[b]}" for b in bags}
 
 
+@dataclass(frozen=True, kw_only=True)
+class AmpJob(EpisodeJob):
+    rig: Rig
+    codec: str = "av1"
+    task: str | None = None
+
+
 def plan_jobs(
     paths, workspace: Workspace, rig: Rig, *, codec: str = "av1", force: bool = False, task: str | None = None
 ):
-    from ingest.amp.convert import AmpJob
-
-    bags = find_bags(paths)
-    known = workspace.known_hashes()
-    return [
-        AmpJob(
-            input_path=str(bag),
-            episode_id=eid,
-            workspace=workspace.location,
-            rig=rig,
-            codec=codec,
-            force=force,
-            known_hash=known.get(eid),
-            task=task,
-        )
-        for bag, eid in episode_ids(bags).items()
-    ]
+    make = JobFactory(AmpJob, workspace, force, rig=rig, codec=codec, task=task)
+    return [make(bag, eid) for bag, eid in episode_ids(find_bags(paths)).items()]
 
 
 def _load_rig(path):

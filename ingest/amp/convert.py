@@ -7,11 +7,9 @@ episode's decoded video is never held in memory.
 """
 
 import hashlib
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from functools import partial
 from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 import pyarrow as pa
@@ -22,6 +20,7 @@ from core import __version__
 from core.tags import tag_episode
 from core.video import StreamEncoder, VideoError, codec_by_name, media_facts
 from core.workspace import Workspace
+from ingest.amp import AmpJob
 from ingest.amp import messages as m
 from ingest.amp.bag import bag_files, open_bag
 from ingest.amp.errors import (
@@ -34,7 +33,7 @@ from ingest.amp.errors import (
 )
 from ingest.amp.kinematics import piper
 from ingest.amp.rig import ARMS, Rig
-from ingest.converter import EpisodeJob, Outcome
+from ingest.converter import Outcome
 from ingest.errors import IngestError
 from transforms import se3, sync
 from transforms.quality import episode_quality
@@ -43,14 +42,6 @@ SOURCE = "amp"
 CONVERTER_VERSION = f"activescale-amp/{__version__}"
 COMMAND_MAX_GAP_NS = 250_000_000  # a command/odometry tick further than this from a sample is masked
 REQUIRED_SIGNALS = ("left_arm", "right_arm", "camera_arm")
-
-
-@dataclass(frozen=True, kw_only=True)
-class AmpJob(EpisodeJob):
-    source: ClassVar[str] = SOURCE
-    rig: Rig
-    codec: str = "av1"
-    task: str | None = None
 
 
 class _Stream:

@@ -10,11 +10,12 @@ prints it).
 root) and names them `egolive/<folder name>`; `convert.convert` turns one into an episode.
 """
 
+from dataclasses import dataclass
 from fnmatch import fnmatch
 from pathlib import Path
 
 from core.workspace import Workspace, unique_native_ids
-from ingest.converter import Converter
+from ingest.converter import Converter, EpisodeJob, JobFactory
 from ingest.egolive.layout import Layout, load_layout
 from ingest.errors import InputNotFoundError
 
@@ -39,26 +40,16 @@ def native_ids(folders: list[Path]) -> dict[Path, str]:
     return unique_native_ids(folders)
 
 
-def plan_jobs(paths, workspace: Workspace, layout: Layout, *, force: bool = False):
-    from ingest.egolive.convert import EgoliveJob
+@dataclass(frozen=True, kw_only=True)
+class EgoliveJob(EpisodeJob):
+    layout: Layout
 
+
+def plan_jobs(paths, workspace: Workspace, layout: Layout, *, force: bool = False):
+    make = JobFactory(EgoliveJob, workspace, force, layout=layout)
     folders = find_episode_folders(paths, layout)
     ids = native_ids(folders)
-    known = workspace.known_hashes()
-    jobs = []
-    for folder in folders:
-        episode_id = f"{SOURCE}/{ids[folder]}"
-        jobs.append(
-            EgoliveJob(
-                input_path=str(folder),
-                episode_id=episode_id,
-                workspace=workspace.location,
-                layout=layout,
-                force=force,
-                known_hash=known.get(episode_id),
-            )
-        )
-    return jobs
+    return [make(folder, f"{SOURCE}/{ids[folder]}") for folder in folders]
 
 
 CONVERTER = Converter.declare(

@@ -30,7 +30,6 @@ import io
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
 
 import av
 import numpy as np
@@ -39,21 +38,20 @@ from scipy.spatial.transform import Rotation
 
 import schemas
 from core import __version__
-from core.video import CODECS, StreamEncoder, VideoError, probe
+from core.video import CODECS, VideoError, probe, reencode
 from core.workspace import Workspace
 from ingest.common import (
     CameraFile,
-    EpisodeArrays,
     EpisodeMeta,
     fixed_list,
     hash_files,
-    next_frame_action,
-    spans_to_subtask_index,
+    human_episode_arrays,
     write_episode,
 )
-from ingest.converter import EpisodeJob, Outcome
+from ingest.converter import Outcome
+from ingest.egolive import EgoliveJob
 from ingest.egolive.errors import CorruptVideoError, FrameCountMismatchError, FrameRateError, TrajectoryCoverageError
-from ingest.egolive.layout import HAND_SIDES, KEYPOINTS, MANO_PARTS, EpisodeFolder, HandTrack, Layout, PoseTrack, Span
+from ingest.egolive.layout import HAND_SIDES, KEYPOINTS, MANO_PARTS, EpisodeFolder, HandTrack, PoseTrack, Span
 from transforms import se3
 
 SOURCE = "egolive"
@@ -78,12 +76,6 @@ RAW_COLUMNS = [
     ),
 ]
 FRAME_SCHEMA = schemas.frame_schema_with(RAW_COLUMNS)
-
-
-@dataclass(frozen=True, kw_only=True)
-class EgoliveJob(EpisodeJob):
-    source: ClassVar[str] = SOURCE
-    layout: Layout
 
 
 def content_hash(folder: EpisodeFolder) -> str:
@@ -163,23 +155,13 @@ def convert(job: EgoliveJob) -> Outcome:
         for part in MANO_PARTS:
             extra[f"egolive.{side}_hand.{part}"] = _optional_lists(mano.get(part), ok)
     # Humans have no grippers: 21/22 stay masked.
-    action, action_mask = next_frame_action(state, state_mask)
 
     fov_y, fov_x = intrinsics.fov
     camera_pose = np.concatenate([cam_pose, np.tile([fov_y, fov_x], (n, 1))], axis=1)
     spans = convert_spans(
         folder.subtasks(), len(frame_ns), step, label=str(folder.file("subtasks")), episode=job.episode_id
     )
-    arrays = EpisodeArrays(
-        state=state,
-        state_mask=state_mask,
-        action=action,
-        action_mask=action_mask,
-        camera_pose=camera_pose,
-        camera_pose_valid=cam_ok,
-        subtask_index=spans_to_subtask_index(spans, n),
-        extra=extra,
-    )
+    arrays = human_episode_arrays(state, state_mask, camera_pose, cam_ok, spans, extra)
     front = CameraFile(
         role="front",
         label=str(left_video),
@@ -325,31 +307,15 @@ def _front_producer(path: Path, step: int, expected: int, fps: int):
     """`produce` for the front camera: decode the left video, keep every step-th frame, encode once."""
 
     def produce(dest: Path) -> None:
-        encoder = None
-        kept = 0
-        try:
-            with av.open(str(path)) as container:
-                stream = container.streams.video[0]
-                stream.thread_type = "AUTO"  # FFmpeg's frame threads: decoding 4K is most of the cost
-                for k, frame in enumerate(container.decode(stream)):
-                    if k % step:
-                        continue
-                    if encoder is None:
-                        encoder = StreamEncoder(dest, frame.width, frame.height, fps, VIDEO_CODEC)
-                    # RGB conversion runs on the encoder's thread; the queue holds at most a few frames.
-                    encoder.write_deferred(lambda f=frame: (f.to_ndarray(format="rgb24"), "rgb24"))
-                    kept += 1
-            if kept != expected:
-                raise CorruptVideoError(
-                    f"{path}: decoded {kept} of the {expected} frames to keep (truncated or corrupt video)"
-                )
-            encoder.close()
-            encoder = None
+        try:  # FFmpeg's frame threads: decoding 4K is most of the cost
+            kept = reencode(path, dest, fps, VIDEO_CODEC, step=step, threads=True)
         except av.FFmpegError as exc:
-            raise CorruptVideoError(f"{path}: fails to decode after {kept} kept frames ({exc})") from exc
-        finally:
-            if encoder is not None:
-                encoder.abort()
+            raise CorruptVideoError(f"{path}: fails to decode ({exc})") from exc
+        if kept != expected:
+            dest.unlink(missing_ok=True)
+            raise CorruptVideoError(
+                f"{path}: decoded {kept} of the {expected} frames to keep (truncated or corrupt video)"
+            )
 
     return produce
 

@@ -4,10 +4,11 @@
 turns one into an episode.
 """
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from core.workspace import Workspace, safe_native_id
-from ingest.converter import Converter
+from ingest.converter import Converter, EpisodeJob, JobFactory
 from ingest.egoverse.config import EgoverseConfig, load_config
 from ingest.errors import InputNotFoundError
 
@@ -31,24 +32,14 @@ def find_episodes(paths) -> list[Path]:
     return sorted(set(found))
 
 
-def plan_jobs(paths, workspace: Workspace, config: EgoverseConfig, *, force: bool = False):
-    from ingest.egoverse.convert import EgoverseJob
+@dataclass(frozen=True, kw_only=True)
+class EgoverseJob(EpisodeJob):
+    config: EgoverseConfig
 
-    known = workspace.known_hashes()
-    jobs = []
-    for path in find_episodes(paths):
-        eid = f"{SOURCE}/{safe_native_id(path.stem)}"
-        jobs.append(
-            EgoverseJob(
-                input_path=str(path),
-                episode_id=eid,
-                workspace=workspace.location,
-                config=config,
-                force=force,
-                known_hash=known.get(eid),
-            )
-        )
-    return jobs
+
+def plan_jobs(paths, workspace: Workspace, config: EgoverseConfig, *, force: bool = False):
+    make = JobFactory(EgoverseJob, workspace, force, config=config)
+    return [make(path, f"{SOURCE}/{safe_native_id(path.stem)}") for path in find_episodes(paths)]
 
 
 CONVERTER = Converter.declare(

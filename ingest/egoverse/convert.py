@@ -18,10 +18,8 @@ Mapping (ego_formats.md §1.2–1.6, ARCHITECTURE.md §2.1), all poses in the re
 import json
 import logging
 import warnings
-from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import ClassVar
 
 import cv2
 import numpy as np
@@ -34,15 +32,13 @@ from core.video import StreamEncoder, codec_by_name
 from core.workspace import Workspace
 from ingest.common import (
     CameraFile,
-    EpisodeArrays,
     EpisodeMeta,
     fixed_list,
-    next_frame_action,
-    spans_to_subtask_index,
+    human_episode_arrays,
     write_episode,
 )
-from ingest.converter import EpisodeJob, Outcome
-from ingest.egoverse.config import EgoverseConfig
+from ingest.converter import Outcome
+from ingest.egoverse import EgoverseJob
 from ingest.egoverse.errors import (
     EmbodimentError,
     ImageDecodeError,
@@ -70,12 +66,6 @@ RAW_COLUMNS = [
     pa.field("egoverse.right.tracked", pa.bool_()),
 ]
 FRAME_SCHEMA = schemas.frame_schema_with(RAW_COLUMNS)
-
-
-@dataclass(frozen=True, kw_only=True)
-class EgoverseJob(EpisodeJob):
-    source: ClassVar[str] = SOURCE
-    config: EgoverseConfig
 
 
 def embodiment_arms(name: str) -> tuple[str, ...]:
@@ -279,18 +269,8 @@ def convert(job: EgoverseJob) -> Outcome:
         fx, fy = intr[0], intr[1]
         camera_pose[:, 7:] = [2 * np.arctan(size[0] / (2 * fy)), 2 * np.arctan(size[1] / (2 * fx))]
 
-    action, action_mask = next_frame_action(state, mask)
     spans = _spans(group, n, cfg.annotation_end, str(path))
-    arrays = EpisodeArrays(
-        state=state,
-        state_mask=mask,
-        action=action,
-        action_mask=action_mask,
-        camera_pose=camera_pose,
-        camera_pose_valid=camera_valid,
-        subtask_index=spans_to_subtask_index(spans, n),
-        extra=raw,
-    )
+    arrays = human_episode_arrays(state, mask, camera_pose, camera_valid, spans, raw)
     camera = CameraFile(
         role="front",
         label=f"{path}/{IMAGE_KEY}",

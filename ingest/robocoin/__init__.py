@@ -7,10 +7,11 @@ with `--settings FILE` (or `--platforms FILE`).
 """
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 from core.workspace import Workspace, safe_native_id, unique_native_ids
-from ingest.converter import Converter
+from ingest.converter import Converter, EpisodeJob, JobFactory
 from ingest.errors import IngestError
 from ingest.robocoin.dataset import find_datasets, read_episodes, read_info
 from ingest.robocoin.errors import DatasetLayoutError
@@ -30,50 +31,53 @@ def episode_id(dataset_name: str, episode_index: int) -> str:
     return f"{SOURCE}/{safe_native_id(dataset_name[: NATIVE_ID_MAX - len(suffix)] + suffix)}"
 
 
+@dataclass(frozen=True, kw_only=True)
+class RobocoinJob(EpisodeJob):
+    """`input_path` is the episode's parquet (unique per episode, so failures are tracked per episode)."""
+
+    dataset_root: str
+    episode_index: int
+    episode_json: str  # its meta/episodes.jsonl line
+    platforms: Platforms
+
+
 def plan_jobs(paths, workspace: Workspace, platforms: Platforms | None = None, *, force: bool = False):
     """One job per episode of every dataset under `paths` (`platforms`: the shipped table if None).
 
     A dataset whose meta files cannot be read becomes one job that fails with the reason, so it is
     recorded in failures.parquet while the other datasets are ingested.
     """
-    from ingest.robocoin.convert import RobocoinJob
-
     platforms = platforms if platforms is not None else load_platforms()
     roots = find_datasets(paths)
     names = dataset_names(roots)
-    known = workspace.known_hashes()
+    make = JobFactory(RobocoinJob, workspace, force, platforms=platforms)
     jobs = []
     for root in roots:
         try:
             info = read_info(root)
             entries = [(e, info.data_file(e["episode_index"])) for e in read_episodes(root)]
-        except IngestError as exc:
+        except IngestError as exc:  # the whole dataset: one job that fails with the reason
+            where = exc.path or root / "meta"
             jobs.append(
-                RobocoinJob(
-                    input_path=str(exc.path or root / "meta"),
-                    episode_id=f"{SOURCE}/{names[root]}",
-                    workspace=workspace.location,
+                make(
+                    where,
+                    f"{SOURCE}/{names[root]}",
                     dataset_root=str(root),
                     episode_index=-1,
                     episode_json="{}",
-                    platforms=platforms,
                     planning_error=exc.problem,
                 )
             )
             continue
         for entry, parquet in entries:
-            eid = episode_id(names[root], entry["episode_index"])
+            index = entry["episode_index"]
             jobs.append(
-                RobocoinJob(
-                    input_path=str(parquet),
-                    episode_id=eid,
-                    workspace=workspace.location,
+                make(
+                    parquet,
+                    episode_id(names[root], index),
                     dataset_root=str(root),
-                    episode_index=entry["episode_index"],
+                    episode_index=index,
                     episode_json=json.dumps(entry, sort_keys=True),
-                    platforms=platforms,
-                    force=force,
-                    known_hash=known.get(eid),
                 )
             )
     return jobs

@@ -29,9 +29,7 @@ import io
 import json
 import os
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
 
 import av
 import numpy as np
@@ -42,7 +40,7 @@ from scipy.spatial.transform import Rotation
 
 import schemas
 from core import __version__
-from core.video import CODECS, StreamEncoder, VideoError, probe
+from core.video import CODECS, VideoError, probe, reencode
 from core.workspace import Workspace
 from ingest.common import (
     COPYABLE_CODECS,
@@ -54,7 +52,8 @@ from ingest.common import (
     spans_to_subtask_index,
     write_episode,
 )
-from ingest.converter import EpisodeJob, Outcome
+from ingest.converter import Outcome
+from ingest.robocoin import RobocoinJob
 from ingest.robocoin.dataset import DatasetInfo, read_info, read_jsonl, read_vocabulary
 from ingest.robocoin.errors import (
     AnnotationError,
@@ -62,7 +61,7 @@ from ingest.robocoin.errors import (
     MissingColumnError,
     PoseValueError,
 )
-from ingest.robocoin.platforms import MISSING_ROBOT_TYPES, Platform, Platforms, normalized
+from ingest.robocoin.platforms import MISSING_ROBOT_TYPES, Platform, normalized
 
 SOURCE = "robocoin"
 CONVERTER_VERSION = f"activescale-robocoin/{__version__}"
@@ -101,17 +100,6 @@ RAW_COLUMNS = [
 ]
 # The same for every RoboCOIN episode: absent source columns are stored as nulls.
 FRAME_SCHEMA = schemas.frame_schema_with(RAW_COLUMNS)
-
-
-@dataclass(frozen=True, kw_only=True)
-class RobocoinJob(EpisodeJob):
-    """`input_path` is the episode's parquet (unique per episode, so failures are tracked per episode)."""
-
-    source: ClassVar[str] = SOURCE
-    dataset_root: str
-    episode_index: int
-    episode_json: str  # its meta/episodes.jsonl line
-    platforms: Platforms
 
 
 def convert(job: RobocoinJob) -> Outcome:
@@ -230,23 +218,12 @@ def _playable_camera(role: str, path: Path, scratch: Path, fps: int) -> CameraFi
     if codec in COPYABLE_CODECS:
         return CameraFile(role=role, label=str(path), path=path)
     out = scratch / f"{role}.mp4"
-    encoder = None
     try:
-        with av.open(str(path)) as container:
-            stream = container.streams.video[0]
-            for frame in container.decode(stream):
-                if encoder is None:
-                    encoder = StreamEncoder(out, frame.width, frame.height, fps, REENCODE_CODEC, queue_size=16)
-                encoder.write(frame.to_ndarray(format="rgb24"))
-        if encoder is None:
-            raise VideoFileError(f"{path}: no video frames")
-        encoder.close()
-        encoder = None
+        written = reencode(path, out, fps, REENCODE_CODEC, queue_size=16)
     except av.FFmpegError as exc:
         raise VideoFileError(f"{path}: cannot decode {codec} to re-encode it: {exc}") from exc
-    finally:
-        if encoder is not None:
-            encoder.abort()
+    if not written:
+        raise VideoFileError(f"{path}: no video frames")
     return CameraFile(role=role, label=f"{path} (re-encoded from {codec} to {REENCODE_CODEC.name})", path=out)
 
 
