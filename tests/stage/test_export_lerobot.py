@@ -168,3 +168,13 @@ def test_export_without_episodes_is_a_clear_error(tmp_path, capsys):
         == 2
     )
     assert "no episodes to export" in capsys.readouterr().err
+
+
+def test_progress_shows_kept_shards_only_when_there_are_some(exported, tmp_path, capfd):
+    ws, _ = exported
+    args = ["export", "lerobot", "--workspace", str(ws.root), "--out", str(tmp_path), "--name", "p"]
+    assert cli(args) == 0
+    first = capfd.readouterr().err
+    assert "export episodes" in first and "kept shards" not in first  # a fresh export keeps nothing
+    assert cli(args) == 0
+    assert "kept shards" in capfd.readouterr().err  # the rerun keeps the unchanged shard
