@@ -17,6 +17,7 @@ app runs the episodes between (`activescale.pipeline.export_lerobot`):
 
 import json
 import os
+import re
 import shutil
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -811,7 +812,8 @@ def _signature(plan: ShardPlan, resize, fps, concat_videos) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
 
 
-SHARD_RECORD = "meta/activescale_shard.json"  # our own note beside LeRobot's meta files
+SHARD_RECORD = "meta/activescale_shard.json"  # our own note beside LeRobot's meta files: the shard is ours
+EXPORT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
 
 def _normalization(shards: list[dict]) -> dict:
@@ -999,7 +1001,7 @@ class LeRobotExport:
         # Shards and pieces of an earlier export that this one no longer has would mislead a reader.
         names = {s["name"] for s in shards}
         for stale in store.listdir():  # hidden names (temporaries, pieces) are not listed
-            if stale not in names and store.exists(f"{stale}/meta/info.json"):
+            if stale not in names and store.exists(f"{stale}/{SHARD_RECORD}"):  # only shards we wrote
                 store.remove(stale, recursive=True)
         store.remove(PIECES, recursive=True)
         for shard, weight in zip(shards, mixture_weights(shards)):
@@ -1043,6 +1045,10 @@ def plan_export(
     """Plan `out/name/` from the workspace (or from `selections/<selection>.parquet` of it): shards,
     their signatures, the shards a rerun keeps, and one job per episode of the others. Nothing is
     written but the export folder itself."""
+    if not EXPORT_NAME.fullmatch(name) or ".." in name:
+        raise ExportError(
+            f"--name {name!r}: an export name is letters, digits, '.', '_' and '-' (a folder under --out)"
+        )
     episodes = workspace.episodes().to_pylist()
     if not episodes:
         raise ExportError(f"{workspace.episodes_path}: no episodes to export (run `activescale ingest` first)")
@@ -1060,6 +1066,12 @@ def plan_export(
     except StorageError as exc:
         raise ExportError(f"export folder: {exc}") from exc
     plans = plan_shards(episodes, shard_frames)
+    for plan in plans:  # a shard replaces only a shard this exporter wrote
+        if store.exists(plan.name) and not store.exists(f"{plan.name}/{SHARD_RECORD}"):
+            raise ExportError(
+                f"{store.join(plan.name)}: exists and was not written by activescale export (no {SHARD_RECORD}); "
+                "it is left as it is: move it away, or export with another --out or --name"
+            )
     signatures = {plan.name: _signature(plan, resize, fps, concat_videos) for plan in plans}
     kept = {plan.name: k for plan in plans if (k := _kept_shard(store, plan, signatures[plan.name])) is not None}
     layout = {}

@@ -178,3 +178,45 @@ def test_progress_shows_kept_shards_only_when_there_are_some(exported, tmp_path,
     assert "export episodes" in first and "kept shards" not in first  # a fresh export keeps nothing
     assert cli(args) == 0
     assert "kept shards" in capfd.readouterr().err  # the rerun keeps the unchanged shard
+
+
+def _foreign_dataset(folder):
+    """A LeRobot dataset activescale did not write (no meta/activescale_shard.json)."""
+    (folder / "meta").mkdir(parents=True)
+    (folder / "meta" / "info.json").write_text('{"codebase_version": "v3.0"}')
+    (folder / "data.bin").write_bytes(b"someone else's")
+    return {p.relative_to(folder): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def test_export_never_removes_or_overwrites_a_dataset_it_did_not_write(exported, tmp_path, capsys):
+    ws, _ = exported
+    args = ["export", "lerobot", "--workspace", str(ws.root), "--out", str(tmp_path), "--name", "mine", "--no-progress"]
+    beside = _foreign_dataset(tmp_path / "mine" / "theirs")  # not a shard name: a rerun's clean-up must keep it
+    assert cli(args) == 0 and cli(args) == 0
+    assert {
+        p.relative_to(tmp_path / "mine" / "theirs"): p.read_bytes()
+        for p in (tmp_path / "mine" / "theirs").rglob("*")
+        if p.is_file()
+    } == beside
+    capsys.readouterr()
+    in_place = _foreign_dataset(tmp_path / "other" / "amp-0000")  # exactly where a shard would go
+    assert cli([*args[:-2], "other", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("activescale: error: ") and "amp-0000" in err and "not written by activescale" in err
+    assert {
+        p.relative_to(tmp_path / "other" / "amp-0000"): p.read_bytes()
+        for p in (tmp_path / "other" / "amp-0000").rglob("*")
+        if p.is_file()
+    } == in_place
+
+
+@pytest.mark.parametrize("name", ["../outside", "a/b", "..", ".hidden", ""])
+def test_export_name_is_one_folder_under_out(exported, tmp_path, name, capsys):
+    ws, _ = exported
+    out = tmp_path / "out"
+    out.mkdir()
+    assert (
+        cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", name, "--no-progress"]) == 2
+    )
+    assert "--name" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == [out] and not any(out.iterdir())
