@@ -95,6 +95,37 @@ def check_arrays(ep: EpisodeArrays) -> None:
             raise EpisodeDataError(f"camera pose quaternion at frame {row} is not unit norm")
 
 
+# frame-table value column -> the column that says where it is valid (schemas.FRAME)
+VALIDITY_COLUMNS = {
+    "state": "state_mask",
+    "action": "action_mask",
+    "camera_pose": "camera_pose_valid",
+    "base_velocity": "base_velocity_valid",
+}
+
+
+def check_finite(table: pa.Table) -> None:
+    """No NaN or infinity where a frame table marks a value valid: the rule every converter's frame
+    table passes before anything of its episode is written. Raises `EpisodeDataError` naming the
+    column, the frame and the dimension."""
+    for column, validity in VALIDITY_COLUMNS.items():
+        values = table.column(column).combine_chunks()
+        width = values.type.list_size
+        flat = values.values.to_numpy(zero_copy_only=False).reshape(-1, width)
+        flags = table.column(validity).combine_chunks()
+        if pa.types.is_fixed_size_list(flags.type):  # a mask per dimension
+            valid = flags.values.to_numpy(zero_copy_only=False).reshape(-1, width).astype(bool)
+        else:  # one flag for the whole row
+            valid = np.repeat(flags.to_numpy(zero_copy_only=False).astype(bool)[:, None], width, axis=1)
+        bad = valid & ~np.isfinite(flat)
+        if bad.any():
+            row, dim = (int(v) for v in np.argwhere(bad)[0])
+            raise EpisodeDataError(
+                f"{column}[{row}, {dim}] is {flat[row, dim]} but {validity} marks it valid (frame {row}); "
+                "a value that is not finite is never stored as valid"
+            )
+
+
 def _continuous(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     out = np.array(values, dtype=np.float64, copy=True)
     for block in (schemas.LEFT_EE_SLICE, schemas.RIGHT_EE_SLICE, schemas.CAMERA_SLICE):
@@ -276,6 +307,7 @@ def write_episode(
     frames_rel = ws.frames_relpath(meta.episode_id)
     media_rel = ws.media_relpath(meta.episode_id)
     table = frame_table(meta.episode_id, ep, schema, meta.fps)
+    check_finite(table)  # before any file of the episode is written
     rows = []
     # The media folder is staged locally (a sibling in a local workspace) and checked there, then
     # replaces the old one whole; the frame table follows. The catalog row (written by the runner

@@ -315,6 +315,8 @@ def write_sample_bag(path: str | Path, fmt: str = "ros1", spec: SampleSpec = Sam
             elif role == "base":
                 header = _header(ts, sink.ros1, stamp, "odom", i)
                 v, w = base_trajectory(np.array([(stamp - spec.start_ns) / NS]))[0]
+                if "nan_odom" in faults and i == 10:
+                    v = float("nan")
                 V3, Tw = types["geometry_msgs/msg/Vector3"], types["geometry_msgs/msg/Twist"]
                 pose = types["geometry_msgs/msg/PoseWithCovariance"](
                     pose=types["geometry_msgs/msg/Pose"](

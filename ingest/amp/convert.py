@@ -33,6 +33,7 @@ from ingest.amp.errors import (
 )
 from ingest.amp.kinematics import piper
 from ingest.amp.rig import ARMS, Rig
+from ingest.common import check_finite
 from ingest.converter import Outcome
 from ingest.errors import IngestError
 from transforms import se3, sync
@@ -105,6 +106,7 @@ def convert(job: AmpJob) -> Outcome:
         columns, quality = _frame_columns(streams, intrinsics, grid_abs, image_matches, rig)
         media_rel = ws.media_relpath(job.episode_id)
         table = _frame_table(job.episode_id, columns, image_matches, rig)
+        check_finite(table)  # before any file of the episode is written
         # Media staged (locally) and swapped in whole, then the frame table; the catalog row comes last.
         with ws.staged_dir(media_rel) as media_tmp:
             cameras = _encode_cameras(

@@ -27,6 +27,8 @@ BAD = {
     "duplicated": ("ros2-sqlite", dict(faults=frozenset({"duplicate_stamps"})), "TimestampError", "duplicated"),
     "too_short": ("ros1", dict(duration_s=0.6), "EpisodeTooShortError", "minimum 1 s"),
     "unknown_encoding": ("ros1", dict(faults=frozenset({"unknown_encoding"})), "ImageEncodingError", "bayer_rggb8"),
+    # a NaN odometry twist: never stored with base_velocity_valid = True (issue: it was, and exported)
+    "nan_odom": ("ros1", dict(faults=frozenset({"nan_odom"})), "EpisodeDataError", "base_velocity["),
 }
 
 
