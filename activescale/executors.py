@@ -13,7 +13,8 @@ the others.
   this process is reused and left running. `ray` is imported only here, only for this executor.
 
 Either way a job that raises becomes the same `JobError` (kind and reason are computed where the job
-ran, by `_call`), and a worker that dies (segfault, OOM kill, lost node) fails only its own job.
+ran, by `_call`), and a worker that dies (segfault, OOM kill, lost node) fails only its own job: the
+pool is rebuilt and the run goes on (`_run_pool`). Local pool workers die with the driver.
 """
 
 import logging
@@ -138,21 +139,78 @@ def run(
                 bar.update()
                 yield job, result, err
             return
+        for job, result, err in _run_pool(stage, jobs, workers):
+            bar.update()
+            yield job, result, err
+    finally:
+        bar.close()
+
+
+class WorkerDiedError(ActivescaleError):
+    """The process running a job died (killed by the OS, out of memory, a crash in native code)."""
+
+
+def _die_with_parent() -> None:
+    """Pool worker initializer: on Linux the kernel kills the worker when the driver dies (even by
+    SIGKILL), so a killed run leaves no workers behind."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+        if os.getppid() == 1:  # the driver died before the call took effect
+            os._exit(1)
+
+
+def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, Any, JobError | None]]:
+    """Jobs on a pool of `workers` spawned processes, at most `workers` in flight.
+
+    A worker that dies breaks the whole pool (every job in flight fails with BrokenProcessPool), so
+    the jobs that were in flight are run again one at a time in a pool of their own: the one that
+    kills its worker alone fails (`WorkerDiedError`), the others finish; then a fresh pool takes the
+    remaining jobs. One dead worker fails at most its own job.
+    """
+    from collections import deque
+    from concurrent.futures.process import BrokenProcessPool
+
+    queue, suspects = deque(jobs), deque()
+    while queue or suspects:
+        alone = bool(suspects)
+        source, width = (suspects, 1) if alone else (queue, workers)
         # spawn: workers must not inherit threads (encoders) or locks from the parent.
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            pending = {pool.submit(_call, stage, job): job for job in jobs}
-            while pending:
+        pool = ProcessPoolExecutor(max_workers=width, mp_context=get_context("spawn"), initializer=_die_with_parent)
+        pending: dict = {}
+        try:
+            while source or pending:
+                while source and len(pending) < width:
+                    job = source.popleft()
+                    pending[pool.submit(_call, stage, job)] = job
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                broken = False
                 for fut in done:
                     job = pending.pop(fut)
                     try:
                         result, err = fut.result()
-                    except Exception as exc:  # the worker process died (OOM, segfault)
+                    except BrokenProcessPool:
+                        if not alone:  # one of the jobs in flight killed its worker: find out which
+                            suspects.append(job)
+                            broken = True
+                            continue
+                        died = WorkerDiedError(
+                            "the worker process running it died (killed by the system, "
+                            "out of memory or a crash in native code); the other episodes go on"
+                        )
+                        result, err = None, _error(job, died)
+                        broken = True  # the pool is gone with it: the next suspects get a fresh one
+                    except Exception as exc:  # e.g. a result that cannot be sent back
                         result, err = None, _error(job, exc)
-                    bar.update()
                     yield job, result, err
-    finally:
-        bar.close()
+                if broken:
+                    suspects.extend(pending.values())
+                    break
+        finally:
+            pool.shutdown(wait=False, cancel_futures=True)
 
 
 # -- Ray -------------------------------------------------------------------------------------------

@@ -1,0 +1,70 @@
+"""The local executor isolates faults: a worker killed mid-job fails only that job, the pool is rebuilt
+and the run goes on; a driver killed with SIGKILL leaves no worker processes behind."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+from activescale import executors
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def crash_on_three(job: int) -> int:
+    """A stage whose job 3 kills its own process, as the OOM killer or a segfault would."""
+    if job == 3:
+        os.kill(os.getpid(), signal.SIGKILL)
+    time.sleep(0.05)
+    return job * 10
+
+
+def test_a_killed_worker_fails_only_its_own_job():
+    results = {
+        job: (result, err) for job, result, err in executors.run(crash_on_three, range(8), workers=2, progress=False)
+    }
+    assert sorted(results) == list(range(8))
+    assert {j: r for j, (r, e) in results.items() if e is None} == {j: j * 10 for j in range(8) if j != 3}
+    result, err = results[3]
+    assert result is None and err.kind == "WorkerDiedError" and "died" in err.reason
+
+
+def test_a_killed_driver_leaves_no_workers(tmp_path):
+    pids = tmp_path / "pids"
+    pids.mkdir()
+    driver = textwrap.dedent(f"""
+        import os, time
+        from activescale import executors
+        from tests.unit.test_executors import sleep_and_record
+        jobs = [{str(pids)!r}] * 4
+        for _ in executors.run(sleep_and_record, jobs, workers=2, progress=False):
+            pass
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", driver], cwd=REPO, start_new_session=True)
+    deadline = time.monotonic() + 60
+    while len(list(pids.iterdir())) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    workers = [int(p.name) for p in pids.iterdir()]
+    assert len(workers) >= 2, "the workers did not start"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 20
+    while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [pid for pid in workers if _alive(pid)]
+
+
+def sleep_and_record(folder: str) -> None:
+    (Path(folder) / str(os.getpid())).touch()
+    time.sleep(120)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"  # a zombie has exited
+    except FileNotFoundError:
+        return False
