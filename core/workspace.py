@@ -244,7 +244,30 @@ class Workspace:
             entries.append((rel, kind, row, input_path))
         return entries
 
-    def _merged(self, *, rows: Iterable[dict] = (), failed: Iterable[dict] = (), succeeded_inputs: Iterable[str] = ()):
+    @contextmanager
+    def _catalog_lock(self, exclusive: bool):
+        """Compactions exclude each other and readers (an advisory lock on catalog/.lock), so two
+        ingests into one local workspace never lose a row or read an entry another one is deleting.
+        A workspace on an object store has no lock: run one ingest at a time there."""
+        if not self.storage.is_local:
+            yield
+            return
+        import fcntl
+
+        path = Path(self.storage.local_root) / "catalog" / ".lock"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+            try:
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
+
+    def _merged(self, **changes):
+        with self._catalog_lock(exclusive=False):
+            return self._merge(**changes)
+
+    def _merge(self, *, rows: Iterable[dict] = (), failed: Iterable[dict] = (), succeeded_inputs: Iterable[str] = ()):
         """The catalog with the journal applied, then `succeeded_inputs` (their failures forgotten), then
         `rows` (upserted) and `failed` (recorded). Returns (episodes, failures, episodes_changed,
         failures_changed, pending relpaths). Every step is "set or delete by key" (episode id; a failure's
@@ -305,15 +328,16 @@ class Workspace:
         """Merge the journal (and the given changes) into episodes.parquet / failures.parquet, then delete
         the journal entries merged. Tables are written before entries are deleted; a crash in between
         only means the same entries are applied again, which changes nothing."""
-        episodes, failures, episodes_changed, failures_changed, pending = self._merged(
-            rows=rows, failed=failed, succeeded_inputs=succeeded_inputs
-        )
-        if episodes_changed:
-            self.storage.write_table(pa.Table.from_pylist(episodes, schema=schemas.EPISODE), EPISODES_REL)
-        if failures_changed:
-            self.storage.write_table(pa.Table.from_pylist(failures, schema=schemas.FAILURE), FAILURES_REL)
-        for rel in pending:
-            self.storage.remove(rel)
+        with self._catalog_lock(exclusive=True):
+            episodes, failures, episodes_changed, failures_changed, pending = self._merge(
+                rows=rows, failed=failed, succeeded_inputs=succeeded_inputs
+            )
+            if episodes_changed:
+                self.storage.write_table(pa.Table.from_pylist(episodes, schema=schemas.EPISODE), EPISODES_REL)
+            if failures_changed:
+                self.storage.write_table(pa.Table.from_pylist(failures, schema=schemas.FAILURE), FAILURES_REL)
+            for rel in pending:
+                self.storage.remove(rel)
 
     def upsert_episodes(self, rows: Iterable[dict]) -> None:
         """Add or replace catalog rows by episode id (kept sorted by id)."""
