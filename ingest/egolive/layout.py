@@ -271,11 +271,16 @@ def _parse(data: dict, source: str) -> Layout:
     )
     m = data["meta"]
     meta = MetaLayout(*(str(m[k]) for k in ("task", "domain", "scene", "fps", "licence")))
+    folder_glob = str(data["episode"]["folder_glob"])
+    if not folder_glob or folder_glob.startswith(("/", "\\")) or ".." in Path(folder_glob).parts:
+        raise LayoutFileError(
+            f"{source}: [episode].folder_glob {folder_glob!r} must be a pattern below each ROOT (no '..', not absolute)"
+        )
     return Layout(
         robot_type=str(data["robot_type"]),
         reference_frame=str(data["reference_frame"]),
         licence=str(data["licence"]),
-        folder_glob=str(data["episode"]["folder_glob"]),
+        folder_glob=folder_glob,
         files=names,
         optional_files=optional,
         source_fps=source_fps,

@@ -120,12 +120,19 @@ class DatasetInfo:
         return [str(n) for n in names] if isinstance(names, list) else None
 
     def _format(self, template: str, **values) -> Path:
+        """A file the info.json template names, which must lie inside the dataset folder: an absolute
+        template or one climbing out with '..' would read files that are not the dataset's."""
+        info = str(self.root / "meta" / "info.json")
         try:
-            return self.root / template.format(**values)
+            path = self.root / template.format(**values)
         except (KeyError, IndexError, ValueError) as exc:
+            raise DatasetLayoutError(f"path template {template!r} has an unknown field {exc}", path=info) from exc
+        root = self.root.resolve()
+        if not path.resolve().is_relative_to(root):
             raise DatasetLayoutError(
-                f"path template {template!r} has an unknown field {exc}", path=str(self.root / "meta" / "info.json")
-            ) from exc
+                f"path template {template!r} names {path}, which is outside the dataset folder {root}", path=info
+            )
+        return path
 
     def data_file(self, episode_index: int) -> Path:
         return self._format(

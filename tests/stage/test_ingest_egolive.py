@@ -435,3 +435,16 @@ right = "R"
     np.testing.assert_allclose(
         b["egolive.left_hand.keypoints_3d"][kp_ok], a["egolive.left_hand.keypoints_3d"][kp_ok], atol=POS_TOL
     )
+
+
+@pytest.mark.parametrize("pattern", ["../*", "/tmp/*", "episodes/../../x*", ""])
+def test_a_folder_pattern_that_leaves_the_root_is_refused(tmp_path, pattern, capsys):
+    mine = tmp_path / "mine.toml"
+    mine.write_text(f'[episode]\nfolder_glob = "{pattern}"\n')
+    (tmp_path / "root").mkdir()
+    assert (
+        cli(["ingest", "egolive", str(tmp_path / "root"), "--settings", str(mine), "--workspace", str(tmp_path / "ws")])
+        == 2
+    )
+    err = capsys.readouterr().err
+    assert err.startswith("activescale: error: ") and "folder_glob" in err and not (tmp_path / "ws").exists()

@@ -448,3 +448,18 @@ def test_exported_mp4_holds_the_source_packets_unchanged(exported, ingested):
     source = _packets(data / GOOD / "videos/chunk-000/observation.images.cam_left_wrist_rgb/episode_000001.mp4")
     assert dst == source
     assert float(meta[f"videos/{key}/from_timestamp"][1]) == 0.0
+
+
+@pytest.mark.parametrize("key", ["data_path", "video_path"])
+@pytest.mark.parametrize("template", ["../outside/episode_{episode_index:06d}.parquet", "/etc/{episode_index}"])
+def test_info_paths_outside_the_dataset_are_refused(tmp_path, key, template, capsys):
+    data = tmp_path / "data"
+    root = write_sample_dataset(data / "alpha_bot_2_escape", episodes=1, frames=FRAMES, fps=FPS)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    info[key] = template
+    (root / "meta" / "info.json").write_text(json.dumps(info))
+    ws = Workspace(tmp_path / "ws")
+    assert cli(["ingest", "robocoin", str(data), "--workspace", str(ws.root), "--workers", "1", "--no-progress"]) == 1
+    (failure,) = ws.failures().to_pylist()
+    assert failure["error"] == "DatasetLayoutError" and "outside the dataset folder" in failure["reason"]
+    assert ws.episodes().num_rows == 0 and not list((ws.root / "media").rglob("*.mp4"))
