@@ -24,26 +24,28 @@ class AgibotJob(EpisodeJob):
 
 def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[int] | None = None, force: bool = False):
     index = index_release([Path(p) for p in paths])
-    entries: dict[int, tuple[int, dict]] = {}
+    entries: dict[tuple[int, int], dict] = {}  # (task id, episode id) -> its task_info entry
     task_errors: dict[int, str] = {}
     for task_id, ref in sorted(index.task_info.items()):
         try:
             for eid, entry in load_task_info(ref).items():
-                entries[eid] = (task_id, entry)
+                entries[(task_id, eid)] = entry
         except (ValueError, KeyError, TypeError) as exc:
             task_errors[task_id] = f"{ref.label}: unreadable task_info ({exc})"
     make = JobFactory(AgibotJob, workspace, force, config=config)
     jobs = []
-    for eid, files in sorted(index.episodes.items()):
-        task_id = files.task_id if files.task_id is not None else entries.get(eid, (None, None))[0]
-        files.task_id = task_id
+    for (_, eid), files in sorted(index.episodes.items(), key=lambda kv: (kv[0][1], kv[0][0] or -1)):
+        if files.task_id is None:  # no path named the task: the task_info that lists the episode, if one does
+            listed = [task for task, e in entries if e == eid]
+            files.task_id = listed[0] if len(listed) == 1 else None
+        task_id = files.task_id
         if tasks and task_id not in tasks:
             continue
         episode_id = f"{SOURCE}/{safe_native_id(f'{task_id if task_id is not None else "unknown"}-{eid}')}"
         anchor = (
             files.proprio or next(iter(files.videos.values()), None) or next(iter(files.camera_params.values()), None)
         )
-        task = entries.get(eid, (None, None))[1]
+        task = entries.get((task_id, eid))
         input_path = anchor.label if anchor else f"episode {eid}"
         jobs.append(make(input_path, episode_id, files=files, task=task, planning_error=task_errors.get(task_id)))
     # Refused tar members that name no episode still get a failure row, under their shard's name.

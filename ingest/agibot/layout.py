@@ -106,18 +106,27 @@ class EpisodeFiles:
 
 @dataclass
 class ReleaseIndex:
-    episodes: dict[int, EpisodeFiles] = field(default_factory=dict)
+    # by (task id, episode id): AgiBot's episode ids are unique within a task only
+    episodes: dict[tuple[int | None, int], EpisodeFiles] = field(default_factory=dict)
     task_info: dict[int, FileRef] = field(default_factory=dict)
     unsafe_unplaced: dict[str, list[str]] = field(default_factory=dict)  # tar -> refused members naming no episode
 
     def episode(self, task: str | None, episode: str) -> EpisodeFiles:
+        """The files of episode `episode` of task `task`; a path that names no task belongs to the one
+        episode of that id (the tasks' files name it), else to a task-less entry."""
         eid = int(episode)
-        ep = self.episodes.get(eid)
-        if ep is None:
-            ep = self.episodes[eid] = EpisodeFiles(int(task) if task else None, eid)
-        elif ep.task_id is None and task:
-            ep.task_id = int(task)
-        return ep
+        if not task:
+            same = [ep for (_, e), ep in self.episodes.items() if e == eid]
+            if len(same) == 1:
+                return same[0]
+            return self.episodes.setdefault((None, eid), EpisodeFiles(None, eid))
+        key = (int(task), eid)
+        if key not in self.episodes:
+            orphan = self.episodes.pop((None, eid), None)  # files seen before without their task
+            if orphan is not None:
+                orphan.task_id = key[0]
+            self.episodes[key] = orphan or EpisodeFiles(key[0], eid)
+        return self.episodes[key]
 
     def add(self, rel: str, ref: FileRef) -> bool:
         """File `ref` at relative path `rel`; False if it is none of the known kinds."""

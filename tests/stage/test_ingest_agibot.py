@@ -252,3 +252,15 @@ def test_tar_members_that_escape_are_refused(tmp_path):
     after = sorted(p for p in tmp_path.rglob("*") if p.is_file() and ws.root not in p.parents)
     assert after == before
     assert not (tmp_path / "escape.txt").exists() and not os.path.exists("/tmp/evil-activescale.txt")
+
+
+@pytest.mark.parametrize("packed", [False, True])
+def test_the_same_episode_id_in_two_tasks_is_two_episodes(tmp_path, packed):
+    specs = [S.EpisodeSpec(327, 700001, 45), S.EpisodeSpec(390, 700001, 60)]
+    root = S.write_sample_release(tmp_path / "release", specs, width=64, height=48, packed=packed)
+    ws = Workspace(tmp_path / "ws")
+    assert cli(["ingest", "agibot", str(root), "--workspace", str(ws.root), "--workers", "1", "--no-progress"]) == 0
+    rows = {r["episode_id"]: r for r in ws.episodes().to_pylist()}
+    assert sorted(rows) == ["agibot/327-700001", "agibot/390-700001"]
+    assert (rows["agibot/327-700001"]["frame_count"], rows["agibot/390-700001"]["frame_count"]) == (45, 60)
+    assert rows["agibot/327-700001"]["task"] != rows["agibot/390-700001"]["task"]
