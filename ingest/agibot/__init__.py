@@ -9,6 +9,7 @@ from pathlib import Path
 
 from core.workspace import Workspace, safe_native_id
 from ingest.agibot.config import AgibotConfig, load_config
+from ingest.agibot.errors import ReleaseFileError
 from ingest.agibot.layout import EpisodeFiles, index_release, load_task_info
 from ingest.converter import Converter, EpisodeJob, JobFactory, Option
 
@@ -31,7 +32,7 @@ def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[i
             for eid, entry in load_task_info(ref).items():
                 entries[(task_id, eid)] = entry
         except (ValueError, KeyError, TypeError) as exc:
-            task_errors[task_id] = f"{ref.label}: unreadable task_info ({exc})"
+            task_errors[task_id] = f"{ref.label}: unreadable task_info ({type(exc).__name__}: {exc})"
     make = JobFactory(AgibotJob, workspace, force, config=config)
     jobs = []
     for (_, eid), files in sorted(index.episodes.items(), key=lambda kv: (kv[0][1], kv[0][0] or -1)):
@@ -48,6 +49,10 @@ def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[i
         task = entries.get((task_id, eid))
         input_path = anchor.label if anchor else f"episode {eid}"
         jobs.append(make(input_path, episode_id, files=files, task=task, planning_error=task_errors.get(task_id)))
+    # A shard that cannot be read at all gets a failure row under its name; the other shards go on.
+    for tar, reason in sorted(index.unreadable.items()):
+        episode_id = f"{SOURCE}/{safe_native_id('unreadable-' + Path(tar).stem)}"
+        jobs.append(make(tar, episode_id, files=EpisodeFiles(None, -1), task=None, planning_error=reason))
     # Refused tar members that name no episode still get a failure row, under their shard's name.
     for tar, messages in sorted(index.unsafe_unplaced.items()):
         episode_id = f"{SOURCE}/{safe_native_id('unsafe-' + Path(tar).stem)}"
@@ -67,6 +72,7 @@ def _task_ids(text: str) -> set[int]:
 
 CONVERTER = Converter.declare(
     __name__,
+    planning_failure=ReleaseFileError,
     load_settings=load_config,
     plan=plan_jobs,
     options=(Option("--tasks", "only these task ids (comma separated)", {"metavar": "ID,...", "type": _task_ids}),),

@@ -33,3 +33,8 @@ class TarMemberError(AgibotError):
 
 class CameraParameterError(AgibotError):
     """A camera JSON that is not valid or disagrees with the episode (e.g. extrinsics count != frames)."""
+
+
+class ReleaseFileError(AgibotError):
+    """A release file that cannot be read at all: a `.tar` shard (truncated, empty, compressed) or a
+    task_info JSON. Its episodes fail with this; the other shards are ingested."""

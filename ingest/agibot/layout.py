@@ -110,6 +110,7 @@ class ReleaseIndex:
     episodes: dict[tuple[int | None, int], EpisodeFiles] = field(default_factory=dict)
     task_info: dict[int, FileRef] = field(default_factory=dict)
     unsafe_unplaced: dict[str, list[str]] = field(default_factory=dict)  # tar -> refused members naming no episode
+    unreadable: dict[str, str] = field(default_factory=dict)  # tar -> why it cannot be read
 
     def episode(self, task: str | None, episode: str) -> EpisodeFiles:
         """The files of episode `episode` of task `task`; a path that names no task belongs to the one
@@ -153,6 +154,7 @@ class ReleaseIndex:
 
 def _scan_tar(index: ReleaseIndex, tar_path: Path, prefix: str) -> None:
     dest = str(tar_path.parent)
+    shard_bytes = tar_path.stat().st_size
     with tarfile.open(tar_path, "r:") as tar:  # uncompressed only: members are read in place
         for member in tar:
             if member.name.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", member.name):
@@ -165,6 +167,9 @@ def _scan_tar(index: ReleaseIndex, tar_path: Path, prefix: str) -> None:
                 index.refuse(str(tar_path), member.name, f"{type(exc).__name__}: {exc}")
                 continue
             if not member.isfile():
+                continue
+            if member.offset_data + member.size > shard_bytes:  # checked before anything is read or allocated
+                index.refuse(str(tar_path), member.name, f"declares {member.size} bytes, past the end of the shard")
                 continue
             ref = FileRef(str(tar_path), member.name, member.offset_data, member.size)
             name = member.name[2:] if member.name.startswith("./") else member.name
@@ -183,7 +188,13 @@ def index_release(roots: list[Path]) -> ReleaseIndex:
             rel = path.name if root.is_file() else path.relative_to(root).as_posix()
             if path.suffix == ".tar":
                 parent = PurePosixPath(rel).parent.as_posix()
-                _scan_tar(index, path, "" if parent == "." else parent)
+                try:
+                    _scan_tar(index, path, "" if parent == "." else parent)
+                except (tarfile.TarError, OSError, EOFError) as exc:  # the other shards go on
+                    index.unreadable[str(path)] = (
+                        f"{path}: not a readable uncompressed .tar shard ({type(exc).__name__}: {exc}); "
+                        "its episodes are not ingested (re-download it, or extract it)"
+                    )
             else:
                 index.add(rel, FileRef(str(path)))
     return index

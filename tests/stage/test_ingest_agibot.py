@@ -264,3 +264,31 @@ def test_the_same_episode_id_in_two_tasks_is_two_episodes(tmp_path, packed):
     assert sorted(rows) == ["agibot/327-700001", "agibot/390-700001"]
     assert (rows["agibot/327-700001"]["frame_count"], rows["agibot/390-700001"]["frame_count"]) == (45, 60)
     assert rows["agibot/327-700001"]["task"] != rows["agibot/390-700001"]["task"]
+
+
+def test_an_unreadable_tar_shard_fails_alone(tmp_path):
+    import gzip
+    import tarfile
+
+    root = S.write_sample_release(
+        tmp_path / "release", [S.EpisodeSpec(390, 700001, 40)], width=64, height=48, packed=True
+    )
+    shards = root / "observations"
+    good = next(shards.glob("*.tar"))
+    (shards / "zero.tar").write_bytes(b"")
+    (shards / "truncated.tar").write_bytes(good.read_bytes()[:700])
+    (shards / "gzipped.tar").write_bytes(gzip.compress(good.read_bytes()))
+    with tarfile.open(shards / "huge.tar", "w") as tar:  # a member declaring far more bytes than the shard holds
+        info = tarfile.TarInfo("390/700002/videos/head_color.mp4")
+        info.size = 4 << 30  # ustar: no extended header
+        tar.addfile(info)
+    huge = (shards / "huge.tar").read_bytes()
+    (shards / "huge.tar").write_bytes(huge[:1024])
+    ws = Workspace(tmp_path / "ws")
+    assert cli(["ingest", "agibot", str(root), "--workspace", str(ws.root), "--workers", "1", "--no-progress"]) == 1
+    assert [r["episode_id"] for r in ws.episodes().to_pylist()] == ["agibot/390-700001"]
+    failures = {r["input_path"]: r for r in ws.failures().to_pylist()}
+    for name in ("zero", "truncated", "gzipped"):
+        row = failures[str(shards / f"{name}.tar")]
+        assert row["error"] == "ReleaseFileError" and "not a readable uncompressed .tar shard" in row["reason"]
+    assert any("past the end of the shard" in r["reason"] for r in failures.values())
