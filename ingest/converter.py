@@ -67,13 +67,31 @@ class JobFactory:
         self.known = workspace.known_hashes()
 
     def __call__(self, input_path, episode_id: str, **fields) -> EpisodeJob:
+        input_path = str(input_path)
+        if not (_is_utf8(input_path) and _is_utf8(episode_id)):  # the catalog (and LeRobot) store UTF-8 text
+            input_path, episode_id = _shown(input_path), _shown(episode_id).replace("\\", "_")
+            fields["planning_error"] = (
+                f"{input_path}: the file or folder name is not valid UTF-8 (shown with \\x escapes); rename it"
+            )
         return self.job_class(
-            input_path=str(input_path),
+            input_path=input_path,
             episode_id=episode_id,
             known_hash=self.known.get(episode_id),
             **self.shared,
             **fields,
         )
+
+
+def _is_utf8(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:  # surrogate escapes: bytes of a name that is not UTF-8 (os.fsdecode)
+        return False
+    return True
+
+
+def _shown(text: str) -> str:
+    return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
 @dataclass(frozen=True)

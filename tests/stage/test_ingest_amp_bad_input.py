@@ -97,3 +97,20 @@ def test_failure_is_cleared_when_input_is_fixed(outcome):
     assert cli(["ingest", "amp", str(fixed), "--workspace", str(ws.root), "--workers", "1", "--no-progress"]) == 0
     assert "amp/nan_joint" not in ws.failures().column("episode_id").to_pylist()
     assert "amp/nan_joint" in ws.episodes().column("episode_id").to_pylist()
+
+
+def test_a_file_name_that_is_not_utf8_fails_alone(tmp_path):
+    import os
+    from pathlib import Path
+
+    bags = tmp_path / "bags"
+    write_sample_bag(bags / "good.bag", "ros1", SampleSpec(duration_s=1.5))
+    bad = Path(os.fsdecode(os.fsencode(str(bags)) + b"/bad_\xff.bag"))
+    write_sample_bag(bad, "ros1", SampleSpec(duration_s=1.5))
+    ws = Workspace(tmp_path / "ws")
+    for _ in range(2):  # the rerun too: the catalog stays readable
+        assert cli(["ingest", "amp", str(bags), "--workspace", str(ws.root), "--workers", "1", "--no-progress"]) == 1
+        assert ws.episodes().column("episode_id").to_pylist() == ["amp/good"]
+        (failure,) = ws.failures().to_pylist()
+        assert failure["input_path"].endswith("bad_\\xff.bag") and "not valid UTF-8" in failure["reason"]
+    assert not ws.path("media/amp/bad").exists() and not ws.path("frames/amp/bad.parquet").exists()
