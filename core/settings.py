@@ -28,17 +28,61 @@ class SettingsError(ActivescaleError):
     """A settings file that is missing, not valid TOML, or holds a value of the wrong kind."""
 
 
-def merge(base: dict, override: dict, whole: tuple[str, ...] = (), _path: str = "") -> dict:
-    """`override` merged over `base` by the rule above (`whole`: dotted patterns of replaced tables)."""
+def merge(
+    base: dict, override: dict, whole: tuple[str, ...] = (), open_tables: tuple[str, ...] = (), _path: str = ""
+) -> dict:
+    """`override` merged over `base` by the rule above (`whole`: dotted patterns of replaced tables).
+
+    The shipped file is the schema: a user key must exist there (except inside the `open_tables`
+    patterns, whose entries the source validates itself) and hold a value of the shipped value's
+    type (an integer may stand for a float). Otherwise `SettingsError` names the key, the value and
+    the type expected."""
     out = dict(base)
     for key, value in override.items():
         path = f"{_path}.{key}" if _path else str(key)
+        opened = any(fnmatch.fnmatchcase(_path, pattern) for pattern in open_tables)
+        if key not in base:
+            if not opened:
+                known = ", ".join(sorted(map(str, base))) or "none"
+                raise SettingsError(f"{path}: unknown key (this table has: {known})")
+            out[key] = value
+            continue
+        shipped = base[key]
         replaced = any(fnmatch.fnmatchcase(path, pattern) for pattern in whole)
-        if isinstance(value, dict) and isinstance(out.get(key), dict) and not replaced:
-            out[key] = merge(out[key], value, whole, path)
+        if isinstance(shipped, dict):
+            if not isinstance(value, dict):
+                raise SettingsError(f"{path} = {value!r}: expected a table, like the shipped [{path}]")
+            out[key] = value if replaced else merge(shipped, value, whole, open_tables, path)
+        elif not opened:
+            _check_type(path, value, shipped)
+            out[key] = value
         else:
             out[key] = value
     return out
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return "a boolean (true/false)"
+    if isinstance(value, int | float):
+        return "a number"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, list):
+        return "an array"
+    if isinstance(value, dict):
+        return "a table"
+    return type(value).__name__
+
+
+def _check_type(path: str, value: Any, shipped: Any) -> None:
+    want, have = _kind(shipped), _kind(value)
+    if want == have and not (isinstance(shipped, int) and not isinstance(shipped, bool) and isinstance(value, float)):
+        return
+    if want == "a number" and isinstance(shipped, int) and isinstance(value, float) and value.is_integer():
+        return
+    expected = "a whole number" if want == "a number" and isinstance(shipped, int) else want
+    raise SettingsError(f"{path} = {value!r}: expected {expected} (the shipped value is {shipped!r})")
 
 
 def read_toml(path: str | Path, error: type[ActivescaleError] = SettingsError, what: str = "settings file") -> dict:
@@ -48,6 +92,8 @@ def read_toml(path: str | Path, error: type[ActivescaleError] = SettingsError, w
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
         raise error(f"{what} not found: {path}") from exc
+    except IsADirectoryError as exc:
+        raise error(f"{what} {path} is a folder, not a TOML file") from exc
     except (OSError, UnicodeDecodeError) as exc:
         raise error(f"{what} {path} cannot be read as UTF-8 text: {exc}") from exc
     except tomllib.TOMLDecodeError as exc:
@@ -59,15 +105,20 @@ def load_settings(
     user: str | Path | None = None,
     *,
     whole: tuple[str, ...] = (),
+    open_tables: tuple[str, ...] = (),
     error: type[ActivescaleError] = SettingsError,
     what: str = "settings file",
 ) -> tuple[dict, str]:
     """The shipped defaults with the user file merged over them, and the label of what was read
-    ("default", or the user file's path) for messages and provenance."""
+    ("default", or the user file's path) for messages and provenance. A wrong key or type raises
+    `error` naming the file, the key, the value and what was expected."""
     data = read_toml(shipped, error, what)
     if user is None:
         return data, "default"
-    return merge(data, read_toml(user, error, what), whole), str(user)
+    try:
+        return merge(data, read_toml(user, error, what), whole, open_tables), str(user)
+    except SettingsError as exc:
+        raise error(f"{what} {user}: {exc}") from exc
 
 
 def unit_quaternion_pose(value: Any, where: str, error: type[ActivescaleError] = SettingsError) -> tuple[float, ...]:

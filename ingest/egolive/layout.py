@@ -186,7 +186,10 @@ def _pose(value: Any, where: str) -> tuple[float, ...]:
 
 def load_layout(path: str | Path | None = None) -> Layout:
     """The shipped layout.toml, with the user's file (if any) merged over it."""
-    data, source = load_settings(SHIPPED_LAYOUT, path, error=LayoutFileError, what="layout file")
+    # CSV column specs are a header name or a column number (header = false): `_column` checks them
+    data, source = load_settings(
+        SHIPPED_LAYOUT, path, open_tables=("camera_pose", "frame_timestamps"), error=LayoutFileError, what="layout file"
+    )
     source = "default layout" if path is None else source
     try:
         return _parse(data, source)

@@ -123,7 +123,9 @@ def _merge_platform_tables(base: dict, override: dict, source: str) -> dict:
         if not isinstance(value, dict):
             raise PlatformFileError(f"{source}: platform.{key} must be a table")
         target = by_norm.get(norm, key)
-        out[target] = merge(out.get(target, {}), value, whole=WHOLE_TABLES)
+        out[target] = merge(
+            out.get(target, {}), value, whole=WHOLE_TABLES, open_tables=("*",)
+        )  # checked by _parse_entry
     return out
 
 
@@ -185,7 +187,12 @@ def load_platforms(user_file: str | Path | None = None) -> Platforms:
             raise PlatformFileError(
                 f"{source}: unknown top-level keys {unknown}; use [defaults] and [platform.<robot_type>]"
             )
-        defaults = merge(defaults, user.get("defaults", {}), whole=WHOLE_TABLES)
+        for table in ("defaults", "platform"):
+            if not isinstance(user.get(table, {}), dict):
+                raise PlatformFileError(
+                    f"{source}: {table} must be a table ([{table}] or [{table}.<robot_type>]), got {user[table]!r}"
+                )
+        defaults = merge(defaults, user.get("defaults", {}), whole=WHOLE_TABLES, open_tables=("*",))
         tables = _merge_platform_tables(tables, user.get("platform", {}), source)
         files.append(source)
     bad_defaults = sorted(set(defaults) - ENTRY_KEYS)

@@ -107,3 +107,39 @@ def test_one_pose_check_for_every_settings_file():
         unit_quaternion_pose([0, 0, 0, 0, 0, 0, 1.01], "p")
     with pytest.raises(SettingsError, match="7 finite numbers"):
         unit_quaternion_pose([0, 0, 0, 0, 0, float("nan"), 1], "p")
+
+
+@pytest.mark.parametrize(
+    ("source", "text", "words"),
+    [
+        ("amp", '[sync]\nfps = "thirty"\n', ["sync.fps = 'thirty'", "expected a whole number"]),
+        ("amp", "topics = 5\n", ["topics = 5", "expected a table"]),
+        ("amp", "[sync]\nfpz = 30\n", ["sync.fpz: unknown key", "fps"]),
+        ("agibot", "gripper = 5\n", ["gripper = 5", "expected a table"]),
+        ("agibot", '[gripper]\nfull_opening_mm = "wide"\n', ["gripper.full_opening_mm = 'wide'", "expected a number"]),
+        ("egoverse", 'sentinel_threshold = "x"\n', ["sentinel_threshold = 'x'", "expected a number"]),
+        ("robocoin", 'platform = "x"\n', ["platform must be a table"]),
+        ("egolive", "[timing]\ntarget_fps = 30.5\n", ["timing.target_fps = 30.5", "expected a whole number"]),
+    ],
+)
+def test_a_wrong_typed_settings_key_is_one_clean_line(tmp_path, capsys, source, text, words):
+    settings = tmp_path / "mine.toml"
+    settings.write_text(text)
+    (tmp_path / "in").mkdir()
+    assert (
+        cli(["ingest", source, str(tmp_path / "in"), "--settings", str(settings), "--workspace", str(tmp_path / "ws")])
+        == 2
+    )
+    err = capsys.readouterr().err
+    assert err.startswith("activescale: error: ") and err.count("\n") == 1 and str(settings) in err
+    for w in words:
+        assert w in err
+
+
+@pytest.mark.parametrize("make", ["folder", "binary"])
+def test_a_settings_file_that_is_not_text_is_refused(tmp_path, capsys, make):
+    settings = tmp_path / "mine.toml"
+    settings.mkdir() if make == "folder" else settings.write_bytes(b"\xff\xfe\x00")
+    assert cli(["ingest", "amp", str(tmp_path), "--settings", str(settings)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("activescale: error: rig file ") and err.count("\n") == 1
