@@ -237,7 +237,8 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
 
     # A crash while writing a shard leaves the previous one whole and no stray folders that look like shards.
     record = out / "robots/amp-0000" / lerobot_export.SHARD_RECORD
-    record.unlink()  # forces amp-0000 to be rewritten
+    stored = json.loads(record.read_text())
+    record.write_text(json.dumps({**stored, "signature": "stale"}))  # ours, but stale: amp-0000 is rewritten
 
     def boom(*args, **kwargs):
         raise OSError("disk full (simulated)")
