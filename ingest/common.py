@@ -169,7 +169,7 @@ def frame_table(episode_id: str, ep: EpisodeArrays, schema: pa.Schema, fps: int)
         base, base_valid = np.zeros((n, 2)), np.zeros(n, dtype=bool)
     else:
         base_valid = ep.base_velocity_valid.astype(bool)
-        base = np.where(base_valid[:, None], np.nan_to_num(ep.base_velocity), 0.0)
+        base = np.where(base_valid[:, None], ep.base_velocity, 0.0)  # a NaN marked valid stays, for check_finite
     subtask = ep.subtask_index if ep.subtask_index is not None else np.full(n, -1)
     data = {
         "episode_id": pa.array([episode_id] * n, pa.string()),

@@ -169,7 +169,10 @@ def _write_proprio(path: Path, spec: EpisodeSpec) -> None:
         f["action/effector/index"] = idx
         f["action/joint/position"] = np.sin(idx[:, None] / 50 + np.arange(14)) * 0.5
         f["action/joint/index"] = idx
-        f["action/robot/velocity"] = base_velocity(idx)
+        velocity = base_velocity(idx)
+        if "nan_velocity" in faults:
+            velocity[len(idx) // 2, 0] = np.nan
+        f["action/robot/velocity"] = velocity
         f["action/robot/index"] = idx
         f["action/head/position"] = np.zeros((len(idx), 2))
         f["action/head/index"] = idx

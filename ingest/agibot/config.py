@@ -1,5 +1,6 @@
 """AgiBot ingest settings: the shipped `default_agibot.toml`, with a user file merged over it."""
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -46,8 +47,8 @@ def load_config(path: str | Path | None = None) -> AgibotConfig:
                 f"{source}: [cameras] needs 'front' and only roles {schemas.CAMERA_ROLES}, got {sorted(cameras)}"
             )
         full = float(data["gripper"]["full_opening_mm"])
-        if not full > 0:
-            raise AgibotConfigError(f"{source}: gripper.full_opening_mm must be > 0")
+        if not (math.isfinite(full) and full > 0):  # inf would make every gripper 0.0, "valid"
+            raise AgibotConfigError(f"{source}: gripper.full_opening_mm must be a finite number > 0, got {full}")
         return AgibotConfig(
             robot_type=str(data["robot_type"]),
             fps=int(data["fps"]),

@@ -1,5 +1,6 @@
 """EgoVerse ingest settings: the shipped `default_egoverse.toml`, with a user file merged over it."""
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +34,10 @@ def load_config(path: str | Path | None = None) -> EgoverseConfig:
     for key, allowed in choices.items():
         if data.get(key) not in allowed:
             raise EgoverseConfigError(f"{source}: {key} must be one of {allowed}, got {data.get(key)!r}")
+    threshold = data.get("sentinel_threshold")
+    if isinstance(threshold, int | float) and not (math.isfinite(threshold) and threshold > 0):
+        # |value| above it means "not tracked": 0 or less would mask every pose and still call the episode ingested
+        raise EgoverseConfigError(f"{source}: sentinel_threshold must be a finite number > 0, got {threshold}")
     try:
         return EgoverseConfig(
             licence=str(data["licence"]),

@@ -34,6 +34,7 @@ BAD = {
     700105: ("missing_key", "H5LayoutError"),
     700106: ("shape_mismatch", "H5LayoutError"),
     700107: ("simulated", "SimulatedDataError"),
+    700108: ("nan_velocity", "EpisodeDataError"),  # NaN base velocity on a commanded frame: never stored as valid
 }
 
 

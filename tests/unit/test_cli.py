@@ -143,3 +143,19 @@ def test_a_settings_file_that_is_not_text_is_refused(tmp_path, capsys, make):
     assert cli(["ingest", "amp", str(tmp_path), "--settings", str(settings)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("activescale: error: rig file ") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    ("source", "text", "words"),
+    [
+        ("agibot", "[gripper]\nfull_opening_mm = inf\n", "full_opening_mm must be a finite number > 0"),
+        ("agibot", "[gripper]\nfull_opening_mm = 0.0\n", "full_opening_mm must be a finite number > 0"),
+        ("egoverse", "sentinel_threshold = -1.0\n", "sentinel_threshold must be a finite number > 0"),
+    ],
+)
+def test_settings_that_would_make_every_value_invalid_are_refused(tmp_path, capsys, source, text, words):
+    settings = tmp_path / "mine.toml"
+    settings.write_text(text)
+    (tmp_path / "in").mkdir()
+    assert cli(["ingest", source, str(tmp_path / "in"), "--settings", str(settings)]) == 2
+    assert words in capsys.readouterr().err
