@@ -61,6 +61,13 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
 
     name = shard.name
     problems = report.problems
+    missing = _missing_files(shard)
+    if missing:  # LeRobot would turn these into a Hub download attempt ("OfflineModeIsEnabled")
+        problems.append(
+            f"{name}: missing file(s) {', '.join(missing[:5])}"
+            + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+        )
+        return None
     try:
         info = json.loads((shard / "meta/info.json").read_text())
         ds = LeRobotDataset(f"activescale/{name}", root=shard, video_backend="pyav")
@@ -135,6 +142,36 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
                 break
     report.shards.append(name)
     return {"frames": len(data), "episodes": len(lengths)}
+
+
+def _missing_files(shard: Path) -> list[str]:
+    """The files a shard's metadata names that are not there (relative to the shard)."""
+    for rel in ("meta/info.json", "meta/stats.json", "meta/tasks.parquet"):
+        if not (shard / rel).is_file():
+            return [rel]
+    episodes_files = sorted((shard / "meta" / "episodes").rglob("*.parquet"))
+    if not episodes_files:
+        return ["meta/episodes/chunk-000/file-000.parquet"]
+    try:
+        info = json.loads((shard / "meta/info.json").read_text())
+        rows = pa.concat_tables([pq.read_table(p) for p in episodes_files]).to_pylist()
+    except (ValueError, OSError, pa.ArrowException):
+        return []  # unreadable, not missing: LeRobot's load reports it
+    keys = [k for k, f in info.get("features", {}).items() if f.get("dtype") == "video"]
+    wanted = set()
+    for row in rows:
+        if "data/chunk_index" in row:
+            wanted.add(info["data_path"].format(chunk_index=row["data/chunk_index"], file_index=row["data/file_index"]))
+        for key in keys:
+            if f"videos/{key}/chunk_index" in row and info.get("video_path"):
+                wanted.add(
+                    info["video_path"].format(
+                        video_key=key,
+                        chunk_index=row[f"videos/{key}/chunk_index"],
+                        file_index=row[f"videos/{key}/file_index"],
+                    )
+                )
+    return sorted(rel for rel in wanted if not (shard / rel).is_file())
 
 
 def _stat_features(info: dict) -> list[str]:

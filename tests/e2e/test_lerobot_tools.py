@@ -472,3 +472,18 @@ def test_check_fails_on_features_no_policy_can_normalize(exports):
     problems = _problems(shard)
     assert "observation.state_mask (bool) is a policy STATE input" in problems
     assert "pre-processor fails" in problems
+
+
+@pytest.mark.parametrize("victim", ["a video", "the data parquet", "the episodes parquet"])
+def test_check_reports_a_missing_file_as_missing(exports, victim):
+    shard = _copy(exports, f"missing-{victim.replace(' ', '-')}")
+    pick = {
+        "a video": "videos/*/*/*.mp4",
+        "the data parquet": "data/*/*.parquet",
+        "the episodes parquet": "meta/episodes/*/*.parquet",
+    }
+    path = sorted(shard.glob(pick[victim]))[0]
+    path.unlink()
+    problems = _problems(shard)
+    assert "missing file" in problems and path.relative_to(shard).as_posix() in problems
+    assert "Offline" not in problems and "Hub" not in problems
