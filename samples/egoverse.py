@@ -31,6 +31,7 @@ FAULTS = (
     "non_unit_quaternion",  # a tracked head row with a scaled quaternion
     "zero_quaternion",  # a tracked head row whose quaternion is all zeros
     "total_frames_too_large",
+    "declares_3m_frames",  # attrs.total_frames = 3,000,000 over a few dozen stored frames
     "corrupt_jpeg",
     "span_outside",  # one annotation ends past the episode: dropped with a warning
     "no_head_pose",  # Scale-style: no obs_head_pose at all
@@ -152,7 +153,11 @@ def _write_sample_episode(root: Path, spec: EpisodeSpec) -> Path:
 
     attrs = {
         "embodiment": spec.embodiment,
-        "total_frames": padded + 50 if "total_frames_too_large" in faults else n,
+        "total_frames": 3_000_000
+        if "declares_3m_frames" in faults
+        else padded + 50
+        if "total_frames_too_large" in faults
+        else n,
         "fps": 30,
         "task_name": "fold_clothes",
         "task_description": "Fold the shirt on the table into a square.",

@@ -46,6 +46,8 @@ def load_config(path: str | Path | None = None) -> AgibotConfig:
             raise AgibotConfigError(
                 f"{source}: [cameras] needs 'front' and only roles {schemas.CAMERA_ROLES}, got {sorted(cameras)}"
             )
+        if int(data["fps"]) < 1:
+            raise AgibotConfigError(f"{source}: fps must be a positive frame rate, got {data['fps']}")
         full = float(data["gripper"]["full_opening_mm"])
         if not (math.isfinite(full) and full > 0):  # inf would make every gripper 0.0, "valid"
             raise AgibotConfigError(f"{source}: gripper.full_opening_mm must be a finite number > 0, got {full}")

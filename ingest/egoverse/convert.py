@@ -211,9 +211,20 @@ def convert(job: EgoverseJob) -> Outcome:
     for key in ("total_frames", "fps", "embodiment"):
         if key not in attrs:
             raise ZarrLayoutError(f"missing root attr {key!r}")
-    n, fps = int(attrs["total_frames"]), int(attrs["fps"])
+    try:
+        n, fps = int(attrs["total_frames"]), int(attrs["fps"])
+    except (TypeError, ValueError) as exc:
+        raise ZarrLayoutError(f"attrs.total_frames / attrs.fps must be whole numbers ({exc})") from exc
     if n < 2:
         raise ZarrLayoutError(f"attrs.total_frames is {n}")
+    if fps < 1:
+        raise ZarrLayoutError(f"attrs.fps is {fps}, expected a positive frame rate")
+    # Checked against the arrays' stored shapes (metadata only) before any frame-sized array is allocated.
+    stored = max((group[k].shape[0] for k in group.array_keys() if group[k].shape), default=0)
+    if n > stored:
+        raise ZarrLayoutError(
+            f"attrs.total_frames is {n} but the group holds only {stored} frames (stored array length)"
+        )
     arms = embodiment_arms(attrs["embodiment"])
 
     state = np.zeros((n, schemas.STATE_DIM))

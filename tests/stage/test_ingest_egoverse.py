@@ -39,6 +39,8 @@ BAD = {
     "2026-03-16-00-00-03-000000": (("total_frames_too_large",), "ZarrLayoutError"),
     "2026-03-16-00-00-04-000000": (("missing:left.obs_wrist_pose",), "ZarrLayoutError"),
     "2026-03-16-00-00-05-000000": (("corrupt_jpeg",), "ImageDecodeError"),
+    # checked against the stored shapes before anything is allocated (it took 9 GB and 10 min)
+    "2026-03-16-00-00-06-000000": (("declares_3m_frames",), "ZarrLayoutError"),
 }
 
 
