@@ -132,16 +132,124 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
         problems.append(f"{name}: has no feature {', '.join(missing)} (an export of another activescale version?)")
         report.shards.append(name)
         return {"frames": len(data), "episodes": len(lengths)}
-    for key in (schemas.EXPORT_FEATURES["state"], schemas.EXPORT_FEATURES["action"]):
-        values = np.stack(data[key].to_numpy()).astype(np.float64)
-        mask = np.stack(data[schemas.EXPORT_VALIDITY[key]].to_numpy()).astype(bool)
-        want, _ = feature_stats(values, mask)
-        for stat in ("mean", "std", "min", "max", "q01", "q99"):
-            if not np.allclose(stats[key][stat], want[stat], atol=1e-5, rtol=1e-5):
-                problems.append(f"{name}: stats.json {key}.{stat} differs from the data")
-                break
+    for key in _vector_features(info, data):  # every statistic of every feature, count included
+        want, _ = _recompute(data, key)
+        bad = [
+            s for s in STAT_KEYS if not np.allclose(stats.get(key, {}).get(s, np.nan), want[s], atol=1e-5, rtol=1e-5)
+        ]
+        if bad:
+            problems.append(f"{name}: stats.json {key}.{bad[0]} differs from the data")
+    _check_image_stats(shard, info, stats, problems)
     report.shards.append(name)
     return {"frames": len(data), "episodes": len(lengths)}
+
+
+def _vector_features(info: dict, data) -> list[str]:
+    return [k for k in _stat_features(info) if info["features"][k]["dtype"] not in ("video", "image") and k in data]
+
+
+def _recompute(rows, key: str) -> tuple[dict, list[int] | None]:
+    """`key`'s statistics over `rows` (a DataFrame of the shard's data), masked values excluded."""
+    column = rows[key].to_numpy()
+    values = np.stack(column).astype(np.float64) if column.dtype == object else column.astype(np.float64)
+    mask_key = schemas.EXPORT_VALIDITY.get(key)
+    if mask_key is None:
+        return feature_stats(values)
+    flags = rows[mask_key].to_numpy()
+    return feature_stats(values, np.stack(flags).astype(bool) if flags.dtype == object else flags.astype(bool))
+
+
+def _check_image_stats(shard: Path, info: dict, stats: dict, problems: list[str]) -> None:
+    """Each camera's statistics, per episode (meta/episodes) and for the shard (stats.json), against the
+    frames of the exported video sampled as export samples them: an edited image stat, or videos swapped
+    between episodes, shows up here."""
+    from core.video import sample_frames
+    from transforms.stats import IMAGE_STAT_WIDTH, histogram_stats, image_histogram, image_sample_indices
+
+    fps = info["fps"]
+    columns = pa.concat_tables([pq.read_table(p) for p in sorted((shard / "meta" / "episodes").rglob("*.parquet"))])
+    rows = columns.to_pylist()
+    for key in [k for k, f in info["features"].items() if f["dtype"] == "video"]:
+        total, frames = np.zeros((3, 256), dtype=np.int64), 0
+        for row in rows:
+            path = shard / info["video_path"].format(
+                video_key=key, chunk_index=row[f"videos/{key}/chunk_index"], file_index=row[f"videos/{key}/file_index"]
+            )
+            offset = round(float(row[f"videos/{key}/from_timestamp"]) * fps)
+            picks = image_sample_indices(int(row["length"])) + offset
+            try:
+                samples = sample_frames(path, picks, fps, IMAGE_STAT_WIDTH)
+            except Exception as exc:  # reported by the frame counts above
+                problems.append(f"{shard.name}: episode {row['episode_index']}: {key}: cannot sample frames ({exc})")
+                return
+            counts = image_histogram(samples)
+            total += counts
+            frames += len(samples)
+            want = histogram_stats(counts, len(samples))
+            bad = [
+                s
+                for s in STAT_KEYS
+                if f"stats/{key}/{s}" in row and not np.allclose(row[f"stats/{key}/{s}"], want[s], atol=1e-6)
+            ]
+            if bad:
+                problems.append(
+                    f"{shard.name}: episode {row['episode_index']}: {key} stats/{bad[0]} differs from its video's "
+                    "frames (an edited statistic, or another episode's video)"
+                )
+        want = histogram_stats(total, frames)
+        bad = [s for s in STAT_KEYS if not np.allclose(stats.get(key, {}).get(s, np.nan), want[s], atol=1e-6)]
+        if bad:
+            problems.append(f"{shard.name}: stats.json {key}.{bad[0]} differs from the videos' frames")
+
+
+def _check_normalization(root: Path, manifest: dict, problems: list[str]) -> None:
+    """mixture.json's per-source normalization (what the trainer normalizes with) against the training
+    windows recomputed from the shards, the way export computes them."""
+    from export.lerobot import window_arrays
+    from transforms.normalize import MaskedStats
+
+    reanchor = set(manifest.get("window", {}).get("reanchor_groups", ["human"]))
+    columns = [
+        schemas.EXPORT_FEATURES[c]
+        for c in ("state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid")
+    ]
+    for source, wanted in sorted(manifest.get("normalization", {}).items()):
+        state, action = MaskedStats(schemas.STATE_DIM), MaskedStats(schemas.STATE_DIM)
+        for entry in manifest.get("shards", []):
+            if entry["source"] != source or not (root / entry["path"] / "data").is_dir():
+                continue
+            table = pa.concat_tables(
+                [
+                    pq.read_table(p, columns=["episode_index", *columns])
+                    for p in sorted((root / entry["path"] / "data").rglob("*.parquet"))
+                ]
+            )
+            episode = table.column("episode_index").to_numpy()
+            for e in np.unique(episode):
+                rows = table.filter(pa.array(episode == e))
+                cols = {}
+                for key in columns:
+                    col = rows.column(key).combine_chunks()
+                    width = col.type.list_size if pa.types.is_fixed_size_list(col.type) else None
+                    cols[key] = (
+                        col.values.to_numpy(zero_copy_only=False).reshape(-1, width)
+                        if width
+                        else col.to_numpy(zero_copy_only=False)
+                    )
+                arrays = window_arrays(cols, entry["group"] in reanchor)
+                state.add(arrays["state"], arrays["state_mask"], arrays.get("state_weight"))
+                action.add(arrays["action"], arrays["action_mask"], arrays.get("action_weight"))
+        for part, acc in (("state", state), ("action", action)):
+            got = acc.result()
+            bad = [
+                k
+                for k in STAT_KEYS
+                if not np.allclose(wanted.get(part, {}).get(k, np.nan), got[k], atol=1e-5, rtol=1e-5)
+            ]
+            if bad:
+                problems.append(
+                    f"mixture.json: normalization[{source}].{part}.{bad[0]} differs from the shards' training windows"
+                )
 
 
 def _missing_files(shard: Path) -> list[str]:
@@ -214,11 +322,10 @@ def _check_lerobot_stats(shard: Path, info: dict, stats: dict, data, problems: l
         return
     for row, ep_stats in zip(rows, per_episode):
         rows_of = data[data["episode_index"] == row["episode_index"]]
-        for key in (schemas.EXPORT_FEATURES["state"], schemas.EXPORT_FEATURES["action"]):
-            want, valid = feature_stats(
-                np.stack(rows_of[key].to_numpy()), np.stack(rows_of[schemas.EXPORT_VALIDITY[key]].to_numpy())
-            )
-            want = fill_unsupervised(want, valid, stats[key])
+        for key in _vector_features(info, data):
+            want, valid = _recompute(rows_of, key)
+            if valid is not None:
+                want = fill_unsupervised(want, valid, stats[key])
             bad = [s for s in STAT_KEYS if not np.allclose(ep_stats[key][s], want[s], atol=1e-5, rtol=1e-5)]
             if bad:
                 problems.append(
@@ -305,6 +412,7 @@ def check_export(root: Path) -> CheckReport:
     present = [e["path"] for e in manifest.get("shards", []) if (root / e["path"] / "meta" / "info.json").exists()]
     if present:
         _check_multi_dataset(root, present, report.problems)
+    _check_normalization(root, manifest, report.problems)
     total = sum(s.get("weight", 0.0) for s in manifest.get("shards", []))
     if manifest.get("shards") and abs(total - 1.0) > 1e-6:
         report.problems.append(f"mixture.json: shard weights sum to {total:.6f}, not 1")

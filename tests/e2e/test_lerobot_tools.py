@@ -487,3 +487,40 @@ def test_check_reports_a_missing_file_as_missing(exports, victim):
     problems = _problems(shard)
     assert "missing file" in problems and path.relative_to(shard).as_posix() in problems
     assert "Offline" not in problems and "Hub" not in problems
+
+
+@pytest.mark.parametrize(
+    ("edit", "words"),
+    [
+        (lambda s: s["observation.images.front"]["mean"][0][0].__setitem__(0, 0.123), "observation.images.front.mean"),
+        (lambda s: s["observation.camera_pose"]["max"].__setitem__(0, 99.0), "observation.camera_pose.max"),
+        (lambda s: s["action"]["count"].__setitem__(0, 7), "action.count"),
+    ],
+)
+def test_check_compares_every_statistic(exports, edit, words):
+    shard = _copy(exports, f"edited-{words}")
+    stats = json.loads((shard / "meta" / "stats.json").read_text())
+    edit(stats)
+    (shard / "meta" / "stats.json").write_text(json.dumps(stats))
+    assert f"stats.json {words} differs" in _problems(shard)
+
+
+def test_check_finds_videos_swapped_between_episodes(exports):
+    shard = _copy(exports, "swapped")
+    first, second = sorted((shard / "videos" / "observation.images.front").rglob("*.mp4"))[:2]
+    a, b = first.read_bytes(), second.read_bytes()
+    first.write_bytes(b)
+    second.write_bytes(a)
+    assert "another episode's video" in _problems(shard)
+
+
+def test_check_recomputes_the_mixture_normalization(exports):
+    export = exports["tmp"] / "edited-mixture"
+    shutil.rmtree(export, ignore_errors=True)
+    shutil.copytree(exports["whole"], export)
+    manifest = json.loads((export / "mixture.json").read_text())
+    manifest["normalization"]["egoverse"]["action"]["q99"][0] += 0.5
+    (export / "mixture.json").write_text(json.dumps(manifest))
+    report = check_export(export)
+    assert not report.ok and "normalization[egoverse].action.q99 differs" in report.text()
+    assert all(p.startswith("mixture.json") for p in report.problems)
