@@ -141,6 +141,9 @@ def _write_proprio(path: Path, spec: EpisodeSpec) -> None:
             quat = quat[..., [3, 0, 1, 2]]  # wxyz
         if "non_unit_quaternion" in faults:
             quat[n // 2, 0] *= 1.5
+        if "nan_position" in faults:
+            pos = pos.copy()
+            pos[5, 1, 2] = np.nan
         f["state/end/position"] = pos[:, :, :] if "shape_mismatch" not in faults else pos[:, 0, :]
         if "missing_key" not in faults:
             f["state/end/orientation"] = quat
@@ -251,6 +254,8 @@ def write_sample_release(
         for i, name in enumerate(VIDEOS):
             n = s.frames - 1 if ("frame_count_mismatch" in s.faults and name == "head_color") else s.frames
             _write_video(videos / f"{name}.mp4", n, width, height, seed=e * 10 + i)
+        if "empty_mp4" in s.faults:
+            (videos / "head_color.mp4").write_bytes(b"")
         if "truncated_mp4" in s.faults:
             head = videos / "head_color.mp4"
             data = head.read_bytes()

@@ -117,6 +117,8 @@ def convert(job: AgibotJob) -> Outcome:
             )
         )
     front = next(c for c in cameras if c.role == "front")
+    if files.videos[cfg.cameras["front"]].nbytes == 0:
+        raise VideoFileError(f"{front.label}: the video file is empty (0 bytes)")
     try:
         with files.videos[cfg.cameras["front"]].open() as f:
             front_info = probe(f)
@@ -256,6 +258,14 @@ def _unit_quaternions(quat: np.ndarray, valid: np.ndarray, key: str, label: str)
         )
 
 
+def _finite(values: np.ndarray, valid: np.ndarray, key: str, label: str) -> None:
+    """No NaN/inf in the rows of `values` that `valid` marks; the error names the key, row and element."""
+    bad = ~np.isfinite(values) & valid.reshape(-1, *([1] * (values.ndim - 1)))
+    if bad.any():
+        at = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise EpisodeDataError(f"{label}: /{key}{list(at)} is {values[at]}, expected a finite number (frame {at[0]})")
+
+
 def _arm_poses(pos: np.ndarray, quat: np.ndarray, tools: list[tuple[float, ...]]) -> list[np.ndarray]:
     """Per arm [N, 7] poses (flange pose times tool pose); rows with zero quaternions come out as zeros."""
     out = []
@@ -285,6 +295,7 @@ def _episode_arrays(h5, files: EpisodeFiles, cfg: AgibotConfig, front: CameraFil
     quat = _shaped(
         np.asarray(_dataset(h5, "state/end/orientation", label), np.float64), (n, 2, 4), "state/end/orientation", label
     )
+    _finite(pos, np.ones(n, dtype=bool), "state/end/position", label)
     _unit_quaternions(quat, np.ones(n, dtype=bool), "state/end/orientation", label)
     effector = np.asarray(_dataset(h5, "state/effector/position", label), np.float64)
     if effector.ndim != 2 or len(effector) != n or effector.shape[1] not in (2, 12):
@@ -317,6 +328,7 @@ def _episode_arrays(h5, files: EpisodeFiles, cfg: AgibotConfig, front: CameraFil
         _shaped(apos, (n, 2, 3), "action/end/position", label)
         _shaped(aquat, (n, 2, 4), "action/end/orientation", label)
         valid = pos_valid & quat_valid
+        _finite(apos, valid, "action/end/position", label)
         _unit_quaternions(aquat, valid, "action/end/orientation", label)
         aleft, aright = _arm_poses(apos, np.where(valid[:, None, None], aquat, 0.0), tools)
         action[:, schemas.LEFT_EE_SLICE], action[:, schemas.RIGHT_EE_SLICE] = aleft, aright

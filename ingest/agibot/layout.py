@@ -48,6 +48,10 @@ class FileRef:
             return open(self.path, "rb")
         return io.BufferedReader(_Window(self.path, self.offset, self.size), buffer_size=1 << 20)
 
+    @property
+    def nbytes(self) -> int:
+        return os.path.getsize(self.path) if self.member is None else self.size
+
     def read_bytes(self) -> bytes:
         with self.open() as f:
             return f.read()

@@ -35,6 +35,8 @@ BAD = {
     700106: ("shape_mismatch", "H5LayoutError"),
     700107: ("simulated", "SimulatedDataError"),
     700108: ("nan_velocity", "EpisodeDataError"),  # NaN base velocity on a commanded frame: never stored as valid
+    700109: ("nan_position", "EpisodeDataError"),  # named by key and frame, not as a quaternion problem
+    700110: ("empty_mp4", "VideoFileError"),  # "empty (0 bytes)", not FFmpeg's "[Errno 22]"
 }
 
 
@@ -93,6 +95,9 @@ def test_bad_episodes_fail_with_their_error_and_the_rest_is_ingested(release):
         assert str(eid) in f["reason"]  # names the file / episode
     assert "not real AgiBot World" in failures["agibot/352-700107"]["reason"]
     assert "44 video frames but 45 state frames" in failures["agibot/352-700103"]["reason"]
+    assert "/state/end/position[5, 1, 2] is nan" in failures["agibot/352-700109"]["reason"]
+    assert "frame 5" in failures["agibot/352-700109"]["reason"]
+    assert "empty (0 bytes)" in failures["agibot/352-700110"]["reason"]
     # Nothing of a failed episode is left in the workspace.
     assert not (ws.root / "media" / "agibot" / "352-700101").exists()
     assert not (ws.root / "frames" / "agibot" / "352-700104.parquet").exists()
