@@ -100,6 +100,16 @@ def _array(group, key: str, n: int, width: int | None = None, required: bool = T
     arr = group[key]
     if arr.shape[0] < n:
         raise ZarrLayoutError(f"attrs.total_frames is {n} but {key!r} holds only {arr.shape[0]} frames")
+    stored = arr.nchunks_initialized
+    if stored < arr.nchunks:  # zarr reads a chunk it cannot find as its fill value, without a word
+        log.warning(
+            "%s/%s: %d of %d chunks are not stored and read as zeros (a deleted chunk file, or all zeros when "
+            "written); all-zero pose rows are masked as not tracked",
+            str(group.store).removeprefix("file://"),
+            key,
+            arr.nchunks - stored,
+            arr.nchunks,
+        )
     values = np.asarray(arr[:n], dtype=np.float64)
     if width is not None and (values.ndim != 2 or values.shape[1] != width):
         raise ZarrLayoutError(f"{key!r} has shape {list(arr.shape)}, expected [T, {width}]")

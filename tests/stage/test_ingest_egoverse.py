@@ -243,3 +243,20 @@ def test_export_loads_in_lerobot(ingested, tmp_path):
     assert tuple(item["observation.images.front"].shape) == (3, H, W)
     assert item["valid.observation.state"][0].item() is False  # frame 25: left hand lost (sentinel)
     assert item["task"] == "Fold the shirt on the table into a square."
+
+
+def test_a_deleted_chunk_file_is_warned_about_and_its_rows_masked(tmp_path, caplog):
+    spec = S.EpisodeSpec("2026-03-17-00-00-00-000000", frames=150, width=W, height=H)
+    S.write_sample_episode(tmp_path / "in", spec)
+    array = tmp_path / "in" / f"{spec.episode_hash}.zarr" / "left.obs_wrist_pose"
+    stored = sorted(p for p in (array / "c").rglob("*") if p.is_file())
+    assert stored
+    for chunk in stored:  # the left wrist's chunk files (a shard holds several chunks): every row reads as zeros
+        chunk.unlink()
+    args = ["ingest", "egoverse", str(tmp_path / "in"), "--workspace", str(tmp_path / "ws"), "--workers", "1"]
+    with caplog.at_level(logging.WARNING):
+        assert cli([*args, "--no-progress"]) == 0
+    messages = [r.getMessage() for r in caplog.records]
+    assert any("left.obs_wrist_pose: 2 of 2 chunks are not stored" in m for m in messages), messages
+    f = frames(Workspace(tmp_path / "ws"), f"egoverse/{spec.episode_hash}")
+    assert not f["state_mask"][:, 0].any() and f["state_mask"][:20, 7].all()  # left masked, right still tracked
