@@ -181,6 +181,7 @@ def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, 
         # spawn: workers must not inherit threads (encoders) or locks from the parent.
         pool = ProcessPoolExecutor(max_workers=width, mp_context=get_context("spawn"), initializer=_die_with_parent)
         pending: dict = {}
+        finished = False
         try:
             while source or pending:
                 while source and len(pending) < width:
@@ -209,8 +210,11 @@ def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, 
                 if broken:
                     suspects.extend(pending.values())
                     break
+            finished = True
         finally:
-            pool.shutdown(wait=False, cancel_futures=True)
+            # Waiting lets the pool release its semaphores (else Python warns of leaked ones at exit);
+            # on an interrupt or a consumer that stops early, nothing is waited for.
+            pool.shutdown(wait=finished, cancel_futures=True)
 
 
 # -- Ray -------------------------------------------------------------------------------------------

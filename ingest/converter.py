@@ -66,12 +66,16 @@ class JobFactory:
         self.job_class, self.shared = job_class, {"workspace": workspace.location, "force": force, **shared}
         self.known = workspace.known_hashes()
 
-    def __call__(self, input_path, episode_id: str, **fields) -> EpisodeJob:
+    def __call__(self, input_path, episode_id: str, *, also_reads: tuple = (), **fields) -> EpisodeJob:
+        """`also_reads`: the episode's other files (where its input path is one of several); a name
+        among them that is not UTF-8 fails the episode the same way."""
         input_path = str(input_path)
-        if not (_is_utf8(input_path) and _is_utf8(episode_id)):  # the catalog (and LeRobot) store UTF-8 text
+        unnamable = next((str(p) for p in (input_path, *also_reads) if not _is_utf8(str(p))), None)
+        if unnamable is not None or not _is_utf8(episode_id):  # the catalog (and LeRobot) store UTF-8 text
             input_path, episode_id = _shown(input_path), _shown(episode_id).replace("\\", "_")
             fields["planning_error"] = (
-                f"{input_path}: the file or folder name is not valid UTF-8 (shown with \\x escapes); rename it"
+                f"{_shown(unnamable or input_path)}: the file or folder name is not valid UTF-8 "
+                "(shown with \\x escapes); rename it"
             )
         return self.job_class(
             input_path=input_path,

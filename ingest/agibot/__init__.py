@@ -48,7 +48,17 @@ def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[i
         )
         task = entries.get((task_id, eid))
         input_path = anchor.label if anchor else f"episode {eid}"
-        jobs.append(make(input_path, episode_id, files=files, task=task, planning_error=task_errors.get(task_id)))
+        others = [ref.label for ref in (*files.videos.values(), *files.camera_params.values())]
+        jobs.append(
+            make(
+                input_path,
+                episode_id,
+                also_reads=tuple(others),
+                files=files,
+                task=task,
+                planning_error=task_errors.get(task_id),
+            )
+        )
     # A shard that cannot be read at all gets a failure row under its name; the other shards go on.
     for tar, reason in sorted(index.unreadable.items()):
         episode_id = f"{SOURCE}/{safe_native_id('unreadable-' + Path(tar).stem)}"

@@ -43,6 +43,7 @@ from ingest.egoverse.errors import (
     EmbodimentError,
     ImageDecodeError,
     PoseQuaternionError,
+    ZarrDataError,
     ZarrLayoutError,
 )
 from transforms import se3
@@ -92,12 +93,42 @@ def content_hash(path: Path) -> str:
     return f"sha256:{digest.hexdigest()}"
 
 
-def _array(group, key: str, n: int, width: int | None = None, required: bool = True) -> np.ndarray | None:
-    if key not in group.array_keys():
+def _members(group, path: Path) -> dict:
+    """The group's arrays by name, each array's zarr.json read here so that a broken one is named.
+
+    (zarr's own listing reads every member's metadata and fails as a whole, naming no file.)"""
+    members = {}
+    for meta in sorted(path.glob("*/zarr.json")):
+        key = meta.parent.name
+        try:
+            json.loads(meta.read_bytes())
+            node = group[key]
+        except Exception as exc:  # JSON, unknown codec, bad shape: zarr raises several kinds
+            raise ZarrLayoutError(
+                f"array {key!r}: {meta} is not valid array metadata ({type(exc).__name__}: {exc})"
+            ) from exc
+        if isinstance(node, zarr.Array):
+            members[key] = node
+    return members
+
+
+def _read(arr, key: str, selection: slice, path: Path):
+    """arr[selection], with a failing chunk (checksum, truncation, codec) named by array and folder."""
+    try:
+        return arr[selection]
+    except Exception as exc:
+        raise ZarrDataError(
+            f"array {key!r} frames {selection.start or 0}..{selection.stop}: stored bytes under {path / key} "
+            f"do not read ({type(exc).__name__}: {exc}); the chunk or shard file is corrupted or truncated"
+        ) from exc
+
+
+def _array(members: dict, path: Path, key: str, n: int, width: int | None = None, required: bool = True):
+    if key not in members:
         if required:
             raise ZarrLayoutError(f"missing array {key!r}")
         return None
-    arr = group[key]
+    arr = members[key]
     if arr.shape[0] < n:
         raise ZarrLayoutError(f"attrs.total_frames is {n} but {key!r} holds only {arr.shape[0]} frames")
     stored = arr.nchunks_initialized
@@ -105,12 +136,12 @@ def _array(group, key: str, n: int, width: int | None = None, required: bool = T
         log.warning(
             "%s/%s: %d of %d chunks are not stored and read as zeros (a deleted chunk file, or all zeros when "
             "written); all-zero pose rows are masked as not tracked",
-            str(group.store).removeprefix("file://"),
+            path,
             key,
             arr.nchunks - stored,
             arr.nchunks,
         )
-    values = np.asarray(arr[:n], dtype=np.float64)
+    values = np.asarray(_read(arr, key, slice(0, n), path), dtype=np.float64)
     if width is not None and (values.ndim != 2 or values.shape[1] != width):
         raise ZarrLayoutError(f"{key!r} has shape {list(arr.shape)}, expected [T, {width}]")
     return values
@@ -161,12 +192,12 @@ def _decode(blob: bytes, frame: int, size: tuple[int, int]) -> tuple[np.ndarray,
     return image, "bgr24"
 
 
-def _encode_front(images, n: int, size: tuple[int, int], fps: int, codec: str, dest: Path) -> None:
+def _encode_front(images, path: Path, n: int, size: tuple[int, int], fps: int, codec: str, dest: Path) -> None:
     """Stream the first n JPEGs into dest: blocks of blobs are read, decoded on the encoder thread."""
     enc = StreamEncoder(dest, size[1], size[0], fps, codec_by_name(codec), queue_size=32)
     try:
         for start in range(0, n, READ_BLOCK):
-            block = images[start : min(n, start + READ_BLOCK)]
+            block = _read(images, IMAGE_KEY, slice(start, min(n, start + READ_BLOCK)), path)
             for i, blob in enumerate(block):
                 enc.write_deferred(partial(_decode, bytes(blob), start + i, size))
         enc.close()
@@ -175,11 +206,12 @@ def _encode_front(images, n: int, size: tuple[int, int], fps: int, codec: str, d
         raise
 
 
-def _spans(group, n: int, end_rule: str, label: str) -> list[dict]:
-    if "annotations" not in group.array_keys():
+def _spans(members: dict, path: Path, n: int, end_rule: str, label: str) -> list[dict]:
+    if "annotations" not in members:
         return []
     out = []
-    for i, raw in enumerate(group["annotations"][:]):
+    annotations = members["annotations"]
+    for i, raw in enumerate(_read(annotations, "annotations", slice(0, annotations.shape[0]), path)):
         try:
             entry = json.loads(bytes(raw))
             text, start, end = str(entry["text"]), int(entry["start_idx"]), int(entry["end_idx"])
@@ -230,7 +262,8 @@ def convert(job: EgoverseJob) -> Outcome:
     if fps < 1:
         raise ZarrLayoutError(f"attrs.fps is {fps}, expected a positive frame rate")
     # Checked against the arrays' stored shapes (metadata only) before any frame-sized array is allocated.
-    stored = max((group[k].shape[0] for k in group.array_keys() if group[k].shape), default=0)
+    members = _members(group, path)
+    stored = max((a.shape[0] for a in members.values() if a.shape), default=0)
     if n > stored:
         raise ZarrLayoutError(
             f"attrs.total_frames is {n} but the group holds only {stored} frames (stored array length)"
@@ -243,40 +276,42 @@ def convert(job: EgoverseJob) -> Outcome:
     other = "palm" if cfg.hand_pose == "wrist" else "wrist"
     for side, block in (("left", schemas.LEFT_EE_SLICE), ("right", schemas.RIGHT_EE_SLICE)):
         key = f"{side}.{HAND_KEYS[cfg.hand_pose]}"
-        rows = _array(group, key, n, 7, required=side in arms)
+        rows = _array(members, path, key, n, 7, required=side in arms)
         if rows is None:
             tracked, pose = np.zeros(n, dtype=bool), np.zeros((n, 7))
         else:
             pose, tracked = _poses(rows, key, cfg.sentinel_threshold)
         state[:, block], mask[:, block] = pose, tracked[:, None]
-        other_rows = _array(group, f"{side}.{HAND_KEYS[other]}", n, 7, required=False)
+        other_rows = _array(members, path, f"{side}.{HAND_KEYS[other]}", n, 7, required=False)
         other_pose = (
             _poses(other_rows, f"{side}.{HAND_KEYS[other]}", cfg.sentinel_threshold)[0]
             if other_rows is not None
             else np.zeros((n, 7))
         )
-        keypoints = _array(group, f"{side}.obs_keypoints", n, 63, required=False)
+        keypoints = _array(members, path, f"{side}.obs_keypoints", n, 63, required=False)
         raw[f"egoverse.{side}.other_hand_pose"] = fixed_list(other_pose)
         raw[f"egoverse.{side}.keypoints"] = fixed_list(
             np.where(tracked[:, None], keypoints, np.nan) if keypoints is not None else np.full((n, 63), np.nan)
         )
         raw[f"egoverse.{side}.tracked"] = pa.array(tracked)
-    head_rows = _array(group, "obs_head_pose", n, 7, required=False)  # Scale-style data has none
+    head_rows = _array(members, path, "obs_head_pose", n, 7, required=False)  # Scale-style data has none
     if head_rows is not None:
         head, head_ok = _poses(head_rows, "obs_head_pose", cfg.sentinel_threshold)
         state[:, schemas.CAMERA_SLICE], mask[:, schemas.CAMERA_SLICE] = head, head_ok[:, None]
     else:
         head, head_ok = np.zeros((n, 7)), np.zeros(n, dtype=bool)
-    stamps = _array(group, "obs_rgb_timestamps_ns", n, required=False)
+    stamps = _array(members, path, "obs_rgb_timestamps_ns", n, required=False)
     stamp_ns = stamps.reshape(n, -1)[:, 0].astype(np.int64) if stamps is not None else np.zeros(n, dtype=np.int64)
     raw["egoverse.rgb_timestamp_ns"] = pa.array(stamp_ns)
 
-    if IMAGE_KEY not in group.array_keys():
+    if IMAGE_KEY not in members:
         raise ZarrLayoutError(f"missing array {IMAGE_KEY!r}")
-    images = group[IMAGE_KEY]
+    images = members[IMAGE_KEY]
     if images.shape[0] < n:
         raise ZarrLayoutError(f"attrs.total_frames is {n} but {IMAGE_KEY!r} holds only {images.shape[0]} frames")
-    first = cv2.imdecode(np.frombuffer(bytes(images[0:1][0]), dtype=np.uint8), cv2.IMREAD_COLOR)
+    first = cv2.imdecode(
+        np.frombuffer(bytes(_read(images, IMAGE_KEY, slice(0, 1), path)[0]), dtype=np.uint8), cv2.IMREAD_COLOR
+    )
     if first is None:
         raise ImageDecodeError(f"{IMAGE_KEY!r} frame 0: JPEG bytes do not decode")
     size = first.shape[:2]
@@ -290,12 +325,12 @@ def convert(job: EgoverseJob) -> Outcome:
         fx, fy = intr[0], intr[1]
         camera_pose[:, 7:] = [2 * np.arctan(size[0] / (2 * fy)), 2 * np.arctan(size[1] / (2 * fx))]
 
-    spans = _spans(group, n, cfg.annotation_end, str(path))
+    spans = _spans(members, path, n, cfg.annotation_end, str(path))
     arrays = human_episode_arrays(state, mask, camera_pose, camera_valid, spans, raw)
     camera = CameraFile(
         role="front",
         label=f"{path}/{IMAGE_KEY}",
-        produce=partial(_encode_front, images, n, size, fps, cfg.codec),
+        produce=partial(_encode_front, images, path, n, size, fps, cfg.codec),
         fx=intr[0] if intr else None,
         fy=intr[1] if intr else None,
         cx=intr[2] if intr else None,

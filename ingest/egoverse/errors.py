@@ -16,6 +16,11 @@ class ZarrLayoutError(EgoverseError):
     (e.g. total_frames larger than the arrays)."""
 
 
+class ZarrDataError(EgoverseError):
+    """An array's stored bytes that cannot be read: a shard or chunk failing its checksum, truncated,
+    or not decoding with the array's codecs. The message names the array and its folder."""
+
+
 class PoseQuaternionError(EgoverseError):
     """A tracked pose row (not the 1e9 sentinel, not all zeros) whose quaternion is zero or not unit."""
 

@@ -61,6 +61,31 @@ def quat_matrix_xyzw(q: np.ndarray) -> np.ndarray:
     return quat_matrix_wxyz(q[..., [3, 0, 1, 2]])
 
 
+def _break_metadata(group):  # an array's zarr.json cut short (a copy interrupted mid-file)
+    meta = group / "left.obs_wrist_pose" / "zarr.json"
+    meta.write_bytes(meta.read_bytes()[:40])
+
+
+def _flip_shard_bytes(group):  # bit rot in a shard: its crc32c index checksum no longer matches
+    shard = next(p for p in (group / "right.obs_wrist_pose" / "c").rglob("*") if p.is_file())
+    data = bytearray(shard.read_bytes())
+    data[-5] ^= 0xFF
+    shard.write_bytes(bytes(data))
+
+
+def _truncate_image_chunk(group):  # one JPEG chunk cut short: zstd cannot decompress it
+    chunk = group / "images.front_1" / "c" / "30"
+    chunk.write_bytes(chunk.read_bytes()[:7])
+
+
+# Written clean by the sample writer, then damaged on disk as zarr's own files would be.
+DAMAGED = {
+    "2026-03-16-00-00-07-000000": (_break_metadata, "ZarrLayoutError", "left.obs_wrist_pose/zarr.json is not valid"),
+    "2026-03-16-00-00-08-000000": (_flip_shard_bytes, "ZarrDataError", "array 'right.obs_wrist_pose' frames 0..70"),
+    "2026-03-16-00-00-09-000000": (_truncate_image_chunk, "ZarrDataError", "array 'images.front_1' frames 0..64"),
+}
+
+
 @pytest.fixture(scope="module")
 def ingested(tmp_path_factory):
     root = tmp_path_factory.mktemp("egoverse")
@@ -70,6 +95,9 @@ def ingested(tmp_path_factory):
         S.write_sample_episode(
             root / "release", S.EpisodeSpec(ep_hash, frames=70, width=W, height=H, faults=faults, annotations=())
         )
+    for ep_hash, (damage, _, _) in DAMAGED.items():
+        S.write_sample_episode(root / "release", S.EpisodeSpec(ep_hash, frames=70, width=W, height=H, annotations=()))
+        damage(root / "release" / f"{ep_hash}.zarr")
     ws = Workspace(root / "ws")
     rc = cli(
         ["ingest", "egoverse", str(root / "release"), "--workspace", str(ws.root), "--workers", "2", "--no-progress"]
@@ -98,6 +126,16 @@ def test_bad_episodes_fail_alone_with_their_error(ingested):
     assert "frame 40" in failures["egoverse/2026-03-16-00-00-01-000000"]["reason"]
     assert "holds only" in failures["egoverse/2026-03-16-00-00-03-000000"]["reason"]
     assert "frame 10" in failures["egoverse/2026-03-16-00-00-05-000000"]["reason"]
+
+
+def test_damaged_zarr_files_fail_alone_naming_the_array_and_file(ingested):
+    release, ws, _ = ingested
+    failures = {f["episode_id"]: f for f in ws.failures().to_pylist()}
+    for ep_hash, (_, error, text) in DAMAGED.items():
+        f = failures[f"egoverse/{ep_hash}"]
+        assert (f["error"], f["input_path"]) == (error, str(release / f"{ep_hash}.zarr")), f["reason"]
+        assert text in f["reason"], f["reason"]
+    assert "corrupted or truncated" in failures["egoverse/2026-03-16-00-00-08-000000"]["reason"]
 
 
 def test_padding_cut_to_total_frames_and_wxyz_becomes_xyzw_with_the_same_rotation(ingested):
