@@ -142,28 +142,58 @@ class ExportSummary:
         return "\n".join(lines)
 
 
-def plan_shards(episodes: list[dict], shard_frames: int) -> list[ShardPlan]:
-    """Whole episodes per shard, per source, in episode-id order; a new shard when the next overflows."""
+ROLE_LABEL = {"front": "front", "left_wrist": "lwrist", "right_wrist": "rwrist"}
+
+
+def shard_group(ep: dict, resize=None, fps: int | None = None) -> tuple:
+    """What the episodes of one shard share: LeRobot keeps one fps and one shape per camera per dataset.
+
+    (source, fps — unless --fps brings every episode to one —, and each camera role the episode has
+    with its height and width — unless --resize brings them to one)."""
+    cameras = {c["role"]: (c["height"], c["width"]) for c in ep["cameras"]}
+    roles = tuple((r, None if resize else cameras[r]) for r in schemas.CAMERA_ROLES if r in cameras)
+    return ep["source"], None if fps else ep["fps"], roles
+
+
+def _group_label(group: tuple, siblings: list[tuple]) -> str:
+    """What sets this group apart from the source's other groups: its fps, its cameras, or both."""
+    _, fps, roles = group
+    parts = [f"{fps}fps"] if len({g[1] for g in siblings}) > 1 else []
+    if len({g[2] for g in siblings}) > 1:
+        parts += [ROLE_LABEL[role] + (f"{shape[0]}x{shape[1]}" if shape else "") for role, shape in roles]
+    return "-".join(parts) or "nocamera"
+
+
+def plan_shards(episodes: list[dict], shard_frames: int, resize=None, fps: int | None = None) -> list[ShardPlan]:
+    """Whole episodes per shard, in episode-id order; a new shard when the next overflows.
+
+    A shard holds one source's episodes of one `shard_group` (fps, camera roles and sizes), so mixed
+    robots or vendors export with no flags and every video is still stream-copied. Where a source has
+    one group its shards are `<source>-0000`, …; where it has several, each group's name says what it
+    holds, e.g. `robocoin-front720x1280-lwrist480x640-rwrist480x640-0000` or `robocoin-25fps-…`."""
     plans: list[ShardPlan] = []
-    by_source: dict[str, list[dict]] = {}
+    by_group: dict[tuple, list[dict]] = {}
     for ep in sorted(episodes, key=lambda e: (e["episode_id"], (e.get("_clip") or (0, 0))[0])):
-        by_source.setdefault(ep["source"], []).append(ep)
-    for source, eps in sorted(by_source.items()):
+        by_group.setdefault(shard_group(ep, resize, fps), []).append(ep)
+    siblings: dict[str, list[tuple]] = {}
+    for group in by_group:
+        siblings.setdefault(group[0], []).append(group)
+    labels = {g: _group_label(g, siblings[g[0]]) for g in by_group}
+    for group, eps in sorted(by_group.items(), key=lambda kv: (kv[0][0], labels[kv[0]])):
+        source = group[0]
+        prefix = source if len(siblings[source]) == 1 else f"{source}-{labels[group]}"
         current: list[dict] = []
         frames = 0
-        for ep in eps:
-            length = ep.get("_frames", ep["frame_count"])
-            if current and frames + length > shard_frames:
-                plans.append(ShardPlan(source, "", EMBODIMENT_GROUP[current[0]["embodiment"]], current))
-                current, frames = [], 0
-            current.append(ep)
-            frames += length
-        if current:
-            plans.append(ShardPlan(source, "", EMBODIMENT_GROUP[current[0]["embodiment"]], current))
-    counters: dict[str, int] = {}
-    for plan in plans:
-        plan.name = f"{plan.source}-{counters.get(plan.source, 0):04d}"
-        counters[plan.source] = counters.get(plan.source, 0) + 1
+        count = 0
+        for ep in eps + [None]:
+            length = ep.get("_frames", ep["frame_count"]) if ep else 0
+            if current and (ep is None or frames + length > shard_frames):
+                group_name = EMBODIMENT_GROUP[current[0]["embodiment"]]
+                plans.append(ShardPlan(source, f"{prefix}-{count:04d}", group_name, current))
+                current, frames, count = [], 0, count + 1
+            if ep is not None:
+                current.append(ep)
+                frames += length
     return plans
 
 
@@ -1065,7 +1095,7 @@ def plan_export(
         store.makedirs()
     except StorageError as exc:
         raise ExportError(f"export folder: {exc}") from exc
-    plans = plan_shards(episodes, shard_frames)
+    plans = plan_shards(episodes, shard_frames, resize, fps)
     for plan in plans:  # a shard replaces only a shard this exporter wrote
         if store.exists(plan.name) and not store.exists(f"{plan.name}/{SHARD_RECORD}"):
             raise ExportError(

@@ -15,6 +15,7 @@ class EgoverseConfig:
     reference_frame: str
     hand_pose: str  # "wrist" | "palm"
     annotation_end: str  # "exclusive" | "inclusive"
+    annotation_end_by_vendor: dict  # embodiment vendor prefix -> "exclusive" | "inclusive"
     sentinel_threshold: float
     codec: str
     source_file: str
@@ -29,11 +30,19 @@ def default_config_text() -> str:
 
 def load_config(path: str | Path | None = None) -> EgoverseConfig:
     """The shipped settings, with the file at `path` (if any) merged over them (`core.settings`)."""
-    data, source = load_settings(SHIPPED_CONFIG, path, error=EgoverseConfigError, what="config file")
+    data, source = load_settings(
+        SHIPPED_CONFIG, path, open_tables=("annotation_end_by_vendor",), error=EgoverseConfigError, what="config file"
+    )
     choices = {"hand_pose": ("wrist", "palm"), "annotation_end": ("exclusive", "inclusive"), "codec": tuple(CODECS)}
     for key, allowed in choices.items():
         if data.get(key) not in allowed:
             raise EgoverseConfigError(f"{source}: {key} must be one of {allowed}, got {data.get(key)!r}")
+    by_vendor = data.get("annotation_end_by_vendor", {})
+    for vendor, rule in by_vendor.items():
+        if rule not in choices["annotation_end"]:
+            raise EgoverseConfigError(
+                f"{source}: annotation_end_by_vendor.{vendor} must be one of {choices['annotation_end']}, got {rule!r}"
+            )
     threshold = data.get("sentinel_threshold")
     if isinstance(threshold, int | float) and not (math.isfinite(threshold) and threshold > 0):
         # |value| above it means "not tracked": 0 or less would mask every pose and still call the episode ingested
@@ -44,6 +53,7 @@ def load_config(path: str | Path | None = None) -> EgoverseConfig:
             reference_frame=str(data["reference_frame"]),
             hand_pose=data["hand_pose"],
             annotation_end=data["annotation_end"],
+            annotation_end_by_vendor={str(k).lower(): v for k, v in by_vendor.items()},
             sentinel_threshold=float(data["sentinel_threshold"]),
             codec=data["codec"],
             source_file=source,

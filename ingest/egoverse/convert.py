@@ -132,7 +132,9 @@ def _array(members: dict, path: Path, key: str, n: int, width: int | None = None
     if arr.shape[0] < n:
         raise ZarrLayoutError(f"attrs.total_frames is {n} but {key!r} holds only {arr.shape[0]} frames")
     stored = arr.nchunks_initialized
-    if stored < arr.nchunks:  # zarr reads a chunk it cannot find as its fill value, without a word
+    if (
+        stored < arr.nchunks and width == 7
+    ):  # a pose array (zarr skips all-zero chunks; for poses that hides a loss)  # zarr reads a chunk it cannot find as its fill value, without a word
         log.warning(
             "%s/%s: %d of %d chunks are not stored and read as zeros (a deleted chunk file, or all zeros when "
             "written); all-zero pose rows are masked as not tracked",
@@ -168,17 +170,37 @@ def _poses(rows: np.ndarray, key: str, threshold: float) -> tuple[np.ndarray, np
     return pose, tracked
 
 
-def _intrinsics(attrs: dict) -> tuple[float, float, float, float] | None:
+def _intrinsics(attrs: dict, size: tuple[int, int]) -> tuple[float, float, float, float] | None:
+    """fx, fy, cx, cy in pixels of the stored JPEGs (`size` = H, W), from any form the public
+    converters write: `intrinsics.front_1` 3×4 [K|0] (at the stored size); `camera_intrinsics`
+    {fx, fy, cx, cy[, width, height]} (Scale); `intrinsics` {w, h, fl_x, fl_y, cx, cy, k1, …}
+    (Mecka, for its 1920×1080 source). Where the form names the image size it was measured at, the
+    values are rescaled to the stored size."""
+    height, width = size
+
+    def scaled(fx, fy, cx, cy, at_w=None, at_h=None):
+        sx = width / float(at_w) if at_w else 1.0
+        sy = height / float(at_h) if at_h else 1.0
+        return float(fx) * sx, float(fy) * sy, float(cx) * sx, float(cy) * sy
+
     intr = attrs.get("intrinsics")
     if isinstance(intr, dict) and intr.get("front_1") is not None:
         k = np.asarray(intr["front_1"], dtype=np.float64)
         if k.shape not in ((3, 4), (3, 3)):
             raise ZarrLayoutError(f"attrs.intrinsics.front_1 has shape {list(k.shape)}, expected 3x4 [K|0]")
-        return float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2])
+        return scaled(k[0, 0], k[1, 1], k[0, 2], k[1, 2])
+    if isinstance(intr, dict) and all(key in intr for key in ("fl_x", "fl_y", "cx", "cy")):  # Mecka
+        return scaled(intr["fl_x"], intr["fl_y"], intr["cx"], intr["cy"], intr.get("w"), intr.get("h"))
     cam = attrs.get("camera_intrinsics")
     if isinstance(cam, dict) and all(key in cam for key in ("fx", "fy", "cx", "cy")):
-        return float(cam["fx"]), float(cam["fy"]), float(cam["cx"]), float(cam["cy"])
+        return scaled(cam["fx"], cam["fy"], cam["cx"], cam["cy"], cam.get("width"), cam.get("height"))
     return None
+
+
+def annotation_end_rule(embodiment: str, cfg) -> str:
+    """The vendor's end_idx convention (`annotation_end_by_vendor`), else the configured default."""
+    vendor = str(embodiment).lower().split("_", 1)[0]
+    return cfg.annotation_end_by_vendor.get(vendor, cfg.annotation_end)
 
 
 def _decode(blob: bytes, frame: int, size: tuple[int, int]) -> tuple[np.ndarray, str]:
@@ -315,7 +337,7 @@ def convert(job: EgoverseJob) -> Outcome:
     if first is None:
         raise ImageDecodeError(f"{IMAGE_KEY!r} frame 0: JPEG bytes do not decode")
     size = first.shape[:2]
-    intr = _intrinsics(attrs)
+    intr = _intrinsics(attrs, size)
     camera_pose = np.zeros((n, schemas.CAMERA_POSE_DIM))
     camera_pose[:, :7] = head
     camera_valid = head_ok.copy()
@@ -324,8 +346,18 @@ def convert(job: EgoverseJob) -> Outcome:
     else:
         fx, fy = intr[0], intr[1]
         camera_pose[:, 7:] = [2 * np.arctan(size[0] / (2 * fy)), 2 * np.arctan(size[1] / (2 * fx))]
+    if not camera_valid.any():  # curation finds no clip in such an episode: say why
+        why = (
+            "it has no obs_head_pose array"
+            if head_rows is None
+            else "obs_head_pose is not tracked on any frame"
+            if not head_ok.any()
+            else "attrs hold no intrinsics this converter reads (intrinsics.front_1, intrinsics "
+            f"{{w, h, fl_x, fl_y, cx, cy}} or camera_intrinsics {{fx, fy, cx, cy}}; attrs are {sorted(attrs)})"
+        )
+        log.warning("%s: the camera pose is invalid on every frame: %s", path, why)
 
-    spans = _spans(members, path, n, cfg.annotation_end, str(path))
+    spans = _spans(members, path, n, annotation_end_rule(attrs["embodiment"], cfg), str(path))
     arrays = human_episode_arrays(state, mask, camera_pose, camera_valid, spans, raw)
     camera = CameraFile(
         role="front",
