@@ -132,9 +132,9 @@ def _array(members: dict, path: Path, key: str, n: int, width: int | None = None
     if arr.shape[0] < n:
         raise ZarrLayoutError(f"attrs.total_frames is {n} but {key!r} holds only {arr.shape[0]} frames")
     stored = arr.nchunks_initialized
-    if (
-        stored < arr.nchunks and width == 7
-    ):  # a pose array (zarr skips all-zero chunks; for poses that hides a loss)  # zarr reads a chunk it cannot find as its fill value, without a word
+    # zarr reads a chunk it cannot find as its fill value, without a word. Writers skip all-zero chunks
+    # too, so only a pose array's are worth a warning: there zeros mean "not tracked".
+    if stored < arr.nchunks and width == 7:
         log.warning(
             "%s/%s: %d of %d chunks are not stored and read as zeros (a deleted chunk file, or all zeros when "
             "written); all-zero pose rows are masked as not tracked",
