@@ -33,3 +33,23 @@ class VideoFileError(IngestError):
 
 class InputNotFoundError(IngestError, FileNotFoundError):
     """A path given on the command line that does not exist."""
+
+
+GIT_LFS_POINTER = b"version https://git-lfs.github.com/spec/v1"
+
+
+def git_lfs_pointer(path) -> str | None:
+    """A problem statement when `path` is a Git LFS pointer file rather than the data it stands for
+    (a Hugging Face or GitHub dataset cloned without git-lfs), else None."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(GIT_LFS_POINTER))
+    except OSError:
+        return None
+    if head != GIT_LFS_POINTER:
+        return None
+    return (
+        f"{path} is a Git LFS pointer file, not the data (the dataset was cloned or downloaded without "
+        "git-lfs): fetch the files with `git lfs pull` in the dataset's repository, or download it with "
+        "`huggingface-cli download`"
+    )

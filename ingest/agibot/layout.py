@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import BinaryIO
 
-from ingest.errors import InputNotFoundError
+from ingest.errors import InputNotFoundError, git_lfs_pointer
 
 _VIDEO = re.compile(r"(?:^|/)(?:(\d+)/)?(\d+)/videos/([^/]+\.mp4)$")
 _PROPRIO = re.compile(r"(?:^|/)(?:(\d+)/)?(\d+)/(proprio_stats\.h5|proprio_states\.h5)$")
@@ -195,7 +195,7 @@ def index_release(roots: list[Path]) -> ReleaseIndex:
                 try:
                     _scan_tar(index, path, "" if parent == "." else parent)
                 except (tarfile.TarError, OSError, EOFError) as exc:  # the other shards go on
-                    index.unreadable[str(path)] = (
+                    index.unreadable[str(path)] = git_lfs_pointer(path) or (
                         f"{path}: not a readable uncompressed .tar shard ({type(exc).__name__}: {exc}); "
                         "its episodes are not ingested (re-download it, or extract it)"
                     )

@@ -7,6 +7,7 @@ with `--settings FILE` (or `--platforms FILE`).
 """
 
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,9 +16,10 @@ from ingest.converter import Converter, EpisodeJob, JobFactory
 from ingest.errors import IngestError
 from ingest.robocoin.dataset import find_datasets, read_episodes, read_info
 from ingest.robocoin.errors import DatasetLayoutError
-from ingest.robocoin.platforms import Platforms, load_platforms
+from ingest.robocoin.platforms import MISSING_ROBOT_TYPES, Platforms, camera_keys, load_platforms, normalized
 
 SOURCE = "robocoin"
+log = logging.getLogger(__name__)
 NATIVE_ID_MAX = 200  # core.workspace's limit on the part after "robocoin/"
 
 
@@ -69,6 +71,7 @@ def plan_jobs(paths, workspace: Workspace, platforms: Platforms | None = None, *
                 )
             )
             continue
+        _warn_once(root, info, platforms)
         for entry, parquet in entries:
             index = entry["episode_index"]
             jobs.append(
@@ -81,6 +84,37 @@ def plan_jobs(paths, workspace: Workspace, platforms: Platforms | None = None, *
                 )
             )
     return jobs
+
+
+def _warn_once(root: Path, info, platforms: Platforms) -> None:
+    """What a user should know about a whole dataset, said once rather than per episode: a platform
+    chosen by folder name, and wrist cameras the platform names that the dataset does not have."""
+    try:
+        platform = platforms.resolve(info.robot_type, root, info.video_keys())
+        placed = camera_keys(platform, info.video_keys(), root / "meta" / "info.json")
+    except IngestError:  # unknown platform, no front camera: every episode fails with the message
+        return
+    if platforms.by_robot_type(info.robot_type) is None:
+        log.warning(
+            "%s: meta/info.json has robot_type %r, %s; platform %s chosen by the folder name's robot prefix "
+            "(add the robot_type as an alias with --platforms FILE to choose another)",
+            root,
+            info.robot_type,
+            "none" if normalized(info.robot_type or "") in MISSING_ROBOT_TYPES else "which no platform names",
+            platform.name,
+        )
+    for role, candidates in platform.camera_candidates().items():
+        if role not in placed:
+            log.warning(
+                "%s: platform %s names %s camera %s, which this dataset does not have: %s is not exported "
+                "(its video features: %s)",
+                root,
+                platform.name,
+                role,
+                " or ".join(candidates),
+                role,
+                ", ".join(info.video_keys()) or "none",
+            )
 
 
 CONVERTER = Converter.declare(

@@ -53,6 +53,7 @@ from ingest.common import (
     write_episode,
 )
 from ingest.converter import Outcome
+from ingest.errors import git_lfs_pointer
 from ingest.robocoin import RobocoinJob
 from ingest.robocoin.dataset import DatasetInfo, read_info, read_jsonl, read_vocabulary
 from ingest.robocoin.errors import (
@@ -61,7 +62,7 @@ from ingest.robocoin.errors import (
     MissingColumnError,
     PoseValueError,
 )
-from ingest.robocoin.platforms import MISSING_ROBOT_TYPES, Platform, normalized
+from ingest.robocoin.platforms import Platform, camera_keys
 
 SOURCE = "robocoin"
 CONVERTER_VERSION = f"activescale-robocoin/{__version__}"
@@ -116,6 +117,9 @@ def convert(job: RobocoinJob) -> Outcome:
     if job.unchanged(ws, content_hash):
         return Outcome("skipped")
 
+    for path in (parquet, *(video for _, video in videos.values())):
+        if problem := git_lfs_pointer(path):
+            raise DatasetLayoutError(problem, path=str(path))
     try:
         table = pq.read_table(parquet)
     except (pa.ArrowException, OSError) as exc:
@@ -137,7 +141,7 @@ def convert(job: RobocoinJob) -> Outcome:
     meta = EpisodeMeta(
         episode_id=job.episode_id,
         source=SOURCE,
-        robot_type=platform.name if normalized(info.robot_type or "") in MISSING_ROBOT_TYPES else str(info.robot_type),
+        robot_type=str(info.robot_type) if job.platforms.by_robot_type(info.robot_type) else platform.name,
         fps=info.fps,
         task=_task(table, root, entry),
         reference_frame=REFERENCE_FRAME,
@@ -160,17 +164,9 @@ def convert(job: RobocoinJob) -> Outcome:
 
 
 def _camera_videos(info: DatasetInfo, platform: Platform, episode_index: int) -> dict[str, tuple[str, Path]]:
-    """role → (video key, mp4 path) for the roles the platform maps."""
-    available = info.video_keys()
+    """role → (video key, mp4 path) for the roles the platform maps and the dataset has."""
     out = {}
-    for role, candidates in platform.camera_candidates().items():
-        key = next((k for k in candidates if k in available), None)
-        if key is None:
-            raise DatasetLayoutError(
-                f"platform {platform.name}: camera {role} is {' or '.join(candidates)}, but the video features of "
-                f"{info.root / 'meta' / 'info.json'} are {', '.join(available) or 'none'}; set cameras.{role} of "
-                f"[platform.{platform.name}] in a file passed with --platforms FILE"
-            )
+    for role, key in camera_keys(platform, info.video_keys(), info.root / "meta" / "info.json").items():
         path = info.video_file(key, episode_index)
         if not path.is_file():
             raise DatasetLayoutError(f"missing video file {path} ({key})")

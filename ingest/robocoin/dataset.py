@@ -16,7 +16,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from ingest.errors import InputNotFoundError
+from ingest.errors import InputNotFoundError, git_lfs_pointer
 from ingest.robocoin.errors import AnnotationError, DatasetLayoutError
 
 SUPPORTED_VERSIONS = ("v2.0", "v2.1")
@@ -47,6 +47,8 @@ def find_datasets(paths) -> list[Path]:
 
 
 def read_json(path: Path) -> dict:
+    if problem := git_lfs_pointer(path):
+        raise DatasetLayoutError(problem, path=str(path))
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
@@ -59,6 +61,8 @@ def read_json(path: Path) -> dict:
 
 
 def read_jsonl(path: Path) -> list[dict]:
+    if problem := git_lfs_pointer(path):
+        raise DatasetLayoutError(problem, path=str(path))
     try:
         lines = path.read_text().splitlines()
     except FileNotFoundError:

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from core.settings import merge, read_toml
-from ingest.robocoin.errors import PlatformFileError, UnknownPlatformError
+from ingest.robocoin.errors import DatasetLayoutError, PlatformFileError, UnknownPlatformError
 from schemas import CAMERA_ROLES
 
 SHIPPED_FILE = "ingest/robocoin/platforms.toml"  # as named to users in error messages
@@ -59,17 +59,22 @@ class Platforms:
         return table
 
     def resolve(self, robot_type: str | None, dataset: Path, video_keys: list[str]) -> Platform:
-        """The entry for `robot_type`, else (when info.json has none) for the dataset folder name."""
+        """The entry for `robot_type`, else (when info.json has none, or one no entry names) for the
+        dataset folder name."""
+        platform = self.by_robot_type(robot_type) or self.by_folder(dataset)
+        if platform is None:
+            raise UnknownPlatformError(self._unknown_message(robot_type, dataset, video_keys))
+        return platform
+
+    def by_robot_type(self, robot_type: str | None) -> Platform | None:
+        return self._lookup().get(normalized(robot_type or ""))
+
+    def by_folder(self, dataset: Path) -> Platform | None:
+        """The entry whose name or alias begins the folder name (RoboCOIN's "<Robot>_<task>"), longest first."""
         lookup = self._lookup()
-        key = normalized(robot_type or "")
-        if key in lookup:
-            return lookup[key]
-        if key in MISSING_ROBOT_TYPES:
-            folder = normalized(dataset.name)
-            prefixes = [k for k in lookup if folder == k or folder.startswith(k + "_")]
-            if prefixes:
-                return lookup[max(prefixes, key=len)]
-        raise UnknownPlatformError(self._unknown_message(robot_type, dataset, video_keys))
+        folder = normalized(dataset.name)
+        prefixes = [k for k in lookup if folder == k or folder.startswith(k + "_")]
+        return lookup[max(prefixes, key=len)] if prefixes else None
 
     def _unknown_message(self, robot_type: str | None, dataset: Path, video_keys: list[str]) -> str:
         name = robot_type if normalized(robot_type or "") not in MISSING_ROBOT_TYPES else dataset.name.split("_")[0]
@@ -80,6 +85,8 @@ class Platforms:
             if normalized(robot_type or "") not in MISSING_ROBOT_TYPES
             else f"dataset {dataset} has no robot_type in meta/info.json and its folder name matches no entry"
         )
+        if normalized(robot_type or "") not in MISSING_ROBOT_TYPES:
+            what += " (nor does its folder name)"
         return (
             f"{what} is not in the platforms file ({' + '.join(self.files)}). "
             f'Add a table [platform."{name}"] with cameras = {{ {cameras} }} and arms = ["left", "right"] '
@@ -88,6 +95,24 @@ class Platforms:
             f"Video keys of this dataset: {', '.join(video_keys) or 'none'}. "
             f"Known platforms: {', '.join(sorted(p.name for p in self.entries))}"
         )
+
+
+def camera_keys(platform: Platform, available: list[str], info_json: Path) -> dict[str, str]:
+    """role → the dataset's video key for each role the platform maps and the dataset has (the first
+    candidate present). A wrist camera the dataset lacks is not exported (`plan_jobs` warns once per
+    dataset); without a front camera there is no episode: it is what a policy is conditioned on."""
+    out = {}
+    for role, candidates in platform.camera_candidates().items():
+        key = next((k for k in candidates if k in available), None)
+        if key is not None:
+            out[role] = key
+        elif role == "front":
+            raise DatasetLayoutError(
+                f"platform {platform.name}: camera front is {' or '.join(candidates)}, but the video features of "
+                f"{info_json} are {', '.join(available) or 'none'}; set cameras.front of "
+                f"[platform.{platform.name}] in a file passed with --platforms FILE"
+            )
+    return out
 
 
 def _draft_cameras(video_keys: list[str]) -> dict[str, str]:

@@ -371,7 +371,7 @@ def test_platform_names_match_ignoring_case_and_separators_and_bad_files_are_ref
     for spelling in ("AgiBot-g1", "agibot_g1", "AGIBOT G1"):
         assert platforms.resolve(spelling, tmp_path, []).name == "AgiBot-g1"
     # No robot_type in info.json: the "<Robot>_<task>" folder name decides.
-    assert platforms.resolve(None, tmp_path / "Agilex_Cobot_Magic_wipe_the_table", []).name == "Agilex_Cobot_Magic"
+    assert platforms.resolve(None, tmp_path / "Agilex_Cobot_Magic_wipe_the_table", []).name == "Cobot_Magic"
     with pytest.raises(UnknownPlatformError, match="no robot_type"):
         platforms.resolve("None", tmp_path / "some_folder", [])
     bad = tmp_path / "bad.toml"
