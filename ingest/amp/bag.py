@@ -5,6 +5,7 @@ the definitions each bag embeds (ROS 2 Humble definitions as a fallback for bags
 """
 
 import os
+import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -18,8 +19,44 @@ from ingest.errors import InputNotFoundError
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 
 
+SPLIT_GAP_NS = 1_000_000_000  # split files of one recording follow each other within this
+
+
+def split_files(folder: Path) -> list[Path]:
+    """The split files of one rosbag2 recording in `folder` (no metadata.yaml), in order, else [].
+
+    rosbag2 names them `<bag>_<n>.mcap|.db3` after the bag folder. Where metadata.yaml is lost (or
+    never written: a recorder killed) they are still one recording, as `ros2 bag reindex` rebuilds
+    it. A folder renamed since: files `<stem>_0`, `<stem>_1`, … (only those) whose recordings follow
+    each other in time (each starts within `SPLIT_GAP_NS` of the previous end) are one recording too;
+    otherwise they are separate episodes."""
+    pattern = re.compile(r"(.+)_(\d+)\.(mcap|db3)")
+    bags = [p for p in folder.iterdir() if p.is_file() and p.suffix in BAG_SUFFIXES]
+    matches = [(m[1], int(m[2]), p) for p in bags if (m := pattern.fullmatch(p.name))]
+    if not matches or len(matches) != len(bags) or len({stem for stem, _, _ in matches}) != 1:
+        return []
+    ordered = [p for _, _, p in sorted(matches, key=lambda t: t[1])]
+    if sorted(n for _, n, _ in matches) != list(range(len(matches))):
+        return []
+    if matches[0][0] == folder.name:
+        return ordered
+    return ordered if len(ordered) > 1 and _follow_each_other(ordered) else []
+
+
+def _follow_each_other(files: list[Path]) -> bool:
+    spans = []
+    for file in files:
+        try:
+            with AnyReader([file], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+                spans.append((reader.start_time, reader.end_time))
+        except Exception:  # an unreadable file: not evidence of one recording  # noqa: BLE001
+            return False
+    return all(0 <= nxt[0] - prev[1] <= SPLIT_GAP_NS for prev, nxt in zip(spans, spans[1:]))
+
+
 def is_rosbag2_folder(path: Path) -> bool:
-    return path.is_dir() and (path / "metadata.yaml").is_file()
+    """A rosbag2 bag folder: one with metadata.yaml, or one holding split files named after it."""
+    return path.is_dir() and ((path / "metadata.yaml").is_file() or bool(split_files(path)))
 
 
 def find_bags(paths: list[str | Path]) -> list[Path]:
@@ -58,8 +95,11 @@ def bag_files(path: Path) -> list[Path]:
 def open_bag(path: Path) -> Iterator[AnyReader]:
     """Open one episode's bag; errors name the file and say what is wrong."""
     typestore = get_typestore(Stores.ROS2_HUMBLE)
+    path = Path(path)
+    # Without metadata.yaml, a split folder is read as its files, in order, merged by time.
+    files = split_files(path) if path.is_dir() and not (path / "metadata.yaml").is_file() else [path]
     try:
-        reader = AnyReader([Path(path)], default_typestore=typestore)
+        reader = AnyReader(files, default_typestore=typestore)
         reader.open()
     except (AnyReaderError, Exception) as exc:  # rosbags raises several unrelated types
         raise BagReadError(f"cannot open bag: {type(exc).__name__}: {exc}", path=str(path)) from exc

@@ -153,10 +153,17 @@ def convert(job: AmpJob) -> Outcome:
     return Outcome("ingested", episode)
 
 
-def _resolve_connections(reader: AnyReader, rig: Rig) -> dict[str, object]:
-    by_topic = {}
+def _key(conn) -> tuple[int, int]:
+    """A connection's identity across the files of one reader (ids restart in each split file)."""
+    return id(conn.owner), conn.id
+
+
+def _resolve_connections(reader: AnyReader, rig: Rig) -> dict[str, list]:
+    """role → every connection of its topic: a split bag has one per file, a ROS 1 bag one per
+    publisher; reading only the first would drop the others' messages without a word."""
+    by_topic: dict[str, list] = {}
     for c in reader.connections:
-        by_topic.setdefault(c.topic, c)
+        by_topic.setdefault(c.topic, []).append(c)
     wanted = {
         **dict.fromkeys(schemas.CAMERA_ROLES, m.IMAGE_TYPES),
         **{f"{role}_info": (m.CAMERA_INFO,) for role in schemas.CAMERA_ROLES},
@@ -164,25 +171,30 @@ def _resolve_connections(reader: AnyReader, rig: Rig) -> dict[str, object]:
         **{f"{arm}_command": (m.JOINT_STATE,) for arm in REQUIRED_SIGNALS},
         "base": m.BASE_TYPES,
     }
-    conns: dict[str, object] = {}
+    conns: dict[str, list] = {}
     for role, types in wanted.items():
         topic = rig.topic(role)
         required = not (role.endswith("_command") or role == "base")
-        conn = by_topic.get(topic) if topic else None
-        if conn is None or conn.msgcount == 0:
-            if required and role.endswith("_info"):
-                raise CameraInfoError(f"no CameraInfo: topic {topic} ({role}) is missing or empty")
+        found = [c for c in by_topic.get(topic, []) if c.msgcount] if topic else []
+        if not found:
             if required:
-                raise MissingTopicError(f"required topic {topic} ({role}) is missing or empty")
+                topics = ", ".join(sorted(by_topic)) or "none"
+                kind = "no CameraInfo: topic" if role.endswith("_info") else "required topic"
+                error = CameraInfoError if role.endswith("_info") else MissingTopicError
+                raise error(
+                    f"{kind} {topic} ({role}) is missing or empty (the bag's topics: {topics}; "
+                    "map the rig's topics with --settings FILE, see `activescale settings amp`)"
+                )
             continue
-        if conn.msgtype not in types:
-            raise MissingTopicError(f"topic {topic} ({role}) has type {conn.msgtype}, expected one of {types}")
-        conns[role] = conn
+        kinds = sorted({c.msgtype for c in found})
+        if len(kinds) > 1 or kinds[0] not in types:
+            raise MissingTopicError(f"topic {topic} ({role}) has type {' and '.join(kinds)}, expected one of {types}")
+        conns[role] = found
     return conns
 
 
 def _read_pass1(reader: AnyReader, conns: dict, rig: Rig) -> dict[str, _Stream]:
-    role_of = {c.id: role for role, c in conns.items()}
+    role_of = {_key(c): role for role, cs in conns.items() for c in cs}
     image_roles = set(schemas.CAMERA_ROLES)
 
     def width(role: str) -> int:
@@ -190,10 +202,13 @@ def _read_pass1(reader: AnyReader, conns: dict, rig: Rig) -> dict[str, _Stream]:
             return 0
         return 2 if role == "base" else 7
 
-    streams = {role: _Stream(c.topic, c.msgtype, int(c.msgcount), width(role)) for role, c in conns.items()}
+    streams = {
+        role: _Stream(cs[0].topic, cs[0].msgtype, sum(int(c.msgcount) for c in cs), width(role))
+        for role, cs in conns.items()
+    }
     try:
-        for conn, log_ns, raw in reader.messages(connections=list(conns.values())):
-            role = role_of[conn.id]
+        for conn, log_ns, raw in reader.messages(connections=[c for cs in conns.values() for c in cs]):
+            role = role_of[_key(conn)]
             s = streams[role]
             if role in image_roles and rig.time_source == "log":
                 s.append(int(log_ns))  # stamps only: images are decoded in pass 2
@@ -420,7 +435,7 @@ def _encode_cameras(
         role: np.bincount(matches[role].index, minlength=len(streams[role].stamps)) for role in schemas.CAMERA_ROLES
     }
     seen = dict.fromkeys(schemas.CAMERA_ROLES, 0)
-    role_of = {conns[r].id: r for r in schemas.CAMERA_ROLES}
+    role_of = {_key(c): r for r in schemas.CAMERA_ROLES for c in conns[r]}
     encoders: dict[str, StreamEncoder] = {}
     try:
         for role in schemas.CAMERA_ROLES:
@@ -428,10 +443,10 @@ def _encode_cameras(
             encoders[role] = StreamEncoder(
                 media_tmp / f"{role}.mp4", cam.width, cam.height, rig.fps, codec, queue_size=32
             )
-        image_conns = [conns[r] for r in schemas.CAMERA_ROLES]
+        image_conns = [c for r in schemas.CAMERA_ROLES for c in conns[r]]
         try:
             for conn, _, raw in reader.messages(connections=image_conns):
-                role = role_of[conn.id]
+                role = role_of[_key(conn)]
                 k = seen[role]
                 seen[role] += 1
                 count = int(uses[role][k])
