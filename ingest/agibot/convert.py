@@ -15,7 +15,9 @@ poses and the head-camera extrinsics:
 Frames are the source's own 30 Hz frames: camera frame k is row k, and each mp4 must hold exactly N frames.
 """
 
+import io
 import json
+import logging
 from pathlib import Path
 
 import h5py
@@ -35,7 +37,7 @@ from ingest.agibot.errors import (
     SimulatedDataError,
     TarMemberError,
 )
-from ingest.agibot.layout import EpisodeFiles, FileRef
+from ingest.agibot.layout import LABEL_KEYS, TASK_INFO_FILE, EpisodeFiles, FileRef
 from ingest.common import (
     CameraFile,
     EpisodeArrays,
@@ -52,6 +54,7 @@ from transforms import se3
 
 SOURCE = "agibot"
 CONVERTER_VERSION = "agibot-1"
+log = logging.getLogger(__name__)
 
 RAW_COLUMNS = [
     pa.field("agibot.timestamp_ns", pa.int64()),  # the source's /timestamp
@@ -89,7 +92,10 @@ def convert(job: AgibotJob) -> Outcome:
     if files.proprio is None:
         raise MissingFileError("no proprio_stats.h5 for this episode in the release")
     ws = Workspace(job.workspace)
-    content_hash = hash_files([(r.label, r.open) for r in _inputs(job)])
+    # the episode's task_info entry too: fixed subtask labels re-ingest the episode
+    entry = json.dumps({k: v for k, v in (job.task or {}).items() if k != TASK_INFO_FILE}, sort_keys=True)
+    parts = [(r.label, r.open) for r in _inputs(job)] + [("task_info entry", lambda: io.BytesIO(entry.encode()))]
+    content_hash = hash_files(parts)
     if job.unchanged(ws, content_hash):
         return Outcome("skipped")
 
@@ -133,16 +139,7 @@ def convert(job: AgibotJob) -> Outcome:
 
     task = job.task or {}
     n = arrays.frames
-    spans = [
-        {
-            "start": int(max(0, s["start_frame"])),
-            "end": int(min(n, s["end_frame"])),
-            "text": str(s.get("action_text", "")),
-            "skill": str(s.get("skill", "")) or None,
-        }
-        for s in (task.get("label_info") or {}).get("action_config") or []
-        if "start_frame" in s and "end_frame" in s
-    ]
+    spans = subtask_spans(task, n, job.episode_id)
     arrays.subtask_index = spans_to_subtask_index(spans, n)
     extra_cameras = [
         {"role": stem, "topic": ref.label, "media_path": None}
@@ -166,6 +163,40 @@ def convert(job: AgibotJob) -> Outcome:
         start_time_ns=int(arrays.extra["agibot.timestamp_ns"][0].as_py()),
     )
     return Outcome("ingested", write_episode(ws, meta, arrays, cameras, FRAME_SCHEMA, extra_cameras))
+
+
+def subtask_spans(task: dict, n: int, episode_id: str) -> list[dict]:
+    """`label_info.action_config` segments [start_frame, end_frame) → subtask spans (either spelling of
+    label_info). Where an episode's entry has no segments, or a segment cannot be placed, a warning
+    names the task_info file and the episode: subtasks are never lost without a word."""
+    where = f"{task.get(TASK_INFO_FILE, 'task_info')}: episode {episode_id}"
+    if not task:
+        log.warning("%s: no task_info entry lists this episode; it has no task text or subtasks", where)
+        return []
+    key = next((k for k in LABEL_KEYS if k in task), None)
+    if key is None:
+        log.warning("%s: the entry has no label_info (nor lable_info); the episode has no subtasks", where)
+        return []
+    segments = (task[key] or {}).get("action_config") if isinstance(task[key], dict) else None
+    if segments is None:
+        log.warning("%s: %s has no action_config; the episode has no subtasks", where, key)
+        return []
+    spans = []
+    for i, seg in enumerate(segments):
+        try:
+            start, end = int(max(0, seg["start_frame"])), int(min(n, seg["end_frame"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            log.warning("%s: %s.action_config[%d] dropped: no start_frame/end_frame (%s)", where, key, i, exc)
+            continue
+        if start >= end:
+            log.warning(
+                "%s: %s.action_config[%d] dropped: frames [%s, %s) hold nothing of the episode's %d frames",
+                where, key, i, seg["start_frame"], seg["end_frame"], n,
+            )  # fmt: skip
+            continue
+        text, skill = str(seg.get("action_text", "")), str(seg.get("skill", "")) or None
+        spans.append({"start": start, "end": end, "text": text, "skill": skill})
+    return spans
 
 
 # -- proprio_stats.h5 ------------------------------------------------------------------------------

@@ -204,9 +204,14 @@ def index_release(roots: list[Path]) -> ReleaseIndex:
     return index
 
 
+TASK_INFO_FILE = "activescale.task_info_file"
+LABEL_KEYS = ("label_info", "lable_info")  # the second: a spelling seen in a public Beta description
+
+
 def load_task_info(ref: FileRef) -> dict[int, dict]:
     """`task_<id>.json` (a list of per-episode dicts) keyed by episode id."""
     entries = json.loads(ref.read_bytes())
     if not isinstance(entries, list):
         raise ValueError(f"{ref.label}: expected a JSON list of episodes")
-    return {int(e["episode_id"]): e for e in entries if "episode_id" in e}
+    # the file each entry came from, for messages about it (`TASK_INFO_FILE` is not an AgiBot key)
+    return {int(e["episode_id"]): {**e, TASK_INFO_FILE: ref.label} for e in entries if "episode_id" in e}

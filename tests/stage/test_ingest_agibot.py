@@ -298,3 +298,34 @@ def test_an_unreadable_tar_shard_fails_alone(tmp_path):
         row = failures[str(shards / f"{name}.tar")]
         assert row["error"] == "ReleaseFileError" and "not a readable uncompressed .tar shard" in row["reason"]
     assert any("past the end of the shard" in r["reason"] for r in failures.values())
+
+
+def test_lable_info_is_read_and_missing_labels_are_warned_about(tmp_path, caplog):
+    """A public Beta description spells the key `lable_info`: both spellings give the same spans; an
+    entry without either is a warning naming the file and the episode, never a silent loss."""
+    import logging
+
+    specs = [S.EpisodeSpec(390, 648640, N), S.EpisodeSpec(390, 648642, N), S.EpisodeSpec(390, 648644, N)]
+    rel = S.write_sample_release(tmp_path / "release", specs, width=W, height=H)
+    task_file = rel / "task_info" / "task_390.json"
+    entries = json.loads(task_file.read_text())
+    expected = entries[0]["label_info"]["action_config"]
+    entries[1]["lable_info"] = entries[1].pop("label_info")
+    del entries[2]["label_info"]
+    task_file.write_text(json.dumps(entries))
+    ws = Workspace(tmp_path / "ws")
+    args = ["ingest", "agibot", str(rel), "--workspace", str(ws.root), "--workers", "1", "--no-progress"]
+    with caplog.at_level(logging.WARNING):
+        assert cli(args) == 0
+    spans = {eid: [(s["start"], s["end"], s["text"]) for s in ep["subtasks"]] for eid, ep in rows(ws).items()}
+    want = [(s["start_frame"], s["end_frame"], s["action_text"]) for s in expected]
+    assert spans == {"agibot/390-648640": want, "agibot/390-648642": want, "agibot/390-648644": []}
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert any(str(task_file) in w and "agibot/390-648644" in w and "no label_info" in w for w in warnings), warnings
+    assert not any("648640" in w or "648642" in w for w in warnings), warnings
+
+    # The labels fixed in task_info: that episode is ingested again, the others are unchanged.
+    entries[2]["label_info"] = {"action_config": expected}
+    task_file.write_text(json.dumps(entries))
+    assert cli(args) == 0
+    assert [(s["start"], s["end"], s["text"]) for s in rows(ws)["agibot/390-648644"]["subtasks"]] == want
