@@ -398,3 +398,125 @@ def write_demo(out: Path) -> tuple[Path, list[str], str]:
         out / "robocoin" / "alpha_bot_2_press_the_button", robot_type="alpha_bot_2", episodes=2, frames=90
     )
     return root, [], f"a sample RoboCOIN (LeRobot v2.1) dataset in {root}"
+
+
+# -- datasets around a real info.json ---------------------------------------------------------------
+
+STANDARD_COLUMNS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
+
+
+def info_from_spec(spec: dict) -> dict:
+    """A meta/info.json from a transcription of one (robocoin_specs.json in ../shared/real-data:
+    robot_type, fps, video keys with [h, w], vector columns with [dtype, width])."""
+    features = {
+        key: {"dtype": "video", "shape": [h, w, 3], "names": ["height", "width", "channels"]}
+        for key, (h, w) in spec["videos"].items()
+    }
+    features |= {name: _vector_feature(dtype, width, None) for name, (dtype, width) in spec["vectors"].items()}
+    features |= {
+        name: _vector_feature("float32" if name == "timestamp" else "int64", 1, None) for name in STANDARD_COLUMNS
+    }
+    return {
+        "codebase_version": spec.get("codebase_version", "v2.1"),
+        "robot_type": spec["robot_type"],
+        "fps": spec["fps"],
+        "chunks_size": spec.get("chunks_size", 1000),
+        "features": features,
+    }
+
+
+def write_dataset_from_info(
+    root: str | Path, info: dict, *, episodes: int = 1, frames: int = 24, task: str = TASKS[0], subtasks=SUBTASKS
+) -> Path:
+    """A dataset at `root` whose meta/info.json is `info` as published (robot_type, fps, features,
+    video sizes kept), with rows and videos written for it: every feature in the parquet with its
+    dtype and width, one AV1 mp4 per video feature at its declared size. Values: `eef_pose` for
+    eef_sim_pose_*, `gripper_open_scale` for gripper_open_scale_*, the `_subtask_matrix` /
+    `_scene_column` annotations, smooth ramps elsewhere. Episode e has `frames + 2 * e` frames."""
+    root = Path(root)
+    if root.exists():
+        shutil.rmtree(root)
+    (root / "meta").mkdir(parents=True)
+    fps = int(info["fps"])
+    info = {**info}
+    info.setdefault("data_path", "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet")
+    info.setdefault("video_path", "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4")
+    chunks_size = int(info.get("chunks_size") or 1000)
+    features = info["features"]
+    videos = {k: f["shape"][:2] for k, f in features.items() if f["dtype"] == "video"}
+    rows, total = [], 0
+    for episode in range(episodes):
+        n = frames + 2 * episode
+        t, t_next = np.arange(n) / fps, (np.arange(n) + 1) / fps
+        generated = {
+            "eef_sim_pose_state": np.concatenate([eef_pose(a, t, episode) for a in ("left", "right")], axis=1),
+            "eef_sim_pose_action": np.concatenate([eef_pose(a, t_next, episode) for a in ("left", "right")], axis=1),
+            "gripper_open_scale_state": np.stack([gripper_open_scale(a, t, episode) for a in ("left", "right")], 1),
+            "gripper_open_scale_action": np.stack(
+                [gripper_open_scale(a, t_next, episode) for a in ("left", "right")], 1
+            ),
+            "subtask_annotation": _subtask_matrix(n),
+            "scene_annotation": _scene_column(n, episode),
+        }
+        columns = {
+            "timestamp": pa.array(t.astype(np.float32)),
+            "frame_index": pa.array(np.arange(n, dtype=np.int64)),
+            "episode_index": pa.array(np.full(n, episode, dtype=np.int64)),
+            "index": pa.array(np.arange(total, total + n, dtype=np.int64)),
+            "task_index": pa.array(np.zeros(n, dtype=np.int64)),
+        }
+        for name, feat in features.items():
+            if feat["dtype"] == "video" or name in columns:
+                continue
+            width = int(feat["shape"][0])
+            kind = pa.from_numpy_dtype(np.dtype(feat["dtype"]))
+            values = generated.get(name)
+            if values is None or values.shape[1] != width:
+                values = np.sin(np.arange(1, width + 1)[None, :] * 0.3 * t[:, None] + episode)
+                if np.dtype(feat["dtype"]).kind in "iub":
+                    values = np.zeros((n, width))
+            columns[name] = _list_column(values.astype(np.dtype(feat["dtype"])), kind)
+        chunk = episode // chunks_size
+        parquet = root / info["data_path"].format(episode_chunk=chunk, episode_index=episode)
+        parquet.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(pa.table(columns), parquet)
+        for seed, (key, (h, w)) in enumerate(videos.items()):
+            mp4 = root / info["video_path"].format(episode_chunk=chunk, video_key=key, episode_index=episode)
+            mp4.parent.mkdir(parents=True, exist_ok=True)
+            _write_moving_video(mp4, n, h, w, fps, seed * 100 + episode)
+        rows.append({"episode_index": episode, "tasks": [task], "length": n})
+        total += n
+    info |= {"total_episodes": episodes, "total_frames": total, "total_tasks": 1, "splits": {"train": f"0:{episodes}"}}
+    (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
+    _jsonl(root / "meta" / "episodes.jsonl", rows)
+    _jsonl(root / "meta" / "tasks.jsonl", [{"task_index": 0, "task": task}])
+    names = list(subtasks) + [f"subtask {i}" for i in range(len(subtasks), len(SUBTASKS))]
+    _jsonl(
+        root / "annotations" / "subtask_annotations.jsonl",
+        [{"subtask_index": i, "subtask": s} for i, s in enumerate(names)],
+    )
+    _jsonl(
+        root / "annotations" / "scene_annotations.jsonl", [{"scene_index": i, "scene": s} for i, s in enumerate(SCENES)]
+    )
+    vocabularies = {"eef_direction": DIRECTIONS, "gripper_mode": GRIPPER_MODES}
+    for label in ("eef_direction", "eef_velocity", "eef_acc_mag", "gripper_mode", "gripper_activity"):
+        if f"{label}_state" in features:  # RoboCOIN ships a vocabulary beside every label column
+            words = vocabularies.get(label, ["null", "low", "high"])
+            _jsonl(
+                root / "annotations" / f"{label}_annotation.jsonl",
+                [{f"{label}_index": i, label: w} for i, w in enumerate(words)],
+            )
+    return root
+
+
+def _write_moving_video(path: Path, frames: int, height: int, width: int, fps: int, seed: int) -> None:
+    """A textured image panning one pixel a frame, written frame by frame (never all in memory)."""
+    base = np.random.default_rng(seed).integers(0, 256, (height, width, 3), dtype=np.uint8)
+    encoder = StreamEncoder(path, width, height, fps, VIDEO_CODECS["av1"])
+    try:
+        for k in range(frames):
+            encoder.write(np.roll(base, k, axis=1))
+        encoder.close()
+    except BaseException:
+        encoder.abort()
+        raise

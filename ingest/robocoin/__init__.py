@@ -95,12 +95,16 @@ def _warn_once(root: Path, info, platforms: Platforms) -> None:
     except IngestError:  # unknown platform, no front camera: every episode fails with the message
         return
     if platforms.by_robot_type(info.robot_type) is None:
+        stated = (
+            "no robot_type"
+            if normalized(info.robot_type or "") in MISSING_ROBOT_TYPES
+            else f"robot_type {info.robot_type!r}, which no platform names"
+        )
         log.warning(
-            "%s: meta/info.json has robot_type %r, %s; platform %s chosen by the folder name's robot prefix "
+            "%s: meta/info.json has %s; platform %s chosen by the folder name's robot prefix "
             "(add the robot_type as an alias with --platforms FILE to choose another)",
             root,
-            info.robot_type,
-            "none" if normalized(info.robot_type or "") in MISSING_ROBOT_TYPES else "which no platform names",
+            stated,
             platform.name,
         )
     for role, candidates in platform.camera_candidates().items():
