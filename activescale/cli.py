@@ -421,8 +421,10 @@ def build_parser() -> argparse.ArgumentParser:
         "lerobot",
         parents=[common],
         help="LeRobot v3.0 shards + mixture.json",
-        description="Write export/<name>/: one LeRobot v3.0 dataset per shard (per source) and mixture.json. "
-        "Workspace videos are stream-copied, never re-encoded.",
+        description="Write export/<name>/: one LeRobot v3.0 dataset per shard and mixture.json. A shard holds "
+        "one source's episodes of one fps and camera layout (roles and sizes), so mixed robots and vendors "
+        "export with no flags. Workspace videos are stream-copied, never re-encoded, unless --resize, --fps "
+        "or a clip of --selection asks for it.",
     )
     _add_workspace(lerobot)
     lerobot.add_argument(
