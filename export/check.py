@@ -25,7 +25,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
-from transforms.stats import STAT_KEYS, feature_stats, fill_unsupervised
+from transforms.sketch import QUANTILE_KEYS, quantiles_within_bound
+from transforms.stats import STAT_KEYS, feature_stats, fill_unsupervised, vector_stats
 
 DECODE_SAMPLES = 3  # frames per camera decoded through LeRobot
 
@@ -132,11 +133,18 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
         problems.append(f"{name}: has no feature {', '.join(missing)} (an export of another activescale version?)")
         report.shards.append(name)
         return {"frames": len(data), "episodes": len(lengths)}
+    rank_error = _rank_error(_stats_notes(shard).get("quantile_method"))
     for key in _vector_features(info, data):  # every statistic of every feature, count included
         want, _ = _recompute(data, key)
-        bad = [
-            s for s in STAT_KEYS if not np.allclose(stats.get(key, {}).get(s, np.nan), want[s], atol=1e-5, rtol=1e-5)
-        ]
+        got = stats.get(key, {})
+        bad = [s for s in MOMENT_KEYS if not np.allclose(got.get(s, np.nan), want[s], atol=1e-5, rtol=1e-5)]
+        if not bad:
+            values, valid = _values(data, key)
+            bad = (
+                quantiles_within_bound(values, got, rank_error, valid)
+                if all(k in got for k in QUANTILE_KEYS)
+                else ["q01"]
+            )
         if bad:
             problems.append(f"{name}: stats.json {key}.{bad[0]} differs from the data")
     _check_image_stats(shard, info, stats, problems)
@@ -148,6 +156,22 @@ def _vector_features(info: dict, data) -> list[str]:
     return [k for k in _stat_features(info) if info["features"][k]["dtype"] not in ("video", "image") and k in data]
 
 
+MOMENT_KEYS = ("min", "max", "mean", "std", "count")
+
+
+def _values(rows, key: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """`key`'s values in `rows` (a DataFrame of the shard's data) and its validity, [N, D] each."""
+    column = rows[key].to_numpy()
+    values = np.stack(column).astype(np.float64) if column.dtype == object else column.astype(np.float64)
+    values = values.reshape(len(values), -1)
+    mask_key = schemas.EXPORT_VALIDITY.get(key)
+    if mask_key is None:
+        return values, None
+    flags = rows[mask_key].to_numpy()
+    valid = (np.stack(flags) if flags.dtype == object else flags).astype(bool).reshape(len(values), -1)
+    return values, np.repeat(valid[:, :1], values.shape[1], axis=1) if valid.shape[1] != values.shape[1] else valid
+
+
 def _recompute(rows, key: str) -> tuple[dict, list[int] | None]:
     """`key`'s statistics over `rows` (a DataFrame of the shard's data), masked values excluded."""
     column = rows[key].to_numpy()
@@ -157,6 +181,19 @@ def _recompute(rows, key: str) -> tuple[dict, list[int] | None]:
         return feature_stats(values)
     flags = rows[mask_key].to_numpy()
     return feature_stats(values, np.stack(flags).astype(bool) if flags.dtype == object else flags.astype(bool))
+
+
+def _stats_notes(shard: Path) -> dict:
+    try:
+        return json.loads((shard / "meta" / "activescale_stats.json").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _rank_error(note: dict | None) -> dict | float:
+    """The rank error a statistics file states for its quantiles (0 where they are exact)."""
+    note = note or {}
+    return note.get("rank_error", 0.0) if note.get("quantiles") not in (None, "exact") else 0.0
 
 
 def _check_image_stats(shard: Path, info: dict, stats: dict, problems: list[str]) -> None:
@@ -206,7 +243,6 @@ def _check_normalization(root: Path, manifest: dict, problems: list[str]) -> Non
     """mixture.json's per-source normalization (what the trainer normalizes with) against the training
     windows recomputed from the shards, the way export computes them."""
     from export.lerobot import window_arrays
-    from transforms.normalize import MaskedStats
 
     reanchor = set(manifest.get("window", {}).get("reanchor_groups", ["human"]))
     columns = [
@@ -214,7 +250,7 @@ def _check_normalization(root: Path, manifest: dict, problems: list[str]) -> Non
         for c in ("state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid")
     ]
     for source, wanted in sorted(manifest.get("normalization", {}).items()):
-        state, action = MaskedStats(schemas.STATE_DIM), MaskedStats(schemas.STATE_DIM)
+        parts: dict[str, list] = {"state": [], "action": []}  # (values, mask, weights) per episode
         for entry in manifest.get("shards", []):
             if entry["source"] != source or not (root / entry["path"] / "data").is_dir():
                 continue
@@ -237,15 +273,26 @@ def _check_normalization(root: Path, manifest: dict, problems: list[str]) -> Non
                         else col.to_numpy(zero_copy_only=False)
                     )
                 arrays = window_arrays(cols, entry["group"] in reanchor)
-                state.add(arrays["state"], arrays["state_mask"], arrays.get("state_weight"))
-                action.add(arrays["action"], arrays["action_mask"], arrays.get("action_weight"))
-        for part, acc in (("state", state), ("action", action)):
-            got = acc.result()
-            bad = [
-                k
-                for k in STAT_KEYS
-                if not np.allclose(wanted.get(part, {}).get(k, np.nan), got[k], atol=1e-5, rtol=1e-5)
-            ]
+                for part in parts:
+                    weight = arrays.get(f"{part}_weight")
+                    n = len(arrays[part])
+                    parts[part].append(
+                        (arrays[part], arrays[f"{part}_mask"], np.ones(n, np.int64) if weight is None else weight)
+                    )
+        rank_error = _rank_error(wanted.get("method"))
+        for part, pieces in parts.items():
+            if not pieces:
+                continue
+            values, mask, weights = (np.concatenate([p[i] for p in pieces]) for i in range(3))
+            exact = vector_stats(values, mask, weights)
+            stored = wanted.get(part, {})
+            bad = [k for k in MOMENT_KEYS if not np.allclose(stored.get(k, np.nan), exact[k], atol=1e-5, rtol=1e-5)]
+            if not bad:
+                bad = (
+                    quantiles_within_bound(values, stored, rank_error, mask, weights)
+                    if all(k in stored for k in QUANTILE_KEYS)
+                    else ["q01"]
+                )
             if bad:
                 problems.append(
                     f"mixture.json: normalization[{source}].{part}.{bad[0]} differs from the shards' training windows"

@@ -35,7 +35,7 @@ from core.storage import Storage, StorageError
 from core.video import CODECS, StreamCopyWriter, StreamEncoder, VideoError, codec_by_name, media_facts, probe
 from core.workspace import Workspace
 from transforms.balance import mixture_weights
-from transforms.normalize import MaskedStats
+from transforms.sketch import StreamingStats, method_note, read_stats, write_stats
 from transforms.stats import STAT_KEYS, feature_stats, fill_unsupervised, histogram_stats
 from transforms.window import WindowSpec, chunk_weights, gather_windows
 
@@ -44,7 +44,7 @@ CHUNKS_SIZE = 1000
 DATA_FILE_SIZE_MB = 100
 VIDEO_FILE_SIZE_MB = 200
 DEFAULT_SHARD_FRAMES = 200_000
-SHARD_FORMAT = 2  # what a shard's files look like for given inputs; a rerun rebuilds shards of another format
+SHARD_FORMAT = 3  # what a shard's files look like for given inputs; a rerun rebuilds shards of another format
 WINDOW = WindowSpec()  # history −48, −32, −16, 0 and a 50-step action chunk (ARCHITECTURE.md §4)
 EMBODIMENT_GROUP = {"robot": "robot", "human": "human"}
 
@@ -500,7 +500,7 @@ def window_arrays(cols: dict[str, np.ndarray], human: bool) -> dict[str, np.ndar
     }
 
 
-def _add_windows(state: MaskedStats, action: MaskedStats, arrays) -> None:
+def _add_windows(state: StreamingStats, action: StreamingStats, arrays) -> None:
     """Add `window_arrays` output (a dict, or the piece's npz) to the accumulators."""
     state.add(arrays["state"], arrays["state_mask"], arrays.get("state_weight"))
     action.add(arrays["action"], arrays["action_mask"], arrays.get("action_weight"))
@@ -539,7 +539,11 @@ def _episode_piece(ws: Workspace, job: EpisodeExportJob, tmp: Path) -> dict:
     pq.write_table(
         _arrow_table(cols), tmp / "data.parquet", compression="none", use_dictionary=False, write_statistics=False
     )
-    np.savez(tmp / "windows.npz", **window_arrays(cols, ep["embodiment"] == "human"))
+    # The episode's training-window statistics, as mergeable sketches: a piece's size does not grow
+    # with the K windows each frame is in, and the shard writer holds no window values.
+    window_state, window_action = StreamingStats(schemas.STATE_DIM), StreamingStats(schemas.STATE_DIM)
+    _add_windows(window_state, window_action, window_arrays(cols, ep["embodiment"] == "human"))
+    write_stats(tmp / WINDOW_STATS_FILE, state=window_state, action=window_action)
     whole = (clip_start, clip_end) == (0, ep["frame_count"]) and step == 1
     cams = {c["role"]: c for c in ep["cameras"]}
     videos = {}
@@ -596,7 +600,7 @@ def _assemble_shard(
     pieces: list[tuple[str, dict]],
     dest: Path,
     concat_videos: bool = False,
-) -> tuple[dict, MaskedStats, MaskedStats]:
+) -> tuple[dict, StreamingStats, StreamingStats]:
     """Merge the shard's episode pieces, in order, into a LeRobot v3.0 dataset at `dest`; returns
     the shard's manifest entry and its window statistics accumulators."""
     tasks: dict[str, int] = {}
@@ -612,11 +616,12 @@ def _assemble_shard(
     videos = {role: _VideoFiles(dest, video_key(role), fps, concat_videos) for role in roles}
     episode_rows = []
     episode_stats: list[dict[str, tuple[dict, list[int] | None]]] = []  # per episode: feature -> (stats, valid counts)
-    collected: dict[str, list[np.ndarray]] = {k: [] for k in [*VECTOR_FEATURES, *DEFAULT_FEATURES]}
+    # shard statistics streamed episode by episode (exact moments, sketched quantiles): bounded memory
+    shard_stats: dict[str, StreamingStats] = {}
     histograms = {role: np.zeros(3 * 256, dtype=np.int64) for role in roles}
     histogram_frames = dict.fromkeys(roles, 0)
     camera_shapes: dict[str, tuple[int, int]] = {}
-    window_state, window_action = MaskedStats(schemas.STATE_DIM), MaskedStats(schemas.STATE_DIM)
+    window_state, window_action = StreamingStats(schemas.STATE_DIM), StreamingStats(schemas.STATE_DIM)
     writer = None
     index = 0
     try:
@@ -645,10 +650,12 @@ def _assemble_shard(
                 )
             writer.write_table(table)  # one row group per episode, as LeRobot writes it
             for key, arr in cols.items():
-                collected[key].append(arr)
+                _stream(shard_stats, key, arr, cols.get(STAT_MASKS.get(key)))
             episode_stats.append({key: feature_stats(arr, cols.get(STAT_MASKS.get(key))) for key, arr in cols.items()})
-            with out.local_path(f"{piece_dir}/windows.npz") as path, np.load(path) as arrays:
-                _add_windows(window_state, window_action, arrays)
+            with out.local_path(f"{piece_dir}/{WINDOW_STATS_FILE}") as path:
+                state_part, action_part = read_stats(path, "state", "action")
+            window_state.merge(state_part)
+            window_action.merge(action_part)
 
             row = {
                 "episode_index": episode_index,
@@ -732,13 +739,13 @@ def _assemble_shard(
 
     # Statistics exact over the shard, masked values excluded, in LeRobot's shape; the same per episode
     # in meta/episodes' stats/* columns, from which LeRobot's edit and merge tools rebuild stats.json.
-    stats, valid_counts = {}, {}
-    for key in [k for k in features if k in collected]:
-        arr = np.concatenate(collected[key])
-        mask_key = STAT_MASKS.get(key)
-        stats[key], counted = feature_stats(arr, np.concatenate(collected[mask_key]) if mask_key else None)
-        if counted is not None:
-            valid_counts[key] = counted
+    stats, valid_counts, methods = {}, {}, set()
+    for key in [k for k in features if k in shard_stats]:
+        stats[key] = shard_stats[key].result()
+        methods.add(shard_stats[key].method())
+        if STAT_MASKS.get(key):
+            valid_counts[key] = stats[key]["count"]
+        stats[key]["count"] = [index]  # LeRobot's count: the frames, shape (1,)
     for role in roles:
         stats[video_key(role)] = histogram_stats(histograms[role].reshape(3, 256), histogram_frames[role])
     stats = {key: stats[key] for key in features if key in stats}  # LeRobot's order: that of the features
@@ -758,7 +765,10 @@ def _assemble_shard(
         pa.Table.from_pylist(episode_rows, schema=_episodes_schema(episode_rows[0], features)),
         meta / "episodes" / "chunk-000" / "file-000.parquet",
     )
-    (meta / ACTIVESCALE_STATS).write_text(json.dumps(_stats_notes(index, valid_counts), indent=1))
+    method = "tdigest" if "tdigest" in methods else "exact"
+    (meta / ACTIVESCALE_STATS).write_text(json.dumps(_stats_notes(index, valid_counts, method), indent=1))
+    # the shard's training-window statistics, for mixture.json: a rerun that keeps the shard reads these
+    write_stats(meta / WINDOW_STATS_FILE, state=window_state, action=window_action)
 
     shard = {
         "name": plan.name,
@@ -777,6 +787,19 @@ def _assemble_shard(
 
 
 ACTIVESCALE_STATS = "activescale_stats.json"  # under meta/: what LeRobot's stats.json has no place for
+WINDOW_STATS_FILE = "activescale_window_stats.parquet"  # a piece's, and under a shard's meta/, its own
+
+
+def _stream(accumulators: dict[str, StreamingStats], key: str, values: np.ndarray, valid) -> None:
+    """Add one episode's column to the shard's accumulator of it (a row mask masks every dimension)."""
+    v = np.asarray(values)
+    v = v.reshape(len(v), -1)
+    acc = accumulators.setdefault(key, StreamingStats(v.shape[1]))
+    if valid is not None:
+        valid = np.asarray(valid, dtype=bool).reshape(len(v), -1)
+        if valid.shape[1] != v.shape[1]:
+            valid = np.repeat(valid[:, :1], v.shape[1], axis=1)
+    acc.add(v, valid)
 
 
 def _episodes_schema(row: dict, features: dict) -> pa.Schema:
@@ -800,16 +823,17 @@ def _episodes_schema(row: dict, features: dict) -> pa.Schema:
     return pa.schema(fields)
 
 
-def _stats_notes(frames: int, valid_counts: dict[str, list[int]]) -> dict:
+def _stats_notes(frames: int, valid_counts: dict[str, list[int]], method: str) -> dict:
     """meta/activescale_stats.json: the per-dimension valid counts LeRobot's (1,)-shaped `count` cannot
     hold, and how the statistics beside it were computed."""
     return {
-        "format": "activescale-stats/1",
+        "format": "activescale-stats/2",
         "frames": frames,
         "valid_count": valid_counts,
         "masks": {key: STAT_MASKS[key] for key in valid_counts},
-        "method": "exact over the shard: masked values excluded from min, max, mean, std and the quantiles "
-        "(numpy's linear interpolation); count = frames, as LeRobot defines it",
+        "method": "over the shard, streamed episode by episode: masked values excluded from min, max, mean, std "
+        "and the quantiles; count = frames, as LeRobot defines it. Per episode (meta/episodes) exact",
+        "quantile_method": method_note(method),
         "episode_stats": "meta/episodes stats/* columns are the same per episode; a dimension with no valid value "
         "in an episode carries the shard's statistics of that dimension there, so LeRobot's "
         "frame-weighted merge is not pulled toward a placeholder",
@@ -851,12 +875,16 @@ def _normalization(shards: list[dict]) -> dict:
     values excluded, exact over every window of every shard of the source (merged, not averaged)."""
     out = {}
     for source in sorted({s["source"] for s in shards}):
-        state, action = MaskedStats(schemas.STATE_DIM), MaskedStats(schemas.STATE_DIM)
+        state, action = StreamingStats(schemas.STATE_DIM), StreamingStats(schemas.STATE_DIM)
         for s in shards:
             if s["source"] == source:
                 state.merge(s["_window_stats"][0])
                 action.merge(s["_window_stats"][1])
-        out[source] = {"state": state.result(), "action": action.result()}
+        out[source] = {
+            "state": state.result(),
+            "action": action.result(),
+            "method": method_note("tdigest" if "tdigest" in (state.method(), action.method()) else "exact"),
+        }
     return out
 
 
@@ -889,7 +917,9 @@ def _selected(ws: Workspace, name: str, episodes: list[dict]) -> list[dict]:
 def _kept_shard(out: Storage, plan: ShardPlan, signature: str) -> dict | None:
     """The manifest entry of a shard already at its place with this signature (a rerun keeps it)."""
     record = f"{plan.name}/{SHARD_RECORD}"
-    if not (out.exists(record) and out.exists(f"{plan.name}/meta/info.json")):
+    if not all(
+        out.exists(f"{plan.name}/{rel}") for rel in (SHARD_RECORD, "meta/info.json", f"meta/{WINDOW_STATS_FILE}")
+    ):
         return None
     try:
         stored = json.loads(out.read_text(record))
@@ -898,13 +928,10 @@ def _kept_shard(out: Storage, plan: ShardPlan, signature: str) -> dict | None:
         return None
 
 
-def _kept_window_stats(ws: Workspace, plan: ShardPlan, fps: int) -> tuple[MaskedStats, MaskedStats]:
-    """Window statistics of a kept shard, recomputed from the workspace frame tables (vectors only)."""
-    state, action = MaskedStats(schemas.STATE_DIM), MaskedStats(schemas.STATE_DIM)
-    for ep in plan.episodes:
-        cols, *_ = _episode_columns(ws, ep, fps)
-        _add_windows(state, action, window_arrays(cols, ep["embodiment"] == "human"))
-    return state, action
+def _kept_window_stats(out: Storage, plan: ShardPlan) -> tuple[StreamingStats, StreamingStats]:
+    """Window statistics of a kept shard, from the sketches it stored (no frame table is read)."""
+    with out.local_path(f"{plan.name}/meta/{WINDOW_STATS_FILE}") as path:
+        return read_stats(path, "state", "action")
 
 
 def _swap_in(out: Storage, plan: ShardPlan, build) -> object:
@@ -974,7 +1001,7 @@ class LeRobotExport:
         if self.waiting[job.shard] == 0 and not any(f["shard"] == job.shard for f in self.failed):
             self._assemble(next(p for p in self.plans if p.name == job.shard))
 
-    def _done(self, plan: ShardPlan, state: MaskedStats, action: MaskedStats, shard: dict) -> None:
+    def _done(self, plan: ShardPlan, state: StreamingStats, action: StreamingStats, shard: dict) -> None:
         if (
             self.selection is not None
         ):  # curate's priority per clip, aligned with "clips": a sampling weight for a trainer
@@ -1010,9 +1037,7 @@ class LeRobotExport:
         store = self.store
         kept_plans = [p for p in self.plans if p.name in self.kept]
         for plan in tqdm(kept_plans, desc="kept shards", unit="shard", disable=not progress or not kept_plans):
-            self._done(
-                plan, *_kept_window_stats(self.workspace, plan, self.layout[plan.name][0]), dict(self.kept[plan.name])
-            )
+            self._done(plan, *_kept_window_stats(self.store, plan), dict(self.kept[plan.name]))
         shards = [self.written[plan.name] for plan in self.plans if plan.name in self.written]  # plan order
         if self.failed:  # shards that are whole stay (a rerun keeps them); no manifest that would omit data
             now = datetime.now(UTC).replace(microsecond=0)

@@ -227,10 +227,15 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
     shutil.copytree(root, out / "robots")
     before = {p: p.stat().st_mtime_ns for p in (out / "robots").rglob("*.mp4")}
     capsys.readouterr()
+    reads = []  # a kept shard's statistics come from its stored sketches: no frame table is read
+    original = lerobot_export._episode_columns
+    monkeypatch.setattr(lerobot_export, "_episode_columns", lambda *a, **k: reads.append(a) or original(*a, **k))
     assert (
         cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"])
         == 0
     )
+    assert reads == []
+    monkeypatch.undo()
     assert capsys.readouterr().out.count("(unchanged, kept)") == 5
     assert {p: p.stat().st_mtime_ns for p in (out / "robots").rglob("*.mp4")} == before
     assert json.loads((out / "robots/mixture.json").read_text()) == json.loads((root / "mixture.json").read_text())
@@ -414,3 +419,18 @@ def test_export_decodes_nothing_when_ingest_measured_the_media_and_remeasures_a_
     changed.write_bytes(changed.read_bytes() + b"\0" * 16)  # same frames, different file: measured again
     assert cli(["export", "lerobot", "--workspace", str(copy), "--out", str(tmp_path / "b"), "--no-progress"]) == 0
     assert measured == [str(changed)]
+
+
+def test_statistics_files_say_how_their_quantiles_were_computed(mixture):
+    from transforms.sketch import RANK_ERROR
+
+    _, root = mixture
+    manifest = json.loads((root / "mixture.json").read_text())
+    methods = {source: norm["method"] for source, norm in manifest["normalization"].items()}
+    # human windows (every frame × 50 re-anchored chunk steps) outgrow the exact buffer: sketched
+    assert methods["egoverse"]["quantiles"] == "tdigest" and methods["egoverse"]["rank_error"] == RANK_ERROR
+    assert all(m["quantiles"] in ("exact", "tdigest") for m in methods.values())
+    for shard in manifest["shards"]:
+        notes = json.loads((root / shard["path"] / "meta" / "activescale_stats.json").read_text())
+        assert notes["quantile_method"]["quantiles"] in ("exact", "tdigest")
+        assert (root / shard["path"] / "meta" / "activescale_window_stats.parquet").is_file()

@@ -7,8 +7,8 @@ from scipy.spatial.transform import Rotation
 import schemas
 from transforms import se3
 from transforms.balance import BalancedSampler, mixture_weights
-from transforms.normalize import MaskedStats, normalize, unnormalize
-from transforms.stats import QUANTILES
+from transforms.normalize import normalize, unnormalize
+from transforms.sketch import RANK_ERROR, StreamingStats, quantiles_within_bound
 from transforms.window import WindowSpec, gather_windows, reanchor_poses, window_index
 
 SPEC = WindowSpec()
@@ -84,9 +84,9 @@ def test_statistics_over_windows_equal_brute_force_and_skip_masked_values():
         m[:, 21:] = False  # a dimension this source lacks
         v[~m] = 1e6  # placeholder garbage must not leak into any statistic
         episodes.append((v, m))
-    acc, parts = MaskedStats(23), []
+    acc, parts = StreamingStats(23), []
     for v, m in episodes:
-        part = MaskedStats(23)
+        part = StreamingStats(23)
         w = gather_windows(v, m, v, m, np.zeros((len(v), 9)), np.ones(len(v), bool), SPEC, reanchor=False)
         part.add(w.action, w.action_mask)
         parts.append((w.action, w.action_mask))
@@ -98,9 +98,8 @@ def test_statistics_over_windows_equal_brute_force_and_skip_masked_values():
         col = values[masks[:, d], d]
         assert stats["count"][d] == len(col)
         assert stats["mean"][d] == pytest.approx(col.mean()) and stats["std"][d] == pytest.approx(col.std())
-        for q in QUANTILES:
-            assert stats[f"q{round(q * 100):02d}"][d] == pytest.approx(np.quantile(col, q))
         assert stats["max"][d] < 1e5
+    assert quantiles_within_bound(values, stats, RANK_ERROR, masks) == []  # sketched: within the stated bound
     assert stats["count"][21] == 0 and stats["mean"][21] == 0.0
 
 
@@ -109,7 +108,7 @@ def test_normalization_round_trips_and_keeps_masked_values_at_zero():
     v = rng.normal(3, 2, size=(500, 23))
     m = np.ones_like(v, dtype=bool)
     m[:10, 4] = False
-    acc = MaskedStats(23)
+    acc = StreamingStats(23)
     acc.add(v, m)
     stats = acc.result()
     for mode in ("quantile", "mean_std"):
@@ -150,10 +149,12 @@ def test_robot_window_statistics_are_frame_statistics_weighted_by_chunk_membersh
     cam, cam_valid = np.tile([0, 0, 0, 0, 0, 0, 1, 1, 1], (n, 1)).astype(float), np.ones(n, bool)
     for starts in (None, np.arange(0, n, 4)):
         w = gather_windows(state, state_mask, action, action_mask, cam, cam_valid, spec, reanchor=False, starts=starts)
-        brute = MaskedStats(23)
+        brute = StreamingStats(23)
         brute.add(w.action, w.action_mask)
-        weighted = MaskedStats(23)
+        weighted = StreamingStats(23)
         weighted.add(action, action_mask, chunk_weights(n, spec, starts))
         want, got = brute.result(), weighted.result()
-        for key in want:
+        for key in ("min", "max", "mean", "std", "count"):
             np.testing.assert_allclose(got[key], want[key], rtol=1e-12, atol=1e-12, err_msg=key)
+        brute_values = w.action.reshape(-1, 23)
+        assert quantiles_within_bound(brute_values, got, RANK_ERROR, w.action_mask.reshape(-1, 23)) == []

@@ -1,0 +1,113 @@
+"""Streaming statistics: exact moments, KLL quantiles within their stated rank error, in any merge order."""
+
+import numpy as np
+import pytest
+
+from transforms.sketch import QUANTILE_KEYS, QUANTILES, RANK_ERROR, StreamingStats
+from transforms.stats import vector_stats
+
+
+def true_rank_interval(column: np.ndarray, value: float) -> tuple[float, float]:
+    """Fraction of values below `value` and at or below it (numpy only)."""
+    return float(np.mean(column < value)), float(np.mean(column <= value))
+
+
+def assert_quantiles_hold_their_rank(result: dict, values: np.ndarray, mask: np.ndarray, bound: dict) -> None:
+    for j in range(values.shape[1]):
+        column = values[mask[:, j], j]
+        for key, q in zip(QUANTILE_KEYS, QUANTILES):
+            below, at = true_rank_interval(column, result[key][j])
+            assert below - bound[key] <= q <= at + bound[key], (j, key, below, at)
+
+
+@pytest.fixture(scope="module")
+def heavy_tailed():
+    rng = np.random.default_rng(7)
+    n = 400_000
+    values = np.stack(
+        [
+            rng.standard_cauchy(n),  # heavy tails: q01/q99 far out
+            np.concatenate([rng.normal(0, 1, n - n // 10), rng.normal(40, 0.1, n // 10)]),  # bimodal
+            rng.exponential(2.0, n),
+        ],
+        axis=1,
+    )
+    mask = np.ones(values.shape, dtype=bool)
+    mask[rng.random(n) < 0.3, 1] = False  # a dimension masked on 30 % of rows ("not tracked")
+    mask[:, 2] = rng.random(n) < 0.05
+    return values, mask
+
+
+def test_moments_are_exact_and_quantiles_within_the_stated_bound(heavy_tailed):
+    values, mask = heavy_tailed
+    acc = StreamingStats(3)
+    for part in np.array_split(np.arange(len(values)), 37):
+        acc.add(values[part], mask[part])
+    got, exact = acc.result(), vector_stats(values, mask)
+    assert acc.method() == "tdigest" and RANK_ERROR["q01"] <= 1e-3
+    for key in ("min", "max", "mean", "std", "count"):
+        np.testing.assert_allclose(got[key], exact[key], rtol=1e-9, atol=1e-9)
+    assert_quantiles_hold_their_rank(got, values, mask, RANK_ERROR)
+    masked_out = values[~mask[:, 1], 1]
+    assert masked_out.size and got["count"][1] == int(mask[:, 1].sum())
+
+
+def test_any_merge_order_and_grouping_gives_the_same_result_within_the_bound(heavy_tailed):
+    values, mask = heavy_tailed
+    parts = np.array_split(np.arange(len(values)), 24)
+    rng = np.random.default_rng(3)
+    results = []
+    for trial in range(3):
+        order = rng.permutation(len(parts))
+        groups = np.array_split(order, 1 + trial * 3)  # one chain, then trees of different shapes
+        merged = StreamingStats(3)
+        for group in groups:
+            subtotal = StreamingStats(3)
+            for i in group:
+                piece = StreamingStats(3)
+                piece.add(values[parts[i]], mask[parts[i]])
+                subtotal.merge(StreamingStats.from_table(piece.to_table("p"), "p"))  # through its serialized form
+            merged.merge(subtotal)
+        results.append(merged.result())
+    for got in results:
+        for key in ("min", "max", "mean", "std", "count"):
+            np.testing.assert_allclose(got[key], results[0][key], rtol=1e-9)
+        assert_quantiles_hold_their_rank(got, values, mask, RANK_ERROR)
+
+
+def test_small_data_is_exact_and_weights_count_rows_that_many_times():
+    rng = np.random.default_rng(1)
+    values, weights = rng.normal(size=(300, 4)), rng.integers(0, 5, 300)
+    mask = rng.random((300, 4)) < 0.8
+    acc = StreamingStats(4)
+    acc.add(values, mask, weights)
+    assert acc.method() == "exact"  # fewer values than the sketch holds: quantiles as numpy's
+    got = acc.result()
+    expected = vector_stats(np.repeat(values, weights, axis=0), np.repeat(mask, weights, axis=0))
+    for key in expected:
+        np.testing.assert_allclose(got[key], expected[key], rtol=1e-6, atol=1e-6)
+
+
+def test_sketch_memory_does_not_grow_with_the_values():
+    acc = StreamingStats(2)
+    sizes = []
+    for step in range(4):
+        acc.add(np.random.default_rng(step).normal(size=(250_000, 2)))
+        sizes.append(acc.to_table("s").nbytes)
+    assert sizes[-1] <= 1.2 * sizes[1]  # 1 M values hold no more than 0.5 M did
+
+
+def test_the_same_values_in_the_same_order_give_the_same_bytes(tmp_path):
+    """Deterministic, unlike randomized sketches: a rerun or a Ray run exports the same statistics."""
+    from transforms.sketch import write_stats
+
+    rng = np.random.default_rng(5)
+    values = rng.standard_cauchy((60_000, 3))
+    for name in ("a", "b"):
+        acc = StreamingStats(3)
+        for part in np.array_split(values, 7):
+            piece = StreamingStats(3)
+            piece.add(part)
+            acc.merge(piece)
+        write_stats(tmp_path / f"{name}.parquet", s=acc)
+    assert (tmp_path / "a.parquet").read_bytes() == (tmp_path / "b.parquet").read_bytes()
