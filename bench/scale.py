@@ -18,6 +18,7 @@ in-process, Ray with 2 CPUs; the median counts), so the export's wall(4N) / wall
 Prints JSON: episodes/s, frames/s, ratios to the baseline, and wall(4N) / wall(N) (target ≤ 4.4).
 
     .venv/bin/python bench/scale.py [--agibot-episodes 24] [--egoverse-episodes 8] [--seconds 10]
+    .venv/bin/python bench/scale.py --memory [--memory-episodes 4]   # export memory at N, 4N, 16N
 """
 
 import argparse
@@ -159,7 +160,18 @@ def main() -> None:
     )
     p.add_argument("--seconds", type=float, default=10.0, help="length of each episode")
     p.add_argument("--sources", default="agibot,egoverse")
+    p.add_argument(
+        "--memory",
+        action="store_true",
+        help="instead: export peak RSS, wall time and piece bytes at N, 4N, 16N one-minute episodes (export_memory.py)",
+    )
+    p.add_argument("--memory-episodes", type=int, default=4, help="N for --memory")
     args = p.parse_args()
+    if args.memory:
+        from export_memory import run
+
+        print(json.dumps(run(args.memory_episodes, args.unique), indent=1))
+        return
     import ray
 
     load_before = os.getloadavg()[0]
