@@ -20,6 +20,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 import schemas
@@ -214,11 +215,13 @@ class Workspace:
 
     # -- catalog ------------------------------------------------------------------------------------
 
-    def _read_catalog(self, relpath: str, schema: pa.Schema) -> pa.Table:
+    def _read_catalog(self, relpath: str, schema: pa.Schema, columns: list[str] | None = None) -> pa.Table:
+        if columns is not None:
+            schema = pa.schema([schema.field(c) for c in columns])
         if not self.storage.exists(relpath):
             return schema.empty_table()
         try:
-            return self.storage.read_table(relpath, schema=schema)
+            return self.storage.read_table(relpath, schema=schema, columns=columns)
         except (pa.ArrowException, OSError) as exc:
             raise WorkspaceError(f"{self.join(relpath)}: unreadable catalog: {exc}") from exc
 
@@ -267,16 +270,30 @@ class Workspace:
         with self._catalog_lock(exclusive=False):
             return self._merge(**changes)
 
-    def _merge(self, *, rows: Iterable[dict] = (), failed: Iterable[dict] = (), succeeded_inputs: Iterable[str] = ()):
+    def _merged_columns(self, columns: list[str]) -> pa.Table:
+        with self._catalog_lock(exclusive=False):
+            return self._merge(columns=columns)[0]
+
+    def _merge(
+        self,
+        *,
+        rows: Iterable[dict] = (),
+        failed: Iterable[dict] = (),
+        succeeded_inputs: Iterable[str] = (),
+        columns: list[str] | None = None,
+    ):
         """The catalog with the journal applied, then `succeeded_inputs` (their failures forgotten), then
-        `rows` (upserted) and `failed` (recorded). Returns (episodes, failures, episodes_changed,
+        `rows` (upserted) and `failed` (recorded). Returns (episodes table, failure rows, episodes_changed,
         failures_changed, pending relpaths). Every step is "set or delete by key" (episode id; a failure's
-        input path), so applying the journal again over its own result changes nothing."""
-        episodes = {r["episode_id"]: r for r in self._read_catalog(EPISODES_REL, schemas.EPISODE).to_pylist()}
+        input path), so applying the journal again over its own result changes nothing.
+
+        The episodes stay an Arrow table (sorted by id): only the few journal and upserted rows become
+        Python objects, so a catalog of 100,000 episodes is merged without building 100,000 dicts."""
+        catalog = self._read_catalog(EPISODES_REL, schemas.EPISODE, columns)
         failures: dict[str, list[dict]] = {}  # by input path
         for f in self._read_catalog(FAILURES_REL, schemas.FAILURE).to_pylist():
             failures.setdefault(f["input_path"], []).append(f)
-        episodes_changed = failures_changed = False
+        failures_changed = False
 
         def forget(input_path: str) -> None:
             nonlocal failures_changed
@@ -287,40 +304,47 @@ class Workspace:
             failures[row["input_path"]] = [row]
             failures_changed = True
 
+        upserts: dict[str, dict] = {}
         pending = self._pending()
         for _, kind, row, input_path in pending:
             if kind == "episode":
-                episodes[row["episode_id"]] = row
-                episodes_changed = True
+                upserts[row["episode_id"]] = row
                 forget(input_path)
             else:
                 fail(row)
         for input_path in succeeded_inputs:
             forget(input_path)
         for row in rows:
-            episodes[row["episode_id"]] = row
-            episodes_changed = True
+            upserts[row["episode_id"]] = row
         for row in failed:
             fail(row)
-        ordered = [episodes[k] for k in sorted(episodes)]
+        episodes = catalog
+        if upserts:
+            kept = catalog.filter(pc.invert(pc.is_in(catalog.column("episode_id"), pa.array(list(upserts)))))
+            added = pa.Table.from_pylist(list(upserts.values()), schema=schemas.EPISODE)
+            added = added.select(columns) if columns is not None else added
+            episodes = pa.concat_tables([kept, added]).sort_by("episode_id")
         flat = sorted(
             (f for group in failures.values() for f in group),
             key=lambda f: (f["episode_id"] or "", f["input_path"] or ""),
         )
-        return ordered, flat, episodes_changed, failures_changed, [rel for rel, *_ in pending]
+        return episodes, flat, bool(upserts), failures_changed, [rel for rel, *_ in pending]
 
-    def episodes(self) -> pa.Table:
-        """Every catalogued episode, sorted by id (journal entries of a running or killed ingest included)."""
-        rows, *_ = self._merged()
-        return pa.Table.from_pylist(rows, schema=schemas.EPISODE)
+    def episodes(self, columns: list[str] | None = None) -> pa.Table:
+        """Every catalogued episode, sorted by id (journal entries of a running or killed ingest included);
+        `columns`: only those (with episode_id), read from the file and nothing else."""
+        if columns is None:
+            table, *_ = self._merged()
+            return table
+        return self._merged_columns(list(dict.fromkeys(["episode_id", *columns])))
 
     def failures(self) -> pa.Table:
         _, rows, *_ = self._merged()
         return pa.Table.from_pylist(rows, schema=schemas.FAILURE)
 
     def known_hashes(self) -> dict[str, str]:
-        table = self.episodes().select(["episode_id", "content_hash"]).to_pylist()
-        return {r["episode_id"]: r["content_hash"] for r in table}
+        table = self.episodes().select(["episode_id", "content_hash"])
+        return dict(zip(table.column("episode_id").to_pylist(), table.column("content_hash").to_pylist()))
 
     def compact(
         self, *, rows: Iterable[dict] = (), failed: Iterable[dict] = (), succeeded_inputs: Iterable[str] = ()
@@ -333,7 +357,7 @@ class Workspace:
                 rows=rows, failed=failed, succeeded_inputs=succeeded_inputs
             )
             if episodes_changed:
-                self.storage.write_table(pa.Table.from_pylist(episodes, schema=schemas.EPISODE), EPISODES_REL)
+                self.storage.write_table(episodes, EPISODES_REL)
             if failures_changed:
                 self.storage.write_table(pa.Table.from_pylist(failures, schema=schemas.FAILURE), FAILURES_REL)
             for rel in pending:

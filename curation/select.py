@@ -169,6 +169,11 @@ def _short(text: str, limit: int = 60) -> str:
 # -- catalog refresh --------------------------------------------------------------------------------
 
 
+# Every catalog column curation reads and --where may name: all but the per-camera records (media
+# facts and image histograms, ≈ 15 kB an episode), which would be most of a 100,000-episode catalog.
+CURATED_COLUMNS = [name for name in schemas.EPISODE.names if name != "cameras"]
+
+
 @dataclass
 class Refresh:
     requality: int = 0
@@ -179,20 +184,36 @@ def refresh_catalog(
     ws: Workspace, lexicon: Lexicon, embedder: Embedder, *, retag: bool = False, recompute_quality: bool = False
 ) -> tuple[pa.Table, Refresh]:
     """The catalog with up-to-date curation columns (changed rows written back)."""
-    rows = ws.episodes().to_pylist()
-    if not rows:
+    catalog = ws.episodes(columns=CURATED_COLUMNS)
+    if catalog.num_rows == 0:
         raise CurationError(f"{ws.episodes_path}: no episodes to curate (run `activescale ingest` first)")
     done = Refresh()
-    changed: dict[str, dict] = {}
     min_frames = window_frames()
-    for row in rows:
-        if recompute_quality or row.get("clips") is None or row.get("clip_min_frames") != min_frames:
+    tagger = tagger_name(lexicon)
+    # Only rows that need work become Python objects: a catalog of 100,000 curated episodes is read,
+    # not converted (the whole pass stays in Arrow).
+    n = catalog.num_rows
+    requality = np.ones(n, bool) if recompute_quality else (
+        pc.is_null(catalog.column("clips")).to_numpy(zero_copy_only=False)
+        | ~pc.fill_null(pc.equal(catalog.column("clip_min_frames"), min_frames), False).to_numpy(zero_copy_only=False)
+    )  # fmt: skip
+    stale_tags = np.ones(n, bool) if retag else ~pc.fill_null(
+        pc.equal(catalog.column("tagger"), tagger), False
+    ).to_numpy(zero_copy_only=False)  # fmt: skip
+    todo = np.flatnonzero(requality | stale_tags)
+    if not len(todo):
+        return catalog, done
+    ids = catalog.column("episode_id").take(pa.array(todo))
+    full = ws.episodes()  # rows written back must be whole
+    rows = full.filter(pc.is_in(full.column("episode_id"), ids)).to_pylist()
+    changed: dict[str, dict] = {}
+    for row, needs_quality in zip(rows, requality[todo]):
+        if needs_quality:
             with ws.local_path(row["frames_path"]) as frames:
                 row.update(quality_from_frames(frames, row))
             changed[row["episode_id"]] = row
             done.requality += 1
-    tagger = tagger_name(lexicon)
-    stale = [row for row in rows if retag or row.get("tagger") != tagger]
+    stale = [row for row, needs_tags in zip(rows, stale_tags[todo]) if needs_tags]
     if stale:
         texts = [EpisodeText.of(r.get("scene_text"), r.get("task"), r.get("subtasks")) for r in stale]
         try:
@@ -203,9 +224,8 @@ def refresh_catalog(
             row.update(result.catalog_fields(tagger))
             changed[row["episode_id"]] = row
         done.retagged = len(stale)
-    if changed:
-        ws.upsert_episodes(changed.values())
-    return pa.Table.from_pylist(rows, schema=schemas.EPISODE), done
+    ws.upsert_episodes(changed.values())
+    return ws.episodes(columns=CURATED_COLUMNS), done
 
 
 # -- candidates and checks --------------------------------------------------------------------------
@@ -423,7 +443,12 @@ def curate(
     candidates = evaluate(candidate_clips(catalog), presets, filters, where)
 
     kept = candidates.filter(pl.col("kept"))
-    episodes = {r["episode_id"]: r for r in catalog.to_pylist()}
+    kept_ids = pa.array(kept.get_column("episode_id").unique().to_list(), pa.string())
+    text_columns = catalog.select(["episode_id", "task", "subtasks"])
+    episodes = {
+        r["episode_id"]: r
+        for r in text_columns.filter(pc.is_in(text_columns.column("episode_id"), kept_ids)).to_pylist()
+    }
     rows = kept.select(
         ["episode_id", "clip_start", "clip_end", "embodiment", "tag_reasons", "clip_camera_valid_fraction",
          "clip_max_camera_position_jump_m", "clip_max_camera_rotation_jump_rad", "clip_wrist_coverage"]

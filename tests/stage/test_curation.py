@@ -435,3 +435,48 @@ def test_export_of_a_selection_holds_exactly_its_clips(workspace, tmp_path):
     first_of_second = human[0]["clip_end"] - human[0]["clip_start"]
     np.testing.assert_allclose(ds[first_of_second]["observation.state"].numpy(), state[second["clip_start"]], atol=1e-6)
     assert cli(["export", "lerobot", "--check", str(out / "hh")]) == 0
+
+
+def test_a_large_catalog_gives_the_replicated_selection_without_building_rows(workspace, tmp_path, monkeypatch):
+    """5,000 episodes (the fixture's 7, copied under new ids): `--filter indoor-household` and a --where
+    query select exactly the copies of what they select on the 7, and curation reads no camera records
+    (≈ 15 kB an episode). bench/curate.py times 100,000."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    import curation.select as select
+
+    assert cli(["curate", "--workspace", str(workspace.root), "--filter", "indoor-household", "--name", "small"]) == 0
+    small = _selection(workspace, "small")
+    catalog = workspace.episodes()
+    copies = 5000 // catalog.num_rows + 1
+    big_root = tmp_path / "big"
+    (big_root / "catalog").mkdir(parents=True)
+    ids = catalog.column("episode_id")
+    parts = [
+        catalog.set_column(0, "episode_id", pc.binary_join_element_wise(ids, pa.scalar(f"~{c:04d}"), ""))
+        for c in range(copies)
+    ]
+    pq.write_table(pa.concat_tables(parts).sort_by("episode_id"), big_root / "catalog" / "episodes.parquet")
+    (big_root / "cache").mkdir()
+    if (workspace.root / "cache").is_dir():  # the texts are the same: their embeddings too
+        for f in (workspace.root / "cache").iterdir():
+            (big_root / "cache" / f.name).write_bytes(f.read_bytes())
+    reads = []
+    original = Workspace.episodes
+    monkeypatch.setattr(
+        Workspace, "episodes", lambda self, columns=None: reads.append(columns) or original(self, columns)
+    )
+    assert cli(["curate", "--workspace", str(big_root), "--filter", "indoor-household", "--name", "big"]) == 0
+    monkeypatch.undo()
+    assert reads and all(c == select.CURATED_COLUMNS for c in reads)  # never the camera records
+    big = pq.read_table(big_root / "selections" / "big.parquet").to_pylist()
+    want = sorted((r["episode_id"] + f"~{c:04d}", r["clip_start"], r["clip_end"]) for r in small for c in range(copies))
+    assert sorted((r["episode_id"], r["clip_start"], r["clip_end"]) for r in big) == want
+    assert sorted(r["reasons"][0] for r in big) == sorted(r["reasons"][0] for r in small for _ in range(copies))
+    assert "cameras" not in select.CURATED_COLUMNS
+    where = "source = 'egolive' AND clip_duration_s > 4"
+    assert cli(["curate", "--workspace", str(big_root), "--where", where, "--name", "w", "--no-priority"]) == 0
+    kept = pq.read_table(big_root / "selections" / "w.parquet").column("episode_id").to_pylist()
+    assert cli(["curate", "--workspace", str(workspace.root), "--where", where, "--name", "w", "--no-priority"]) == 0
+    assert len(kept) == len(_selection(workspace, "w")) * copies
