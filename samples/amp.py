@@ -79,6 +79,7 @@ class SampleSpec:
     start_ns: int = 1_700_000_000 * NS
     jpeg_quality: int = 90
     faults: frozenset[str] = field(default_factory=frozenset)
+    scene: str = "textured"  # or "smooth": gradients and soft moving blobs, cheap to encode (as many real rooms)
 
 
 class SceneRenderer:
@@ -112,6 +113,29 @@ class SceneRenderer:
             cv2.circle(img, (cx, cy), 30 + 10 * i, colour, -1, lineType=cv2.LINE_AA)
         cv2.putText(img, f"{t:7.3f}s", (10, self.h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 2)
         return img
+
+
+class SmoothRenderer:
+    """Frames of smooth gradients and soft blobs drifting slowly: what an encoder finds easy.
+    Rendered at a quarter of the size and scaled up (smooth content loses nothing)."""
+
+    def __init__(self, role_seed: int, width: int, height: int) -> None:
+        rng = np.random.default_rng(role_seed)
+        self.w, self.h = width, height
+        h, w = max(1, height // 4), max(1, width // 4)
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+        self.base = np.stack([xx / w * 180 + 40, yy / h * 160 + 50, (xx + yy) / (w + h) * 120 + 60], -1)
+        self.colours = rng.integers(60, 220, (2, 3)).astype(np.float32)
+        self.yy, self.xx, self.small = yy, xx, (w, h)
+
+    def frame(self, t: float, k: int) -> np.ndarray:
+        img = self.base.copy()
+        w, h = self.small
+        for i, colour in enumerate(self.colours):
+            cx, cy = w * (0.5 + 0.25 * np.sin(0.2 * t + 2 * i)), h * (0.5 + 0.2 * np.cos(0.15 * t + i))
+            blob = np.exp(-((self.xx - cx) ** 2 + (self.yy - cy) ** 2) / (2 * (10.0 + 4 * i) ** 2))[..., None]
+            img = img * (1 - 0.6 * blob) + colour * 0.6 * blob
+        return cv2.resize(np.clip(img, 0, 255).astype(np.uint8), (self.w, self.h), interpolation=cv2.INTER_LINEAR)
 
 
 class _Sink:
@@ -236,7 +260,7 @@ def write_sample_bag(path: str | Path, fmt: str = "ros1", spec: SampleSpec = Sam
     }
     conns = {role: sink.connection(TOPICS[role], role_types[role]) for role in stamps}
     renderers = {
-        c: SceneRenderer(spec.seed * 10 + i, spec.width, spec.height)
+        c: (SmoothRenderer if spec.scene == "smooth" else SceneRenderer)(spec.seed * 10 + i, spec.width, spec.height)
         for i, c in enumerate(("front", "left_wrist", "right_wrist"))
     }
     scale = spec.width / 640

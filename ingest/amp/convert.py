@@ -217,11 +217,13 @@ def _read_pass1(reader: AnyReader, conns: dict, rig: Rig) -> dict[str, _Stream]:
                 if not s.info:  # intrinsics come from the first CameraInfo
                     s.info.append(m.camera_info(reader.deserialize(raw, conn.msgtype)))
                 continue
+            if role in image_roles:  # the stamp only: read from the header bytes, the image is decoded in pass 2
+                stamp = m.raw_header_stamp_ns(raw, reader.is2)
+                s.append(stamp if stamp > 0 else int(log_ns))
+                continue
             msg = reader.deserialize(raw, conn.msgtype)
             stamp = m.message_time_ns(msg, log_ns, rig.time_source)
-            if role in image_roles:
-                s.append(stamp)
-            elif role == "base":
+            if role == "base":
                 s.append(stamp, m.base_velocity(msg, conn.msgtype))
             else:
                 try:

@@ -4,6 +4,7 @@ ROS 1 types come out of rosbags with ROS 2 names but ROS 1 field names (`D`, `K`
 are accepted.
 """
 
+import struct
 from dataclasses import dataclass
 
 import cv2
@@ -31,6 +32,20 @@ def header_stamp_ns(msg) -> int:
     if header is None:
         return 0
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def raw_header_stamp_ns(raw: bytes, ros2: bool) -> int:
+    """The std_msgs/Header stamp of a serialized message that begins with a header (Image,
+    CompressedImage, CameraInfo), read from its bytes without deserializing the payload.
+
+    ROS 1: seq (uint32), then stamp sec, nsec (uint32, little endian). ROS 2 CDR: a 4-byte
+    encapsulation header (its second byte 1 = little endian), then stamp sec (int32), nanosec (uint32)."""
+    if ros2:
+        order = "<" if raw[1] & 1 else ">"
+        sec, nsec = struct.unpack_from(f"{order}iI", raw, 4)
+    else:
+        sec, nsec = struct.unpack_from("<II", raw, 4)
+    return int(sec) * 1_000_000_000 + int(nsec)
 
 
 def message_time_ns(msg, log_time_ns: int, time_source: str) -> int:

@@ -9,6 +9,7 @@ import shutil
 from pathlib import Path
 
 import pyarrow.parquet as pq
+import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import StoragePlugin
@@ -139,3 +140,20 @@ def test_real_bags_of_other_projects_each_fail_alone_naming_what_they_hold(tmp_p
     with open_bag(multiple) as reader:  # the three files' messages, in time order
         stamps = [t for _, t, _ in reader.messages()]
     assert len(stamps) == 1324 + 1324 + 529 and stamps == sorted(stamps)
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "ros2-mcap", "ros2-sqlite", "mcap"])
+def test_image_stamps_read_from_header_bytes_equal_the_deserialized_headers(tmp_path, fmt):
+    """Pass 1 reads each image's stamp from its first bytes (no payload deserialization)."""
+    from ingest.amp.messages import header_stamp_ns, raw_header_stamp_ns
+
+    name = {"ros1": "b.bag", "mcap": "b.mcap"}.get(fmt, "b")
+    for image in ("jpeg", "rgb8"):
+        bag = write_sample_bag(tmp_path / image / name, fmt, SampleSpec(duration_s=0.5, image=image))
+        with open_bag(bag) as reader:
+            conns = [c for c in reader.connections if c.msgtype.endswith(("Image", "CameraInfo"))]
+            stamps = [
+                (raw_header_stamp_ns(raw, reader.is2), header_stamp_ns(reader.deserialize(raw, c.msgtype)))
+                for c, _, raw in reader.messages(connections=conns)
+            ]
+        assert len(stamps) > 30 and all(a == b > 0 for a, b in stamps)
