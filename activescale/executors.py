@@ -32,6 +32,7 @@ from typing import Any
 from tqdm import tqdm
 
 from core.errors import ActivescaleError
+from core.video import CORES_PER_TASK_ENV
 
 EXECUTORS = ("local", "ray")
 
@@ -150,9 +151,17 @@ class WorkerDiedError(ActivescaleError):
     """The process running a job died (killed by the OS, out of memory, a crash in native code)."""
 
 
-def _die_with_parent() -> None:
+def _call_with_cores(stage: Callable, job: Any, cores: int):
+    """`_call` in a task that may use `cores` cores (its encoders size their threads by it)."""
+    os.environ[CORES_PER_TASK_ENV] = str(cores)
+    return _call(stage, job)
+
+
+def _die_with_parent(cores: int | None = None) -> None:
     """Pool worker initializer: on Linux the kernel kills the worker when the driver dies (even by
-    SIGKILL), so a killed run leaves no workers behind."""
+    SIGKILL), so a killed run leaves no workers behind. `cores`: the worker's share of the machine."""
+    if cores is not None:
+        os.environ[CORES_PER_TASK_ENV] = str(cores)
     if sys.platform.startswith("linux"):
         import ctypes
         import signal
@@ -179,7 +188,12 @@ def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, 
         alone = bool(suspects)
         source, width = (suspects, 1) if alone else (queue, workers)
         # spawn: workers must not inherit threads (encoders) or locks from the parent.
-        pool = ProcessPoolExecutor(max_workers=width, mp_context=get_context("spawn"), initializer=_die_with_parent)
+        pool = ProcessPoolExecutor(
+            max_workers=width,
+            mp_context=get_context("spawn"),
+            initializer=_die_with_parent,
+            initargs=(max(1, default_workers() // width),),
+        )
         pending: dict = {}
         finished = False
         try:
@@ -293,7 +307,8 @@ def _run_ray(stage, jobs: list, workers: int | None, options: RayOptions, desc: 
         else:
             slots = local_workers
         window = 2 * max(1, slots)  # enough queued that no CPU idles between tasks, never all jobs at once
-        task = ray.remote(_call).options(
+        cores = max(1, math.ceil(options.task_cpus))
+        task = ray.remote(_call_with_cores).options(
             num_cpus=options.task_cpus,
             memory=options.task_memory,
             max_retries=options.max_retries,
@@ -302,7 +317,7 @@ def _run_ray(stage, jobs: list, workers: int | None, options: RayOptions, desc: 
         todo = iter(jobs)
         while True:
             for job in todo:
-                pending[task.remote(stage, job)] = job
+                pending[task.remote(stage, job, cores)] = job
                 if len(pending) >= window:
                     break
             if not pending:

@@ -69,6 +69,18 @@ CODECS: dict[str, VideoCodec] = {
 }
 
 
+CORES_PER_TASK_ENV = "ACTIVESCALE_CORES_PER_TASK"  # set by the executors for each task they run
+
+
+def cores_per_task() -> int:
+    """The cores one episode's work may use: what the executor gave the task (pool workers share the
+    machine, a Ray task has its --ray-task-cpus), else every core this process may run on."""
+    try:
+        return max(1, int(os.environ[CORES_PER_TASK_ENV]))
+    except (KeyError, ValueError):
+        return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
 def codec_by_name(name: str) -> VideoCodec:
     try:
         return CODECS[name]
@@ -93,13 +105,21 @@ class StreamEncoder:
         fps: int,
         codec: VideoCodec,
         queue_size: int = 8,
+        threads: int | None = None,
     ) -> None:
         self.path = Path(path)
         self.frames_written = 0
         self._fps = fps
+        options = codec.options()
+        if threads is not None and codec.encoder == "libsvtav1":
+            # SVT-AV1 starts threads for every core by default; encoders running side by side (three
+            # cameras, pool workers) then oversubscribe the machine (≈10 % slower on 2 cores). Its
+            # output does not depend on the thread count (tests/unit/test_video_determinism.py).
+            params = [p for p in options.get("svtav1-params", "").split(":") if p and not p.startswith("lp=")]
+            options["svtav1-params"] = ":".join([*params, f"lp={max(1, int(threads))}"])
         try:
             self._container = av.open(str(self.path), "w")
-            self._stream = self._container.add_stream(codec.encoder, rate=fps, options=codec.options())
+            self._stream = self._container.add_stream(codec.encoder, rate=fps, options=options)
         except (av.FFmpegError, ValueError) as exc:
             raise VideoError(f"{self.path}: cannot open encoder {codec.encoder}: {exc}") from exc
         self._stream.width = width

@@ -18,7 +18,7 @@ from rosbags.highlevel import AnyReader
 import schemas
 from core import __version__
 from core.tags import tag_episode
-from core.video import StreamEncoder, VideoError, codec_by_name, media_facts
+from core.video import StreamEncoder, VideoError, codec_by_name, cores_per_task, media_facts
 from core.workspace import Workspace
 from ingest.amp import AmpJob
 from ingest.amp import messages as m
@@ -439,11 +439,12 @@ def _encode_cameras(
     seen = dict.fromkeys(schemas.CAMERA_ROLES, 0)
     role_of = {_key(c): r for r in schemas.CAMERA_ROLES for c in conns[r]}
     encoders: dict[str, StreamEncoder] = {}
+    threads = max(1, cores_per_task() // len(schemas.CAMERA_ROLES))  # the three cameras encode side by side
     try:
         for role in schemas.CAMERA_ROLES:
             cam = intrinsics[role]
             encoders[role] = StreamEncoder(
-                media_tmp / f"{role}.mp4", cam.width, cam.height, rig.fps, codec, queue_size=32
+                media_tmp / f"{role}.mp4", cam.width, cam.height, rig.fps, codec, queue_size=32, threads=threads
             )
         image_conns = [c for r in schemas.CAMERA_ROLES for c in conns[r]]
         try:

@@ -28,7 +28,7 @@ import zarr
 from zarr.errors import UnstableSpecificationWarning
 
 import schemas
-from core.video import StreamEncoder, codec_by_name
+from core.video import StreamEncoder, codec_by_name, cores_per_task
 from core.workspace import Workspace
 from ingest.common import (
     CameraFile,
@@ -216,7 +216,7 @@ def _decode(blob: bytes, frame: int, size: tuple[int, int]) -> tuple[np.ndarray,
 
 def _encode_front(images, path: Path, n: int, size: tuple[int, int], fps: int, codec: str, dest: Path) -> None:
     """Stream the first n JPEGs into dest: blocks of blobs are read, decoded on the encoder thread."""
-    enc = StreamEncoder(dest, size[1], size[0], fps, codec_by_name(codec), queue_size=32)
+    enc = StreamEncoder(dest, size[1], size[0], fps, codec_by_name(codec), queue_size=32, threads=cores_per_task())
     try:
         for start in range(0, n, READ_BLOCK):
             block = _read(images, IMAGE_KEY, slice(start, min(n, start + READ_BLOCK)), path)

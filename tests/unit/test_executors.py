@@ -68,3 +68,14 @@ def _alive(pid: int) -> bool:
             return f.read().split()[2] != "Z"  # a zombie has exited
     except FileNotFoundError:
         return False
+
+
+def _cores_seen(_job):
+    from core.video import cores_per_task
+
+    return cores_per_task()
+
+
+def test_pool_workers_are_given_their_share_of_the_cores():
+    results = [r for _, r, err in executors.run(_cores_seen, range(4), workers=2, progress=False) if err is None]
+    assert results == [max(1, executors.default_workers() // 2)] * 4

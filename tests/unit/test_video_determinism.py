@@ -40,3 +40,28 @@ def test_unpinned_x264_would_differ(tmp_path):
     """Why h264 pins its threads: left to follow the cores, x264 writes different bytes."""
     codec = dataclasses.replace(codec_by_name("h264"), extra={})
     assert encoded_sha(tmp_path, codec, CORES[:1]) != encoded_sha(tmp_path, codec, CORES[:2])
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_sized_svt_threads_write_the_same_bytes(tmp_path, threads):
+    """Encoders sized to their task's share of the cores (`threads`) write what an unsized one does."""
+    rng = np.random.default_rng(1)
+    frames = [np.clip(rng.normal(128, 50, (96, 128, 3)), 0, 255).astype(np.uint8) for _ in range(12)]
+    digests = []
+    for name, sized in (("free", None), ("sized", threads)):
+        out = tmp_path / f"{name}.mp4"
+        encoder = StreamEncoder(out, 128, 96, 30, codec_by_name("av1"), threads=sized)
+        for frame in frames:
+            encoder.write(frame)
+        encoder.close()
+        digests.append(hashlib.sha256(out.read_bytes()).hexdigest())
+    assert digests[0] == digests[1]
+
+
+def test_executors_tell_each_task_its_share_of_the_cores(monkeypatch):
+    from core.video import CORES_PER_TASK_ENV, cores_per_task
+
+    monkeypatch.setenv(CORES_PER_TASK_ENV, "3")
+    assert cores_per_task() == 3
+    monkeypatch.setenv(CORES_PER_TASK_ENV, "not a number")
+    assert cores_per_task() == len(os.sched_getaffinity(0))
