@@ -70,7 +70,7 @@ def run_ingest(
     check_reachable(workspace, jobs, workers, executor)
     summary = IngestSummary()
     journal = workspace.journal()
-    last_compact = time.monotonic()
+    last_compact, compact_took = time.monotonic(), 0.0
     results = executors.run(
         ingest_episode,
         jobs,
@@ -99,9 +99,13 @@ def run_ingest(
         else:
             journal.episode(outcome.episode, job.input_path)
             summary.ingested.append(job.episode_id)
-        if time.monotonic() - last_compact > COMPACT_EVERY_S:
+        # Compactions rewrite the catalog: on a large one each takes seconds, so the interval grows to
+        # ten times the last one's duration (≤ 10 % of the run), never below COMPACT_EVERY_S.
+        if time.monotonic() - last_compact > max(COMPACT_EVERY_S, 10 * compact_took):
+            began = time.monotonic()
             journal.compact()
             last_compact = time.monotonic()
+            compact_took = last_compact - began
     journal.compact(always=True)
     return summary
 

@@ -19,6 +19,7 @@ from collections.abc import Iterable
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
@@ -89,6 +90,27 @@ def workspace_root(path: str | os.PathLike | None) -> Path:
 
 
 # Local-path helpers (kept for callers that write local files); workspace code uses `Storage`.
+
+
+def _upserted(catalog: pa.Table, upserts: dict[str, dict], columns: list[str] | None) -> pa.Table:
+    """`catalog` (sorted by episode id) with `upserts` put in their places, as slices of the table read
+    (no copy of it: a catalog of 100,000 episodes is ≈1.5 GB in memory) interleaved with the new rows."""
+    new_ids = sorted(upserts)
+    added = pa.Table.from_pylist([upserts[i] for i in new_ids], schema=schemas.EPISODE)
+    added = added.select(columns) if columns is not None else added
+    ids = np.asarray(catalog.column("episode_id").to_pylist(), dtype=object)
+    if len(ids) > 1 and not bool(np.all(ids[:-1] < ids[1:])):  # not written by this version: sort it
+        kept = catalog.filter(pc.invert(pc.is_in(catalog.column("episode_id"), pa.array(new_ids))))
+        return pa.concat_tables([kept, added]).sort_by("episode_id")
+    pieces, start = [], 0
+    positions = np.searchsorted(ids, np.asarray(new_ids, dtype=object), side="left") if len(ids) else []
+    for k, (new_id, at) in enumerate(zip(new_ids, positions if len(ids) else [0] * len(new_ids))):
+        at = int(at)
+        pieces.append(catalog.slice(start, at - start))
+        pieces.append(added.slice(k, 1))
+        start = at + (1 if at < len(ids) and ids[at] == new_id else 0)  # the old row of that id is replaced
+    pieces.append(catalog.slice(start))
+    return pa.concat_tables(pieces)
 
 
 def atomic_write_table(table: pa.Table, path: Path) -> None:
@@ -318,12 +340,7 @@ class Workspace:
             upserts[row["episode_id"]] = row
         for row in failed:
             fail(row)
-        episodes = catalog
-        if upserts:
-            kept = catalog.filter(pc.invert(pc.is_in(catalog.column("episode_id"), pa.array(list(upserts)))))
-            added = pa.Table.from_pylist(list(upserts.values()), schema=schemas.EPISODE)
-            added = added.select(columns) if columns is not None else added
-            episodes = pa.concat_tables([kept, added]).sort_by("episode_id")
+        episodes = _upserted(catalog, upserts, columns) if upserts else catalog
         flat = sorted(
             (f for group in failures.values() for f in group),
             key=lambda f: (f["episode_id"] or "", f["input_path"] or ""),
@@ -343,7 +360,7 @@ class Workspace:
         return pa.Table.from_pylist(rows, schema=schemas.FAILURE)
 
     def known_hashes(self) -> dict[str, str]:
-        table = self.episodes().select(["episode_id", "content_hash"])
+        table = self.episodes(columns=["content_hash"])  # two columns: cheap on a catalog of any size
         return dict(zip(table.column("episode_id").to_pylist(), table.column("content_hash").to_pylist()))
 
     def compact(
