@@ -31,6 +31,7 @@ from core.storage import Storage, StorageError, is_uri, local_staged_dir
 DEFAULT_WORKSPACE = "workspace"
 EPISODES_REL = "catalog/episodes.parquet"
 FAILURES_REL = "catalog/failures.parquet"
+CATALOG_ROW_GROUP = 4096
 PENDING_REL = "catalog/pending"
 _INPUT_KEY = b"activescale.input_path"
 _ID_PART = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,199}$")
@@ -374,7 +375,8 @@ class Workspace:
                 rows=rows, failed=failed, succeeded_inputs=succeeded_inputs
             )
             if episodes_changed:
-                self.storage.write_table(episodes, EPISODES_REL)
+                # row groups of a few thousand rows: the writer never holds a whole large catalog encoded
+                self.storage.write_table(episodes, EPISODES_REL, row_group_size=CATALOG_ROW_GROUP)
             if failures_changed:
                 self.storage.write_table(pa.Table.from_pylist(failures, schema=schemas.FAILURE), FAILURES_REL)
             for rel in pending:

@@ -55,7 +55,9 @@ CAMERA = pa.struct(
         # Measured when the mp4 enters the workspace (core.video.media_facts), so export decodes nothing:
         ("media_bytes", pa.int64()),  # file size then; a different size now means the file changed
         ("timestamps_on_grid", pa.bool_()),  # frame k at k/fps from 0: linkable into a shard as it is
-        ("image_histogram", pa.list_(pa.int64())),  # [3 × 256] RGB pixel counts of the sampled frames
+        # [3 × 256] RGB pixel counts of the sampled frames (≤ 6 × 160×120 per level: int32 holds them; a
+        # catalog written with int64 reads cast). Most of a catalog row: 3 cameras × 3 kB.
+        ("image_histogram", pa.list_(pa.int32())),
         ("image_histogram_frames", pa.int32()),  # how many frames were sampled
     ]
 )
