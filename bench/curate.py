@@ -15,27 +15,18 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.append(str(ROOT / "bench"))
+
+from export_memory import peak_rss_of  # noqa: E402
 
 QUERIES = {
     "indoor-household": ["--filter", "indoor-household"],
     "where": ["--filter", "valid", "--where", "source = 'egoverse' AND clip_duration_s > 2", "--name", "where"],
 }
-
-
-def timed(cmd: list[str]) -> tuple[float, float]:
-    t0 = time.perf_counter()
-    proc = subprocess.run(
-        ["/usr/bin/time", "-f", "%M", *cmd], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
-    )
-    wall = time.perf_counter() - t0
-    if proc.returncode not in (0, 1):
-        raise RuntimeError(proc.stderr.decode()[-2000:])
-    return wall, int(proc.stderr.decode().strip().splitlines()[-1]) / 1024  # MiB
 
 
 def main() -> None:
@@ -79,8 +70,8 @@ def main() -> None:
             "catalog_mib_on_disk": round((ws / "catalog/episodes.parquet").stat().st_size / 2**20, 1),
         }
         for name, query in QUERIES.items():
-            wall, rss = timed([activescale, "curate", "--workspace", str(ws), *query])
-            report[name] = {"wall_s": round(wall, 2), "peak_rss_mib": round(rss, 1)}
+            wall, rss = peak_rss_of([activescale, "curate", "--workspace", str(ws), *query])
+            report[name] = {"wall_s": round(wall, 2), "peak_rss_mib": round(rss / 2**20, 1)}
     print(json.dumps(report, indent=1))
 
 

@@ -59,7 +59,7 @@ def _make_robot(root: Path, unique: int, sizes: list[int]) -> dict[int, Path]:
     return {size: scaled_release(base, root / f"robot-{size}", size // unique) for size in sizes}
 
 
-def _peak_rss_of(cmd: list[str]) -> tuple[float, int]:
+def peak_rss_of(cmd: list[str]) -> tuple[float, int]:
     """Wall seconds and peak RSS (bytes) of one command, measured by GNU time (`/usr/bin/time -f %M`).
 
     Not `wait4` from this process: a child exec'd from a fork inherits the parent's resident size as
@@ -113,7 +113,7 @@ def run(n: int, unique: int) -> dict:
                 args = ["ingest", source, str(path), "--workspace", str(ws), "--workers", "2", "--no-progress"]
                 assert cli(args) == 0
                 out = tmp / f"export-{source}-{size}"
-                wall, rss = _peak_rss_of(
+                wall, rss = peak_rss_of(
                     [
                         str(Path(sys.executable).with_name("activescale")),
                         "export",

@@ -174,13 +174,7 @@ def _values(rows, key: str) -> tuple[np.ndarray, np.ndarray | None]:
 
 def _recompute(rows, key: str) -> tuple[dict, list[int] | None]:
     """`key`'s statistics over `rows` (a DataFrame of the shard's data), masked values excluded."""
-    column = rows[key].to_numpy()
-    values = np.stack(column).astype(np.float64) if column.dtype == object else column.astype(np.float64)
-    mask_key = schemas.EXPORT_VALIDITY.get(key)
-    if mask_key is None:
-        return feature_stats(values)
-    flags = rows[mask_key].to_numpy()
-    return feature_stats(values, np.stack(flags).astype(bool) if flags.dtype == object else flags.astype(bool))
+    return feature_stats(*_values(rows, key))
 
 
 def _stats_notes(shard: Path) -> dict:

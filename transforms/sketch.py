@@ -88,12 +88,16 @@ class StreamingStats:
         if self.digests[j] is None and len(self.held[j]) + len(values) <= EXACT_LIMIT:
             self.held[j] = np.concatenate([self.held[j], values])
             return
+        self._digest(j).update(np.ascontiguousarray(values, dtype=np.float64))
+
+    def _digest(self, j: int):
+        """Dimension j's t-digest, made from the values held so far the first time it is needed."""
         if self.digests[j] is None:
             self.digests[j] = _digest()
             if len(self.held[j]):
                 self.digests[j].update(self.held[j])
             self.held[j] = None
-        self.digests[j].update(np.ascontiguousarray(values, dtype=np.float64))
+        return self.digests[j]
 
     def _merge_moments(self, j: int, n: int, mean: float, m2: float, low: float, high: float) -> None:
         na = int(self.count[j])
@@ -116,12 +120,7 @@ class StreamingStats:
             if other.digests[j] is None:
                 self._add_values(j, other.held[j])
                 continue
-            if self.digests[j] is None:
-                self.digests[j] = _digest()
-                if len(self.held[j]):
-                    self.digests[j].update(self.held[j])
-                self.held[j] = None
-            self.digests[j].merge(other.digests[j])
+            self._digest(j).merge(other.digests[j])
         return self
 
     def method(self) -> str:
