@@ -103,7 +103,22 @@ def open_bag(path: Path) -> Iterator[AnyReader]:
         reader.open()
     except (AnyReaderError, Exception) as exc:  # rosbags raises several unrelated types
         raise BagReadError(f"cannot open bag: {type(exc).__name__}: {exc}", path=str(path)) from exc
+    reader.typestore = _shared_typestore(reader.typestore)
     try:
         yield reader
     finally:
         reader.close()
+
+
+_TYPESTORES: dict[str, object] = {}  # the message types a bag embeds → one typestore per process
+
+
+def _shared_typestore(typestore):
+    """The typestore of an earlier bag that embeds the same type definitions, else this one.
+
+    rosbags generates each type's deserializer on first use, per typestore, and a reader makes a new
+    typestore for every bag: ≈40 ms of a 3 s bag's ingest. Bags of one rig embed identical types."""
+    key = repr(sorted(typestore.fielddefs.items()))
+    if key not in _TYPESTORES and len(_TYPESTORES) >= 16:
+        _TYPESTORES.pop(next(iter(_TYPESTORES)))
+    return _TYPESTORES.setdefault(key, typestore)

@@ -7,6 +7,7 @@ episode's decoded video is never held in memory.
 """
 
 import hashlib
+from concurrent.futures import ThreadPoolExecutor
 from datetime import UTC, datetime
 from functools import partial
 from pathlib import Path
@@ -470,11 +471,21 @@ def _encode_cameras(
     finally:
         for enc in encoders.values():
             enc.abort()
-    cameras = []
     for role in schemas.CAMERA_ROLES:
         if written[role] != n:
             raise BagReadError(f"{role}: wrote {written[role]} video frames for {n} grid ticks")
-        facts = media_facts(media_tmp / f"{role}.mp4", n, rig.fps)  # checked from the file, not assumed
+    # Checked from the files, not assumed; the three decode side by side (PyAV releases the GIL).
+    with ThreadPoolExecutor(len(schemas.CAMERA_ROLES)) as pool:
+        all_facts = dict(
+            zip(
+                schemas.CAMERA_ROLES,
+                pool.map(lambda role: media_facts(media_tmp / f"{role}.mp4", n, rig.fps), schemas.CAMERA_ROLES),
+                strict=True,
+            )
+        )
+    cameras = []
+    for role in schemas.CAMERA_ROLES:
+        facts = all_facts[role]
         if facts.pop("frame_count") != n:
             raise BagReadError(f"{role}: the encoded mp4 does not hold {n} frames")
         cam = intrinsics[role]
