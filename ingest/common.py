@@ -126,14 +126,23 @@ def check_finite(table: pa.Table) -> None:
             )
 
 
-def _continuous(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+def _continuous(values: np.ndarray, mask: np.ndarray, like: np.ndarray | None = None, like_mask=None) -> np.ndarray:
+    """Each pose block's quaternions sign-continuous along the episode (over its valid rows). With
+    `like` (the state), the action's blocks then take the state's hemisphere: action_t is the pose
+    after state_t, so a window's chunk continues from its state instead of starting at −q."""
     out = np.array(values, dtype=np.float64, copy=True)
     for block in (schemas.LEFT_EE_SLICE, schemas.RIGHT_EE_SLICE, schemas.CAMERA_SLICE):
-        quat = out[:, block.start + 3 : block.stop]
+        q = slice(block.start + 3, block.stop)
+        quat = out[:, q]
         valid = mask[:, block].all(axis=1)
         if valid.any():
             quat[valid] = se3.continuous_quaternions(quat[valid])
-            out[:, block.start + 3 : block.stop] = quat
+            if like is not None:
+                both = valid & like_mask[:, block].all(axis=1)
+                dots = np.einsum("ij,ij->i", quat[both], like[both, q])
+                if both.any() and np.count_nonzero(dots < 0) > both.sum() / 2:
+                    quat[valid] *= -1.0
+            out[:, q] = quat
     return out
 
 
@@ -156,7 +165,7 @@ def frame_table(episode_id: str, ep: EpisodeArrays, schema: pa.Schema, fps: int)
     state_mask = ep.state_mask.astype(bool)
     action_mask = ep.action_mask.astype(bool)
     state = np.where(state_mask, _continuous(ep.state, state_mask), 0.0)
-    action = np.where(action_mask, _continuous(ep.action, action_mask), 0.0)
+    action = np.where(action_mask, _continuous(ep.action, action_mask, state, state_mask), 0.0)
     if ep.camera_pose is None:
         camera_pose, camera_valid = np.zeros((n, schemas.CAMERA_POSE_DIM)), np.zeros(n, dtype=bool)
     else:

@@ -29,7 +29,7 @@ import schemas
 from core.errors import ActivescaleError
 from transforms.balance import BalancedSampler
 from transforms.normalize import MODES, normalize
-from transforms.window import Windows, WindowSpec, earliest_usable, reanchor_windows
+from transforms.window import Windows, WindowSpec, continuous_windows, earliest_usable, reanchor_windows
 
 WRIST_ROLES = ("left_wrist", "right_wrist")
 _F = schemas.EXPORT_FEATURES  # frame-table column -> the shard's LeRobot feature
@@ -327,8 +327,7 @@ class MixtureDataset(torch.utils.data.Dataset):
         )
         reanchor = self.reanchor[shard["name"]]
         world_history = windows.camera_history[0]
-        if reanchor:
-            windows = reanchor_windows(windows)
+        windows = reanchor_windows(windows) if reanchor else continuous_windows(windows)
         anchor_slot, found = earliest_usable(windows.camera_history_valid[0])
         anchor_pose = world_history[anchor_slot, :7] if (reanchor and found) else np.array([0, 0, 0, 0, 0, 0, 1.0])
 

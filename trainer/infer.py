@@ -28,20 +28,34 @@ WARMUP_CHUNKS = 2
 
 
 def to_source_frame(
-    chunk: np.ndarray, stats: dict, norm: str, anchor_pose: np.ndarray | None, mask: np.ndarray | None = None
+    chunk: np.ndarray,
+    stats: dict,
+    norm: str,
+    anchor_pose: np.ndarray | None,
+    mask: np.ndarray | None = None,
+    state: np.ndarray | None = None,
+    state_mask: np.ndarray | None = None,
 ) -> np.ndarray:
-    """A normalized `[K, 23]` chunk → de-normalized, unit quaternions, and (human) world-frame poses.
-    Only the source's supervised dimensions (and `mask`, if given) are mapped between frames."""
+    """A normalized `[K, 23]` chunk → de-normalized, unit quaternions sign-continuous along the chunk
+    (from `state`'s, the de-normalized state it was predicted from, where given), grippers within
+    [0, 1], and (human) world-frame poses. Only the source's supervised dimensions (and `mask`, if
+    given) are mapped between frames."""
     action = unnormalize(chunk, stats, norm)
     supervised = np.asarray(stats["count"]) > 0
     valid = np.broadcast_to(supervised, action.shape) if mask is None else mask & supervised
     for block in POSE_BLOCKS:
         if supervised[block].all():
-            q = action[:, block][:, 3:7]
-            action[:, block.start + 3 : block.stop] = q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-9)
+            q = slice(block.start + 3, block.stop)
+            quat = action[:, q] / np.maximum(np.linalg.norm(action[:, q], axis=-1, keepdims=True), 1e-9)
+            has_state = state is not None and (state_mask is None or bool(state_mask[block].all()))
+            reference = state[None, q] if has_state else None
+            action[:, q] = se3.continuous_sequences(
+                quat[None], valid[None, :, block].all(axis=-1), reference, np.ones(1, dtype=bool)
+            )[0]
+    grippers = [schemas.LEFT_GRIPPER, schemas.RIGHT_GRIPPER]
+    action[:, grippers] = np.clip(action[:, grippers], 0.0, 1.0)  # an opening fraction, whatever the flow gave
     if anchor_pose is not None:
-        inverse = se3.matrix_to_pose(se3.invert(se3.pose_to_matrix(anchor_pose)))
-        action = reanchor_vectors(action, valid, inverse)
+        action = reanchor_vectors(action, valid, se3.invert_poses(anchor_pose))
     return action
 
 
@@ -83,7 +97,10 @@ def infer(
     human = bool(sample["human"])
     reanchored = bool(sample["reanchored"])
     anchor = sample["anchor_pose"].numpy().astype(np.float64) if reanchored else None
-    action = to_source_frame(chunk, stats["action"], settings.norm, anchor)
+    state = unnormalize(sample["state"].numpy().astype(np.float64), stats["state"], settings.norm)
+    action = to_source_frame(
+        chunk, stats["action"], settings.norm, anchor, state=state, state_mask=sample["state_mask"].numpy()
+    )
     recorded_mask = sample["action_mask"].numpy()
     recorded = to_source_frame(
         sample["action"].numpy().astype(np.float64), stats["action"], settings.norm, anchor, recorded_mask

@@ -146,6 +146,20 @@ def _check_window(model_config: ModelConfig, mixture: Mixture, what: str) -> Non
         )
 
 
+def parameter_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
+    """AdamW groups: decay on the weight matrices of linear and convolution layers only. Biases, norm
+    scales, embedding tables and learned tokens (positions, view and history embeddings, camera and
+    subtask queries) are not shrunk towards zero, as in the transformer recipes the paper builds on."""
+    matrices = {
+        id(m.weight) for m in model.modules() if isinstance(m, (torch.nn.Linear, torch.nn.Conv1d, torch.nn.Conv2d))
+    }
+    decay, keep = [], []
+    for _, param in model.named_parameters():
+        if param.requires_grad:
+            (decay if id(param) in matrices else keep).append(param)
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": keep, "weight_decay": 0.0}]
+
+
 def train(
     options: TrainOptions, out: str | Path, resume: str | Path | None = None, progress: bool = True, log=print
 ) -> TrainResult:
@@ -206,11 +220,17 @@ def train(
     if init is not None:
         model.load_state_dict(init["model"])
     model.to(device)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=options.lr, weight_decay=options.weight_decay)
+    optimizer = torch.optim.AdamW(parameter_groups(model, options.weight_decay), lr=options.lr)
     step = 0
     if state is not None:
         model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
+        try:
+            optimizer.load_state_dict(state["optimizer"])
+        except ValueError as exc:  # parameter groups changed (weight decay split by activescale 0.1)
+            raise TrainerError(
+                f"{state['path']}: its optimizer state does not match this trainer's parameter groups ({exc}); "
+                "start a new run from its weights instead of resuming"
+            ) from exc
         step = int(state["step"])
         torch.set_rng_state(state["rng"]["torch"])
         if device.type == "cuda" and state["rng"].get("cuda"):

@@ -29,7 +29,11 @@ def pose_to_matrix(pose: ArrayLike) -> NDArray[np.float64]:
 
 
 def matrix_to_pose(matrix: ArrayLike) -> NDArray[np.float64]:
-    """`[..., 4, 4]` → `[..., 7]` xyz+xyzw (unit quaternion, sign as scipy returns it)."""
+    """`[..., 4, 4]` → `[..., 7]` xyz+xyzw (unit quaternion, sign as scipy returns it).
+
+    A matrix has no quaternion sign, so scipy's choice can flip between neighbouring frames: a pose
+    *sequence* built from matrices goes through `continuous_poses` (or is composed with `compose_poses`,
+    which keeps the signs of its inputs)."""
     matrix = np.asarray(matrix, dtype=np.float64)
     lead = matrix.shape[:-2]
     flat = matrix.reshape(-1, 4, 4)
@@ -76,6 +80,55 @@ def continuous_quaternions(quat: ArrayLike) -> NDArray[np.float64]:
     dots = np.einsum("ij,ij->i", q[1:], q[:-1])
     signs = np.concatenate([[1.0], np.where(dots < 0, -1.0, 1.0)])
     return q * np.cumprod(signs)[:, None]
+
+
+def compose_poses(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """`T_a · T_b` for `[..., 7]` xyz+xyzw poses (broadcasting), by quaternion product: the result's
+    sign follows its inputs' (q_a ⊗ q_b), so composing a sign-continuous sequence with one fixed pose
+    keeps it continuous, which going through matrices does not."""
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
+    lead = a.shape[:-1]
+    fa, fb = a.reshape(-1, 7), b.reshape(-1, 7)
+    ra, rb = Rotation.from_quat(fa[:, 3:]), Rotation.from_quat(fb[:, 3:])
+    out = np.empty_like(fa)
+    out[:, :3] = fa[:, :3] + ra.apply(fb[:, :3])
+    out[:, 3:] = (ra * rb).as_quat()
+    return out.reshape(*lead, 7)
+
+
+def invert_poses(pose: ArrayLike) -> NDArray[np.float64]:
+    """`T⁻¹` of `[..., 7]` poses: the conjugate quaternion (sign kept) and −Rᵀ·t."""
+    p = np.asarray(pose, dtype=np.float64)
+    flat = p.reshape(-1, 7)
+    inv = Rotation.from_quat(flat[:, 3:]).inv()
+    out = np.empty_like(flat)
+    out[:, 3:] = inv.as_quat()
+    out[:, :3] = -inv.apply(flat[:, :3])
+    return out.reshape(p.shape)
+
+
+def continuous_sequences(
+    quat: ArrayLike,
+    valid: ArrayLike,
+    reference: ArrayLike | None = None,
+    reference_valid: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    """`[T, L, 4]` quaternion sequences (T of them, L long) with signs flipped along axis 1 so that
+    every valid entry has a non-negative dot with the previous valid one of its sequence; the first
+    valid one is compared with `reference` `[T, 4]` where `reference_valid` says it exists (an action
+    chunk continues from its state). Invalid entries are left as they are."""
+    q = np.array(quat, dtype=np.float64, copy=True)
+    valid = np.asarray(valid, dtype=bool)
+    t = q.shape[0]
+    last = np.zeros((t, 4)) if reference is None else np.array(reference, dtype=np.float64, copy=True)
+    have = np.zeros(t, dtype=bool) if reference is None else np.asarray(reference_valid, dtype=bool).copy()
+    for k in range(q.shape[1]):  # a loop over the chunk's positions, vectorised over the sequences
+        cur = q[:, k]
+        flip = valid[:, k] & have & (np.einsum("ij,ij->i", cur, last) < 0)
+        cur[flip] *= -1.0
+        last = np.where(valid[:, k, None], cur, last)
+        have |= valid[:, k]
+    return q
 
 
 def continuous_poses(pose: ArrayLike) -> NDArray[np.float64]:

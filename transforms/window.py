@@ -66,9 +66,11 @@ def earliest_usable(usable: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.bo
 
 
 def reanchor_poses(poses: ArrayLike, anchor_pose: ArrayLike) -> NDArray[np.float64]:
-    """`[..., 7]` world poses → poses in the anchor frame; `anchor_pose` broadcasts (`[..., 7]`)."""
-    inv = se3.invert(se3.pose_to_matrix(anchor_pose))
-    return se3.matrix_to_pose(se3.compose(inv, se3.pose_to_matrix(poses)))
+    """`[..., 7]` world poses → poses in the anchor frame; `anchor_pose` broadcasts (`[..., 7]`).
+
+    By quaternion product (T_anchor⁻¹ · T): a sign-continuous world sequence stays continuous in the
+    anchor frame, and the anchor itself becomes the identity with qw = +1 whatever its stored sign."""
+    return se3.compose_poses(se3.invert_poses(anchor_pose), poses)
 
 
 def reanchor_vectors(vectors: ArrayLike, masks: ArrayLike, anchor_pose: ArrayLike) -> NDArray[np.float64]:
@@ -133,6 +135,8 @@ def gather_windows(
         action_mask=action_mask[idx.chunk] & idx.chunk_valid[:, :, None],
         anchor_found=idx.anchor_found,
     )
+    # Robot windows are continuous already: ingest makes each pose block continuous along the episode
+    # and puts action_t in state_t's hemisphere (so export may weight frame statistics by chunk count).
     return reanchor_windows(windows) if reanchor else _zero_masked(windows)
 
 
@@ -161,7 +165,31 @@ def reanchor_windows(windows: Windows) -> Windows:
         anchors = np.broadcast_to(anchor[ok][:, None, :], (*h.shape[:2], 7))
         h[..., :7][hv] = reanchor_poses(h[..., :7][hv], anchors[hv])
         hist[ok] = h
-    return _zero_masked(Windows(hist, hist_valid, s, sm, a, am, ok))
+    return continuous_windows(_zero_masked(Windows(hist, hist_valid, s, sm, a, am, ok)))
+
+
+def continuous_windows(windows: Windows) -> Windows:
+    """The contract's sign rule inside each window (q and −q are one rotation, but a flow target or a
+    statistic that mixes both is wrong): each pose block's action chunk continues from the state's
+    quaternion (q_state · q_a0 ≥ 0, then q_ak · q_ak+1 ≥ 0 over valid entries), and the camera
+    history is continuous along its slots. Masked entries are left as they are (zeros)."""
+    a = np.array(windows.action, dtype=np.float64, copy=True)
+    hist = np.array(windows.camera_history, dtype=np.float64, copy=True)
+    for block in POSE_BLOCKS:
+        q = slice(block.start + 3, block.stop)
+        state_valid = windows.state_mask[:, block].all(axis=-1)
+        chunk_valid = windows.action_mask[:, :, block].all(axis=-1)
+        a[:, :, q] = se3.continuous_sequences(a[:, :, q], chunk_valid, windows.state[:, q], state_valid)
+    hist[:, :, 3:7] = se3.continuous_sequences(hist[:, :, 3:7], windows.camera_history_valid)
+    return Windows(
+        hist,
+        windows.camera_history_valid,
+        windows.state,
+        windows.state_mask,
+        a,
+        windows.action_mask,
+        windows.anchor_found,
+    )
 
 
 def _zero_masked(w: Windows) -> Windows:

@@ -384,3 +384,29 @@ def test_infer_gives_a_denormalized_chunk_in_the_source_frame_and_its_throughput
 
     assert cli(["infer", "--checkpoint", str(mid_run), "--mixture", str(mixture.root), "--episode", "nope/x"]) == 2
     assert "episode 'nope/x' is in no shard" in capsys.readouterr().err
+
+
+def test_weight_decay_reaches_only_linear_and_convolution_weight_matrices():
+    from trainer.model import CameraTokenPolicy, ModelConfig
+    from trainer.train import parameter_groups
+
+    model = CameraTokenPolicy(ModelConfig())
+    decay, keep = parameter_groups(model, 0.05)
+    assert decay["weight_decay"] == 0.05 and keep["weight_decay"] == 0.0
+    names = {id(p): n for n, p in model.named_parameters()}
+    decayed = {names[id(p)] for p in decay["params"]}
+    kept = {names[id(p)] for p in keep["params"]}
+    assert decayed | kept == set(names.values()) and not decayed & kept
+    assert "state_projection.weight" in decayed and "image_encoder.stem.0.weight" in decayed
+    assert "prefix.0.attn.q.weight" in decayed and "action_out.weight" in decayed
+    for name in (
+        "text_embedding.weight",
+        "view_embedding",
+        "action_position",
+        "image_encoder.position",
+        "subtask_query",
+        "prefix.0.norm.weight",
+        "prefix.0.norm.bias",
+        "action_out.bias",
+    ):
+        assert name in kept, name
