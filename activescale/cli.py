@@ -350,6 +350,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="data-loading processes (default 2; 0 loads in the main process)",
     )
     train.add_argument(
+        "--loader",
+        choices=("fast", "lerobot"),
+        default="fast",
+        help="how shards are read: fast (default; each requested frame decoded once, frame tables as arrays) or "
+        "lerobot (LeRobot's own LeRobotDataset, the reference; several times the CPU per sample)",
+    )
+    train.add_argument(
         "--threads",
         type=int,
         metavar="N",
@@ -680,6 +687,7 @@ def _train(args) -> int:
         device=args.device,
         threads=args.threads,
         init=args.init,
+        loader=args.loader,
         model=model,
     )
     result = train(options, args.out, resume=args.resume, progress=not args.no_progress)

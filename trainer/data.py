@@ -20,19 +20,24 @@ import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pyarrow.parquet as pq
 import torch
-import torch.nn.functional as F
 
 import schemas
 from core.errors import ActivescaleError
+from trainer.loader import ShardReader
 from transforms.balance import BalancedSampler
 from transforms.normalize import MODES, normalize
 from transforms.window import Windows, WindowSpec, continuous_windows, earliest_usable, reanchor_windows
 
 WRIST_ROLES = ("left_wrist", "right_wrist")
+LOADERS = ("fast", "lerobot")  # trainer.loader, or LeRobot's own LeRobotDataset (the reference)
 _F = schemas.EXPORT_FEATURES  # frame-table column -> the shard's LeRobot feature
+_ITEM_COLUMNS = tuple(
+    _F[c] for c in ("state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid")
+) + ("subtask_index",)
 MIXTURE_FORMAT = "activescale-mixture/1"
 
 
@@ -261,8 +266,11 @@ class MixtureDataset(torch.utils.data.Dataset):
         normalization: dict[str, dict],
         settings: SampleSettings,
         subtask_vocab: tuple[str, ...] = (),
+        loader: str = "fast",
     ):
-        self.mixture, self.shards, self.settings = mixture, shards, settings
+        if loader not in LOADERS:
+            raise TrainerError(f"--loader must be one of {LOADERS}, got {loader!r}")
+        self.mixture, self.shards, self.settings, self.loader = mixture, shards, settings, loader
         self.window = mixture.window
         self.normalization = normalization
         self.reanchor = {s["name"]: s["group"] in mixture.reanchor_groups for s in shards}
@@ -275,54 +283,89 @@ class MixtureDataset(torch.utils.data.Dataset):
                 table[i] = index.get(text, -1)
             self._subtask_maps.append(table)
         self._datasets: dict[int, object] = {}  # opened lazily, so every loader worker opens its own
+        self._readers: dict[int, ShardReader] = {}
 
     def __len__(self) -> int:
         return sum(int(s["frames"]) for s in self.shards)
 
+    def delta_timestamps(self, shard: int) -> dict[str, list[float]]:
+        fps = float(self.shards[shard]["fps"])
+        history = [k / fps for k in self.window.history_offsets]
+        chunk = [k / fps for k in range(self.window.chunk_length)]
+        return {
+            self.mixture.history_key: history,
+            _F["camera_pose"]: history,
+            _F["camera_pose_valid"]: history,
+            _F["action"]: chunk,
+            _F["action_mask"]: chunk,
+        }
+
     def dataset(self, shard: int):
+        """LeRobot's own reader of a shard (`loader="lerobot"`, and the reference the tests compare with)."""
         if shard not in self._datasets:
             from lerobot.datasets import LeRobotDataset
 
             s = self.shards[shard]
-            fps = float(s["fps"])
-            history = [k / fps for k in self.window.history_offsets]
-            chunk = [k / fps for k in range(self.window.chunk_length)]
-            delta = {
-                self.mixture.history_key: history,
-                _F["camera_pose"]: history,
-                _F["camera_pose_valid"]: history,
-                _F["action"]: chunk,
-                _F["action_mask"]: chunk,
-            }
             self._datasets[shard] = LeRobotDataset(
                 f"activescale/{s['name']}",
                 root=self.mixture.root / s["path"],
-                delta_timestamps=delta,
+                delta_timestamps=self.delta_timestamps(shard),
                 video_backend="pyav",
             )
         return self._datasets[shard]
 
+    def reader(self, shard: int) -> ShardReader:
+        """The fast reader of a shard (`trainer.loader`): the same items, decoded once."""
+        if shard not in self._readers:
+            s = self.shards[shard]
+            cameras = [self.mixture.history_key, *(f"observation.images.{r}" for r in WRIST_ROLES)]
+            self._readers[shard] = ShardReader(
+                self.mixture.root / s["path"],
+                self.delta_timestamps(shard),
+                columns=[*_ITEM_COLUMNS],
+                video_keys=[c for c in dict.fromkeys(cameras) if c in s.get("cameras", [])],
+            )
+        return self._readers[shard]
+
     def episode_start(self, shard: int, episode_index: int) -> tuple[int, int]:
         """(first global frame, length) of an episode of a shard."""
+        if self.loader == "fast":
+            return self.reader(shard).episode_bounds(episode_index)
         episodes = self.dataset(shard).meta.episodes
         return int(episodes["dataset_from_index"][episode_index]), int(episodes["length"][episode_index])
+
+    def item(self, shard: int, frame: int) -> dict:
+        """The shard's item at a global frame, as numpy arrays (video frames uint8 `[.., H, W, 3]`), from
+        the fast reader or from LeRobot's (converted: its float frames are exactly uint8 / 255)."""
+        if self.loader == "fast":
+            return self.reader(shard).item(frame)
+        raw = self.dataset(shard)[frame]
+        out = {}
+        for key, value in raw.items():
+            if key.startswith("observation.images.") and not key.endswith("_is_pad"):
+                out[key] = np.moveaxis(np.round(value.numpy() * 255.0).astype(np.uint8), -3, -1)
+            else:
+                out[key] = value.numpy() if isinstance(value, torch.Tensor) else value
+        return out
 
     def __getitem__(self, key: tuple[int, int]) -> dict[str, torch.Tensor]:
         shard_index, frame = key
         shard = self.shards[shard_index]
-        item = self.dataset(shard_index)[int(frame)]
+        item = self.item(shard_index, int(frame))
         s = self.settings
 
-        history_pad = item[f"{self.mixture.history_key}_is_pad"].numpy()
+        history_pad = np.asarray(item[f"{self.mixture.history_key}_is_pad"])
         windows = Windows(
-            camera_history=item[_F["camera_pose"]].numpy()[None].astype(np.float64),
+            camera_history=np.asarray(item[_F["camera_pose"]], np.float64)[None],
             camera_history_valid=(
-                item[_F["camera_pose_valid"]].numpy().reshape(-1) & ~item[f"{_F['camera_pose']}_is_pad"].numpy()
+                np.asarray(item[_F["camera_pose_valid"]]).reshape(-1) & ~np.asarray(item[f"{_F['camera_pose']}_is_pad"])
             )[None],
-            state=item[_F["state"]].numpy()[None].astype(np.float64),
-            state_mask=item[_F["state_mask"]].numpy()[None],
-            action=item[_F["action"]].numpy()[None].astype(np.float64),
-            action_mask=(item[_F["action_mask"]].numpy() & ~item[f"{_F['action']}_is_pad"].numpy()[:, None])[None],
+            state=np.asarray(item[_F["state"]], np.float64)[None],
+            state_mask=np.asarray(item[_F["state_mask"]], bool)[None],
+            action=np.asarray(item[_F["action"]], np.float64)[None],
+            action_mask=(
+                np.asarray(item[_F["action_mask"]], bool) & ~np.asarray(item[f"{_F['action']}_is_pad"])[:, None]
+            )[None],
             anchor_found=np.zeros(1, dtype=bool),
         )
         reanchor = self.reanchor[shard["name"]]
@@ -343,12 +386,12 @@ class MixtureDataset(torch.utils.data.Dataset):
         for k, role in enumerate(WRIST_ROLES):
             image = item.get(f"observation.images.{role}")
             if image is not None:
-                wrist[k] = _resize(image[None], s.image_size)[0]
+                wrist[k] = resize_frames(image[None], s.image_size)[0]
                 present[k] = True
 
         subtask = int(item["subtask_index"])
         return {
-            "front": _resize(item[self.mixture.history_key], s.image_size),
+            "front": resize_frames(item[self.mixture.history_key], s.image_size),
             "front_valid": torch.from_numpy(~history_pad),
             "first_frame": torch.from_numpy(_first_frame(~history_pad, camera_valid)),
             "wrist": wrist,
@@ -378,11 +421,12 @@ def _first_frame(inside: np.ndarray, camera_valid: np.ndarray) -> np.ndarray:
     return out
 
 
-def _resize(images: torch.Tensor, size: int) -> torch.Tensor:
-    """[N,3,h,w] in [0,1] → [N,3,size,size] (squashed, not cropped: every view keeps its whole field)."""
-    return F.interpolate(
-        images.float(), size=(size, size), mode="bilinear", antialias=True, align_corners=False
-    ).clamp_(0.0, 1.0)
+def resize_frames(frames: np.ndarray, size: int) -> torch.Tensor:
+    """`[N, H, W, 3]` uint8 → `[N, 3, size, size]` float in [0, 1]: squashed, not cropped (every view
+    keeps its whole field), by area averaging in uint8 (OpenCV), before any float copy is made."""
+    frames = np.asarray(frames)
+    out = np.stack([cv2.resize(f, (size, size), interpolation=cv2.INTER_AREA) for f in frames])
+    return torch.from_numpy(out).permute(0, 3, 1, 2).float().div_(255.0)
 
 
 def collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:

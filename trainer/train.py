@@ -53,10 +53,11 @@ class TrainOptions:
     seed: int = 0
     norm: str = "quantile"
     save_every: int = 500
-    workers: int = 0
+    workers: int = 2  # DataLoader processes, as the command line's --workers
     device: str = "cpu"
     threads: int | None = None  # torch CPU threads (None: torch's default); 1 is fastest for tiny models
     init: str | None = None
+    loader: str = "fast"  # trainer.loader's reader, or "lerobot" (LeRobotDataset, the reference)
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def to_dict(self) -> dict:
@@ -243,7 +244,7 @@ def train(
         options.model.image_size, options.model.text_length, options.model.text_buckets, options.norm
     )
     normalization = mixture.normalization({s["source"] for s in shards})
-    dataset = MixtureDataset(mixture, shards, normalization, settings, options.model.subtask_vocab)
+    dataset = MixtureDataset(mixture, shards, normalization, settings, options.model.subtask_vocab, options.loader)
     group_weights = {g: w for g, w in mixture.manifest.get("group_weights", {}).items() if g in preset.groups} or None
     batches = BalancedBatches(shards, options.batch_size, options.seed, group_weights)
 
@@ -285,6 +286,10 @@ def train(
         num_workers=options.workers,
         collate_fn=collate,
         pin_memory=device.type == "cuda",
+        # Workers keep their open shards and videos for the whole run (one iterator per run, and no
+        # re-spawn if a caller iterates again); a few batches ahead hide a slow sample.
+        persistent_workers=options.workers > 0,
+        prefetch_factor=4 if options.workers > 0 else None,
     )
     last: dict[str, float] = dict(state["losses"]) if state else {}
     checkpoint = Path(state["path"]) if state is not None else None  # what holds the current step
