@@ -410,3 +410,29 @@ def test_weight_decay_reaches_only_linear_and_convolution_weight_matrices():
         "action_out.bias",
     ):
         assert name in kept, name
+
+
+def test_fast_loader_gives_lerobots_items_and_samples_on_every_source_at_episode_edges(mixture):
+    shards = mixture.manifest["shards"]
+    normalization = mixture.normalization({s["source"] for s in shards})
+    fast = MixtureDataset(mixture, shards, normalization, SampleSettings(image_size=16), loader="fast")
+    reference = MixtureDataset(mixture, shards, normalization, SampleSettings(image_size=16), loader="lerobot")
+    assert {s["source"] for s in shards} == {"amp", "agibot", "robocoin", "egoverse", "egolive"}
+    for i, shard in enumerate(shards):
+        start, length = fast.episode_start(i, 0)
+        assert (start, length) == reference.episode_start(i, 0)
+        padded = 0
+        for frame in (start, start + 1, start + length // 2, start + length - 2, start + length - 1):
+            a, b = fast.item(i, frame), reference.item(i, frame)
+            assert set(a) <= set(b)  # LeRobot's item has every column; the fast one what a sample uses
+            for key, value in a.items():
+                if key == "task":
+                    assert value == b[key]
+                    continue
+                assert np.asarray(value).shape == np.asarray(b[key]).shape, (shard["name"], frame, key)
+                np.testing.assert_array_equal(np.asarray(value), np.asarray(b[key]), err_msg=f"{shard['name']} {key}")
+            padded += int(a["action_is_pad"].sum() + a[f"{mixture.history_key}_is_pad"].sum())
+            sa, sb = fast[(i, frame)], reference[(i, frame)]
+            for key in sb:
+                assert torch.equal(sa[key], sb[key]), (shard["name"], frame, key)
+        assert padded > 0, shard["name"]  # the episode edges were exercised
