@@ -54,7 +54,10 @@ class _Video:
         except (av.FFmpegError, OSError) as exc:
             raise LoaderError(f"{path}: cannot open the video: {exc}") from exc
         self.stream = self.container.streams.video[0]
-        self.stream.thread_type = "NONE"  # one or two frames per request: threads cost more than they give
+        # One or two frames per request: decoder threads cost more CPU than they save (libdav1d's own
+        # pool, "auto" by default, doubled the CPU-ms per requested 640×480 frame: 4.7 vs 2.9).
+        self.stream.thread_type = "NONE"
+        self.stream.codec_context.thread_count = 1
         self.time_base = float(self.stream.time_base)
         self._frames = None  # the decode generator, positioned after `_last`
         self._last: tuple | None = None  # the decoder's position: (seconds, its last frame, decoded or RGB)

@@ -304,7 +304,14 @@ def train(
         dynamic_ncols=True,
     )
     with metrics_path.open("a") as metrics:
-        for batch in loader:
+        batches = iter(loader)
+        while True:
+            waited = time.perf_counter()
+            batch = next(batches, None)  # the time spent here is the step waiting on data
+            if batch is None:
+                break
+            data_wait = time.perf_counter() - waited
+            step_started = time.perf_counter()
             batch = to_device(batch, device)
             lr = learning_rate(options, step)
             for group in optimizer.param_groups:
@@ -328,6 +335,8 @@ def train(
                 "grad_norm": float(grad_norm),
                 **last,
                 "seconds": round(time.perf_counter() - started, 3),
+                "data_wait_s": round(data_wait, 5),
+                "compute_s": round(time.perf_counter() - step_started, 5),
             }
             metrics.write(json.dumps(row) + "\n")
             metrics.flush()

@@ -119,16 +119,22 @@ def continuous_sequences(
     chunk continues from its state). Invalid entries are left as they are."""
     q = np.array(quat, dtype=np.float64, copy=True)
     valid = np.asarray(valid, dtype=bool)
-    t = q.shape[0]
-    last = np.zeros((t, 4)) if reference is None else np.array(reference, dtype=np.float64, copy=True)
-    have = np.zeros(t, dtype=bool) if reference is None else np.asarray(reference_valid, dtype=bool).copy()
-    for k in range(q.shape[1]):  # a loop over the chunk's positions, vectorised over the sequences
-        cur = q[:, k]
-        flip = valid[:, k] & have & (np.einsum("ij,ij->i", cur, last) < 0)
-        cur[flip] *= -1.0
-        last = np.where(valid[:, k, None], cur, last)
-        have |= valid[:, k]
-    return q
+    t, length = q.shape[:2]
+    if length == 0:
+        return q
+    # Each valid entry's predecessor: the previous valid entry of its sequence (−1: the reference).
+    positions = np.where(valid, np.arange(length), -1)
+    previous = np.concatenate([np.full((t, 1), -1), np.maximum.accumulate(positions, axis=1)[:, :-1]], axis=1)
+    rows = np.arange(t)[:, None]
+    before = q[rows, np.maximum(previous, 0)]
+    has_before = previous >= 0
+    if reference is not None:
+        before = np.where(has_before[..., None], before, np.asarray(reference, dtype=np.float64)[:, None, :])
+        has_before |= np.asarray(reference_valid, dtype=bool)[:, None]
+    # q_k · q_prev < 0 flips q_k relative to its predecessor; the signs compose along the chain of
+    # valid entries, so the final sign of each is a cumulative product (invalid entries contribute +1).
+    step = np.where(valid & has_before & (np.einsum("tki,tki->tk", q, before) < 0), -1.0, 1.0)
+    return q * np.where(valid, np.cumprod(step, axis=1), 1.0)[..., None]
 
 
 def continuous_poses(pose: ArrayLike) -> NDArray[np.float64]:

@@ -182,3 +182,18 @@ def test_infer_output_is_continuous_from_the_state_and_grippers_stay_within_0_1(
         np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", out[:, q], action[:, q])), 1.0, atol=1e-9)
     grippers = out[:, [schemas.LEFT_GRIPPER, schemas.RIGHT_GRIPPER]]
     assert grippers.min() == 0.0 and grippers.max() == 1.0
+
+
+def test_continuous_sequences_equal_the_entry_by_entry_rule():
+    rng = np.random.default_rng(7)
+    q = Rotation.random(40 * 12, random_state=8).as_quat().reshape(40, 12, 4)
+    valid = rng.random((40, 12)) > 0.3
+    reference, reference_valid = Rotation.random(40, random_state=9).as_quat(), rng.random(40) > 0.5
+    expected = q.copy()
+    for s in range(40):  # the rule as written in ARCHITECTURE §2, one entry at a time
+        last = reference[s] if reference_valid[s] else None
+        for k in np.flatnonzero(valid[s]):
+            if last is not None and expected[s, k] @ last < 0:
+                expected[s, k] *= -1
+            last = expected[s, k]
+    np.testing.assert_array_equal(se3.continuous_sequences(q, valid, reference, reference_valid), expected)
