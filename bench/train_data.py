@@ -111,6 +111,7 @@ def main() -> None:
         if not (mixture / "mixture.json").exists():
             mixture = build_mixture(tmp)
         results = {"cpu_cores": os.cpu_count(), "per_source": per_source(mixture, args.samples)}
+        shutil.rmtree(tmp / "run", ignore_errors=True)  # a kept mixture's earlier run
         results["training"] = data_wait(mixture, tmp / "run", args.steps)
         print(json.dumps(results, indent=2))
     finally:
