@@ -2,6 +2,7 @@
 
 import argparse
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -11,6 +12,9 @@ from core.errors import ActivescaleError
 from core.workspace import Workspace
 from ingest import SOURCES
 from ingest.converter import converter
+from trainer.config import LOADERS, PRECISIONS
+from trainer.config import ModelConfig as _M
+from trainer.config import TrainOptions as _T
 
 
 class UsageError(ActivescaleError):
@@ -125,7 +129,13 @@ def _add_ingest(sub, common: argparse.ArgumentParser) -> None:
         for option in spec.options:
             p.add_argument(option.flag, help=option.help, **option.kwargs)
         p.add_argument("--force", action="store_true", help="re-ingest episodes whose input did not change")
-        _add_executor(p)
+        k = spec.episodes_in_flight
+        _add_executor(
+            p,
+            None
+            if k == 1
+            else f"one per {k} cores = {_ingest_workers(spec)}; one worker runs {k} episodes side by side on threads",
+        )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -306,8 +316,30 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="optimisation steps in total (a resumed run stops at N too)",
     )
-    train.add_argument("--batch-size", type=int, default=8, metavar="B", help="samples per step (default 8)")
-    train.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where the model runs (default cpu)")
+    train.add_argument(
+        "--batch-size",
+        type=int,
+        default=_T.batch_size,
+        metavar="B",
+        help=f"samples per micro-batch on each rank, split human:robot by the group weights (default {_T.batch_size})",
+    )
+    train.add_argument(
+        "--accumulate",
+        type=int,
+        default=_T.accumulate,
+        metavar="N",
+        help="micro-batches whose gradients are summed into one optimizer step (default "
+        f"{_T.accumulate}); the step's batch is B x N x ranks",
+    )
+    train.add_argument(
+        "--device", choices=("cpu", "cuda"), default=_T.device, help=f"where the model runs (default {_T.device})"
+    )
+    train.add_argument(
+        "--precision",
+        choices=PRECISIONS,
+        default=_T.precision,
+        help="auto (default): bf16 autocast on CUDA, fp32 on CPU; fp32; bf16 (autocast on either device)",
+    )
     train.add_argument(
         "--out",
         required=True,
@@ -328,31 +360,41 @@ def build_parser() -> argparse.ArgumentParser:
         "but --steps/--device/--workers",
     )
     train.add_argument(
-        "--lr", type=float, default=3e-4, help="peak AdamW learning rate (default 3e-4; warm-up, then cosine to 10%%)"
+        "--lr",
+        type=float,
+        default=_T.lr,
+        help=f"peak AdamW learning rate (default {_T.lr:g}; warm-up, then cosine to 10%%)",
     )
     train.add_argument(
-        "--seed", type=int, default=0, help="seed of the initialisation, batches and flow noise (default 0)"
+        "--seed",
+        type=int,
+        default=_T.seed,
+        help=f"seed of the initialisation, batches and flow noise (default {_T.seed})",
     )
     train.add_argument(
         "--norm",
         choices=("quantile", "mean_std"),
-        default="quantile",
+        default=_T.norm,
         help="state/action normalization from the manifest's per-source stats (default quantile: q01/q99 to -1/+1)",
     )
     train.add_argument(
-        "--save-every", type=int, default=500, metavar="N", help="checkpoint every N steps (default 500) and at the end"
+        "--save-every",
+        type=int,
+        default=_T.save_every,
+        metavar="N",
+        help=f"checkpoint every N steps (default {_T.save_every}) and at the end",
     )
     train.add_argument(
         "--workers",
         type=int,
-        default=2,
+        default=_T.workers,
         metavar="N",
-        help="data-loading processes (default 2; 0 loads in the main process)",
+        help=f"data-loading processes per rank (default {_T.workers}; 0 loads in the main process)",
     )
     train.add_argument(
         "--loader",
-        choices=("fast", "lerobot"),
-        default="fast",
+        choices=LOADERS,
+        default=_T.loader,
         help="how shards are read: fast (default; each requested frame decoded once, frame tables as arrays) or "
         "lerobot (LeRobot's own LeRobotDataset, the reference; several times the CPU per sample)",
     )
@@ -362,15 +404,24 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="torch CPU threads (default torch's; 1 is fastest for the tiny default model)",
     )
-    train.add_argument("--dim", type=int, default=64, help="token width (default 64)")
-    train.add_argument("--depth", type=int, default=2, help="prefix transformer layers (default 2)")
-    train.add_argument("--expert-depth", type=int, default=2, help="action-expert layers (default 2)")
-    train.add_argument("--heads", type=int, default=4, help="attention heads (default 4)")
+    train.add_argument("--dim", type=int, default=_M.dim, help=f"token width (default {_M.dim})")
+    train.add_argument("--depth", type=int, default=_M.depth, help=f"prefix transformer layers (default {_M.depth})")
     train.add_argument(
-        "--image-size", type=int, default=32, help="every view is resized to this square size (default 32)"
+        "--expert-depth", type=int, default=_M.expert_depth, help=f"action-expert layers (default {_M.expert_depth})"
+    )
+    train.add_argument("--heads", type=int, default=_M.heads, help=f"attention heads (default {_M.heads})")
+    train.add_argument(
+        "--image-size",
+        type=int,
+        default=_M.image_size,
+        help=f"every view is resized to this square size (default {_M.image_size})",
     )
     train.add_argument(
-        "--patch-size", type=int, default=8, help="image patch size (default 8: 16 tokens per view at 32x32)"
+        "--patch-size",
+        type=int,
+        default=_M.patch_size,
+        help=f"image patch size (default {_M.patch_size}: {_M().patches} tokens per view at "
+        f"{_M.image_size}x{_M.image_size})",
     )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -409,6 +460,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--repeats", type=int, default=20, metavar="N", help="timed generations after 2 warm-up ones (default 20)"
     )
     infer.add_argument("--seed", type=int, default=0, help="seed of the initial noise (default 0)")
+    infer.add_argument(
+        "--subtask",
+        metavar="TEXT",
+        help="condition the chunk on this subtask instead of the one the model predicts (printed either way)",
+    )
     infer.add_argument("--threads", type=int, metavar="N", help="torch CPU threads (default torch's)")
     infer.add_argument("--out", metavar="FILE.json", help="also write the chunk, recorded chunk and timing as JSON")
 
@@ -505,6 +561,12 @@ def _executor_options(args) -> dict:
     return {"ray_options": RayOptions(**{k: v for k, v in given.items() if v is not None})}
 
 
+def _ingest_workers(spec) -> int:
+    """The local default of `--workers` for a converter: a process per core, or per `episodes_in_flight`
+    cores where one process keeps that many episodes' encoders busy (without repeating its imports)."""
+    return max(1, default_workers() // spec.episodes_in_flight)
+
+
 def _ingest(args) -> int:
     """`activescale ingest SOURCE`: plan the converter's jobs, run them, report; exit 1 when any episode failed."""
     from activescale.pipeline import run_ingest
@@ -519,7 +581,14 @@ def _ingest(args) -> int:
     if not jobs:
         raise UsageError(spec.nothing_found(args.paths, settings))
     summary = run_ingest(
-        spec.name, jobs, ws, workers=args.workers, executor=args.executor, progress=not args.no_progress, **options
+        spec.name,
+        jobs,
+        ws,
+        workers=args.workers or (_ingest_workers(spec) if args.executor == "local" else None),
+        executor=args.executor,
+        progress=not args.no_progress,
+        in_flight=spec.episodes_in_flight,
+        **options,
     )
     print(summary.report())
     if not summary.ok:
@@ -657,14 +726,13 @@ def _view(args) -> int:
 
 
 def _train(args) -> int:
-    from trainer.model import ModelConfig
-    from trainer.train import TrainOptions, train
+    from trainer.train import train
 
     for flag, value in (("--steps", args.steps), ("--batch-size", args.batch_size), ("--save-every", args.save_every)):
         if value < 1:
             raise UsageError(f"{flag} must be at least 1, got {value}")
     try:
-        model = ModelConfig(
+        model = _M(
             dim=args.dim,
             depth=args.depth,
             expert_depth=args.expert_depth,
@@ -674,11 +742,13 @@ def _train(args) -> int:
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
-    options = TrainOptions(
+    options = _T(
         mixture=args.mixture,
         preset=args.preset,
         steps=args.steps,
         batch_size=args.batch_size,
+        accumulate=args.accumulate,
+        precision=args.precision,
         lr=args.lr,
         seed=args.seed,
         norm=args.norm,
@@ -691,6 +761,8 @@ def _train(args) -> int:
         model=model,
     )
     result = train(options, args.out, resume=args.resume, progress=not args.no_progress)
+    if result.checkpoint is None and int(os.environ.get("RANK", 0)):
+        return 0  # a torchrun rank other than 0: rank 0 reports
     print(
         f"trained --preset {args.preset} to step {result.step}: "
         + ", ".join(f"{k} {v:.4f}" for k, v in result.losses.items())
@@ -719,12 +791,16 @@ def _infer(args) -> int:
         flow_steps=args.flow_steps,
         repeats=args.repeats,
         seed=args.seed,
+        subtask=args.subtask,
     )
     print(f"checkpoint {r['checkpoint']} (step {r['checkpoint_step']}, preset {r['preset']})")
     print(
         f"episode {r['episode']} in {r['shard']} ({r['source']}, {r['group']}), "
         f"frame {r['frame']} of {r['episode_frames']} at {r['fps']} fps"
     )
+    recorded = r["recorded_subtask"] or "none"
+    print(f"predicted subtask: {r['predicted_subtask'] or 'none'} (recorded: {recorded})")
+    print(f"action chunk conditioned on: {r['conditioned_on']}")
     print(f"action chunk {len(r['action'])} x {len(r['names'])}, de-normalized, in {r['reference_frame']}")
     for k in (0, len(r["action"]) - 1):
         print(f"  a[t+{k}]: " + " ".join(f"{r['names'][d]}={r['action'][k][d]:+.3f}" for d in r["supervised_dims"]))

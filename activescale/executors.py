@@ -124,7 +124,12 @@ def run(
     desc: str = "episodes",
     progress: bool = True,
     ray_options: RayOptions | None = None,
+    in_flight: int = 1,
 ) -> Iterator[tuple[Any, Any, JobError | None]]:
+    """`in_flight`: with one local worker, how many jobs run side by side on threads of this process.
+    For stages whose time is native code that releases the GIL (video encoders), a second job's
+    Python part (reading, parsing) then fills the cores the first one's encoder tail leaves idle,
+    without the imports a second process would repeat."""
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; choose one of {EXECUTORS}")
     jobs = list(jobs)
@@ -134,6 +139,11 @@ def run(
     workers = min(workers or default_workers(), max(1, len(jobs)))
     bar = tqdm(total=len(jobs), desc=desc, unit="ep", disable=not progress or not jobs, file=sys.stderr)
     try:
+        if workers == 1 and in_flight > 1 and len(jobs) > 1:
+            for job, result, err in _run_threads(stage, jobs, in_flight):
+                bar.update()
+                yield job, result, err
+            return
         if workers == 1:
             for job in jobs:
                 result, err = _call(stage, job)
@@ -145,6 +155,29 @@ def run(
             yield job, result, err
     finally:
         bar.close()
+
+
+def _run_threads(stage: Callable, jobs: list, in_flight: int) -> Iterator[tuple[Any, Any, JobError | None]]:
+    """Jobs on `in_flight` threads of this process, at most `in_flight` started and not yet yielded,
+    each yielded as it finishes (so the caller records it before more work starts)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    queue = iter(jobs)
+    with ThreadPoolExecutor(in_flight, thread_name_prefix="job") as pool:
+        pending = {}
+        for job in queue:
+            pending[pool.submit(_call, stage, job)] = job
+            if len(pending) == in_flight:
+                break
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                job = pending.pop(future)
+                result, err = future.result()  # _call turns the job's exceptions into a JobError
+                yield job, result, err
+                nxt = next(queue, None)
+                if nxt is not None:
+                    pending[pool.submit(_call, stage, nxt)] = nxt
 
 
 class WorkerDiedError(ActivescaleError):

@@ -62,6 +62,7 @@ def run_ingest(
     workers: int | None = None,
     executor: str = "local",
     progress: bool = True,
+    in_flight: int = 1,
     **executor_options,
 ) -> IngestSummary:
     """Run a converter's `jobs` through `ingest_episode` with the executor and record every result as
@@ -78,6 +79,7 @@ def run_ingest(
         executor=executor,
         desc=f"ingest {source}",
         progress=progress,
+        in_flight=in_flight,
         **executor_options,
     )
     for job, outcome, error in results:

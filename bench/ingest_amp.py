@@ -93,7 +93,7 @@ def ingest(bag: Path, ws: Path, codec: str, workers: int = 1) -> tuple[float, in
     """Run the CLI in a fresh process (`bag`: a bag or a folder of them); returns (seconds from the
     command's start to its end, frames of every episode, peak RSS MiB)."""
     code = (
-        "import resource, sys, time\n"
+        "import sys, time\n"
         "from activescale.cli import main\n"
         "t = time.perf_counter()\n"
         f"rc = main(['ingest', 'amp', {str(bag)!r}, '--workspace', {str(ws)!r}, '--workers', '{workers}', "
@@ -101,7 +101,9 @@ def ingest(bag: Path, ws: Path, codec: str, workers: int = 1) -> tuple[float, in
         "dt = time.perf_counter() - t\n"
         "import pyarrow.parquet as pq\n"
         f"n = sum(pq.read_table({str(ws / 'catalog' / 'episodes.parquet')!r}).column('frame_count').to_pylist())\n"
-        "print('RESULT', dt, n, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n"
+        # VmHWM, not ru_maxrss: the child's ru_maxrss starts from this (large) process's RSS at fork.
+        "hwm = next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM'))\n"
+        "print('RESULT', dt, n, hwm / 1024)\n"
         "sys.exit(rc)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
@@ -110,37 +112,47 @@ def ingest(bag: Path, ws: Path, codec: str, workers: int = 1) -> tuple[float, in
     return float(dt), int(n), float(rss)
 
 
-def fixed_costs(tmp: Path, lerobot: bool = True) -> dict:
+def fixed_costs(tmp: Path, lerobot: bool = True, repeats: int = 1) -> dict:
     """Short smooth-frame bags (three 640×480 JPEG cameras of gradients and soft blobs, cheap to encode),
     where the per-run and per-episode costs show: a 20 s bag, and a run of ten 3 s bags, each against
-    the bare encode of the same frames (and LeRobot's writer for the 20 s bag), in one run."""
-    out: dict[str, float] = {}
+    the bare encode of the same frames (and LeRobot's writer for the 20 s bag), in one run. With
+    `repeats`, ingest and the bare encode alternate that many times and each ratio is reported per
+    repeat (the machine's speed drifts by ±15 % between minutes)."""
+    out: dict[str, object] = {}
     long_bag = write_sample_bag(
         tmp / "smooth20" / "b20.bag", "ros1", SampleSpec(duration_s=20.0, scene="smooth", seed=8)
     )
-    t, n, _ = ingest(long_bag, tmp / "ws_smooth20", "av1")
-    frames = decoded_frames(long_bag, n)
-    bare = bare_encode(frames, tmp)
-    out.update(smooth20_ingest_s=t, smooth20_bare_encode_s=bare, smooth20_ingest_over_bare=bare / t)
-    if lerobot:
-        out["smooth20_ingest_over_lerobot_writer"] = lerobot_writer(frames, tmp / "lr20") / t
-    del frames
     bags = [
         write_sample_bag(
             tmp / "smooth3x10" / f"b{i:02d}.bag", "ros1", SampleSpec(duration_s=3.0, scene="smooth", seed=i)
         )
         for i in range(10)
     ]
-    bare_total = 0.0
-    for b in bags:
-        with AnyReader([b]) as r:
-            count = min(c.msgcount for c in r.connections if c.topic in (TOPICS[x] for x in ROLES))
-        bare_total += bare_encode(decoded_frames(b, count), tmp)
-    for workers in (1, 2):
-        t, n, _ = ingest(bags[0].parent, tmp / f"ws_smooth3x10_{workers}", "av1", workers)
-        out[f"ten_3s_ingest_s_workers{workers}"] = t
-        out[f"ten_3s_ingest_over_bare_workers{workers}"] = bare_total / t
-    out["ten_3s_bare_encode_s"] = bare_total
+    ratios: dict[str, list[float]] = {}
+    for _ in range(repeats):
+        t, n, _ = ingest(long_bag, tmp / "ws_smooth20", "av1")
+        frames = decoded_frames(long_bag, n)
+        bare = bare_encode(frames, tmp)
+        ratios.setdefault("smooth20_ingest_over_bare", []).append(bare / t)
+        out.update(smooth20_ingest_s=t, smooth20_bare_encode_s=bare)
+        if lerobot:
+            ratios.setdefault("smooth20_ingest_over_lerobot_writer", []).append(
+                lerobot_writer(frames, tmp / "lr20") / t
+            )
+            shutil.rmtree(tmp / "lr20", ignore_errors=True)
+        del frames
+        bare_total = 0.0
+        for b in bags:
+            with AnyReader([b]) as r:
+                count = min(c.msgcount for c in r.connections if c.topic in (TOPICS[x] for x in ROLES))
+            bare_total += bare_encode(decoded_frames(b, count), tmp)
+        for workers in (1, 2):
+            t, n, _ = ingest(bags[0].parent, tmp / f"ws_smooth3x10_{workers}", "av1", workers)
+            out[f"ten_3s_ingest_s_workers{workers}"] = t
+            ratios.setdefault(f"ten_3s_ingest_over_bare_workers{workers}", []).append(bare_total / t)
+        out["ten_3s_bare_encode_s"] = bare_total
+    for key, values in ratios.items():
+        out[key] = values[0] if repeats == 1 else [round(v, 3) for v in values]
     return out
 
 
@@ -153,11 +165,12 @@ def main() -> None:
     p.add_argument("--skip-lerobot", action="store_true")
     p.add_argument("--memory-only", action="store_true", help="only the short/long peak-memory comparison")
     p.add_argument("--fixed-costs-only", action="store_true", help="only the short smooth-frame bags (fixed costs)")
+    p.add_argument("--repeats", type=int, default=1, help="alternate ingest and bare encode this often (fixed costs)")
     args = p.parse_args()
     if args.fixed_costs_only:
         tmp = Path(tempfile.mkdtemp(prefix="activescale-bench-"))
         try:
-            print(json.dumps(fixed_costs(tmp, lerobot=not args.skip_lerobot), indent=2))
+            print(json.dumps(fixed_costs(tmp, lerobot=not args.skip_lerobot, repeats=args.repeats), indent=2))
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         return
@@ -190,7 +203,7 @@ def main() -> None:
                     lerobot_writer_fps=n / t_lerobot, ingest_over_lerobot_writer=(n / t_ingest) / (n / t_lerobot)
                 )
             del frames
-        results.update(fixed_costs(tmp / "fixed", lerobot=not args.skip_lerobot))
+        results.update(fixed_costs(tmp / "fixed", lerobot=not args.skip_lerobot, repeats=args.repeats))
         if not args.skip_memory:
             for label, minutes in (("short", args.short_min), ("long", args.long_min)):
                 b = write_sample_bag(tmp / f"{label}.bag", "ros1", SampleSpec(duration_s=minutes * 60, seed=6))

@@ -73,6 +73,49 @@ CODECS: dict[str, VideoCodec] = {
 CORES_PER_TASK_ENV = "ACTIVESCALE_CORES_PER_TASK"  # set by the executors for each task they run
 
 
+# JPEG (JFIF) is full-range BT.601 YCbCr; the encoder's yuv420p is limited range: 16–235 luma,
+# 16–240 chroma. As lookup tables, exact to rounding.
+_Y_FULL_TO_LIMITED = np.round(16 + np.arange(256) * 219 / 255).astype(np.uint8)
+_C_FULL_TO_LIMITED = np.round(128 + (np.arange(256) - 128) * 224 / 255).astype(np.uint8)
+
+
+class JpegDecoder:
+    """JPEG bytes → a limited-range yuv420p `av.VideoFrame`, straight from the JPEG's own 4:2:0 planes.
+
+    It skips what decoding to RGB and converting back costs (chroma upsampling, two colour
+    conversions): 0.55 ms per 640×480 frame against 0.9 ms, the same BT.601 values within 2 levels
+    and the same encoded size. `decode` returns None for a JPEG that is not 4:2:0 with even sides
+    (grayscale, 4:2:2, 4:4:4, CMYK), for the caller's RGB path. One decoder per thread; EXIF
+    orientation is not applied (camera drivers do not write it)."""
+
+    def __init__(self) -> None:
+        self._decoder = av.CodecContext.create("mjpeg", "r")
+        self._decoder.thread_type = "NONE"
+        self._decoder.thread_count = 1
+
+    def decode(self, data) -> av.VideoFrame | None:
+        try:
+            frames = self._decoder.decode(av.Packet(bytes(data)))
+        except av.FFmpegError:
+            return None  # the caller's decoder reports what is wrong with the bytes
+        if len(frames) != 1:
+            return None
+        src = frames[0]
+        full_range = src.format.name == "yuvj420p" or (src.format.name == "yuv420p" and src.color_range == 2)
+        if not full_range or src.width % 2 or src.height % 2:
+            return None
+        out = av.VideoFrame(src.width, src.height, "yuv420p")
+        for k, lut in enumerate((_Y_FULL_TO_LIMITED, _C_FULL_TO_LIMITED, _C_FULL_TO_LIMITED)):
+            h, w = (src.height, src.width) if k == 0 else (src.height // 2, src.width // 2)
+            cv2.LUT(_plane(src.planes[k], h, w), lut, dst=_plane(out.planes[k], h, w))
+        return out
+
+
+def _plane(plane, height: int, width: int) -> np.ndarray:
+    """A writable [height, width] view of a frame plane (rows padded to `line_size`)."""
+    return np.frombuffer(plane, np.uint8).reshape(height, plane.line_size)[:, :width]
+
+
 def cores_per_task() -> int:
     """The cores one episode's work may use: what the executor gave the task (pool workers share the
     machine, a Ray task has its --ray-task-cpus), else every core this process may run on."""
@@ -154,10 +197,11 @@ class StreamEncoder:
         self._queue.put((make_frame, None, repeat))
         self.frames_written += repeat
 
-    def _check_size(self, image: np.ndarray) -> None:
-        if image.shape[:2] != self._size:
+    def _check_size(self, image) -> None:
+        size = (image.height, image.width) if isinstance(image, av.VideoFrame) else image.shape[:2]
+        if size != self._size:
             raise VideoError(
-                f"{self.path}: frame {self.frames_written} is {image.shape[1]}x{image.shape[0]}, "
+                f"{self.path}: frame {self.frames_written} is {size[1]}x{size[0]}, "
                 f"stream is {self._size[1]}x{self._size[0]}"
             )
 
@@ -200,10 +244,13 @@ class StreamEncoder:
             except BaseException as exc:
                 self._error = exc
 
-    def _frame_of(self, image: np.ndarray, pix_fmt: str) -> av.VideoFrame:
+    def _frame_of(self, image, pix_fmt: str) -> av.VideoFrame:
         """The frame the encoder is given. RGB/BGR → yuv420p goes through OpenCV: 0.33 ms per 640×480
         frame against 0.75 ms in swscale, which the encoder would otherwise run (same BT.601 limited
-        range; values within 2 levels of swscale's)."""
+        range; values within 2 levels of swscale's). `pix_fmt="frame"`: `image` is a ready
+        `av.VideoFrame` in the stream's format (e.g. from `JpegDecoder`)."""
+        if pix_fmt == "frame":
+            return image
         if (
             self._yuv420_from is not None
             and pix_fmt in self._yuv420_from
@@ -372,6 +419,9 @@ def sample_frames(path, frame_indices, fps: int, width: int) -> list[np.ndarray]
     out = []
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
+        # A few scattered frames: one decoder thread costs a third of the CPU of a threaded one.
+        stream.thread_type = "NONE"
+        stream.codec_context.thread_count = 1
         tb = stream.time_base
         for k in frame_indices:
             container.seek(int(float(k) / fps / tb), stream=stream, backward=True, any_frame=False)

@@ -131,6 +131,9 @@ class Converter:
     options: tuple[Option, ...] = ()
     video_error: type[IngestError] = VideoFileError  # what a video error that `convert` let through becomes
     planning_failure: type[IngestError] = IngestError  # what a job's `planning_error` is raised as
+    # Episodes run side by side on threads when one local worker runs the ingest: worth it where an
+    # episode is mostly native encoding (releases the GIL) and its code is thread-safe.
+    episodes_in_flight: int = 1
 
     @classmethod
     def declare(cls, package: str, **code) -> "Converter":

@@ -26,23 +26,18 @@ import pyarrow.parquet as pq
 import torch
 
 import schemas
-from core.errors import ActivescaleError
+from trainer.config import LOADERS, SampleSettings, TrainerError
 from trainer.loader import ShardReader
 from transforms.balance import BalancedSampler
-from transforms.normalize import MODES, normalize
+from transforms.normalize import normalize
 from transforms.window import Windows, WindowSpec, continuous_windows, earliest_usable, reanchor_windows
 
 WRIST_ROLES = ("left_wrist", "right_wrist")
-LOADERS = ("fast", "lerobot")  # trainer.loader, or LeRobot's own LeRobotDataset (the reference)
 _F = schemas.EXPORT_FEATURES  # frame-table column -> the shard's LeRobot feature
 _ITEM_COLUMNS = tuple(
     _F[c] for c in ("state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid")
 ) + ("subtask_index",)
 MIXTURE_FORMAT = "activescale-mixture/1"
-
-
-class TrainerError(ActivescaleError, RuntimeError):
-    """A mixture, preset, checkpoint or option the trainer cannot work with; the message says why."""
 
 
 @dataclass(frozen=True)
@@ -211,9 +206,24 @@ class BalancedBatches:
             keys += [(members[int(s)], int(f)) for s, f in zip(shard, frame)]
         return keys
 
-    def steps(self, start: int, stop: int):
-        """The batch sampler for a DataLoader: batches of steps start … stop−1."""
-        return _StepRange(self, start, stop)
+    def steps(self, start: int, stop: int, schedule: "Schedule | None" = None):
+        """The batch sampler for a DataLoader: this rank's micro-batches of steps start … stop−1."""
+        return _StepRange(self, start, stop, schedule or Schedule())
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """Which micro-batches a rank draws: `accumulate` per optimizer step, one per rank each time.
+    Micro-batch `(step·accumulate + k)·world + rank` is `BalancedBatches.draw` of that number, so each
+    holds the exact human:robot split on its own and no two ranks or steps share one (on one process
+    without accumulation it is the step number itself)."""
+
+    accumulate: int = 1
+    world: int = 1
+    rank: int = 0
+
+    def micro_index(self, step: int, k: int) -> int:
+        return (step * self.accumulate + k) * self.world + self.rank
 
 
 @dataclass
@@ -221,27 +231,15 @@ class _StepRange:
     batches: BalancedBatches
     start: int
     stop: int
+    schedule: Schedule
 
     def __iter__(self):
         for step in range(self.start, self.stop):
-            yield self.batches.draw(step)
+            for k in range(self.schedule.accumulate):
+                yield self.batches.draw(self.schedule.micro_index(step, k))
 
     def __len__(self) -> int:
-        return max(0, self.stop - self.start)
-
-
-@dataclass(frozen=True)
-class SampleSettings:
-    """What turns a LeRobot item into a model sample (stored in checkpoints, so inference matches training)."""
-
-    image_size: int = 32
-    text_length: int = 16
-    text_buckets: int = 1024
-    norm: str = "quantile"
-
-    def __post_init__(self) -> None:
-        if self.norm not in MODES:
-            raise TrainerError(f"--norm must be one of {MODES}, got {self.norm!r}")
+        return max(0, self.stop - self.start) * self.schedule.accumulate
 
 
 class MixtureDataset(torch.utils.data.Dataset):
@@ -256,6 +254,8 @@ class MixtureDataset(torch.utils.data.Dataset):
       action [K,23], action_mask [K,23]                 normalized; mask False on padding too
       text [L] int                                      hashed words of `task` (0 = padding)
       subtask int                                       vocabulary index, −1 where none
+      subtask_text [L] int                              hashed words of the frame's subtask, or of `task`
+                                                        where it has none (conditions the action expert)
       human bool, reanchored bool, anchor_pose [7]      group, and the anchor's world pose (for inference)
     """
 
@@ -276,12 +276,14 @@ class MixtureDataset(torch.utils.data.Dataset):
         self.reanchor = {s["name"]: s["group"] in mixture.reanchor_groups for s in shards}
         index = {text: i for i, text in enumerate(subtask_vocab)}
         self._subtask_maps = []
+        self._subtask_texts: list[dict[int, str]] = []  # every shard's, robot ones too: they condition
         for s in shards:  # shard-local subtask index → vocabulary index (−1: none or not in the vocabulary)
             local = _shard_subtasks(mixture.root / s["path"])
             table = np.full(max(local, default=-1) + 2, -1, dtype=np.int64)  # last entry serves index −1
             for i, text in local.items():
                 table[i] = index.get(text, -1)
             self._subtask_maps.append(table)
+            self._subtask_texts.append(local)
         self._datasets: dict[int, object] = {}  # opened lazily, so every loader worker opens its own
         self._readers: dict[int, ShardReader] = {}
 
@@ -348,6 +350,11 @@ class MixtureDataset(torch.utils.data.Dataset):
                 out[key] = value.numpy() if isinstance(value, torch.Tensor) else value
         return out
 
+    def current_subtask(self, shard: int, frame: int) -> str | None:
+        """The recorded subtask text of a shard's frame, or None where it has none."""
+        index = int(self.item(shard, frame)["subtask_index"])
+        return self._subtask_texts[shard].get(index) if index >= 0 else None
+
     def __getitem__(self, key: tuple[int, int]) -> dict[str, torch.Tensor]:
         shard_index, frame = key
         shard = self.shards[shard_index]
@@ -390,6 +397,8 @@ class MixtureDataset(torch.utils.data.Dataset):
                 present[k] = True
 
         subtask = int(item["subtask_index"])
+        task = item.get("task", "")
+        current = self._subtask_texts[shard_index].get(subtask, task) if subtask >= 0 else task
         return {
             "front": resize_frames(item[self.mixture.history_key], s.image_size),
             "front_valid": torch.from_numpy(~history_pad),
@@ -402,8 +411,9 @@ class MixtureDataset(torch.utils.data.Dataset):
             "state_mask": torch.from_numpy(windows.state_mask[0].copy()),
             "action": torch.from_numpy(action.astype(np.float32)),
             "action_mask": torch.from_numpy(windows.action_mask[0].copy()),
-            "text": torch.from_numpy(hash_words(item.get("task", ""), s.text_length, s.text_buckets)),
+            "text": torch.from_numpy(hash_words(task, s.text_length, s.text_buckets)),
             "subtask": torch.tensor(self._subtask_maps[shard_index][subtask], dtype=torch.int64),
+            "subtask_text": torch.from_numpy(hash_words(current, s.text_length, s.text_buckets)),
             "human": torch.tensor(shard["group"] == "human"),
             "reanchored": torch.tensor(bool(reanchor and found)),
             "anchor_pose": torch.from_numpy(anchor_pose.astype(np.float32)),

@@ -6,9 +6,13 @@ frame: robot chunks are in their robot frame already; human chunks are predicted
 anchor camera frame and mapped back to the recording's world frame with the anchor's pose
 (T_W_X = T_W_anchor · T_anchor_X, `transforms.window.reanchor_vectors` with the inverse anchor).
 
+The chunk is conditioned on the subtask the model's subtask head predicts for the frame (the
+hierarchy's high level; the recorded subtask is reported beside it), or on `subtask` when one is
+given; a model whose mixture had no subtasks is conditioned on the episode task, as in training.
+
 Throughput is the paper's metric (OpenVLA-OFT's): actions generated per second, i.e. chunk length ×
-chunks / wall time of `generate` (prefix encoding + flow integration, batch 1, no data loading),
-after warm-up, with the device synchronised.
+chunks / wall time of the subtask prediction and `generate` (prefix encoding + flow integration,
+batch 1, no data loading), after warm-up, with the device synchronised.
 """
 
 import time
@@ -17,7 +21,7 @@ import numpy as np
 import torch
 
 import schemas
-from trainer.data import Mixture, MixtureDataset, SampleSettings, TrainerError, collate
+from trainer.data import Mixture, MixtureDataset, SampleSettings, TrainerError, collate, hash_words
 from trainer.model import CameraTokenPolicy, ModelConfig
 from trainer.train import device_of, load_checkpoint, to_device
 from transforms import se3
@@ -68,6 +72,7 @@ def infer(
     flow_steps: int = 10,
     repeats: int = 20,
     seed: int = 0,
+    subtask: str | None = None,
 ) -> dict:
     ckpt = load_checkpoint(checkpoint)
     model_config = ModelConfig.from_dict(ckpt["options"]["model"])
@@ -90,10 +95,22 @@ def infer(
         raise TrainerError(f"--frame {frame} is outside episode {episode} (frames 0 … {length - 1})")
     sample = dataset[(0, start + frame)]
     batch = to_device(collate([sample]), dev)
+    recorded_subtask = dataset.current_subtask(0, start + frame)
+
+    def conditioned(batch: dict) -> tuple[dict, str | None, str]:
+        """The batch with the subtask the chunk is generated for: given, else predicted, else the task."""
+        index = model.predict_subtask(batch)
+        predicted = model_config.subtask_vocab[int(index[0])] if index is not None else None
+        text = subtask if subtask is not None else predicted
+        if text is None:
+            return batch, None, "the episode task (the model has no subtask vocabulary)"
+        words = hash_words(text, settings.text_length, settings.text_buckets)
+        return {**batch, "subtask_text": torch.from_numpy(words)[None].to(dev)}, predicted, text
 
     generator = torch.Generator().manual_seed(seed)
     noise = torch.randn(1, model_config.chunk_length, model_config.action_dim, generator=generator)
-    chunk = model.generate(batch, flow_steps, noise=noise)[0].float().cpu().numpy().astype(np.float64)
+    conditioned_batch, predicted_subtask, conditioned_on = conditioned(batch)
+    chunk = model.generate(conditioned_batch, flow_steps, noise=noise)[0].float().cpu().numpy().astype(np.float64)
     human = bool(sample["human"])
     reanchored = bool(sample["reanchored"])
     anchor = sample["anchor_pose"].numpy().astype(np.float64) if reanchored else None
@@ -112,11 +129,11 @@ def infer(
             torch.cuda.synchronize(dev)
 
     for _ in range(WARMUP_CHUNKS):
-        model.generate(batch, flow_steps, noise=noise)
+        model.generate(conditioned(batch)[0], flow_steps, noise=noise)
     sync()
     t0 = time.perf_counter()
     for _ in range(repeats):
-        model.generate(batch, flow_steps, noise=noise)
+        model.generate(conditioned(batch)[0], flow_steps, noise=noise)
     sync()
     seconds = time.perf_counter() - t0
 
@@ -140,6 +157,9 @@ def infer(
         "episode_frames": length,
         "fps": shard["fps"],
         "reference_frame": reference,
+        "predicted_subtask": predicted_subtask,
+        "recorded_subtask": recorded_subtask,
+        "conditioned_on": conditioned_on,
         "names": list(schemas.STATE_NAMES),
         "supervised_dims": [int(d) for d in np.flatnonzero(supervised)],
         "action": action.tolist(),

@@ -2,7 +2,7 @@
 
 Prefix (one transformer, block-causal over the history):
 
-    [V(t−48), c1, V(t−32), c2, V(t−16), c3, V(t), c4, V_left(t), V_right(t), E(ℓ), E(s_t), q_subtask]
+    [V(t−48), c1, V(t−32), c2, V(t−16), c3, V(t), c4, V_left(t), V_right(t), E(ℓ), E(s_t), q_subtask | E(ŝ)]
 
 - V: patch tokens of the shared image encoder (one CNN for every view), plus a view embedding and,
   for history frames, a slot embedding.
@@ -12,64 +12,33 @@ Prefix (one transformer, block-causal over the history):
   token sees a future frame; wrist, language, state and the subtask query attend to every valid token.
   Padded history frames (outside the episode) are never attended to. An absent wrist view is one
   learned "absent view" token instead of its patches.
+- E(ŝ): the words of the current subtask, in a last block of their own (π0.5's hierarchy): they
+  attend to everything before them, and nothing before them attends to them, so the subtask query
+  (and every other head) cannot read the answer. In training they hold the ground-truth subtask of
+  the sample (the episode task where it has none); at inference the subtask head's prediction.
 - Camera head: linear projector + MLP on each camera token → 9-D pose (xyz, xyzw, fov_y, fov_x).
 - Subtask head: the subtask query token → logits over the mixture's subtask vocabulary (stands in for
   the VLM's next-token subtask loss).
 
 Action expert: a separate transformer over the K noisy action tokens `x_τ` (+ flow time τ), attending
-bidirectionally among themselves and cross-attending to the prefix; it predicts the velocity
+bidirectionally among themselves and cross-attending to the whole prefix, E(ŝ) included (so the
+subtask conditions the low-level actions); it predicts the velocity
 `v ≈ ε − a`. The prefix does not depend on `x_τ`, so inference encodes it once and integrates the
 flow with the expert alone.
 """
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-import schemas
+from trainer.config import ModelConfig
+
+__all__ = ["CameraTokenPolicy", "ModelConfig", "Prefix", "block_causal_mask"]
 
 IMAGE_MEAN, IMAGE_STD = 0.5, 0.25  # fixed input scaling; the encoder is trained from scratch
-
-
-@dataclass(frozen=True)
-class ModelConfig:
-    dim: int = 64
-    depth: int = 2  # prefix transformer layers
-    expert_depth: int = 2  # action-expert layers
-    heads: int = 4
-    mlp_ratio: float = 4.0
-    image_size: int = 32
-    patch_size: int = 8
-    history: int = 4
-    wrist_views: int = 2
-    chunk_length: int = 50
-    action_dim: int = schemas.STATE_DIM
-    camera_dim: int = schemas.CAMERA_POSE_DIM
-    text_length: int = 16
-    text_buckets: int = 1024
-    subtask_vocab: tuple[str, ...] = field(default_factory=tuple)
-
-    def __post_init__(self) -> None:
-        if self.dim % self.heads:
-            raise ValueError(f"dim {self.dim} is not divisible by heads {self.heads}")
-        if self.image_size % self.patch_size or self.patch_size % 2:
-            raise ValueError(
-                f"image size {self.image_size} must be a multiple of an even patch size, got patch {self.patch_size}"
-            )
-
-    @property
-    def patches(self) -> int:
-        return (self.image_size // self.patch_size) ** 2
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "ModelConfig":
-        return cls(**{**d, "subtask_vocab": tuple(d.get("subtask_vocab", ()))})
 
 
 @dataclass
@@ -165,6 +134,7 @@ class CameraTokenPolicy(nn.Module):
         self.text_embedding = nn.Embedding(c.text_buckets + 1, d, padding_idx=0)
         self.state_projection = nn.Linear(2 * c.action_dim, d)  # values and mask: "masked" is not "zero"
         self.subtask_query = init(d)
+        self.subtask_segment = init(d)  # tells the subtask's words from the task's (same word embedding)
         self.prefix = nn.ModuleList(Block(d, c.heads, c.mlp_ratio) for _ in range(c.depth))
         self.prefix_norm = nn.LayerNorm(d)
         self.camera_projector = nn.Linear(d, d)
@@ -187,12 +157,17 @@ class CameraTokenPolicy(nn.Module):
         per_frame = c.patches + 1
         history_blocks = torch.arange(c.history).repeat_interleave(per_frame)
         rest = c.wrist_views * c.patches + c.text_length + 2  # wrists, words, state, subtask query
-        block = torch.cat([history_blocks, torch.full((rest,), c.history)])
+        block = torch.cat([history_blocks, torch.full((rest,), c.history), torch.full((c.text_length,), c.history + 1)])
         camera_slots = torch.arange(c.history) * per_frame + c.patches
         return block, camera_slots
 
+    @property
+    def subtask_query_slot(self) -> int:
+        return self.block.numel() - self.config.text_length - 1
+
     def encode(self, batch: dict[str, torch.Tensor], heads: bool = True) -> Prefix:
-        """The prefix of a batch; with `heads`, the camera and subtask heads too."""
+        """The prefix of a batch; with `heads`, the camera and subtask heads too. `batch["subtask_text"]`
+        `[B, L]` holds the words of the subtask that conditions the actions (0 = padding)."""
         c = self.config
         front = batch["front"]
         b, h = front.shape[:2]
@@ -218,9 +193,11 @@ class CameraTokenPolicy(nn.Module):
         state = self.state_projection(torch.cat([batch["state"], batch["state_mask"].float()], dim=-1))[:, None]
         query = self.subtask_query.expand(b, 1, -1)
         always = torch.ones(b, 2, dtype=torch.bool, device=text.device)
+        subtask_text = batch["subtask_text"]
+        subtask_words = self.text_embedding(subtask_text) + self.subtask_segment
 
-        x = torch.cat([history, wrist, words, state, query], dim=1)
-        valid = torch.cat([history_valid, wrist_valid, text > 0, always], dim=1)
+        x = torch.cat([history, wrist, words, state, query, subtask_words], dim=1)
+        valid = torch.cat([history_valid, wrist_valid, text > 0, always, subtask_text > 0], dim=1)
         mask = block_causal_mask(self.block, valid)
         for layer in self.prefix:
             x = layer(x, mask)
@@ -229,8 +206,16 @@ class CameraTokenPolicy(nn.Module):
         if heads:
             prefix.camera_hidden = x[:, self.camera_slots]
             prefix.camera = self.camera_head(self.camera_projector(prefix.camera_hidden))
-            prefix.subtask_logits = self.subtask_head(x[:, -1])
+            prefix.subtask_logits = self.subtask_head(x[:, self.subtask_query_slot])
         return prefix
+
+    def forward(
+        self, batch: dict[str, torch.Tensor], noisy_actions: torch.Tensor, tau: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Training's pass: the expert's velocity for `x_τ`, the camera head's poses and the subtask
+        logits (plain tensors, so a DDP wrapper sees every output)."""
+        prefix = self.encode(batch, heads=True)
+        return self.velocity(prefix, noisy_actions, tau), prefix.camera, prefix.subtask_logits
 
     def velocity(self, prefix: Prefix, noisy_actions: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
         """v_θ(x_τ, τ, c): `[B, K, A]` noisy chunk and `[B]` flow times → `[B, K, A]` velocity."""
@@ -249,7 +234,8 @@ class CameraTokenPolicy(nn.Module):
         noise: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
-        """A normalized action chunk `[B, K, A]`: Euler integration of the flow from τ = 1 (noise) to 0.
+        """A normalized action chunk `[B, K, A]`: Euler integration of the flow from τ = 1 (noise) to 0,
+        conditioned on `batch["subtask_text"]` (at inference: the words of `predict_subtask`'s answer).
         The camera and subtask heads are not run (the camera head is training-only, as in the paper)."""
         c = self.config
         prefix = self.encode(batch, heads=False)
@@ -262,3 +248,12 @@ class CameraTokenPolicy(nn.Module):
             tau = torch.full((b,), 1.0 - k * dt, device=x.device)
             x = x - dt * self.velocity(prefix, x, tau)
         return x
+
+    @torch.no_grad()
+    def predict_subtask(self, batch: dict[str, torch.Tensor]) -> torch.Tensor | None:
+        """`[B]` vocabulary indices of the subtask head's answer, or None when the model has no
+        subtask vocabulary (its mixture had no subtasks). The subtask's words do not reach the head,
+        so whatever `batch["subtask_text"]` holds does not change the answer."""
+        if not self.config.subtask_vocab:
+            return None
+        return self.encode(batch, heads=True).subtask_logits.argmax(dim=-1)

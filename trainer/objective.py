@@ -98,10 +98,10 @@ def loss_terms(
     actions = batch["action"]
     if noise is None or tau is None:
         noise, tau = sample_flow(actions, generator)
-    prefix = model.encode(batch, heads=True)
     t = tau[:, None, None]
     noisy = t * noise + (1.0 - t) * actions
-    squared = (model.velocity(prefix, noisy, tau) - (noise - actions)).pow(2)
+    velocity, camera, subtask_logits = model(batch, noisy, tau)  # through forward: DDP syncs the gradients
+    squared = (velocity.float() - (noise - actions)).pow(2)
     mask = batch["action_mask"]
     human = batch["human"][:, None, None]
     terms: dict[str, torch.Tensor] = {}
@@ -113,10 +113,10 @@ def loss_terms(
         elif name == "flow_r":
             terms[name] = masked_mean(squared, mask & ~human)
         elif name == "cam":
-            terms[name] = camera_loss(prefix.camera, batch["camera_target"], batch["camera_valid"])
+            terms[name] = camera_loss(camera.float(), batch["camera_target"], batch["camera_valid"])
         elif name == "subtask_h":
             target = batch["subtask"]
-            terms[name] = subtask_loss(prefix.subtask_logits, target, batch["human"] & (target >= 0))
+            terms[name] = subtask_loss(subtask_logits.float(), target, batch["human"] & (target >= 0))
         else:
             raise ValueError(f"unknown loss term {name!r}")
     terms["total"] = sum(preset.weights[k] * terms[k] for k in preset.terms)

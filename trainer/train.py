@@ -12,58 +12,34 @@ seeded by (seed, s), so a run resumed from step s computes exactly the losses th
 computed from step s on. The global torch RNG state is saved too (for anything else that draws).
 """
 
+import contextlib
 import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import torch
 
+from trainer.config import ModelConfig, SampleSettings, TrainerError, TrainOptions
 from trainer.data import (
     BalancedBatches,
     Mixture,
     MixtureDataset,
-    SampleSettings,
-    TrainerError,
+    Schedule,
     collate,
     derived_seed,
     select_shards,
     subtask_vocabulary,
 )
-from trainer.model import CameraTokenPolicy, ModelConfig
+from trainer.model import CameraTokenPolicy
 from trainer.objective import PRESETS, Preset, loss_terms
 from trainer.plot import write_loss_curve
 
-CHECKPOINT_FORMAT = "activescale-trainer/1"
+CHECKPOINT_FORMAT = "activescale-trainer/2"  # /2: the subtask's words condition the action expert
+OLDER_FORMATS = {"activescale-trainer/1": "before the current subtask conditioned the action expert"}
 NOISE_STREAM = 1000  # seed-sequence tag of the flow-noise stream (data streams use 0, 1, 2 …)
-
-
-@dataclass
-class TrainOptions:
-    mixture: str
-    preset: str = "mid"
-    steps: int = 1000
-    batch_size: int = 8
-    lr: float = 3e-4
-    weight_decay: float = 0.01
-    warmup: int | None = None  # default: 5 % of the steps, at most 500
-    grad_clip: float = 1.0
-    seed: int = 0
-    norm: str = "quantile"
-    save_every: int = 500
-    workers: int = 2  # DataLoader processes, as the command line's --workers
-    device: str = "cpu"
-    threads: int | None = None  # torch CPU threads (None: torch's default); 1 is fastest for tiny models
-    init: str | None = None
-    loader: str = "fast"  # trainer.loader's reader, or "lerobot" (LeRobotDataset, the reference)
-    model: ModelConfig = field(default_factory=ModelConfig)
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["model"] = self.model.to_dict()
-        return d
 
 
 @dataclass
@@ -110,6 +86,11 @@ def load_checkpoint(path: str | Path) -> dict:
             f"{file}: cannot be read as a checkpoint, damaged or not written by `activescale train` "
             f"({type(exc).__name__})"
         ) from exc
+    if isinstance(ckpt, dict) and ckpt.get("format") in OLDER_FORMATS:
+        raise TrainerError(
+            f"{file}: written by an older trainer ({ckpt['format']}, {OLDER_FORMATS[ckpt['format']]}); "
+            "its model has another architecture: train a new run"
+        )
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise TrainerError(f"{file}: not an activescale trainer checkpoint (format {CHECKPOINT_FORMAT!r})")
     ckpt["path"] = str(file)
@@ -130,8 +111,9 @@ def learning_rate(options: TrainOptions, step: int) -> float:
     return options.lr * (0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress))))
 
 
-def noise_generator(seed: int, step: int) -> torch.Generator:
-    return torch.Generator().manual_seed(derived_seed(seed, step, NOISE_STREAM))
+def noise_generator(seed: int, micro_index: int) -> torch.Generator:
+    """The flow noise of one micro-batch (`Schedule.micro_index`; the step itself on one process)."""
+    return torch.Generator().manual_seed(derived_seed(seed, micro_index, NOISE_STREAM))
 
 
 def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
@@ -161,12 +143,92 @@ def parameter_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
     return [{"params": decay, "weight_decay": weight_decay}, {"params": keep, "weight_decay": 0.0}]
 
 
+@dataclass(frozen=True)
+class Ranks:
+    """Where this process sits in a data-parallel run: `torchrun` sets WORLD_SIZE, RANK and LOCAL_RANK;
+    without them the run is one process (world 1)."""
+
+    world: int = 1
+    rank: int = 0
+    local_rank: int = 0
+
+    @classmethod
+    def from_env(cls) -> "Ranks":
+        env = os.environ
+        return cls(int(env.get("WORLD_SIZE", 1)), int(env.get("RANK", 0)), int(env.get("LOCAL_RANK", 0)))
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def autocast_dtype(precision: str, device: torch.device) -> torch.dtype | None:
+    """The autocast dtype of `--precision` on a device (None: plain fp32)."""
+    if precision == "bf16" or (precision == "auto" and device.type == "cuda"):
+        return torch.bfloat16
+    return None
+
+
+def accumulated_step(
+    model: torch.nn.Module,
+    micro_batches: list[dict[str, torch.Tensor]],
+    preset: Preset,
+    generators: list[torch.Generator],
+    dtype: torch.dtype | None = None,
+) -> dict[str, torch.Tensor]:
+    """Forward and backward over the micro-batches of one optimizer step, each loss scaled by 1/N so
+    the gradients are their mean; a DDP model syncs gradients on the last micro-batch only. Returns
+    the loss terms averaged over the micro-batches (detached)."""
+    sums: dict[str, torch.Tensor] = {}
+    n = len(micro_batches)
+    device_type = micro_batches[0]["action"].device.type
+    for k, (batch, generator) in enumerate(zip(micro_batches, generators, strict=True)):
+        last = k == n - 1
+        sync = contextlib.nullcontext() if last or not hasattr(model, "no_sync") else model.no_sync()
+        with sync:
+            with torch.autocast(device_type, dtype=dtype or torch.float32, enabled=dtype is not None):
+                terms = loss_terms(model, batch, preset, generator=generator)
+            (terms["total"].float() / n).backward()
+        for name, value in terms.items():
+            sums[name] = sums.get(name, 0.0) + value.detach().float() / n
+    return sums
+
+
+def replica_checksums(model: torch.nn.Module) -> torch.Tensor:
+    """`[P, 2]` float64 sum and sum of squares of every parameter: equal on every rank of a healthy
+    data-parallel run (DDP starts from rank 0's weights and averages every gradient)."""
+    return torch.stack(
+        [torch.stack([p.detach().double().sum(), p.detach().double().square().sum()]) for p in model.parameters()]
+    ).cpu()
+
+
 def train(
     options: TrainOptions, out: str | Path, resume: str | Path | None = None, progress: bool = True, log=print
 ) -> TrainResult:
     """Train (or, with `resume`, continue) a run in `out`. `resume` is a checkpoint, a run folder, or
     "latest" for the newest checkpoint under `out`. A resumed run keeps the checkpoint's options except
-    steps, device, workers, threads and save_every."""
+    steps, device, workers, threads and save_every.
+
+    Under `torchrun` every rank runs this: each draws its own micro-batches (human:robot exactly as on
+    one process), DDP averages the gradients, and rank 0 alone writes metrics and checkpoints."""
+    ranks = Ranks.from_env()
+    if ranks.world > 1 and not torch.distributed.is_initialized():
+        backend = "nccl" if options.device == "cuda" else "gloo"
+        if options.device == "cuda":
+            torch.cuda.set_device(ranks.local_rank)
+        torch.distributed.init_process_group(backend)
+        try:
+            return _train(options, out, resume, progress and ranks.main, log if ranks.main else _quiet, ranks)
+        finally:
+            torch.distributed.destroy_process_group()
+    return _train(options, out, resume, progress and ranks.main, log if ranks.main else _quiet, ranks)
+
+
+def _quiet(*_args, **_kwargs) -> None:
+    return None
+
+
+def _train(options: TrainOptions, out, resume, progress: bool, log, ranks: Ranks) -> TrainResult:
     from tqdm import tqdm
 
     out = Path(out)
@@ -178,7 +240,7 @@ def train(
         )
     if resume is not None:
         state = load_checkpoint(out if resume == "latest" else resume)
-        saved = TrainOptions(**{**state["options"], "model": ModelConfig.from_dict(state["options"]["model"])})
+        saved = TrainOptions.from_dict(state["options"])
         if saved.preset != options.preset:
             raise TrainerError(f"{state['path']} was trained with --preset {saved.preset}, not {options.preset}")
         options = replace(
@@ -192,6 +254,9 @@ def train(
         )
     preset = preset_of(options.preset)
     device = device_of(options.device)
+    if device.type == "cuda" and ranks.world > 1:
+        device = torch.device("cuda", ranks.local_rank)
+    dtype = autocast_dtype(options.precision, device)
     if options.threads:
         torch.set_num_threads(options.threads)
     mixture = Mixture.load(options.mixture)
@@ -239,27 +304,44 @@ def train(
         log(f"resuming {state['path']} at step {step}")
     elif init is not None:
         log(f"initialised from {init['path']} (step {init['step']}, preset {init['options']['preset']})")
+    trained = model
+    if ranks.world > 1:
+        # Some parameters get no gradient in some steps (the subtask head in `post`, absent-view tokens).
+        trained = torch.nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == "cuda" else None, find_unused_parameters=True
+        )
 
-    settings = SampleSettings(
-        options.model.image_size, options.model.text_length, options.model.text_buckets, options.norm
-    )
+    settings = SampleSettings.of(options.model, options.norm)
     normalization = mixture.normalization({s["source"] for s in shards})
     dataset = MixtureDataset(mixture, shards, normalization, settings, options.model.subtask_vocab, options.loader)
     group_weights = {g: w for g, w in mixture.manifest.get("group_weights", {}).items() if g in preset.groups} or None
     batches = BalancedBatches(shards, options.batch_size, options.seed, group_weights)
+    schedule = Schedule(options.accumulate, ranks.world, ranks.rank)
 
-    out.mkdir(parents=True, exist_ok=True)
     metrics_path = out / "metrics.jsonl"
-    _keep_metrics_until(metrics_path, step)
-    run_info = {
-        "options": options.to_dict(),
-        "preset": asdict(preset),
-        "shards": [s["name"] for s in shards],
-        "mixture": str(mixture.root / "mixture.json"),
-    }
-    (out / "config.json").write_text(json.dumps(run_info, indent=2))
+    if ranks.main:
+        out.mkdir(parents=True, exist_ok=True)
+        _keep_metrics_until(metrics_path, step)
+        run_info = {
+            "options": options.to_dict(),
+            "preset": asdict(preset),
+            "shards": [s["name"] for s in shards],
+            "mixture": str(mixture.root / "mixture.json"),
+            "ranks": ranks.world,
+            "batch_per_step": options.batch_size * options.accumulate * ranks.world,
+            "autocast": str(dtype).removeprefix("torch.") if dtype else "none (fp32)",
+        }
+        (out / "config.json").write_text(json.dumps(run_info, indent=2))
 
-    def save() -> Path:
+    def save() -> Path | None:
+        agree = replica_checksums(model)
+        if ranks.world > 1:  # every rank must hold rank 0's weights, or the run is not data-parallel
+            gathered = [torch.empty_like(agree) for _ in range(ranks.world)]
+            torch.distributed.all_gather(gathered, agree)
+            if not all(torch.equal(g, gathered[0]) for g in gathered):
+                raise TrainerError(f"step {step}: the ranks' weights differ; data-parallel replicas diverged")
+        if not ranks.main:
+            return None
         rng = {"torch": torch.get_rng_state(), "cuda": torch.cuda.get_rng_state_all() if device.type == "cuda" else []}
         payload = {
             "format": CHECKPOINT_FORMAT,
@@ -282,7 +364,7 @@ def train(
 
     loader = torch.utils.data.DataLoader(
         dataset,
-        batch_sampler=batches.steps(step, options.steps),
+        batch_sampler=batches.steps(step, options.steps, schedule),
         num_workers=options.workers,
         collate_fn=collate,
         pin_memory=device.type == "cuda",
@@ -303,32 +385,44 @@ def train(
         disable=not progress,
         dynamic_ncols=True,
     )
-    with metrics_path.open("a") as metrics:
-        batches = iter(loader)
-        while True:
+    metrics = metrics_path.open("a") if ranks.main else contextlib.nullcontext()
+    with metrics:
+        stream = iter(loader)
+        while step < options.steps:
             waited = time.perf_counter()
-            batch = next(batches, None)  # the time spent here is the step waiting on data
-            if batch is None:
-                break
+            micro = [next(stream) for _ in range(options.accumulate)]  # the time spent here is waiting on data
             data_wait = time.perf_counter() - waited
             step_started = time.perf_counter()
-            batch = to_device(batch, device)
+            micro = [to_device(b, device) for b in micro]
             lr = learning_rate(options, step)
             for group in optimizer.param_groups:
                 group["lr"] = lr
-            terms = loss_terms(model, batch, preset, generator=noise_generator(options.seed, step))
+            optimizer.zero_grad(set_to_none=True)
+            generators = [noise_generator(options.seed, schedule.micro_index(step, k)) for k in range(len(micro))]
+            terms = accumulated_step(trained, micro, preset, generators, dtype)
+            composition = torch.tensor(
+                [sum(int(b["human"].sum()) for b in micro), sum(int((~b["human"]).sum()) for b in micro)]
+            )
+            if ranks.world > 1:
+                names = sorted(terms)
+                packed = torch.stack([terms[k] for k in names]).to(device)
+                torch.distributed.all_reduce(packed)
+                terms = dict(zip(names, (packed / ranks.world).cpu(), strict=True))
+                gathered = [torch.empty_like(composition) for _ in range(ranks.world)]
+                torch.distributed.all_gather(gathered, composition)
+                composition = torch.stack(gathered)
+            else:
+                composition = composition[None]
             if not torch.isfinite(terms["total"]):
                 raise TrainerError(
                     f"step {step + 1}: loss is not finite "
-                    f"({ {k: round(float(v.detach()), 4) for k, v in terms.items()} }); "
+                    f"({ {k: round(float(v), 4) for k, v in terms.items()} }); "
                     "check the mixture's statistics"
                 )
-            optimizer.zero_grad(set_to_none=True)
-            terms["total"].backward()
             grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), options.grad_clip)
             optimizer.step()
             step += 1
-            last = {k: float(v.detach()) for k, v in terms.items()}
+            last = {k: float(v) for k, v in terms.items()}
             row = {
                 "step": step,
                 "lr": lr,
@@ -337,16 +431,21 @@ def train(
                 "seconds": round(time.perf_counter() - started, 3),
                 "data_wait_s": round(data_wait, 5),
                 "compute_s": round(time.perf_counter() - step_started, 5),
+                "human_per_rank": composition[:, 0].tolist(),  # samples of this step, rank by rank
+                "robot_per_rank": composition[:, 1].tolist(),
             }
-            metrics.write(json.dumps(row) + "\n")
-            metrics.flush()
+            if ranks.main:
+                metrics.write(json.dumps(row) + "\n")
+                metrics.flush()
             bar.set_postfix({k: f"{v:.3f}" for k, v in last.items()}, refresh=False)
             bar.update(1)
             if step % options.save_every == 0 or step == options.steps:
                 checkpoint = save()
     bar.close()
-    rows = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
-    curve = write_loss_curve(rows, [*preset.terms, "total"], out / "loss_curve.png") if rows else None
+    curve = None
+    if ranks.main:
+        rows = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
+        curve = write_loss_curve(rows, [*preset.terms, "total"], out / "loss_curve.png") if rows else None
     return TrainResult(step, last, checkpoint, metrics_path, curve)
 
 

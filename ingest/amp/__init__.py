@@ -54,4 +54,5 @@ CONVERTER = Converter.declare(
         Option("--task", "instruction text stored for every episode of this run"),
     ),
     video_error=BagReadError,
+    episodes_in_flight=2,  # pass 1 of the next bag (Python) runs while this one's encoders finish
 )

@@ -19,7 +19,7 @@ from rosbags.highlevel import AnyReader
 import schemas
 from core import __version__
 from core.tags import tag_episode
-from core.video import StreamEncoder, VideoError, codec_by_name, cores_per_task, media_facts
+from core.video import JpegDecoder, StreamEncoder, VideoError, codec_by_name, cores_per_task, media_facts
 from core.workspace import Workspace
 from ingest.amp import AmpJob
 from ingest.amp import messages as m
@@ -420,11 +420,15 @@ def _frame_table(episode_id: str, cols: dict, matches: dict, rig: Rig) -> pa.Tab
     return pa.table(data, schema=FRAME_SCHEMA)
 
 
-def _decoded_image(msg, conn, cam: m.Intrinsics) -> tuple[np.ndarray, str]:
-    image, pix_fmt = m.decode_image(msg, conn.msgtype)
-    if image.shape[:2] != (cam.height, cam.width):
+def _decoded_image(msg, conn, cam: m.Intrinsics, jpeg: JpegDecoder | None) -> tuple:
+    """The image for the encoder: a yuv420p frame straight from a 4:2:0 JPEG (`JpegDecoder`), else
+    an RGB/BGR array."""
+    frame = jpeg.decode(msg.data) if jpeg is not None and m.is_jpeg(msg, conn.msgtype) else None
+    image, pix_fmt = (frame, "frame") if frame is not None else m.decode_image(msg, conn.msgtype)
+    size = (frame.height, frame.width) if frame is not None else image.shape[:2]
+    if size != (cam.height, cam.width):
         raise CameraInfoError(
-            f"{conn.topic}: image is {image.shape[1]}x{image.shape[0]} but CameraInfo says {cam.width}x{cam.height}"
+            f"{conn.topic}: image is {size[1]}x{size[0]} but CameraInfo says {cam.width}x{cam.height}"
         )
     return image, pix_fmt
 
@@ -440,6 +444,8 @@ def _encode_cameras(
     seen = dict.fromkeys(schemas.CAMERA_ROLES, 0)
     role_of = {_key(c): r for r in schemas.CAMERA_ROLES for c in conns[r]}
     encoders: dict[str, StreamEncoder] = {}
+    # One JPEG decoder per camera: each is used only on its camera's encoder thread.
+    jpegs = {role: JpegDecoder() if codec.pix_fmt == "yuv420p" else None for role in schemas.CAMERA_ROLES}
     threads = max(1, cores_per_task() // len(schemas.CAMERA_ROLES))  # the three cameras encode side by side
     try:
         for role in schemas.CAMERA_ROLES:
@@ -459,7 +465,7 @@ def _encode_cameras(
                 msg = reader.deserialize(raw, conn.msgtype)
                 # Decoded on the camera's encoder thread: the three cameras decode in parallel and
                 # the queues hold compressed messages, not images.
-                encoders[role].write_deferred(partial(_decoded_image, msg, conn, intrinsics[role]), count)
+                encoders[role].write_deferred(partial(_decoded_image, msg, conn, intrinsics[role], jpegs[role]), count)
             written = {role: enc.close() for role, enc in encoders.items()}
             encoders.clear()
         except IngestError:

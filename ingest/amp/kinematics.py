@@ -20,7 +20,6 @@ class PiperKinematics:
         with resources.as_file(urdf) as path:
             self.model = pin.buildModelFromUrdf(str(path))
         self.variant = variant
-        self._data = self.model.createData()
         self._flange = self.model.getFrameId(FLANGE_FRAME)
         self.lower = np.array(self.model.lowerPositionLimit, dtype=np.float64)
         self.upper = np.array(self.model.upperPositionLimit, dtype=np.float64)
@@ -30,7 +29,8 @@ class PiperKinematics:
         """`q[N, 6]` (rad) → `T_base_flange[N, 4, 4]`."""
         q = np.asarray(q, dtype=np.float64)
         out = np.empty((len(q), 4, 4))
-        model, data, frame = self.model, self._data, self._flange
+        # Data per call: episodes may run on threads side by side, and FK writes into it.
+        model, data, frame = self.model, self.model.createData(), self._flange
         # Pinocchio has no batched FK in Python; one C++ call per row keeps this ~µs per frame.
         for i, qi in enumerate(q):
             pin.framesForwardKinematics(model, data, qi)

@@ -57,6 +57,14 @@ def message_time_ns(msg, log_time_ns: int, time_source: str) -> int:
     return int(log_time_ns)
 
 
+def is_jpeg(msg, msgtype: str) -> bool:
+    """A CompressedImage holding a JPEG (format like "jpeg", "bgr8; jpeg compressed bgr8")."""
+    if msgtype != COMPRESSED_IMAGE:
+        return False
+    fmt = msg.format.lower()
+    return ("jpeg" in fmt or "jpg" in fmt) and "compresseddepth" not in fmt
+
+
 def decode_image(msg, msgtype: str) -> tuple[np.ndarray, str]:
     """An HxWx3 uint8 image and its PyAV pixel format (`rgb24` or `bgr24`), without copying channels."""
     if msgtype == IMAGE:

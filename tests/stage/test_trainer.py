@@ -115,6 +115,7 @@ def synthetic_batch(config: ModelConfig, batch: int = 6, seed: int = 0) -> dict[
         "action_mask": torch.ones(batch, k, a, dtype=torch.bool),
         "text": torch.randint(1, config.text_buckets, (batch, config.text_length), generator=g),
         "subtask": torch.where(human, torch.randint(0, len(config.subtask_vocab), (batch,), generator=g), -1),
+        "subtask_text": torch.randint(1, config.text_buckets, (batch, config.text_length), generator=g),
         "human": human,
     }
 
@@ -235,7 +236,12 @@ def test_attention_is_block_causal_a_camera_token_never_sees_a_later_frame():
     for h, slot in enumerate(model.camera_slots.tolist()):
         assert not mask[slot, block > h].any() and mask[slot, block <= h].all()
     context = block == config.history
-    assert mask[context][:, ~context].all()  # wrist, language, state see every history block
+    history = block < config.history
+    subtask_words = block == config.history + 1
+    assert mask[context][:, history].all()  # wrist, language, state and the subtask query see the history
+    assert not mask[~subtask_words][:, subtask_words].any()  # no one before the subtask's words sees them
+    assert mask[subtask_words][:, ~subtask_words].all()  # and they see everything before them
+    assert subtask_words.sum() == config.text_length and model.subtask_query_slot == int(subtask_words.nonzero()[0]) - 1
 
 
 def test_balanced_batches_hold_human_and_robot_one_to_one(mixture):
@@ -366,6 +372,10 @@ def test_infer_gives_a_denormalized_chunk_in_the_source_frame_and_its_throughput
     printed = capsys.readouterr().out
     assert "actions/s on cpu" in printed
     r = json.loads(out.read_text())
+    vocab = load_checkpoint(mid_run)["options"]["model"]["subtask_vocab"]
+    assert r["predicted_subtask"] in vocab and r["conditioned_on"] == r["predicted_subtask"]
+    assert f"predicted subtask: {r['predicted_subtask']}" in printed
+    assert r["recorded_subtask"] in vocab  # this EgoVerse frame has one
     action = np.array(r["action"])
     assert action.shape == (50, 23) and np.isfinite(action).all() and r["actions_per_second"] > 0
     assert "world frame" in r["reference_frame"]
@@ -384,6 +394,63 @@ def test_infer_gives_a_denormalized_chunk_in_the_source_frame_and_its_throughput
 
     assert cli(["infer", "--checkpoint", str(mid_run), "--mixture", str(mixture.root), "--episode", "nope/x"]) == 2
     assert "episode 'nope/x' is in no shard" in capsys.readouterr().err
+
+
+def test_the_current_subtask_conditions_the_action_expert_but_never_reaches_the_subtask_head(mixture, tmp_path):
+    """π0.5's hierarchy: the sample's subtask words reach the action expert (another subtask, another
+    chunk); a robot sample without subtasks is conditioned on its task, so renaming subtasks leaves it
+    alone; and the subtask head cannot read the words it is asked to predict."""
+    preset = PRESETS["mid"]
+    shards = select_shards(mixture, preset.sources, preset.groups, "mid")
+    vocab = subtask_vocabulary(mixture, shards)
+    assert vocab
+    settings = SampleSettings(image_size=TINY["image_size"])
+    norm = mixture.normalization({s["source"] for s in shards})
+    model = build_model(
+        ModelConfig(
+            **TINY,
+            history=len(mixture.window.history_offsets),
+            chunk_length=mixture.window.chunk_length,
+            subtask_vocab=vocab,
+        ),
+        seed=0,
+    ).eval()
+
+    renamed = tmp_path / "renamed"  # the same mixture with every subtask text changed
+    shutil.copytree(mixture.root, renamed)
+    for s in shards:
+        path = renamed / s["path"] / "meta" / "subtasks.parquet"
+        if path.exists():
+            table = pq.read_table(path)
+            texts = [f"wipe the table then {t}" for t in table.column("subtask").to_pylist()]
+            pq.write_table(table.set_column(table.schema.get_field_index("subtask"), "subtask", [texts]), path)
+    datasets = [MixtureDataset(m, shards, norm, settings, vocab) for m in (mixture, Mixture.load(renamed))]
+
+    def key_where(pred):
+        for i, s in enumerate(shards):
+            for frame in range(0, int(s["frames"]), 7):
+                if pred(s, datasets[0][(i, frame)]):
+                    return i, frame
+        raise AssertionError("no such sample")
+
+    human_key = key_where(lambda s, x: s["group"] == "human" and int(x["subtask"]) >= 0)
+    robot_key = key_where(lambda s, x: s["source"] == "amp")
+    noise = torch.randn(
+        1, model.config.chunk_length, model.config.action_dim, generator=torch.Generator().manual_seed(1)
+    )
+    for key, changes in ((human_key, True), (robot_key, False)):
+        before, after = (collate([d[key]]) for d in datasets)
+        assert torch.equal(before["text"], after["text"])  # the task is the same
+        assert torch.equal(before["subtask_text"], after["subtask_text"]) is not changes
+        chunks = [model.generate(b, 3, noise=noise) for b in (before, after)]
+        assert (not torch.allclose(chunks[0], chunks[1], atol=1e-6)) is changes
+        if not changes:
+            assert torch.equal(chunks[0], chunks[1])
+            assert torch.equal(before["subtask_text"], before["text"])  # no subtask: the task conditions
+        with torch.no_grad():
+            logits = [model.encode(b).subtask_logits for b in (before, after)]
+        torch.testing.assert_close(logits[0], logits[1], rtol=0, atol=1e-6)  # the head never sees the words
+    assert model.predict_subtask(collate([datasets[0][human_key]])).shape == (1,)
 
 
 def test_weight_decay_reaches_only_linear_and_convolution_weight_matrices():
@@ -436,3 +503,98 @@ def test_fast_loader_gives_lerobots_items_and_samples_on_every_source_at_episode
             for key in sb:
                 assert torch.equal(sa[key], sb[key]), (shard["name"], frame, key)
         assert padded > 0, shard["name"]  # the episode edges were exercised
+
+
+def test_accumulated_micro_batches_give_the_mean_gradient_and_bf16_autocast_stays_close():
+    from trainer.train import accumulated_step, autocast_dtype, noise_generator
+
+    assert autocast_dtype("auto", torch.device("cuda")) is torch.bfloat16  # GPU runs use bf16 by default
+    assert autocast_dtype("auto", torch.device("cpu")) is None and autocast_dtype("fp32", torch.device("cuda")) is None
+    config = ModelConfig(**TINY, subtask_vocab=("a", "b", "c"))
+    model = build_model(config, seed=0)
+    micro = [synthetic_batch(config, batch=4, seed=s) for s in (1, 2)]
+    preset = PRESETS["mid"]
+
+    def grads_of(batches, seeds):
+        model.zero_grad(set_to_none=True)
+        terms = accumulated_step(model, batches, preset, [noise_generator(0, s) for s in seeds])
+        return terms, {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}
+
+    together_terms, together = grads_of(micro, [10, 11])
+    one = [grads_of([b], [s]) for b, s in zip(micro, [10, 11], strict=True)]
+    assert set(together) == set(one[0][1])
+    for name, grad in together.items():
+        torch.testing.assert_close(grad, (one[0][1][name] + one[1][1][name]) / 2, rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(together_terms["total"], (one[0][0]["total"] + one[1][0]["total"]) / 2)
+
+    model.zero_grad(set_to_none=True)
+    bf16 = accumulated_step(model, micro, preset, [noise_generator(0, s) for s in (10, 11)], torch.bfloat16)
+    assert torch.isfinite(bf16["total"]) and abs(float(bf16["total"]) - float(together_terms["total"])) < 0.05 * float(
+        together_terms["total"]
+    )
+
+
+DDP_DRIVER = """
+import os, sys, torch
+import trainer.train as tt
+from trainer.config import ModelConfig, TrainOptions
+
+mixture, out, tiny = sys.argv[1], sys.argv[2], eval(sys.argv[3])
+models, seen = [], []
+build, step = tt.build_model, tt.accumulated_step
+def recording_build(config, seed):
+    models.append(build(config, seed))
+    return models[-1]
+def recording_step(model, micro, preset, generators, dtype=None):
+    seen.append([(int(b["human"].sum()), len(b["human"]), float(b["state"].sum())) for b in micro])
+    return step(model, micro, preset, generators, dtype)
+tt.build_model, tt.accumulated_step = recording_build, recording_step
+options = TrainOptions(mixture=mixture, preset="mid", steps=2, batch_size=4, accumulate=2, workers=0,
+                       save_every=1, threads=1, model=ModelConfig(**tiny))
+tt.train(options, out, progress=False)
+torch.save({"model": models[0].state_dict(), "seen": seen}, os.path.join(out, f"rank{os.environ['RANK']}.pt"))
+"""
+
+
+def test_torchrun_on_two_gloo_processes_keeps_each_ranks_batches_one_to_one_and_the_weights_equal(mixture, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    driver = tmp_path / "driver.py"
+    driver.write_text(DDP_DRIVER)
+    out = tmp_path / "ddp"
+    torchrun = Path(sys.executable).with_name("torchrun")
+    repo = Path(__file__).resolve().parents[2]
+    env = {**__import__("os").environ, "PYTHONPATH": str(repo), "OMP_NUM_THREADS": "1"}
+    args = [
+        str(torchrun),
+        "--standalone",
+        "--nproc-per-node",
+        "2",
+        str(driver),
+        str(mixture.root),
+        str(out),
+        repr(TINY),
+    ]
+    done = subprocess.run(args, cwd=repo, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+
+    ranks = [torch.load(out / f"rank{r}.pt", weights_only=True) for r in (0, 1)]
+    for name, weight in ranks[0]["model"].items():
+        assert torch.equal(weight, ranks[1]["model"][name]), name  # one model, two replicas
+    ckpt = load_checkpoint(out)
+    assert ckpt["step"] == 2 and sorted(p.name for p in out.iterdir() if p.suffix == ".pt") == ["rank0.pt", "rank1.pt"]
+    for name, weight in ckpt["model"].items():
+        assert torch.equal(weight, ranks[0]["model"][name])  # rank 0 saved what both hold
+    fresh = build_model(ModelConfig.from_dict(ckpt["options"]["model"]), seed=0).state_dict()
+    assert any(not torch.equal(fresh[n], w) for n, w in ckpt["model"].items())  # and it trained
+
+    for r in ranks:  # 2 steps × 2 micro-batches of 4, each exactly 2 human + 2 robot
+        assert [(h, n) for step in r["seen"] for h, n, _ in step] == [(2, 4)] * 4
+    sums = [[s for step in r["seen"] for _, _, s in step] for r in ranks]
+    assert all(a != b for a, b in zip(*sums, strict=True))  # the ranks drew different samples
+    rows = metrics(out)
+    assert [row["human_per_rank"] for row in rows] == [[4, 4], [4, 4]]
+    assert [row["robot_per_rank"] for row in rows] == [[4, 4], [4, 4]]
+    assert json.loads((out / "config.json").read_text())["batch_per_step"] == 16

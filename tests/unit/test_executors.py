@@ -79,3 +79,35 @@ def _cores_seen(_job):
 def test_pool_workers_are_given_their_share_of_the_cores():
     results = [r for _, r, err in executors.run(_cores_seen, range(4), workers=2, progress=False) if err is None]
     assert results == [max(1, executors.default_workers() // 2)] * 4
+
+
+def test_one_worker_runs_in_flight_jobs_side_by_side_and_isolates_a_failure():
+    import threading
+
+    lock, running, peak = threading.Lock(), [0], [0]
+
+    def stage(job: int) -> int:
+        with lock:
+            running[0] += 1
+            peak[0] = max(peak[0], running[0])
+        time.sleep(0.05)
+        with lock:
+            running[0] -= 1
+        if job == 4:
+            raise ValueError("bad episode 4")
+        return job * 10
+
+    out = list(executors.run(stage, range(9), workers=1, in_flight=2, progress=False))
+    assert sorted(job for job, _, _ in out) == list(range(9))  # every job once
+    assert {job: r for job, r, e in out if e is None} == {j: j * 10 for j in range(9) if j != 4}
+    (err,) = [e for _, _, e in out if e is not None]
+    assert err.kind == "ValueError" and "bad episode 4" in err.reason
+    assert peak[0] == 2  # two side by side, never more
+
+
+def test_ingest_amp_runs_two_bags_side_by_side_on_one_worker():
+    from activescale.cli import _ingest_workers
+    from ingest import amp
+
+    assert amp.CONVERTER.episodes_in_flight == 2
+    assert _ingest_workers(amp.CONVERTER) == max(1, executors.default_workers() // 2)

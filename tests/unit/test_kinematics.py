@@ -30,3 +30,17 @@ def test_home_pose_matches_published_value():
     T = piper("piper-2026").flange_poses(np.zeros((1, 6)))[0]
     np.testing.assert_allclose(T[:3, 3], [0.05614, 0.0, 0.21318], atol=2e-5)
     np.testing.assert_allclose(Rotation.from_matrix(T[:3, :3]).as_euler("xyz", degrees=True), [0, 85, 0], atol=1e-3)
+
+
+def test_fk_on_threads_side_by_side_equals_fk_alone():
+    """Episodes may run on threads of one process (`episodes_in_flight`): FK keeps no shared state."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    kin = piper("piper-2026")
+    rng = np.random.default_rng(3)
+    qs = [rng.uniform(kin.lower, kin.upper, (400, 6)) for _ in range(6)]
+    alone = [kin.flange_poses(q) for q in qs]
+    with ThreadPoolExecutor(6) as pool:
+        together = list(pool.map(kin.flange_poses, qs))
+    for a, b in zip(alone, together, strict=True):
+        np.testing.assert_array_equal(a, b)
