@@ -12,7 +12,7 @@ from core.errors import ActivescaleError
 from core.workspace import Workspace
 from ingest import SOURCES
 from ingest.converter import converter
-from trainer.config import LOADERS, PRECISIONS
+from trainer.config import FLOW_STEPS, INFER_REPEATS, LOADERS, PRECISIONS
 from trainer.config import ModelConfig as _M
 from trainer.config import TrainOptions as _T
 
@@ -328,7 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=_T.accumulate,
         metavar="N",
-        help="micro-batches whose gradients are summed into one optimizer step (default "
+        help="micro-batches whose gradients are averaged into one optimizer step (default "
         f"{_T.accumulate}); the step's batch is B x N x ranks",
     )
     train.add_argument(
@@ -455,9 +455,19 @@ def build_parser() -> argparse.ArgumentParser:
     infer.add_argument(
         "--device", choices=("cpu", "cuda"), default="cpu", help="where to run and time the model (default cpu)"
     )
-    infer.add_argument("--flow-steps", type=int, default=10, metavar="N", help="Euler integration steps (default 10)")
     infer.add_argument(
-        "--repeats", type=int, default=20, metavar="N", help="timed generations after 2 warm-up ones (default 20)"
+        "--flow-steps",
+        type=int,
+        default=FLOW_STEPS,
+        metavar="N",
+        help=f"Euler integration steps (default {FLOW_STEPS})",
+    )
+    infer.add_argument(
+        "--repeats",
+        type=int,
+        default=INFER_REPEATS,
+        metavar="N",
+        help=f"timed generations after 2 warm-up ones (default {INFER_REPEATS})",
     )
     infer.add_argument("--seed", type=int, default=0, help="seed of the initial noise (default 0)")
     infer.add_argument(

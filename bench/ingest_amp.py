@@ -203,7 +203,8 @@ def main() -> None:
                     lerobot_writer_fps=n / t_lerobot, ingest_over_lerobot_writer=(n / t_ingest) / (n / t_lerobot)
                 )
             del frames
-        results.update(fixed_costs(tmp / "fixed", lerobot=not args.skip_lerobot, repeats=args.repeats))
+        if not args.memory_only:
+            results.update(fixed_costs(tmp / "fixed", lerobot=not args.skip_lerobot, repeats=args.repeats))
         if not args.skip_memory:
             for label, minutes in (("short", args.short_min), ("long", args.long_min)):
                 b = write_sample_bag(tmp / f"{label}.bag", "ros1", SampleSpec(duration_s=minutes * 60, seed=6))

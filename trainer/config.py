@@ -12,6 +12,8 @@ import schemas
 from core.errors import ActivescaleError
 from transforms.normalize import MODES
 
+FLOW_STEPS = 10  # Euler steps of the flow at inference (`generate`, `infer --flow-steps`)
+INFER_REPEATS = 20  # timed chunks of `infer` after its warm-up ones
 LOADERS = ("fast", "lerobot")  # trainer.loader, or LeRobot's own LeRobotDataset (the reference)
 PRECISIONS = ("auto", "fp32", "bf16")  # auto: bf16 autocast on CUDA, fp32 on CPU
 

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 import schemas
+from trainer.config import FLOW_STEPS, INFER_REPEATS
 from trainer.data import Mixture, MixtureDataset, SampleSettings, TrainerError, collate, hash_words
 from trainer.model import CameraTokenPolicy, ModelConfig
 from trainer.train import device_of, load_checkpoint, to_device
@@ -69,8 +70,8 @@ def infer(
     episode: str,
     frame: int | None = None,
     device: str = "cpu",
-    flow_steps: int = 10,
-    repeats: int = 20,
+    flow_steps: int = FLOW_STEPS,
+    repeats: int = INFER_REPEATS,
     seed: int = 0,
     subtask: str | None = None,
 ) -> dict:

@@ -34,7 +34,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from trainer.config import ModelConfig
+from trainer.config import FLOW_STEPS, ModelConfig
 
 __all__ = ["CameraTokenPolicy", "ModelConfig", "Prefix", "block_causal_mask"]
 
@@ -230,7 +230,7 @@ class CameraTokenPolicy(nn.Module):
     def generate(
         self,
         batch: dict[str, torch.Tensor],
-        steps: int = 10,
+        steps: int = FLOW_STEPS,
         noise: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
