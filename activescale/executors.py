@@ -163,7 +163,9 @@ def _run_threads(stage: Callable, jobs: list, in_flight: int) -> Iterator[tuple[
     from concurrent.futures import ThreadPoolExecutor
 
     queue = iter(jobs)
-    with ThreadPoolExecutor(in_flight, thread_name_prefix="job") as pool:
+    pool = ThreadPoolExecutor(in_flight, thread_name_prefix="job")
+    finished = False
+    try:
         pending = {}
         for job in queue:
             pending[pool.submit(_call, stage, job)] = job
@@ -178,6 +180,11 @@ def _run_threads(stage: Callable, jobs: list, in_flight: int) -> Iterator[tuple[
                 nxt = next(queue, None)
                 if nxt is not None:
                     pending[pool.submit(_call, stage, nxt)] = nxt
+        finished = True
+    finally:
+        # Interrupted (Ctrl-C, the caller stopped): start nothing more and do not wait for the jobs in
+        # flight; the process exits without them and their staged files are never read.
+        pool.shutdown(wait=finished, cancel_futures=not finished)
 
 
 class WorkerDiedError(ActivescaleError):
