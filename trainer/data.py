@@ -1,6 +1,7 @@
 """Mixture → training samples and balanced batches.
 
-Every shard is read through `lerobot.datasets.LeRobotDataset` with `delta_timestamps` built from the
+Every shard is read by `trainer.loader.ShardReader` (or, with `loader="lerobot"`, by LeRobot's
+`LeRobotDataset`, the reference it is tested against) with `delta_timestamps` built from the
 manifest's window spec (front-camera history and camera poses at `history_offsets / fps`, the action
 chunk at `0 … K−1 / fps`); LeRobot's `*_is_pad` flags mark positions outside the episode. Windows of
 the manifest's `reanchor_groups` (human) are re-anchored with `transforms.window.reanchor_windows`,
