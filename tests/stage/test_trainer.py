@@ -376,6 +376,14 @@ def test_infer_gives_a_denormalized_chunk_in_the_source_frame_and_its_throughput
     assert r["predicted_subtask"] in vocab and r["conditioned_on"] == r["predicted_subtask"]
     assert f"predicted subtask: {r['predicted_subtask']}" in printed
     assert r["recorded_subtask"] in vocab  # this EgoVerse frame has one
+    other = tmp_path / "other.json"
+    given = ["--subtask", "put the lid on the pot", "--out", str(other), "--repeats", "1"]
+    assert cli(["infer", "--checkpoint", str(mid_run), "--mixture", str(mixture.root), "--episode", episode,
+                "--frame", "20", *given]) == 0  # fmt: skip
+    r_other = json.loads(other.read_text())
+    assert r_other["conditioned_on"] == "put the lid on the pot"
+    assert r_other["predicted_subtask"] == r["predicted_subtask"]  # the head does not see the given words
+    assert not np.allclose(np.array(r_other["action"]), np.array(r["action"]))  # another subtask, another chunk
     action = np.array(r["action"])
     assert action.shape == (50, 23) and np.isfinite(action).all() and r["actions_per_second"] > 0
     assert "world frame" in r["reference_frame"]
