@@ -111,3 +111,22 @@ def test_ingest_amp_runs_two_bags_side_by_side_on_one_worker():
 
     assert amp.CONVERTER.episodes_in_flight == 2
     assert _ingest_workers(amp.CONVERTER) == max(1, executors.default_workers() // 2)
+
+
+def test_a_threaded_run_stopped_early_starts_nothing_more_and_does_not_wait():
+    started = []
+
+    def stage(job: int) -> int:
+        started.append(job)
+        if job == 1:
+            time.sleep(2.0)  # still running when the caller stops
+        return job
+
+    run = executors.run(stage, range(6), workers=1, in_flight=2, progress=False)
+    first = next(run)
+    assert first[0] == 0 and first[2] is None
+    began = time.monotonic()
+    run.close()  # what Ctrl-C in the caller's loop does to the generator
+    assert time.monotonic() - began < 1.0
+    time.sleep(0.2)
+    assert sorted(started) == [0, 1]  # job 1 was in flight; nothing after it started
