@@ -114,11 +114,16 @@ def test_ingest_amp_runs_two_bags_side_by_side_on_one_worker():
 
 
 def test_a_threaded_run_stopped_early_starts_nothing_more_and_does_not_wait():
-    started = []
+    import threading
+
+    started, second_began = [], threading.Event()
 
     def stage(job: int) -> int:
         started.append(job)
+        if job == 0:
+            assert second_began.wait(10)  # both jobs are in flight
         if job == 1:
+            second_began.set()
             time.sleep(2.0)  # still running when the caller stops
         return job
 
