@@ -15,6 +15,7 @@ from ingest.converter import converter
 from trainer.config import FLOW_STEPS, INFER_REPEATS, LOADERS, PRECISIONS
 from trainer.config import ModelConfig as _M
 from trainer.config import TrainOptions as _T
+from transforms.normalize import MODES as NORM_MODES
 
 
 class UsageError(ActivescaleError):
@@ -311,21 +312,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     train.add_argument(
         "--steps",
-        type=int,
+        type=positive_int,
         required=True,
         metavar="N",
         help="optimisation steps in total (a resumed run stops at N too)",
     )
     train.add_argument(
         "--batch-size",
-        type=int,
+        type=positive_int,
         default=_T.batch_size,
         metavar="B",
         help=f"samples per micro-batch on each rank, split human:robot by the group weights (default {_T.batch_size})",
     )
     train.add_argument(
         "--accumulate",
-        type=int,
+        type=positive_int,
         default=_T.accumulate,
         metavar="N",
         help="micro-batches whose gradients are averaged into one optimizer step (default "
@@ -373,13 +374,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     train.add_argument(
         "--norm",
-        choices=("quantile", "mean_std"),
+        choices=NORM_MODES,
         default=_T.norm,
         help="state/action normalization from the manifest's per-source stats (default quantile: q01/q99 to -1/+1)",
     )
     train.add_argument(
         "--save-every",
-        type=int,
+        type=positive_int,
         default=_T.save_every,
         metavar="N",
         help=f"checkpoint every N steps (default {_T.save_every}) and at the end",
@@ -738,9 +739,6 @@ def _view(args) -> int:
 def _train(args) -> int:
     from trainer.train import train
 
-    for flag, value in (("--steps", args.steps), ("--batch-size", args.batch_size), ("--save-every", args.save_every)):
-        if value < 1:
-            raise UsageError(f"{flag} must be at least 1, got {value}")
     try:
         model = _M(
             dim=args.dim,

@@ -353,7 +353,10 @@ class MixtureDataset(torch.utils.data.Dataset):
 
     def current_subtask(self, shard: int, frame: int) -> str | None:
         """The recorded subtask text of a shard's frame, or None where it has none."""
-        index = int(self.item(shard, frame)["subtask_index"])
+        if self.loader == "fast":
+            index = int(self.reader(shard).value("subtask_index", frame))  # no frame decoded
+        else:
+            index = int(self.item(shard, frame)["subtask_index"])
         return self._subtask_texts[shard].get(index) if index >= 0 else None
 
     def __getitem__(self, key: tuple[int, int]) -> dict[str, torch.Tensor]:

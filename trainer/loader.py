@@ -216,6 +216,10 @@ class ShardReader:
         out["task"] = self.tasks[int(self.columns["task_index"][row])]
         return out
 
+    def value(self, column: str, index: int):
+        """One frame-table value at a global frame index (no video decoded)."""
+        return self.columns[column][int(self._rows([index])[0])]
+
     def episode_bounds(self, episode_index: int) -> tuple[int, int]:
         """(first global frame, length) of an episode."""
         return int(self._ep_from[episode_index]), int(self._ep_to[episode_index] - self._ep_from[episode_index])

@@ -212,16 +212,16 @@ def train(
     Under `torchrun` every rank runs this: each draws its own micro-batches (human:robot exactly as on
     one process), DDP averages the gradients, and rank 0 alone writes metrics and checkpoints."""
     ranks = Ranks.from_env()
-    if ranks.world > 1 and not torch.distributed.is_initialized():
-        backend = "nccl" if options.device == "cuda" else "gloo"
+    started_group = ranks.world > 1 and not torch.distributed.is_initialized()
+    if started_group:
         if options.device == "cuda":
             torch.cuda.set_device(ranks.local_rank)
-        torch.distributed.init_process_group(backend)
-        try:
-            return _train(options, out, resume, progress and ranks.main, log if ranks.main else _quiet, ranks)
-        finally:
+        torch.distributed.init_process_group("nccl" if options.device == "cuda" else "gloo")
+    try:
+        return _train(options, out, resume, progress and ranks.main, log if ranks.main else _quiet, ranks)
+    finally:
+        if started_group:
             torch.distributed.destroy_process_group()
-    return _train(options, out, resume, progress and ranks.main, log if ranks.main else _quiet, ranks)
 
 
 def _quiet(*_args, **_kwargs) -> None:
