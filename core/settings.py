@@ -8,12 +8,20 @@ passes a user file):
 - Tables a source names as *whole* (for RoboCOIN, a platform's `cameras`; patterns like
   `platform.*.cameras`) are replaced by the user's table of that name, so an entry can be removed.
 
+- Every numeric setting has a documented finite range: each source declares a `Ranges` table next
+  to its loader (dotted key patterns → `Range`), the shipped TOML's comments state the same ranges,
+  and `check_ranges` refuses, before any episode runs, a value that is NaN, infinite or outside its
+  range, naming the file, the key, the value and the range.
+
 Poses in settings are `[x, y, z, qx, qy, qz, qw]`; `unit_quaternion_pose` checks every one the same way
 (finite, quaternion norm within `QUATERNION_TOLERANCE` of 1) and returns it normalized.
 """
 
 import fnmatch
+import math
 import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +33,47 @@ QUATERNION_TOLERANCE = 1e-3  # |‖q‖ − 1| allowed in a settings file (value
 
 
 class SettingsError(ActivescaleError):
-    """A settings file that is missing, not valid TOML, or holds a value of the wrong kind."""
+    """A settings file that is missing, not valid TOML, or holds a value of the wrong kind or range."""
+
+
+@dataclass(frozen=True)
+class Range:
+    """The finite interval [lo, hi] a numeric setting (or each number of an array setting) must lie in."""
+
+    lo: float
+    hi: float
+    unit: str = ""  # shown after the range in messages, e.g. "s", "Hz", "m"
+
+    def __str__(self) -> str:
+        return f"[{self.lo:g}, {self.hi:g}]" + (f" {self.unit}" if self.unit else "")
+
+
+Ranges = Mapping[str, Range]  # dotted key (fnmatch pattern, e.g. "arms.*.base_pose") -> its range
+
+
+def check_ranges(data: dict, ranges: Ranges, *, label: str, error: type[ActivescaleError] = SettingsError) -> None:
+    """Every number in `data` (booleans aside; array elements one by one) finite and inside the range
+    of the first pattern matching its dotted key; a number at a key with no range is refused too (no
+    number is expected there). `label` names the file in the message."""
+    pending: list[tuple[str, str, Any]] = [("", "", data)]  # (dotted key, as shown with array indices, value)
+    while pending:  # iterative: a deeply nested user value must not exhaust the stack
+        key, shown, value = pending.pop()
+        if isinstance(value, dict):
+            dot = "." if key else ""
+            items = [(f"{key}{dot}{k}", f"{shown}{dot}{k}", v) for k, v in value.items()]
+            pending.extend(reversed(items))
+        elif isinstance(value, list):
+            pending.extend(reversed([(key, f"{shown}[{i}]", v) for i, v in enumerate(value)]))
+        elif isinstance(value, int | float) and not isinstance(value, bool):
+            _check_range(key, shown, value, ranges, label, error)
+
+
+def _check_range(key: str, shown: str, value: float, ranges: Ranges, label: str, error) -> None:
+    rule = next((r for pattern, r in ranges.items() if fnmatch.fnmatchcase(key, pattern)), None)
+    if rule is None:
+        raise error(f"{label}: {shown} = {value!r}: no number is expected here")
+    if not (math.isfinite(value) and rule.lo <= value <= rule.hi):
+        raise error(f"{label}: {shown} = {value!r}: must be a finite number in {rule} (see `activescale settings`)")
 
 
 def merge(
@@ -98,6 +146,8 @@ def read_toml(path: str | Path, error: type[ActivescaleError] = SettingsError, w
         raise error(f"{what} {path} cannot be read as UTF-8 text: {exc}") from exc
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{what} {path} is not valid TOML: {exc}") from exc
+    except RecursionError as exc:  # tomllib recurses once per nesting level of an array or inline table
+        raise error(f"{what} {path} is not a usable settings file: its arrays or tables nest too deeply") from exc
 
 
 def load_settings(
@@ -106,19 +156,24 @@ def load_settings(
     *,
     whole: tuple[str, ...] = (),
     open_tables: tuple[str, ...] = (),
+    ranges: Ranges | None = None,
     error: type[ActivescaleError] = SettingsError,
     what: str = "settings file",
 ) -> tuple[dict, str]:
     """The shipped defaults with the user file merged over them, and the label of what was read
-    ("default", or the user file's path) for messages and provenance. A wrong key or type raises
-    `error` naming the file, the key, the value and what was expected."""
+    ("default", or the user file's path) for messages and provenance. A wrong key, type or (where
+    `ranges` is given) range raises `error` naming the file, the key, the value and what was expected."""
     data = read_toml(shipped, error, what)
     if user is None:
-        return data, "default"
-    try:
-        return merge(data, read_toml(user, error, what), whole, open_tables), str(user)
-    except SettingsError as exc:
-        raise error(f"{what} {user}: {exc}") from exc
+        merged, label = data, "default"
+    else:
+        try:
+            merged, label = merge(data, read_toml(user, error, what), whole, open_tables), str(user)
+        except SettingsError as exc:
+            raise error(f"{what} {user}: {exc}") from exc
+    if ranges is not None:
+        check_ranges(merged, ranges, label=f"{what} {user}" if user is not None else f"shipped {what}", error=error)
+    return merged, label
 
 
 def unit_quaternion_pose(value: Any, where: str, error: type[ActivescaleError] = SettingsError) -> tuple[float, ...]:

@@ -1,12 +1,11 @@
 """AgiBot ingest settings: the shipped `default_agibot.toml`, with a user file merged over it."""
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import schemas
-from core.settings import load_settings, unit_quaternion_pose
+from core.settings import Range, load_settings, unit_quaternion_pose
 from ingest.agibot.errors import AgibotConfigError
 
 
@@ -26,6 +25,13 @@ class AgibotConfig:
 
 
 SHIPPED_CONFIG = Path(__file__).with_name("default_agibot.toml")
+# The range of every numeric key (`core.settings.check_ranges`); default_agibot.toml states the same.
+RANGES = {
+    "fps": Range(1, 1000, "Hz"),
+    "gripper.full_opening_mm": Range(1.0, 1000.0, "mm"),  # inf would make every gripper 0.0, "valid"
+    "tool.*_pose": Range(-10.0, 10.0, "m"),
+    "head_camera.camera_pose": Range(-10.0, 10.0, "m"),
+}
 
 
 def default_config_text() -> str:
@@ -38,7 +44,7 @@ def _pose(value: Any, where: str) -> tuple[float, ...]:
 
 def load_config(path: str | Path | None = None) -> AgibotConfig:
     """The shipped settings, with the file at `path` (if any) merged over them (`core.settings`)."""
-    data, source = load_settings(SHIPPED_CONFIG, path, error=AgibotConfigError, what="config file")
+    data, source = load_settings(SHIPPED_CONFIG, path, ranges=RANGES, error=AgibotConfigError, what="config file")
     try:
         cameras = {str(k): str(v) for k, v in data["cameras"].items()}
         unknown = set(cameras) - set(schemas.CAMERA_ROLES)
@@ -46,11 +52,7 @@ def load_config(path: str | Path | None = None) -> AgibotConfig:
             raise AgibotConfigError(
                 f"{source}: [cameras] needs 'front' and only roles {schemas.CAMERA_ROLES}, got {sorted(cameras)}"
             )
-        if int(data["fps"]) < 1:
-            raise AgibotConfigError(f"{source}: fps must be a positive frame rate, got {data['fps']}")
         full = float(data["gripper"]["full_opening_mm"])
-        if not (math.isfinite(full) and full > 0):  # inf would make every gripper 0.0, "valid"
-            raise AgibotConfigError(f"{source}: gripper.full_opening_mm must be a finite number > 0, got {full}")
         return AgibotConfig(
             robot_type=str(data["robot_type"]),
             fps=int(data["fps"]),

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from core.settings import load_settings, unit_quaternion_pose
+from core.settings import Range, load_settings, unit_quaternion_pose
 from ingest.amp.errors import RigError
 from schemas import CAMERA_ROLES
 
@@ -23,6 +23,18 @@ REQUIRED_ROLES = (
 )
 OPTIONAL_ROLES = ("left_arm_command", "right_arm_command", "camera_arm_command", "base")
 IDENTITY_POSE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+# The range of every numeric key (`core.settings.check_ranges`); default_rig.toml states the same.
+RANGES = {
+    "arms.*_pose": Range(-10.0, 10.0, "m"),  # each number of a pose (quaternion parts are within ±1 anyway)
+    "arms.*.gripper_full_opening": Range(0.001, 1.0, "m"),
+    "frame_u.below_camera_arm_base": Range(-10.0, 10.0, "m"),
+    "joints.position_scale": Range(0.001, 1000.0),
+    "joints.limit_tolerance": Range(0.0, 0.5, "rad"),
+    "sync.fps": Range(1, 1000, "Hz"),
+    "sync.image_tolerance_ms": Range(0.1, 1000.0, "ms"),
+    "sync.min_duration_s": Range(0.0, 86400.0, "s"),
+    "sync.max_gap_s": Range(0.01, 3600.0, "s"),
+}
 
 
 @dataclass(frozen=True)
@@ -47,6 +59,7 @@ class Rig:
     time_source: str
     image_tolerance_ns: int
     min_duration_s: float
+    max_gap_ns: int  # a stream silent for longer is masked over the gap, not interpolated across it
     task: str
     licence: str
     source_file: str
@@ -68,7 +81,7 @@ def default_rig_text() -> str:
 
 def load_rig(path: str | Path | None = None) -> Rig:
     """The default rig, with the file at `path` (if any) merged over it (`core.settings`)."""
-    data, source = load_settings(SHIPPED_RIG, path, error=RigError, what="rig file")
+    data, source = load_settings(SHIPPED_RIG, path, ranges=RANGES, error=RigError, what="rig file")
     try:
         return _parse(data, source)
     except KeyError as exc:
@@ -90,8 +103,6 @@ def _parse(data: dict, source: str) -> Rig:
         if kin not in KINEMATIC_VARIANTS:
             raise RigError(f"rig {source}: arms.{name}.kinematics = {kin!r}; choose one of {KINEMATIC_VARIANTS}")
         opening = float(arm.get("gripper_full_opening", 0.07))
-        if not opening > 0:
-            raise RigError(f"rig {source}: arms.{name}.gripper_full_opening must be > 0")
         arms[name] = ArmRig(
             name=name,
             kinematics=kin,
@@ -106,8 +117,6 @@ def _parse(data: dict, source: str) -> Rig:
     if sync["time_source"] not in ("header", "log"):
         raise RigError(f"rig {source}: sync.time_source must be 'header' or 'log'")
     fps = int(sync["fps"])
-    if fps <= 0:
-        raise RigError(f"rig {source}: sync.fps must be a positive integer")
     return Rig(
         robot_type=str(data.get("robot_type", "amp")),
         topics=topics,
@@ -119,6 +128,7 @@ def _parse(data: dict, source: str) -> Rig:
         time_source=sync["time_source"],
         image_tolerance_ns=int(float(sync["image_tolerance_ms"]) * 1e6),
         min_duration_s=float(sync["min_duration_s"]),
+        max_gap_ns=int(float(sync["max_gap_s"]) * 1e9),
         task=str(data.get("episode", {}).get("task", "")),
         licence=str(data.get("episode", {}).get("licence", "")),
         source_file=source,

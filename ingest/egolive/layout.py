@@ -24,7 +24,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from core.settings import load_settings, unit_quaternion_pose
+from core.settings import Range, load_settings, unit_quaternion_pose
 from ingest.egolive.errors import (
     FileFormatError,
     FrameCountMismatchError,
@@ -147,6 +147,16 @@ class Layout:
 
 
 SHIPPED_LAYOUT = Path(__file__).with_name("layout.toml")
+# The range of every numeric key (`core.settings.check_ranges`; first matching pattern); layout.toml
+# states the same. CSV columns given as numbers (header = false) are 0-based column numbers.
+RANGES = {
+    "timing.source_fps": Range(1, 1000, "Hz"),
+    "timing.target_fps": Range(1, 1000, "Hz"),
+    "timing.max_gap_source_frames": Range(1.0, 1000.0, "source frames"),
+    "camera_pose.trajectory_to_left_camera": Range(-10.0, 10.0, "m"),
+    "camera_pose.*": Range(0, 10000, "(column number)"),
+    "frame_timestamps.*": Range(0, 10000, "(column number)"),
+}
 
 
 def default_layout_text() -> str:
@@ -188,7 +198,12 @@ def load_layout(path: str | Path | None = None) -> Layout:
     """The shipped layout.toml, with the user's file (if any) merged over it."""
     # CSV column specs are a header name or a column number (header = false): `_column` checks them
     data, source = load_settings(
-        SHIPPED_LAYOUT, path, open_tables=("camera_pose", "frame_timestamps"), error=LayoutFileError, what="layout file"
+        SHIPPED_LAYOUT,
+        path,
+        open_tables=("camera_pose", "frame_timestamps"),
+        ranges=RANGES,
+        error=LayoutFileError,
+        what="layout file",
     )
     source = "default layout" if path is None else source
     try:

@@ -1,10 +1,9 @@
 """EgoVerse ingest settings: the shipped `default_egoverse.toml`, with a user file merged over it."""
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from core.settings import load_settings
+from core.settings import Range, load_settings
 from core.video import CODECS
 from ingest.egoverse.errors import EgoverseConfigError
 
@@ -22,6 +21,10 @@ class EgoverseConfig:
 
 
 SHIPPED_CONFIG = Path(__file__).with_name("default_egoverse.toml")
+# The range of every numeric key (`core.settings.check_ranges`); default_egoverse.toml states the same.
+# A threshold near real pose values (metres, quaternion parts) would mask every pose and still call the
+# episode ingested.
+RANGES = {"sentinel_threshold": Range(100.0, 1e30)}
 
 
 def default_config_text() -> str:
@@ -31,7 +34,12 @@ def default_config_text() -> str:
 def load_config(path: str | Path | None = None) -> EgoverseConfig:
     """The shipped settings, with the file at `path` (if any) merged over them (`core.settings`)."""
     data, source = load_settings(
-        SHIPPED_CONFIG, path, open_tables=("annotation_end_by_vendor",), error=EgoverseConfigError, what="config file"
+        SHIPPED_CONFIG,
+        path,
+        open_tables=("annotation_end_by_vendor",),
+        ranges=RANGES,
+        error=EgoverseConfigError,
+        what="config file",
     )
     choices = {"hand_pose": ("wrist", "palm"), "annotation_end": ("exclusive", "inclusive"), "codec": tuple(CODECS)}
     for key, allowed in choices.items():
@@ -43,10 +51,6 @@ def load_config(path: str | Path | None = None) -> EgoverseConfig:
             raise EgoverseConfigError(
                 f"{source}: annotation_end_by_vendor.{vendor} must be one of {choices['annotation_end']}, got {rule!r}"
             )
-    threshold = data.get("sentinel_threshold")
-    if isinstance(threshold, int | float) and not (math.isfinite(threshold) and threshold > 0):
-        # |value| above it means "not tracked": 0 or less would mask every pose and still call the episode ingested
-        raise EgoverseConfigError(f"{source}: sentinel_threshold must be a finite number > 0, got {threshold}")
     try:
         return EgoverseConfig(
             licence=str(data["licence"]),

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from core.settings import merge, read_toml
+from core.settings import check_ranges, merge, read_toml
 from ingest.robocoin.errors import DatasetLayoutError, PlatformFileError, UnknownPlatformError
 from schemas import CAMERA_ROLES
 
@@ -23,6 +23,7 @@ ARM_NAMES = ("left", "right")
 COLUMN_KEYS = ("pose_state", "pose_action", "gripper_state", "gripper_action")
 ENTRY_KEYS = {"cameras", "arms", "licence", "aliases", *COLUMN_KEYS}
 MISSING_ROBOT_TYPES = {"", "none", "null", "unknown"}
+RANGES: dict = {}  # no numeric settings (`core.settings.check_ranges`): a number anywhere in the file is refused
 
 
 def normalized(name: str) -> str:
@@ -207,6 +208,7 @@ def load_platforms(user_file: str | Path | None = None) -> Platforms:
     if user_file is not None:
         user = _read(Path(user_file))
         source = str(user_file)
+        check_ranges(user, RANGES, label=f"platforms file {source}", error=PlatformFileError)
         unknown = sorted(set(user) - {"defaults", "platform"})
         if unknown:
             raise PlatformFileError(

@@ -148,9 +148,9 @@ def test_a_settings_file_that_is_not_text_is_refused(tmp_path, capsys, make):
 @pytest.mark.parametrize(
     ("source", "text", "words"),
     [
-        ("agibot", "[gripper]\nfull_opening_mm = inf\n", "full_opening_mm must be a finite number > 0"),
-        ("agibot", "[gripper]\nfull_opening_mm = 0.0\n", "full_opening_mm must be a finite number > 0"),
-        ("egoverse", "sentinel_threshold = -1.0\n", "sentinel_threshold must be a finite number > 0"),
+        ("agibot", "[gripper]\nfull_opening_mm = inf\n", "full_opening_mm = inf: must be a finite number in [1, 1000]"),
+        ("agibot", "[gripper]\nfull_opening_mm = 0.0\n", "full_opening_mm = 0.0: must be a finite number in [1, 1000]"),
+        ("egoverse", "sentinel_threshold = -1.0\n", "sentinel_threshold = -1.0: must be a finite number in [100"),
     ],
 )
 def test_settings_that_would_make_every_value_invalid_are_refused(tmp_path, capsys, source, text, words):
