@@ -11,11 +11,13 @@ once as a one-row file, and compacted into the two tables every few seconds and 
 killed keeps every episode it had recorded, and a rerun skips exactly those.
 """
 
+import hashlib
 import os
 import re
 import time
 import uuid
-from collections.abc import Iterable
+from collections import Counter
+from collections.abc import Iterable, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -35,6 +37,7 @@ CATALOG_ROW_GROUP = 4096
 PENDING_REL = "catalog/pending"
 _INPUT_KEY = b"activescale.input_path"
 _ID_PART = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,199}$")
+NATIVE_ID_MAX = 200  # the longest part after "<source>/"
 
 
 class WorkspaceError(ActivescaleError, RuntimeError):
@@ -54,27 +57,91 @@ def split_episode_id(episode_id: str) -> tuple[str, str]:
 def safe_native_id(text: str) -> str:
     """A native id made from free text (a file stem, a folder name): unsafe characters become '_'."""
     cleaned = re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("._-") or "episode"
-    return cleaned[:200]
+    return cleaned[:NATIVE_ID_MAX]
 
 
-def unique_native_ids(paths: list[Path], label=lambda p: p.name) -> dict[Path, str]:
-    """Native ids from `label(path)`; paths sharing one get their parent folders' names prefixed
-    ("shelf-ep1", "kitchen-ep1") until every id is unique, made safe with `safe_native_id`."""
+def hashed_native_id(native_id: str, text: str) -> str:
+    """`native_id` with a short hash of `text` (the input's name or path) appended: `x_y-1a2b3c4d`.
+    Deterministic, so a rerun gives the same input the same id."""
+    suffix = "-" + hashlib.sha256(text.encode("utf-8", "surrogateescape")).hexdigest()[:8]
+    return native_id[: NATIVE_ID_MAX - len(suffix)] + suffix
+
+
+def _held_by(held_path: str, members: list[Path]) -> Path | None:
+    """The member that is (or holds) the input the catalog recorded an id for, if one is."""
+    recorded = Path(held_path)
+    for member in members:
+        if recorded == member or recorded.is_relative_to(member):
+            return member
+    recorded = recorded.resolve()
+    return next((m for m in members if recorded.is_relative_to(m.resolve())), None)
+
+
+def unique_native_ids(
+    paths: Iterable[Path], label=lambda p: p.name, held: Mapping[str, str] | None = None
+) -> dict[Path, str]:
+    """One native id per path, never shared, from `label(path)` made safe with `safe_native_id`.
+
+    Paths whose labels are equal get their parent folders' names prefixed ("shelf-ep1",
+    "kitchen-ep1") until they differ. Ids that still meet — `x y` and `x_y` both become `x_y`, or
+    `ep.bag` and `ep.mcap` in one folder share the stem — stay with one path: the one the catalog
+    already holds the id for (`held`: native id → its input path), else the only one whose name
+    needed no change; every other gets a short hash of its own name appended (`x_y-1a2b3c4d`).
+    Linear in the number of paths (a round per parent level used)."""
+    paths = list(dict.fromkeys(paths))
     depth = dict.fromkeys(paths, 0)
 
-    def name(path: Path) -> str:
-        parents = [p.name for p in path.parents if p.name][: depth[path]][::-1]
-        return safe_native_id("-".join([*parents, label(path)]))
+    def chain(path: Path) -> list[str]:  # the parent folders' names in use, outermost first
+        return [p.name for p in path.parents if p.name][: depth[path]][::-1] if depth[path] else []
 
+    def raw(path: Path) -> str:
+        return "-".join([*chain(path), label(path)])
+
+    raws = {p: raw(p) for p in paths}
+    names = {p: safe_native_id(raws[p]) for p in paths}
     while True:
-        names = {p: name(p) for p in paths}
-        values = list(names.values())
-        clashes = {n for n in values if values.count(n) > 1}
-        deeper = [p for p in paths if names[p] in clashes and depth[p] < len(p.parents)]
-        if not clashes or not deeper:
-            return names
+        deeper = [p for members in _shared(names).values() for p in _separable(members, raws, depth)]
+        if not deeper:
+            break
         for p in deeper:
             depth[p] += 1
+            raws[p] = raw(p)
+            names[p] = safe_native_id(raws[p])
+    for name, members in _shared(names).items():
+        keeper = _held_by(held[name], members) if held and name in held else None
+        clean = [p for p in members if raws[p] == name]
+        keeper = keeper or (clean[0] if len(clean) == 1 else None)
+        tails = {p: "/".join([*chain(p), p.name]) for p in members}
+        tails_unique = len(set(tails.values())) == len(tails)
+        for p in members:
+            if p is not keeper:
+                names[p] = hashed_native_id(name, tails[p] if tails_unique else str(p))
+    return names
+
+
+def _shared(names: dict[Path, str]) -> dict[str, list[Path]]:
+    """The ids given to more than one path, with those paths."""
+    counts = Counter(names.values())
+    shared: dict[str, list[Path]] = {}
+    for path, name in names.items():
+        if counts[name] > 1:
+            shared.setdefault(name, []).append(path)
+    return shared
+
+
+def _separable(members: list[Path], raws: dict[Path, str], depth: dict[Path, int]) -> list[Path]:
+    """Of paths sharing an id, those that one more parent folder's name could tell apart: equal
+    labels in different folders. Names equal only once made safe, or in one folder, never are."""
+    same_raw: dict[str, list[Path]] = {}
+    for p in members:
+        same_raw.setdefault(raws[p], []).append(p)
+    return [
+        p
+        for group in same_raw.values()
+        if len(group) > 1 and len({p.parent for p in group}) > 1
+        for p in group
+        if depth[p] < sum(1 for q in p.parents if q.name)
+    ]
 
 
 def workspace_location(where: str | os.PathLike | None) -> str | os.PathLike:

@@ -10,15 +10,20 @@ through `ingest_episode` on an executor; a converter knows nothing of executors 
 """
 
 import importlib
+import logging
+import os
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
+from core.text import printable
 from core.video import VideoError
-from core.workspace import Workspace
+from core.workspace import Workspace, hashed_native_id
 from ingest.errors import IngestError, VideoFileError
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -64,12 +69,45 @@ class JobFactory:
 
     def __init__(self, job_class: type[EpisodeJob], workspace: Workspace, force: bool, **shared) -> None:
         self.job_class, self.shared = job_class, {"workspace": workspace.location, "force": force, **shared}
-        self.known = workspace.known_hashes()
+        catalog = workspace.episodes(columns=["content_hash", "input_path"])
+        ids = catalog.column("episode_id").to_pylist()
+        self.known = dict(zip(ids, catalog.column("content_hash").to_pylist()))
+        self.recorded_inputs = dict(zip(ids, catalog.column("input_path").to_pylist()))
+        self.issued: dict[str, str] = {}  # episode id -> input path, this run
+
+    def held(self, source: str) -> dict[str, str]:
+        """Native id -> input path of the catalog's episodes of `source` (see unique_native_ids)."""
+        prefix = f"{source}/"
+        return {e[len(prefix) :]: p for e, p in self.recorded_inputs.items() if e.startswith(prefix) and p}
+
+    def distinct_id(self, episode_id: str, input_path: str) -> str:
+        """`episode_id`, unless another input has it: given to another input earlier in this run, or held
+        in the catalog for an input that is still there (a different file; one no longer there was moved,
+        and its episode keeps its id). Then the id with a hash of this input's path, and a warning."""
+        rival = self.issued.get(episode_id)
+        if rival is None and episode_id in self.recorded_inputs:
+            recorded = self.recorded_inputs[episode_id]
+            if recorded and not _same_input(recorded, input_path) and os.path.lexists(recorded):
+                rival = recorded
+        if rival is not None and rival != input_path:
+            source, _, native = episode_id.partition("/")
+            distinct = f"{source}/{hashed_native_id(native, str(Path(input_path).absolute()))}"
+            log.warning(
+                "%s: its episode id %s is %s's; ingested as %s",
+                printable(input_path),
+                episode_id,
+                printable(rival),
+                distinct,
+            )
+            episode_id = distinct
+        self.issued.setdefault(episode_id, input_path)
+        return episode_id
 
     def __call__(self, input_path, episode_id: str, *, also_reads: tuple = (), **fields) -> EpisodeJob:
         """`also_reads`: the episode's other files (where its input path is one of several); a name
         among them that is not UTF-8 fails the episode the same way."""
         input_path = str(input_path)
+        episode_id = self.distinct_id(episode_id, input_path)
         unnamable = next((str(p) for p in (input_path, *also_reads) if not _is_utf8(str(p))), None)
         if unnamable is not None or not _is_utf8(episode_id):  # the catalog (and LeRobot) store UTF-8 text
             input_path, episode_id = _shown(input_path), _shown(episode_id).replace("\\", "_")
@@ -84,6 +122,15 @@ class JobFactory:
             **self.shared,
             **fields,
         )
+
+
+def _same_input(recorded: str, input_path: str) -> bool:
+    if recorded == input_path:
+        return True
+    try:
+        return Path(recorded).resolve() == Path(input_path).resolve()
+    except (OSError, ValueError):
+        return False
 
 
 def _is_utf8(text: str) -> bool:

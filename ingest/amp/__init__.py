@@ -15,9 +15,10 @@ from ingest.converter import Converter, EpisodeJob, JobFactory, Option
 SOURCE = "amp"
 
 
-def episode_ids(bags: list[Path]) -> dict[Path, str]:
-    """`amp/<bag name>`; bags that share a name get their parent folders prefixed until unique."""
-    names = unique_native_ids(bags, label=lambda b: b.name if b.is_dir() else b.stem)
+def episode_ids(bags: list[Path], held: dict[str, str] | None = None) -> dict[Path, str]:
+    """`amp/<bag name>`, one per bag (see core.workspace.unique_native_ids): bags that share a name get
+    their parent folders prefixed; names that still meet (`x y.bag`, `x_y.mcap`) a hash of their own."""
+    names = unique_native_ids(bags, label=lambda b: b.name if b.is_dir() else b.stem, held=held)
     return {b: f"{SOURCE}/{names[b]}" for b in bags}
 
 
@@ -32,7 +33,7 @@ def plan_jobs(
     paths, workspace: Workspace, rig: Rig, *, codec: str = "av1", force: bool = False, task: str | None = None
 ):
     make = JobFactory(AmpJob, workspace, force, rig=rig, codec=codec, task=task)
-    return [make(bag, eid) for bag, eid in episode_ids(find_bags(paths)).items()]
+    return [make(bag, eid) for bag, eid in episode_ids(find_bags(paths), make.held(SOURCE)).items()]
 
 
 def _load_rig(path):

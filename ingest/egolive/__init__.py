@@ -35,9 +35,9 @@ def find_episode_folders(paths, layout: Layout) -> list[Path]:
     return sorted(found.values())
 
 
-def native_ids(folders: list[Path]) -> dict[Path, str]:
-    """Folder name as the id; folders sharing a name get parent names prefixed until unique."""
-    return unique_native_ids(folders)
+def native_ids(folders: list[Path], held: dict[str, str] | None = None) -> dict[Path, str]:
+    """Folder name as the id, one per folder (see core.workspace.unique_native_ids)."""
+    return unique_native_ids(folders, held=held)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -48,7 +48,7 @@ class EgoliveJob(EpisodeJob):
 def plan_jobs(paths, workspace: Workspace, layout: Layout, *, force: bool = False):
     make = JobFactory(EgoliveJob, workspace, force, layout=layout)
     folders = find_episode_folders(paths, layout)
-    ids = native_ids(folders)
+    ids = native_ids(folders, make.held(SOURCE))
     return [make(folder, f"{SOURCE}/{ids[folder]}") for folder in folders]
 
 

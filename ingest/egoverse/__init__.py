@@ -7,7 +7,7 @@ turns one into an episode.
 from dataclasses import dataclass
 from pathlib import Path
 
-from core.workspace import Workspace, safe_native_id
+from core.workspace import Workspace, unique_native_ids
 from ingest.converter import Converter, EpisodeJob, JobFactory
 from ingest.egoverse.config import EgoverseConfig, load_config
 from ingest.errors import InputNotFoundError
@@ -39,7 +39,10 @@ class EgoverseJob(EpisodeJob):
 
 def plan_jobs(paths, workspace: Workspace, config: EgoverseConfig, *, force: bool = False):
     make = JobFactory(EgoverseJob, workspace, force, config=config)
-    return [make(path, f"{SOURCE}/{safe_native_id(path.stem)}") for path in find_episodes(paths)]
+    paths = find_episodes(paths)
+    # `<episode_hash>.zarr`; the same hash under two roots (dayA/, dayB/) gets its folder prefixed
+    ids = unique_native_ids(paths, label=lambda p: p.stem, held=make.held(SOURCE))
+    return [make(path, f"{SOURCE}/{ids[path]}") for path in paths]
 
 
 CONVERTER = Converter.declare(

@@ -23,9 +23,12 @@ log = logging.getLogger(__name__)
 NATIVE_ID_MAX = 200  # core.workspace's limit on the part after "robocoin/"
 
 
-def dataset_names(roots: list[Path]) -> dict[Path, str]:
-    """Folder name of each dataset; folders that share a name get parent folders prefixed until unique."""
-    return unique_native_ids(roots)
+def dataset_names(roots: list[Path], held: dict[str, str] | None = None) -> dict[Path, str]:
+    """Folder name of each dataset, one per dataset (see core.workspace.unique_native_ids): folders that
+    share a name get parent folders prefixed, names that still meet a hash of their own.
+    `held`: catalog episode names (`<dataset>-<index>`) -> their input paths."""
+    by_dataset = {name.rpartition("-")[0]: path for name, path in (held or {}).items()}
+    return unique_native_ids(roots, held=by_dataset)
 
 
 def episode_id(dataset_name: str, episode_index: int) -> str:
@@ -51,8 +54,8 @@ def plan_jobs(paths, workspace: Workspace, platforms: Platforms | None = None, *
     """
     platforms = platforms if platforms is not None else load_platforms()
     roots = find_datasets(paths)
-    names = dataset_names(roots)
     make = JobFactory(RobocoinJob, workspace, force, platforms=platforms)
+    names = dataset_names(roots, make.held(SOURCE))
     jobs = []
     for root in roots:
         try:
