@@ -320,14 +320,12 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--batch-size",
         type=positive_int,
-        default=_T.batch_size,
         metavar="B",
         help=f"samples per micro-batch on each rank, split human:robot by the group weights (default {_T.batch_size})",
     )
     train.add_argument(
         "--accumulate",
         type=positive_int,
-        default=_T.accumulate,
         metavar="N",
         help="micro-batches whose gradients are averaged into one optimizer step (default "
         f"{_T.accumulate}); the step's batch is B x N x ranks",
@@ -338,7 +336,6 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--precision",
         choices=PRECISIONS,
-        default=_T.precision,
         help="auto (default): bf16 autocast on CUDA, fp32 on CPU; fp32; bf16 (autocast on either device)",
     )
     train.add_argument(
@@ -357,25 +354,23 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="?",
         const="latest",
         metavar="CKPT",
-        help="continue from CKPT, or (no value) from the newest checkpoint in --out; the run keeps its saved options "
-        "but --steps/--device/--workers",
+        help="continue from CKPT, or (no value) from the newest checkpoint in --out, with its own settings: a flag "
+        "that differs from them is refused (but --steps/--device/--workers/--threads/--loader/--save-every); "
+        "a larger --steps goes on past the schedule's end at its final rate",
     )
     train.add_argument(
         "--lr",
         type=float,
-        default=_T.lr,
         help=f"peak AdamW learning rate (default {_T.lr:g}; warm-up, then cosine to 10%%)",
     )
     train.add_argument(
         "--seed",
         type=int,
-        default=_T.seed,
         help=f"seed of the initialisation, batches and flow noise (default {_T.seed})",
     )
     train.add_argument(
         "--norm",
         choices=NORM_MODES,
-        default=_T.norm,
         help="state/action normalization from the manifest's per-source stats (default quantile: q01/q99 to -1/+1)",
     )
     train.add_argument(
@@ -405,22 +400,24 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="torch CPU threads (default torch's; 1 is fastest for the tiny default model)",
     )
-    train.add_argument("--dim", type=int, default=_M.dim, help=f"token width (default {_M.dim})")
-    train.add_argument("--depth", type=int, default=_M.depth, help=f"prefix transformer layers (default {_M.depth})")
     train.add_argument(
-        "--expert-depth", type=int, default=_M.expert_depth, help=f"action-expert layers (default {_M.expert_depth})"
+        "--priority-weighting",
+        choices=("on", "off"),
+        help="on (default): where the mixture carries curate's clip_priority, draw a shard's clips in proportion to "
+        "priority x frames (the shard's share and the human:robot split unchanged); off: frames uniformly",
     )
-    train.add_argument("--heads", type=int, default=_M.heads, help=f"attention heads (default {_M.heads})")
+    train.add_argument("--dim", type=int, help=f"token width (default {_M.dim})")
+    train.add_argument("--depth", type=int, help=f"prefix transformer layers (default {_M.depth})")
+    train.add_argument("--expert-depth", type=int, help=f"action-expert layers (default {_M.expert_depth})")
+    train.add_argument("--heads", type=int, help=f"attention heads (default {_M.heads})")
     train.add_argument(
         "--image-size",
         type=int,
-        default=_M.image_size,
         help=f"every view is resized to this square size (default {_M.image_size})",
     )
     train.add_argument(
         "--patch-size",
         type=int,
-        default=_M.patch_size,
         help=f"image patch size (default {_M.patch_size}: {_M().patches} tokens per view at "
         f"{_M.image_size}x{_M.image_size})",
     )
@@ -736,30 +733,27 @@ def _view(args) -> int:
     return 0
 
 
+# train's flags whose default is None: given or not is known, so --resume and --init can refuse
+# a given one that differs from the checkpoint's (trainer.checkpoint.resumed_options)
+_CHECKED_TRAIN = ("batch_size", "accumulate", "precision", "lr", "seed", "norm", "priority_weighting")
+_CHECKED_MODEL = ("dim", "depth", "expert_depth", "heads", "image_size", "patch_size")
+
+
 def _train(args) -> int:
     from trainer.train import train
 
+    given = {n for n in (*_CHECKED_TRAIN, *_CHECKED_MODEL) if getattr(args, n) is not None}
+    if args.priority_weighting is not None:
+        args.priority_weighting = args.priority_weighting == "on"
+    chosen = {n: getattr(args, n) for n in given}
     try:
-        model = _M(
-            dim=args.dim,
-            depth=args.depth,
-            expert_depth=args.expert_depth,
-            heads=args.heads,
-            image_size=args.image_size,
-            patch_size=args.patch_size,
-        )
+        model = _M(**{n: chosen[n] for n in _CHECKED_MODEL if n in chosen})
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     options = _T(
         mixture=args.mixture,
         preset=args.preset,
         steps=args.steps,
-        batch_size=args.batch_size,
-        accumulate=args.accumulate,
-        precision=args.precision,
-        lr=args.lr,
-        seed=args.seed,
-        norm=args.norm,
         save_every=args.save_every,
         workers=args.workers,
         device=args.device,
@@ -767,8 +761,9 @@ def _train(args) -> int:
         init=args.init,
         loader=args.loader,
         model=model,
+        **{n: chosen[n] for n in _CHECKED_TRAIN if n in chosen},
     )
-    result = train(options, args.out, resume=args.resume, progress=not args.no_progress)
+    result = train(options, args.out, resume=args.resume, progress=not args.no_progress, given=given | {"preset"})
     if result.checkpoint is None and int(os.environ.get("RANK", 0)):
         return 0  # a torchrun rank other than 0: rank 0 reports
     print(
@@ -808,10 +803,11 @@ def _infer(args) -> int:
     )
     recorded = r["recorded_subtask"] or "none"
     print(f"predicted subtask: {r['predicted_subtask'] or 'none'} (recorded: {recorded})")
-    print(f"action chunk conditioned on: {r['conditioned_on']}")
+    print(f"action chunk conditioned on: {r['conditioned_on']} ({r['conditioning']})")
     print(f"action chunk {len(r['action'])} x {len(r['names'])}, de-normalized, in {r['reference_frame']}")
     for k in (0, len(r["action"]) - 1):
-        print(f"  a[t+{k}]: " + " ".join(f"{r['names'][d]}={r['action'][k][d]:+.3f}" for d in r["supervised_dims"]))
+        values = (f"{v:+.3f}" if v is not None else "-" for v in r["action"][k])  # -: masked (no supervision)
+        print(f"  a[t+{k}]: " + " ".join(f"{name}={v}" for name, v in zip(r["names"], values)))
     if r["mean_abs_error"] is not None:
         print(f"  mean |predicted - recorded| over supervised entries: {r['mean_abs_error']:.4f}")
     print(

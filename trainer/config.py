@@ -98,11 +98,17 @@ class TrainOptions:
     threads: int | None = None  # torch CPU threads (None: torch's default); 1 is fastest for tiny models
     init: str | None = None
     loader: str = "fast"  # trainer.loader's reader, or "lerobot" (LeRobotDataset, the reference)
+    # Within a shard, draw clips in proportion to their curation priority × frames (where the mixture
+    # carries `clip_priority`); off: frames uniformly.
+    priority_weighting: bool = True
+    # The learning-rate schedule's horizon (None: `steps`). A resumed run keeps its checkpoint's, so a
+    # larger --steps goes on at the schedule's final rate instead of stretching the cosine.
+    schedule_steps: int | None = None
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
-        for name in ("steps", "batch_size", "accumulate", "save_every"):
-            if getattr(self, name) < 1:
+        for name in ("steps", "batch_size", "accumulate", "save_every", "schedule_steps"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise TrainerError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
         if self.workers < 0:
             raise TrainerError(f"--workers must be 0 or more, got {self.workers}")
@@ -116,7 +122,12 @@ class TrainOptions:
         d["model"] = self.model.to_dict()
         return d
 
+    @property
+    def horizon(self) -> int:
+        """The step the cosine schedule reaches its final rate at."""
+        return self.schedule_steps or self.steps
+
     @classmethod
     def from_dict(cls, d: dict) -> "TrainOptions":
-        """Options saved in a checkpoint; fields added since it was written take their defaults."""
+        """Options saved in a checkpoint (checked by `trainer.checkpoint`, which fills options added since)."""
         return cls(**{**d, "model": ModelConfig.from_dict(d["model"])})

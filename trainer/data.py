@@ -27,6 +27,8 @@ import pyarrow.parquet as pq
 import torch
 
 import schemas
+from core.paths import confined
+from trainer.checkpoint import normalization_problem
 from trainer.config import LOADERS, SampleSettings, TrainerError
 from trainer.loader import ShardReader
 from transforms.balance import BalancedSampler
@@ -58,9 +60,21 @@ class Mixture:
             manifest = json.loads(file.read_text())
         except ValueError as exc:
             raise TrainerError(f"{file}: not valid JSON ({exc})") from exc
-        if manifest.get("format") != MIXTURE_FORMAT:
-            raise TrainerError(f"{file}: format {manifest.get('format')!r}, expected {MIXTURE_FORMAT!r}")
-        return cls(file.parent, manifest)
+        if not isinstance(manifest, dict) or manifest.get("format") != MIXTURE_FORMAT:
+            found = manifest.get("format") if isinstance(manifest, dict) else None
+            raise TrainerError(f"{file}: format {found!r}, expected {MIXTURE_FORMAT!r}")
+        problem = manifest_problem(manifest)
+        if problem:
+            raise TrainerError(f"{file}: {problem}")
+        mixture = cls(file.parent, manifest)
+        for shard in manifest["shards"]:
+            mixture.shard_root(shard)  # every shard inside the export folder, before anything reads one
+        return mixture
+
+    def shard_root(self, shard: dict) -> Path:
+        """A shard's folder: its manifest `path`, confined to the mixture's folder (relative, no `..`,
+        no link out), so a manifest cannot point training at files outside the export."""
+        return confined(self.root, shard["path"], f"{self.root / 'mixture.json'}: shard {shard['name']!r} path")
 
     @property
     def window(self) -> WindowSpec:
@@ -77,10 +91,14 @@ class Mixture:
 
     def normalization(self, sources) -> dict[str, dict]:
         have = self.manifest.get("normalization", {})
-        missing = sorted(set(sources) - set(have))
+        missing = sorted(set(sources) - set(have)) if isinstance(have, dict) else sorted(set(sources))
         if missing:
             raise TrainerError(f"{self.root / 'mixture.json'}: no normalization statistics for source(s) {missing}")
-        return {s: have[s] for s in sorted(set(sources))}
+        tables = {s: have[s] for s in sorted(set(sources))}
+        problem = normalization_problem(tables, "normalization")
+        if problem:
+            raise TrainerError(f"{self.root / 'mixture.json'}: {problem}")
+        return tables
 
     def shard_of_episode(self, episode_id: str) -> tuple[dict, int]:
         """The shard holding `episode_id` and the episode's index inside that shard."""
@@ -90,6 +108,41 @@ class Mixture:
                 return shard, ids.index(episode_id)
         known = [e for s in self.manifest["shards"] for e in s.get("episode_ids", [])]
         raise TrainerError(f"episode {episode_id!r} is in no shard of {self.root / 'mixture.json'} (it has {known})")
+
+
+_SHARD_FIELDS = {"name": str, "path": str, "source": str, "group": str, "frames": int, "fps": (int, float)}
+
+
+def _number(value, kind=(int, float)) -> bool:
+    return isinstance(value, kind) and not isinstance(value, bool) and np.isfinite(value)
+
+
+def manifest_problem(manifest: dict) -> str | None:
+    """What keeps a mixture manifest from being trained on (the first problem), or None: the window
+    spec, and each shard's fields the trainer reads, with their types."""
+    window = manifest.get("window")
+    if not isinstance(window, dict):
+        return "has no window spec"
+    offsets = window.get("history_offsets")
+    if not isinstance(offsets, list) or not offsets or not all(_number(k, int) for k in offsets):
+        return "window.history_offsets is not a list of frame offsets"
+    if not _number(window.get("chunk_length"), int) or window["chunk_length"] < 1:
+        return "window.chunk_length is not a positive frame count"
+    shards = manifest.get("shards")
+    if not isinstance(shards, list) or not all(isinstance(s, dict) for s in shards):
+        return "shards is not a list of shard entries"
+    for k, shard in enumerate(shards):
+        for key, kind in _SHARD_FIELDS.items():
+            value = shard.get(key)
+            least = 1e-9 if key == "fps" else 0
+            if not (isinstance(value, str) and value if kind is str else _number(value, kind) and value >= least):
+                return f"shards[{k}].{key} is missing or not a {'name' if kind is str else 'number'}"
+        for key in ("cameras", "episode_ids"):
+            if not isinstance(shard.get(key, []), list) or not all(isinstance(v, str) for v in shard.get(key, [])):
+                return f"shard {shard['name']!r}: {key} is not a list of names"
+        if "weight" in shard and not (_number(shard["weight"]) and shard["weight"] >= 0):
+            return f"shard {shard['name']!r}: weight {shard['weight']!r} is not a non-negative number"
+    return None
 
 
 def select_shards(
@@ -109,11 +162,15 @@ def select_shards(
         if not any(s["group"] == group for s in shards):
             raise TrainerError(f"--preset {preset} needs {group} shards, but {manifest} has none")
     for s in shards:
-        if not (mixture.root / s["path"] / "meta" / "info.json").exists():
+        info = mixture.shard_root(s) / "meta" / "info.json"
+        if not info.exists():
             raise TrainerError(
-                f"shard {s['name']}: {mixture.root / s['path']} is not a LeRobot dataset (meta/info.json missing)"
+                f"shard {s['name']}: {info.parent.parent} is not a LeRobot dataset (meta/info.json missing)"
             )
-        features = json.loads((mixture.root / s["path"] / "meta" / "info.json").read_text()).get("features", {})
+        try:
+            features = json.loads(info.read_text()).get("features", {})
+        except (OSError, ValueError, AttributeError) as exc:
+            raise TrainerError(f"shard {s['name']}: {info} is not a readable LeRobot info.json ({exc})") from exc
         missing = [key for key in _F.values() if key not in features]
         if missing:
             raise TrainerError(
@@ -133,7 +190,7 @@ def subtask_vocabulary(mixture: Mixture, shards: list[dict]) -> tuple[str, ...]:
     texts: set[str] = set()
     for s in shards:
         if s["group"] == "human":
-            texts.update(_shard_subtasks(mixture.root / s["path"]).values())
+            texts.update(_shard_subtasks(mixture.shard_root(s)).values())
     return tuple(sorted(texts))
 
 
@@ -160,10 +217,41 @@ def derived_seed(*parts: int) -> int:
     return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
 
 
-class BalancedBatches:
-    """Batches of (shard, frame) keys; batch `step` depends only on (seed, step)."""
+def clip_weighting(shard: dict) -> dict:
+    """The `clip_frames` and `clip_priority` of a shard whose manifest entry carries curate's
+    `clip_priority` (one per exported clip, aligned with `clips`, [start, end) frames laid out in
+    order), for `transforms.balance.BalancedSampler`; {} where it carries none, where one is null, or
+    where all are 0 (nothing to weight by: frames stay uniform)."""
+    priority, clips = shard.get("clip_priority"), shard.get("clips")
+    if priority is None or any(p is None for p in priority if isinstance(priority, list)):
+        return {}
+    name = shard["name"]
+    if not isinstance(priority, list) or not all(_number(p) and p >= 0 for p in priority):
+        raise TrainerError(f"shard {name}: clip_priority is not a list of non-negative numbers")
+    lengths = [int(c[1]) - int(c[0]) for c in clips] if isinstance(clips, list) else []
+    if len(lengths) != len(priority) or sum(lengths) != int(shard["frames"]) or min(lengths, default=1) < 1:
+        raise TrainerError(
+            f"shard {name}: clip_priority has {len(priority)} entries, clips {len(lengths)} of {sum(lengths)} frames "
+            f"(the shard has {shard['frames']}): they do not describe the shard's clips"
+        )
+    return {"clip_frames": lengths, "clip_priority": [float(p) for p in priority]} if any(priority) else {}
 
-    def __init__(self, shards: list[dict], batch_size: int, seed: int, group_weights: dict[str, float] | None = None):
+
+class BalancedBatches:
+    """Batches of (shard, frame) keys; batch `step` depends only on (seed, step).
+
+    With `priority_weighting`, a frame of a shard carrying curate's `clip_priority` is drawn in
+    proportion to its clip's priority (clip ∝ priority × frames, then a frame uniform in the clip);
+    the shard's share of its group stays its manifest weight, and the group split stays exact."""
+
+    def __init__(
+        self,
+        shards: list[dict],
+        batch_size: int,
+        seed: int,
+        group_weights: dict[str, float] | None = None,
+        priority_weighting: bool = True,
+    ):
         if batch_size < 1:
             raise TrainerError(f"--batch-size must be at least 1, got {batch_size}")
         self.batch_size, self.seed = batch_size, seed
@@ -180,9 +268,11 @@ class BalancedBatches:
                 "group": s["group"],
                 "frames": int(s["frames"]),
                 "source_weight": float(s.get("weight", s["frames"])),
+                **(clip_weighting(s) if priority_weighting else {}),
             }
             for s in shards
         ]
+        self.weighted = [d["name"] for d in self.descriptions if "clip_priority" in d]  # by priority
 
     def group_counts(self, step: int) -> np.ndarray:
         exact = self.batch_size * self.group_weights
@@ -279,7 +369,7 @@ class MixtureDataset(torch.utils.data.Dataset):
         self._subtask_maps = []
         self._subtask_texts: list[dict[int, str]] = []  # every shard's, robot ones too: they condition
         for s in shards:  # shard-local subtask index → vocabulary index (−1: none or not in the vocabulary)
-            local = _shard_subtasks(mixture.root / s["path"])
+            local = _shard_subtasks(mixture.shard_root(s))
             table = np.full(max(local, default=-1) + 2, -1, dtype=np.int64)  # last entry serves index −1
             for i, text in local.items():
                 table[i] = index.get(text, -1)
@@ -311,7 +401,7 @@ class MixtureDataset(torch.utils.data.Dataset):
             s = self.shards[shard]
             self._datasets[shard] = LeRobotDataset(
                 f"activescale/{s['name']}",
-                root=self.mixture.root / s["path"],
+                root=self.mixture.shard_root(s),
                 delta_timestamps=self.delta_timestamps(shard),
                 video_backend="pyav",
             )
@@ -323,7 +413,7 @@ class MixtureDataset(torch.utils.data.Dataset):
             s = self.shards[shard]
             cameras = [self.mixture.history_key, *(f"observation.images.{r}" for r in WRIST_ROLES)]
             self._readers[shard] = ShardReader(
-                self.mixture.root / s["path"],
+                self.mixture.shard_root(s),
                 self.delta_timestamps(shard),
                 columns=[*_ITEM_COLUMNS],
                 video_keys=[c for c in dict.fromkeys(cameras) if c in s.get("cameras", [])],
@@ -358,6 +448,19 @@ class MixtureDataset(torch.utils.data.Dataset):
         else:
             index = int(self.item(shard, frame)["subtask_index"])
         return self._subtask_texts[shard].get(index) if index >= 0 else None
+
+    def task(self, shard: int, frame: int) -> str:
+        """The episode task text of a shard's frame."""
+        if self.loader == "fast":
+            reader = self.reader(shard)
+            return reader.tasks[int(reader.value("task_index", frame))]  # no frame decoded
+        return self.item(shard, frame).get("task", "")
+
+    def conditioning(self, shard: int, frame: int) -> tuple[str, str]:
+        """The words the sample's `subtask_text` holds, i.e. what conditions the action expert in
+        training, and where they come from: ("recorded subtask" | "episode task", text)."""
+        recorded = self.current_subtask(shard, frame)
+        return ("recorded subtask", recorded) if recorded is not None else ("episode task", self.task(shard, frame))
 
     def __getitem__(self, key: tuple[int, int]) -> dict[str, torch.Tensor]:
         shard_index, frame = key

@@ -6,9 +6,12 @@ frame: robot chunks are in their robot frame already; human chunks are predicted
 anchor camera frame and mapped back to the recording's world frame with the anchor's pose
 (T_W_X = T_W_anchor · T_anchor_X, `transforms.window.reanchor_vectors` with the inverse anchor).
 
-The chunk is conditioned on the subtask the model's subtask head predicts for the frame (the
-hierarchy's high level; the recorded subtask is reported beside it), or on `subtask` when one is
-given; a model whose mixture had no subtasks is conditioned on the episode task, as in training.
+The chunk is conditioned on `subtask` when one is given; else, for a human frame, on the subtask the
+model's subtask head predicts (the hierarchy's high level, which human subtasks train; the recorded
+subtask is reported beside it); else — a robot frame, or a model whose mixture had no subtasks — on
+exactly what training conditioned the frame on: its recorded subtask, or the episode task where it
+has none. Dimensions the source has no supervision for (human grippers) come out null, with
+`action_mask` False.
 
 Throughput is the paper's metric (OpenVLA-OFT's): actions generated per second, i.e. chunk length ×
 chunks / wall time of the subtask prediction and `generate` (prefix encoding + flow integration,
@@ -98,21 +101,29 @@ def infer(
     batch = to_device(collate([sample]), dev)
     recorded_subtask = dataset.current_subtask(0, start + frame)
 
-    def conditioned(batch: dict) -> tuple[dict, str | None, str]:
-        """The batch with the subtask the chunk is generated for: given, else predicted, else the task."""
+    human = bool(sample["human"])
+    training_source, training_text = dataset.conditioning(0, start + frame)
+
+    def conditioned(batch: dict) -> tuple[dict, str | None, str, str]:
+        """The batch with the subtask the chunk is generated for, the head's prediction, the text and
+        where it comes from: `subtask` if given; for a human frame, the subtask head's prediction (the
+        hierarchy's high level, trained on human subtasks); otherwise what training conditioned the
+        frame on (its recorded subtask, else the task), i.e. the sample's own `subtask_text`."""
         index = model.predict_subtask(batch)
         predicted = model_config.subtask_vocab[int(index[0])] if index is not None else None
-        text = subtask if subtask is not None else predicted
-        if text is None:
-            return batch, None, "the episode task (the model has no subtask vocabulary)"
+        if subtask is not None:
+            text, source = subtask, "--subtask"
+        elif human and predicted is not None:
+            text, source = predicted, "predicted subtask"
+        else:
+            return batch, predicted, training_text, training_source
         words = hash_words(text, settings.text_length, settings.text_buckets)
-        return {**batch, "subtask_text": torch.from_numpy(words)[None].to(dev)}, predicted, text
+        return {**batch, "subtask_text": torch.from_numpy(words)[None].to(dev)}, predicted, text, source
 
     generator = torch.Generator().manual_seed(seed)
     noise = torch.randn(1, model_config.chunk_length, model_config.action_dim, generator=generator)
-    conditioned_batch, predicted_subtask, conditioned_on = conditioned(batch)
+    conditioned_batch, predicted_subtask, conditioned_on, conditioning = conditioned(batch)
     chunk = model.generate(conditioned_batch, flow_steps, noise=noise)[0].float().cpu().numpy().astype(np.float64)
-    human = bool(sample["human"])
     reanchored = bool(sample["reanchored"])
     anchor = sample["anchor_pose"].numpy().astype(np.float64) if reanchored else None
     state = unnormalize(sample["state"].numpy().astype(np.float64), stats["state"], settings.norm)
@@ -146,6 +157,7 @@ def infer(
         reference = "none: no history frame has a valid camera pose, so the pose dimensions carry no meaning"
     supervised = np.asarray(stats["action"]["count"]) > 0
     error = np.abs(action - recorded)[recorded_mask & supervised[None]]
+    action[:, ~supervised] = np.nan  # no supervision for this source: no prediction (not 0, "closed")
     return {
         "checkpoint": ckpt["path"],
         "checkpoint_step": int(ckpt["step"]),
@@ -161,9 +173,11 @@ def infer(
         "predicted_subtask": predicted_subtask,
         "recorded_subtask": recorded_subtask,
         "conditioned_on": conditioned_on,
+        "conditioning": conditioning,
         "names": list(schemas.STATE_NAMES),
         "supervised_dims": [int(d) for d in np.flatnonzero(supervised)],
-        "action": action.tolist(),
+        "action": [[None if np.isnan(v) else float(v) for v in row] for row in action],
+        "action_mask": np.broadcast_to(supervised, action.shape).tolist(),  # False: masked, null in "action"
         "recorded_action": [[None if np.isnan(v) else float(v) for v in row] for row in recorded],
         "mean_abs_error": float(error.mean()) if error.size else None,
         "device": str(dev) if dev.type == "cpu" else f"{dev} ({torch.cuda.get_device_name(dev)})",

@@ -17,11 +17,13 @@ import json
 import math
 import os
 import time
+from collections.abc import Collection
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import torch
 
+from trainer.checkpoint import CHECKPOINT_FORMAT, initialised_model, load_checkpoint, resumed_options
 from trainer.config import ModelConfig, SampleSettings, TrainerError, TrainOptions
 from trainer.data import (
     BalancedBatches,
@@ -37,8 +39,6 @@ from trainer.model import CameraTokenPolicy
 from trainer.objective import PRESETS, Preset, loss_terms
 from trainer.plot import write_loss_curve
 
-CHECKPOINT_FORMAT = "activescale-trainer/2"  # /2: the subtask's words condition the action expert
-OLDER_FORMATS = {"activescale-trainer/1": "before the current subtask conditioned the action expert"}
 NOISE_STREAM = 1000  # seed-sequence tag of the flow-noise stream (data streams use 0, 1, 2 …)
 
 
@@ -65,49 +65,19 @@ def device_of(name: str) -> torch.device:
     return torch.device(name)
 
 
-def find_checkpoint(path: str | Path) -> Path:
-    """A checkpoint file, or the newest one in a run folder or its `checkpoints/` folder."""
-    path = Path(path)
-    if path.is_file():
-        return path
-    folder = path / "checkpoints" if (path / "checkpoints").is_dir() else path
-    found = sorted(folder.glob("step-*.pt")) if folder.is_dir() else []
-    if not found:
-        raise TrainerError(f"{path}: no checkpoint (expected a .pt file or a folder holding checkpoints/step-*.pt)")
-    return found[-1]
-
-
-def load_checkpoint(path: str | Path) -> dict:
-    file = find_checkpoint(path)
-    try:
-        ckpt = torch.load(file, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for a damaged or foreign file
-        raise TrainerError(
-            f"{file}: cannot be read as a checkpoint, damaged or not written by `activescale train` "
-            f"({type(exc).__name__})"
-        ) from exc
-    if isinstance(ckpt, dict) and ckpt.get("format") in OLDER_FORMATS:
-        raise TrainerError(
-            f"{file}: written by an older trainer ({ckpt['format']}, {OLDER_FORMATS[ckpt['format']]}); "
-            "its model has another architecture: train a new run"
-        )
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise TrainerError(f"{file}: not an activescale trainer checkpoint (format {CHECKPOINT_FORMAT!r})")
-    ckpt["path"] = str(file)
-    return ckpt
-
-
 def build_model(config: ModelConfig, seed: int) -> CameraTokenPolicy:
     torch.manual_seed(seed)
     return CameraTokenPolicy(config)
 
 
 def learning_rate(options: TrainOptions, step: int) -> float:
-    """Linear warm-up, then cosine decay to 10 % of `lr` at the last step; a function of the step only."""
-    warmup = options.warmup if options.warmup is not None else min(500, options.steps // 20)
+    """Linear warm-up, then cosine decay to 10 % of `lr` at the schedule's horizon (the last step, or
+    a resumed run's original last step), and 10 % after it; a function of the step only."""
+    horizon = options.horizon
+    warmup = options.warmup if options.warmup is not None else min(500, horizon // 20)
     if step < warmup:
         return options.lr * (step + 1) / warmup
-    progress = (step - warmup) / max(1, options.steps - warmup)
+    progress = (step - warmup) / max(1, horizon - warmup)
     return options.lr * (0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress))))
 
 
@@ -203,11 +173,19 @@ def replica_checksums(model: torch.nn.Module) -> torch.Tensor:
 
 
 def train(
-    options: TrainOptions, out: str | Path, resume: str | Path | None = None, progress: bool = True, log=print
+    options: TrainOptions,
+    out: str | Path,
+    resume: str | Path | None = None,
+    progress: bool = True,
+    log=print,
+    given: Collection[str] | None = None,
 ) -> TrainResult:
     """Train (or, with `resume`, continue) a run in `out`. `resume` is a checkpoint, a run folder, or
     "latest" for the newest checkpoint under `out`. A resumed run keeps the checkpoint's options except
-    steps, device, workers, threads and save_every.
+    mixture, steps, device, workers, threads, loader and save_every; `given` names the options (and
+    model fields) the caller chose (the command line's flags; None: all), and any of them that differs
+    from the checkpoint's is refused (`trainer.checkpoint.resumed_options`). With --init, the same for
+    the model fields against the checkpoint's architecture.
 
     Under `torchrun` every rank runs this: each draws its own micro-batches (human:robot exactly as on
     one process), DDP averages the gradients, and rank 0 alone writes metrics and checkpoints."""
@@ -218,7 +196,7 @@ def train(
             torch.cuda.set_device(ranks.local_rank)
         torch.distributed.init_process_group("nccl" if options.device == "cuda" else "gloo")
     try:
-        return _train(options, out, resume, progress and ranks.main, log if ranks.main else _quiet, ranks)
+        return _train(options, out, resume, progress and ranks.main, log if ranks.main else _quiet, ranks, given)
     finally:
         if started_group:
             torch.distributed.destroy_process_group()
@@ -228,7 +206,7 @@ def _quiet(*_args, **_kwargs) -> None:
     return None
 
 
-def _train(options: TrainOptions, out, resume, progress: bool, log, ranks: Ranks) -> TrainResult:
+def _train(options: TrainOptions, out, resume, progress: bool, log, ranks: Ranks, given) -> TrainResult:
     from tqdm import tqdm
 
     out = Path(out)
@@ -240,18 +218,7 @@ def _train(options: TrainOptions, out, resume, progress: bool, log, ranks: Ranks
         )
     if resume is not None:
         state = load_checkpoint(out if resume == "latest" else resume)
-        saved = TrainOptions.from_dict(state["options"])
-        if saved.preset != options.preset:
-            raise TrainerError(f"{state['path']} was trained with --preset {saved.preset}, not {options.preset}")
-        options = replace(
-            saved,
-            mixture=options.mixture,
-            steps=options.steps,
-            device=options.device,
-            workers=options.workers,
-            save_every=options.save_every,
-            threads=options.threads,
-        )
+        options = resumed_options(options, state, given)
     preset = preset_of(options.preset)
     device = device_of(options.device)
     if device.type == "cuda" and ranks.world > 1:
@@ -267,9 +234,7 @@ def _train(options: TrainOptions, out, resume, progress: bool, log, ranks: Ranks
         log(f"--init {options.init} ignored: resuming {state['path']} (its weights already hold the initialisation)")
     if state is None and options.init:
         init = load_checkpoint(options.init)
-        options = replace(
-            options, model=ModelConfig.from_dict(init["options"]["model"])
-        )  # the architecture is the checkpoint's
+        options = replace(options, model=initialised_model(options, init, given))
     if state is None and init is None:
         options = replace(
             options,
@@ -301,7 +266,7 @@ def _train(options: TrainOptions, out, resume, progress: bool, log, ranks: Ranks
         torch.set_rng_state(state["rng"]["torch"])
         if device.type == "cuda" and state["rng"].get("cuda"):
             torch.cuda.set_rng_state_all(state["rng"]["cuda"])
-        log(f"resuming {state['path']} at step {step}")
+        log(_resume_note(state["path"], step, options))
     elif init is not None:
         log(f"initialised from {init['path']} (step {init['step']}, preset {init['options']['preset']})")
     trained = model
@@ -315,7 +280,10 @@ def _train(options: TrainOptions, out, resume, progress: bool, log, ranks: Ranks
     normalization = mixture.normalization({s["source"] for s in shards})
     dataset = MixtureDataset(mixture, shards, normalization, settings, options.model.subtask_vocab, options.loader)
     group_weights = {g: w for g, w in mixture.manifest.get("group_weights", {}).items() if g in preset.groups} or None
-    batches = BalancedBatches(shards, options.batch_size, options.seed, group_weights)
+    batches = BalancedBatches(shards, options.batch_size, options.seed, group_weights, options.priority_weighting)
+    if batches.weighted:
+        weighted = ", ".join(batches.weighted)
+        log(f"drawing clips by curation priority within {weighted} (--priority-weighting off: uniform frames)")
     schedule = Schedule(options.accumulate, ranks.world, ranks.rank)
 
     metrics_path = out / "metrics.jsonl"
@@ -329,6 +297,7 @@ def _train(options: TrainOptions, out, resume, progress: bool, log, ranks: Ranks
             "mixture": str(mixture.root / "mixture.json"),
             "ranks": ranks.world,
             "batch_per_step": options.batch_size * options.accumulate * ranks.world,
+            "priority_weighted_shards": batches.weighted,
             "autocast": str(dtype).removeprefix("torch.") if dtype else "none (fp32)",
         }
         (out / "config.json").write_text(json.dumps(run_info, indent=2))
@@ -447,6 +416,17 @@ def _train(options: TrainOptions, out, resume, progress: bool, log, ranks: Ranks
         rows = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
         curve = write_loss_curve(rows, [*preset.terms, "total"], out / "loss_curve.png") if rows else None
     return TrainResult(step, last, checkpoint, metrics_path, curve)
+
+
+def _resume_note(path: str, step: int, options: TrainOptions) -> str:
+    """What a resumed run continues with (its checkpoint's settings), and past the horizon, at what rate."""
+    note = (
+        f"resuming {path} at step {step} with its own settings: batch {options.batch_size} x {options.accumulate}, "
+        f"lr {options.lr:g}, precision {options.precision}, schedule to step {options.horizon}"
+    )
+    if options.steps > options.horizon:
+        note += f"; steps {options.horizon + 1}-{options.steps} go on at its final rate {0.1 * options.lr:g}"
+    return note
 
 
 def _keep_metrics_until(path: Path, step: int) -> None:

@@ -2,7 +2,10 @@
 
 `mixture_weights` is what export writes into mixture.json; `BalancedSampler` is what a trainer draws
 from. Both take the same shard descriptions: dicts with `name`, `group` ("human"/"robot") and
-`frames`, optionally `source_weight` to override the default (proportional to frames).
+`frames`, optionally `source_weight` to override the default (proportional to frames), and
+optionally `clip_frames` (the shard's clips' lengths, in frame order) with `clip_priority` (one
+non-negative weight per clip): frames within that shard are then drawn in proportion to their
+clip's priority instead of uniformly.
 """
 
 from dataclasses import dataclass
@@ -43,10 +46,38 @@ class BalancedSampler:
     def __post_init__(self) -> None:
         self.weights = mixture_weights(self.shards, self.group_weights)
         self._rng = np.random.default_rng(self.seed)
+        self._clips = [_clip_table(s) for s in self.shards]
 
     def draw(self, count: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        """`count` shard indices and, per draw, a frame index uniform within that shard."""
+        """`count` shard indices and, per draw, a frame index within that shard: uniform, or (a shard
+        with `clip_priority`) by the priority of its clip. One uniform number per draw either way, so
+        equal priorities draw what uniform frames draw (up to rounding at clip edges)."""
         shard = self._rng.choice(len(self.shards), size=count, p=self.weights)
         frames = np.array([s["frames"] for s in self.shards], dtype=np.int64)
-        frame = (self._rng.random(count) * frames[shard]).astype(np.int64)
+        u = self._rng.random(count)
+        frame = (u * frames[shard]).astype(np.int64)
+        for i in np.unique(shard):
+            if self._clips[i] is not None:
+                picked = shard == i
+                frame[picked] = _weighted_frames(u[picked], *self._clips[i])
         return shard, frame
+
+
+def _clip_table(shard: dict) -> tuple[NDArray, NDArray, NDArray, NDArray] | None:
+    """(cumulative probability before each clip, each clip's probability, first frame, length) of the
+    clips of non-zero priority, or None for a shard drawn uniformly."""
+    if "clip_priority" not in shard:
+        return None
+    lengths = np.asarray(shard["clip_frames"], dtype=np.int64)
+    mass = np.asarray(shard["clip_priority"], dtype=np.float64) * lengths
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    drawn = mass > 0  # a clip of priority 0 is never drawn
+    p = mass[drawn] / mass[drawn].sum()
+    return np.concatenate([[0.0], np.cumsum(p)[:-1]]), p, starts[drawn], lengths[drawn]
+
+
+def _weighted_frames(u: NDArray, before: NDArray, p: NDArray, starts: NDArray, lengths: NDArray) -> NDArray[np.int64]:
+    """Inverse CDF over the clips, then the rest of `u` within the clip picks its frame uniformly."""
+    clip = np.clip(np.searchsorted(before, u, side="right") - 1, 0, len(p) - 1)
+    within = np.clip((u - before[clip]) / p[clip], 0.0, 1.0)
+    return starts[clip] + np.minimum((within * lengths[clip]).astype(np.int64), lengths[clip] - 1)

@@ -383,9 +383,14 @@ def test_infer_gives_a_denormalized_chunk_in_the_source_frame_and_its_throughput
     r_other = json.loads(other.read_text())
     assert r_other["conditioned_on"] == "put the lid on the pot"
     assert r_other["predicted_subtask"] == r["predicted_subtask"]  # the head does not see the given words
-    assert not np.allclose(np.array(r_other["action"]), np.array(r["action"]))  # another subtask, another chunk
-    action = np.array(r["action"])
-    assert action.shape == (50, 23) and np.isfinite(action).all() and r["actions_per_second"] > 0
+
+    def chunk(result):  # masked dimensions (null) as NaN
+        return np.array([[np.nan if v is None else v for v in row] for row in result["action"]])
+
+    assert not np.allclose(chunk(r_other), chunk(r), equal_nan=True)  # another subtask, another chunk
+    action = chunk(r)
+    assert action.shape == (50, 23) and r["actions_per_second"] > 0
+    assert np.isfinite(action[np.array(r["action_mask"])]).all()  # the rest (grippers) is masked: null
     assert "world frame" in r["reference_frame"]
     # The recorded chunk went through the training path (re-anchor, normalize) and back (de-normalize,
     # de-anchor): it must be the episode's own world-frame actions again.
