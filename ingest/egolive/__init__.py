@@ -14,24 +14,34 @@ from dataclasses import dataclass
 from fnmatch import fnmatch
 from pathlib import Path
 
+from core.paths import PathEscapeError, resolved_inside
 from core.workspace import Workspace, unique_native_ids
 from ingest.converter import Converter, EpisodeJob, JobFactory
+from ingest.egolive.errors import UnsafePathError
 from ingest.egolive.layout import Layout, load_layout
 from ingest.errors import InputNotFoundError
 
 SOURCE = "egolive"
 
 
-def find_episode_folders(paths, layout: Layout) -> list[Path]:
-    """Folders matching the layout's pattern: each root itself if it matches, else under it."""
+def find_episode_folders(paths, layout: Layout, refused: dict[Path, str] | None = None) -> list[Path]:
+    """Folders matching the layout's pattern: each root itself if it matches, else under it. A folder
+    that is a link to outside its ROOT is not read: it goes to `refused` (folder -> why), if given."""
     found: dict[Path, Path] = {}
     for root in map(Path, paths):
         if not root.is_dir():
             raise InputNotFoundError(f"{root}: no such folder")
         candidates = [root] if fnmatch(root.name, layout.folder_glob) else sorted(root.rglob(layout.folder_glob))
         for folder in candidates:
-            if folder.is_dir():
-                found.setdefault(folder.resolve(), folder)
+            if not folder.is_dir():
+                continue
+            try:
+                resolved_inside(root, folder, "episode folder")
+            except PathEscapeError as exc:
+                if refused is not None:
+                    refused[folder] = f"{exc}; it is not read (ingest its target as a ROOT of its own)"
+                continue
+            found.setdefault(folder.resolve(), folder)
     return sorted(found.values())
 
 
@@ -47,13 +57,15 @@ class EgoliveJob(EpisodeJob):
 
 def plan_jobs(paths, workspace: Workspace, layout: Layout, *, force: bool = False):
     make = JobFactory(EgoliveJob, workspace, force, layout=layout)
-    folders = find_episode_folders(paths, layout)
-    ids = native_ids(folders, make.held(SOURCE))
-    return [make(folder, f"{SOURCE}/{ids[folder]}") for folder in folders]
+    refused: dict[Path, str] = {}
+    folders = find_episode_folders(paths, layout, refused)
+    ids = native_ids([*folders, *refused], make.held(SOURCE))
+    return [make(folder, f"{SOURCE}/{ids[folder]}", planning_error=refused.get(folder)) for folder in sorted(ids)]
 
 
 CONVERTER = Converter.declare(
     __name__,
     load_settings=load_layout,
     plan=plan_jobs,
+    planning_failure=UnsafePathError,
 )

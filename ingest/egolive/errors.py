@@ -49,5 +49,10 @@ class FrameRateError(EgoliveError):
     """A source fps that is not a whole multiple of the target fps (frames are taken by selection)."""
 
 
+class UnsafePathError(EgoliveError):
+    """A file or episode folder that leads out of where it must lie: a `[files]` name or a link that
+    resolves outside its episode folder, an episode folder that is a link to outside ROOT."""
+
+
 class CorruptVideoError(EgoliveError):
     """A video that cannot be opened, is truncated, or fails to decode."""

@@ -24,6 +24,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from core.paths import PathEscapeError, confined
 from core.settings import Range, load_settings, unit_quaternion_pose
 from ingest.egolive.errors import (
     FileFormatError,
@@ -33,6 +34,7 @@ from ingest.egolive.errors import (
     MissingKeyError,
     NonMonotonicTimestampError,
     NonUnitQuaternionError,
+    UnsafePathError,
 )
 from transforms import se3
 from transforms.sync import TimeSyncError, check_monotonic
@@ -217,6 +219,12 @@ def load_layout(path: str | Path | None = None) -> Layout:
 def _parse(data: dict, source: str) -> Layout:
     files = data["files"]
     names = tuple((role, str(files[role])) for role in FILE_ROLES)
+    for role, name in names:  # the same rule as folder_glob: a name inside the episode folder
+        parts = Path(name.replace("\\", "/")).parts
+        if not name or "\x00" in name or Path(name).is_absolute() or name.startswith("\\") or ".." in parts:
+            raise LayoutFileError(
+                f"{source}: [files].{role} {name!r} must be a file name inside the episode folder (relative, no '..')"
+            )
     optional = frozenset(str(r) for r in files.get("optional", []))
     if optional - set(OPTIONAL_ROLES):
         raise LayoutFileError(
@@ -379,9 +387,13 @@ class EpisodeFolder:
         self.layout = layout
 
     def file(self, role: str) -> Path | None:
-        """The file for `role`; None when it is optional and absent, `MissingFileError` when required."""
+        """The file for `role`; None when it is optional and absent, `MissingFileError` when required,
+        `UnsafePathError` when it (a link) resolves outside the episode folder."""
         name = self.layout.file_name(role)
-        path = self.folder / name
+        try:
+            path = confined(self.folder, name, f"{self.folder}: the layout's [files].{role}")
+        except PathEscapeError as exc:
+            raise UnsafePathError(str(exc)) from exc
         if path.is_file():
             return path
         if role in self.layout.optional_files:

@@ -10,13 +10,11 @@ import logging
 import time
 from pathlib import Path
 
-import pyarrow as pa
-import pyarrow.parquet as pq
 import pytest
 
-from activescale.cli import main as cli
 from core.workspace import Workspace, unique_native_ids
 from samples import amp, egolive, egoverse, robocoin
+from tests.stage.hostile import frames, ingest, same_episode
 
 SMALL_BAG = amp.SampleSpec(duration_s=1.2, width=64, height=48, drop_probability=0)
 
@@ -66,32 +64,6 @@ CASES = {
     "egolive": egolive_case,
     "robocoin": robocoin_case,
 }
-
-
-def ingest(source: str, paths, ws: Path, extra=()) -> int:
-    args = ["ingest", source, *map(str, paths), "--workspace", str(ws), "--workers", "1", "--no-progress"]
-    return cli([*args, *extra])
-
-
-def frames(ws: Workspace, row: dict) -> bytes:
-    """The frame table without its id column (the ids differ by design), as Arrow IPC bytes: equal
-    bytes, equal values (NaN included, which Table.equals counts unequal)."""
-    table = pq.read_table(ws.path(row["frames_path"])).drop_columns(["episode_id"]).replace_schema_metadata(None)
-    sink = pa.BufferOutputStream()
-    with pa.ipc.new_stream(sink, table.schema) as writer:
-        writer.write_table(table.combine_chunks())
-    return sink.getvalue().to_pybytes()
-
-
-def media(ws: Workspace, episode_id: str) -> dict[str, bytes]:
-    folder = ws.path(ws.media_relpath(episode_id))
-    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
-
-
-def same_episode(ws: Workspace, row: dict, alone: Workspace, alone_row: dict) -> None:
-    assert frames(ws, row) == frames(alone, alone_row)
-    assert media(ws, row["episode_id"]) == media(alone, alone_row["episode_id"])
-    assert row["content_hash"] == alone_row["content_hash"]
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
