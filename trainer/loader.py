@@ -21,6 +21,8 @@ nearest decoded frame must lie within `tolerance_s`.
 
 import json
 import os
+import re
+import string
 from collections import OrderedDict
 from pathlib import Path
 
@@ -31,6 +33,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from core.errors import ActivescaleError
+from core.paths import PathEscapeError, confined
 
 OPEN_VIDEOS = 24  # containers kept open per process (a few episodes × cameras in flight)
 FORWARD_FRAMES = 4  # a frame at most this far ahead of the last decoded one is reached by decoding on
@@ -134,6 +137,31 @@ def _column(table: pa.Table, name: str) -> np.ndarray:
     return col.to_numpy(zero_copy_only=False)
 
 
+VIDEO_FIELDS = {"video_key": "", "chunk_index": "d", "file_index": "d"}  # LeRobot v3.0's, with their formats
+
+
+def video_file(root: Path, template: object, key: str, chunk: int, file: int) -> Path:
+    """A shard's video file from info.json's `video_path`: only LeRobot's named fields, integers as
+    plain or zero-padded up to 9 digits (no attribute or index access, no huge widths), and the
+    result confined to the shard folder."""
+    try:
+        fields = list(string.Formatter().parse(template)) if isinstance(template, str) else None
+    except ValueError:
+        fields = None
+    for _, name, spec, conversion in fields or []:
+        kind = VIDEO_FIELDS.get(name) if name is not None else ""
+        allowed = "" if kind == "" else r"(0?[1-9])?d?"
+        if name is not None and (kind is None or conversion or not re.fullmatch(allowed, spec or "")):
+            fields = None
+            break
+    if not fields:
+        raise LoaderError(f"{root / 'meta' / 'info.json'}: video_path {template!r} is not a LeRobot video template")
+    try:
+        return confined(root, template.format(video_key=key, chunk_index=chunk, file_index=file), "video_path")
+    except PathEscapeError as exc:
+        raise LoaderError(f"{root / 'meta' / 'info.json'}: {exc}") from exc
+
+
 class ShardReader:
     """One LeRobot v3.0 dataset folder, for items with `delta_timestamps` (seconds per key)."""
 
@@ -164,8 +192,7 @@ class ShardReader:
             chunks = _column(episodes, f"videos/{key}/chunk_index")
             files = _column(episodes, f"videos/{key}/file_index")
             self._video_file[key] = [
-                self.root / self.info["video_path"].format(video_key=key, chunk_index=int(c), file_index=int(f))
-                for c, f in zip(chunks, files)
+                video_file(self.root, self.info.get("video_path"), key, int(c), int(f)) for c, f in zip(chunks, files)
             ]
             self._video_from[key] = _column(episodes, f"videos/{key}/from_timestamp").astype(np.float64)
         wanted = list(dict.fromkeys(["index", "episode_index", "timestamp", "task_index", *columns]))

@@ -317,3 +317,27 @@ def test_train_weights_a_mixture_that_carries_priorities_unless_switched_off(mix
         assert load_checkpoint(out)["options"]["priority_weighting"] is bool(weighted)
     assert cli(train_args(prioritized, tmp_path / "run0", "mid", 2, "--resume", "--priority-weighting", "off")) == 2
     assert "--priority-weighting off (checkpoint: on)" in error_line(capsys)
+
+
+@pytest.mark.parametrize(
+    "template, problem",
+    [
+        ("../../elsewhere/{video_key}.mp4", "must be a relative path inside"),
+        ("videos/{video_key.__class__}/file-{file_index:03d}.mp4", "is not a LeRobot video template"),
+        ("videos/{video_key}/file-{file_index:0400000000d}.mp4", "is not a LeRobot video template"),
+    ],
+)
+def test_a_shard_video_template_that_escapes_or_is_not_lerobots_is_one_line(
+    template, problem, mixture, tmp_path, capsys
+):
+    root = linked_copy(mixture, tmp_path / "mix")
+    info_file = root / "amp-0000" / "meta" / "info.json"
+    info = json.loads(info_file.read_text())
+    info["video_path"] = template
+    info_file.unlink()  # a hard link to the fixture's: write our own
+    info_file.write_text(json.dumps(info))
+    run = tmp_path / "run"
+    assert cli(train_args(Mixture(root, mixture.manifest), run, "post", 1)) == 2
+    line = error_line(capsys)
+    assert f"{info_file}: " in line and problem in line, line
+    assert not any(run.rglob("*.pt"))
