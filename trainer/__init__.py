@@ -11,9 +11,11 @@
   language and state tokens, a camera head (9-D pose), a subtask head and a flow-matching action expert
   conditioned on the current subtask's words (π0.5's hierarchy).
 - `trainer.objective`: the recipe's losses and the `mid` (co-training) and `post` (AMP) presets.
+- `trainer.checkpoint`: checkpoints found, read and checked whole; what a resumed run continues with.
 - `trainer.train` / `trainer.infer`: the loop (checkpoints, resume, metrics, loss curve; bf16
-  autocast, gradient accumulation, torchrun data parallelism) and inference (the predicted subtask,
-  then the chunk) with action-generation throughput.
+  autocast, gradient accumulation, torchrun data parallelism) and inference (the predicted subtask
+  for a human frame, what training used for a robot frame, then the chunk) with action-generation
+  throughput.
 
 Out of scope: the FAST token objective (L_FAST^H, L_FAST^R of the recipe). There is no FAST tokenizer
 and no autoregressive action-token decoder here; the co-training loss is the recipe's without its

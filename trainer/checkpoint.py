@@ -207,7 +207,8 @@ def _state_problem(ckpt: dict) -> str | None:
     if not isinstance(optimizer, dict) or not {"state", "param_groups"} <= set(optimizer):
         return "optimizer is not an optimizer state (state, param_groups)"
     rng = ckpt["rng"]
-    if not isinstance(rng, dict) or not isinstance(rng.get("torch"), torch.Tensor):
+    generator = rng.get("torch") if isinstance(rng, dict) else None
+    if not isinstance(generator, torch.Tensor) or generator.dtype != torch.uint8 or generator.dim() != 1:
         return "rng has no torch generator state"
     losses = ckpt["losses"]
     if not isinstance(losses, dict) or not all(isinstance(v, (int, float)) for v in losses.values()):

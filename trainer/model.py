@@ -15,7 +15,8 @@ Prefix (one transformer, block-causal over the history):
 - E(ŝ): the words of the current subtask, in a last block of their own (π0.5's hierarchy): they
   attend to everything before them, and nothing before them attends to them, so the subtask query
   (and every other head) cannot read the answer. In training they hold the ground-truth subtask of
-  the sample (the episode task where it has none); at inference the subtask head's prediction.
+  the sample (the episode task where it has none); at inference, for a human frame, the subtask
+  head's prediction (a robot frame keeps what training gave it: `trainer.infer`).
 - Camera head: linear projector + MLP on each camera token → 9-D pose (xyz, xyzw, fov_y, fov_x).
 - Subtask head: the subtask query token → logits over the mixture's subtask vocabulary (stands in for
   the VLM's next-token subtask loss).
@@ -235,7 +236,8 @@ class CameraTokenPolicy(nn.Module):
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
         """A normalized action chunk `[B, K, A]`: Euler integration of the flow from τ = 1 (noise) to 0,
-        conditioned on `batch["subtask_text"]` (at inference: the words of `predict_subtask`'s answer).
+        conditioned on `batch["subtask_text"]` (`trainer.infer` puts `predict_subtask`'s answer there for a
+        human frame).
         The camera and subtask heads are not run (the camera head is training-only, as in the paper)."""
         c = self.config
         prefix = self.encode(batch, heads=False)

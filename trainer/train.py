@@ -257,7 +257,7 @@ def _train(options: TrainOptions, out, resume, progress: bool, log, ranks: Ranks
         model.load_state_dict(state["model"])
         try:
             optimizer.load_state_dict(state["optimizer"])
-        except ValueError as exc:  # parameter groups changed (weight decay split by activescale 0.1)
+        except (ValueError, KeyError, TypeError, RuntimeError) as exc:  # groups changed (weight decay split) or damaged
             raise TrainerError(
                 f"{state['path']}: its optimizer state does not match this trainer's parameter groups ({exc}); "
                 "start a new run from its weights instead of resuming"
