@@ -24,7 +24,7 @@ FAULTS = (
     "non_monotonic",
     "duplicate_stamps",
     "unknown_encoding",
-)  # plus "missing:<role>" for any rig role
+)  # plus "missing:<role>" for any rig role, and "silent:<role>": no messages from 40 % to 70 % of the bag
 
 TOPICS = {
     "front": "/camera_f/color/image_raw",
@@ -215,6 +215,7 @@ def write_sample_bag(path: str | Path, fmt: str = "ros1", spec: SampleSpec = Sam
     rng = np.random.default_rng(spec.seed)
     faults = set(spec.faults)
     missing = {f.split(":", 1)[1] for f in faults if f.startswith("missing:")}
+    silent = {f.split(":", 1)[1] for f in faults if f.startswith("silent:")}
     events: list[tuple[int, str, int]] = []  # (log time, role, message index)
     stamps: dict[str, np.ndarray] = {}
 
@@ -226,6 +227,8 @@ def write_sample_bag(path: str | Path, fmt: str = "ros1", spec: SampleSpec = Sam
         keep = np.ones(n, dtype=bool)
         if drop > 0:
             keep[1:-1] = rng.random(n - 2) >= drop
+        if role in silent:  # a stalled topic: nothing over 30 % of the bag
+            keep &= (t < 0.4 * spec.duration_s) | (t >= 0.7 * spec.duration_s)
         t = t[keep]
         st = spec.start_ns + np.round(t * NS).astype(np.int64)
         stamps[role] = st

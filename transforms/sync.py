@@ -94,6 +94,35 @@ def covered(source_ns: ArrayLike, grid_ns: ArrayLike, max_gap_ns: int) -> NDArra
     return inside & ~nearest.dropped
 
 
+def bridged(source_ns: ArrayLike, grid_ns: ArrayLike, max_gap_ns: int) -> NDArray[np.bool_]:
+    """True where a tick has data on both sides: it lies on a sample, or between two consecutive
+    samples at most `max_gap_ns` apart, or within `max_gap_ns` before the first / after the last one.
+
+    Unlike `covered`, a tick inside a longer gap is False all the way across it, however near one end:
+    interpolating across a stream that was silent (a stalled topic, split files far apart in time)
+    would invent values."""
+    src = np.asarray(source_ns, dtype=np.int64)
+    grid = np.asarray(grid_ns, dtype=np.int64)
+    hi = np.searchsorted(src, grid, side="right")  # first sample after each tick
+    ok = np.zeros(len(grid), dtype=bool)
+    before, after = hi == 0, hi == len(src)
+    inner = ~before & ~after
+    ok[before] = src[0] - grid[before] <= max_gap_ns
+    ok[after] = grid[after] - src[-1] <= max_gap_ns
+    lo = hi[inner] - 1
+    ok[inner] = (src[hi[inner]] - src[lo] <= max_gap_ns) | (grid[inner] == src[lo])
+    return ok
+
+
+def gaps(source_ns: ArrayLike, max_gap_ns: int, start_ns: int, end_ns: int) -> NDArray[np.int64]:
+    """[G, 2] (start, end) of every gap longer than `max_gap_ns` between consecutive samples, clipped
+    to [start_ns, end_ns]; gaps outside that span are left out."""
+    src = np.asarray(source_ns, dtype=np.int64)
+    long = np.flatnonzero(np.diff(src) > max_gap_ns)
+    spans = np.stack([np.maximum(src[long], start_ns), np.minimum(src[long + 1], end_ns)], axis=1)
+    return spans[spans[:, 1] > spans[:, 0]].reshape(-1, 2)
+
+
 def count_missing_frames(source_ns: ArrayLike, fps: float) -> int:
     """Frames a nominally `fps` stream skipped: each gap of ~k periods hides k − 1 frames."""
     src = np.asarray(source_ns, dtype=np.int64)

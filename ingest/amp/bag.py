@@ -14,6 +14,7 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.typesys import Stores, get_typestore
 
 from ingest.amp.errors import BagReadError
+from ingest.amp.preflight import check_bag
 from ingest.errors import InputNotFoundError
 
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
@@ -47,6 +48,7 @@ def _follow_each_other(files: list[Path]) -> bool:
     spans = []
     for file in files:
         try:
+            check_bag(file)  # a few bytes first: rosbags would read a zero-filled file whole
             with AnyReader([file], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
                 spans.append((reader.start_time, reader.end_time))
         except Exception:  # an unreadable file: not evidence of one recording  # noqa: BLE001
@@ -98,6 +100,8 @@ def open_bag(path: Path) -> Iterator[AnyReader]:
     path = Path(path)
     # Without metadata.yaml, a split folder is read as its files, in order, merged by time.
     files = split_files(path) if path.is_dir() and not (path / "metadata.yaml").is_file() else [path]
+    for file in files:
+        check_bag(file)  # magic and header from a few bytes, before rosbags trusts what they say
     try:
         reader = AnyReader(files, default_typestore=typestore)
         reader.open()

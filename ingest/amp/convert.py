@@ -7,6 +7,7 @@ episode's decoded video is never held in memory.
 """
 
 import hashlib
+import logging
 from concurrent.futures import ThreadPoolExecutor
 from datetime import UTC, datetime
 from functools import partial
@@ -33,6 +34,7 @@ from ingest.amp.errors import (
     TimestampError,
 )
 from ingest.amp.kinematics import piper
+from ingest.amp.preflight import check_bag
 from ingest.amp.rig import ARMS, Rig
 from ingest.common import check_finite
 from ingest.converter import Outcome
@@ -40,9 +42,10 @@ from ingest.errors import IngestError
 from transforms import se3, sync
 from transforms.quality import episode_quality
 
+log = logging.getLogger(__name__)
+
 SOURCE = "amp"
 CONVERTER_VERSION = f"activescale-amp/{__version__}"
-COMMAND_MAX_GAP_NS = 250_000_000  # a command/odometry tick further than this from a sample is masked
 REQUIRED_SIGNALS = ("left_arm", "right_arm", "camera_arm")
 
 
@@ -95,6 +98,7 @@ def convert(job: AmpJob) -> Outcome:
     path = Path(job.input_path)
     ws = Workspace(job.workspace)
     frames_rel = ws.frames_relpath(job.episode_id)
+    check_bag(path)  # before hashing: a zero-filled 40 GB file fails in milliseconds, not after reading it
     content_hash = hash_input(path)
     if job.unchanged(ws, content_hash):
         return Outcome("skipped")
@@ -104,7 +108,7 @@ def convert(job: AmpJob) -> Outcome:
         streams = _read_pass1(reader, conns, rig)
         intrinsics = _intrinsics(streams)
         grid_abs, image_matches = _build_grid(streams, rig)
-        columns, quality = _frame_columns(streams, intrinsics, grid_abs, image_matches, rig)
+        columns, quality = _frame_columns(streams, intrinsics, grid_abs, image_matches, rig, job.describe())
         media_rel = ws.media_relpath(job.episode_id)
         table = _frame_table(job.episode_id, columns, image_matches, rig)
         check_finite(table)  # before any file of the episode is written
@@ -289,12 +293,67 @@ def _pose_of(mat: np.ndarray) -> np.ndarray:
     return se3.continuous_poses(se3.matrix_to_pose(mat))
 
 
-def _frame_columns(streams, intrinsics, grid, matches, rig: Rig):
+# What a silent stream masks: the state/action dimensions its values fill (ARCHITECTURE.md §2.1).
+ARM_DIMS = {
+    "left": [*range(schemas.LEFT_EE_SLICE.start, schemas.LEFT_EE_SLICE.stop), schemas.LEFT_GRIPPER],
+    "right": [*range(schemas.RIGHT_EE_SLICE.start, schemas.RIGHT_EE_SLICE.stop), schemas.RIGHT_GRIPPER],
+    "camera": list(range(schemas.CAMERA_SLICE.start, schemas.CAMERA_SLICE.stop)),
+}
+MASKED_BY = {
+    **{f"{arm}_arm": f"{arm} arm state and action" for arm in ("left", "right")},
+    "camera_arm": "camera pose, camera arm state and action",
+    **{f"{arm}_arm_command": f"{arm} arm commands" for arm in ARMS},
+    "base": "base velocity",
+    **dict.fromkeys(schemas.CAMERA_ROLES, "dropped frames"),
+}
+
+
+def _valid_ticks(streams: dict, grid: np.ndarray, rig: Rig, where: str) -> dict[str, np.ndarray]:
+    """role → ticks with samples on both sides at most `sync.max_gap_s` apart (`sync.bridged`), for
+    every joint, command and odometry stream. Streams with a longer gap inside the episode (a stalled
+    topic, split files far apart in time) get one warning per episode, cameras included (their ticks
+    there are dropped frames already: the last image repeats, one mp4 frame per row)."""
+    valid, silent = {}, []
+    for role, stream in streams.items():
+        if role.endswith("_info"):
+            continue
+        if role not in schemas.CAMERA_ROLES:
+            valid[role] = sync.bridged(stream.stamps, grid, rig.max_gap_ns)
+        spans = sync.gaps(stream.stamps, rig.max_gap_ns, int(grid[0]), int(grid[-1]))
+        if len(spans):
+            longest = spans[np.argmax(spans[:, 1] - spans[:, 0])]
+            seconds = [(x - grid[0]) / sync.NS_PER_S for x in longest]
+            silent.append((role, *seconds, f"{stream.topic} ({MASKED_BY[role]}) {seconds[0]:.2f}-{seconds[1]:.2f} s"))
+    required = {*schemas.CAMERA_ROLES, *REQUIRED_SIGNALS}
+    if required <= {role for role, *_ in silent}:  # nothing recorded: split files far apart, a paused recorder
+        start = min(first for role, first, _, _ in silent if role in required)
+        end = max(last for role, _, last, _ in silent if role in required)
+        log.warning(
+            "%s: the recording has a gap: every stream is silent from %.2f to %.2f s into the episode (longer than "
+            "sync.max_gap_s = %g s); state, action and camera pose are masked there, not interpolated, and the "
+            "cameras' ticks there are dropped frames",
+            where,
+            start,
+            end,
+            rig.max_gap_ns / sync.NS_PER_S,
+        )
+    elif silent:
+        log.warning(
+            "%s: streams silent for longer than sync.max_gap_s = %g s, masked there, not interpolated (the "
+            "longest gap of each, in s from the episode start): %s",
+            where,
+            rig.max_gap_ns / sync.NS_PER_S,
+            "; ".join(text for *_, text in silent),
+        )
+    return valid
+
+
+def _arm_poses(streams, grid, rig: Rig, raw: dict) -> tuple[dict, dict]:
+    """Per arm, F_U poses [N, 7] and gripper openings [N] from the feedback on the grid; the feedback
+    and the commands (with their validity) go into `raw`."""
     n = len(grid)
     u_from_cambase = se3.invert(se3.translation([0.0, 0.0, -rig.frame_u_below]))
-    poses = {}
-    raw = {}
-    grippers = {}
+    poses, grippers = {}, {}
     for arm in ARMS:
         stream = streams[f"{arm}_arm"]
         values = _checked_joints(stream, arm, rig)
@@ -312,12 +371,31 @@ def _frame_columns(streams, intrinsics, grid, matches, rig: Rig):
             if not np.all(np.isfinite(cmd_values)):
                 raise JointValueError(f"{cmd.topic}: NaN/inf in a command")
             cmd_grid = sync.interpolate(cmd.stamps, cmd_values, grid)
-            valid = sync.covered(cmd.stamps, grid, COMMAND_MAX_GAP_NS)
         else:
             cmd_grid = np.zeros((n, 7))
-            valid = np.zeros(n, dtype=bool)
         raw[f"{arm}_command"] = cmd_grid
-        raw[f"{arm}_command_valid"] = valid
+    return poses, grippers
+
+
+def _largest_jumps(poses: dict, valid: dict) -> tuple[float, float]:
+    """The largest position (m) and rotation (rad) step of any arm between two valid ticks."""
+    pos_jump = rot_jump = 0.0
+    for arm, p in poses.items():
+        both = valid[f"{arm}_arm"][1:] & valid[f"{arm}_arm"][:-1]
+        pos_jump = max(pos_jump, float(np.max(np.linalg.norm(np.diff(p[:, :3], axis=0), axis=1)[both], initial=0.0)))
+        rot_jump = max(rot_jump, float(np.max(se3.rotation_angle_between(p[1:, 3:], p[:-1, 3:])[both], initial=0.0)))
+    return pos_jump, rot_jump
+
+
+def _frame_columns(streams, intrinsics, grid, matches, rig: Rig, where: str = ""):
+    n = len(grid)
+    valid = _valid_ticks(streams, grid, rig, where)
+    raw = {}
+    poses, grippers = _arm_poses(streams, grid, rig, raw)
+    for arm in ARMS:
+        command = f"{arm}_arm_command"
+        raw[f"{arm}_feedback_valid"] = valid[f"{arm}_arm"]
+        raw[f"{arm}_command_valid"] = valid[command] if command in valid else np.zeros(n, dtype=bool)
 
     pose_stack = np.concatenate([poses["left"], poses["right"], poses["camera"]], axis=1)  # [N, 21]
     state = np.concatenate([pose_stack, grippers["left"][:, None], grippers["right"][:, None]], axis=1)
@@ -329,31 +407,34 @@ def _frame_columns(streams, intrinsics, grid, matches, rig: Rig):
     action = np.concatenate([next_poses, cmd_grip["left"][:, None], cmd_grip["right"][:, None]], axis=1)
     state_mask = np.ones((n, schemas.STATE_DIM), dtype=bool)
     action_mask = np.ones((n, schemas.STATE_DIM), dtype=bool)
+    for arm, dims in ARM_DIMS.items():
+        arm_valid = valid[f"{arm}_arm"]
+        state_mask[:, dims] = arm_valid[:, None]
+        # action_t holds the realized pose at t+1 (the last tick repeats)
+        action_mask[:, dims[:7]] = np.concatenate([arm_valid[1:], arm_valid[-1:]])[:, None]
     action_mask[:, schemas.LEFT_GRIPPER] = raw["left_command_valid"]
     action_mask[:, schemas.RIGHT_GRIPPER] = raw["right_command_valid"]
-    action[~action_mask] = 0.0  # masked values are not supervision; keep them finite
+    state[~state_mask] = 0.0  # masked values are not supervision; keep them finite (zeros, as every source)
+    action[~action_mask] = 0.0
 
     front = intrinsics["front"]
+    camera_valid = valid["camera_arm"]
     camera_pose = np.concatenate([poses["camera"], np.tile([front.fov_y, front.fov_x], (n, 1))], axis=1)
+    camera_pose[~camera_valid] = 0.0
 
     base = streams.get("base")
     if base is not None:
         base_velocity = sync.interpolate(base.stamps, np.asarray(base.values), grid)
-        base_valid = sync.covered(base.stamps, grid, COMMAND_MAX_GAP_NS)
+        base_valid = valid["base"]
         base_velocity[~base_valid] = 0.0
     else:
         base_velocity = np.zeros((n, 2))
         base_valid = np.zeros(n, dtype=bool)
 
-    pos_jump = max(
-        float(np.max(np.linalg.norm(np.diff(p[:, :3], axis=0), axis=1), initial=0.0)) for p in poses.values()
-    )
-    rot_jump = max(
-        float(np.max(se3.rotation_angle_between(p[1:, 3:], p[:-1, 3:]), initial=0.0)) for p in poses.values()
-    )
+    pos_jump, rot_jump = _largest_jumps(poses, valid)
     errors = np.concatenate([matches[r].error_ns for r in schemas.CAMERA_ROLES]) / 1e6
     quality = {
-        "camera_pose_valid_fraction": 1.0,
+        "camera_pose_valid_fraction": float(camera_valid.mean()),
         "sync_error_max_ms": float(errors.max()),
         "sync_error_mean_ms": float(errors.mean()),
         "dropped_frames": int(sum(int(matches[r].dropped.sum()) for r in schemas.CAMERA_ROLES)),
@@ -367,7 +448,7 @@ def _frame_columns(streams, intrinsics, grid, matches, rig: Rig):
         "action": action,
         "action_mask": action_mask,
         "camera_pose": camera_pose,
-        "camera_pose_valid": np.ones(n, dtype=bool),
+        "camera_pose_valid": camera_valid,
         "base_velocity": base_velocity,
         "base_velocity_valid": base_valid,
         "raw": raw,
@@ -380,6 +461,7 @@ RAW_COLUMNS = [
     for arm in ARMS
     for f in (
         pa.field(f"amp.{arm}_arm.joint_feedback", pa.list_(pa.float32(), 7)),  # as recorded: 6 rad + gripper m
+        pa.field(f"amp.{arm}_arm.joint_feedback_valid", pa.bool_()),  # false across a gap over sync.max_gap_s
         pa.field(f"amp.{arm}_arm.joint_command", pa.list_(pa.float32(), 7)),
         pa.field(f"amp.{arm}_arm.joint_command_valid", pa.bool_()),
     )
@@ -415,6 +497,7 @@ def _frame_table(episode_id: str, cols: dict, matches: dict, rig: Rig) -> pa.Tab
     raw = cols["raw"]
     for arm in ARMS:
         data[f"amp.{arm}_arm.joint_feedback"] = _fixed(raw[f"{arm}_feedback"])
+        data[f"amp.{arm}_arm.joint_feedback_valid"] = pa.array(raw[f"{arm}_feedback_valid"])
         data[f"amp.{arm}_arm.joint_command"] = _fixed(raw[f"{arm}_command"])
         data[f"amp.{arm}_arm.joint_command_valid"] = pa.array(raw[f"{arm}_command_valid"])
     return pa.table(data, schema=FRAME_SCHEMA)
