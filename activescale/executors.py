@@ -4,7 +4,9 @@
 each finishes, so the caller records successes and failures as they come. A failing job never stops
 the others.
 
-- `executor="local"`: a process pool of `workers` processes; `workers=1` runs in this process.
+- `executor="local"`: a process pool of `workers` processes. `workers=1` runs the jobs in this
+  process, or with `isolate` (stages that run native decoders and encoders) in one child process
+  (`_run_child`), so a crash in native code there fails one job and never takes the driver with it.
 - `executor="ray"`: every job is one Ray task declaring `RayOptions.task_cpus` CPUs and
   `task_memory` bytes. Without `RayOptions.address` a local Ray instance is started with
   `workers` CPUs (× task_cpus) and a small object store, and shut down at the end; with an address
@@ -32,6 +34,7 @@ from typing import Any
 from tqdm import tqdm
 
 from core.errors import ActivescaleError
+from core.storage import current_umask
 from core.video import CORES_PER_TASK_ENV
 
 EXECUTORS = ("local", "ray")
@@ -125,11 +128,13 @@ def run(
     progress: bool = True,
     ray_options: RayOptions | None = None,
     in_flight: int = 1,
+    isolate: bool = False,
 ) -> Iterator[tuple[Any, Any, JobError | None]]:
-    """`in_flight`: with one local worker, how many jobs run side by side on threads of this process.
+    """`in_flight`: with one local worker, how many jobs run side by side on threads of that process.
     For stages whose time is native code that releases the GIL (video encoders), a second job's
     Python part (reading, parsing) then fills the cores the first one's encoder tail leaves idle,
-    without the imports a second process would repeat."""
+    without the imports a second process would repeat. `isolate`: with one local worker, the jobs
+    run in a child process rather than this one (the stage and jobs must then be picklable)."""
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; choose one of {EXECUTORS}")
     jobs = list(jobs)
@@ -139,6 +144,11 @@ def run(
     workers = min(workers or default_workers(), max(1, len(jobs)))
     bar = tqdm(total=len(jobs), desc=desc, unit="ep", disable=not progress or not jobs, file=sys.stderr)
     try:
+        if workers == 1 and isolate and jobs:
+            for job, result, err in _run_child(stage, jobs, max(1, min(in_flight, len(jobs)))):
+                bar.update()
+                yield job, result, err
+            return
         if workers == 1 and in_flight > 1 and len(jobs) > 1:
             for job, result, err in _run_threads(stage, jobs, in_flight):
                 bar.update()
@@ -210,6 +220,9 @@ def _die_with_parent(cores: int | None = None) -> None:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
         if os.getppid() == 1:  # the driver died before the call took effect
             os._exit(1)
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's: it stops the workers itself
 
 
 def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, Any, JobError | None]]:
@@ -238,11 +251,19 @@ def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, 
         finished = False
         try:
             while source or pending:
+                broken = False
                 while source and len(pending) < width:
                     job = source.popleft()
-                    pending[pool.submit(_call, stage, job)] = job
+                    try:
+                        pending[pool.submit(_call, stage, job)] = job
+                    except BrokenProcessPool:  # a worker died since the last wait: this job never started
+                        source.appendleft(job)
+                        broken = True
+                        break
+                if broken:
+                    suspects.extend(pending.values())  # as below: in flight when the pool broke
+                    break
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                broken = False
                 for fut in done:
                     job = pending.pop(fut)
                     try:
@@ -252,10 +273,7 @@ def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, 
                             suspects.append(job)
                             broken = True
                             continue
-                        died = WorkerDiedError(
-                            "the worker process running it died (killed by the system, "
-                            "out of memory or a crash in native code); the other episodes go on"
-                        )
+                        died = WorkerDiedError(WORKER_DIED)
                         result, err = None, _error(job, died)
                         broken = True  # the pool is gone with it: the next suspects get a fresh one
                     except Exception as exc:  # e.g. a result that cannot be sent back
@@ -267,8 +285,123 @@ def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, 
             finished = True
         finally:
             # Waiting lets the pool release its semaphores (else Python warns of leaked ones at exit);
-            # on an interrupt or a consumer that stops early, nothing is waited for.
-            pool.shutdown(wait=finished, cancel_futures=True)
+            # on an interrupt or a consumer that stops early, the jobs in flight are abandoned: their
+            # workers are killed first (files are written whole under temporary names, then renamed).
+            if not finished:
+                for process in list((getattr(pool, "_processes", None) or {}).values()):
+                    process.kill()
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+WORKER_DIED = (
+    "the worker process running it died (killed by the system, out of memory or a crash in native code); "
+    "the other episodes go on"
+)
+
+
+def _serve(stage: Callable, conn, width: int, environ: dict, cwd: str, umask: int) -> None:
+    """The child of `_run_child`: run the jobs it is sent, `width` at a time on threads, and send each
+    `(key, result, error)` back as it finishes; ends when the driver sends None or goes away."""
+    import signal
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+    from functools import partial
+
+    os.environ.clear()  # the driver's environment, folder and umask now (the fork server's are older)
+    os.environ.update(environ)
+    os.chdir(cwd)
+    os.umask(umask)
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle; it ends this process
+    sending = threading.Lock()
+
+    def reply(key, job, future) -> None:
+        result, err = future.result()
+        with sending:
+            try:
+                conn.send((key, result, err))
+            except Exception as exc:  # a result that cannot be sent back
+                conn.send((key, None, _error(job, exc)))
+
+    with ThreadPoolExecutor(width, thread_name_prefix="job") as pool:
+        while True:
+            try:
+                message = conn.recv()
+            except (EOFError, OSError):
+                break
+            if message is None:
+                break
+            key, job = message
+            pool.submit(_call, stage, job).add_done_callback(partial(reply, key, job))
+    conn.close()
+
+
+def _child_context(stage: Callable):
+    """A fork server (started once per driver, single-threaded, the stage's modules imported once), so
+    each child is a cheap fork that shares nothing with this process's threads."""
+    ctx = get_context("forkserver")
+    ctx.set_forkserver_preload([__name__, getattr(stage, "__module__", None) or __name__])
+    return ctx
+
+
+def _run_child(stage: Callable, jobs: list, width: int) -> Iterator[tuple[Any, Any, JobError | None]]:
+    """The jobs in one child process, `width` of them side by side on its threads. A child that dies
+    (a crash in native code, an OOM kill) fails no more than its own job: as in `_run_pool`, the jobs it
+    had in flight are run again alone, each in a fresh child, the one that kills its child fails with
+    `WorkerDiedError`, and a fresh child takes the remaining jobs."""
+    from collections import deque
+
+    ctx = _child_context(stage)
+    queue, suspects = deque(enumerate(jobs)), deque()
+    while queue or suspects:
+        alone = bool(suspects)
+        source, size = (suspects, 1) if alone else (queue, width)
+        conn, child_end = ctx.Pipe()
+        child = ctx.Process(
+            target=_serve,
+            args=(stage, child_end, size, dict(os.environ), os.getcwd(), current_umask()),
+            daemon=True,
+            name="job",
+        )
+        child.start()
+        child_end.close()
+        pending: dict[int, Any] = {}
+        finished = False
+        try:
+            while source or pending:
+                died = False
+                while source and len(pending) < size and not died:
+                    key, job = source.popleft()
+                    pending[key] = job
+                    try:
+                        conn.send((key, job))
+                    except OSError:  # the child is gone
+                        died = True
+                try:
+                    key, result, err = (None, None, None) if died else conn.recv()
+                except (EOFError, OSError):
+                    died = True
+                if died:
+                    if alone:
+                        for job in pending.values():
+                            yield job, None, _error(job, WorkerDiedError(WORKER_DIED))
+                    else:
+                        suspects.extend(pending.items())
+                    break
+                yield pending.pop(key), result, err
+            finished = True
+        finally:
+            # Done: the child ends when told; interrupted (Ctrl-C, the caller stopped) or dead: it is killed.
+            try:
+                if finished:
+                    conn.send(None)
+            except OSError:
+                pass
+            conn.close()
+            child.join(timeout=30 if finished else 0)
+            if child.is_alive():
+                child.kill()
+                child.join()
 
 
 # -- Ray -------------------------------------------------------------------------------------------

@@ -80,6 +80,7 @@ def run_ingest(
         desc=f"ingest {source}",
         progress=progress,
         in_flight=in_flight,
+        isolate=not workspace.storage.process_local,  # native decoders and encoders: never in this process
         **executor_options,
     )
     for job, outcome, error in results:
@@ -123,6 +124,7 @@ def export_lerobot(
     resize: tuple[int, int] | None = None,
     fps: int | None = None,
     concat_videos: bool = False,
+    videos: str = "link",
     executor: str = "local",
     workers: int | None = None,
     executor_options: dict | None = None,
@@ -144,16 +146,21 @@ def export_lerobot(
         resize=resize,
         fps=fps,
         concat_videos=concat_videos,
+        videos=videos,
     )
-    results = executors.run(
-        export_episode,
-        export.jobs,
-        workers=export.workers(executor, workers),
-        executor=executor,
-        desc="export episodes",
-        progress=progress,
-        **(executor_options or {}),
-    )
-    for job, piece, error in results:
-        export.collect(job, piece, error)
-    return export.finish(progress)
+    try:  # the export's lock is held until it is over
+        results = executors.run(
+            export_episode,
+            export.jobs,
+            workers=export.workers(executor, workers),
+            executor=executor,
+            desc="export episodes",
+            progress=progress,
+            isolate=export.reencodes and not (export.store.process_local or workspace.storage.process_local),
+            **(executor_options or {}),
+        )
+        for job, piece, error in results:
+            export.collect(job, piece, error)
+        return export.finish(progress)
+    finally:
+        export.close()

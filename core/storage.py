@@ -490,12 +490,27 @@ class Storage:
             self._discard(staging, recursive=True)
 
 
+def current_umask() -> int:
+    """This process's umask (read from /proc where it is there: setting it to read it races with threads)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextmanager
 def local_staged_dir(final: Path) -> Iterator[Path]:
-    """Yield a temporary sibling folder; on success it replaces `final` whole, on error it vanishes."""
+    """Yield a temporary sibling folder; on success it replaces `final` whole, on error it vanishes.
+    The folder gets the mode `mkdir` would give it (0777 less the umask), not mkdtemp's private 0700."""
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
     try:
+        os.chmod(tmp, 0o777 & ~current_umask())
         yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -73,6 +73,40 @@ CODECS: dict[str, VideoCodec] = {
 CORES_PER_TASK_ENV = "ACTIVESCALE_CORES_PER_TASK"  # set by the executors for each task they run
 
 
+@dataclass(frozen=True)
+class FrameLimits:
+    """The frame sizes an encoder takes (pixels)."""
+
+    min_width: int
+    min_height: int
+    even: bool  # both sides even (chroma subsampled by 2 and the encoder will not pad)
+
+
+# Measured with PyAV on its bundled FFmpeg: SVT-AV1 dies of a divide error (SIGFPE: the whole process, no
+# exception) on frames 24 pixels wide or narrower, and refuses heights under 4; 32x8 leaves a margin.
+# x264 refuses odd sides in yuv420p. Frames are refused before the encoder opens, with a VideoError.
+ENCODER_LIMITS = {
+    "libsvtav1": FrameLimits(min_width=32, min_height=8, even=False),
+    "libx264": FrameLimits(min_width=2, min_height=2, even=True),
+}
+
+
+def check_frame_size(codec: "VideoCodec", width: int, height: int, what: str = "video") -> None:
+    """Raise VideoError (naming `what`, the size and the limit) for a frame size `codec`'s encoder cannot take."""
+    limits = ENCODER_LIMITS.get(codec.encoder)
+    if limits is None:
+        return
+    if width < limits.min_width or height < limits.min_height:
+        raise VideoError(
+            f"{what}: frames of {width}x{height} (WxH) are too small for the {codec.name} encoder "
+            f"({codec.encoder} takes at least {limits.min_width}x{limits.min_height})"
+        )
+    if limits.even and (width % 2 or height % 2):
+        raise VideoError(
+            f"{what}: frames of {width}x{height} (WxH): {codec.encoder} needs even sides in {codec.pix_fmt}"
+        )
+
+
 # JPEG (JFIF) is full-range BT.601 YCbCr; the encoder's yuv420p is limited range: 16–235 luma,
 # 16–240 chroma. As lookup tables, exact to rounding.
 _Y_FULL_TO_LIMITED = np.round(16 + np.arange(256) * 219 / 255).astype(np.uint8)
@@ -152,6 +186,9 @@ class StreamEncoder:
         threads: int | None = None,
     ) -> None:
         self.path = Path(path)
+        check_frame_size(codec, width, height, str(self.path))  # before a native encoder can crash on it
+        if not isinstance(fps, int) or fps <= 0:
+            raise VideoError(f"{self.path}: fps must be a positive integer, got {fps!r}")
         self.frames_written = 0
         self._fps = fps
         options = codec.options()

@@ -25,6 +25,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
+from export.verify import check_against_record, check_manifest, check_values, manifest_shards, shard_data
 from transforms.sketch import QUANTILE_KEYS, quantiles_within_bound
 from transforms.stats import STAT_KEYS, feature_stats, fill_unsupervised, vector_stats
 
@@ -77,7 +78,10 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
         return None
     fps = info["fps"]
     episodes = ds.meta.episodes.to_pandas() if hasattr(ds.meta.episodes, "to_pandas") else ds.meta.episodes
-    data = pa.concat_tables([pq.read_table(p) for p in sorted((shard / "data").rglob("*.parquet"))]).to_pandas()
+    table = shard_data(shard)
+    check_against_record(shard, table, problems)  # what export recorded: files, episodes' rows and tasks
+    check_values(shard, table, problems)  # no NaN marked valid; the valid counts
+    data = table.to_pandas()
     lengths = [int(x) for x in episodes["length"]]
     if info["total_frames"] != sum(lengths) or len(data) != sum(lengths):
         problems.append(
@@ -106,7 +110,7 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
             start, end = float(row[f"videos/{key}/from_timestamp"]), float(row[f"videos/{key}/to_timestamp"])
             try:
                 count = _packets_between(path, start, end)
-            except (av.FFmpegError, OSError) as exc:
+            except (av.FFmpegError, OSError, ValueError) as exc:  # ValueError: e.g. metadata that is not UTF-8
                 problems.append(f"{name}: episode {ep}: {key}: {path.name} unreadable ({exc})")
                 continue
             if count != n:
@@ -439,8 +443,10 @@ def check_export(root: Path) -> CheckReport:
         report.problems.append(f"{root}: neither a shard (meta/info.json) nor a mixture (mixture.json)")
         return report
     manifest = json.loads(manifest_path.read_text())
-    for entry in manifest.get("shards", []):
-        shard = root / entry["path"]
+    shards = manifest_shards(root, manifest, report.problems)  # each path inside the export folder
+    check_manifest(root, shards, manifest, report.problems)
+    manifest = {**manifest, "shards": [entry for entry, _ in shards]}
+    for entry, shard in shards:
         if not (shard / "meta" / "info.json").exists():
             report.problems.append(f"{entry['name']}: listed in mixture.json but {shard} is missing")
             continue

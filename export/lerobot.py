@@ -15,10 +15,9 @@ app runs the episodes between (`activescale.pipeline.export_lerobot`):
      The shard is built in a hidden folder beside its final place and renamed into it when complete.
 """
 
+import hashlib
 import json
-import os
 import re
-import shutil
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -30,10 +29,14 @@ import pyarrow.parquet as pq
 
 import schemas
 from core import __version__
-from core.errors import ActivescaleError
-from core.storage import Storage, StorageError
-from core.video import CODECS, StreamCopyWriter, StreamEncoder, VideoError, codec_by_name, media_facts, probe
+from core.storage import Storage
+from core.video import StreamCopyWriter, StreamEncoder, VideoError, codec_by_name, media_facts, probe
 from core.workspace import Workspace
+from export.errors import EpisodeExportError, ExportError
+from export.integrity import check_finite_columns, episode_digest, shard_record, workspace_media
+from export.options import check_options, reencode_codec
+from export.ownership import FAILURES, MANIFEST, PIECES, SHARD_RECORD, ExportLock, open_export_folder, write_marker
+from export.videos import place_video
 from transforms.balance import mixture_weights
 from transforms.sketch import StreamingStats, method_note, read_stats, write_stats
 from transforms.stats import STAT_KEYS, feature_stats, fill_unsupervised, histogram_stats
@@ -44,21 +47,9 @@ CHUNKS_SIZE = 1000
 DATA_FILE_SIZE_MB = 100
 VIDEO_FILE_SIZE_MB = 200
 DEFAULT_SHARD_FRAMES = 200_000
-SHARD_FORMAT = 3  # what a shard's files look like for given inputs; a rerun rebuilds shards of another format
+SHARD_FORMAT = 4  # what a shard's files look like for given inputs; a rerun rebuilds shards of another format
 WINDOW = WindowSpec()  # history −48, −32, −16, 0 and a 50-step action chunk (ARCHITECTURE.md §4)
 EMBODIMENT_GROUP = {"robot": "robot", "human": "human"}
-
-
-class ExportError(ActivescaleError, RuntimeError):
-    """The workspace cannot be exported (missing frames or media, inconsistent episodes)."""
-
-
-class EpisodeExportError(ExportError):
-    """One episode cannot be exported; the message names the episode and the file."""
-
-    def __init__(self, message: str, *, path: str, episode: str) -> None:
-        super().__init__(message)
-        self.path, self.episode = path, episode  # executors report a located error as it is
 
 
 def video_key(role: str) -> str:
@@ -222,8 +213,8 @@ class _VideoFiles:
     fewer files for the Hub).
     """
 
-    def __init__(self, root: Path, key: str, fps: int, concat: bool = False) -> None:
-        self.root, self.key, self.fps, self.concat = root, key, fps, concat
+    def __init__(self, root: Path, key: str, fps: int, concat: bool = False, videos: str = "link") -> None:
+        self.root, self.key, self.fps, self.concat, self.videos = root, key, fps, concat, videos
         self.chunk, self.file = 0, 0
         self.writer: StreamCopyWriter | None = None
         self.first_file: Path | None = None
@@ -237,14 +228,15 @@ class _VideoFiles:
         if self.file >= CHUNKS_SIZE:
             self.chunk, self.file = self.chunk + 1, 0
 
-    def append(self, source: Path, expected_frames: int, on_grid: bool) -> dict:
+    def append(self, source: Path, expected_frames: int, on_grid: bool, shared: bool = False) -> dict:
         """Place one episode's mp4; `on_grid`: it holds `expected_frames` frames at k/fps from 0
-        (measured when it entered the workspace, or by the episode's export stage)."""
+        (measured when it entered the workspace, or by the episode's export stage); `shared`: it is
+        the workspace's own file (export/videos.py)."""
         if not self.concat:
-            return self._place(source, expected_frames, on_grid)
+            return self._place(source, expected_frames, on_grid, shared)
         return self._append_concat(source, expected_frames)
 
-    def _place(self, source: Path, expected_frames: int, on_grid: bool) -> dict:
+    def _place(self, source: Path, expected_frames: int, on_grid: bool, shared: bool) -> dict:
         if self.used:
             self._next_file()
         self.used = True
@@ -252,10 +244,7 @@ class _VideoFiles:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.first_file = self.first_file or path
         if on_grid:
-            try:
-                os.link(source, path)
-            except OSError:  # another filesystem: a plain byte copy
-                shutil.copyfile(source, path)
+            place_video(source, path, self.videos, shared)
         else:  # timestamps not at k/fps from 0: re-mux (packets still copied, not re-encoded)
             writer = StreamCopyWriter(path, self.fps)
             try:
@@ -384,7 +373,7 @@ def _reencode(
     """
     out.parent.mkdir(parents=True, exist_ok=True)
     height, width = size
-    encoder = StreamEncoder(out, width, height, fps, codec_by_name(codec if codec in CODECS else "av1"))
+    encoder = StreamEncoder(out, width, height, fps, codec_by_name(reencode_codec(codec)))
     try:
         with av.open(str(source)) as container:
             for k, frame in enumerate(container.decode(video=0)):
@@ -403,9 +392,7 @@ def _reencode(
 
 # -- step 1: one episode's piece (any executor) ---------------------------------------------------
 
-PIECES = ".pieces"  # under the mixture folder; one subfolder per shard being written
 PIECE_VIDEO_FACTS = ("timestamps_on_grid", "image_histogram", "image_histogram_frames")  # of core.video.media_facts
-FAILURES = "failures.parquet"  # beside mixture.json while some episode cannot be exported (schemas.FAILURE)
 
 
 @dataclass(frozen=True)
@@ -459,6 +446,9 @@ def _episode_columns(ws: Workspace, ep: dict, fps: int) -> tuple[dict[str, np.nd
     for key, (src, feat) in VECTOR_FEATURES.items():
         width = feat["shape"][0] if feat["shape"] != [1] else None
         cols[key] = _column(frames, src, width).astype(np.dtype(feat["dtype"]))
+    check_finite_columns(  # the frame table may have been edited since ingest checked it
+        cols, STAT_MASKS, ep["episode_id"], ws.join(ep["frames_path"]), lambda row: clip_start + row * step
+    )
     cols[ACTION], cols[ACTION_VALID] = _next_frame_actions(
         cols[ACTION],
         cols[ACTION_VALID],
@@ -551,6 +541,8 @@ def _episode_piece(ws: Workspace, job: EpisodeExportJob, tmp: Path) -> dict:
         cam = cams[role]
         if not ws.exists(cam["media_path"]):
             raise ExportError(f"{ep['episode_id']}: media file missing: {ws.join(cam['media_path'])}")
+        if ws.storage.is_local:  # a link out of the workspace would ship (or link) a file from elsewhere
+            workspace_media(ws.storage.local_root, ws.storage.local_root / cam["media_path"], ep["episode_id"])
         native = (cam["height"], cam["width"])
         shape = tuple(job.resize) if job.resize else native
         if whole and shape == native:  # used as it is: nothing decoded when ingest measured it
@@ -600,6 +592,7 @@ def _assemble_shard(
     pieces: list[tuple[str, dict]],
     dest: Path,
     concat_videos: bool = False,
+    videos_mode: str = "link",
 ) -> tuple[dict, StreamingStats, StreamingStats]:
     """Merge the shard's episode pieces, in order, into a LeRobot v3.0 dataset at `dest`; returns
     the shard's manifest entry and its window statistics accumulators."""
@@ -613,7 +606,8 @@ def _assemble_shard(
 
     data_path = dest / "data" / "chunk-000" / "file-000.parquet"
     data_path.parent.mkdir(parents=True)
-    videos = {role: _VideoFiles(dest, video_key(role), fps, concat_videos) for role in roles}
+    videos = {role: _VideoFiles(dest, video_key(role), fps, concat_videos, videos_mode) for role in roles}
+    digests = []  # per episode: its rows and task text as written (export/integrity.py)
     episode_rows = []
     episode_stats: list[dict[str, tuple[dict, list[int] | None]]] = []  # per episode: feature -> (stats, valid counts)
     # shard statistics streamed episode by episode (exact moments, sketched quantiles): bounded memory
@@ -642,6 +636,7 @@ def _assemble_shard(
             # Frame tables index the episode's own span list; the shard indexes its subtask table.
             to_shard = np.array([subtasks[span["text"]] for span in ep["subtasks"] or []] + [-1], dtype=np.int64)
             cols["subtask_index"] = to_shard[cols["subtask_index"].astype(np.int64)]  # -1 maps to the trailing -1
+            digests.append(episode_digest(cols, ep["task"] or ""))
             table = _arrow_table(cols)
             if writer is None:
                 # dictionary pages only where values repeat (float vectors never do: they would be tried and dropped)
@@ -678,7 +673,10 @@ def _assemble_shard(
                     (ws.storage, video["file"]) if video["in"] == "workspace" else (out, f"{piece_dir}/{video['file']}")
                 )
                 with store.local_path(rel) as media:
-                    row.update(videos[role].append(media, n, video["timestamps_on_grid"]))
+                    shared = video["in"] == "workspace" and store.is_local
+                    if shared:  # the file itself, links resolved (and confined to the workspace)
+                        media = workspace_media(store.local_root, media, ep["episode_id"])
+                    row.update(videos[role].append(media, n, video["timestamps_on_grid"], shared))
                 histograms[role] += np.asarray(video["image_histogram"], dtype=np.int64)
                 histogram_frames[role] += video["image_histogram_frames"]
                 episode_stats[-1][video_key(role)] = (
@@ -782,6 +780,7 @@ def _assemble_shard(
         "cameras": [video_key(r) for r in roles],
         "episode_ids": [e["episode_id"] for e in plan.episodes],
         "clips": [list(e.get("_clip") or (0, e["frame_count"])) for e in plan.episodes],  # [start, end) frames
+        "_episode_digests": digests,
     }
     return shard, window_state, window_action
 
@@ -849,16 +848,15 @@ def _shard_fps(plan: ShardPlan) -> int:
     return fps_values.pop()
 
 
-def _signature(plan: ShardPlan, resize, fps, concat_videos) -> str:
+def _signature(plan: ShardPlan, resize, fps, concat_videos, videos: str = "link") -> str:
     """What a shard was made from; an existing shard with the same signature is kept on a rerun."""
-    import hashlib
-
     parts = {
         "exporter": __version__,
         "shard_format": SHARD_FORMAT,
         "resize": list(resize) if resize else None,
         "fps": fps,
         "concat_videos": concat_videos,
+        "videos": videos,
         "episodes": [
             [e["episode_id"], e["content_hash"], list(e.get("_clip") or (0, e["frame_count"]))] for e in plan.episodes
         ],
@@ -866,7 +864,6 @@ def _signature(plan: ShardPlan, resize, fps, concat_videos) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
 
 
-SHARD_RECORD = "meta/activescale_shard.json"  # our own note beside LeRobot's meta files: the shard is ours
 EXPORT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
 
@@ -961,6 +958,8 @@ class LeRobotExport:
     signatures: dict[str, str]
     kept: dict[str, dict]  # shard name -> its manifest entry, for shards already in place and unchanged
     layout: dict[str, tuple[int, list[str], str]]  # shard -> (fps, camera roles, pieces folder)
+    videos: str = "link"  # --videos: how a workspace mp4 used as it is is placed (export/videos.py)
+    lock: ExportLock | None = None  # held from planning until `close`
     pieces: dict[str, dict[int, dict]] = field(default_factory=dict)
     waiting: dict[str, int] = field(default_factory=dict)
     written: dict[str, dict] = field(default_factory=dict)
@@ -1018,17 +1017,21 @@ class LeRobotExport:
 
         def build(folder: Path):
             made = _assemble_shard(
-                self.workspace, plan, roles, plan_fps, self.store, ordered, folder, self.concat_videos
+                self.workspace, plan, roles, plan_fps, self.store, ordered, folder, self.concat_videos, self.videos
             )
-            (folder / SHARD_RECORD).write_text(
-                json.dumps({"signature": self.signatures[plan.name], "shard": made[0]}, indent=1)
-            )
+            record = shard_record(self.signatures[plan.name], made[0], made[0].pop("_episode_digests"), folder)
+            (folder / SHARD_RECORD).write_text(json.dumps(record, indent=1))
             return made
 
         shard, state, action = _swap_in(self.store, plan, build)
         self.store.remove(pieces_dir, recursive=True)  # the shard holds everything now
         self.pieces[plan.name].clear()
         self._done(plan, state, action, shard)
+
+    def close(self) -> None:
+        """Release the export lock (the export is over, whole or not)."""
+        if self.lock is not None:
+            self.lock.release()
 
     def finish(self, progress: bool = True) -> ExportSummary:
         """Kept shards' statistics, then the failures or the manifest."""
@@ -1080,7 +1083,9 @@ class LeRobotExport:
             "normalization": _normalization(shards),
             "shards": [{k: v for k, v in s.items() if not k.startswith("_")} for s in shards],
         }
-        store.write_text(json.dumps(manifest, indent=2), "mixture.json")
+        text = json.dumps(manifest, indent=2)
+        store.write_text(text, MANIFEST)
+        write_marker(store, hashlib.sha256(text.encode()).hexdigest())  # what --check compares mixture.json to
         return ExportSummary(
             root=self.root, shards=[{**m, "kept": s["_kept"]} for m, s in zip(manifest["shards"], shards)]
         )
@@ -1096,10 +1101,11 @@ def plan_export(
     resize: tuple[int, int] | None = None,
     fps: int | None = None,
     concat_videos: bool = False,
+    videos: str = "link",
 ) -> LeRobotExport:
     """Plan `out/name/` from the workspace (or from `selections/<selection>.parquet` of it): shards,
     their signatures, the shards a rerun keeps, and one job per episode of the others. Nothing is
-    written but the export folder itself."""
+    written but the export folder itself, its marker and its lock (held until `LeRobotExport.close`)."""
     if not EXPORT_NAME.fullmatch(name) or ".." in name:
         raise ExportError(
             f"--name {name!r}: an export name is letters, digits, '.', '_' and '-' (a folder under --out)"
@@ -1109,17 +1115,18 @@ def plan_export(
         raise ExportError(f"{workspace.episodes_path}: no episodes to export (run `activescale ingest` first)")
     if selection is not None:
         episodes = _selected(workspace, selection, episodes)
-    for ep in episodes:  # an fps that cannot be reached is a wrong option, not a bad episode
-        if fps is not None and ep["fps"] % fps:
-            raise ExportError(
-                f"{ep['episode_id']}: recorded at {ep['fps']} fps, which {fps} fps does not divide "
-                "(frames are selected, not invented)"
-            )
+    check_options(episodes, resize, fps, videos)
+    store, lock = open_export_folder(out, name)
     try:
-        store = Storage.at(f"{str(out).rstrip('/')}/{name}")
-        store.makedirs()
-    except StorageError as exc:
-        raise ExportError(f"export folder: {exc}") from exc
+        export = _plan_jobs(workspace, store, episodes, shard_frames, selection, resize, fps, concat_videos, videos)
+    except BaseException:
+        lock.release()
+        raise
+    export.lock = lock
+    return export
+
+
+def _plan_jobs(workspace, store, episodes, shard_frames, selection, resize, fps, concat_videos, videos):
     plans = plan_shards(episodes, shard_frames, resize, fps)
     for plan in plans:  # a shard replaces only a shard this exporter wrote
         if store.exists(plan.name) and not store.exists(f"{plan.name}/{SHARD_RECORD}"):
@@ -1127,7 +1134,7 @@ def plan_export(
                 f"{store.join(plan.name)}: exists and was not written by activescale export (no {SHARD_RECORD}); "
                 "it is left as it is: move it away, or export with another --out or --name"
             )
-    signatures = {plan.name: _signature(plan, resize, fps, concat_videos) for plan in plans}
+    signatures = {plan.name: _signature(plan, resize, fps, concat_videos, videos) for plan in plans}
     kept = {plan.name: k for plan in plans if (k := _kept_shard(store, plan, signatures[plan.name])) is not None}
     layout = {}
     jobs = []
@@ -1152,6 +1159,7 @@ def plan_export(
         selection=selection,
         reencodes=resize is not None or fps is not None or selection is not None,
         concat_videos=concat_videos,
+        videos=videos,
         signatures=signatures,
         kept=kept,
         layout=layout,

@@ -221,6 +221,7 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
     import shutil
 
     import export.lerobot as lerobot_export
+    from export.ownership import MARKER
 
     ws, root = mixture
     out = tmp_path / "export"
@@ -255,7 +256,8 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
     )
     assert (out / "robots/amp-0000/meta/info.json").exists()
     # Only the finished episode pieces stay hidden beside it (each whole, with its record), for the rerun.
-    assert [p.name for p in (out / "robots").iterdir() if p.name.startswith(".")] == [lerobot_export.PIECES]
+    hidden = sorted(p.name for p in (out / "robots").iterdir() if p.name.startswith("."))
+    assert hidden == sorted([lerobot_export.PIECES, MARKER])  # and the folder's marker: it is ours
     pieces = [p for p in (out / "robots" / lerobot_export.PIECES).glob("*/*") if p.is_dir()]
     assert pieces and all((p / "piece.json").exists() for p in pieces)
     monkeypatch.undo()
@@ -263,7 +265,7 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
         cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"])
         == 0
     )
-    assert not [p for p in (out / "robots").iterdir() if p.name.startswith(".")]
+    assert [p.name for p in (out / "robots").iterdir() if p.name.startswith(".")] == [MARKER]
     assert json.loads((out / "robots/mixture.json").read_text()) == json.loads((root / "mixture.json").read_text())
     assert cli(["export", "lerobot", "--check", str(out / "robots")]) == 0
 

@@ -136,24 +136,20 @@ def test_killed_export_reuses_finished_pieces_and_resumes_to_the_same_files(loca
         proc.wait()
     assert proc.returncode == -signal.SIGKILL
     assert not (out / "mixture" / "mixture.json").exists() and not (out / "mixture" / "agibot-0000").exists()
-    finished = {p.parent: p.stat().st_mtime_ns for p in pieces.glob("*/*/piece.json")}
+    finished = {p.parent for p in pieces.glob("*/*/piece.json")}
     assert 0 < len(finished) < len(EPISODES)
+    # The re-encoded videos of the finished pieces, kept by inode: the shard links a piece's video, so a
+    # reused piece's video is the very file in the shard, and a redone one is a new file.
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    for piece in finished:
+        os.link(piece / "front.mp4", kept / f"{piece.name}.mp4")
 
-    redone = []
-    real = lerobot_export._episode_piece
-
-    def spy(ws, job, tmp):
-        redone.append(job.piece)
-        return real(ws, job, tmp)
-
-    lerobot_export._episode_piece = spy
-    try:
-        assert cli(args) == 0
-    finally:
-        lerobot_export._episode_piece = real
-    assert len(redone) == len(EPISODES) - len(finished)  # the finished pieces were reused, not redone
-    assert not {str(Path(p).name) for p in redone} & {p.name for p in finished}
+    assert cli(args) == 0  # (the re-encodes run in a child process: observed through the files they leave)
     assert not pieces.exists()
+    shard = out / "mixture" / "agibot-0000" / "videos" / "observation.images.front" / "chunk-000"
+    for piece in finished:  # reused as they were, not redone
+        assert os.path.samefile(shard / f"file-{int(piece.name):03d}.mp4", kept / f"{piece.name}.mp4")
 
     reference = tmp_path / "uninterrupted"
     assert cli([*args[:5], str(reference), *args[6:]]) == 0

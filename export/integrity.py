@@ -1,0 +1,102 @@
+"""What export records so that `--check` can tell an export is still what it wrote, and the rules on what
+it reads: finite valid values, media inside the workspace.
+
+- `episode_digest`: sha256 over one episode's exported rows (every column, its dtype and shape) and
+  its task text. Two rows' payloads swapped, a value edited, or the task text edited in
+  `meta/tasks.parquet` all change it.
+- `file_digests`: size and sha256 of every file of a shard. Linked videos share their inode with the
+  workspace's media, so an in-place edit of either shows up here.
+- `check_finite_columns`: ingest's finite-value rule (transforms.finite) on what export is about to
+  write: a frame table edited after ingest with a NaN marked valid fails its episode alone.
+- `workspace_media`: a workspace media file, links resolved, refused when it lies outside the workspace.
+"""
+
+import hashlib
+import os
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from core.paths import PathEscapeError, resolved_inside
+from export.errors import ExportError
+from export.ownership import SHARD_RECORD
+from transforms.finite import first_nonfinite
+
+
+def episode_digest(columns: dict[str, np.ndarray], task: str) -> str:
+    """sha256 of an episode's rows as exported (`columns`: name -> [N] or [N, D] values) and its task."""
+    digest = hashlib.sha256()
+    for name in sorted(columns):
+        values = np.ascontiguousarray(columns[name])
+        values = values.reshape(len(values), -1)
+        digest.update(f"{name}\0{values.dtype.str}\0{values.shape[1]}\0".encode())
+        digest.update(values.tobytes())
+    digest.update(b"task\0" + task.encode())
+    return digest.hexdigest()
+
+
+def table_columns(table: pa.Table) -> dict[str, np.ndarray]:
+    """A data table's columns as numpy, fixed-size lists as [N, D]: what `episode_digest` takes."""
+    out = {}
+    for name in table.column_names:
+        column = table.column(name).combine_chunks()
+        if pa.types.is_fixed_size_list(column.type):
+            out[name] = column.flatten().to_numpy(zero_copy_only=False).reshape(len(column), column.type.list_size)
+        else:
+            out[name] = column.to_numpy(zero_copy_only=False)
+    return out
+
+
+def file_sha256(path: Path) -> str:
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def file_digests(folder: Path, skip: tuple[str, ...] = ()) -> dict[str, dict]:
+    """Relative path -> {"bytes", "sha256"} of every file under `folder` but `skip`."""
+    out = {}
+    for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+        rel = path.relative_to(folder).as_posix()
+        if rel not in skip:
+            out[rel] = {"bytes": path.stat().st_size, "sha256": file_sha256(path)}
+    return out
+
+
+def check_finite_columns(columns: dict[str, np.ndarray], masks: dict[str, str], episode: str, where: str, frame_of):
+    """Raise ExportError when a value `masks` marks valid (feature -> its mask feature) is NaN or
+    infinite; `frame_of(row)`: the frame-table row an exported row came from."""
+    for key, mask in masks.items():
+        found = first_nonfinite(columns[key], columns[mask])
+        if found is not None:
+            row, dim = found
+            value = np.asarray(columns[key]).reshape(len(columns[key]), -1)[row, dim]
+            raise ExportError(
+                f"{episode}: {where}: frame {frame_of(row)}: {key}[{dim}] is {value} but {mask} marks it valid; "
+                "a value that is not finite is never exported as valid"
+            )
+
+
+def workspace_media(root: Path, path: Path, episode: str) -> Path:
+    """`path` (a workspace media file) resolved, refused (ExportError) where a link takes it outside
+    the workspace `root`: an export holds only what the workspace holds, never a link to elsewhere."""
+    try:
+        resolved_inside(root, path, f"{episode}: media file")
+    except PathEscapeError as exc:
+        raise ExportError(str(exc)) from exc
+    return Path(os.path.realpath(path))
+
+
+SHARD_RECORD_FORMAT = "activescale-shard/2"
+
+
+def shard_record(signature: str, shard: dict, episode_digests: list[str], folder: Path) -> dict:
+    """The shard's record (ownership.SHARD_RECORD): what it was made from (`signature`), its manifest
+    entry, and the digests `--check` compares: each episode's rows and task, and every file's bytes."""
+    return {
+        "format": SHARD_RECORD_FORMAT,
+        "signature": signature,
+        "shard": shard,
+        "episode_sha256": episode_digests,
+        "files": file_digests(folder, skip=(SHARD_RECORD,)),
+    }

@@ -1,0 +1,39 @@
+"""Issue 25 item 15: with one worker, a stage that runs native encoders runs in a child process, so a
+crash there (SVT-AV1's divide error kills the whole process) fails only its own job, never the driver."""
+
+import os
+import signal
+import time
+
+from activescale import executors
+
+
+def fpe_on_three(job: int) -> tuple[int, int]:
+    """Job 3 dies as SVT-AV1 does on a tiny frame: SIGFPE, no Python exception."""
+    if job == 3:
+        os.kill(os.getpid(), signal.SIGFPE)
+    time.sleep(0.02)
+    return job * 10, os.getpid()
+
+
+def test_a_crash_in_the_one_worker_fails_its_own_job_and_the_driver_goes_on():
+    out = list(executors.run(fpe_on_three, range(7), workers=1, in_flight=2, isolate=True, progress=False))
+    assert sorted(job for job, _, _ in out) == list(range(7))  # every job once
+    results = {job: r for job, r, e in out if e is None}
+    assert {job: r[0] for job, r in results.items()} == {j: j * 10 for j in range(7) if j != 3}
+    assert os.getpid() not in {pid for _, pid in results.values()}  # never in the driver
+    ((job, _, err),) = [o for o in out if o[2] is not None]
+    assert job == 3 and err.kind == "WorkerDiedError" and "died" in err.reason
+
+
+def test_an_isolated_job_that_raises_is_an_ordinary_failure():
+    def_ok = list(executors.run(_raise_on_one, range(3), workers=1, isolate=True, progress=False))
+    assert {j: r for j, r, e in def_ok if e is None} == {0: 0, 2: 2}
+    ((job, _, err),) = [o for o in def_ok if o[2] is not None]
+    assert job == 1 and err.kind == "ValueError" and "bad episode 1" in err.reason
+
+
+def _raise_on_one(job: int) -> int:
+    if job == 1:
+        raise ValueError("bad episode 1")
+    return job
