@@ -33,6 +33,9 @@ KINDS = ("scene", "activity")
 GROUPS = {"scene": ("setting", "venue", "room"), "activity": ("activity",)}
 TAG_KEYS = {"kind", "group", "words", "implies", "conflicts", "places", "semantic", "description", "examples"}
 LIST_KEYS = ("words", "implies", "conflicts", "examples")
+# Tagging reads at most this much of each text (scene, task, subtasks): a sentence names its place and
+# activity early; a megabyte of task text (hostile, or a log pasted by mistake) must not stall ingest.
+TAG_TEXT_CHARS = 4096
 SETTINGS = {
     "ignore_labels": [],
     "semantic_min_similarity": 0.33,
@@ -229,8 +232,8 @@ class EpisodeText:
     @classmethod
     def of(cls, scene_text: str | None, task: str | None, subtasks) -> "EpisodeText":
         texts = [(s.get("text") if isinstance(s, dict) else s) or "" for s in (subtasks or [])]
-        unique = tuple(dict.fromkeys(t.strip() for t in texts if t and t.strip()))
-        return cls((scene_text or "").strip(), (task or "").strip(), unique)
+        unique = tuple(dict.fromkeys(t[:TAG_TEXT_CHARS].strip() for t in texts if t and t.strip()))
+        return cls((scene_text or "")[:TAG_TEXT_CHARS].strip(), (task or "")[:TAG_TEXT_CHARS].strip(), unique)
 
     def task_texts(self) -> list[str]:
         return [t for t in (self.task, *self.subtasks) if t]
@@ -261,17 +264,38 @@ def _field_text(lexicon: Lexicon, text: str) -> str:
 
 def match_words(lexicon: Lexicon, kind: str, text: str) -> dict[str, list[str]]:
     """Tag → the words of `text` that matched it; a longer phrase of another tag of the same kind
-    that overlaps a shorter match wins ("coffee shop" → restaurant, not retail's "shop")."""
-    found = []  # (start, end, tag, words)
+    that overlaps a shorter match wins ("coffee shop" → restaurant, not retail's "shop").
+
+    Linear in the text: overlaps are found by one sweep over the matches in text order (one tag's
+    matches never overlap each other, so a point of the text lies in at most one match per tag)."""
+    found = []  # (start, end, tag, words), tag by tag
     for tag in lexicon.of_kind(kind):
         if tag.pattern is not None:
             found += [(m.start(), m.end(), tag.name, m.group(0)) for m in tag.pattern.finditer(text)]
+    beaten = _beaten(found)
     out: dict[str, list[str]] = {}
-    for start, end, name, words in found:
-        beaten = any(other != name and e - s > end - start and s < end and start < e for s, e, other, _ in found)
-        if not beaten and words not in out.setdefault(name, []):
+    for i, (_, _, name, words) in enumerate(found):
+        if i not in beaten and words not in out.setdefault(name, []):
             out[name].append(words)
     return {k: v for k, v in out.items() if v}
+
+
+def _beaten(found: list[tuple[int, int, str, str]]) -> set[int]:
+    """Indices of the matches overlapped by a strictly longer match of another tag."""
+    beaten: set[int] = set()
+    active: list[int] = []  # matches still open at the sweep's position
+    for i in sorted(range(len(found)), key=lambda k: found[k][0]):
+        start, end, name, _ = found[i]
+        active = [j for j in active if found[j][1] > start]
+        for j in active:  # each starts at or before `start` and ends after it: they overlap
+            s, e, other, _ = found[j]
+            if other != name:
+                if e - s > end - start:
+                    beaten.add(i)
+                elif end - start > e - s:
+                    beaten.add(j)
+        active.append(i)
+    return beaten
 
 
 def _lexicon_tags(lexicon: Lexicon, kind: str, fields: dict[str, str]) -> dict[str, str]:

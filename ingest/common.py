@@ -2,12 +2,14 @@
 
 A converter turns its native arrays into an `EpisodeArrays` (the 23-D contract, per ARCHITECTURE.md
 §2.1) and hands it with its camera files to `write_episode`, which checks the values, writes the frame
-table atomically and places the mp4s in the workspace *without re-encoding them* (hard link where
-the filesystem allows it, else a byte copy; on a remote workspace an upload of the checked local
-copy), so an episode is either fully in the workspace or not at all.
+table atomically and places the mp4s in the workspace *without re-encoding them* (a copy, never a
+hard link to the input: a reflink where the filesystem has them, else a byte copy; on a remote
+workspace an upload of the checked local copy), so an episode is either fully in the workspace or not
+at all.
 """
 
 import hashlib
+import logging
 import os
 import shutil
 from collections.abc import Callable
@@ -20,12 +22,15 @@ import numpy as np
 import pyarrow as pa
 
 import schemas
+from core.clone import copy_file
 from core.tags import tag_episode
 from core.video import VideoError, media_facts, probe
 from core.workspace import Workspace
 from ingest.errors import IngestError, VideoFileError
 from transforms import se3
 from transforms.quality import episode_quality
+
+log = logging.getLogger(__name__)
 
 # Codecs LeRobot (PyAV / torchcodec on FFmpeg) decodes: these are copied as they are.
 COPYABLE_CODECS = ("av1", "h264", "hevc", "vp9")
@@ -209,7 +214,8 @@ def frame_table(episode_id: str, ep: EpisodeArrays, schema: pa.Schema, fps: int)
 class CameraFile:
     """A source camera stream to place in the workspace.
 
-    `path` is a file on disk; `open` (if given) instead opens a readable binary stream (a tar member);
+    `path` is a file on disk (`ours`: one this converter wrote for the episode, moved in rather than
+    copied); `open` (if given) instead opens a readable binary stream (a tar member);
     `produce` (if given) writes the mp4 itself at the path it is handed (a source whose frames must be
     encoded once, e.g. JPEG blobs), streaming, so no episode's frames are held in memory.
     """
@@ -219,6 +225,7 @@ class CameraFile:
     path: Path | None = None
     open: Callable[[], BinaryIO] | None = None
     produce: Callable[[Path], None] | None = None
+    ours: bool = False
     fx: float | None = None
     fy: float | None = None
     cx: float | None = None
@@ -228,8 +235,11 @@ class CameraFile:
 
 
 def place_file(camera: CameraFile, dest: Path) -> None:
-    """Hard-link (same filesystem) or copy the source bytes to `dest` (never decodes), or let the
-    camera's `produce` encode it there."""
+    """The source bytes at `dest`, unchanged (never decoded), or the camera's `produce` encoding it there.
+
+    A copy, never a hard link: a link would make the workspace's media the user's input file itself
+    (an extracted release's mp4), so an edit of the export or the workspace would change the raw
+    download. A reflink where the filesystem has them costs no more than a link (core.clone)."""
     if camera.produce is not None:
         camera.produce(dest)
         return
@@ -237,10 +247,13 @@ def place_file(camera: CameraFile, dest: Path) -> None:
         with camera.open() as src, open(dest, "wb") as out:
             shutil.copyfileobj(src, out, 8 << 20)
         return
-    try:
-        os.link(camera.path, dest)
-    except OSError:
-        shutil.copyfile(camera.path, dest)
+    if camera.ours:
+        try:
+            os.replace(camera.path, dest)  # our own temporary, on the same filesystem
+            return
+        except OSError:
+            pass
+    copy_file(camera.path, dest)
 
 
 def hash_files(parts: list[tuple[str, Callable[[], BinaryIO]]]) -> str:
@@ -295,6 +308,32 @@ class EpisodeMeta:
     scene_text: str = ""
     action_next_frame_dims: list[int] = field(default_factory=list)  # see schemas.EPISODE
     start_time_ns: int = 0
+
+    def __post_init__(self) -> None:
+        """Text from the dataset is kept up to `TEXT_MAX_CHARS` (a warning says when it is cut)."""
+        self.task = _bounded(self.task, "task text", self.episode_id)
+        self.scene_text = _bounded(self.scene_text, "scene text", self.episode_id)
+        self.subtasks = [
+            {**s, "text": _bounded(s["text"], "subtask text", self.episode_id)}
+            if isinstance(s, dict) and isinstance(s.get("text"), str)
+            else s
+            for s in self.subtasks
+        ]
+
+
+# The longest task, scene or subtask text the catalog keeps (an instruction is a sentence or a
+# paragraph; RoboCOIN's longest are a few hundred characters). A longer one (a log pasted by
+# mistake, hostile metadata) is cut here, with a warning, so the catalog and exports stay small.
+TEXT_MAX_CHARS = 8192
+
+
+def _bounded(text: str, what: str, episode_id: str) -> str:
+    if not isinstance(text, str) or len(text) <= TEXT_MAX_CHARS:
+        return text
+    log.warning(
+        "episode %s: its %s of %d characters is cut to the first %d", episode_id, what, len(text), TEXT_MAX_CHARS
+    )
+    return text[:TEXT_MAX_CHARS]
 
 
 def write_episode(

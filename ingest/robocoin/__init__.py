@@ -49,44 +49,45 @@ class RobocoinJob(EpisodeJob):
 def plan_jobs(paths, workspace: Workspace, platforms: Platforms | None = None, *, force: bool = False):
     """One job per episode of every dataset under `paths` (`platforms`: the shipped table if None).
 
-    A dataset whose meta files cannot be read becomes one job that fails with the reason, so it is
-    recorded in failures.parquet while the other datasets are ingested.
+    A dataset whose meta files cannot be read (or lead out of its folder) becomes one job that fails
+    with the reason, so it is recorded in failures.parquet while the other datasets are ingested.
     """
     platforms = platforms if platforms is not None else load_platforms()
-    roots = find_datasets(paths)
+    refused: dict[Path, str] = {}
+    roots = find_datasets(paths, refused)
     make = JobFactory(RobocoinJob, workspace, force, platforms=platforms)
-    names = dataset_names(roots, make.held(SOURCE))
-    jobs = []
+    names = dataset_names([*roots, *refused], make.held(SOURCE))
+
+    def failed(root: Path, where, problem: str):  # the whole dataset: one job that fails with the reason
+        fields = dict(dataset_root=str(root), episode_index=-1, episode_json="{}", planning_error=problem)
+        return make(where, f"{SOURCE}/{names[root]}", **fields)
+
+    jobs = [failed(link, link, why) for link, why in sorted(refused.items())]
     for root in roots:
         try:
-            info = read_info(root)
-            entries = [(e, info.data_file(e["episode_index"])) for e in read_episodes(root)]
-        except IngestError as exc:  # the whole dataset: one job that fails with the reason
-            where = exc.path or root / "meta"
-            jobs.append(
-                make(
-                    where,
-                    f"{SOURCE}/{names[root]}",
-                    dataset_root=str(root),
-                    episode_index=-1,
-                    episode_json="{}",
-                    planning_error=exc.problem,
-                )
-            )
-            continue
-        _warn_once(root, info, platforms)
-        for entry, parquet in entries:
-            index = entry["episode_index"]
-            jobs.append(
-                make(
-                    parquet,
-                    episode_id(names[root], index),
-                    dataset_root=str(root),
-                    episode_index=index,
-                    episode_json=json.dumps(entry, sort_keys=True),
-                )
-            )
+            jobs += _dataset_jobs(root, names[root], make, platforms)
+        except IngestError as exc:
+            jobs.append(failed(root, exc.path or root / "meta", exc.problem))
+        except Exception as exc:  # noqa: BLE001 -- hostile metadata must fail its dataset alone, whatever it is
+            jobs.append(failed(root, root / "meta", f"unreadable metadata ({type(exc).__name__}: {exc})"))
     return jobs
+
+
+def _dataset_jobs(root: Path, name: str, make: JobFactory, platforms: Platforms) -> list:
+    info = read_info(root)
+    entries = [(e, info.data_file(e["episode_index"])) for e in read_episodes(root)]
+    described = [json.dumps(e, sort_keys=True) for e, _ in entries]
+    _warn_once(root, info, platforms)
+    return [
+        make(
+            parquet,
+            episode_id(name, entry["episode_index"]),
+            dataset_root=str(root),
+            episode_index=entry["episode_index"],
+            episode_json=text,
+        )
+        for (entry, parquet), text in zip(entries, described)
+    ]
 
 
 def _warn_once(root: Path, info, platforms: Platforms) -> None:

@@ -198,7 +198,7 @@ def _content_hash(root: Path, parquet: Path, videos: dict, episode_json: str, pl
 
 
 def _scratch_dir(ws: Workspace) -> Path | None:
-    """Re-encoded files are written inside a local workspace so placing them is a hard link, not a copy
+    """Re-encoded files are written inside a local workspace so placing them is a rename, not a copy
     (a remote workspace: the system's temporary folder, the file is uploaded from there)."""
     return ws.scratch_dir()
 
@@ -220,7 +220,9 @@ def _playable_camera(role: str, path: Path, scratch: Path, fps: int) -> CameraFi
         raise VideoFileError(f"{path}: cannot decode {codec} to re-encode it: {exc}") from exc
     if not written:
         raise VideoFileError(f"{path}: no video frames")
-    return CameraFile(role=role, label=f"{path} (re-encoded from {codec} to {REENCODE_CODEC.name})", path=out)
+    return CameraFile(
+        role=role, label=f"{path} (re-encoded from {codec} to {REENCODE_CODEC.name})", path=out, ours=True
+    )
 
 
 def _catalogued_cameras(info: DatasetInfo, placed: dict, episode_index: int) -> list[dict]:

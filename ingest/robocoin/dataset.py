@@ -16,7 +16,9 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from core.paths import PathEscapeError, confined
 from ingest.errors import InputNotFoundError, git_lfs_pointer
+from ingest.lerobot_format import PathTemplateError, check_path_template, format_path_template
 from ingest.robocoin.errors import AnnotationError, DatasetLayoutError
 
 SUPPORTED_VERSIONS = ("v2.0", "v2.1")
@@ -25,8 +27,13 @@ DEFAULT_VIDEO_PATH = "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{epis
 DEFAULT_CHUNKS_SIZE = 1000
 
 
-def find_datasets(paths) -> list[Path]:
-    """Every folder holding `meta/info.json` under `paths` (searched recursively, hidden folders skipped)."""
+DATA_FIELDS = ("episode_chunk", "episode_index")  # what this v2.1 reader fills in data_path
+VIDEO_FIELDS = (*DATA_FIELDS, "video_key")
+
+
+def find_datasets(paths, refused: dict[Path, str] | None = None) -> list[Path]:
+    """Every folder holding `meta/info.json` under `paths` (searched recursively, hidden folders skipped).
+    A dataset folder that is a link to outside its ROOT is not read: it goes to `refused` (folder -> why)."""
     found: list[Path] = []
     for raw in paths:
         path = Path(raw)
@@ -36,6 +43,7 @@ def find_datasets(paths) -> list[Path]:
             raise DatasetLayoutError(
                 "not a folder: give a RoboCOIN dataset folder or a folder holding them", path=str(path)
             )
+        base = path.resolve()
         for folder, dirs, _ in os.walk(path):
             here = Path(folder)
             if (here / "meta" / "info.json").is_file():
@@ -43,7 +51,23 @@ def find_datasets(paths) -> list[Path]:
                 dirs[:] = []  # a dataset holds no nested datasets; its data/ and videos/ are large
                 continue
             dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+            for d in dirs:  # os.walk does not follow links: one to a dataset outside ROOT is said so
+                link = here / d
+                if link.is_symlink() and not link.resolve().is_relative_to(base) and refused is not None:
+                    if (link / "meta" / "info.json").is_file():
+                        refused[link] = (
+                            f"{link} is a link to {link.resolve()}, outside {base}: not read "
+                            "(ingest its target as a ROOT of its own)"
+                        )
     return sorted(set(found))
+
+
+def meta_file(root: Path, name: str) -> Path:
+    """`root/meta/<name>`, refused when it is a link that leads out of the dataset folder."""
+    try:
+        return confined(root, f"meta/{name}", f"{root}: meta/{name}")
+    except PathEscapeError as exc:
+        raise DatasetLayoutError(str(exc), path=str(root / "meta" / name)) from exc
 
 
 def read_json(path: Path) -> dict:
@@ -55,6 +79,8 @@ def read_json(path: Path) -> dict:
         raise DatasetLayoutError("missing file", path=str(path)) from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise DatasetLayoutError(f"not readable JSON: {exc}", path=str(path)) from exc
+    except RecursionError:  # json's decoder stops near 1000 levels; LeRobot's metadata has a handful
+        raise DatasetLayoutError("JSON nested too deeply to be LeRobot metadata", path=str(path)) from None
     if not isinstance(data, dict):
         raise DatasetLayoutError("expected a JSON object", path=str(path))
     return data
@@ -77,6 +103,8 @@ def read_jsonl(path: Path) -> list[dict]:
             row = json.loads(line)
         except json.JSONDecodeError as exc:
             raise DatasetLayoutError(f"line {number} is not JSON: {exc}", path=str(path)) from exc
+        except RecursionError:
+            raise DatasetLayoutError(f"line {number}: JSON nested too deeply", path=str(path)) from None
         if not isinstance(row, dict):
             raise DatasetLayoutError(f"line {number} is not a JSON object", path=str(path))
         rows.append(row)
@@ -125,12 +153,13 @@ class DatasetInfo:
 
     def _format(self, template: str, **values) -> Path:
         """A file the info.json template names, which must lie inside the dataset folder: an absolute
-        template or one climbing out with '..' would read files that are not the dataset's."""
+        template or one climbing out with '..' would read files that are not the dataset's. The template
+        holds only LeRobot's fields (ingest.lerobot_format), checked when info.json was read."""
         info = str(self.root / "meta" / "info.json")
         try:
-            path = self.root / template.format(**values)
-        except (KeyError, IndexError, ValueError) as exc:
-            raise DatasetLayoutError(f"path template {template!r} has an unknown field {exc}", path=info) from exc
+            path = self.root / format_path_template(template, "meta/info.json path template", **values)
+        except PathTemplateError as exc:
+            raise DatasetLayoutError(exc.problem, path=info) from exc
         root = self.root.resolve()
         if not path.resolve().is_relative_to(root):
             raise DatasetLayoutError(
@@ -153,7 +182,7 @@ class DatasetInfo:
 
 
 def read_info(root: Path) -> DatasetInfo:
-    path = root / "meta" / "info.json"
+    path = meta_file(root, "info.json")
     info = read_json(path)
     version = str(info.get("codebase_version", ""))
     if version not in SUPPORTED_VERSIONS:
@@ -166,14 +195,14 @@ def read_info(root: Path) -> DatasetInfo:
     fps_raw = info.get("fps")
     try:
         fps_value = float(fps_raw)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise DatasetLayoutError(f"fps is {fps_raw!r}, expected a positive number", path=str(path)) from None
-    fps = round(fps_value)
+    fps = round(fps_value) if math.isfinite(fps_value) else 0  # round(NaN) raises, round(inf) overflows
     if not math.isfinite(fps_value) or fps <= 0 or abs(fps_value - fps) > 1e-6:
         raise DatasetLayoutError(f"fps is {fps_raw!r}; the workspace needs a positive whole fps", path=str(path))
     try:
         chunks_size = int(info.get("chunks_size") or DEFAULT_CHUNKS_SIZE)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # int(NaN) is a ValueError, int(inf) an OverflowError
         raise DatasetLayoutError(
             f"chunks_size is {info.get('chunks_size')!r}, expected an integer", path=str(path)
         ) from None
@@ -182,21 +211,35 @@ def read_info(root: Path) -> DatasetInfo:
     if not isinstance(info.get("features"), dict):
         raise DatasetLayoutError("no features table", path=str(path))
     robot_type = info.get("robot_type")
+    templates = {}
+    for key, default, fields in (
+        ("data_path", DEFAULT_DATA_PATH, DATA_FIELDS),
+        ("video_path", DEFAULT_VIDEO_PATH, VIDEO_FIELDS),
+    ):
+        template = info.get(key) or default
+        try:
+            templates[key] = check_path_template(template, f"{key}", fields)
+        except PathTemplateError as exc:  # the whole dataset: its files cannot be named
+            raise DatasetLayoutError(exc.problem, path=str(path)) from exc
     return DatasetInfo(
         root=root,
         info=info,
         fps=fps,
         robot_type=None if robot_type is None else str(robot_type),
         chunks_size=chunks_size,
-        data_path=str(info.get("data_path") or DEFAULT_DATA_PATH),
-        video_path=str(info.get("video_path") or DEFAULT_VIDEO_PATH),
+        **templates,
     )
 
 
 def read_episodes(root: Path) -> list[dict]:
-    """The lines of `meta/episodes.jsonl`, each with an integer `episode_index`."""
-    path = root / "meta" / "episodes.jsonl"
+    """The lines of `meta/episodes.jsonl`, each with an integer `episode_index`; none is an error (a
+    release lists every episode it holds: an empty file is a download cut short)."""
+    path = meta_file(root, "episodes.jsonl")
     rows = read_jsonl(path)
+    if not rows:
+        raise DatasetLayoutError(
+            "lists no episodes: the dataset is not ingested (re-download meta/episodes.jsonl)", path=str(path)
+        )
     seen = set()
     for number, row in enumerate(rows, start=1):
         try:

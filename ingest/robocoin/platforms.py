@@ -137,22 +137,33 @@ def shipped_text() -> str:
 
 
 def _merge_platform_tables(base: dict, override: dict, source: str) -> dict:
-    """Merge `override` entries into `base` by normalized name, so "agibot_g1" updates "AgiBot-g1"."""
+    """Merge `override` entries into `base` by normalized name or alias, so "agibot_g1" updates
+    "AgiBot-g1" and a table keyed by an alias ("Unitree_G1_Inspire") updates the entry it names."""
     out = dict(base)
-    by_norm = {normalized(k): k for k in out}
-    seen: dict[str, str] = {}
+    by_norm = {normalized(alias): k for k, entry in out.items() for alias in _aliases(entry)}
+    by_norm.update({normalized(k): k for k in out})  # a key wins over another entry's alias
+    seen: dict[str, str] = {}  # target entry -> the override key that named it
     for key, value in override.items():
-        norm = normalized(key)
-        if norm in seen:
-            raise PlatformFileError(f"{source}: [platform.{key}] and [platform.{seen[norm]}] name the same robot")
-        seen[norm] = key
+        target = by_norm.get(normalized(key), key)
+        if target in seen:
+            raise PlatformFileError(f"{source}: [platform.{key}] and [platform.{seen[target]}] name the same robot")
+        seen[target] = key
         if not isinstance(value, dict):
             raise PlatformFileError(f"{source}: platform.{key} must be a table")
-        target = by_norm.get(norm, key)
-        out[target] = merge(
-            out.get(target, {}), value, whole=WHOLE_TABLES, open_tables=("*",)
-        )  # checked by _parse_entry
+        merged = merge(out.get(target, {}), value, whole=WHOLE_TABLES, open_tables=("*",))  # checked by _parse_entry
+        if target != key and normalized(key) != normalized(target):  # keyed by an alias: it stays one
+            if normalized(key) not in map(normalized, _aliases(merged)):
+                merged["aliases"] = [*_aliases(merged), key]
+        out[target] = merged
+        by_norm.setdefault(normalized(key), target)
     return out
+
+
+def _aliases(entry: Any) -> list[str]:
+    """The aliases an entry table lists (before it is checked: anything else counts as none)."""
+    aliases = entry.get("aliases", []) if isinstance(entry, dict) else []
+    aliases = [aliases] if isinstance(aliases, str) else aliases
+    return [a for a in aliases if isinstance(a, str)] if isinstance(aliases, list) else []
 
 
 def _strings(value: Any, where: str) -> tuple[str, ...]:
