@@ -4,11 +4,15 @@ import argparse
 import logging
 import os
 import sys
+from functools import partial
 from pathlib import Path
 
 from activescale import __version__, exit_now
 from activescale.executors import EXECUTORS, default_workers
+from activescale.terminal import INTERRUPTED, environment_error, error_line, interrupted_line, say
 from core.errors import ActivescaleError
+from core.outputs import checked_output, write_output_text
+from core.text import printable_logging
 from core.workspace import Workspace
 from ingest import SOURCES
 from ingest.converter import converter
@@ -527,6 +531,13 @@ def build_parser() -> argparse.ArgumentParser:
         "instead of one linked file per episode",
     )
     lerobot.add_argument(
+        "--videos",
+        choices=("link", "copy"),
+        default="link",
+        help="videos used as they are: hard links to the workspace's media, made read-only (mode 0444, the "
+        "workspace's file too: one inode), or writable copies (reflinks where the filesystem has them) (default link)",
+    )
+    lerobot.add_argument(
         "--shard-frames",
         type=positive_int,
         default=None,
@@ -598,9 +609,9 @@ def _ingest(args) -> int:
         in_flight=spec.episodes_in_flight,
         **options,
     )
-    print(summary.report())
+    say(summary.report())
     if not summary.ok:
-        print(f"failures recorded in {ws.failures_path}", file=sys.stderr)
+        say(f"failures recorded in {ws.failures_path}", file=sys.stderr)
     return 0 if summary.ok else 1
 
 
@@ -610,17 +621,20 @@ def _curate(args) -> int:
 
     if args.list_presets:
         presets = load_presets(args.presets)
-        print("\n".join(p.describe() for p in presets.presets.values()))
-        print("downstream tasks (default --prioritize):")
-        print("\n".join(f"    {name}: {text}" for name, text in presets.downstream.items()))
+        say("\n".join(p.describe() for p in presets.presets.values()))
+        say("downstream tasks (default --prioritize):")
+        say("\n".join(f"    {name}: {text}" for name, text in presets.downstream.items()))
         return 0
     tasks = None
     if args.prioritize:
         tasks = {text if len(text) <= 40 else text[:39] + "…": text for text in args.prioritize}
     elif args.prioritize_file:
         tasks = read_task_descriptions(args.prioritize_file)
+    ws = Workspace(args.workspace)
+    keep_out = [("the workspace", ws.root)] if ws.is_local else []
+    report = checked_output(args.report, "--report", keep_out) if args.report else None  # before any work
     result = curate(
-        Workspace(args.workspace),
+        ws,
         filters=args.filters,
         where=args.where,
         tasks=tasks,
@@ -631,12 +645,10 @@ def _curate(args) -> int:
         lexicon_files=args.lexicon,
         preset_files=args.presets,
     )
-    print(text_report(result))
-    if args.report:
-        from core.workspace import atomic_write_text
-
-        atomic_write_text(html_report(result), Path(args.report))
-        print(f"report: {args.report}")
+    say(text_report(result))
+    if report:
+        write_output_text(html_report(result), report, "--report", keep_out)
+        say(f"report: {args.report}")
     return 0 if result.path is not None else 1
 
 
@@ -645,7 +657,7 @@ def _export_lerobot(args) -> int:
         from export.check import check_export
 
         report = check_export(Path(args.check))
-        print(report.text())
+        say(report.text())
         return 0 if report.ok else 1
     from activescale.pipeline import export_lerobot
 
@@ -668,16 +680,18 @@ def _export_lerobot(args) -> int:
         resize=resize,
         fps=args.fps,
         concat_videos=args.concat_videos,
+        videos=args.videos,
         executor=args.executor,
         workers=args.workers,
         executor_options=options,
     )
-    print(summary.report())
+    say(summary.report())
     return 0 if summary.ok else 1
 
 
 def _view(args) -> int:
     from viewer import (
+        check_port_free,
         default_rrd_path,
         list_export,
         list_workspace,
@@ -690,7 +704,7 @@ def _view(args) -> int:
     )
 
     if args.list:
-        print(list_export(args.export) if args.export else list_workspace(Workspace(args.workspace)))
+        say(list_export(args.export) if args.export else list_workspace(Workspace(args.workspace)))
         return 0
     if args.spawn and (args.save or args.serve):
         raise UsageError("--spawn streams to a viewer; it does not combine with --save or --serve")
@@ -699,10 +713,11 @@ def _view(args) -> int:
             raise UsageError("give either EPISODE_ID (workspace) or --export DIR --shard NAME --episode N, not both")
         if args.episode is None:
             raise UsageError("--export needs --episode N (the episode_index inside the shard)")
-        episode = load_exported_episode(args.export, args.shard, args.episode)
         default = default_rrd_path(
             export=Path(args.export), shard=args.shard, episode_index=args.episode, window=args.window
         )
+        keep_out = [("the export", _export_root(Path(args.export), args.shard))]
+        load = partial(load_exported_episode, args.export, args.shard, args.episode)
     else:
         if not args.episode_id:
             raise UsageError(
@@ -712,25 +727,36 @@ def _view(args) -> int:
         if args.shard or args.episode is not None:
             raise UsageError("--shard and --episode go with --export DIR")
         ws = Workspace(args.workspace)
-        episode = load_workspace_episode(ws, args.episode_id)
         default = default_rrd_path(workspace=ws, episode_id=args.episode_id, window=args.window)
+        keep_out = [("the workspace", ws.root)] if ws.is_local else []
+        load = partial(load_workspace_episode, ws, args.episode_id)
+    if args.serve:
+        check_port_free(args.port)  # before anything is written or a URL printed
+    target = None if args.spawn else checked_output(args.save or default, "--save" if args.save else "view", keep_out)
+    episode = load()
     if args.spawn:
         spawn_viewer(episode, window=args.window)
-        print(f"streamed {episode.recording_id} ({episode.frames} frames) to a new Rerun viewer")
+        say(f"streamed {episode.recording_id} ({episode.frames} frames) to a new Rerun viewer")
         return 0
-    path = write_recording(episode, Path(args.save) if args.save else default, window=args.window)
-    print(
-        f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): recording {episode.recording_id}, {episode.frames} frames"
-    )
+    path = write_recording(episode, target, window=args.window)
+    say(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): recording {episode.recording_id}, {episode.frames} frames")
     if args.serve:
-        print(
+        say(
             f"serving on {serve_url(args.port)} (loopback only); "
             f"open it with:  rerun {serve_url(args.port)}   (Ctrl-C stops)",
             flush=True,
         )
         return serve_recording(path, args.port)
-    print(f"open it with:  rerun {path}")
+    say(f"open it with:  rerun {path}")
     return 0
+
+
+def _export_root(export: Path, shard: str | None) -> Path:
+    """The export folder whose files `view` must not overwrite: the mixture folder (a shard's parent
+    when DIR is one shard of a mixture)."""
+    if shard is None and (export.parent / "mixture.json").exists():
+        return export.parent
+    return export
 
 
 # train's flags whose default is None: given or not is known, so --resume and --init can refuse
@@ -837,9 +863,7 @@ def _settings(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
-    )
+    printable_logging(logging.INFO if args.verbose else logging.WARNING)  # log lines quoting data escaped
     if args.command in ("settings", "rig"):
         command = _settings
     elif args.command == "export":
@@ -849,7 +873,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return command(args)
     except ActivescaleError as exc:  # every error that crosses a package boundary: one line, exit 2
-        print(f"activescale: error: {exc}", file=sys.stderr)
+        print(error_line(exc), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # Ctrl-C: what was finished is kept (every file is written whole, then renamed)
+        print(interrupted_line(args.command), file=sys.stderr)
+        return INTERRUPTED
+    except OSError as exc:  # read-only filesystem, disk full, no permission: one line; anything else a traceback
+        line = environment_error(exc)
+        if line is None:
+            raise
+        print(line, file=sys.stderr)
         return 2
 
 

@@ -5,7 +5,9 @@ terminal would act on. Everything printed from input data goes through `printabl
 characters become visible escapes (`\\x1b`), the rest of the text is kept as it is.
 """
 
+import logging
 import re
+import sys
 
 # C0 controls, DEL and the C1 block (0x80-0x9f: CSI, OSC... on terminals that read them).
 _CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
@@ -22,3 +24,36 @@ def printable(text: object, limit: int | None = None) -> str:
     if limit is not None and len(out) > limit:
         out = out[: max(limit - 1, 0)] + "…"
     return out
+
+
+class PrintableFormatter(logging.Formatter):
+    """A log formatter whose lines are `printable`: a warning that quotes a task text or a file name
+    cannot drive the terminal either. Newlines between lines of one record are kept."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        return "\n".join(printable(line) for line in super().format(record).split("\n"))
+
+
+class _StderrHandler(logging.StreamHandler):
+    """Writes to whatever `sys.stderr` is when a record comes (as logging's own last-resort handler)."""
+
+    def __init__(self, fmt: str) -> None:
+        super().__init__()
+        self.setFormatter(PrintableFormatter(fmt))
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value) -> None:
+        pass
+
+
+def printable_logging(level: int = logging.WARNING, fmt: str = "%(levelname)s %(name)s: %(message)s") -> None:
+    """Log to stderr through `PrintableFormatter`: the root logger's handler (when it has none yet) and
+    `logging.lastResort`, which prints the warnings of a process that configured no logging (a worker)."""
+    logging.basicConfig(level=level, handlers=[_StderrHandler(fmt)])
+    last = _StderrHandler("%(message)s")
+    last.setLevel(logging.WARNING)
+    logging.lastResort = last

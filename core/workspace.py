@@ -157,6 +157,17 @@ def workspace_root(path: str | os.PathLike | None) -> Path:
     return Path(where)
 
 
+def _check_local_root(root: Path, given) -> None:
+    """A local workspace is a folder, or a path where one can be made: not a file, nor under one."""
+    origin = "" if given or not os.environ.get("ACTIVESCALE_WORKSPACE") else " (from $ACTIVESCALE_WORKSPACE)"
+    for path in (root, *root.parents):
+        if path.exists():
+            if not path.is_dir():
+                what = "is a file" if path == root else f"is under {path}, which is a file"
+                raise WorkspaceError(f"workspace {root}{origin} {what}, not a folder: give a workspace folder")
+            return
+
+
 # Local-path helpers (kept for callers that write local files); workspace code uses `Storage`.
 
 
@@ -223,6 +234,8 @@ class Workspace:
             self.storage = Storage.at(where)
         except StorageError as exc:
             raise WorkspaceError(f"workspace {exc}") from exc
+        if self.storage.is_local:
+            _check_local_root(self.storage.local_root, given=root)
 
     def __repr__(self) -> str:
         return f"Workspace({self.uri!r})"
@@ -347,14 +360,32 @@ class Workspace:
             return
         import fcntl
 
-        path = Path(self.storage.local_root) / "catalog" / ".lock"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "a") as handle:
+        handle = self._open_lock(Path(self.storage.local_root) / "catalog" / ".lock", exclusive)
+        if handle is None:  # a reader of a workspace it cannot write (a read-only mount): read unlocked
+            yield
+            return
+        with handle:
             fcntl.flock(handle, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
             try:
                 yield
             finally:
                 fcntl.flock(handle, fcntl.LOCK_UN)
+
+    def _open_lock(self, path: Path, exclusive: bool):
+        """The lock file, opened for appending (created if need be). A writer that cannot open it gets a
+        `WorkspaceError`; a reader opens an existing one read-only (a shared lock needs no write access)
+        or, where there is none and none can be made, reads without a lock: this process cannot be
+        compacting a workspace it cannot write."""
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            return open(path, "a")
+        except OSError as exc:
+            if exclusive:
+                raise WorkspaceError(f"workspace {self.uri} cannot be written ({exc.strerror or exc}): {path}") from exc
+        try:
+            return open(path)
+        except OSError:
+            return None
 
     def _merged(self, **changes):
         with self._catalog_lock(exclusive=False):

@@ -116,5 +116,9 @@ class Embedder:
                 "vector": pa.FixedSizeListArray.from_arrays(pa.array(flat, pa.float32()), DIMENSION),
             }
         )
-        atomic_write_table(table, self.cache_path)
+        try:
+            atomic_write_table(table, self.cache_path)
+        except OSError as exc:  # a cache: a workspace that cannot be written (read-only) only loses it
+            log.warning("embedding cache not written: %s: %s", self.cache_path, exc.strerror or exc)
+            return
         self._dirty = False

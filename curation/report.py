@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import polars as pl
 
+from core.text import printable
 from curation.quality import window_frames
 from curation.select import CurateResult
 
@@ -141,7 +142,8 @@ def text_report(result: CurateResult) -> str:
                 f"  {r['priority']:.2f}  {r['episode_id']} [{r['clip_start']}, {r['clip_end']})  "
                 f"{(r['task'] or '')[:60]}"
             )
-    return "\n".join(lines)
+    # Task texts, ids, tags and reasons come from the input data: no ESC sequence reaches the terminal.
+    return "\n".join(printable(line) for line in lines)
 
 
 # -- HTML -------------------------------------------------------------------------------------------

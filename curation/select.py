@@ -31,6 +31,7 @@ from core.tags import EpisodeText, Lexicon, load_lexicon, tag_texts, tagger_name
 from core.workspace import Workspace
 from curation.embed import Embedder, EmbeddingError
 from curation.quality import quality_from_frames, window_frames
+from curation.where import canonical_predicate
 
 SHIPPED_PRESETS = Path(__file__).with_name("presets.toml")
 EMBEDDING_CACHE = "cache/text_embeddings.parquet"
@@ -231,6 +232,14 @@ def refresh_catalog(
 # -- candidates and checks --------------------------------------------------------------------------
 
 
+def candidate_columns() -> list[str]:
+    """The columns of `candidate_clips`' rows, known before any catalog is read (for --where)."""
+    clip = [f"clip_{name}" for name in CLIP_FIELDS if name not in ("start", "end")]
+    return [c for c in CURATED_COLUMNS if c != "clips"] + clip + [
+        "clip_start", "clip_end", "clip_frames", "clip_duration_s", "has_clip"
+    ]  # fmt: skip
+
+
 def candidate_clips(catalog: pa.Table) -> pl.DataFrame:
     """One row per clip (episode columns + clip_*), plus one row per episode without a clip."""
     clips = catalog.column("clips").combine_chunks()
@@ -320,19 +329,40 @@ def evaluate(candidates: pl.DataFrame, presets: Presets, filters: Sequence[str],
             for ok, reason in _checks(name, embodiment, preset.rules.get(embodiment, {})):
                 reasons.append(pl.when((pl.col("embodiment") == embodiment) & ~ok).then(pl.lit(reason)))
     if where:
-        try:
-            predicate = pl.sql_expr(where)
-        except pl.exceptions.PolarsError as exc:
-            raise CurationError(f"--where {where!r}: not a SQL predicate: {exc}") from exc
+        predicate = where_predicate(where, candidates)
         reasons.append(pl.when(~predicate.fill_null(False)).then(pl.lit(f"where: {where}")))
     try:
         out = candidates.with_columns(failed=pl.concat_list(reasons).list.drop_nulls())
     except pl.exceptions.PolarsError as exc:
         if not where:
             raise
-        first = str(exc).strip().splitlines()[0]
-        raise CurationError(f"--where {where!r}: {first} (columns: {', '.join(candidates.columns)})") from exc
+        # Polars' message can quote row values (a failed cast lists them): name only its kind
+        raise CurationError(
+            f"--where {where!r}: cannot be evaluated on the catalog's values ({type(exc).__name__})"
+        ) from exc
     return out.with_columns(kept=pl.col("failed").list.len() == 0)
+
+
+def _type_name(dtype: pl.DataType) -> str:
+    """`String`, `List(String)`, `Struct` (a struct's fields left out: the message stays one short line)."""
+    if isinstance(dtype, pl.List) and not dtype.inner.is_nested():
+        return str(dtype)
+    return str(dtype.base_type() if dtype.is_nested() else dtype)
+
+
+def where_predicate(where: str, candidates: pl.DataFrame) -> pl.Expr:
+    """`--where` as a Polars expression: parsed and re-written by `curation.where` (no subquery, table
+    function or unknown name gets through), then tried on the candidates' schema alone (no rows), so
+    a type error is reported with Polars' words but can never quote a value."""
+    canonical = canonical_predicate(where, candidates.columns)
+    try:
+        predicate = pl.sql_expr(canonical)
+        candidates.clear().select(predicate.fill_null(False))
+    except pl.exceptions.PolarsError as exc:
+        first = str(exc).strip().splitlines()[0]
+        types = ", ".join(f"{name} {_type_name(dtype)}" for name, dtype in candidates.schema.items())
+        raise CurationError(f"--where {where!r}: {first} (columns: {types})") from exc
+    return predicate
 
 
 # -- priority ---------------------------------------------------------------------------------------
@@ -427,6 +457,8 @@ def curate(
     name = name or ("+".join(filters) if filters else "curated")
     if not NAME_PATTERN.match(name):
         raise CurationError(f"invalid selection name {name!r}: letters, digits, '.', '_', '-', '+' (at most 100)")
+    if where:
+        canonical_predicate(where, candidate_columns())  # a query or unknown name is refused before any work
     presets = load_presets(preset_files)
     for f in filters:
         if f not in presets.presets:
@@ -481,6 +513,9 @@ def curate(
             schema=schemas.SELECTION,
         )
         rel = f"selections/{name}.parquet"
-        ws.write_table(selection, rel)
+        try:
+            ws.write_table(selection, rel)
+        except OSError as exc:  # a read-only workspace, a full disk: one line naming the selection
+            raise CurationError(f"{ws.join(rel)}: cannot write the selection ({exc.strerror or exc})") from exc
         path = ws.path(rel) if ws.is_local else ws.join(rel)
     return CurateResult(name, path, candidates, list(filters), where, tasks, refresh, presets)

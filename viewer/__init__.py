@@ -12,6 +12,7 @@ import sys
 import uuid
 from pathlib import Path
 
+from core.outputs import replace_checked
 from core.workspace import Workspace, split_episode_id
 from viewer.episode import (
     Episode,
@@ -25,6 +26,7 @@ from viewer.episode import (
 __all__ = [
     "Episode",
     "ViewError",
+    "check_port_free",
     "default_rrd_path",
     "list_export",
     "list_workspace",
@@ -88,7 +90,7 @@ def write_recording(ep: Episode, path: Path, *, window: int | None = None) -> Pa
         rec.send_blueprint(build_blueprint(ep, logged))
         rec.flush()
         rec.disconnect()  # closes the file sink: writes the footer (the chunk manifest readers seek by)
-        os.replace(tmp, path)
+        replace_checked(tmp, path, "the recording")  # a FIFO or device put there meanwhile is not replaced
     finally:
         tmp.unlink(missing_ok=True)
     return path
@@ -143,6 +145,24 @@ def serve_command(rrd: Path, port: int = DEFAULT_SERVE_PORT) -> list[str]:
         f"{memory >> 20}MiB",
         str(rrd),
     ]
+
+
+def check_port_free(port: int) -> None:
+    """Refuse (`ViewError`) a --serve port that is out of range or already taken on loopback, before
+    anything is written or a URL printed: the server would only fail after we announced it."""
+    import errno
+    import socket
+
+    if not 1 <= port <= 65535:
+        raise ViewError(f"--port {port}: a TCP port is 1..65535")
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        # as the server binds: a port left in TIME_WAIT is free, one with a listener is not (Linux)
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind((LOOPBACK, port))
+        except OSError as exc:
+            why = "is in use" if exc.errno == errno.EADDRINUSE else f"cannot be bound ({exc.strerror or exc})"
+            raise ViewError(f"--port {port} on {LOOPBACK} {why}: choose another with --port N") from exc
 
 
 def serve_url(port: int = DEFAULT_SERVE_PORT) -> str:

@@ -7,6 +7,8 @@ Both loaders return the same `Episode`, so the recording code never asks where a
 import difflib
 import json
 import math
+import re
+import string
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +20,7 @@ from numpy.typing import NDArray
 
 import schemas
 from core.errors import ActivescaleError
+from core.paths import confined, resolved_inside
 from core.workspace import Workspace, split_episode_id
 from transforms.window import WindowSpec
 
@@ -293,16 +296,54 @@ def _shard_dir(export: Path, shard: str | None) -> Path:
         )
     if "/" in shard or shard in ("", ".", ".."):
         raise ViewError(f"--shard wants a shard folder name such as amp-0000, got {shard!r}")
-    path = export / shard
+    path = confined(export, shard, f"--shard in {export}")  # a shard folder linked to elsewhere is refused
     if not (path / "meta" / "info.json").exists():
         raise ViewError(f"no shard {shard!r} in {export}; shards there: {', '.join(_shards_in(export)) or 'none'}")
     return path
 
 
 def _shards_in(export: Path) -> list[str]:
+    """The shard folders of an export (links that lead out of it left out)."""
     if not export.is_dir():
         return []
-    return sorted(p.name for p in export.iterdir() if (p / "meta" / "info.json").exists())
+    base = export.resolve()
+    return sorted(
+        p.name for p in export.iterdir() if (p / "meta" / "info.json").exists() and p.resolve().is_relative_to(base)
+    )
+
+
+# LeRobot v3.0's path templates name these fields only, with plain or zero-padded integer formats.
+_TEMPLATE_FIELDS = {
+    "data_path": ("chunk_index", "file_index"),
+    "video_path": ("video_key", "chunk_index", "file_index"),
+}
+_TEMPLATE_SPEC = re.compile(r"(0?[0-9]{0,2}d)?")
+
+
+def _shard_file(root: Path, info: dict, key: str, **fields) -> Path:
+    """`info[key]` (data_path or video_path) filled in, as a file inside the shard folder: a template
+    naming other fields, attributes, indices or wide formats, or a result outside `root`, is refused."""
+    what = f"{root / 'meta' / 'info.json'} {key}"
+    template = info.get(key)
+    if not isinstance(template, str):
+        raise ViewError(f"{what}: missing or not a string")
+    try:
+        parts = list(string.Formatter().parse(template))
+    except ValueError as exc:
+        raise ViewError(f"{what}: not a path template ({exc})") from exc
+    for _, field, spec, conversion in parts:
+        if field is None:
+            continue
+        if field not in _TEMPLATE_FIELDS[key] or conversion or not _TEMPLATE_SPEC.fullmatch(spec or ""):
+            raise ViewError(
+                f"{what}: {{{field}{'!' + conversion if conversion else ''}{':' + spec if spec else ''}}} is not "
+                f"allowed (fields {', '.join(_TEMPLATE_FIELDS[key])}, integer formats such as :03d)"
+            )
+    try:
+        name = template.format(**fields)
+    except (ValueError, TypeError) as exc:
+        raise ViewError(f"{what}: cannot be filled in ({exc})") from exc
+    return confined(root, name, what)
 
 
 def _read_json(path: Path) -> dict | None:
@@ -373,12 +414,15 @@ def load_exported_episode(export: str | Path, shard: str | None, episode_index: 
     if not export.exists():
         raise ViewError(f"export folder not found: {export}")
     root = _shard_dir(export, shard)
-    info = _read_json(root / "meta" / "info.json") or {}
-    record = (_read_json(root / SHARD_RECORD) or {}).get("shard") or {}
+    info = _read_json(confined(root, "meta/info.json", root.name)) or {}
+    record = (_read_json(confined(root, SHARD_RECORD, root.name)) or {}).get("shard") or {}
     manifest = _read_json(root.parent / MIXTURE_FILE)
     fps = int(info["fps"])
 
-    meta_files = sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
+    meta_files = [
+        resolved_inside(root, p, f"{root.name} meta/episodes")
+        for p in sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
+    ]
     if not meta_files:
         raise ViewError(f"{root}: no meta/episodes/*.parquet (not a LeRobot v3.0 shard?)")
     episodes = pa.concat_tables([pq.read_table(p) for p in meta_files], promote_options="default")
@@ -392,8 +436,8 @@ def load_exported_episode(export: str | Path, shard: str | None, episode_index: 
         )
     meta = match[0]
 
-    data_path = root / info["data_path"].format(
-        chunk_index=meta["data/chunk_index"], file_index=meta["data/file_index"]
+    data_path = _shard_file(
+        root, info, "data_path", chunk_index=meta["data/chunk_index"], file_index=meta["data/file_index"]
     )
     table = pq.read_table(data_path, filters=[("episode_index", "=", episode_index)])
     table = table.sort_by("frame_index")
@@ -406,8 +450,9 @@ def load_exported_episode(export: str | Path, shard: str | None, episode_index: 
     vectors = _vectors(table, _EXPORT_VECTORS)
 
     subtask_names: dict[int, str] = {}
-    if (root / "meta" / "subtasks.parquet").exists():
-        names = pq.read_table(root / "meta" / "subtasks.parquet").to_pydict()
+    subtasks_file = confined(root, "meta/subtasks.parquet", root.name)
+    if subtasks_file.exists():
+        names = pq.read_table(subtasks_file).to_pydict()
         subtask_names = dict(zip(names["subtask_index"], names["subtask"]))
     subtasks = _spans(_flat(table, "subtask_index", np.int64), subtask_names)
 
@@ -417,8 +462,13 @@ def load_exported_episode(export: str | Path, shard: str | None, episode_index: 
         if feature.get("dtype") != "video" or not key.startswith(_IMAGE_PREFIX):
             continue
         role = key.removeprefix(_IMAGE_PREFIX)
-        video = root / info["video_path"].format(
-            video_key=key, chunk_index=meta[f"videos/{key}/chunk_index"], file_index=meta[f"videos/{key}/file_index"]
+        video = _shard_file(
+            root,
+            info,
+            "video_path",
+            video_key=key,
+            chunk_index=meta[f"videos/{key}/chunk_index"],
+            file_index=meta[f"videos/{key}/file_index"],
         )
         if not video.exists():
             raise ViewError(f"{root.name} episode {episode_index}: {role} video missing: {video}")
