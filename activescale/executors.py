@@ -222,7 +222,10 @@ def _die_with_parent(cores: int | None = None) -> None:
             os._exit(1)
     import signal
 
+    from core.text import printable_last_resort
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's: it stops the workers itself
+    printable_last_resort()  # a worker's warnings that quote input data reach the terminal escaped
 
 
 def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, Any, JobError | None]]:

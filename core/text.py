@@ -54,6 +54,12 @@ def printable_logging(level: int = logging.WARNING, fmt: str = "%(levelname)s %(
     """Log to stderr through `PrintableFormatter`: the root logger's handler (when it has none yet) and
     `logging.lastResort`, which prints the warnings of a process that configured no logging (a worker)."""
     logging.basicConfig(level=level, handlers=[_StderrHandler(fmt)])
+    printable_last_resort()
+
+
+def printable_last_resort() -> None:
+    """`logging.lastResort` (what prints the warnings of a process that configured no logging, such
+    as a pool worker) as before, `%(message)s` to stderr, but through `PrintableFormatter`."""
     last = _StderrHandler("%(message)s")
     last.setLevel(logging.WARNING)
     logging.lastResort = last

@@ -185,5 +185,15 @@ def test_log_records_quoting_data_are_escaped():
 
     from core.text import PrintableFormatter
 
-    record = logging.LogRecord("x", logging.WARNING, __file__, 1, "task %r dropped", ("\x1b[2Jt",), None)
-    assert PrintableFormatter("%(levelname)s %(message)s").format(record) == "WARNING task '\\x1b[2Jt' dropped"
+    record = logging.LogRecord("x", logging.WARNING, __file__, 1, "task %s dropped", ("\x1b[2Jt",), None)
+    assert PrintableFormatter("%(levelname)s %(message)s").format(record) == "WARNING task \\x1b[2Jt dropped"
+
+
+def test_a_pool_workers_warnings_are_escaped():
+    """A worker process configures no logging: its warnings go through logging.lastResort, escaped."""
+    code = (
+        "import logging; from activescale.executors import _die_with_parent; _die_with_parent(); "
+        "logging.getLogger('ingest').warning('span %s dropped', '\\x1b]0;owned\\x07')"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and done.stderr == "span \\x1b]0;owned\\x07 dropped\n"
