@@ -4,6 +4,7 @@
 `agibot/<task>-<episode>`; `convert.convert` turns one into an episode.
 """
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,8 +32,10 @@ def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[i
         try:
             for eid, entry in load_task_info(ref).items():
                 entries[(task_id, eid)] = entry
-        except (ValueError, KeyError, TypeError) as exc:
+        except (ValueError, KeyError, TypeError, OverflowError) as exc:
             task_errors[task_id] = f"{ref.label}: unreadable task_info ({type(exc).__name__}: {exc})"
+        except RecursionError:  # json's decoder stops near 1000 levels; a task_info has three
+            task_errors[task_id] = f"{ref.label}: unreadable task_info (JSON nested too deeply)"
     make = JobFactory(AgibotJob, workspace, force, config=config)
     jobs = []
     for (_, eid), files in sorted(index.episodes.items(), key=lambda kv: (kv[0][1], kv[0][0] or -1)):
@@ -48,6 +51,7 @@ def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[i
         )
         task = entries.get((task_id, eid))
         input_path = anchor.label if anchor else f"episode {eid}"
+        lost = _unreadable_shard_of(eid, index.unreadable) if not (files.proprio and files.videos) else None
         others = [ref.label for ref in (*files.videos.values(), *files.camera_params.values())]
         jobs.append(
             make(
@@ -56,18 +60,34 @@ def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[i
                 also_reads=tuple(others),
                 files=files,
                 task=task,
-                planning_error=task_errors.get(task_id),
+                planning_error=task_errors.get(task_id) or lost,
             )
         )
     # A shard that cannot be read at all gets a failure row under its name; the other shards go on.
     for tar, reason in sorted(index.unreadable.items()):
-        episode_id = f"{SOURCE}/{safe_native_id('unreadable-' + Path(tar).stem)}"
+        episode_id = f"{SOURCE}/{safe_native_id('unreadable-' + _shard_name(tar))}"
         jobs.append(make(tar, episode_id, files=EpisodeFiles(None, -1), task=None, planning_error=reason))
     # Refused tar members that name no episode still get a failure row, under their shard's name.
     for tar, messages in sorted(index.unsafe_unplaced.items()):
-        episode_id = f"{SOURCE}/{safe_native_id('unsafe-' + Path(tar).stem)}"
+        episode_id = f"{SOURCE}/{safe_native_id('unsafe-' + _shard_name(tar))}"
         jobs.append(make(tar, episode_id, files=EpisodeFiles(None, -1, unsafe_members=messages), task=None))
     return jobs
+
+
+def _shard_name(path: str) -> str:
+    """A shard (or linked folder) as its kind folder and name: `observations-648650-648650`. The Hub
+    names the shards of each kind (observations, proprio_stats, parameters) by the same episode range."""
+    path = Path(path)
+    return f"{path.parent.name}-{path.stem}" if path.parent.name else path.stem
+
+
+def _unreadable_shard_of(episode: int, unreadable: dict[str, str]) -> str | None:
+    """Why an episode's files are missing, when an unreadable shard's name (the Hub's `<first>-<last>.tar`
+    episode range) covers it: the shard's problem, not a camera mapping."""
+    for tar, reason in sorted(unreadable.items()):
+        if (m := re.fullmatch(r"(\d+)-(\d+)", Path(tar).stem)) and int(m[1]) <= episode <= int(m[2]):
+            return f"files of this episode are in a shard that cannot be read: {reason}"
+    return None
 
 
 def _task_ids(text: str) -> set[int]:

@@ -86,7 +86,7 @@ def convert(job: AgibotJob) -> Outcome:
         tail = (
             " — nothing of this episode was ingested"
             if files.episode_id >= 0
-            else " — these members name no episode and were skipped"
+            else " — these name no episode and were skipped"
         )
         raise TarMemberError("; ".join(files.unsafe_members) + tail)
     if files.proprio is None:

@@ -28,7 +28,8 @@ class SimulatedDataError(AgibotError):
 
 
 class TarMemberError(AgibotError):
-    """A tar shard member whose name is absolute, climbs out with '..', or is a link: refused."""
+    """A tar shard member whose name is absolute, climbs out with '..', or is a link, or a file or folder
+    of an extracted release that is a link to outside ROOT: refused."""
 
 
 class CameraParameterError(AgibotError):

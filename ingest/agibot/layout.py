@@ -148,17 +148,51 @@ class ReleaseIndex:
         return True
 
     def refuse(self, tar: str, member: str, why: str) -> None:
-        message = f"{tar}: tar member {member!r} refused ({why})"
+        self._refused(tar, member, f"{tar}: tar member {member!r} refused ({why})")
+
+    def _refused(self, where: str, rel: str, message: str) -> None:
+        """`message` for the episode `rel` names, else for `where` (a shard, a linked folder) itself."""
         for pattern in (_VIDEO, _PROPRIO, _PARAMS):
-            if m := pattern.search(member.replace("\\", "/")):
+            if m := pattern.search(rel.replace("\\", "/")):
                 self.episode(m[1], m[2]).unsafe_members.append(message)
                 return
-        self.unsafe_unplaced.setdefault(tar, []).append(message)
+        self.unsafe_unplaced.setdefault(where, []).append(message)
+
+    def refuse_link(self, link: Path, rel: str, root: Path) -> None:
+        """A file or folder under ROOT that is a link to outside it: not read, reported."""
+        self._refused(str(link), rel, f"{link} is a link to {link.resolve()}, outside {root.resolve()}: not read")
+
+
+TAR_BLOCK = 512
+END_SLACK = 64 * 1024  # bytes a tar writer may leave after its end-of-archive blocks (record padding)
+
+
+class ShardError(ValueError):
+    """A `.tar` shard that is not a tar archive (its first header) or ends early (zeros after a part)."""
+
+
+def check_tar_header(tar_path: Path) -> None:
+    """The shard's first 512-byte header is a tar header (checksum right), read before tarfile: a
+    zero-filled file is an empty archive to tarfile, whose episodes would silently be missing."""
+    with open(tar_path, "rb") as f:
+        head = f.read(TAR_BLOCK)
+    if len(head) < TAR_BLOCK:
+        raise ShardError(f"it holds {len(head)} bytes, less than one tar header")
+    if not any(head):
+        raise ShardError(
+            "its first 512 bytes are zeros where a tar header should be (a zero-filled or preallocated, "
+            "never-finished download)"
+        )
+    try:
+        tarfile.TarInfo.frombuf(head, tarfile.ENCODING, "surrogateescape")
+    except tarfile.HeaderError as exc:  # bad checksum: not a tar at all
+        raise ShardError(f"its first 512 bytes are not a tar header ({exc}); magic {head[257:263]!r}") from None
 
 
 def _scan_tar(index: ReleaseIndex, tar_path: Path, prefix: str) -> None:
     dest = str(tar_path.parent)
     shard_bytes = tar_path.stat().st_size
+    check_tar_header(tar_path)
     with tarfile.open(tar_path, "r:") as tar:  # uncompressed only: members are read in place
         for member in tar:
             if member.name.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", member.name):
@@ -178,6 +212,12 @@ def _scan_tar(index: ReleaseIndex, tar_path: Path, prefix: str) -> None:
             ref = FileRef(str(tar_path), member.name, member.offset_data, member.size)
             name = member.name[2:] if member.name.startswith("./") else member.name
             index.add(f"{prefix}/{name}" if prefix else name, ref)
+        end = tar.offset  # where tarfile met the end-of-archive (zero) blocks
+    if shard_bytes - end > END_SLACK:  # the members found are indexed; the shard itself is reported
+        raise ShardError(
+            f"its archive ends at byte {end:,} of {shard_bytes:,}: the rest is zeros or not tar (a download "
+            "that never finished?); the episodes of that part are missing"
+        )
 
 
 def index_release(roots: list[Path]) -> ReleaseIndex:
@@ -187,13 +227,17 @@ def index_release(roots: list[Path]) -> ReleaseIndex:
         root = Path(root)
         if not root.exists():
             raise InputNotFoundError(f"{root}: no such file or folder")
-        files = [root] if root.is_file() else sorted(p for p in root.rglob("*") if p.is_file())
+        files = [root] if root.is_file() else _release_files(index, root)
         for path in files:
             rel = path.name if root.is_file() else path.relative_to(root).as_posix()
             if path.suffix == ".tar":
                 parent = PurePosixPath(rel).parent.as_posix()
                 try:
                     _scan_tar(index, path, "" if parent == "." else parent)
+                except ShardError as exc:
+                    index.unreadable[str(path)] = git_lfs_pointer(path) or (
+                        f"{path}: not a readable uncompressed .tar shard: {exc} (re-download it)"
+                    )
                 except (tarfile.TarError, OSError, EOFError) as exc:  # the other shards go on
                     index.unreadable[str(path)] = git_lfs_pointer(path) or (
                         f"{path}: not a readable uncompressed .tar shard ({type(exc).__name__}: {exc}); "
@@ -202,6 +246,21 @@ def index_release(roots: list[Path]) -> ReleaseIndex:
             else:
                 index.add(rel, FileRef(str(path)))
     return index
+
+
+def _release_files(index: ReleaseIndex, root: Path) -> list[Path]:
+    """The files under `root`, links into it followed once; a file or folder that is a link to outside
+    `root` is refused (`index.refuse_link`) for the episode its path names, or as itself."""
+    base, files = root.resolve(), []
+    for folder, dirs, names in os.walk(root):
+        here = Path(folder)
+        for name in [*dirs, *names]:
+            path = here / name
+            if path.is_symlink() and not path.resolve().is_relative_to(base):
+                index.refuse_link(path, path.relative_to(root).as_posix(), root)
+            elif name in names and path.is_file():  # a link to a file inside ROOT: read as the file it is
+                files.append(path)
+    return sorted(files)
 
 
 TASK_INFO_FILE = "activescale.task_info_file"

@@ -29,20 +29,21 @@ def media(ws: Workspace, episode_id: str) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
 
 
-def same_episode(ws: Workspace, row: dict, clean: Workspace, clean_row: dict) -> None:
-    """`row` of `ws` holds what `clean_row` of a clean run holds: frames, media bytes, content hash."""
+def same_episode(ws: Workspace, row: dict, clean: Workspace, clean_row: dict, content_hash: bool = True) -> None:
+    """`row` of `ws` holds what `clean_row` of a clean run holds: frames, media bytes, content hash
+    (`content_hash=False` where the source hashes file paths and the release was copied elsewhere)."""
     assert frames(ws, row) == frames(clean, clean_row)
     assert media(ws, row["episode_id"]) == media(clean, clean_row["episode_id"])
-    assert row["content_hash"] == clean_row["content_hash"]
+    assert not content_hash or row["content_hash"] == clean_row["content_hash"]
 
 
 def rows(ws: Workspace) -> dict[str, dict]:
     return {r["episode_id"]: r for r in ws.episodes().to_pylist()}
 
 
-def same_as_clean(ws: Workspace, clean: Workspace, ids) -> None:
+def same_as_clean(ws: Workspace, clean: Workspace, ids, content_hash: bool = True) -> None:
     """Episodes `ids` of `ws` equal the clean workspace's, row for row (paths and ids too)."""
     got, want = rows(ws), rows(clean)
     for eid in ids:
         assert got[eid]["frames_path"] == want[eid]["frames_path"]
-        same_episode(ws, got[eid], clean, want[eid])
+        same_episode(ws, got[eid], clean, want[eid], content_hash)
