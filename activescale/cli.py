@@ -599,6 +599,7 @@ def _ingest(args) -> int:
     )
     if not jobs:
         raise UsageError(spec.nothing_found(args.paths, settings))
+    ws.check_writable()  # a read-only workspace: one line now, not a failure per episode
     summary = run_ingest(
         spec.name,
         jobs,

@@ -371,6 +371,12 @@ class Workspace:
             finally:
                 fcntl.flock(handle, fcntl.LOCK_UN)
 
+    def check_writable(self) -> None:
+        """A `WorkspaceError` now, before any work, for a local workspace this process cannot write (a
+        read-only mount, no permission): a stage that writes fails in one line, not episode by episode."""
+        with self._catalog_lock(exclusive=True):
+            pass
+
     def _open_lock(self, path: Path, exclusive: bool):
         """The lock file, opened for appending (created if need be). A writer that cannot open it gets a
         `WorkspaceError`; a reader opens an existing one read-only (a shared lock needs no write access)

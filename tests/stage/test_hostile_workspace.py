@@ -92,7 +92,8 @@ def test_export_of_a_read_only_workspace_equals_a_clean_export(workspace, tmp_pa
         assert cli(["ingest", "egoverse", str(workspace.root.parent / "egoverse"), "--workspace",
                     str(workspace.root), "--workers", "1", "--no-progress", "--force"]) == 2  # fmt: skip
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("activescale: error: ") and "Traceback" not in err
+    assert err.startswith(f"activescale: error: workspace {workspace.root} cannot be written (")
+    assert err.count("\n") == 1
     assert _digest(workspace.root) == before
     exported = _digest(ro / "mix", hidden=False)
     data = [k for k in exported if k.endswith(".parquet") or k.endswith(".mp4")]
