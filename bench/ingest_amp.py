@@ -7,7 +7,16 @@ preset=12 — LeRobot 0.6.1's defaults):
   (c) the bare PyAV encode of the same decoded frames, three streams (the limit).
 Also (d) ingest with --codec h264, and (e) peak memory of ingest for a short and a long bag.
 
+(f) Fixed costs end to end (`stripes_end_to_end`): a 20 s three-camera 640×480 JPEG bag of simple
+synthetic content (sharp 4-px stripes scrolling, a moving disc, a binary counter; quality 90; rosbags'
+ROS 1 writer), ingested through the console script (`.venv/bin/activescale ingest amp BAG` in a fresh
+process, wall time from launch to exit: start-up, planning, the worker, everything), against the bare
+encode of the same frames and LeRobot's writer, once per repeat, each ratio printed per repeat.
+Targets: ≥ 0.8 of the bare encode's speed and ≥ 2.5× LeRobot's writer in every repeat. Run it on a
+quiet machine: other load moves every figure.
+
     .venv/bin/python bench/ingest_amp.py [--frames 600] [--short-min 1] [--long-min 5]
+    .venv/bin/python bench/ingest_amp.py --stripes-only --repeats 3
 """
 
 import argparse
@@ -34,6 +43,8 @@ from samples.amp import TOPICS, SampleSpec, write_sample_bag  # noqa: E402
 
 ROLES = ("front", "left_wrist", "right_wrist")
 AV1 = {"g": "2", "crf": "30", "preset": "12"}
+CONSOLE = Path(sys.executable).with_name("activescale")  # the console script of this environment
+TARGETS = {"ingest_over_bare": 0.8, "ingest_over_lerobot_writer": 2.5}  # item 33 of issue 25
 
 
 def decoded_frames(bag: Path, limit: int) -> dict[str, list[np.ndarray]]:
@@ -112,6 +123,61 @@ def ingest(bag: Path, ws: Path, codec: str, workers: int = 1) -> tuple[float, in
     return float(dt), int(n), float(rss)
 
 
+def console_ingest(bag: Path, ws: Path) -> float:
+    """`activescale ingest amp BAG` through the console script in a fresh process, into a fresh
+    workspace, with the defaults a user gets (workers, codec); wall seconds from launch to exit."""
+    shutil.rmtree(ws, ignore_errors=True)
+    t0 = time.perf_counter()
+    subprocess.run(
+        [str(CONSOLE), "ingest", "amp", str(bag), "--workspace", str(ws), "--no-progress"],
+        cwd=ROOT,
+        check=True,
+        capture_output=True,
+    )
+    return time.perf_counter() - t0
+
+
+def console_startup() -> float:
+    """Wall seconds of `activescale settings amp` (start-up, argument parsing, printing; no work)."""
+    t0 = time.perf_counter()
+    subprocess.run([str(CONSOLE), "settings", "amp"], cwd=ROOT, check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def stripes_end_to_end(tmp: Path, repeats: int = 3, lerobot: bool = True) -> dict:
+    """(f) above: per repeat, the console-script ingest, the bare encode and LeRobot's writer of the
+    same frames, alternating (the machine's speed drifts between minutes); ratios are speed ratios
+    (bare / ingest seconds, LeRobot / ingest seconds), each checked against `TARGETS`."""
+    spec = SampleSpec(duration_s=20.0, scene="stripes", drop_probability=0.0, jpeg_quality=90, seed=9)
+    bag = write_sample_bag(tmp / "stripes20" / "stripes20.bag", "ros1", spec)
+    frames = decoded_frames(bag, 10**9)
+    n = len(frames["front"])
+    per_repeat: list[dict] = []
+    for k in range(repeats):
+        row = {"startup_s": console_startup(), "ingest_s": console_ingest(bag, tmp / "ws_stripes20")}
+        row["bare_encode_s"] = bare_encode(frames, tmp)
+        row["ingest_over_bare"] = row["bare_encode_s"] / row["ingest_s"]
+        if lerobot:
+            row["lerobot_writer_s"] = lerobot_writer(frames, tmp / "lr_stripes20")
+            shutil.rmtree(tmp / "lr_stripes20", ignore_errors=True)
+            row["ingest_over_lerobot_writer"] = row["lerobot_writer_s"] / row["ingest_s"]
+        misses = [key for key, target in TARGETS.items() if key in row and row[key] < target]
+        row["meets_targets"] = not misses
+        per_repeat.append({key: round(v, 3) if isinstance(v, float) else v for key, v in row.items()})
+        ratios = ", ".join(f"{key} {row[key]:.2f} (target {TARGETS[key]:g})" for key in TARGETS if key in row)
+        print(
+            f"stripes20 repeat {k + 1}/{repeats}: ingest {row['ingest_s']:.2f} s, bare encode "
+            f"{row['bare_encode_s']:.2f} s, start-up {row['startup_s']:.2f} s; {ratios}"
+            + ("" if not misses else f"; MISSES {', '.join(misses)}"),
+            file=sys.stderr,
+        )
+    return {
+        "stripes20_frames_per_camera": n,
+        "stripes20_repeats": per_repeat,
+        "stripes20_meets_targets_every_repeat": all(r["meets_targets"] for r in per_repeat),
+    }
+
+
 def fixed_costs(tmp: Path, lerobot: bool = True, repeats: int = 1) -> dict:
     """Short smooth-frame bags (three 640×480 JPEG cameras of gradients and soft blobs, cheap to encode),
     where the per-run and per-episode costs show: a 20 s bag, and a run of ten 3 s bags, each against
@@ -165,8 +231,19 @@ def main() -> None:
     p.add_argument("--skip-lerobot", action="store_true")
     p.add_argument("--memory-only", action="store_true", help="only the short/long peak-memory comparison")
     p.add_argument("--fixed-costs-only", action="store_true", help="only the short smooth-frame bags (fixed costs)")
+    p.add_argument(
+        "--stripes-only", action="store_true", help="only (f): the 20 s stripes bag through the console script"
+    )
     p.add_argument("--repeats", type=int, default=1, help="alternate ingest and bare encode this often (fixed costs)")
     args = p.parse_args()
+    if args.stripes_only:
+        tmp = Path(tempfile.mkdtemp(prefix="activescale-bench-"))
+        try:
+            result = stripes_end_to_end(tmp, repeats=max(1, args.repeats), lerobot=not args.skip_lerobot)
+            print(json.dumps(result, indent=2))
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        return
     if args.fixed_costs_only:
         tmp = Path(tempfile.mkdtemp(prefix="activescale-bench-"))
         try:
@@ -205,6 +282,9 @@ def main() -> None:
             del frames
         if not args.memory_only:
             results.update(fixed_costs(tmp / "fixed", lerobot=not args.skip_lerobot, repeats=args.repeats))
+            results.update(
+                stripes_end_to_end(tmp / "stripes", repeats=max(1, args.repeats), lerobot=not args.skip_lerobot)
+            )
         if not args.skip_memory:
             for label, minutes in (("short", args.short_min), ("long", args.long_min)):
                 b = write_sample_bag(tmp / f"{label}.bag", "ros1", SampleSpec(duration_s=minutes * 60, seed=6))

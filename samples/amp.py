@@ -79,7 +79,10 @@ class SampleSpec:
     start_ns: int = 1_700_000_000 * NS
     jpeg_quality: int = 90
     faults: frozenset[str] = field(default_factory=frozenset)
-    scene: str = "textured"  # or "smooth": gradients and soft moving blobs, cheap to encode (as many real rooms)
+    # "textured"; "smooth": gradients and soft moving blobs, cheap to encode (as many real rooms);
+    # "stripes": sharp 4-px stripes scrolling, a moving disc and a binary frame counter (simple synthetic
+    # content whose every frame differs: the fixed-cost benchmark's bag)
+    scene: str = "textured"
 
 
 class SceneRenderer:
@@ -136,6 +139,33 @@ class SmoothRenderer:
             blob = np.exp(-((self.xx - cx) ** 2 + (self.yy - cy) ** 2) / (2 * (10.0 + 4 * i) ** 2))[..., None]
             img = img * (1 - 0.6 * blob) + colour * 0.6 * blob
         return cv2.resize(np.clip(img, 0, 255).astype(np.uint8), (self.w, self.h), interpolation=cv2.INTER_LINEAR)
+
+
+class StripesRenderer:
+    """Sharp 4-px vertical stripes scrolling sideways, a disc moving on a circle and the frame number
+    as a row of black/white squares (a binary counter): simple synthetic content, every frame new."""
+
+    def __init__(self, role_seed: int, width: int, height: int) -> None:
+        self.w, self.h = width, height
+        self.phase = role_seed % 8
+        self.yy, self.xx = np.mgrid[0:height, 0:width]
+
+    def frame(self, t: float, k: int) -> np.ndarray:
+        shift = int(t * 60) + self.phase  # 60 px/s
+        stripes = (((self.xx + shift) // 4) % 2 * 200 + 28).astype(np.uint8)
+        img = np.repeat(stripes[..., None], 3, axis=2)
+        cx = int(self.w / 2 + self.w / 4 * np.cos(t))
+        cy = int(self.h / 2 + self.h / 4 * np.sin(t))
+        cv2.circle(img, (cx, cy), max(4, self.h // 8), (220, 60, 40), -1)
+        size = max(4, self.w // 40)
+        for bit in range(16):  # the counter: bit i of the frame number, white = 1
+            colour = (255, 255, 255) if (k >> bit) & 1 else (0, 0, 0)
+            x = self.w - (bit + 1) * (size + 2)
+            cv2.rectangle(img, (x, 2), (x + size, 2 + size), colour, -1)
+        return img
+
+
+RENDERERS = {"textured": SceneRenderer, "smooth": SmoothRenderer, "stripes": StripesRenderer}
 
 
 class _Sink:
@@ -263,7 +293,7 @@ def write_sample_bag(path: str | Path, fmt: str = "ros1", spec: SampleSpec = Sam
     }
     conns = {role: sink.connection(TOPICS[role], role_types[role]) for role in stamps}
     renderers = {
-        c: (SmoothRenderer if spec.scene == "smooth" else SceneRenderer)(spec.seed * 10 + i, spec.width, spec.height)
+        c: RENDERERS[spec.scene](spec.seed * 10 + i, spec.width, spec.height)
         for i, c in enumerate(("front", "left_wrist", "right_wrist"))
     }
     scale = spec.width / 640

@@ -6,11 +6,18 @@ axes, so a whole episode is one call.
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 
 class QuaternionError(ValueError):
     """A quaternion that is zero, non-finite or not of unit norm."""
+
+
+def _rotation():
+    """scipy's `Rotation`, imported on first use: `scipy.spatial` is a third of the command line's
+    start-up, and every source's settings module imports this one without rotating anything."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 
 def pose_to_matrix(pose: ArrayLike) -> NDArray[np.float64]:
@@ -22,7 +29,7 @@ def pose_to_matrix(pose: ArrayLike) -> NDArray[np.float64]:
     if not np.all(np.isfinite(flat)) or np.any(norms < 1e-9):
         raise QuaternionError("pose contains a zero or non-finite quaternion")
     out = np.zeros((flat.shape[0], 4, 4))
-    out[:, :3, :3] = Rotation.from_quat(flat[:, 3:]).as_matrix()
+    out[:, :3, :3] = _rotation().from_quat(flat[:, 3:]).as_matrix()
     out[:, :3, 3] = flat[:, :3]
     out[:, 3, 3] = 1.0
     return out.reshape(*lead, 4, 4)
@@ -39,7 +46,7 @@ def matrix_to_pose(matrix: ArrayLike) -> NDArray[np.float64]:
     flat = matrix.reshape(-1, 4, 4)
     out = np.empty((flat.shape[0], 7))
     out[:, :3] = flat[:, :3, 3]
-    out[:, 3:] = Rotation.from_matrix(flat[:, :3, :3]).as_quat()
+    out[:, 3:] = _rotation().from_matrix(flat[:, :3, :3]).as_quat()
     return out.reshape(*lead, 7)
 
 
@@ -89,7 +96,7 @@ def compose_poses(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
     lead = a.shape[:-1]
     fa, fb = a.reshape(-1, 7), b.reshape(-1, 7)
-    ra, rb = Rotation.from_quat(fa[:, 3:]), Rotation.from_quat(fb[:, 3:])
+    ra, rb = _rotation().from_quat(fa[:, 3:]), _rotation().from_quat(fb[:, 3:])
     out = np.empty_like(fa)
     out[:, :3] = fa[:, :3] + ra.apply(fb[:, :3])
     out[:, 3:] = (ra * rb).as_quat()
@@ -100,7 +107,7 @@ def invert_poses(pose: ArrayLike) -> NDArray[np.float64]:
     """`T⁻¹` of `[..., 7]` poses: the conjugate quaternion (sign kept) and −Rᵀ·t."""
     p = np.asarray(pose, dtype=np.float64)
     flat = p.reshape(-1, 7)
-    inv = Rotation.from_quat(flat[:, 3:]).inv()
+    inv = _rotation().from_quat(flat[:, 3:]).inv()
     out = np.empty_like(flat)
     out[:, 3:] = inv.as_quat()
     out[:, :3] = -inv.apply(flat[:, :3])

@@ -9,13 +9,14 @@ import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.typesys import Stores, get_typestore
+from typing import TYPE_CHECKING
 
 from ingest.amp.errors import BagReadError
 from ingest.amp.preflight import check_bag
 from ingest.errors import InputNotFoundError
+
+if TYPE_CHECKING:  # rosbags is imported where a bag is opened: the command line starts without it
+    from rosbags.highlevel import AnyReader
 
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 
@@ -45,6 +46,9 @@ def split_files(folder: Path) -> list[Path]:
 
 
 def _follow_each_other(files: list[Path]) -> bool:
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
     spans = []
     for file in files:
         try:
@@ -94,8 +98,11 @@ def bag_files(path: Path) -> list[Path]:
 
 
 @contextmanager
-def open_bag(path: Path) -> Iterator[AnyReader]:
+def open_bag(path: Path) -> Iterator["AnyReader"]:
     """Open one episode's bag; errors name the file and say what is wrong."""
+    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.typesys import Stores, get_typestore
+
     typestore = get_typestore(Stores.ROS2_HUMBLE)
     path = Path(path)
     # Without metadata.yaml, a split folder is read as its files, in order, merged by time.

@@ -19,9 +19,8 @@ converter (`convert.py`) works on what the readers return:
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import h5py
 import numpy as np
 
 from core.paths import PathEscapeError, confined
@@ -38,6 +37,9 @@ from ingest.egolive.errors import (
 )
 from transforms import se3
 from transforms.sync import TimeSyncError, check_monotonic
+
+if TYPE_CHECKING:
+    import h5py
 
 FILE_ROLES = ("left_video", "right_video", "calib", "camera_pose", "hands", "subtasks", "meta", "frame_timestamps")
 OPTIONAL_ROLES = ("right_video", "subtasks")  # the only files an episode can be converted without
@@ -578,6 +580,8 @@ class EpisodeFolder:
 
     def hand(self, side: str, frame_ns: np.ndarray) -> HandTrack:
         """One hand's wrist poses (xyzw), validity, keypoints and MANO parameters on the hands' clock."""
+        import h5py  # here, not at the top: every command line imports this module, few read HDF5
+
         path, h = self.file("hands"), self.layout.hands
         try:
             f = h5py.File(path, "r")
@@ -635,7 +639,9 @@ class EpisodeFolder:
         return HandTrack(f"{path}:/{pose_key}", stamps, poses, valid, frame=h.frame, keypoints=keypoints, mano=mano)
 
 
-def _h5(f: h5py.File, key: str, path: Path) -> np.ndarray:
+def _h5(f: "h5py.File", key: str, path: Path) -> np.ndarray:
+    import h5py
+
     node = f.get(key)
     if not isinstance(node, h5py.Dataset):
         raise MissingKeyError(f"{path}: no dataset /{key} (the layout's [hands])")
