@@ -198,3 +198,30 @@ def test_a_pool_workers_warnings_are_escaped():
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0 and done.stderr == "span \\x1b]0;owned\\x07 dropped\n"
+
+
+def test_readers_take_no_write_lock_where_none_can_be_taken(workspace, monkeypatch):
+    """Where the lock file cannot be opened for writing (EROFS, as on a read-only mount, whoever runs
+    the test): readers open it read-only or read unlocked; a writer gets one WorkspaceError."""
+    import builtins
+    import errno
+
+    import core.workspace as module
+    from core.workspace import WorkspaceError
+
+    real_open = builtins.open
+    opened = []
+
+    def read_only_open(path, mode="r", *args, **kwargs):
+        opened.append(mode)
+        if "a" in mode or "w" in mode:
+            raise OSError(errno.EROFS, "Read-only file system", str(path))
+        return real_open(path, mode, *args, **kwargs)
+
+    expected = workspace.episodes().column("episode_id").to_pylist()
+    monkeypatch.setattr(module, "open", read_only_open, raising=False)
+    assert workspace.episodes().column("episode_id").to_pylist() == expected and opened[-1] == "r"
+    with pytest.raises(WorkspaceError, match=r"cannot be written \(Read-only file system\)"):
+        workspace.upsert_episodes(workspace.episodes().to_pylist()[:1])
+    with pytest.raises(WorkspaceError, match="cannot be written"):
+        workspace.check_writable()
