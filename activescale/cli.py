@@ -829,8 +829,8 @@ def _infer(args) -> int:
         f"frame {r['frame']} of {r['episode_frames']} at {r['fps']} fps"
     )
     recorded = r["recorded_subtask"] or "none"
-    print(f"predicted subtask: {r['predicted_subtask'] or 'none'} (recorded: {recorded})")
-    print(f"action chunk conditioned on: {r['conditioned_on']} ({r['conditioning']})")
+    say(f"predicted subtask: {r['predicted_subtask'] or 'none'} (recorded: {recorded})")
+    say(f"action chunk conditioned on: {r['conditioned_on']} ({r['conditioning']})")
     print(f"action chunk {len(r['action'])} x {len(r['names'])}, de-normalized, in {r['reference_frame']}")
     for k in (0, len(r["action"]) - 1):
         values = (f"{v:+.3f}" if v is not None else "-" for v in r["action"][k])  # -: masked (no supervision)
