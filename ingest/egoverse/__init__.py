@@ -10,13 +10,15 @@ from pathlib import Path
 from core.workspace import Workspace, unique_native_ids
 from ingest.converter import Converter, EpisodeJob, JobFactory
 from ingest.egoverse.config import EgoverseConfig, load_config
+from ingest.egoverse.errors import UnsafePathError
 from ingest.errors import InputNotFoundError
 
 SOURCE = "egoverse"
 
 
-def find_episodes(paths) -> list[Path]:
-    """Every `*.zarr` group (a folder with zarr.json) at or under each path."""
+def find_episodes(paths, refused: dict[Path, str] | None = None) -> list[Path]:
+    """Every `*.zarr` group (a folder with zarr.json) at or under each path. A group that is a link to
+    outside its ROOT is not read: it goes to `refused` (group -> why), if given."""
     found: list[Path] = []
     for p in map(Path, paths):
         if not p.exists():
@@ -24,12 +26,18 @@ def find_episodes(paths) -> list[Path]:
         if p.suffix == ".zarr" and (p / "zarr.json").exists():
             found.append(p)
             continue
-        found += sorted(
-            z
-            for z in p.rglob("*.zarr")
-            if (z / "zarr.json").exists() and not any(q.suffix == ".zarr" for q in z.parents)
-        )
-    return sorted(set(found))
+        base = p.resolve()
+        for z in sorted(p.rglob("*.zarr")):
+            if not (z / "zarr.json").exists() or any(q.suffix == ".zarr" for q in z.parents):
+                continue
+            if z.resolve().is_relative_to(base):
+                found.append(z)
+            elif refused is not None:
+                refused[z] = f"{z} is a link to {z.resolve()}, outside {base}: not read (ingest it as a ROOT itself)"
+    unique: dict[Path, Path] = {}  # a link inside ROOT to a group inside ROOT: the group, read once
+    for z in sorted(set(found)):
+        unique.setdefault(z.resolve(), z)
+    return sorted(unique.values())
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -39,14 +47,16 @@ class EgoverseJob(EpisodeJob):
 
 def plan_jobs(paths, workspace: Workspace, config: EgoverseConfig, *, force: bool = False):
     make = JobFactory(EgoverseJob, workspace, force, config=config)
-    paths = find_episodes(paths)
+    refused: dict[Path, str] = {}
+    groups = find_episodes(paths, refused)
     # `<episode_hash>.zarr`; the same hash under two roots (dayA/, dayB/) gets its folder prefixed
-    ids = unique_native_ids(paths, label=lambda p: p.stem, held=make.held(SOURCE))
-    return [make(path, f"{SOURCE}/{ids[path]}") for path in paths]
+    ids = unique_native_ids([*groups, *refused], label=lambda p: p.stem, held=make.held(SOURCE))
+    return [make(path, f"{SOURCE}/{ids[path]}", planning_error=refused.get(path)) for path in sorted(ids)]
 
 
 CONVERTER = Converter.declare(
     __name__,
     load_settings=load_config,
     plan=plan_jobs,
+    planning_failure=UnsafePathError,
 )

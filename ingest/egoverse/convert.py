@@ -43,6 +43,7 @@ from ingest.egoverse.errors import (
     EmbodimentError,
     ImageDecodeError,
     PoseQuaternionError,
+    UnsafePathError,
     ZarrDataError,
     ZarrLayoutError,
 )
@@ -82,10 +83,16 @@ def embodiment_arms(name: str) -> tuple[str, ...]:
 
 
 def content_hash(path: Path) -> str:
+    """sha256 over the group's files (names and bytes); a link in it that leads out of the group is
+    refused first (zarr would read through it)."""
     import hashlib
 
+    group, entries = path.resolve(), list(path.rglob("*"))
+    for link in (p for p in entries if p.is_symlink()):
+        if not link.resolve().is_relative_to(group):
+            raise UnsafePathError(f"{link} is a link to {link.resolve()}, outside the group {group}: not read")
     digest = hashlib.sha256()
-    for file in sorted(p for p in path.rglob("*") if p.is_file()):
+    for file in sorted(p for p in entries if p.is_file()):
         digest.update(file.relative_to(path).as_posix().encode())
         with open(file, "rb") as f:
             while chunk := f.read(8 << 20):

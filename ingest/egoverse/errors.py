@@ -31,3 +31,7 @@ class ImageDecodeError(EgoverseError):
 
 class EmbodimentError(EgoverseError):
     """An embodiment string that is not a human one (EgoVerse also holds robot episodes)."""
+
+
+class UnsafePathError(EgoverseError):
+    """A `.zarr` group that is a link to outside ROOT, or holds a link that leads out of the group."""
