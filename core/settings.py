@@ -19,6 +19,7 @@ Poses in settings are `[x, y, z, qx, qy, qz, qw]`; `unit_quaternion_pose` checks
 
 import fnmatch
 import math
+import reprlib
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -30,6 +31,14 @@ import numpy as np
 from core.errors import ActivescaleError
 
 QUATERNION_TOLERANCE = 1e-3  # |‖q‖ − 1| allowed in a settings file (values typed by hand, rounded)
+MAX_DEPTH = 32  # tables/arrays nested in a settings file (the shipped ones nest 4 deep)
+_SHOWN = reprlib.Repr(maxlevel=3, maxstring=80, maxother=80, maxlist=8, maxdict=8)
+
+
+def shown(value: Any) -> str:
+    """A user's value as messages quote it: nesting and length bounded (a value nested thousands deep
+    must not exhaust the stack while the error is written)."""
+    return _SHOWN.repr(value)
 
 
 class SettingsError(ActivescaleError):
@@ -99,7 +108,7 @@ def merge(
         replaced = any(fnmatch.fnmatchcase(path, pattern) for pattern in whole)
         if isinstance(shipped, dict):
             if not isinstance(value, dict):
-                raise SettingsError(f"{path} = {value!r}: expected a table, like the shipped [{path}]")
+                raise SettingsError(f"{path} = {shown(value)}: expected a table, like the shipped [{path}]")
             out[key] = value if replaced else merge(shipped, value, whole, open_tables, path)
         elif not opened:
             _check_type(path, value, shipped)
@@ -130,14 +139,14 @@ def _check_type(path: str, value: Any, shipped: Any) -> None:
     if want == "a number" and isinstance(shipped, int) and isinstance(value, float) and value.is_integer():
         return
     expected = "a whole number" if want == "a number" and isinstance(shipped, int) else want
-    raise SettingsError(f"{path} = {value!r}: expected {expected} (the shipped value is {shipped!r})")
+    raise SettingsError(f"{path} = {shown(value)}: expected {expected} (the shipped value is {shipped!r})")
 
 
 def read_toml(path: str | Path, error: type[ActivescaleError] = SettingsError, what: str = "settings file") -> dict:
     """A TOML file as a dict; a missing, unreadable or invalid file raises `error` naming it."""
     path = Path(path)
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
         raise error(f"{what} not found: {path}") from exc
     except IsADirectoryError as exc:
@@ -148,6 +157,20 @@ def read_toml(path: str | Path, error: type[ActivescaleError] = SettingsError, w
         raise error(f"{what} {path} is not valid TOML: {exc}") from exc
     except RecursionError as exc:  # tomllib recurses once per nesting level of an array or inline table
         raise error(f"{what} {path} is not a usable settings file: its arrays or tables nest too deeply") from exc
+    if _depth(data) > MAX_DEPTH:  # parsed, but every later step (merging, messages) would recurse as deep
+        raise error(f"{what} {path} is not a usable settings file: its arrays or tables nest too deeply")
+    return data
+
+
+def _depth(data: Any) -> int:
+    """How deep tables and arrays nest in `data` (iteratively: it may be deeper than the stack)."""
+    deepest, pending = 0, [(data, 1)]
+    while pending:
+        value, depth = pending.pop()
+        if isinstance(value, dict | list):
+            deepest = max(deepest, depth)
+            pending.extend((v, depth + 1) for v in (value.values() if isinstance(value, dict) else value))
+    return deepest
 
 
 def load_settings(
@@ -171,6 +194,8 @@ def load_settings(
             merged, label = merge(data, read_toml(user, error, what), whole, open_tables), str(user)
         except SettingsError as exc:
             raise error(f"{what} {user}: {exc}") from exc
+        except RecursionError as exc:
+            raise error(f"{what} {user} is not a usable settings file: its tables nest too deeply") from exc
     if ranges is not None:
         check_ranges(merged, ranges, label=f"{what} {user}" if user is not None else f"shipped {what}", error=error)
     return merged, label
@@ -181,9 +206,9 @@ def unit_quaternion_pose(value: Any, where: str, error: type[ActivescaleError] =
     try:
         pose = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise error(f"{where} must be [x, y, z, qx, qy, qz, qw], got {value!r}") from exc
+        raise error(f"{where} must be [x, y, z, qx, qy, qz, qw], got {shown(value)}") from exc
     if pose.shape != (7,) or not np.all(np.isfinite(pose)):
-        raise error(f"{where} must be 7 finite numbers [x, y, z, qx, qy, qz, qw], got {value!r}")
+        raise error(f"{where} must be 7 finite numbers [x, y, z, qx, qy, qz, qw], got {shown(value)}")
     norm = np.linalg.norm(pose[3:])
     if abs(norm - 1.0) > QUATERNION_TOLERANCE:
         raise error(f"{where}: quaternion (xyzw) has norm {norm:.4f}, expected 1 (within {QUATERNION_TOLERANCE})")

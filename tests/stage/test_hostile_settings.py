@@ -27,10 +27,19 @@ def run_with_settings(tmp_path, source: str, text: str, capsys) -> tuple[int, st
     return rc, capsys.readouterr().err
 
 
+DEEP = {
+    "array": "x = " + "[" * 5000 + "]" * 5000 + "\n",  # tomllib itself recurses: RecursionError
+    "dotted_keys": "x." + ".".join(["a"] * 5000) + " = 1\n",  # parsed; merging or a message would recurse
+    "inline_tables": "x = " + "{a = " * 500 + "1" + "}" * 500 + "\n",
+}
+
+
+@pytest.mark.parametrize("shape", DEEP)
 @pytest.mark.parametrize("source", SOURCES)
-def test_a_settings_file_nested_5000_deep_is_one_settings_error(tmp_path, capsys, source):
-    """Item 12: tomllib's RecursionError becomes the source's settings error, one line, exit 2."""
-    rc, err = run_with_settings(tmp_path, source, "x = " + "[" * 5000 + "]" * 5000 + "\n", capsys)
+def test_a_settings_file_nested_5000_deep_is_one_settings_error(tmp_path, capsys, source, shape):
+    """Item 12: nesting thousands deep (which tomllib, merging or an error message would recurse
+    through) is the source's settings error: one line, exit 2, naming the file."""
+    rc, err = run_with_settings(tmp_path, source, DEEP[shape], capsys)
     assert rc == 2
     assert err.startswith("activescale: error: ") and err.count("\n") == 1
     assert str(tmp_path / "mine.toml") in err and "nest too deeply" in err
