@@ -129,7 +129,7 @@ def test_real_bags_of_other_projects_each_fail_alone_naming_what_they_hold(tmp_p
     assert ingest([REAL / "ros2", REAL / "ros1"], ws) == 1
     failures = {f["episode_id"]: f for f in ws.failures().to_pylist()}
     bags = find_bags([REAL / "ros2", REAL / "ros1"])
-    assert len(failures) == len(bags) == 17 and ws.episodes().num_rows == 0
+    assert len(failures) == len(bags) == 20 and ws.episodes().num_rows == 0
     multiple = REAL / "ros2" / "rosbag2_py__test__resources__mcap__reindex_test_bags__multiple_files"
     assert multiple in bags and not any(b.parent == multiple for b in bags)
     for f in failures.values():
