@@ -302,9 +302,28 @@ WORKER_DIED = (
 )
 
 
-def _serve(stage: Callable, conn, width: int, environ: dict, cwd: str, umask: int) -> None:
+class _PipeLogHandler(logging.Handler):
+    """In `_serve`'s child: each log record goes to the driver, which hands it to its own handlers (the
+    CLI's format, --verbose, pytest's caplog), as if the job had run there."""
+
+    def __init__(self, send) -> None:
+        super().__init__()
+        self._send = send
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            attrs = dict(record.__dict__, msg=record.getMessage(), args=None, exc_info=None)
+            if record.exc_info:
+                attrs["exc_text"] = logging.Formatter().formatException(record.exc_info)
+            self._send(("log", attrs))
+        except Exception:
+            self.handleError(record)
+
+
+def _serve(stage: Callable, conn, width: int, environ: dict, cwd: str, umask: int, log_level: int) -> None:
     """The child of `_run_child`: run the jobs it is sent, `width` at a time on threads, and send each
-    `(key, result, error)` back as it finishes; ends when the driver sends None or goes away."""
+    `("done", key, result, error)` back as it finishes, and each log record as `("log", attrs)`; ends
+    when the driver sends None or goes away."""
     import signal
     import threading
     from concurrent.futures import ThreadPoolExecutor
@@ -318,13 +337,20 @@ def _serve(stage: Callable, conn, width: int, environ: dict, cwd: str, umask: in
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle; it ends this process
     sending = threading.Lock()
 
+    def send(message) -> None:
+        with sending:
+            conn.send(message)
+
+    root = logging.getLogger()
+    root.handlers[:] = [_PipeLogHandler(send)]
+    root.setLevel(log_level)
+
     def reply(key, job, future) -> None:
         result, err = future.result()
-        with sending:
-            try:
-                conn.send((key, result, err))
-            except Exception as exc:  # a result that cannot be sent back
-                conn.send((key, None, _error(job, exc)))
+        try:
+            send(("done", key, result, err))
+        except Exception as exc:  # a result that cannot be sent back
+            send(("done", key, None, _error(job, exc)))
 
     with ThreadPoolExecutor(width, thread_name_prefix="job") as pool:
         while True:
@@ -337,6 +363,13 @@ def _serve(stage: Callable, conn, width: int, environ: dict, cwd: str, umask: in
             key, job = message
             pool.submit(_call, stage, job).add_done_callback(partial(reply, key, job))
     conn.close()
+
+
+def _log_level() -> int:
+    """The lowest level any of this process's loggers or handlers takes (the child sends those records)."""
+    levels = [logging.getLogger().getEffectiveLevel()]
+    levels += [h.level for h in logging.getLogger().handlers if h.level]
+    return max(logging.DEBUG, min(levels))
 
 
 def _child_context(stage: Callable):
@@ -362,7 +395,7 @@ def _run_child(stage: Callable, jobs: list, width: int) -> Iterator[tuple[Any, A
         conn, child_end = ctx.Pipe()
         child = ctx.Process(
             target=_serve,
-            args=(stage, child_end, size, dict(os.environ), os.getcwd(), current_umask()),
+            args=(stage, child_end, size, dict(os.environ), os.getcwd(), current_umask(), _log_level()),
             daemon=True,
             name="job",
         )
@@ -381,9 +414,13 @@ def _run_child(stage: Callable, jobs: list, width: int) -> Iterator[tuple[Any, A
                     except OSError:  # the child is gone
                         died = True
                 try:
-                    key, result, err = (None, None, None) if died else conn.recv()
+                    message = None if died else conn.recv()
                 except (EOFError, OSError):
                     died = True
+                if not died and message[0] == "log":  # a record the job logged: to this process's handlers
+                    record = logging.makeLogRecord(message[1])
+                    logging.getLogger(record.name).handle(record)
+                    continue
                 if died:
                     if alone:
                         for job in pending.values():
@@ -391,6 +428,7 @@ def _run_child(stage: Callable, jobs: list, width: int) -> Iterator[tuple[Any, A
                     else:
                         suspects.extend(pending.items())
                     break
+                _, key, result, err = message
                 yield pending.pop(key), result, err
             finished = True
         finally:
@@ -420,17 +458,46 @@ def _import_ray():
 
 def start_local_ray(num_cpus: int, object_store_memory: int = LOCAL_RAY_OBJECT_STORE) -> None:
     """Start a local Ray instance in this process: `num_cpus` CPUs, a small object store, no dashboard.
-    `run` reuses it (and leaves it running) until `ray.shutdown()`."""
+    `run` reuses it (and leaves it running) until `ray.shutdown()`. It does not outlive this process,
+    even one killed with SIGKILL (`_watch_local_ray`)."""
     ray = _import_ray()
+    import uuid
+
+    from activescale.watchdog import INSTANCE_ENV
+
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # a local instance reports nothing anywhere
-    ray.init(
-        address="local",  # a new instance even where RAY_ADDRESS names a cluster
-        num_cpus=num_cpus,
-        object_store_memory=object_store_memory,
-        include_dashboard=False,
-        logging_level=logging.WARNING,
-        log_to_driver=True,  # workers' warnings (e.g. a dropped span) still reach the terminal
-    )
+    token = uuid.uuid4().hex
+    os.environ[INSTANCE_ENV] = token  # inherited by every process of the instance (the watchdog finds them)
+    try:
+        ray.init(
+            address="local",  # a new instance even where RAY_ADDRESS names a cluster
+            num_cpus=num_cpus,
+            object_store_memory=object_store_memory,
+            include_dashboard=False,
+            logging_level=logging.WARNING,
+            log_to_driver=True,  # workers' warnings (e.g. a dropped span) still reach the terminal
+        )
+    finally:
+        os.environ.pop(INSTANCE_ENV, None)
+    _watch_local_ray(ray, token)
+
+
+def _watch_local_ray(ray, token: str) -> None:
+    """Ray fate-shares its raylet and GCS with this driver, not the agents the raylet starts: a watchdog
+    (activescale/watchdog.py) kills whatever of the instance is left once this process is gone."""
+    from activescale import watchdog
+
+    node = getattr(getattr(ray, "_private", None), "worker", None)
+    node = getattr(node, "_global_node", None)
+    try:
+        roots = [pid for _, process in node.live_processes() if (pid := getattr(process, "pid", None))]
+    except AttributeError:  # another Ray version's internals: nothing to follow
+        return
+    global _RAY_WATCHDOG
+    _RAY_WATCHDOG = watchdog.start(token, roots) if roots else None  # its pipe closes when this process ends
+
+
+_RAY_WATCHDOG = None
 
 
 def _connect(ray, workers: int, options: RayOptions) -> bool:

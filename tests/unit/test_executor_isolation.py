@@ -37,3 +37,17 @@ def _raise_on_one(job: int) -> int:
     if job == 1:
         raise ValueError("bad episode 1")
     return job
+
+
+def _warn(job: int) -> int:
+    import logging
+
+    logging.getLogger("ingest.sample").warning("episode %d: a span was dropped", job)
+    return job
+
+
+def test_what_an_isolated_job_logs_reaches_the_drivers_handlers(caplog):
+    out = list(executors.run(_warn, range(2), workers=1, isolate=True, progress=False))
+    assert [r for _, r, _ in out] == [0, 1]
+    got = sorted((r.name, r.levelname, r.getMessage()) for r in caplog.records)
+    assert got == [("ingest.sample", "WARNING", f"episode {j}: a span was dropped") for j in range(2)]
