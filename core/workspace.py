@@ -38,6 +38,7 @@ PENDING_REL = "catalog/pending"
 _INPUT_KEY = b"activescale.input_path"
 _ID_PART = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,199}$")
 NATIVE_ID_MAX = 200  # the longest part after "<source>/"
+_UNSAFE_RUN = re.compile(r"[^A-Za-z0-9._-]+")
 
 
 class WorkspaceError(ActivescaleError, RuntimeError):
@@ -56,7 +57,7 @@ def split_episode_id(episode_id: str) -> tuple[str, str]:
 
 def safe_native_id(text: str) -> str:
     """A native id made from free text (a file stem, a folder name): unsafe characters become '_'."""
-    cleaned = re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("._-") or "episode"
+    cleaned = _UNSAFE_RUN.sub("_", text).strip("._-") or "episode"
     return cleaned[:NATIVE_ID_MAX]
 
 
@@ -67,14 +68,14 @@ def hashed_native_id(native_id: str, text: str) -> str:
     return native_id[: NATIVE_ID_MAX - len(suffix)] + suffix
 
 
-def _held_by(held_path: str, members: list[Path]) -> Path | None:
+def _held_by(held_path: str, members: list[int], paths: list[Path]) -> int | None:
     """The member that is (or holds) the input the catalog recorded an id for, if one is."""
     recorded = Path(held_path)
-    for member in members:
-        if recorded == member or recorded.is_relative_to(member):
-            return member
+    for i in members:
+        if recorded == paths[i] or recorded.is_relative_to(paths[i]):
+            return i
     recorded = recorded.resolve()
-    return next((m for m in members if recorded.is_relative_to(m.resolve())), None)
+    return next((i for i in members if recorded.is_relative_to(paths[i].resolve())), None)
 
 
 def unique_native_ids(
@@ -89,59 +90,64 @@ def unique_native_ids(
     needed no change; every other gets a short hash of its own name appended (`x_y-1a2b3c4d`).
     Linear in the number of paths (a round per parent level used)."""
     paths = list(dict.fromkeys(paths))
-    depth = dict.fromkeys(paths, 0)
+    folders = [_folder_names(p) for p in paths]
+    labels = [label(p) for p in paths]
+    depth = [0] * len(paths)
 
-    def chain(path: Path) -> list[str]:  # the parent folders' names in use, outermost first
-        return [p.name for p in path.parents if p.name][: depth[path]][::-1] if depth[path] else []
+    def chain(i: int) -> tuple[str, ...]:  # the parent folders' names in use, outermost first
+        return folders[i][len(folders[i]) - depth[i] :] if depth[i] else ()
 
-    def raw(path: Path) -> str:
-        return "-".join([*chain(path), label(path)])
-
-    raws = {p: raw(p) for p in paths}
-    names = {p: safe_native_id(raws[p]) for p in paths}
+    raws = list(labels)
+    names = [safe_native_id(r) for r in raws]
     while True:
-        deeper = [p for members in _shared(names).values() for p in _separable(members, raws, depth)]
+        deeper = [i for members in _shared(names).values() for i in _separable(members, raws, folders, depth)]
         if not deeper:
             break
-        for p in deeper:
-            depth[p] += 1
-            raws[p] = raw(p)
-            names[p] = safe_native_id(raws[p])
+        for i in deeper:
+            depth[i] += 1
+            raws[i] = "-".join([*chain(i), labels[i]])
+            names[i] = safe_native_id(raws[i])
     for name, members in _shared(names).items():
-        keeper = _held_by(held[name], members) if held and name in held else None
-        clean = [p for p in members if raws[p] == name]
-        keeper = keeper or (clean[0] if len(clean) == 1 else None)
-        tails = {p: "/".join([*chain(p), p.name]) for p in members}
+        keeper = _held_by(held[name], members, paths) if held and name in held else None
+        clean = [i for i in members if raws[i] == name]
+        keeper = keeper if keeper is not None else (clean[0] if len(clean) == 1 else None)
+        tails = {i: "/".join([*chain(i), paths[i].name]) for i in members}
         tails_unique = len(set(tails.values())) == len(tails)
-        for p in members:
-            if p is not keeper:
-                names[p] = hashed_native_id(name, tails[p] if tails_unique else str(p))
-    return names
+        for i in members:
+            if i != keeper:
+                names[i] = hashed_native_id(name, tails[i] if tails_unique else str(paths[i]))
+    return dict(zip(paths, names))
 
 
-def _shared(names: dict[Path, str]) -> dict[str, list[Path]]:
-    """The ids given to more than one path, with those paths."""
-    counts = Counter(names.values())
-    shared: dict[str, list[Path]] = {}
-    for path, name in names.items():
+def _shared(names: list[str]) -> dict[str, list[int]]:
+    """The ids given to more than one path, with those paths' indices."""
+    counts = Counter(names)
+    shared: dict[str, list[int]] = {}
+    for i, name in enumerate(names):
         if counts[name] > 1:
-            shared.setdefault(name, []).append(path)
+            shared.setdefault(name, []).append(i)
     return shared
 
 
-def _separable(members: list[Path], raws: dict[Path, str], depth: dict[Path, int]) -> list[Path]:
+def _separable(members: list[int], raws: list[str], folders: list[tuple], depth: list[int]) -> list[int]:
     """Of paths sharing an id, those that one more parent folder's name could tell apart: equal
     labels in different folders. Names equal only once made safe, or in one folder, never are."""
-    same_raw: dict[str, list[Path]] = {}
-    for p in members:
-        same_raw.setdefault(raws[p], []).append(p)
+    same_raw: dict[str, list[int]] = {}
+    for i in members:
+        same_raw.setdefault(raws[i], []).append(i)
     return [
-        p
+        i
         for group in same_raw.values()
-        if len(group) > 1 and len({p.parent for p in group}) > 1
-        for p in group
-        if depth[p] < sum(1 for q in p.parents if q.name)
+        if len(group) > 1 and len({folders[i] for i in group}) > 1
+        for i in group
+        if depth[i] < len(folders[i])
     ]
+
+
+def _folder_names(path: Path) -> tuple[str, ...]:
+    """The names of the folders `path` lies in, outermost first (its anchor, `/`, left out)."""
+    parts = path.parts[:-1]
+    return parts[1:] if path.anchor else parts
 
 
 def workspace_location(where: str | os.PathLike | None) -> str | os.PathLike:

@@ -103,13 +103,13 @@ def test_ids_are_deterministic_and_the_clean_name_keeps_its_id():
     }
 
 
-def test_a_million_inputs_are_named_in_linear_time():
+def test_many_inputs_are_named_in_linear_time():
     # 200,000 episodes, each name in 100 day folders, some meeting only once made safe
     paths = [Path(f"/data/day{i % 100}/ep{' ' if i % 7 == 0 else '_'}{i // 100}") for i in range(200_000)]
     [hash(p) for p in paths]  # pathlib parses a path on its first hash: not the function's cost
-    began = time.perf_counter()
+    began = time.process_time()  # CPU time: the test machine may be shared
     ids = unique_native_ids(paths)
-    took = time.perf_counter() - began
+    took = time.process_time() - began
     assert len(set(ids.values())) == len(ids) == len(paths)
     assert ids[Path("/data/day1/ep_0")] == "day1-ep_0"
     assert took < 10, took  # quadratic (values.count in a loop): hours
