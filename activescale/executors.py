@@ -356,8 +356,8 @@ def _serve(stage: Callable, conn, width: int, environ: dict, cwd: str, umask: in
         while True:
             try:
                 message = conn.recv()
-            except (EOFError, OSError):
-                break
+            except (EOFError, OSError):  # the driver is gone (killed): so is this process, jobs and all
+                os._exit(1)
             if message is None:
                 break
             key, job = message
@@ -384,7 +384,9 @@ def _run_child(stage: Callable, jobs: list, width: int) -> Iterator[tuple[Any, A
     """The jobs in one child process, `width` of them side by side on its threads. A child that dies
     (a crash in native code, an OOM kill) fails no more than its own job: as in `_run_pool`, the jobs it
     had in flight are run again alone, each in a fresh child, the one that kills its child fails with
-    `WorkerDiedError`, and a fresh child takes the remaining jobs."""
+    `WorkerDiedError`, and a fresh child takes the remaining jobs. A child ends as soon as its pipe to
+    this process closes, so a driver killed with SIGKILL leaves none behind (nor the fork server).
+    Cost: the fork server's imports once per driver (≈0.6–1 s), then a fork per child."""
     from collections import deque
 
     ctx = _child_context(stage)

@@ -51,3 +51,34 @@ def test_what_an_isolated_job_logs_reaches_the_drivers_handlers(caplog):
     assert [r for _, r, _ in out] == [0, 1]
     got = sorted((r.name, r.levelname, r.getMessage()) for r in caplog.records)
     assert got == [("ingest.sample", "WARNING", f"episode {j}: a span was dropped") for j in range(2)]
+
+
+def test_a_killed_driver_leaves_no_isolated_child(tmp_path):
+    import subprocess
+    import sys
+    import textwrap
+    from pathlib import Path
+
+    from tests.unit.test_executors import _alive
+
+    pids = tmp_path / "pids"
+    pids.mkdir()
+    driver = textwrap.dedent(f"""
+        from activescale import executors
+        from tests.unit.test_executors import sleep_and_record
+        for _ in executors.run(sleep_and_record, [{str(pids)!r}] * 2, workers=1, isolate=True, progress=False):
+            pass
+    """)
+    repo = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen([sys.executable, "-c", driver], cwd=repo, start_new_session=True)
+    deadline = time.monotonic() + 60
+    while not list(pids.iterdir()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    (child,) = [int(p.name) for p in pids.iterdir()]
+    assert child != proc.pid  # the job runs in a child, not in the driver
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 20
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _alive(child)
