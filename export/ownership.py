@@ -129,7 +129,10 @@ class ExportLock:
             return self
         path = self.store.local_root / LOCK
         for _ in range(5):  # the holder may unlink the file as it finishes: lock the file that is there
-            handle = open(path, "a+")
+            try:
+                handle = open(path, "a+")
+            except OSError as exc:
+                raise ExportError(f"{path}: cannot create the export's lock file: {exc.strerror or exc}") from exc
             try:
                 fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:

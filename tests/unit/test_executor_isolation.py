@@ -82,3 +82,24 @@ def test_a_killed_driver_leaves_no_isolated_child(tmp_path):
     while _alive(child) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not _alive(child)
+
+
+def die_late_on_one(job: int) -> int:
+    if job == 1:
+        time.sleep(0.3)
+        os.kill(os.getpid(), signal.SIGKILL)
+    return job * 10
+
+
+def test_a_worker_that_dies_while_the_caller_records_a_result_fails_only_its_job():
+    """The pool breaks between two submissions (the caller was busy with the last result): the next
+    submission must not end the run with BrokenProcessPool (export lerobot --resize 16x16 did)."""
+    out = []
+    for job, result, err in executors.run(die_late_on_one, range(4), workers=2, progress=False):
+        out.append((job, result, err))
+        if len(out) == 1:
+            time.sleep(1.0)  # job 1's worker dies meanwhile
+    assert sorted(job for job, _, _ in out) == [0, 1, 2, 3]
+    assert {job: r for job, r, e in out if e is None} == {0: 0, 2: 20, 3: 30}
+    ((job, _, err),) = [o for o in out if o[2] is not None]
+    assert job == 1 and err.kind == "WorkerDiedError"
