@@ -28,6 +28,7 @@ from core.video import VideoError, media_facts, probe
 from core.workspace import Workspace
 from ingest.errors import IngestError, VideoFileError
 from transforms import se3
+from transforms.finite import first_nonfinite_valid
 from transforms.quality import episode_quality
 
 log = logging.getLogger(__name__)
@@ -100,35 +101,13 @@ def check_arrays(ep: EpisodeArrays) -> None:
             raise EpisodeDataError(f"camera pose quaternion at frame {row} is not unit norm")
 
 
-# frame-table value column -> the column that says where it is valid (schemas.FRAME)
-VALIDITY_COLUMNS = {
-    "state": "state_mask",
-    "action": "action_mask",
-    "camera_pose": "camera_pose_valid",
-    "base_velocity": "base_velocity_valid",
-}
-
-
 def check_finite(table: pa.Table) -> None:
     """No NaN or infinity where a frame table marks a value valid: the rule every converter's frame
-    table passes before anything of its episode is written. Raises `EpisodeDataError` naming the
-    column, the frame and the dimension."""
-    for column, validity in VALIDITY_COLUMNS.items():
-        values = table.column(column).combine_chunks()
-        width = values.type.list_size
-        flat = values.values.to_numpy(zero_copy_only=False).reshape(-1, width)
-        flags = table.column(validity).combine_chunks()
-        if pa.types.is_fixed_size_list(flags.type):  # a mask per dimension
-            valid = flags.values.to_numpy(zero_copy_only=False).reshape(-1, width).astype(bool)
-        else:  # one flag for the whole row
-            valid = np.repeat(flags.to_numpy(zero_copy_only=False).astype(bool)[:, None], width, axis=1)
-        bad = valid & ~np.isfinite(flat)
-        if bad.any():
-            row, dim = (int(v) for v in np.argwhere(bad)[0])
-            raise EpisodeDataError(
-                f"{column}[{row}, {dim}] is {flat[row, dim]} but {validity} marks it valid (frame {row}); "
-                "a value that is not finite is never stored as valid"
-            )
+    table passes before anything of its episode is written (transforms.finite, which export applies
+    too). Raises `EpisodeDataError` naming the column, the frame and the dimension."""
+    found = first_nonfinite_valid(table)
+    if found is not None:
+        raise EpisodeDataError(found.describe())
 
 
 def _continuous(values: np.ndarray, mask: np.ndarray, like: np.ndarray | None = None, like_mask=None) -> np.ndarray:
