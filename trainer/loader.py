@@ -21,8 +21,6 @@ nearest decoded frame must lie within `tolerance_s`.
 
 import json
 import os
-import re
-import string
 from collections import OrderedDict
 from pathlib import Path
 
@@ -33,7 +31,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from core.errors import ActivescaleError
-from core.paths import PathEscapeError, confined
+from core.paths import PathEscapeError, PathTemplateError, template_file
 
 OPEN_VIDEOS = 24  # containers kept open per process (a few episodes × cameras in flight)
 FORWARD_FRAMES = 4  # a frame at most this far ahead of the last decoded one is reached by decoding on
@@ -137,29 +135,16 @@ def _column(table: pa.Table, name: str) -> np.ndarray:
     return col.to_numpy(zero_copy_only=False)
 
 
-VIDEO_FIELDS = {"video_key": "", "chunk_index": "d", "file_index": "d"}  # LeRobot v3.0's, with their formats
-
-
 def video_file(root: Path, template: object, key: str, chunk: int, file: int) -> Path:
-    """A shard's video file from info.json's `video_path`: only LeRobot's named fields, integers as
-    plain or zero-padded up to 9 digits (no attribute or index access, no huge widths), and the
-    result confined to the shard folder."""
+    """A shard's video file from info.json's `video_path`: only LeRobot's named fields with small
+    integer formats (`core.paths.format_path_template`), the result confined to the shard folder."""
+    what = f"{root / 'meta' / 'info.json'} video_path"
+    if not isinstance(template, str):
+        raise LoaderError(f"{what}: {template!r} is not a LeRobot video template")
     try:
-        fields = list(string.Formatter().parse(template)) if isinstance(template, str) else None
-    except ValueError:
-        fields = None
-    for _, name, spec, conversion in fields or []:
-        kind = VIDEO_FIELDS.get(name) if name is not None else ""
-        allowed = "" if kind == "" else r"(0?[1-9])?d?"
-        if name is not None and (kind is None or conversion or not re.fullmatch(allowed, spec or "")):
-            fields = None
-            break
-    if not fields:
-        raise LoaderError(f"{root / 'meta' / 'info.json'}: video_path {template!r} is not a LeRobot video template")
-    try:
-        return confined(root, template.format(video_key=key, chunk_index=chunk, file_index=file), "video_path")
-    except PathEscapeError as exc:
-        raise LoaderError(f"{root / 'meta' / 'info.json'}: {exc}") from exc
+        return template_file(root, template, what, video_key=key, chunk_index=chunk, file_index=file)
+    except (PathTemplateError, PathEscapeError) as exc:
+        raise LoaderError(str(exc)) from exc
 
 
 class ShardReader:

@@ -7,8 +7,6 @@ Both loaders return the same `Episode`, so the recording code never asks where a
 import difflib
 import json
 import math
-import re
-import string
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +18,7 @@ from numpy.typing import NDArray
 
 import schemas
 from core.errors import ActivescaleError
-from core.paths import confined, resolved_inside
+from core.paths import PathTemplateError, confined, resolved_inside, template_file
 from core.workspace import Workspace, split_episode_id
 from transforms.window import WindowSpec
 
@@ -312,14 +310,6 @@ def _shards_in(export: Path) -> list[str]:
     )
 
 
-# LeRobot v3.0's path templates name these fields only, with plain or zero-padded integer formats.
-_TEMPLATE_FIELDS = {
-    "data_path": ("chunk_index", "file_index"),
-    "video_path": ("video_key", "chunk_index", "file_index"),
-}
-_TEMPLATE_SPEC = re.compile(r"(0?[0-9]{0,2}d)?")
-
-
 def _shard_file(root: Path, info: dict, key: str, **fields) -> Path:
     """`info[key]` (data_path or video_path) filled in, as a file inside the shard folder: a template
     naming other fields, attributes, indices or wide formats, or a result outside `root`, is refused."""
@@ -328,22 +318,9 @@ def _shard_file(root: Path, info: dict, key: str, **fields) -> Path:
     if not isinstance(template, str):
         raise ViewError(f"{what}: missing or not a string")
     try:
-        parts = list(string.Formatter().parse(template))
-    except ValueError as exc:
-        raise ViewError(f"{what}: not a path template ({exc})") from exc
-    for _, field, spec, conversion in parts:
-        if field is None:
-            continue
-        if field not in _TEMPLATE_FIELDS[key] or conversion or not _TEMPLATE_SPEC.fullmatch(spec or ""):
-            raise ViewError(
-                f"{what}: {{{field}{'!' + conversion if conversion else ''}{':' + spec if spec else ''}}} is not "
-                f"allowed (fields {', '.join(_TEMPLATE_FIELDS[key])}, integer formats such as :03d)"
-            )
-    try:
-        name = template.format(**fields)
-    except (ValueError, TypeError) as exc:
-        raise ViewError(f"{what}: cannot be filled in ({exc})") from exc
-    return confined(root, name, what)
+        return template_file(root, template, what, **fields)
+    except PathTemplateError as exc:
+        raise ViewError(str(exc)) from exc
 
 
 def _read_json(path: Path) -> dict | None:

@@ -16,9 +16,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from core.paths import PathEscapeError, confined
+from core.paths import PathEscapeError, PathTemplateError, check_path_template, confined, format_path_template
 from ingest.errors import InputNotFoundError, git_lfs_pointer
-from ingest.lerobot_format import PathTemplateError, check_path_template, format_path_template
 from ingest.robocoin.errors import AnnotationError, DatasetLayoutError
 
 SUPPORTED_VERSIONS = ("v2.0", "v2.1")
@@ -154,12 +153,12 @@ class DatasetInfo:
     def _format(self, template: str, **values) -> Path:
         """A file the info.json template names, which must lie inside the dataset folder: an absolute
         template or one climbing out with '..' would read files that are not the dataset's. The template
-        holds only LeRobot's fields (ingest.lerobot_format), checked when info.json was read."""
+        holds only LeRobot's fields (core.paths), checked when info.json was read."""
         info = str(self.root / "meta" / "info.json")
         try:
             path = self.root / format_path_template(template, "meta/info.json path template", **values)
         except PathTemplateError as exc:
-            raise DatasetLayoutError(exc.problem, path=info) from exc
+            raise DatasetLayoutError(str(exc), path=info) from exc
         root = self.root.resolve()
         if not path.resolve().is_relative_to(root):
             raise DatasetLayoutError(
@@ -220,7 +219,7 @@ def read_info(root: Path) -> DatasetInfo:
         try:
             templates[key] = check_path_template(template, f"{key}", fields)
         except PathTemplateError as exc:  # the whole dataset: its files cannot be named
-            raise DatasetLayoutError(exc.problem, path=str(path)) from exc
+            raise DatasetLayoutError(str(exc), path=str(path)) from exc
     return DatasetInfo(
         root=root,
         info=info,

@@ -16,10 +16,10 @@ import time
 
 import pytest
 
+from core.paths import PathTemplateError, check_path_template
 from core.tags import match_words, shipped_lexicon, tag_episode
 from core.workspace import Workspace
 from ingest.common import TEXT_MAX_CHARS, EpisodeMeta
-from ingest.lerobot_format import PathTemplateError, check_path_template
 from ingest.robocoin.platforms import load_platforms
 from samples import robocoin
 from tests.stage.hostile import ingest, rows, same_as_clean
@@ -126,7 +126,7 @@ def test_a_dataset_linked_from_outside_root_fails_alone(tmp_path, written):
     ],
 )
 def test_the_template_rule(template, ok):
-    """7: the one rule `ingest lerobot` will reuse (ingest.lerobot_format)."""
+    """7: the one rule `ingest lerobot` will reuse (core.paths)."""
     if ok:
         assert check_path_template(template, "info.json data_path") == template
     else:

@@ -323,8 +323,8 @@ def test_train_weights_a_mixture_that_carries_priorities_unless_switched_off(mix
     "template, problem",
     [
         ("../../elsewhere/{video_key}.mp4", "must be a relative path inside"),
-        ("videos/{video_key.__class__}/file-{file_index:03d}.mp4", "is not a LeRobot video template"),
-        ("videos/{video_key}/file-{file_index:0400000000d}.mp4", "is not a LeRobot video template"),
+        ("videos/{video_key.__class__}/file-{file_index:03d}.mp4", "has field {video_key.__class__}"),
+        ("videos/{video_key}/file-{file_index:0400000000d}.mp4", "formats file_index as '0400000000d'"),
     ],
 )
 def test_a_shard_video_template_that_escapes_or_is_not_lerobots_is_one_line(
@@ -339,5 +339,5 @@ def test_a_shard_video_template_that_escapes_or_is_not_lerobots_is_one_line(
     run = tmp_path / "run"
     assert cli(train_args(Mixture(root, mixture.manifest), run, "post", 1)) == 2
     line = error_line(capsys)
-    assert f"{info_file}: " in line and problem in line, line
+    assert f"{info_file} video_path: " in line and problem in line, line
     assert not any(run.rglob("*.pt"))

@@ -138,10 +138,10 @@ def _edit_info(shard_root, **changes) -> None:
     [
         ("../../outside/file-{file_index:03d}.parquet", "must be a relative path inside"),
         ("/etc/{chunk_index}", "must be a relative path inside"),
-        ("data/{chunk_index.__class__.__mro__}", "{chunk_index.__class__.__mro__} is not allowed"),
-        ("data/{file_index:0400000000d}", "{file_index:0400000000d} is not allowed"),
-        ("data/{episode_index}.parquet", "{episode_index} is not allowed"),
-        ("data/{chunk_index!r}", "{chunk_index!r} is not allowed"),
+        ("data/{chunk_index.__class__.__mro__}", "has field {chunk_index.__class__.__mro__}"),
+        ("data/{file_index:0400000000d}", "formats file_index as '0400000000d'"),
+        ("data/{episode_index}.parquet", "has field {episode_index}"),
+        ("data/{chunk_index!r}", "has field {chunk_index!r}"),
     ],
 )
 def test_exported_templates_that_leave_the_shard_are_refused(shard, tmp_path, capsys, data_path, message):
@@ -204,7 +204,7 @@ def test_recording_ids_and_error_messages_from_data_are_escaped(shard, tmp_path,
     _edit_info(mix / "egoverse-0000", data_path="data/{\x1b]0;red\x07}")
     assert cli(["view", "--export", str(mix), "--shard", "egoverse-0000", "--episode", "0", "--save", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "\x1b" not in err and "{\\x1b]0;red\\x07} is not allowed" in err
+    assert "\x1b" not in err and "has field {\\x1b]0;red\\x07}" in err
 
 
 # -- 14. a read-only workspace can be viewed --------------------------------------------------------
