@@ -372,11 +372,15 @@ def _log_level() -> int:
     return max(logging.DEBUG, min(levels))
 
 
-def _child_context(stage: Callable):
-    """A fork server (started once per driver, single-threaded, the stage's modules imported once), so
-    each child is a cheap fork that shares nothing with this process's threads."""
+def _child_context(stage: Callable, jobs: list):
+    """A fork server (started once per driver, single-threaded, the stage's and the jobs' modules
+    imported once), so each child is a cheap fork that shares nothing with this process's threads.
+    pandas is preloaded too: pyarrow imports it (≈0.45 s) at its first array built from a Python list,
+    which every episode writer does, and a child would otherwise pay that again each time."""
+    modules = [__name__, getattr(stage, "__module__", None) or __name__]
+    modules += sorted({type(job).__module__ for job in jobs} - {"builtins"})
     ctx = get_context("forkserver")
-    ctx.set_forkserver_preload([__name__, getattr(stage, "__module__", None) or __name__])
+    ctx.set_forkserver_preload([*dict.fromkeys(modules), "pyarrow.parquet", "pandas"])
     return ctx
 
 
@@ -389,7 +393,7 @@ def _run_child(stage: Callable, jobs: list, width: int) -> Iterator[tuple[Any, A
     Cost: the fork server's imports once per driver (≈0.6–1 s), then a fork per child."""
     from collections import deque
 
-    ctx = _child_context(stage)
+    ctx = _child_context(stage, jobs)
     queue, suspects = deque(enumerate(jobs)), deque()
     while queue or suspects:
         alone = bool(suspects)
