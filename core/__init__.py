@@ -5,7 +5,6 @@
 - `core.workspace`: the workspace layout, its catalog and the ingest journal
 - `core.video`: video I/O (encode once, stream copy, probe, media facts)
 - `core.settings`: settings files (TOML merged over shipped defaults, typed validation)
-- `core.tags`: scene and activity tags from free text (the lexicon, optionally a semantic classifier)
 """
 
 __version__ = "0.1.0"

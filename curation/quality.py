@@ -1,10 +1,10 @@
 """Quality figures of a catalog episode read back from its frame table (`transforms.quality` computes them)."""
 
-import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from core.errors import ActivescaleError
+from schemas.arrow import list_rows
 from transforms.quality import episode_quality, window_frames  # noqa: F401 (window_frames re-exported for curation)
 from transforms.window import WindowSpec
 
@@ -14,12 +14,6 @@ class CurationInputError(ActivescaleError, FileNotFoundError):
 
 
 FRAME_COLUMNS = ("state_mask", "action_mask", "camera_pose", "camera_pose_valid")
-
-
-def _fixed_width(table: pa.Table, name: str) -> np.ndarray:
-    column = table.column(name).combine_chunks()
-    width = column.type.list_size
-    return column.values.to_numpy(zero_copy_only=False).reshape(-1, width)
 
 
 def quality_from_frames(frames_path, episode: dict, spec: WindowSpec = WindowSpec()) -> dict:
@@ -32,9 +26,9 @@ def quality_from_frames(frames_path, episode: dict, spec: WindowSpec = WindowSpe
         ) from exc
     return episode_quality(
         embodiment=episode["embodiment"],
-        state_mask=_fixed_width(table, "state_mask"),
-        action_mask=_fixed_width(table, "action_mask"),
-        camera_pose=_fixed_width(table, "camera_pose"),
+        state_mask=list_rows(table.column("state_mask")),
+        action_mask=list_rows(table.column("action_mask")),
+        camera_pose=list_rows(table.column("camera_pose")),
         camera_pose_valid=table.column("camera_pose_valid").to_numpy(zero_copy_only=False),
         task=episode.get("task"),
         subtasks=episode.get("subtasks"),

@@ -203,8 +203,16 @@ def _table(frame: pl.DataFrame, floats: int = 3) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
 
 
-def html_report(result: CurateResult) -> str:
-    s = summarize(result)
+STYLE = (
+    "body{font-family:system-ui,sans-serif;margin:2em;max-width:1100px;color:#222}"
+    "table{border-collapse:collapse;margin:0.5em 0 1.5em}"
+    "td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}"
+    "th{background:#f2f2f2}.figs{display:flex;flex-wrap:wrap;gap:12px}pre{background:#f7f7f7;padding:8px}"
+)
+
+
+def _figures(result: CurateResult) -> list[str]:
+    """The report's histograms (SVG) of the clips: priority of the kept ones, kept vs dropped otherwise."""
     c = result.candidates.filter(pl.col("has_clip"))
     kept, dropped = c.filter(pl.col("kept")), c.filter(~pl.col("kept"))
 
@@ -213,7 +221,7 @@ def html_report(result: CurateResult) -> str:
 
     longest = float(max(c["clip_duration_s"].max() or 1.0, 1.0))
     jump_top = float(max(c["clip_max_camera_position_jump_m"].max() or 0.0, 0.2))
-    figures = [
+    return [
         svg_histogram(
             "priority of kept clips", {"kept": kept["priority"].fill_null(0).to_numpy()}, np.linspace(0, 1, 11)
         ),
@@ -223,6 +231,11 @@ def html_report(result: CurateResult) -> str:
         ),
         svg_histogram("wrist coverage per clip", both("clip_wrist_coverage"), np.linspace(0, 1, 11)),
     ]
+
+
+def html_report(result: CurateResult) -> str:
+    """The curate report as one self-contained HTML page (tables and SVG histograms, no script)."""
+    s = summarize(result)
     outside = pl.DataFrame(
         {
             "reason": [f"outside every clip (invalid camera pose, runs < {window_frames()} frames)"],
@@ -233,12 +246,6 @@ def html_report(result: CurateResult) -> str:
         schema=s.per_reason.schema,
     )
     top_clips = s.top_clips.with_columns(pl.col("task").fill_null("").str.slice(0, 80))
-    style = (
-        "body{font-family:system-ui,sans-serif;margin:2em;max-width:1100px;color:#222}"
-        "table{border-collapse:collapse;margin:0.5em 0 1.5em}"
-        "td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}"
-        "th{background:#f2f2f2}.figs{display:flex;flex-wrap:wrap;gap:12px}pre{background:#f7f7f7;padding:8px}"
-    )
     sections = [
         f"<h1>activescale curate: {html.escape(result.name)}</h1>",
         "<pre>" + html.escape("\n".join(_headline(result))) + "</pre>",
@@ -247,7 +254,7 @@ def html_report(result: CurateResult) -> str:
         "<h2>Dropped, per reason</h2><p>A clip may fail several checks; each is counted.</p>",
         _table(pl.concat([s.per_reason, outside])),
         "<h2>Histograms</h2>",
-        '<div class="figs">' + "".join(figures) + "</div>",
+        '<div class="figs">' + "".join(_figures(result)) + "</div>",
         "<h2>Top tags</h2><h3>kept clips</h3>",
         _table(s.kept_tags),
         "<h3>dropped clips</h3>",
@@ -262,6 +269,6 @@ def html_report(result: CurateResult) -> str:
     body = "\n".join(sections)
     return (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-        f"<title>curate {html.escape(result.name)}</title><style>{style}</style></head>\n"
+        f"<title>curate {html.escape(result.name)}</title><style>{STYLE}</style></head>\n"
         f"<body>\n{body}\n</body></html>\n"
     )

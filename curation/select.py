@@ -15,23 +15,26 @@
 
 import json
 import re
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import polars as pl
 import pyarrow as pa
 import pyarrow.compute as pc
+from numpy.typing import NDArray
 
 import schemas
 from core.errors import ActivescaleError
-from core.tags import EpisodeText, Lexicon, load_lexicon, tag_texts, tagger_name
+from core.settings import read_toml
 from core.workspace import Workspace
 from curation.embed import Embedder, EmbeddingError
 from curation.quality import quality_from_frames, window_frames
 from curation.where import canonical_predicate
+from schemas.names import selection_file
+from tagging import EpisodeText, Lexicon, load_lexicon, tag_texts, tagger_name
 
 SHIPPED_PRESETS = Path(__file__).with_name("presets.toml")
 EMBEDDING_CACHE = "cache/text_embeddings.parquet"
@@ -81,15 +84,6 @@ class Presets:
     downstream: dict[str, str]  # task family → description (the default --prioritize)
 
 
-def _read_toml(path: Path) -> dict:
-    try:
-        return tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise CurationError(f"{path}: cannot read: {exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise CurationError(f"{path}: not valid TOML: {exc}") from exc
-
-
 def _preset(name: str, entry: dict, label: str) -> Preset:
     where = f"{label}: preset.{name}"
     if not NAME_PATTERN.match(name):
@@ -120,7 +114,7 @@ def load_presets(extra: Sequence[str | Path] = ()) -> Presets:
     """The shipped presets and downstream tasks, with each `extra` file's entries replacing or adding."""
     presets, downstream = {}, {}
     for path in (SHIPPED_PRESETS, *map(Path, extra)):
-        data = _read_toml(path)
+        data = read_toml(path, CurationError, "presets file")
         unknown = set(data) - {"preset", "downstream"}
         if unknown:
             raise CurationError(
@@ -140,7 +134,7 @@ def read_task_descriptions(path: str | Path) -> dict[str, str]:
     description per line ("Name: description" or just the description; '#' starts a comment)."""
     path = Path(path)
     if path.suffix == ".toml":
-        data = _read_toml(path).get("downstream", {})
+        data = read_toml(path, CurationError, "task descriptions file").get("downstream", {})
         out = {name: str(e.get("description", "")).strip() for name, e in data.items()}
     else:
         try:
@@ -440,6 +434,67 @@ def _kept_reasons(row: dict, filters: Sequence[str], presets: Presets, where: st
     return list(dict.fromkeys(reasons))
 
 
+def _ranked(
+    kept: pl.DataFrame, catalog: pa.Table, tasks: dict[str, str] | None, embedder: Embedder
+) -> tuple[list[dict[str, Any]], NDArray[np.float64], list[str]]:
+    """The kept clips' rows (those `_kept_reasons` reads), their priority and its reason."""
+    kept_ids = pa.array(kept.get_column("episode_id").unique().to_list(), pa.string())
+    text_columns = catalog.select(["episode_id", "task", "subtasks"])
+    episodes = {
+        r["episode_id"]: r
+        for r in text_columns.filter(pc.is_in(text_columns.column("episode_id"), kept_ids)).to_pylist()
+    }
+    rows = kept.select(
+        ["episode_id", "clip_start", "clip_end", "embodiment", "tag_reasons", "clip_camera_valid_fraction",
+         "clip_max_camera_position_jump_m", "clip_max_camera_rotation_jump_rad", "clip_wrist_coverage"]
+    ).to_dicts()  # fmt: skip
+    if not tasks:
+        return rows, np.ones(len(rows)), ["priority 1: not ranked (--no-priority)"] * len(rows)
+    texts = [clip_text(episodes[r["episode_id"]], r["clip_start"], r["clip_end"]) for r in rows]
+    priority, reasons = prioritize(texts, tasks, embedder)
+    return rows, priority, reasons
+
+
+def _write_selection(
+    ws: Workspace, name: str, rows: list[dict[str, Any]], priority: NDArray[np.float64], reasons: list[list[str]]
+) -> Path | str:
+    """`selections/<name>.parquet` (schemas.SELECTION); its local path, or its URI off local disk."""
+    selection = pa.table(
+        {
+            "episode_id": pa.array([r["episode_id"] for r in rows], pa.string()),
+            "clip_start": pa.array([r["clip_start"] for r in rows], pa.int32()),
+            "clip_end": pa.array([r["clip_end"] for r in rows], pa.int32()),
+            "priority": pa.array(priority, pa.float64()),
+            "reasons": pa.array(reasons, pa.list_(pa.string())),
+        },
+        schema=schemas.SELECTION,
+    )
+    rel = selection_file(name)
+    try:
+        ws.write_table(selection, rel)
+    except OSError as exc:  # a read-only workspace, a full disk: one line naming the selection
+        raise CurationError(f"{ws.join(rel)}: cannot write the selection ({exc.strerror or exc})") from exc
+    return ws.path(rel) if ws.is_local else ws.join(rel)
+
+
+def _checked_request(
+    name: str | None, filters: Sequence[str], where: str | None, preset_files: Sequence[str | Path]
+) -> tuple[str, Presets]:
+    """The selection's name and the presets, refused (before any work) when a name, preset or --where is wrong."""
+    name = name or ("+".join(filters) if filters else "curated")
+    if not NAME_PATTERN.match(name):
+        raise CurationError(f"invalid selection name {name!r}: letters, digits, '.', '_', '-', '+' (at most 100)")
+    if where:
+        canonical_predicate(where, candidate_columns())  # a query or unknown name is refused before any work
+    presets = load_presets(preset_files)
+    for f in filters:
+        if f not in presets.presets:
+            raise CurationError(
+                f"no preset named {f!r} (have {', '.join(sorted(presets.presets))}; see --list-presets)"
+            )
+    return name, presets
+
+
 def curate(
     ws: Workspace,
     *,
@@ -454,17 +509,7 @@ def curate(
     preset_files: Sequence[str | Path] = (),
 ) -> CurateResult:
     """Refresh the catalog, filter its clips, rank the kept ones and write `selections/<name>.parquet`."""
-    name = name or ("+".join(filters) if filters else "curated")
-    if not NAME_PATTERN.match(name):
-        raise CurationError(f"invalid selection name {name!r}: letters, digits, '.', '_', '-', '+' (at most 100)")
-    if where:
-        canonical_predicate(where, candidate_columns())  # a query or unknown name is refused before any work
-    presets = load_presets(preset_files)
-    for f in filters:
-        if f not in presets.presets:
-            raise CurationError(
-                f"no preset named {f!r} (have {', '.join(sorted(presets.presets))}; see --list-presets)"
-            )
+    name, presets = _checked_request(name, filters, where, preset_files)
     try:
         lexicon = load_lexicon(lexicon_files)
     except ValueError as exc:
@@ -475,22 +520,8 @@ def curate(
     candidates = evaluate(candidate_clips(catalog), presets, filters, where)
 
     kept = candidates.filter(pl.col("kept"))
-    kept_ids = pa.array(kept.get_column("episode_id").unique().to_list(), pa.string())
-    text_columns = catalog.select(["episode_id", "task", "subtasks"])
-    episodes = {
-        r["episode_id"]: r
-        for r in text_columns.filter(pc.is_in(text_columns.column("episode_id"), kept_ids)).to_pylist()
-    }
-    rows = kept.select(
-        ["episode_id", "clip_start", "clip_end", "embodiment", "tag_reasons", "clip_camera_valid_fraction",
-         "clip_max_camera_position_jump_m", "clip_max_camera_rotation_jump_rad", "clip_wrist_coverage"]
-    ).to_dicts()  # fmt: skip
     tasks = (tasks or presets.downstream) if prioritize_clips else None
-    if tasks:
-        texts = [clip_text(episodes[r["episode_id"]], r["clip_start"], r["clip_end"]) for r in rows]
-        priority, priority_reasons = prioritize(texts, tasks, embedder)
-    else:
-        priority, priority_reasons = np.ones(len(rows)), ["priority 1: not ranked (--no-priority)"] * len(rows)
+    rows, priority, priority_reasons = _ranked(kept, catalog, tasks, embedder)
     embedder.save()
     reasons = [[*_kept_reasons(r, filters, presets, where), pr] for r, pr in zip(rows, priority_reasons)]
     kept = kept.with_columns(
@@ -499,23 +530,5 @@ def curate(
     candidates = candidates.join(
         kept.select(["episode_id", "clip_start", "priority", "reasons"]), on=["episode_id", "clip_start"], how="left"
     )
-
-    path = None
-    if len(rows):
-        selection = pa.table(
-            {
-                "episode_id": pa.array([r["episode_id"] for r in rows], pa.string()),
-                "clip_start": pa.array([r["clip_start"] for r in rows], pa.int32()),
-                "clip_end": pa.array([r["clip_end"] for r in rows], pa.int32()),
-                "priority": pa.array(priority, pa.float64()),
-                "reasons": pa.array(reasons, pa.list_(pa.string())),
-            },
-            schema=schemas.SELECTION,
-        )
-        rel = f"selections/{name}.parquet"
-        try:
-            ws.write_table(selection, rel)
-        except OSError as exc:  # a read-only workspace, a full disk: one line naming the selection
-            raise CurationError(f"{ws.join(rel)}: cannot write the selection ({exc.strerror or exc})") from exc
-        path = ws.path(rel) if ws.is_local else ws.join(rel)
+    path = _write_selection(ws, name, rows, priority, reasons) if rows else None
     return CurateResult(name, path, candidates, list(filters), where, tasks, refresh, presets)

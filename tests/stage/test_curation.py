@@ -11,9 +11,9 @@ import pytest
 
 import schemas
 from activescale.cli import main as cli
-from core.tags import EpisodeText, LexiconError, load_lexicon, tag_texts
 from core.workspace import Workspace
 from curation.embed import Embedder
+from tagging import EpisodeText, LexiconError, load_lexicon, tag_texts
 from transforms.quality import episode_quality, window_frames
 from transforms.window import WindowSpec
 

@@ -1,9 +1,10 @@
-"""Issue 25 item 17: `core.tags.match_words` is linear in the text and gives the quadratic rule's tags."""
+"""Issue 25 item 17: `tagging.match_words` is linear in the text and gives the quadratic rule's tags."""
 
 import random
 import time
 
-from core.tags import _field_text, match_words, shipped_lexicon
+from tagging import match_words, shipped_lexicon
+from tagging.tagger import field_text
 
 
 def reference(lexicon, kind: str, text: str) -> dict[str, list[str]]:
@@ -26,14 +27,14 @@ def test_the_linear_matcher_gives_the_reference_tags_on_texts_of_lexicon_words()
     words = sorted({w for tag in lexicon.tags.values() for w in tag.words} | {"the", "in", "a", "then"})
     rng = random.Random(0)
     for _ in range(300):
-        text = _field_text(lexicon, " ".join(rng.choice(words) for _ in range(rng.randint(1, 40))))
+        text = field_text(lexicon, " ".join(rng.choice(words) for _ in range(rng.randint(1, 40))))
         for kind in ("scene", "activity"):
             assert match_words(lexicon, kind, text) == reference(lexicon, kind, text), text
 
 
 def test_a_megabyte_of_text_is_matched_in_seconds():
     lexicon = shipped_lexicon()
-    text = _field_text(lexicon, ("fold the shirt in the coffee shop kitchen " * 25_000)[:1_000_000])
+    text = field_text(lexicon, ("fold the shirt in the coffee shop kitchen " * 25_000)[:1_000_000])
     began = time.perf_counter()
     found = match_words(lexicon, "scene", text)
     assert time.perf_counter() - began < 10  # the quadratic rule: 400 KB took 34 s, 1 MB over 120 s

@@ -2,11 +2,12 @@
 
 No source records indoor/outdoor or household/retail (reference/ego_formats.md §1.5, §4.3), so tags
 come from text: the scene/environment text, the task instruction and the subtask texts. First the
-lexicon (`core/lexicon.toml`, extensible): words and phrases per tag, implications (a kitchen is in
-a home, indoors) blocked by what the text itself names (a restaurant kitchen is no home). Text the
-lexicon cannot place goes to a semantic classifier: the sentence embedding of the text against each
-tag's description and examples (all-MiniLM-L6-v2, see `curation.embed`), accepted only above a
-similarity floor and, for scenes, by a margin over the best tag of another kind of place.
+lexicon (`tagging/lexicon.toml`, extensible; see `tagging.lexicon`): words and phrases per tag,
+implications (a kitchen is in a home, indoors) blocked by what the text itself names (a restaurant
+kitchen is no home). Text the lexicon cannot place goes to a semantic classifier: the sentence
+embedding of the text against each tag's description and examples (all-MiniLM-L6-v2, see
+`curation.embed`), accepted only above a similarity floor and, for scenes, by a margin over the best
+tag of another kind of place.
 
 Scene tags come from the scene text, else from the task and subtask texts (a task mentioning a
 shopping bag does not move a home kitchen into a shop); activity tags from the task and subtask
@@ -14,213 +15,24 @@ texts, else from the scene text. Every tag carries a reason: the matched words a
 were in, "implied by <tag>", or the similarity the classifier found.
 """
 
-import functools
-import hashlib
-import json
-import re
-import tomllib
-from collections.abc import Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
-from core.errors import ActivescaleError
+from tagging.lexicon import KINDS, SEMANTIC_MODEL, Lexicon, normalize_words, shipped_lexicon
 
-SHIPPED_LEXICON = Path(__file__).with_name("lexicon.toml")
-SEMANTIC_MODEL = "all-MiniLM-L6-v2"  # the sentence model `curation.embed` loads for the classifier
-KINDS = ("scene", "activity")
-GROUPS = {"scene": ("setting", "venue", "room"), "activity": ("activity",)}
-TAG_KEYS = {"kind", "group", "words", "implies", "conflicts", "places", "semantic", "description", "examples"}
-LIST_KEYS = ("words", "implies", "conflicts", "examples")
 # Tagging reads at most this much of each text (scene, task, subtasks): a sentence names its place and
 # activity early; a megabyte of task text (hostile, or a log pasted by mistake) must not stall ingest.
 TAG_TEXT_CHARS = 4096
-SETTINGS = {
-    "ignore_labels": [],
-    "semantic_min_similarity": 0.33,
-    "semantic_min_margin": 0.04,
-    "activity_min_similarity": 0.35,
-}
 
 
-class LexiconError(ActivescaleError, ValueError):
-    """A lexicon file that is unreadable or breaks the lexicon's form."""
+class TextEmbedder(Protocol):
+    """What the semantic classifier needs of `curation.embed.Embedder`: texts → unit vectors [N, D]."""
 
-
-@dataclass(frozen=True)
-class Tag:
-    name: str
-    kind: str
-    group: str
-    words: tuple[str, ...]
-    implies: tuple[str, ...]
-    conflicts: tuple[str, ...]
-    places: bool
-    semantic: bool
-    description: str
-    examples: tuple[str, ...]
-    pattern: re.Pattern | None
-
-    @property
-    def phrases(self) -> tuple[str, ...]:
-        """What the semantic classifier compares text with."""
-        return (self.description, *self.examples)
-
-
-@dataclass(frozen=True)
-class Lexicon:
-    tags: dict[str, Tag]
-    ignore_labels: tuple[str, ...]
-    semantic_min_similarity: float
-    semantic_min_margin: float
-    activity_min_similarity: float
-    signature: str  # of the merged lexicon: stored in the catalog's `tagger`, re-tag when it changes
-    label_pattern: re.Pattern | None = field(default=None, compare=False)
-
-    def of_kind(self, kind: str) -> list[Tag]:
-        return [t for t in self.tags.values() if t.kind == kind]
-
-    def venue_of(self, tag: str) -> str:
-        """The kind of place a scene tag stands for: a venue itself, a room the venue it implies."""
-        t = self.tags[tag]
-        if t.group == "room":
-            return next((i for i in t.implies if self.tags[i].group == "venue"), tag)
-        return tag
-
-
-# -- loading ----------------------------------------------------------------------------------------
-
-
-def _merge(base: dict, extra: dict, label: str) -> dict:
-    out = {"settings": dict(base.get("settings", {})), "tag": {k: dict(v) for k, v in base.get("tag", {}).items()}}
-    unknown = set(extra) - {"settings", "tag"}
-    if unknown:
-        raise LexiconError(f"{label}: unknown top-level keys {sorted(unknown)} (expected [settings] and [tag.<name>])")
-    out["settings"].update(extra.get("settings", {}))
-    for name, entry in extra.get("tag", {}).items():
-        if not isinstance(entry, dict):
-            raise LexiconError(f"{label}: tag.{name} must be a table")
-        merged = out["tag"].setdefault(name, {})
-        for key, value in entry.items():
-            if key in LIST_KEYS and key in merged:
-                merged[key] = [*merged[key], *(v for v in value if v not in merged[key])]
-            else:
-                merged[key] = value
-    return out
-
-
-def _normalize_words(text: str) -> str:
-    text = re.sub(r"[_\-/]+", " ", text.lower())
-    text = re.sub(r"[^\w\s']+", " ", text)
-    return re.sub(r"\s+", " ", text).strip()
-
-
-def _inflected(word: str) -> str:
-    """A regex for a word and its plural/verb forms (fold: folds, folded, folding; tidy: tidies)."""
-    if len(word) <= 2 or not word.isalpha():
-        return re.escape(word)
-    if word.endswith("e"):
-        return re.escape(word[:-1]) + "(?:e|es|ed|ing)"
-    if word.endswith("y") and word[-2] not in "aeiou":
-        return re.escape(word[:-1]) + "(?:y|ies|ied|ying)"
-    last = re.escape(word[-1])
-    return re.escape(word) + f"(?:s|es|ed|ing|{last}ed|{last}ing)?"
-
-
-def _pattern(words: Sequence[str]) -> re.Pattern | None:
-    phrases = sorted({_normalize_words(w) for w in words if _normalize_words(w)}, key=len, reverse=True)
-    if not phrases:
-        return None
-    alternatives = [" ".join(_inflected(token) for token in phrase.split(" ")) for phrase in phrases]
-    return re.compile(r"(?<!\w)(?:" + "|".join(alternatives) + r")(?!\w)")
-
-
-def _build(data: dict, label: str) -> Lexicon:
-    settings = {**SETTINGS, **data.get("settings", {})}
-    unknown = set(settings) - set(SETTINGS)
-    if unknown:
-        raise LexiconError(f"{label}: unknown [settings] keys {sorted(unknown)} (known: {sorted(SETTINGS)})")
-    raw = data.get("tag", {})
-    if not raw:
-        raise LexiconError(f"{label}: no [tag.<name>] tables")
-    tags = {}
-    for name, entry in raw.items():
-        where = f"{label}: tag.{name}"
-        unknown = set(entry) - TAG_KEYS
-        if unknown:
-            raise LexiconError(f"{where}: unknown keys {sorted(unknown)} (known: {sorted(TAG_KEYS)})")
-        kind = entry.get("kind")
-        if kind not in KINDS:
-            raise LexiconError(f"{where}: kind must be one of {KINDS}, got {kind!r}")
-        group = entry.get("group", GROUPS[kind][0] if kind == "activity" else None)
-        if group not in GROUPS[kind]:
-            raise LexiconError(f"{where}: group of a {kind} tag must be one of {GROUPS[kind]}, got {group!r}")
-        for key in LIST_KEYS:
-            value = entry.get(key, [])
-            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-                raise LexiconError(f"{where}: {key} must be a list of strings")
-        semantic = bool(entry.get("semantic", True))
-        description = str(entry.get("description", "")).strip()
-        if semantic and not description:
-            raise LexiconError(f"{where}: a description is needed for the semantic classifier (or semantic = false)")
-        tags[name] = Tag(
-            name=name,
-            kind=kind,
-            group=group,
-            words=tuple(entry.get("words", [])),
-            implies=tuple(entry.get("implies", [])),
-            conflicts=tuple(entry.get("conflicts", [])),
-            places=bool(entry.get("places", group in ("venue", "room"))),
-            semantic=semantic,
-            description=description,
-            examples=tuple(entry.get("examples", [])),
-            pattern=_pattern(entry.get("words", [])),
-        )
-    for tag in tags.values():
-        for key in ("implies", "conflicts"):
-            missing = [t for t in getattr(tag, key) if t not in tags]
-            if missing:
-                raise LexiconError(f"{label}: tag.{tag.name}.{key} names unknown tags {missing}")
-    labels = [_normalize_words(lbl).replace(" ", "_") for lbl in settings["ignore_labels"]]
-    label_pattern = re.compile(r"(^|[;,|\n])\s*(?:" + "|".join(map(re.escape, labels)) + r")\s*:") if labels else None
-    signature = hashlib.sha256(json.dumps(data, sort_keys=True, ensure_ascii=False).encode()).hexdigest()[:12]
-    return Lexicon(
-        tags=tags,
-        ignore_labels=tuple(labels),
-        semantic_min_similarity=float(settings["semantic_min_similarity"]),
-        semantic_min_margin=float(settings["semantic_min_margin"]),
-        activity_min_similarity=float(settings["activity_min_similarity"]),
-        signature=signature,
-        label_pattern=label_pattern,
-    )
-
-
-def _read_toml(path: Path) -> dict:
-    try:
-        return tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise LexiconError(f"{path}: cannot read the lexicon: {exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise LexiconError(f"{path}: not valid TOML: {exc}") from exc
-
-
-def load_lexicon(extra: Sequence[str | Path] = (), *, shipped: bool = True) -> Lexicon:
-    """The shipped lexicon with each `extra` file merged over it (or only the extra files)."""
-    data: dict = _read_toml(SHIPPED_LEXICON) if shipped else {}
-    label = str(SHIPPED_LEXICON) if shipped else "lexicon"
-    for path in extra:
-        data = _merge(data, _read_toml(Path(path)), str(path))
-        label = str(path)
-    return _build(data, label)
-
-
-@functools.cache
-def shipped_lexicon() -> Lexicon:
-    return load_lexicon()
-
-
-# -- tagging ----------------------------------------------------------------------------------------
+    def embed(self, texts: list[str]) -> NDArray[np.float32]: ...
 
 
 @dataclass(frozen=True)
@@ -230,7 +42,8 @@ class EpisodeText:
     subtasks: tuple[str, ...] = ()
 
     @classmethod
-    def of(cls, scene_text: str | None, task: str | None, subtasks) -> "EpisodeText":
+    def of(cls, scene_text: str | None, task: str | None, subtasks: Iterable[Any] | None) -> "EpisodeText":
+        """From catalog fields; `subtasks` are the catalog's {"text", ...} records or plain strings."""
         texts = [(s.get("text") if isinstance(s, dict) else s) or "" for s in (subtasks or [])]
         unique = tuple(dict.fromkeys(t[:TAG_TEXT_CHARS].strip() for t in texts if t and t.strip()))
         return cls((scene_text or "")[:TAG_TEXT_CHARS].strip(), (task or "")[:TAG_TEXT_CHARS].strip(), unique)
@@ -243,10 +56,11 @@ class EpisodeText:
 class TagResult:
     scene_tags: list[str]
     activity_tags: list[str]
-    reasons: list[dict]  # {"tag", "reason"}, one per tag
+    reasons: list[dict[str, str]]  # {"tag", "reason"}, one per tag (the catalog's tag_reasons records)
     semantic_pending: bool = False  # the lexicon left text unplaced and no classifier was run
 
-    def catalog_fields(self, tagger: str) -> dict:
+    def catalog_fields(self, tagger: str) -> dict[str, Any]:
+        """The catalog columns of these tags (schemas.EPISODE: scene_tags ... tagger)."""
         return {
             "scene_tags": self.scene_tags,
             "activity_tags": self.activity_tags,
@@ -255,11 +69,12 @@ class TagResult:
         }
 
 
-def _field_text(lexicon: Lexicon, text: str) -> str:
+def field_text(lexicon: Lexicon, text: str) -> str:
+    """A field's text as the lexicon matches it: "label:" prefixes named by the lexicon dropped, words normalized."""
     lowered = text.lower()
     if lexicon.label_pattern is not None:
         lowered = lexicon.label_pattern.sub(r"\1 ", lowered)
-    return _normalize_words(lowered)
+    return normalize_words(lowered)
 
 
 def match_words(lexicon: Lexicon, kind: str, text: str) -> dict[str, list[str]]:
@@ -268,7 +83,7 @@ def match_words(lexicon: Lexicon, kind: str, text: str) -> dict[str, list[str]]:
 
     Linear in the text: overlaps are found by one sweep over the matches in text order (one tag's
     matches never overlap each other, so a point of the text lies in at most one match per tag)."""
-    found = []  # (start, end, tag, words), tag by tag
+    found: list[tuple[int, int, str, str]] = []  # (start, end, tag, words), tag by tag
     for tag in lexicon.of_kind(kind):
         if tag.pattern is not None:
             found += [(m.start(), m.end(), tag.name, m.group(0)) for m in tag.pattern.finditer(text)]
@@ -321,7 +136,7 @@ def _implied(lexicon: Lexicon, direct: dict[str, str]) -> dict[str, str]:
     return given
 
 
-def _places(lexicon: Lexicon, tags) -> bool:
+def _places(lexicon: Lexicon, tags: Iterable[str]) -> bool:
     return any(lexicon.tags[t].places for t in tags)
 
 
@@ -333,16 +148,16 @@ class _Pending:
     activity_query: str | None
 
 
-def _sentences(texts) -> str:
+def _sentences(texts: Iterable[str]) -> str:
     return ". ".join(t.rstrip(" .") for t in texts if t.rstrip(" ."))
 
 
 def _lexicon_pass(lexicon: Lexicon, text: EpisodeText) -> _Pending:
-    scene_fields = {"scene_text": _field_text(lexicon, text.scene_text)}
+    scene_fields = {"scene_text": field_text(lexicon, text.scene_text)}
     task_fields = {
-        "task": _field_text(lexicon, text.task),
+        "task": field_text(lexicon, text.task),
         # " | " keeps a phrase from spanning two subtasks
-        "subtasks": " | ".join(_field_text(lexicon, s) for s in text.subtasks),
+        "subtasks": " | ".join(field_text(lexicon, s) for s in text.subtasks),
     }
     scene = _lexicon_tags(lexicon, "scene", scene_fields)
     if not _places(lexicon, scene):
@@ -365,22 +180,26 @@ def _short(text: str, limit: int = 80) -> str:
 class _Classifier:
     """Nearest tag description, per kind, over sentence embeddings."""
 
-    def __init__(self, lexicon: Lexicon, embedder) -> None:
+    def __init__(self, lexicon: Lexicon, embedder: TextEmbedder) -> None:
         self.lexicon, self.embedder = lexicon, embedder
         self.tags = {k: [t for t in lexicon.of_kind(k) if t.semantic] for k in KINDS}
         phrases = [p for k in KINDS for t in self.tags[k] for p in t.phrases]
         vectors = embedder.embed(phrases)
-        self.phrase_vectors, i = {}, 0
+        self.phrase_vectors: dict[str, NDArray[np.float32]] = {}
+        i = 0
         for k in KINDS:
             for t in self.tags[k]:
                 self.phrase_vectors[t.name] = vectors[i : i + len(t.phrases)]
                 i += len(t.phrases)
 
-    def scores(self, kind: str, vectors: np.ndarray) -> np.ndarray:
+    def scores(self, kind: str, vectors: NDArray[np.float32]) -> NDArray[np.float32]:
         """[texts, tags of kind] best similarity over each tag's phrases."""
         return np.stack([(vectors @ self.phrase_vectors[t.name].T).max(axis=1) for t in self.tags[kind]], axis=1)
 
-    def choose(self, kind: str, text: str, scores: np.ndarray) -> tuple[str, str] | None:
+    def _related(self, a: str, b: str) -> bool:
+        return a in self.lexicon.tags[b].implies or b in self.lexicon.tags[a].implies
+
+    def choose(self, kind: str, text: str, scores: NDArray[np.float32]) -> tuple[str, str] | None:
         names = [t.name for t in self.tags[kind]]
         order = np.argsort(-scores, kind="stable")
         best = names[order[0]]
@@ -390,8 +209,7 @@ class _Classifier:
             rivals = [j for j in order[1:] if self.lexicon.venue_of(names[j]) != venue]
         else:
             # cleaning ⊂ manipulation: a tag and what it implies (or is implied by) are no rivals
-            related = lambda a, b: a in self.lexicon.tags[b].implies or b in self.lexicon.tags[a].implies  # noqa: E731
-            rivals = [j for j in order[1:] if not related(best, names[j])]
+            rivals = [j for j in order[1:] if not self._related(best, names[j])]
         runner = rivals[0] if rivals else None
         score = float(scores[order[0]])
         margin = score - float(scores[runner]) if runner is not None else 1.0
@@ -401,7 +219,7 @@ class _Classifier:
         return best, f"semantic: {score:.2f} to the {best} description for {_short(text)!r}{versus}"
 
 
-def tag_texts(texts: Sequence[EpisodeText], lexicon: Lexicon, embedder=None) -> list[TagResult]:
+def tag_texts(texts: Sequence[EpisodeText], lexicon: Lexicon, embedder: TextEmbedder | None = None) -> list[TagResult]:
     """Tags of many episodes; the unplaced texts of all of them go to the classifier in one batch.
 
     `embedder=None` skips the classifier: lexicon tags only, `semantic_pending` where it was needed.
@@ -437,7 +255,7 @@ def tagger_name(lexicon: Lexicon, complete: bool = True) -> str:
     return f"lexicon:{lexicon.signature}+{SEMANTIC_MODEL if complete else 'semantic-pending'}"
 
 
-def tag_episode(scene_text: str | None, task: str | None, subtasks) -> dict:
+def tag_episode(scene_text: str | None, task: str | None, subtasks: Iterable[Any] | None) -> dict[str, Any]:
     """Catalog fields (scene_tags, activity_tags, tag_reasons, tagger) of one episode at ingest.
 
     Ingest tags with the shipped lexicon only. Text the lexicon cannot place is marked pending in
