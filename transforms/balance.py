@@ -8,13 +8,17 @@ non-negative weight per clip): frames within that shard are then drawn in propor
 clip's priority instead of uniformly.
 """
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 
-def mixture_weights(shards: list[dict], group_weights: dict[str, float] | None = None) -> NDArray[np.float64]:
+def mixture_weights(
+    shards: Sequence[Mapping[str, Any]], group_weights: dict[str, float] | None = None
+) -> NDArray[np.float64]:
     """Probability of drawing a sample from each shard.
 
     Groups present share the mass by `group_weights` (default equal: 1:1 human:robot); within a group
@@ -39,7 +43,7 @@ def mixture_weights(shards: list[dict], group_weights: dict[str, float] | None =
 class BalancedSampler:
     """Draws (shard, frame) pairs with the mixture weights; the same seed gives the same draws."""
 
-    shards: list[dict]
+    shards: Sequence[Mapping[str, Any]]  # the shard descriptions of the module docstring
     seed: int = 0
     group_weights: dict[str, float] | None = None
 
@@ -63,7 +67,10 @@ class BalancedSampler:
         return shard, frame
 
 
-def _clip_table(shard: dict) -> tuple[NDArray, NDArray, NDArray, NDArray] | None:
+ClipTable = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]
+
+
+def _clip_table(shard: Mapping[str, Any]) -> ClipTable | None:
     """(cumulative probability before each clip, each clip's probability, first frame, length) of the
     clips of non-zero priority, or None for a shard drawn uniformly."""
     if "clip_priority" not in shard:
@@ -76,8 +83,15 @@ def _clip_table(shard: dict) -> tuple[NDArray, NDArray, NDArray, NDArray] | None
     return np.concatenate([[0.0], np.cumsum(p)[:-1]]), p, starts[drawn], lengths[drawn]
 
 
-def _weighted_frames(u: NDArray, before: NDArray, p: NDArray, starts: NDArray, lengths: NDArray) -> NDArray[np.int64]:
+def _weighted_frames(
+    u: NDArray[np.float64],
+    before: NDArray[np.float64],
+    p: NDArray[np.float64],
+    starts: NDArray[np.int64],
+    lengths: NDArray[np.int64],
+) -> NDArray[np.int64]:
     """Inverse CDF over the clips, then the rest of `u` within the clip picks its frame uniformly."""
     clip = np.clip(np.searchsorted(before, u, side="right") - 1, 0, len(p) - 1)
     within = np.clip((u - before[clip]) / p[clip], 0.0, 1.0)
-    return starts[clip] + np.minimum((within * lengths[clip]).astype(np.int64), lengths[clip] - 1)
+    frame: NDArray[np.int64] = starts[clip] + np.minimum((within * lengths[clip]).astype(np.int64), lengths[clip] - 1)
+    return frame

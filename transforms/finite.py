@@ -5,9 +5,13 @@ again to what it reads (a frame table edited after ingest), and `export --check`
 """
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
+from numpy.typing import NDArray
+
+from schemas.arrow import list_rows
 
 # frame-table value column -> the column that says where it is valid (schemas.FRAME)
 VALIDITY_COLUMNS = {
@@ -35,7 +39,7 @@ class NonFinite:
         )
 
 
-def first_nonfinite(values: np.ndarray, valid: np.ndarray) -> tuple[int, int] | None:
+def first_nonfinite(values: NDArray[Any], valid: NDArray[Any]) -> tuple[int, int] | None:
     """(row, dim) of the first value of `values[N, D]` that `valid` ([N, D], or [N] for whole rows)
     marks valid and that is NaN or infinite; None when there is none."""
     values = np.asarray(values).reshape(len(values), -1)
@@ -55,17 +59,10 @@ def first_nonfinite_valid(table: pa.Table, columns: dict[str, str] = VALIDITY_CO
     for column, validity in columns.items():
         if column not in table.column_names or validity not in table.column_names:
             continue
-        flat = _rows(table.column(column).combine_chunks())
-        mask = _rows(table.column(validity).combine_chunks())
+        flat = list_rows(table.column(column), width=1)
+        mask = list_rows(table.column(validity), width=1)
         found = first_nonfinite(flat, mask)
         if found is not None:
             row, dim = found
             return NonFinite(column, validity, row, dim, float(flat[row, dim]))
     return None
-
-
-def _rows(column: pa.Array) -> np.ndarray:
-    """A column as [N, D] (fixed-size lists: D their size; scalars: D = 1), slices respected."""
-    if pa.types.is_fixed_size_list(column.type):
-        return column.flatten().to_numpy(zero_copy_only=False).reshape(len(column), column.type.list_size)
-    return column.to_numpy(zero_copy_only=False).reshape(len(column), 1)

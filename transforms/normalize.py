@@ -5,6 +5,9 @@ The statistics come from `transforms.sketch.StreamingStats` over every training 
 quantiles (lerobot 0.6.1's aggregation), in memory that does not grow with the corpus.
 """
 
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -19,10 +22,11 @@ def spread_floor(*where: ArrayLike) -> NDArray[np.float64]:
     """Per dimension, max(RELATIVE_FLOOR · max |where|, ABSOLUTE_FLOOR): the least spread normalization
     divides by, for a dimension located at `where` (q01 and q99, or the mean)."""
     magnitude = np.max([np.abs(np.asarray(w, dtype=np.float64)) for w in where], axis=0)
-    return np.maximum(RELATIVE_FLOOR * magnitude, ABSOLUTE_FLOOR)
+    floor: NDArray[np.float64] = np.maximum(RELATIVE_FLOOR * magnitude, ABSOLUTE_FLOOR)
+    return floor
 
 
-def scale_of(stats: dict, mode: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def scale_of(stats: Mapping[str, Any], mode: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(offset, scale) per dimension, x_normalized = (x − offset) / scale:
     quantile: offset (q01 + q99) / 2, scale max(q99 − q01, floor) / 2, so q01 → −1 and q99 → +1;
     mean_std: offset mean, scale max(std, floor); floor = `spread_floor` of the statistics."""
@@ -36,7 +40,9 @@ def scale_of(stats: dict, mode: str) -> tuple[NDArray[np.float64], NDArray[np.fl
     raise ValueError(f"unknown normalization {mode!r}; choose one of {MODES}")
 
 
-def normalize(values: ArrayLike, mask: ArrayLike, stats: dict, mode: str = "quantile") -> NDArray[np.float64]:
+def normalize(
+    values: ArrayLike, mask: ArrayLike, stats: Mapping[str, Any], mode: str = "quantile"
+) -> NDArray[np.float64]:
     """quantile: q01 → −1, q99 → +1 (linear, not clipped); mean_std: (x − mean) / std; a spread below
     `spread_floor` is taken as the floor (see `scale_of`): a dimension constant at c maps c to 0 and
     c ± 1 % of |c| (or ± 0.01) to ±2 in quantile mode, ±1 in mean_std.
@@ -48,7 +54,7 @@ def normalize(values: ArrayLike, mask: ArrayLike, stats: dict, mode: str = "quan
     return np.where(np.asarray(mask, dtype=bool), out, 0.0)
 
 
-def unnormalize(values: ArrayLike, stats: dict, mode: str = "quantile") -> NDArray[np.float64]:
+def unnormalize(values: ArrayLike, stats: Mapping[str, Any], mode: str = "quantile") -> NDArray[np.float64]:
     """The inverse of `normalize` on supervised entries."""
     offset, scale = scale_of(stats, mode)
     return np.asarray(values, dtype=np.float64) * scale + offset

@@ -16,8 +16,12 @@ depend on which path made them.
   is supervised in the state. Action coverage: frames with any supervised action dimension.
 """
 
+from collections.abc import Mapping, Sequence
+from typing import Any
+
 import numpy as np
 import pyarrow as pa
+from numpy.typing import ArrayLike, NDArray
 
 import schemas
 from transforms import se3
@@ -45,14 +49,14 @@ def window_frames(spec: WindowSpec = WindowSpec()) -> int:
     return latest - earliest + 1
 
 
-def valid_runs(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def valid_runs(valid: ArrayLike) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """Start and exclusive end of every run of True."""
     padded = np.concatenate([[False], np.asarray(valid, dtype=bool), [False]])
     edges = np.flatnonzero(padded[1:] != padded[:-1])
     return edges[0::2], edges[1::2]
 
 
-def _segment_max(values: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+def _segment_max(values: NDArray[np.float64], starts: NDArray[np.intp], ends: NDArray[np.intp]) -> NDArray[np.float64]:
     """max(values[s:e]) per segment, 0 for an empty one."""
     out = np.zeros(len(starts))
     nonempty = ends > starts
@@ -63,13 +67,16 @@ def _segment_max(values: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np
     return out
 
 
-def _segment_mean(flags: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+def _segment_mean(flags: NDArray[np.bool_], starts: NDArray[np.intp], ends: NDArray[np.intp]) -> NDArray[np.float64]:
     total = np.concatenate([[0], np.cumsum(np.asarray(flags, dtype=np.int64))])
     length = np.maximum(ends - starts, 1)
-    return (total[ends] - total[starts]) / length
+    mean: NDArray[np.float64] = (total[ends] - total[starts]) / length
+    return mean
 
 
-def camera_steps(camera_pose: np.ndarray, camera_valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def camera_steps(
+    camera_pose: NDArray[np.float64], camera_valid: NDArray[np.bool_]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Translation (m) and rotation (rad) from frame i to i+1, 0 where either pose is invalid."""
     n = len(camera_valid)
     position, rotation = np.zeros(max(n - 1, 0)), np.zeros(max(n - 1, 0))
@@ -84,26 +91,30 @@ def camera_steps(camera_pose: np.ndarray, camera_valid: np.ndarray) -> tuple[np.
 def episode_quality(
     *,
     embodiment: str,
-    state_mask: np.ndarray,
-    action_mask: np.ndarray,
-    camera_pose: np.ndarray | None,
-    camera_pose_valid: np.ndarray | None,
+    state_mask: ArrayLike,
+    action_mask: ArrayLike,
+    camera_pose: ArrayLike | None,
+    camera_pose_valid: ArrayLike | None,
     task: str | None,
-    subtasks: list[dict] | None,
+    subtasks: Sequence[Mapping[str, Any]] | None,
     spec: WindowSpec = WindowSpec(),
-) -> dict:
+) -> dict[str, Any]:
     """The catalog's quality columns (`QUALITY_COLUMNS`) of one episode."""
-    state_mask = np.asarray(state_mask, dtype=bool)
-    n = len(state_mask)
+    state = np.asarray(state_mask, dtype=bool)
+    n = len(state)
+    camera_valid: NDArray[np.bool_]
+    pose: NDArray[np.float64]
     if camera_pose is None or camera_pose_valid is None:
-        camera_valid, camera_pose = np.zeros(n, dtype=bool), np.zeros((n, schemas.CAMERA_POSE_DIM))
+        camera_valid, pose = np.zeros(n, dtype=bool), np.zeros((n, schemas.CAMERA_POSE_DIM))
     else:
-        camera_valid = np.asarray(camera_pose_valid, dtype=bool)
-    wrist = state_mask[:, schemas.LEFT_EE_SLICE].all(axis=1) | state_mask[:, schemas.RIGHT_EE_SLICE].all(axis=1)
-    action = np.asarray(action_mask, dtype=bool).any(axis=1)
+        camera_valid, pose = np.asarray(camera_pose_valid, dtype=bool), np.asarray(camera_pose, dtype=np.float64)
+    wrist = np.all(state[:, schemas.LEFT_EE_SLICE], axis=1) | np.all(state[:, schemas.RIGHT_EE_SLICE], axis=1)
+    action = np.any(np.asarray(action_mask, dtype=bool), axis=1)
     min_frames = window_frames(spec)
 
     run_starts, run_ends = valid_runs(camera_valid)
+    starts: NDArray[np.intp]
+    ends: NDArray[np.intp]
     if embodiment == "human":
         long_enough = run_ends - run_starts >= min_frames
         starts, ends = run_starts[long_enough], run_ends[long_enough]
@@ -112,7 +123,7 @@ def episode_quality(
     else:
         starts, ends = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
 
-    step_position, step_rotation = camera_steps(camera_pose, camera_valid)
+    step_position, step_rotation = camera_steps(pose, camera_valid)
     step_ends = np.maximum(ends - 1, starts)  # a clip [s, e) holds the steps s .. e-2
     spans = [s for s in (subtasks or []) if (s.get("text") or "").strip()]
     span_start = np.array([s["start"] for s in spans], dtype=np.int64)

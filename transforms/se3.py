@@ -4,6 +4,8 @@ Quaternions are xyzw (scipy order) everywhere in activescale. All functions broa
 axes, so a whole episode is one call.
 """
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -12,7 +14,7 @@ class QuaternionError(ValueError):
     """A quaternion that is zero, non-finite or not of unit norm."""
 
 
-def _rotation():
+def _rotation() -> Any:  # scipy ships no type information: its Rotation class is Any to mypy
     """scipy's `Rotation`, imported on first use: `scipy.spatial` is a third of the command line's
     start-up, and every source's settings module imports this one without rotating anything."""
     from scipy.spatial.transform import Rotation
@@ -86,7 +88,8 @@ def continuous_quaternions(quat: ArrayLike) -> NDArray[np.float64]:
         return q
     dots = np.einsum("ij,ij->i", q[1:], q[:-1])
     signs = np.concatenate([[1.0], np.where(dots < 0, -1.0, 1.0)])
-    return q * np.cumprod(signs)[:, None]
+    continuous: NDArray[np.float64] = q * np.cumprod(signs)[:, None]
+    return continuous
 
 
 def compose_poses(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
@@ -141,7 +144,8 @@ def continuous_sequences(
     # q_k · q_prev < 0 flips q_k relative to its predecessor; the signs compose along the chain of
     # valid entries, so the final sign of each is a cumulative product (invalid entries contribute +1).
     step = np.where(valid & has_before & (np.einsum("tki,tki->tk", q, before) < 0), -1.0, 1.0)
-    return q * np.where(valid, np.cumprod(step, axis=1), 1.0)[..., None]
+    flipped: NDArray[np.float64] = q * np.where(valid, np.cumprod(step, axis=1), 1.0)[..., None]
+    return flipped
 
 
 def continuous_poses(pose: ArrayLike) -> NDArray[np.float64]:
@@ -155,7 +159,8 @@ def check_unit_quaternions(quat: ArrayLike, tolerance: float = 1e-3) -> NDArray[
     """Boolean per row: finite and |‖q‖ − 1| ≤ tolerance."""
     q = np.asarray(quat, dtype=np.float64)
     norms = np.linalg.norm(q, axis=-1)
-    return np.isfinite(norms) & (np.abs(norms - 1.0) <= tolerance)
+    unit: NDArray[np.bool_] = np.isfinite(norms) & (np.abs(norms - 1.0) <= tolerance)
+    return unit
 
 
 def rotation_angle_between(q_a: ArrayLike, q_b: ArrayLike) -> NDArray[np.float64]:
@@ -163,4 +168,5 @@ def rotation_angle_between(q_a: ArrayLike, q_b: ArrayLike) -> NDArray[np.float64
     qa = np.asarray(q_a, dtype=np.float64)
     qb = np.asarray(q_b, dtype=np.float64)
     dots = np.abs(np.einsum("...i,...i->...", qa, qb)) / (np.linalg.norm(qa, axis=-1) * np.linalg.norm(qb, axis=-1))
-    return 2.0 * np.arccos(np.clip(dots, -1.0, 1.0))
+    angle: NDArray[np.float64] = 2.0 * np.arccos(np.clip(dots, -1.0, 1.0))
+    return angle

@@ -21,12 +21,14 @@ Serialized form: one small Parquet table (`to_table`/`from_table`), deterministi
 """
 
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import datasketches
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 TDIGEST_K = 1000
 EXACT_LIMIT = 2048  # values per dimension kept as they are (exact quantiles) before a t-digest takes over
@@ -44,13 +46,15 @@ class StreamingStats:
     """Accumulator of `[..., D]` values with a boolean mask of the same shape (False: left out)."""
 
     dim: int
-    count: np.ndarray = field(init=False)
-    mean: np.ndarray = field(init=False)
-    m2: np.ndarray = field(init=False)  # sum of squared deviations from the mean
-    low: np.ndarray = field(init=False)
-    high: np.ndarray = field(init=False)
-    held: list = field(init=False)  # per dimension: the values themselves while few, else None
-    digests: list = field(init=False)  # per dimension: a t-digest once the values are many
+    count: NDArray[np.int64] = field(init=False)
+    mean: NDArray[np.float64] = field(init=False)
+    m2: NDArray[np.float64] = field(init=False)  # sum of squared deviations from the mean
+    low: NDArray[np.float64] = field(init=False)
+    high: NDArray[np.float64] = field(init=False)
+    # per dimension: the values themselves while few, else None
+    held: list[NDArray[np.float64] | None] = field(init=False)
+    # per dimension: a t-digest (datasketches.tdigest_double, untyped) once the values are many
+    digests: list[Any] = field(init=False)
 
     def __post_init__(self) -> None:
         self.count = np.zeros(self.dim, np.int64)
@@ -84,18 +88,20 @@ class StreamingStats:
             self._merge_moments(j, n, mean, m2, float(col.min()), float(col.max()))
             self._add_values(j, col if wj is None else np.repeat(col, wj))
 
-    def _add_values(self, j: int, values: np.ndarray) -> None:
-        if self.digests[j] is None and len(self.held[j]) + len(values) <= EXACT_LIMIT:
-            self.held[j] = np.concatenate([self.held[j], values])
+    def _add_values(self, j: int, values: NDArray[np.float64]) -> None:
+        held = self.held[j]
+        if held is not None and len(held) + len(values) <= EXACT_LIMIT:
+            self.held[j] = np.concatenate([held, values])
             return
         self._digest(j).update(np.ascontiguousarray(values, dtype=np.float64))
 
-    def _digest(self, j: int):
+    def _digest(self, j: int) -> Any:
         """Dimension j's t-digest, made from the values held so far the first time it is needed."""
         if self.digests[j] is None:
             self.digests[j] = _digest()
-            if len(self.held[j]):
-                self.digests[j].update(self.held[j])
+            held = self.held[j]
+            if held is not None and len(held):
+                self.digests[j].update(held)
             self.held[j] = None
         return self.digests[j]
 
@@ -117,8 +123,9 @@ class StreamingStats:
             self._merge_moments(
                 j, int(other.count[j]), float(other.mean[j]), float(other.m2[j]), other.low[j], other.high[j]
             )
-            if other.digests[j] is None:
-                self._add_values(j, other.held[j])
+            held = other.held[j]
+            if other.digests[j] is None and held is not None:
+                self._add_values(j, held)
                 continue
             self._digest(j).merge(other.digests[j])
         return self
@@ -127,7 +134,7 @@ class StreamingStats:
         """ "exact" while every dimension still holds its values, else "tdigest"."""
         return "tdigest" if any(d is not None for d in self.digests) else "exact"
 
-    def result(self) -> dict[str, list]:
+    def result(self) -> dict[str, list[Any]]:
         """min, max, mean, std, count, q01, q10, q50, q90, q99 per dimension (zeros where nothing is valid)."""
         out = {k: np.zeros(self.dim) for k in ("min", "max", "mean", "std", *QUANTILE_KEYS)}
         for j in range(self.dim):
@@ -136,8 +143,9 @@ class StreamingStats:
                 continue
             out["min"][j], out["max"][j] = self.low[j], self.high[j]
             out["mean"][j], out["std"][j] = self.mean[j], np.sqrt(max(self.m2[j], 0.0) / n)
-            if self.digests[j] is None:
-                qs = np.quantile(self.held[j], QUANTILES)
+            held = self.held[j]
+            if self.digests[j] is None and held is not None:
+                qs = np.quantile(held, QUANTILES).tolist()
             else:
                 qs = [self.digests[j].get_quantile(q) for q in QUANTILES]
             for key, q in zip(QUANTILE_KEYS, qs):
@@ -179,7 +187,7 @@ class StreamingStats:
         return out
 
 
-def method_note(method: str) -> dict:
+def method_note(method: str) -> dict[str, Any]:
     """What a statistics file says about how its quantiles were computed."""
     note = {
         "quantiles": method,
@@ -198,8 +206,8 @@ def method_note(method: str) -> dict:
 
 def quantiles_within_bound(
     values: ArrayLike,
-    reported: dict,
-    rank_error: dict | float,
+    reported: dict[str, Any],
+    rank_error: dict[str, float] | float,
     mask: ArrayLike | None = None,
     weights: ArrayLike | None = None,
 ) -> list[str]:
@@ -234,14 +242,14 @@ def quantiles_within_bound(
     return bad
 
 
-def write_stats(path, **named: StreamingStats) -> None:
+def write_stats(path: str | Path, **named: StreamingStats) -> None:
     """Accumulators to one Parquet file (deterministic bytes for the same statistics)."""
     import pyarrow.parquet as pq
 
     pq.write_table(pa.concat_tables([acc.to_table(name) for name, acc in named.items()]), path)
 
 
-def read_stats(path, *names: str) -> tuple[StreamingStats, ...]:
+def read_stats(path: str | Path, *names: str) -> tuple[StreamingStats, ...]:
     import pyarrow.parquet as pq
 
     table = pq.read_table(path)

@@ -13,14 +13,20 @@ camera. A histogram is exact for uint8 pixels and merges by addition, so the wor
 camera at ingest (`image_histogram`) and export adds them up without decoding anything.
 """
 
+from typing import Any
+
 import numpy as np
+from numpy.typing import NDArray
 
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 STAT_KEYS = ("min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99")
 QUANTILE_KEYS = tuple(f"q{int(round(q * 100)):02d}" for q in QUANTILES)
+# A feature's statistics as `stats.json` holds them: key (STAT_KEYS) -> one number per dimension (nested
+# (3, 1, 1) for images).
+Stats = dict[str, list[Any]]
 
 
-def _weighted_column(col: np.ndarray, weights: np.ndarray) -> dict[str, float]:
+def _weighted_column(col: NDArray[np.float64], weights: NDArray[np.int64]) -> dict[str, float]:
     """Statistics of one dimension's values repeated `weights` times (all weights > 0)."""
     order = np.argsort(col, kind="stable")
     v, w = col[order], weights[order]
@@ -38,8 +44,8 @@ def _weighted_column(col: np.ndarray, weights: np.ndarray) -> dict[str, float]:
 
 
 def vector_stats(
-    values: np.ndarray, mask: np.ndarray | None = None, weights: np.ndarray | None = None
-) -> dict[str, list]:
+    values: NDArray[Any], mask: NDArray[np.bool_] | None = None, weights: NDArray[np.integer[Any]] | None = None
+) -> Stats:
     """Per-dimension statistics of `values[N, D]` (or `[N]`), ignoring entries where `mask` is False
     (and non-finite ones). `weights[N]` (non-negative integers) counts each row that many times.
     An all-masked dimension gets zeros, not NaN."""
@@ -65,16 +71,16 @@ def vector_stats(
         return result
     count = m.sum(axis=0)
     if len(v) and m.all():  # the common case: one vectorised pass, no per-dimension selection
-        columns = [(slice(None), v)]
+        columns: list[tuple[slice | list[int], NDArray[np.float64]]] = [(slice(None), v)]
     else:
         columns = [([j], v[m[:, j], j][:, None]) for j in range(dims) if count[j]]
-    for j, col in columns:
-        out["min"][j] = col.min(axis=0)
-        out["max"][j] = col.max(axis=0)
-        out["mean"][j] = col.mean(axis=0)
-        out["std"][j] = col.std(axis=0)
+    for at, col in columns:
+        out["min"][at] = col.min(axis=0)
+        out["max"][at] = col.max(axis=0)
+        out["mean"][at] = col.mean(axis=0)
+        out["std"][at] = col.std(axis=0)
         for name, row in zip(QUANTILE_KEYS, np.quantile(col, QUANTILES, axis=0)):
-            out[name][j] = row
+            out[name][at] = row
     result = {k: a.tolist() for k, a in out.items()}
     result["count"] = [int(len(v))] if mask is None else count.astype(int).tolist()
     if mask is not None and scalar:
@@ -86,12 +92,12 @@ IMAGE_STAT_SAMPLES = 6  # frames sampled per episode and camera for image stats
 IMAGE_STAT_WIDTH = 160  # sampled frames are scaled to this width (aspect kept) before counting
 
 
-def image_sample_indices(frames: int) -> np.ndarray:
+def image_sample_indices(frames: int) -> NDArray[np.int64]:
     """Which frames of an episode are sampled for image statistics (evenly spread, ends included)."""
-    return np.unique(np.linspace(0, frames - 1, min(frames, IMAGE_STAT_SAMPLES)).round().astype(int))
+    return np.unique(np.linspace(0, frames - 1, min(frames, IMAGE_STAT_SAMPLES)).round().astype(np.int64))
 
 
-def image_histogram(samples: list[np.ndarray]) -> np.ndarray:
+def image_histogram(samples: list[NDArray[np.uint8]]) -> NDArray[np.int64]:
     """`[3, 256]` pixel counts per RGB channel of uint8 samples `[H, W, 3]`."""
     if not samples:
         return np.zeros((3, 256), dtype=np.int64)
@@ -99,28 +105,28 @@ def image_histogram(samples: list[np.ndarray]) -> np.ndarray:
     return np.stack([np.bincount(pixels[:, c], minlength=256) for c in range(3)]).astype(np.int64)
 
 
-def histogram_stats(counts: np.ndarray, samples: int) -> dict[str, list]:
+def histogram_stats(counts: NDArray[np.integer[Any]], samples: int) -> Stats:
     """Per-channel statistics from `[3, 256]` counts, in [0, 1], shaped (3, 1, 1) like LeRobot.
 
     Quantiles interpolate linearly between order statistics (numpy's default), read off the
     cumulative counts, so they equal numpy's on the pixels themselves.
     """
-    counts = np.asarray(counts, dtype=np.float64).reshape(3, 256)
+    per_level = np.asarray(counts, dtype=np.float64).reshape(3, 256)
     levels = np.arange(256, dtype=np.float64)
-    stats: dict[str, list] = {k: [] for k in ("min", "max", "mean", "std", *QUANTILE_KEYS)}
+    stats: dict[str, list[float]] = {k: [] for k in ("min", "max", "mean", "std", *QUANTILE_KEYS)}
     for c in range(3):
-        n = counts[c].sum()
+        n = per_level[c].sum()
         if n == 0:
             for values in stats.values():
                 values.append(0.0)
             continue
-        present = np.flatnonzero(counts[c])
-        mean = float(counts[c] @ levels) / n
+        present = np.flatnonzero(per_level[c])
+        mean = float(per_level[c] @ levels) / n
         stats["min"].append(present[0] / 255.0)
         stats["max"].append(present[-1] / 255.0)
         stats["mean"].append(mean / 255.0)
-        stats["std"].append(float(np.sqrt(counts[c] @ (levels - mean) ** 2 / n)) / 255.0)
-        cum = np.cumsum(counts[c])
+        stats["std"].append(float(np.sqrt(per_level[c] @ (levels - mean) ** 2 / n)) / 255.0)
+        cum = np.cumsum(per_level[c])
         for key, q in zip(QUANTILE_KEYS, QUANTILES):
             h = (n - 1) * q
             lo = int(np.floor(h))
@@ -133,12 +139,12 @@ def histogram_stats(counts: np.ndarray, samples: int) -> dict[str, list]:
     return out
 
 
-def image_stats(samples: list[np.ndarray]) -> dict[str, list]:
+def image_stats(samples: list[NDArray[np.uint8]]) -> Stats:
     """Per-channel statistics of RGB uint8 samples `[H, W, 3]` (see `histogram_stats`)."""
     return histogram_stats(image_histogram(samples), len(samples))
 
 
-def feature_stats(values: np.ndarray, valid: np.ndarray | None = None) -> tuple[dict[str, list], list[int] | None]:
+def feature_stats(values: NDArray[Any], valid: NDArray[np.bool_] | None = None) -> tuple[Stats, list[int] | None]:
     """One feature's statistics in the shape LeRobot writes and validates, and, for a masked feature,
     how many values of each dimension are valid.
 
@@ -158,7 +164,7 @@ def feature_stats(values: np.ndarray, valid: np.ndarray | None = None) -> tuple[
     return stats, valid_count
 
 
-def fill_unsupervised(episode: dict[str, list], valid_count: list[int], shard: dict[str, list]) -> dict[str, list]:
+def fill_unsupervised(episode: Stats, valid_count: list[int], shard: Stats) -> Stats:
     """An episode's statistics with each dimension that has no valid value in it taken from the shard.
 
     LeRobot merges per-episode statistics weighted by each episode's frame count, whatever its mask;

@@ -91,7 +91,8 @@ def covered(source_ns: ArrayLike, grid_ns: ArrayLike, max_gap_ns: int) -> NDArra
     grid = np.asarray(grid_ns, dtype=np.int64)
     nearest = nearest_frames(src, grid, max_gap_ns)
     inside = (grid >= src[0] - max_gap_ns) & (grid <= src[-1] + max_gap_ns)
-    return inside & ~nearest.dropped
+    usable: NDArray[np.bool_] = inside & ~nearest.dropped
+    return usable
 
 
 def bridged(source_ns: ArrayLike, grid_ns: ArrayLike, max_gap_ns: int) -> NDArray[np.bool_]:

@@ -61,8 +61,9 @@ def window_index(
 def earliest_usable(usable: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
     """The anchor rule on `[..., H]` flags (inside the episode and camera pose valid): the position of
     the earliest usable history entry (0 where there is none) and whether there is one."""
-    usable = np.asarray(usable, dtype=bool)
-    return np.argmax(usable, axis=-1), usable.any(axis=-1)
+    flags = np.asarray(usable, dtype=bool)
+    # (for [H] flags numpy gives a scalar of each, which indexes and tests the same)
+    return np.argmax(flags, axis=-1), np.any(flags, axis=-1)
 
 
 def reanchor_poses(poses: ArrayLike, anchor_pose: ArrayLike) -> NDArray[np.float64]:
@@ -219,4 +220,5 @@ def chunk_weights(n: int, spec: WindowSpec, starts: ArrayLike | None = None) -> 
     starts_up_to = np.cumsum(np.bincount(t, minlength=n)[:n])  # starts ≤ j
     j = np.arange(n)
     before = j - spec.chunk_length  # starts ≤ j − K cannot reach frame j
-    return starts_up_to - np.where(before >= 0, starts_up_to[np.clip(before, 0, None)], 0)
+    weights: NDArray[np.int64] = starts_up_to - np.where(before >= 0, starts_up_to[np.clip(before, 0, None)], 0)
+    return weights
