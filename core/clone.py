@@ -14,7 +14,7 @@ import shutil
 FICLONE = 0x40049409  # linux/fs.h: _IOW(0x94, 9, int)
 
 
-def copy_file(source: str | os.PathLike, dest: str | os.PathLike) -> str:
+def copy_file(source: str | os.PathLike[str], dest: str | os.PathLike[str]) -> str:
     """`source`'s bytes at `dest` (created or replaced), as an independent file. Returns how:
     "reflink" or "copy"."""
     with open(source, "rb") as src, open(dest, "wb") as dst:

@@ -36,7 +36,9 @@ def _kind(mode: int) -> str | None:
     return next((name for test, name in _KINDS.items() if test(mode)), "not a regular file")
 
 
-def checked_output(path: str | os.PathLike, what: str, keep_out: Iterable[tuple[str, os.PathLike]] = ()) -> Path:
+def checked_output(
+    path: str | os.PathLike[str], what: str, keep_out: Iterable[tuple[str, os.PathLike[str]]] = ()
+) -> Path:
     """The file to write for `path` (links followed), refused with an `OutputPathError` naming `what`
     when it exists and is not a regular file, when its folder is a file, or when it lies inside one of
     `keep_out` ((label, folder) pairs such as ("the workspace", root))."""
@@ -77,7 +79,9 @@ def replace_checked(tmp: Path, final: Path, what: str) -> None:
     os.replace(tmp, final)
 
 
-def write_output_text(text: str, path: str | os.PathLike, what: str, keep_out=()) -> Path:
+def write_output_text(
+    text: str, path: str | os.PathLike[str], what: str, keep_out: Iterable[tuple[str, os.PathLike[str]]] = ()
+) -> Path:
     """Write `text` to the checked path (`checked_output`) atomically: a temporary sibling, then
     `replace_checked`. Returns the file written."""
     target = checked_output(path, what, keep_out)

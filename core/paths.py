@@ -18,7 +18,7 @@ class PathEscapeError(ActivescaleError, ValueError):
     """A path named by input data that is absolute, climbs with `..`, or resolves outside its root."""
 
 
-def confined(root: str | os.PathLike, name: str | os.PathLike, what: str) -> Path:
+def confined(root: str | os.PathLike[str], name: str | os.PathLike[str], what: str) -> Path:
     """`root / name`, refused (`PathEscapeError` naming `what`) when `name` is absolute, holds `..`
     or a NUL, or resolves (links followed) outside `root`."""
     text = os.fspath(name)
@@ -34,7 +34,7 @@ def confined(root: str | os.PathLike, name: str | os.PathLike, what: str) -> Pat
     return path
 
 
-def resolved_inside(root: str | os.PathLike, path: str | os.PathLike, what: str) -> Path:
+def resolved_inside(root: str | os.PathLike[str], path: str | os.PathLike[str], what: str) -> Path:
     """`path` itself (not a name under `root`), refused when it resolves outside `root`: a folder
     or file met while walking `root` that is a link to somewhere else."""
     base = Path(root).resolve()
@@ -89,7 +89,7 @@ def check_path_template(template: str, what: str, fields: Iterable[str] = TEMPLA
                 f"{what}: template {template!r} has field {shown}; only {', '.join(fields)} may appear, "
                 "without attribute or index access or a conversion"
             )
-        if not _allowed_spec(name, spec):
+        if not _allowed_spec(name, spec or ""):
             raise PathTemplateError(
                 f"{what}: template {template!r} formats {name} as {spec!r}; only an integer width of at most "
                 f"{MAX_WIDTH} digits (e.g. ':03d', ':06d') may be given"
@@ -104,16 +104,16 @@ def _allowed_spec(name: str, spec: str) -> bool:
     if name in TEXT_FIELDS:
         return False
     match = _INTEGER_SPEC.fullmatch(spec)
-    return bool(match) and int(match[1] or 0) <= MAX_WIDTH
+    return match is not None and int(match[1] or 0) <= MAX_WIDTH
 
 
-def format_path_template(template: str, what: str, **values) -> str:
+def format_path_template(template: str, what: str, **values: object) -> str:
     """`template` (checked by `check_path_template` against the fields given) filled with `values`."""
     check_path_template(template, what, values)
     return template.format(**values)
 
 
-def template_file(root: str | os.PathLike, template: str, what: str, **values) -> Path:
+def template_file(root: str | os.PathLike[str], template: str, what: str, **values: object) -> Path:
     """The file a dataset's path template names for `values`, checked (`format_path_template`) and
     confined to `root` (`confined`)."""
     return confined(root, format_path_template(template, what, **values), what)

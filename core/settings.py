@@ -60,7 +60,9 @@ class Range:
 Ranges = Mapping[str, Range]  # dotted key (fnmatch pattern, e.g. "arms.*.base_pose") -> its range
 
 
-def check_ranges(data: dict, ranges: Ranges, *, label: str, error: type[ActivescaleError] = SettingsError) -> None:
+def check_ranges(
+    data: dict[str, Any], ranges: Ranges, *, label: str, error: type[ActivescaleError] = SettingsError
+) -> None:
     """Every number in `data` (booleans aside; array elements one by one) finite and inside the range
     of the first pattern matching its dotted key; a number at a key with no range is refused too (no
     number is expected there). `label` names the file in the message."""
@@ -77,7 +79,7 @@ def check_ranges(data: dict, ranges: Ranges, *, label: str, error: type[Activesc
             _check_range(key, shown, value, ranges, label, error)
 
 
-def _check_range(key: str, shown: str, value: float, ranges: Ranges, label: str, error) -> None:
+def _check_range(key: str, shown: str, value: float, ranges: Ranges, label: str, error: type[ActivescaleError]) -> None:
     rule = next((r for pattern, r in ranges.items() if fnmatch.fnmatchcase(key, pattern)), None)
     if rule is None:
         raise error(f"{label}: {shown} = {value!r}: no number is expected here")
@@ -86,8 +88,12 @@ def _check_range(key: str, shown: str, value: float, ranges: Ranges, label: str,
 
 
 def merge(
-    base: dict, override: dict, whole: tuple[str, ...] = (), open_tables: tuple[str, ...] = (), _path: str = ""
-) -> dict:
+    base: dict[str, Any],
+    override: dict[str, Any],
+    whole: tuple[str, ...] = (),
+    open_tables: tuple[str, ...] = (),
+    _path: str = "",
+) -> dict[str, Any]:
     """`override` merged over `base` by the rule above (`whole`: dotted patterns of replaced tables).
 
     The shipped file is the schema: a user key must exist there (except inside the `open_tables`
@@ -142,7 +148,9 @@ def _check_type(path: str, value: Any, shipped: Any) -> None:
     raise SettingsError(f"{path} = {shown(value)}: expected {expected} (the shipped value is {shipped!r})")
 
 
-def read_toml(path: str | Path, error: type[ActivescaleError] = SettingsError, what: str = "settings file") -> dict:
+def read_toml(
+    path: str | Path, error: type[ActivescaleError] = SettingsError, what: str = "settings file"
+) -> dict[str, Any]:
     """A TOML file as a dict; a missing, unreadable or invalid file raises `error` naming it."""
     path = Path(path)
     try:
@@ -182,7 +190,7 @@ def load_settings(
     ranges: Ranges | None = None,
     error: type[ActivescaleError] = SettingsError,
     what: str = "settings file",
-) -> tuple[dict, str]:
+) -> tuple[dict[str, Any], str]:
     """The shipped defaults with the user file merged over them, and the label of what was read
     ("default", or the user file's path) for messages and provenance. A wrong key, type or (where
     `ranges` is given) range raises `error` naming the file, the key, the value and what was expected."""

@@ -30,16 +30,21 @@ import re
 import shutil
 import tempfile
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path, PurePosixPath
-from typing import IO
+from typing import IO, TYPE_CHECKING, Any, TypeVar
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+if TYPE_CHECKING:
+    import pyarrow.fs as pafs
+    from fsspec import AbstractFileSystem
+
 from core.errors import ActivescaleError
 
+_T = TypeVar("_T")
 _URI = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
 LOCAL_PROTOCOLS = ("file", "local")
 PROCESS_LOCAL_PROTOCOLS = ("memory",)  # filesystems that exist in one process only
@@ -53,7 +58,7 @@ class StorageFileNotFoundError(StorageError, FileNotFoundError):
     """A file or folder that does not exist."""
 
 
-def is_uri(where: str | os.PathLike) -> bool:
+def is_uri(where: str | os.PathLike[str]) -> bool:
     """True for `scheme://…` and chained fsspec URLs (`a::b://…`); False for plain paths."""
     return isinstance(where, str) and (bool(_URI.match(where)) or "::" in where)
 
@@ -70,23 +75,23 @@ def _missing_package(protocol: str) -> str | None:
     entry = known_implementations.get(protocol)
     if not entry:
         return None
-    return entry["class"].split(".", 1)[0]
+    return str(entry["class"]).split(".", 1)[0]
 
 
 class Storage:
     """Files under one root, addressed by relative POSIX paths. Build one with `Storage.at`."""
 
-    def __init__(self, uri: str, fs, root: str, local_root: Path | None = None) -> None:
+    def __init__(self, uri: str, fs: AbstractFileSystem, root: str, local_root: Path | None = None) -> None:
         self.uri = uri  # what the user gave, for messages
         self.fs = fs  # an fsspec filesystem (LocalFileSystem for local roots)
         self.root = root  # the root as a path of `fs` (no protocol)
         self._local_root = local_root
-        self._arrow_fs = None
+        self._arrow_fs: pafs.FileSystem | None = None
 
     # -- construction ------------------------------------------------------------------------------
 
     @classmethod
-    def at(cls, where: str | os.PathLike | Storage) -> Storage:
+    def at(cls, where: str | os.PathLike[str] | Storage) -> Storage:
         """A local path, `file://` URI or any fsspec URI → Storage; raises `StorageError`."""
         if isinstance(where, Storage):
             return where
@@ -134,7 +139,7 @@ class Storage:
     def location(self) -> str:
         """What re-opens this storage in another process (`Storage.at(location)`): the absolute folder
         when local (a worker's working folder may differ), else the URI."""
-        return str(self._local_root.absolute()) if self.is_local else self.uri
+        return str(self.local_root.absolute()) if self.is_local else self.uri
 
     @property
     def process_local(self) -> bool:
@@ -150,7 +155,7 @@ class Storage:
         return self._local_root
 
     @property
-    def arrow_fs(self):
+    def arrow_fs(self) -> pafs.FileSystem:
         """A pyarrow filesystem for `arrow_path(rel)` (native for local roots, fsspec-backed otherwise)."""
         if self._arrow_fs is None:
             import pyarrow.fs as pafs
@@ -165,7 +170,7 @@ class Storage:
         """The full location of `rel`, for messages (a local path, or the URI with `/rel`)."""
         rel = self._rel(rel)
         if self.is_local:
-            return str(self._local_root / rel) if rel else str(self._local_root)
+            return str(self.local_root / rel) if rel else str(self.local_root)
         return f"{self.uri.rstrip('/')}/{rel}" if rel else self.uri
 
     def __repr__(self) -> str:
@@ -176,7 +181,7 @@ class Storage:
 
     # -- paths -------------------------------------------------------------------------------------
 
-    def _rel(self, rel: str | os.PathLike) -> str:
+    def _rel(self, rel: str | os.PathLike[str]) -> str:
         text = str(rel).replace("\\", "/")
         parts = [p for p in PurePosixPath(text).parts if p not in ("", ".")]
         if text.startswith("/") or ".." in parts:
@@ -185,7 +190,7 @@ class Storage:
 
     def _local(self, rel: str) -> Path:
         rel = self._rel(rel)
-        return self._local_root / rel if rel else self._local_root
+        return self.local_root / rel if rel else self.local_root
 
     def _p(self, rel: str) -> str:
         rel = self._rel(rel)
@@ -198,31 +203,26 @@ class Storage:
 
     # -- reading -----------------------------------------------------------------------------------
 
-    def exists(self, rel: str) -> bool:
+    def _ask(self, rel: str, doing: str, local: Callable[[Path], _T], remote: Callable[[str], _T]) -> _T:
+        """`local(path)` or `remote(fs path)` of `rel`; whatever either raises becomes a `StorageError`
+        naming `rel` and what was being done."""
         try:
-            return self._local(rel).exists() if self.is_local else bool(self.fs.exists(self._p(rel)))
+            return local(self._local(rel)) if self.is_local else remote(self._p(rel))
         except StorageError:
             raise
         except Exception as exc:
-            raise self._error(rel, "check whether it exists", exc) from exc
+            raise self._error(rel, doing, exc) from exc
+
+    def exists(self, rel: str) -> bool:
+        return self._ask(rel, "check whether it exists", Path.exists, lambda p: bool(self.fs.exists(p)))
 
     def isdir(self, rel: str) -> bool:
-        try:
-            return self._local(rel).is_dir() if self.is_local else bool(self.fs.isdir(self._p(rel)))
-        except StorageError:
-            raise
-        except Exception as exc:
-            raise self._error(rel, "check whether it is a folder", exc) from exc
+        return self._ask(rel, "check whether it is a folder", Path.is_dir, lambda p: bool(self.fs.isdir(p)))
 
     def size(self, rel: str) -> int:
-        try:
-            return self._local(rel).stat().st_size if self.is_local else int(self.fs.size(self._p(rel)))
-        except StorageError:
-            raise
-        except Exception as exc:
-            raise self._error(rel, "read its size", exc) from exc
+        return self._ask(rel, "read its size", lambda p: p.stat().st_size, lambda p: int(self.fs.size(p)))
 
-    def open(self, rel: str, mode: str = "rb") -> IO:
+    def open(self, rel: str, mode: str = "rb") -> IO[Any]:
         """An open file. Writing through it is NOT atomic: prefer `write_*` / `put_file` / `staged_dir`."""
         try:
             if self.is_local:
@@ -230,7 +230,8 @@ class Storage:
                 if any(c in mode for c in "wax"):
                     path.parent.mkdir(parents=True, exist_ok=True)
                 return open(path, mode)
-            return self.fs.open(self._p(rel), mode)
+            opened: IO[Any] = self.fs.open(self._p(rel), mode)
+            return opened
         except StorageError:
             raise
         except Exception as exc:
@@ -239,14 +240,15 @@ class Storage:
     def read_bytes(self, rel: str) -> bytes:
         with self.open(rel, "rb") as f:
             try:
-                return f.read()
+                data: bytes = f.read()
+                return data
             except Exception as exc:
                 raise self._error(rel, "read", exc) from exc
 
     def read_text(self, rel: str, encoding: str = "utf-8") -> str:
         return self.read_bytes(rel).decode(encoding)
 
-    def read_table(self, rel: str, **kwargs) -> pa.Table:
+    def read_table(self, rel: str, **kwargs: Any) -> pa.Table:
         """A parquet file (`pq.read_table` keyword arguments: columns, schema, filters, …)."""
         try:
             if self.is_local:
@@ -273,7 +275,7 @@ class Storage:
         pattern = self._rel(pattern)
         try:
             if self.is_local:
-                found = [p.relative_to(self._local_root).as_posix() for p in self._local_root.glob(pattern)]
+                found = [p.relative_to(self.local_root).as_posix() for p in self.local_root.glob(pattern)]
             else:
                 prefix = self.root.rstrip("/") + "/"
                 found = [p[len(prefix) :] if p.startswith(prefix) else p for p in self.fs.glob(prefix + pattern)]
@@ -302,7 +304,7 @@ class Storage:
             raise self._error(rel, "list the folder", exc) from exc
         return sorted(n for n in names if n and not n.startswith("."))
 
-    def download(self, rel: str, dest: str | os.PathLike) -> Path:
+    def download(self, rel: str, dest: str | os.PathLike[str]) -> Path:
         """Copy `rel` to the local file `dest` (which is overwritten)."""
         dest = Path(dest)
         try:
@@ -342,7 +344,7 @@ class Storage:
         except Exception as exc:
             raise self._error(rel, "create the folder", exc) from exc
 
-    def _atomic(self, rel: str, write, doing: str) -> None:
+    def _atomic(self, rel: str, write: Callable[[Any], None], doing: str) -> None:
         """Run `write(target)` on a temporary sibling (a local Path, or an open binary file for other
         filesystems), then move it to `rel`."""
         if not self._rel(rel):
@@ -363,14 +365,14 @@ class Storage:
             return
         final = self._p(rel)
         parent, name = final.rsplit("/", 1)
-        tmp = f"{parent}/{_tmp_name(name)}"
+        tmp_key = f"{parent}/{_tmp_name(name)}"
         try:
             self.fs.makedirs(parent, exist_ok=True)
-            with self.fs.open(tmp, "wb") as f:
+            with self.fs.open(tmp_key, "wb") as f:
                 write(f)
-            self.fs.mv(tmp, final)
+            self.fs.mv(tmp_key, final)
         except BaseException as exc:
-            self._discard(tmp)
+            self._discard(tmp_key)
             if isinstance(exc, OSError) and not isinstance(exc, StorageError):
                 raise self._error(rel, doing, exc) from exc
             raise
@@ -382,16 +384,16 @@ class Storage:
         except Exception:
             pass
 
-    def write_table(self, table: pa.Table, rel: str, **kwargs) -> None:
+    def write_table(self, table: pa.Table, rel: str, **kwargs: Any) -> None:
         """Write a parquet file atomically (`pq.write_table` keyword arguments)."""
 
-        def write(target):
+        def write(target: Any) -> None:
             pq.write_table(table, target, **kwargs)
 
         self._atomic(rel, write, "write the parquet file")
 
     def write_bytes(self, data: bytes, rel: str) -> None:
-        def write(target):
+        def write(target: Any) -> None:  # a local Path, or an open file of the filesystem
             if isinstance(target, Path):
                 target.write_bytes(data)
             else:
@@ -402,13 +404,13 @@ class Storage:
     def write_text(self, text: str, rel: str, encoding: str = "utf-8") -> None:
         self.write_bytes(text.encode(encoding), rel)
 
-    def put_file(self, local: str | os.PathLike, rel: str, *, link: bool = True) -> None:
+    def put_file(self, local: str | os.PathLike[str], rel: str, *, link: bool = True) -> None:
         """Place the local file at `rel` atomically: a hard link when `link` and the root is local on the
         same filesystem (no bytes copied), else a copy / upload."""
         local = Path(local)
         if self.is_local:
 
-            def write(tmp: Path):
+            def write(tmp: Path) -> None:
                 if link:
                     try:
                         os.link(local, tmp)
@@ -440,10 +442,10 @@ class Storage:
                 else:
                     path.unlink()
             else:
-                path = self._p(rel)
-                if not self.fs.exists(path):
+                key = self._p(rel)
+                if not self.fs.exists(key):
                     raise FileNotFoundError(2, "no such file or folder")
-                self.fs.rm(path, recursive=recursive)
+                self.fs.rm(key, recursive=recursive)
         except FileNotFoundError as exc:
             if not missing_ok:
                 raise self._error(rel, "delete", exc) from exc

@@ -8,6 +8,7 @@ characters become visible escapes (`\\x1b`), the rest of the text is kept as it 
 import logging
 import re
 import sys
+from typing import TextIO
 
 # C0 controls, DEL and the C1 block (0x80-0x9f: CSI, OSC... on terminals that read them).
 _CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
@@ -34,7 +35,7 @@ class PrintableFormatter(logging.Formatter):
         return "\n".join(printable(line) for line in super().format(record).split("\n"))
 
 
-class _StderrHandler(logging.StreamHandler):
+class _StderrHandler(logging.StreamHandler[TextIO]):
     """Writes to whatever `sys.stderr` is when a record comes (as logging's own last-resort handler)."""
 
     def __init__(self, fmt: str) -> None:
@@ -42,11 +43,11 @@ class _StderrHandler(logging.StreamHandler):
         self.setFormatter(PrintableFormatter(fmt))
 
     @property
-    def stream(self):
+    def stream(self) -> TextIO:  # the stderr of now, not of when the handler was made
         return sys.stderr
 
     @stream.setter
-    def stream(self, _value) -> None:
+    def stream(self, _value: TextIO) -> None:
         pass
 
 

@@ -8,18 +8,23 @@ JPEG decode), so decoding runs on the camera's own thread and the queue holds co
 `append_stream_copy` concatenates mp4 files without re-encoding.
 """
 
+import functools
 import logging
 import os
 import queue
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
+from typing import IO, Any
 
 import av
 import cv2
 import numpy as np
+from av.video.codeccontext import VideoCodecContext
+from av.video.stream import VideoStream
+from numpy.typing import NDArray
 
 from core.errors import ActivescaleError
 
@@ -123,11 +128,14 @@ class JpegDecoder:
     orientation is not applied (camera drivers do not write it)."""
 
     def __init__(self) -> None:
-        self._decoder = av.CodecContext.create("mjpeg", "r")
+        decoder = av.CodecContext.create("mjpeg", "r")
+        if not isinstance(decoder, VideoCodecContext):  # PyAV's stubs cannot tell from the name
+            raise VideoError("PyAV's mjpeg codec is not a video decoder")
+        self._decoder = decoder
         self._decoder.thread_type = "NONE"
         self._decoder.thread_count = 1
 
-    def decode(self, data) -> av.VideoFrame | None:
+    def decode(self, data: bytes | bytearray | memoryview) -> av.VideoFrame | None:
         try:
             frames = self._decoder.decode(av.Packet(bytes(data)))
         except av.FFmpegError:
@@ -145,7 +153,7 @@ class JpegDecoder:
         return out
 
 
-def _plane(plane, height: int, width: int) -> np.ndarray:
+def _plane(plane: av.video.plane.VideoPlane, height: int, width: int) -> NDArray[np.uint8]:
     """A writable [height, width] view of a frame plane (rows padded to `line_size`)."""
     return np.frombuffer(plane, np.uint8).reshape(height, plane.line_size)[:, :width]
 
@@ -200,9 +208,12 @@ class StreamEncoder:
             options["svtav1-params"] = ":".join([*params, f"lp={max(1, int(threads))}"])
         try:
             self._container = av.open(str(self.path), "w")
-            self._stream = self._container.add_stream(codec.encoder, rate=fps, options=options)
+            stream = self._container.add_stream(codec.encoder, rate=fps, options=options)
         except (av.FFmpegError, ValueError) as exc:
             raise VideoError(f"{self.path}: cannot open encoder {codec.encoder}: {exc}") from exc
+        if not isinstance(stream, VideoStream):
+            raise VideoError(f"{self.path}: {codec.encoder} is not a video encoder")
+        self._stream = stream
         self._stream.width = width
         self._stream.height = height
         self._stream.pix_fmt = codec.pix_fmt
@@ -214,27 +225,29 @@ class StreamEncoder:
         self._time_base = Fraction(1, fps)
         self._stream.time_base = self._time_base
         self._size = (height, width)
-        self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
+        self._queue: queue.Queue[Any] = queue.Queue(maxsize=queue_size)  # (image or maker, pix_fmt, repeat), or _STOP
         self._error: BaseException | None = None
         self._producer_error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name=f"encode-{self.path.name}", daemon=True)
         self._thread.start()
 
-    def write(self, image: np.ndarray, pix_fmt: str = "rgb24") -> None:
+    def write(self, image: NDArray[Any] | av.VideoFrame, pix_fmt: str = "rgb24") -> None:
         """Queue one HxWx3 uint8 image (`rgb24` or `bgr24`); blocks while the encoder is behind."""
         self._raise_pending()
         self._check_size(image)
         self._queue.put((image, pix_fmt, 1))
         self.frames_written += 1
 
-    def write_deferred(self, make_frame: Callable[[], tuple[np.ndarray, str]], repeat: int = 1) -> None:
+    def write_deferred(
+        self, make_frame: Callable[[], tuple[NDArray[Any] | av.VideoFrame, str]], repeat: int = 1
+    ) -> None:
         """Queue `make_frame()` (returning image and pix_fmt) to run on the encoder thread, its result
         encoded `repeat` times. An exception it raises is re-raised unchanged by the next call."""
         self._raise_pending()
         self._queue.put((make_frame, None, repeat))
         self.frames_written += repeat
 
-    def _check_size(self, image) -> None:
+    def _check_size(self, image: NDArray[Any] | av.VideoFrame) -> None:
         size = (image.height, image.width) if isinstance(image, av.VideoFrame) else image.shape[:2]
         if size != self._size:
             raise VideoError(
@@ -281,13 +294,14 @@ class StreamEncoder:
             except BaseException as exc:
                 self._error = exc
 
-    def _frame_of(self, image, pix_fmt: str) -> av.VideoFrame:
+    def _frame_of(self, image: Any, pix_fmt: str) -> av.VideoFrame:
         """The frame the encoder is given. RGB/BGR → yuv420p goes through OpenCV: 0.33 ms per 640×480
         frame against 0.75 ms in swscale, which the encoder would otherwise run (same BT.601 limited
         range; values within 2 levels of swscale's). `pix_fmt="frame"`: `image` is a ready
         `av.VideoFrame` in the stream's format (e.g. from `JpegDecoder`)."""
         if pix_fmt == "frame":
-            return image
+            frame: av.VideoFrame = image
+            return frame
         if (
             self._yuv420_from is not None
             and pix_fmt in self._yuv420_from
@@ -323,6 +337,26 @@ class StreamEncoder:
             pass
 
 
+def _time_base(stream: av.stream.Stream, where: object) -> Fraction:
+    """A stream's time base (PyAV types it optional; a demuxed mp4 stream always has one)."""
+    if stream.time_base is None:
+        raise VideoError(f"{where}: the video stream has no time base")
+    return Fraction(stream.time_base)
+
+
+def _packet_pts(packets: list[av.Packet], where: object) -> list[int]:
+    """The packets' presentation timestamps (PyAV types them optional; an mp4's packets carry one)."""
+    pts = [p.pts for p in packets]
+    if any(t is None for t in pts):
+        raise VideoError(f"{where}: a video packet without a timestamp (pts)")
+    return [t for t in pts if t is not None]
+
+
+def _rgb24(frame: av.VideoFrame) -> tuple[NDArray[np.uint8], str]:
+    """A decoded frame as RGB, for `StreamEncoder.write_deferred` (run on the encoder's thread)."""
+    return np.asarray(frame.to_ndarray(format="rgb24"), dtype=np.uint8), "rgb24"
+
+
 def reencode(
     source: Path, dest: Path, fps: int, codec: VideoCodec, *, step: int = 1, queue_size: int = 8, threads: bool = False
 ) -> int:
@@ -343,7 +377,7 @@ def reencode(
                 if encoder is None:
                     encoder = StreamEncoder(dest, frame.width, frame.height, fps, codec, queue_size=queue_size)
                 # RGB conversion runs on the encoder's thread; the queue holds at most a few frames.
-                encoder.write_deferred(lambda f=frame: (f.to_ndarray(format="rgb24"), "rgb24"))
+                encoder.write_deferred(functools.partial(_rgb24, frame))
                 written += 1
         if encoder is not None:
             encoder.close()
@@ -365,20 +399,22 @@ class VideoInfo:
     duration_s: float
 
 
-def probe(path, count_frames: bool = False) -> VideoInfo:
+def probe(path: str | os.PathLike[str] | IO[bytes], count_frames: bool = False) -> VideoInfo:
     """Stream facts of the first video stream of a file (path or readable binary file object);
     `count_frames` demuxes every packet to count them."""
     target = str(path) if isinstance(path, (str, os.PathLike)) else path
     try:
-        with av.open(target) as container:
+        with av.open(target, "r") as container:
             stream = container.streams.video[0]
             ctx = stream.codec_context
             frames = stream.frames
             if count_frames or not frames:
                 frames = sum(1 for p in container.demux(stream) if p.size)
             rate = stream.average_rate or stream.base_rate or 0
-            duration = float(stream.duration * stream.time_base) if stream.duration else frames / float(rate or 1)
-            return VideoInfo(
+            duration = (
+                float(stream.duration * _time_base(stream, path)) if stream.duration else frames / float(rate or 1)
+            )
+            info = VideoInfo(
                 codec=ctx.codec.canonical_name,
                 width=ctx.width,
                 height=ctx.height,
@@ -390,6 +426,7 @@ def probe(path, count_frames: bool = False) -> VideoInfo:
     except (av.FFmpegError, IndexError) as exc:
         name = path if isinstance(path, (str, os.PathLike)) else getattr(path, "name", "video")
         raise VideoError(f"{name}: not a readable video: {exc}") from exc
+    return info
 
 
 class StreamCopyWriter:
@@ -404,8 +441,8 @@ class StreamCopyWriter:
         self.fps = fps
         self.frames = 0
         self._container = av.open(str(self.path), "w", options={"movflags": "faststart"})
-        self._stream = None
-        self._signature: tuple | None = None
+        self._stream: VideoStream | None = None
+        self._signature: tuple[str, int, int, str | None] | None = None
         self._time_base = Fraction(1, fps)  # packets are rebased from this on mux
 
     def append(self, source: Path) -> tuple[float, float]:
@@ -421,21 +458,23 @@ class StreamCopyWriter:
                 self._signature = signature
             elif signature != self._signature:
                 raise VideoError(f"{source}: stream {signature} differs from {self._signature} already in {self.path}")
+            out_stream = self._stream
             packets = [p for p in inp.demux(in_stream) if p.size]
             if not packets:
                 raise VideoError(f"{source}: no video packets")
             # Input pts → frame number (one frame per 1/fps tick), in integers: ticks · tb · fps, rounded.
-            ticks_per_frame = Fraction(in_stream.time_base) * self.fps
+            ticks_per_frame = _time_base(in_stream, source) * self.fps
             num, den = ticks_per_frame.numerator, ticks_per_frame.denominator
-            first_pts = min(p.pts for p in packets)
-            for p in packets:
-                index = ((p.pts - first_pts) * num * 2 + den) // (2 * den)
+            pts = _packet_pts(packets, source)
+            first_pts = min(pts)
+            for p, t in zip(packets, pts):
+                index = ((t - first_pts) * num * 2 + den) // (2 * den)
                 dts_index = ((p.dts - first_pts) * num * 2 + den) // (2 * den) if p.dts is not None else index
                 p.pts = start + index
                 p.dts = start + dts_index
                 p.duration = 1
                 p.time_base = self._time_base
-                p.stream = self._stream
+                p.stream = out_stream
                 self._container.mux(p)
             self.frames += len(packets)
         return start / self.fps, self.frames / self.fps
@@ -447,7 +486,9 @@ class StreamCopyWriter:
         self._container.close()
 
 
-def sample_frames(path, frame_indices, fps: int, width: int) -> list[np.ndarray]:
+def sample_frames(
+    path: str | os.PathLike[str], frame_indices: Iterable[int], fps: int, width: int
+) -> list[NDArray[np.uint8]]:
     """RGB frames scaled to `width` for statistics: the keyframe at or before each index.
 
     Taking the keyframe the seek lands on, rather than decoding forward to the exact index, makes one
@@ -459,24 +500,24 @@ def sample_frames(path, frame_indices, fps: int, width: int) -> list[np.ndarray]
         # A few scattered frames: one decoder thread costs a third of the CPU of a threaded one.
         stream.thread_type = "NONE"
         stream.codec_context.thread_count = 1
-        tb = stream.time_base
+        tb = _time_base(stream, path)
         for k in frame_indices:
             container.seek(int(float(k) / fps / tb), stream=stream, backward=True, any_frame=False)
             frame = next(container.decode(stream), None)
             if frame is not None:
                 h = max(1, round(frame.height * width / frame.width))
-                out.append(frame.to_ndarray(format="rgb24", width=width, height=h))
+                out.append(np.asarray(frame.to_ndarray(format="rgb24", width=width, height=h), dtype=np.uint8))
     return out
 
 
-def frame_grid_pts(path, fps: int) -> tuple[int, bool]:
+def frame_grid_pts(path: str | os.PathLike[str], fps: int) -> tuple[int, bool]:
     """(frame count, whether frame k sits at k/fps from 0 within one time-base tick) — a demux, no
     decode. On the grid, LeRobot's `from_timestamp = 0` addresses frame k at k/fps, so the file can be
     placed in an export as it is."""
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
         pts = np.array([p.pts for p in container.demux(stream) if p.size and p.pts is not None], dtype=np.int64)
-        tb = Fraction(stream.time_base)
+        tb = _time_base(stream, path)
     pts.sort()
     # frame k's pts in the stream's time base: k / fps / tb, rounded (integers: k·den / (fps·num))
     k = np.arange(len(pts), dtype=np.int64)
@@ -484,7 +525,7 @@ def frame_grid_pts(path, fps: int) -> tuple[int, bool]:
     return len(pts), bool(np.all(np.abs(pts - expected) <= 1))
 
 
-def media_facts(path, frames: int, fps: int) -> dict:
+def media_facts(path: str | os.PathLike[str], frames: int, fps: int) -> dict[str, Any]:
     """What export needs to know of a workspace mp4, measured once when it enters the workspace:
     its demuxed frame count, whether it can be linked into a shard as it is (`frames` packets on the
     k/fps grid), its size (so a changed file is noticed), and the pixel histogram of the sampled

@@ -17,9 +17,10 @@ import re
 import time
 import uuid
 from collections import Counter
-from collections.abc import Iterable, Mapping
-from contextlib import contextmanager
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
+from typing import Any, TextIO
 
 import numpy as np
 import pyarrow as pa
@@ -38,6 +39,8 @@ PENDING_REL = "catalog/pending"
 _INPUT_KEY = b"activescale.input_path"
 _ID_PART = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,199}$")
 NATIVE_ID_MAX = 200  # the longest part after "<source>/"
+# What `Workspace._merge` returns: (episodes, failure rows, episodes changed, failures changed, journal entries applied)
+Merged = tuple[pa.Table, list[dict[str, Any]], bool, bool, list[str]]
 _UNSAFE_RUN = re.compile(r"[^A-Za-z0-9._-]+")
 
 
@@ -79,7 +82,7 @@ def _held_by(held_path: str, members: list[int], paths: list[Path]) -> int | Non
 
 
 def unique_native_ids(
-    paths: Iterable[Path], label=lambda p: p.name, held: Mapping[str, str] | None = None
+    paths: Iterable[Path], label: Callable[[Path], str] = lambda p: p.name, held: Mapping[str, str] | None = None
 ) -> dict[Path, str]:
     """One native id per path, never shared, from `label(path)` made safe with `safe_native_id`.
 
@@ -129,7 +132,7 @@ def _shared(names: list[str]) -> dict[str, list[int]]:
     return shared
 
 
-def _separable(members: list[int], raws: list[str], folders: list[tuple], depth: list[int]) -> list[int]:
+def _separable(members: list[int], raws: list[str], folders: list[tuple[str, ...]], depth: list[int]) -> list[int]:
     """Of paths sharing an id, those that one more parent folder's name could tell apart: equal
     labels in different folders. Names equal only once made safe, or in one folder, never are."""
     same_raw: dict[str, list[int]] = {}
@@ -150,12 +153,12 @@ def _folder_names(path: Path) -> tuple[str, ...]:
     return parts[1:] if path.anchor else parts
 
 
-def workspace_location(where: str | os.PathLike | None) -> str | os.PathLike:
+def workspace_location(where: str | os.PathLike[str] | None) -> str | os.PathLike[str]:
     """What `--workspace` gave, else $ACTIVESCALE_WORKSPACE, else ./workspace (a path or a URI)."""
     return where or os.environ.get("ACTIVESCALE_WORKSPACE") or DEFAULT_WORKSPACE
 
 
-def workspace_root(path: str | os.PathLike | None) -> Path:
+def workspace_root(path: str | os.PathLike[str] | None) -> Path:
     """The local folder of a workspace given as a path (URIs: use `Workspace(...).storage`)."""
     where = workspace_location(path)
     if is_uri(where):
@@ -163,7 +166,7 @@ def workspace_root(path: str | os.PathLike | None) -> Path:
     return Path(where)
 
 
-def _check_local_root(root: Path, given) -> None:
+def _check_local_root(root: Path, given: object) -> None:
     """A local workspace is a folder, or a path where one can be made: not a file, nor under one."""
     origin = "" if given or not os.environ.get("ACTIVESCALE_WORKSPACE") else " (from $ACTIVESCALE_WORKSPACE)"
     for path in (root, *root.parents):
@@ -177,7 +180,7 @@ def _check_local_root(root: Path, given) -> None:
 # Local-path helpers (kept for callers that write local files); workspace code uses `Storage`.
 
 
-def _upserted(catalog: pa.Table, upserts: dict[str, dict], columns: list[str] | None) -> pa.Table:
+def _upserted(catalog: pa.Table, upserts: dict[str, dict[str, Any]], columns: list[str] | None) -> pa.Table:
     """`catalog` (sorted by episode id) with `upserts` put in their places, as slices of the table read
     (no copy of it: a catalog of 100,000 episodes is ≈1.5 GB in memory) interleaved with the new rows."""
     new_ids = sorted(upserts)
@@ -188,8 +191,8 @@ def _upserted(catalog: pa.Table, upserts: dict[str, dict], columns: list[str] | 
         kept = catalog.filter(pc.invert(pc.is_in(catalog.column("episode_id"), pa.array(new_ids))))
         return pa.concat_tables([kept, added]).sort_by("episode_id")
     pieces, start = [], 0
-    positions = np.searchsorted(ids, np.asarray(new_ids, dtype=object), side="left") if len(ids) else []
-    for k, (new_id, at) in enumerate(zip(new_ids, positions if len(ids) else [0] * len(new_ids))):
+    positions = np.searchsorted(ids, np.asarray(new_ids, dtype=object), side="left") if len(ids) else [0] * len(new_ids)
+    for k, (new_id, at) in enumerate(zip(new_ids, positions)):
         at = int(at)
         pieces.append(catalog.slice(start, at - start))
         pieces.append(added.slice(k, 1))
@@ -219,7 +222,7 @@ def atomic_write_text(text: str, path: Path) -> None:
 
 
 @contextmanager
-def staged_dir(final: Path):
+def staged_dir(final: Path) -> Iterator[Path]:
     """Yield a temporary sibling folder; on success it replaces `final` whole, on error it vanishes."""
     with local_staged_dir(Path(final)) as tmp:
         yield tmp
@@ -234,8 +237,8 @@ class Workspace:
     the same workspace in another process (jobs carry it).
     """
 
-    def __init__(self, root: str | os.PathLike | Storage | None = None) -> None:
-        where = workspace_location(root)
+    def __init__(self, root: str | os.PathLike[str] | Storage | None = None) -> None:
+        where = root if isinstance(root, Storage) else workspace_location(root)
         try:
             self.storage = Storage.at(where)
         except StorageError as exc:
@@ -300,17 +303,17 @@ class Workspace:
     def exists(self, relpath: str) -> bool:
         return self.storage.exists(relpath)
 
-    def read_table(self, relpath: str, **kwargs) -> pa.Table:
+    def read_table(self, relpath: str, **kwargs: Any) -> pa.Table:
         return self.storage.read_table(relpath, **kwargs)
 
-    def write_table(self, table: pa.Table, relpath: str, **kwargs) -> None:
+    def write_table(self, table: pa.Table, relpath: str, **kwargs: Any) -> None:
         self.storage.write_table(table, relpath, **kwargs)
 
-    def local_path(self, relpath: str):
+    def local_path(self, relpath: str) -> AbstractContextManager[Path]:
         """Context manager: a local file with `relpath`'s bytes (the file itself when local)."""
         return self.storage.local_path(relpath)
 
-    def staged_dir(self, relpath: str):
+    def staged_dir(self, relpath: str) -> AbstractContextManager[Path]:
         """Context manager: a local folder that replaces the folder `relpath` whole on success."""
         return self.storage.staged_dir(relpath)
 
@@ -334,7 +337,7 @@ class Workspace:
         except (pa.ArrowException, OSError) as exc:
             raise WorkspaceError(f"{self.join(relpath)}: unreadable catalog: {exc}") from exc
 
-    def _pending(self) -> list[tuple[str, str, dict, str]]:
+    def _pending(self) -> list[tuple[str, str, dict[str, Any], str]]:
         """Journal entries not compacted yet, oldest first: (relpath, kind, row, input path)."""
         entries = []
         for rel in self.storage.glob(f"{PENDING_REL}/*.parquet"):
@@ -357,7 +360,7 @@ class Workspace:
         return entries
 
     @contextmanager
-    def _catalog_lock(self, exclusive: bool):
+    def _catalog_lock(self, exclusive: bool) -> Iterator[None]:
         """Compactions exclude each other and readers (an advisory lock on catalog/.lock), so two
         ingests into one local workspace never lose a row or read an entry another one is deleting.
         A workspace on an object store has no lock: run one ingest at a time there."""
@@ -383,7 +386,7 @@ class Workspace:
         with self._catalog_lock(exclusive=True):
             pass
 
-    def _open_lock(self, path: Path, exclusive: bool):
+    def _open_lock(self, path: Path, exclusive: bool) -> TextIO | None:
         """The lock file, opened for appending (created if need be). A writer that cannot open it gets a
         `WorkspaceError`; a reader opens an existing one read-only (a shared lock needs no write access)
         or, where there is none and none can be made, reads without a lock: this process cannot be
@@ -399,7 +402,7 @@ class Workspace:
         except OSError:
             return None
 
-    def _merged(self, **changes):
+    def _merged(self, **changes: Any) -> Merged:
         with self._catalog_lock(exclusive=False):
             return self._merge(**changes)
 
@@ -410,11 +413,11 @@ class Workspace:
     def _merge(
         self,
         *,
-        rows: Iterable[dict] = (),
-        failed: Iterable[dict] = (),
+        rows: Iterable[dict[str, Any]] = (),
+        failed: Iterable[dict[str, Any]] = (),
         succeeded_inputs: Iterable[str] = (),
         columns: list[str] | None = None,
-    ):
+    ) -> Merged:
         """The catalog with the journal applied, then `succeeded_inputs` (their failures forgotten), then
         `rows` (upserted) and `failed` (recorded). Returns (episodes table, failure rows, episodes_changed,
         failures_changed, pending relpaths). Every step is "set or delete by key" (episode id; a failure's
@@ -423,7 +426,7 @@ class Workspace:
         The episodes stay an Arrow table (sorted by id): only the few journal and upserted rows become
         Python objects, so a catalog of 100,000 episodes is merged without building 100,000 dicts."""
         catalog = self._read_catalog(EPISODES_REL, schemas.EPISODE, columns)
-        failures: dict[str, list[dict]] = {}  # by input path
+        failures: dict[str, list[dict[str, Any]]] = {}  # by input path
         for f in self._read_catalog(FAILURES_REL, schemas.FAILURE).to_pylist():
             failures.setdefault(f["input_path"], []).append(f)
         failures_changed = False
@@ -432,12 +435,12 @@ class Workspace:
             nonlocal failures_changed
             failures_changed |= failures.pop(input_path, None) is not None
 
-        def fail(row: dict) -> None:
+        def fail(row: dict[str, Any]) -> None:
             nonlocal failures_changed
             failures[row["input_path"]] = [row]
             failures_changed = True
 
-        upserts: dict[str, dict] = {}
+        upserts: dict[str, dict[str, Any]] = {}
         pending = self._pending()
         for _, kind, row, input_path in pending:
             if kind == "episode":
@@ -475,7 +478,11 @@ class Workspace:
         return dict(zip(table.column("episode_id").to_pylist(), table.column("content_hash").to_pylist()))
 
     def compact(
-        self, *, rows: Iterable[dict] = (), failed: Iterable[dict] = (), succeeded_inputs: Iterable[str] = ()
+        self,
+        *,
+        rows: Iterable[dict[str, Any]] = (),
+        failed: Iterable[dict[str, Any]] = (),
+        succeeded_inputs: Iterable[str] = (),
     ) -> None:
         """Merge the journal (and the given changes) into episodes.parquet / failures.parquet, then delete
         the journal entries merged. Tables are written before entries are deleted; a crash in between
@@ -492,13 +499,13 @@ class Workspace:
             for rel in pending:
                 self.storage.remove(rel)
 
-    def upsert_episodes(self, rows: Iterable[dict]) -> None:
+    def upsert_episodes(self, rows: Iterable[dict[str, Any]]) -> None:
         """Add or replace catalog rows by episode id (kept sorted by id)."""
         rows = list(rows)
         if rows:
             self.compact(rows=rows)
 
-    def update_failures(self, failed: Iterable[dict], succeeded_inputs: Iterable[str]) -> None:
+    def update_failures(self, failed: Iterable[dict[str, Any]], succeeded_inputs: Iterable[str]) -> None:
         """Record new failures; forget old ones for inputs that now failed again or succeeded."""
         failed, succeeded_inputs = list(failed), list(succeeded_inputs)
         if failed or succeeded_inputs:
@@ -527,12 +534,12 @@ class CatalogJournal:
         self.workspace.storage.write_table(table, rel)
         self.written += 1
 
-    def episode(self, row: dict, input_path: str) -> None:
+    def episode(self, row: dict[str, Any], input_path: str) -> None:
         """An ingested episode (its files are complete): its catalog row; forgets failures of `input_path`."""
         table = pa.Table.from_pylist([row], schema=schemas.EPISODE)
         self._write("episode", table.replace_schema_metadata({_INPUT_KEY: input_path.encode()}))
 
-    def failure(self, row: dict) -> None:
+    def failure(self, row: dict[str, Any]) -> None:
         self._write("failure", pa.Table.from_pylist([row], schema=schemas.FAILURE))
 
     def skipped(self, input_path: str) -> None:
