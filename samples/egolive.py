@@ -1,4 +1,4 @@
-"""EgoLive-like sample releases in the layout of `ingest/egolive/layout.toml`, written with real writers.
+"""EgoLive-like sample releases in the layout of `ingest/egolive/settings.toml`, written with real writers.
 
 That layout is THE PROJECT'S ASSUMPTION, not EgoLive's published format (which is not public); these
 samples exercise the converter against it. Per episode folder `<root>/<name>/`: left.mp4 / right.mp4

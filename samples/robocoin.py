@@ -25,7 +25,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from core.video import CODECS, StreamEncoder, VideoCodec
-from ingest.robocoin.platforms import load_platforms, normalized
+from ingest.robocoin.settings import load_platforms, normalized
 
 FAULTS = ("unknown_platform", "frame_count_mismatch", "truncated_mp4", "nan_pose", "missing_column", "no_action")
 UNKNOWN_ROBOT_TYPE = "mystery_bot_9"

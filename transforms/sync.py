@@ -6,6 +6,7 @@ are linearly interpolated. Times are int64 nanoseconds.
 """
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -131,3 +132,19 @@ def count_missing_frames(source_ns: ArrayLike, fps: float) -> int:
         return 0
     periods = np.diff(src).astype(np.float64) * fps / NS_PER_S
     return int(np.sum(np.maximum(np.rint(periods) - 1, 0)))
+
+
+def interpolate_pose_pairs(
+    poses_a: NDArray[np.float64], poses_b: NDArray[np.float64], weight: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """[N, 7] xyz+xyzw poses between each pair a→b at `weight` [N] in [0, 1]: positions linearly,
+    rotations by slerp, r_a · exp(w · log(r_a⁻¹ r_b)), the shortest arc whatever the stored signs."""
+    from scipy.spatial.transform import Rotation  # here: scipy.spatial is slow to import, few callers need it
+
+    rotation: Any = Rotation  # scipy ships no type information
+    w = weight[:, None]
+    out = np.empty((len(poses_a), 7))
+    out[:, :3] = poses_a[:, :3] + (poses_b[:, :3] - poses_a[:, :3]) * w
+    r_a, r_b = rotation.from_quat(poses_a[:, 3:]), rotation.from_quat(poses_b[:, 3:])
+    out[:, 3:] = (r_a * rotation.from_rotvec((r_a.inv() * r_b).as_rotvec() * w)).as_quat()
+    return out

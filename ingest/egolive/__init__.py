@@ -2,8 +2,8 @@
 
 EgoLive's on-disk format is NOT public (reference/ego_formats.md §2.3). The layout this converter
 reads — folder pattern, file names, keys, columns, quaternion order, frames — is THE PROJECT'S
-ASSUMPTION, held in one data file, `ingest/egolive/layout.toml`, which a user overrides with
-`--settings FILE` (or `--layout FILE`) once the real release is in hand (`activescale settings egolive`
+ASSUMPTION, held in one data file, `ingest/egolive/settings.toml`, which a user overrides with
+`--settings FILE` once the real release is in hand (`activescale settings egolive`
 prints it).
 
 `plan_jobs` finds the episode folders (the layout's `folder_glob`, searched recursively under each
@@ -18,7 +18,7 @@ from core.paths import PathEscapeError, resolved_inside
 from core.workspace import Workspace, unique_native_ids
 from ingest.converter import Converter, EpisodeJob, JobFactory
 from ingest.egolive.errors import UnsafePathError
-from ingest.egolive.layout import Layout, load_layout
+from ingest.egolive.settings import Layout, load_layout
 from ingest.errors import InputNotFoundError
 
 SOURCE = "egolive"

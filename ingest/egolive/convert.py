@@ -1,7 +1,7 @@
 """One EgoLive episode folder → one workspace episode `egolive/<folder name>`.
 
 The files are read through `ingest.egolive.layout` (THE PROJECT'S ASSUMED LAYOUT, not EgoLive's
-published format; see layout.toml); this module only resamples and maps onto the contract
+published format; see settings.toml); this module only resamples and maps onto the contract
 (ARCHITECTURE.md §2.1), in the recording's world (SLAM) frame:
 
 - Frames by selection: output frame j is left-video frame j·step, step = source fps / target fps
@@ -28,31 +28,32 @@ published format; see layout.toml); this module only resamples and maps onto the
 
 import io
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import av
 import numpy as np
 import pyarrow as pa
-from scipy.spatial.transform import Rotation
 
 import schemas
 from core import __version__
-from core.video import CODECS, VideoError, probe, reencode
+from core.digest import sha256_digest
+from core.video import CODECS, VideoDecodeError, VideoError, VideoInfo, failure_reason, probe, transcode
 from core.workspace import Workspace
-from ingest.common import (
-    CameraFile,
-    EpisodeMeta,
-    fixed_list,
-    hash_files,
-    human_episode_arrays,
-    write_episode,
-)
 from ingest.converter import Outcome
 from ingest.egolive import EgoliveJob
 from ingest.egolive.errors import CorruptVideoError, FrameCountMismatchError, FrameRateError, TrajectoryCoverageError
-from ingest.egolive.layout import HAND_SIDES, KEYPOINTS, MANO_PARTS, EpisodeFolder, HandTrack, PoseTrack, Span
+from ingest.egolive.layout import EpisodeFolder, HandTrack, Intrinsics, PoseTrack, Span
+from ingest.egolive.settings import HAND_SIDES, KEYPOINTS, MANO_PARTS
+from ingest.writer import (
+    CameraFile,
+    EpisodeMeta,
+    human_episode_arrays,
+    write_episode,
+)
+from schemas.arrow import fixed_list
 from transforms import se3
+from transforms.sync import interpolate_pose_pairs
 
 SOURCE = "egolive"
 CONVERTER_VERSION = f"activescale-egolive/{__version__}"
@@ -82,7 +83,7 @@ def content_hash(folder: EpisodeFolder) -> str:
     """Bytes of every input read, plus the layout they were read with (a changed layout re-ingests)."""
     parts = [(f"{folder.folder.name}/{p.name}", lambda p=p: open(p, "rb")) for p in folder.hashed_inputs()]
     parts.append(("layout+converter", lambda: io.BytesIO(f"{folder.layout.canonical}\n{CONVERTER_VERSION}".encode())))
-    return hash_files(parts)
+    return sha256_digest(parts)
 
 
 def convert(job: EgoliveJob) -> Outcome:
@@ -96,40 +97,12 @@ def convert(job: EgoliveJob) -> Outcome:
 
     info = folder.meta()
     source_fps = info.fps or layout.source_fps
-    if source_fps % layout.target_fps:
-        raise FrameRateError(
-            f"{folder.file('meta')}: source fps {source_fps} is not a whole multiple of the target fps "
-            f"{layout.target_fps} "
-            "(frames are taken by selection; set [timing].target_fps in the layout)"
-        )
-    step = source_fps // layout.target_fps
-
-    left_video = folder.file("left_video")
-    try:
-        video = probe(left_video, count_frames=True)
-    except VideoError as exc:
-        cause = exc.__cause__ if exc.__cause__ is not None else exc
-        reason = getattr(cause, "strerror", None) or str(cause)  # FFmpeg's words, without the path again
-        raise CorruptVideoError(f"{left_video}: unreadable or truncated video ({reason})") from exc
-    frame_ns = folder.frame_timestamps()
-    if video.frame_count != len(frame_ns):
-        raise FrameCountMismatchError(
-            f"{left_video}: {video.frame_count} video frames but {folder.file('frame_timestamps')} "
-            f"has {len(frame_ns)} timestamps"
-        )
-
+    step = _frame_step(folder, source_fps)
+    left_video, video, frame_ns = _left_video(folder)
     source_index = np.arange(0, len(frame_ns), step)
     query_ns = frame_ns[source_index]
     max_gap_ns = int(round(layout.max_gap_source_frames * 1e9 / source_fps))
-
-    camera = folder.camera_trajectory()
-    if not len(camera.stamps_ns) or camera.stamps_ns[-1] < frame_ns[0] or camera.stamps_ns[0] > frame_ns[-1]:
-        span = f"{camera.stamps_ns[0]}..{camera.stamps_ns[-1]} ns" if len(camera.stamps_ns) else "no rows"
-        raise TrajectoryCoverageError(
-            f"{camera.label}: trajectory ({span}) does not overlap the video's frames "
-            f"({frame_ns[0]}..{frame_ns[-1]} ns): another clock or another recording"
-        )
-    cam_pose, cam_ok = interpolate_poses(camera, brackets(camera.stamps_ns, camera.valid, query_ns, max_gap_ns))
+    cam_pose, cam_ok = _camera_poses(folder, frame_ns, query_ns, max_gap_ns)
     intrinsics = folder.intrinsics("left", (video.width, video.height))
 
     n = len(source_index)
@@ -142,18 +115,9 @@ def convert(job: EgoliveJob) -> Outcome:
     }
     for side in HAND_SIDES:
         hand = folder.hand(side, frame_ns)
-        wrist, ok, keypoints, mano = _resample_hand(hand, query_ns, max_gap_ns, cam_pose, cam_ok)
+        wrist, ok, hand_columns = _hand_columns(hand, side, query_ns, max_gap_ns, cam_pose, cam_ok)
         state[:, HAND_BLOCKS[side]], state_mask[:, HAND_BLOCKS[side]] = wrist, ok[:, None]
-        kp_ok = ok & (keypoints is not None)
-        kp = (
-            np.where(kp_ok[:, None], keypoints.reshape(n, -1), 0.0)
-            if keypoints is not None
-            else np.zeros((n, KEYPOINTS * 3))
-        )
-        extra[f"egolive.{side}_hand.keypoints_3d"] = fixed_list(kp)
-        extra[f"egolive.{side}_hand.keypoints_valid"] = pa.array(kp_ok)
-        for part in MANO_PARTS:
-            extra[f"egolive.{side}_hand.{part}"] = _optional_lists(mano.get(part), ok)
+        extra |= hand_columns
     # Humans have no grippers: 21/22 stay masked.
 
     fov_y, fov_x = intrinsics.fov
@@ -162,17 +126,7 @@ def convert(job: EgoliveJob) -> Outcome:
         folder.subtasks(), len(frame_ns), step, label=str(folder.file("subtasks")), episode=job.episode_id
     )
     arrays = human_episode_arrays(state, state_mask, camera_pose, cam_ok, spans, extra)
-    front = CameraFile(
-        role="front",
-        label=str(left_video),
-        produce=_front_producer(left_video, step, n, layout.target_fps),
-        fx=intrinsics.fx,
-        fy=intrinsics.fy,
-        cx=intrinsics.cx,
-        cy=intrinsics.cy,
-        distortion_model=intrinsics.model,
-        distortion=intrinsics.distortion,
-    )
+    front = _front_camera(left_video, intrinsics, _front_producer(left_video, step, n, layout.target_fps))
     meta = EpisodeMeta(
         action_next_frame_dims=list(range(schemas.STATE_DIM)),  # humans: action = the next frame's poses
         episode_id=job.episode_id,
@@ -191,6 +145,84 @@ def convert(job: EgoliveJob) -> Outcome:
         start_time_ns=int(query_ns[0]),
     )
     return Outcome("ingested", write_episode(ws, meta, arrays, [front], FRAME_SCHEMA, _right_camera(folder)))
+
+
+def _frame_step(folder: EpisodeFolder, source_fps: int) -> int:
+    """Source frames per output frame: frames are taken by selection, so the rates must divide."""
+    target_fps = folder.layout.target_fps
+    if source_fps % target_fps:
+        raise FrameRateError(
+            f"{folder.file('meta')}: source fps {source_fps} is not a whole multiple of the target fps "
+            f"{target_fps} "
+            "(frames are taken by selection; set [timing].target_fps in the layout)"
+        )
+    return source_fps // target_fps
+
+
+def _left_video(folder: EpisodeFolder) -> tuple[Path, VideoInfo, np.ndarray]:
+    """The left video, its probed facts, and the capture time (ns) of each of its frames."""
+    left_video = folder.file("left_video")
+    try:
+        video = probe(left_video, count_frames=True)
+    except VideoError as exc:
+        raise CorruptVideoError(f"{left_video}: unreadable or truncated video ({failure_reason(exc)})") from exc
+    frame_ns = folder.frame_timestamps()
+    if video.frame_count != len(frame_ns):
+        raise FrameCountMismatchError(
+            f"{left_video}: {video.frame_count} video frames but {folder.file('frame_timestamps')} "
+            f"has {len(frame_ns)} timestamps"
+        )
+    return left_video, video, frame_ns
+
+
+def _camera_poses(
+    folder: EpisodeFolder, frame_ns: np.ndarray, query_ns: np.ndarray, max_gap_ns: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """T_world_leftcam at the query times and where it is valid; a trajectory on another clock fails."""
+    camera = folder.camera_trajectory()
+    if not len(camera.stamps_ns) or camera.stamps_ns[-1] < frame_ns[0] or camera.stamps_ns[0] > frame_ns[-1]:
+        span = f"{camera.stamps_ns[0]}..{camera.stamps_ns[-1]} ns" if len(camera.stamps_ns) else "no rows"
+        raise TrajectoryCoverageError(
+            f"{camera.label}: trajectory ({span}) does not overlap the video's frames "
+            f"({frame_ns[0]}..{frame_ns[-1]} ns): another clock or another recording"
+        )
+    return interpolate_poses(camera, brackets(camera.stamps_ns, camera.valid, query_ns, max_gap_ns))
+
+
+def _hand_columns(
+    hand: HandTrack, side: str, query_ns: np.ndarray, max_gap_ns: int, cam_pose: np.ndarray, cam_ok: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, dict[str, pa.Array]]:
+    """One hand at the query times: wrist poses, where valid, and its `egolive.<side>_hand.*` columns."""
+    n = len(query_ns)
+    wrist, ok, keypoints, mano = _resample_hand(hand, query_ns, max_gap_ns, cam_pose, cam_ok)
+    kp_ok = ok & (keypoints is not None)
+    kp = (
+        np.where(kp_ok[:, None], keypoints.reshape(n, -1), 0.0)
+        if keypoints is not None
+        else np.zeros((n, KEYPOINTS * 3))
+    )
+    columns = {
+        f"egolive.{side}_hand.keypoints_3d": fixed_list(kp),
+        f"egolive.{side}_hand.keypoints_valid": pa.array(kp_ok),
+    }
+    for part in MANO_PARTS:
+        columns[f"egolive.{side}_hand.{part}"] = _optional_lists(mano.get(part), ok)
+    return wrist, ok, columns
+
+
+def _front_camera(left_video: Path, intrinsics: Intrinsics, produce: Callable[[Path], None]) -> CameraFile:
+    """The front camera: the left video's kept frames (encoded by `produce`) and its intrinsics."""
+    return CameraFile(
+        role="front",
+        label=str(left_video),
+        produce=produce,
+        fx=intrinsics.fx,
+        fy=intrinsics.fy,
+        cx=intrinsics.cx,
+        cy=intrinsics.cy,
+        distortion_model=intrinsics.model,
+        distortion=intrinsics.distortion,
+    )
 
 
 # -- resampling ------------------------------------------------------------------------------------
@@ -231,11 +263,7 @@ def interpolate_poses(track: PoseTrack, br: Brackets) -> tuple[np.ndarray, np.nd
     """[N, 7] poses at the query times (zeros where not ok): positions linear, rotations slerp."""
     out = np.zeros((len(br.ok), 7))
     if br.ok.any():
-        a, b, w = track.poses[br.lo[br.ok]], track.poses[br.hi[br.ok]], br.weight[br.ok][:, None]
-        out[br.ok, :3] = a[:, :3] + (b[:, :3] - a[:, :3]) * w
-        # Slerp pair by pair: r_a · exp(w · log(r_a⁻¹ r_b)), the shortest arc whatever the stored signs.
-        r_a, r_b = Rotation.from_quat(a[:, 3:]), Rotation.from_quat(b[:, 3:])
-        out[br.ok, 3:] = (r_a * Rotation.from_rotvec((r_a.inv() * r_b).as_rotvec() * w)).as_quat()
+        out[br.ok] = interpolate_pose_pairs(track.poses[br.lo[br.ok]], track.poses[br.hi[br.ok]], br.weight[br.ok])
     return out, br.ok.copy()
 
 
@@ -308,8 +336,8 @@ def _front_producer(path: Path, step: int, expected: int, fps: int):
 
     def produce(dest: Path) -> None:
         try:  # FFmpeg's frame threads: decoding 4K is most of the cost
-            kept = reencode(path, dest, fps, VIDEO_CODEC, step=step, threads=True)
-        except av.FFmpegError as exc:
+            kept = transcode(path, dest, fps, VIDEO_CODEC, step=step, threads=True)
+        except VideoDecodeError as exc:
             raise CorruptVideoError(f"{path}: fails to decode ({exc})") from exc
         if kept != expected:
             dest.unlink(missing_ok=True)

@@ -1,6 +1,6 @@
 """What can be wrong with an EgoLive episode folder, one class per kind of problem.
 
-The layout they are checked against is the project's assumption (see `ingest/egolive/layout.toml`),
+The layout they are checked against is the project's assumption (see `ingest/egolive/settings.toml`),
 not EgoLive's published format, so a message names the layout key involved where that helps a user
 adapt the layout to the real release.
 """
@@ -13,7 +13,7 @@ class EgoliveError(IngestError):
 
 
 class LayoutFileError(EgoliveError):
-    """The --layout file is missing, not TOML, or has a bad value."""
+    """The --settings file is missing, not TOML, or has a bad value."""
 
 
 class MissingFileError(EgoliveError):

@@ -9,8 +9,8 @@ from pathlib import Path
 
 from core.workspace import Workspace, unique_native_ids
 from ingest.converter import Converter, EpisodeJob, JobFactory
-from ingest.egoverse.config import EgoverseConfig, load_config
 from ingest.egoverse.errors import UnsafePathError
+from ingest.egoverse.settings import EgoverseConfig, load_config
 from ingest.errors import InputNotFoundError
 
 SOURCE = "egoverse"

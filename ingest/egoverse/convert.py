@@ -18,6 +18,7 @@ Mapping (ego_formats.md §1.2–1.6, ARCHITECTURE.md §2.1), all poses in the re
 import json
 import logging
 import warnings
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 
@@ -30,13 +31,6 @@ from zarr.errors import UnstableSpecificationWarning
 import schemas
 from core.video import StreamEncoder, codec_by_name, cores_per_task
 from core.workspace import Workspace
-from ingest.common import (
-    CameraFile,
-    EpisodeMeta,
-    fixed_list,
-    human_episode_arrays,
-    write_episode,
-)
 from ingest.converter import Outcome
 from ingest.egoverse import EgoverseJob
 from ingest.egoverse.errors import (
@@ -47,7 +41,16 @@ from ingest.egoverse.errors import (
     ZarrDataError,
     ZarrLayoutError,
 )
+from ingest.egoverse.settings import EgoverseConfig
+from ingest.writer import (
+    CameraFile,
+    EpisodeMeta,
+    human_episode_arrays,
+    write_episode,
+)
+from schemas.arrow import fixed_list
 from transforms import se3
+from transforms.intrinsics import fov_yx
 
 SOURCE = "egoverse"
 CONVERTER_VERSION = "egoverse-1"
@@ -272,110 +275,33 @@ def convert(job: EgoverseJob) -> Outcome:
     digest = content_hash(path)
     if job.unchanged(ws, digest):
         return Outcome("skipped")
-    try:
-        with warnings.catch_warnings():  # VariableLengthBytes is flagged as "not yet in the v3 spec"
-            warnings.simplefilter("ignore", UnstableSpecificationWarning)
-            group = zarr.open_group(str(path), mode="r")
-        attrs = dict(group.attrs)
-    except Exception as exc:  # zarr raises several kinds for a missing or broken zarr.json
-        raise ZarrLayoutError(f"not a readable Zarr v3 group: {type(exc).__name__}: {exc}") from exc
-    for key in ("total_frames", "fps", "embodiment"):
-        if key not in attrs:
-            raise ZarrLayoutError(f"missing root attr {key!r}")
-    try:
-        n, fps = int(attrs["total_frames"]), int(attrs["fps"])
-    except (TypeError, ValueError) as exc:
-        raise ZarrLayoutError(f"attrs.total_frames / attrs.fps must be whole numbers ({exc})") from exc
-    if n < 2:
-        raise ZarrLayoutError(f"attrs.total_frames is {n}")
-    if fps < 1:
-        raise ZarrLayoutError(f"attrs.fps is {fps}, expected a positive frame rate")
-    # Checked against the arrays' stored shapes (metadata only) before any frame-sized array is allocated.
-    members = _members(group, path)
-    stored = max((a.shape[0] for a in members.values() if a.shape), default=0)
-    if n > stored:
-        raise ZarrLayoutError(
-            f"attrs.total_frames is {n} but the group holds only {stored} frames (stored array length)"
-        )
+    attrs, members, n, fps = _open_episode(path)
     arms = embodiment_arms(attrs["embodiment"])
 
     state = np.zeros((n, schemas.STATE_DIM))
     mask = np.zeros((n, schemas.STATE_DIM), dtype=bool)
     raw: dict[str, pa.Array] = {}
-    other = "palm" if cfg.hand_pose == "wrist" else "wrist"
     for side, block in (("left", schemas.LEFT_EE_SLICE), ("right", schemas.RIGHT_EE_SLICE)):
-        key = f"{side}.{HAND_KEYS[cfg.hand_pose]}"
-        rows = _array(members, path, key, n, 7, required=side in arms)
-        if rows is None:
-            tracked, pose = np.zeros(n, dtype=bool), np.zeros((n, 7))
-        else:
-            pose, tracked = _poses(rows, key, cfg.sentinel_threshold)
+        pose, tracked = _hand(members, path, n, side, required=side in arms, cfg=cfg, raw=raw)
         state[:, block], mask[:, block] = pose, tracked[:, None]
-        other_rows = _array(members, path, f"{side}.{HAND_KEYS[other]}", n, 7, required=False)
-        other_pose = (
-            _poses(other_rows, f"{side}.{HAND_KEYS[other]}", cfg.sentinel_threshold)[0]
-            if other_rows is not None
-            else np.zeros((n, 7))
-        )
-        keypoints = _array(members, path, f"{side}.obs_keypoints", n, 63, required=False)
-        raw[f"egoverse.{side}.other_hand_pose"] = fixed_list(other_pose)
-        raw[f"egoverse.{side}.keypoints"] = fixed_list(
-            np.where(tracked[:, None], keypoints, np.nan) if keypoints is not None else np.full((n, 63), np.nan)
-        )
-        raw[f"egoverse.{side}.tracked"] = pa.array(tracked)
     head_rows = _array(members, path, "obs_head_pose", n, 7, required=False)  # Scale-style data has none
-    if head_rows is not None:
-        head, head_ok = _poses(head_rows, "obs_head_pose", cfg.sentinel_threshold)
-        state[:, schemas.CAMERA_SLICE], mask[:, schemas.CAMERA_SLICE] = head, head_ok[:, None]
-    else:
-        head, head_ok = np.zeros((n, 7)), np.zeros(n, dtype=bool)
+    no_head = head_rows is None
+    head, head_ok = _untracked(n) if no_head else _poses(head_rows, "obs_head_pose", cfg.sentinel_threshold)
+    state[:, schemas.CAMERA_SLICE], mask[:, schemas.CAMERA_SLICE] = head, head_ok[:, None]
     stamps = _array(members, path, "obs_rgb_timestamps_ns", n, required=False)
     stamp_ns = stamps.reshape(n, -1)[:, 0].astype(np.int64) if stamps is not None else np.zeros(n, dtype=np.int64)
     raw["egoverse.rgb_timestamp_ns"] = pa.array(stamp_ns)
 
-    if IMAGE_KEY not in members:
-        raise ZarrLayoutError(f"missing array {IMAGE_KEY!r}")
-    images = members[IMAGE_KEY]
-    if images.shape[0] < n:
-        raise ZarrLayoutError(f"attrs.total_frames is {n} but {IMAGE_KEY!r} holds only {images.shape[0]} frames")
-    first = cv2.imdecode(
-        np.frombuffer(bytes(_read(images, IMAGE_KEY, slice(0, 1), path)[0]), dtype=np.uint8), cv2.IMREAD_COLOR
-    )
-    if first is None:
-        raise ImageDecodeError(f"{IMAGE_KEY!r} frame 0: JPEG bytes do not decode")
-    size = first.shape[:2]
+    images, size = _front_images(members, path, n)
     intr = _intrinsics(attrs, size)
-    camera_pose = np.zeros((n, schemas.CAMERA_POSE_DIM))
-    camera_pose[:, :7] = head
-    camera_valid = head_ok.copy()
-    if intr is None:
-        camera_valid[:] = False  # no fov without intrinsics
-    else:
-        fx, fy = intr[0], intr[1]
-        camera_pose[:, 7:] = [2 * np.arctan(size[0] / (2 * fy)), 2 * np.arctan(size[1] / (2 * fx))]
+    camera_pose, camera_valid = _camera_target(head, head_ok, intr, size)
     if not camera_valid.any():  # curation finds no clip in such an episode: say why
-        why = (
-            "it has no obs_head_pose array"
-            if head_rows is None
-            else "obs_head_pose is not tracked on any frame"
-            if not head_ok.any()
-            else "attrs hold no intrinsics this converter reads (intrinsics.front_1, intrinsics "
-            f"{{w, h, fl_x, fl_y, cx, cy}} or camera_intrinsics {{fx, fy, cx, cy}}; attrs are {sorted(attrs)})"
-        )
+        why = _no_camera_why(head_rows, head_ok, attrs)
         log.warning("%s: the camera pose is invalid on every frame: %s", path, why)
 
     spans = _spans(members, path, n, annotation_end_rule(attrs["embodiment"], cfg), str(path))
     arrays = human_episode_arrays(state, mask, camera_pose, camera_valid, spans, raw)
-    camera = CameraFile(
-        role="front",
-        label=f"{path}/{IMAGE_KEY}",
-        produce=partial(_encode_front, images, path, n, size, fps, cfg.codec),
-        fx=intr[0] if intr else None,
-        fy=intr[1] if intr else None,
-        cx=intr[2] if intr else None,
-        cy=intr[3] if intr else None,
-        distortion_model="pinhole" if intr else "",
-    )
+    camera = _front_camera(path, intr, partial(_encode_front, images, path, n, size, fps, cfg.codec))
     scene = "; ".join(f"{k}: {attrs[k]}" for k in SCENE_ATTRS if attrs.get(k))
     meta = EpisodeMeta(
         action_next_frame_dims=list(range(schemas.STATE_DIM)),  # humans: action = the next frame's poses
@@ -395,3 +321,117 @@ def convert(job: EgoverseJob) -> Outcome:
         start_time_ns=int(stamp_ns[0]),
     )
     return Outcome("ingested", write_episode(ws, meta, arrays, [camera], FRAME_SCHEMA))
+
+
+def _open_episode(path: Path) -> tuple[dict, dict, int, int]:
+    """(root attrs, arrays by name, total frames, fps) of the group, its frame count checked against
+    the arrays' stored shapes (metadata only) before any frame-sized array is allocated."""
+    try:
+        with warnings.catch_warnings():  # VariableLengthBytes is flagged as "not yet in the v3 spec"
+            warnings.simplefilter("ignore", UnstableSpecificationWarning)
+            group = zarr.open_group(str(path), mode="r")
+        attrs = dict(group.attrs)
+    except Exception as exc:  # zarr raises several kinds for a missing or broken zarr.json
+        raise ZarrLayoutError(f"not a readable Zarr v3 group: {type(exc).__name__}: {exc}") from exc
+    for key in ("total_frames", "fps", "embodiment"):
+        if key not in attrs:
+            raise ZarrLayoutError(f"missing root attr {key!r}")
+    try:
+        n, fps = int(attrs["total_frames"]), int(attrs["fps"])
+    except (TypeError, ValueError) as exc:
+        raise ZarrLayoutError(f"attrs.total_frames / attrs.fps must be whole numbers ({exc})") from exc
+    if n < 2:
+        raise ZarrLayoutError(f"attrs.total_frames is {n}")
+    if fps < 1:
+        raise ZarrLayoutError(f"attrs.fps is {fps}, expected a positive frame rate")
+    members = _members(group, path)
+    stored = max((a.shape[0] for a in members.values() if a.shape), default=0)
+    if n > stored:
+        raise ZarrLayoutError(
+            f"attrs.total_frames is {n} but the group holds only {stored} frames (stored array length)"
+        )
+    return attrs, members, n, fps
+
+
+def _hand(
+    members: dict, path: Path, n: int, side: str, *, required: bool, cfg: EgoverseConfig, raw: dict[str, pa.Array]
+) -> tuple[np.ndarray, np.ndarray]:
+    """One side's configured hand pose and tracked mask; its other pose, keypoints and tracked flags go
+    into `raw` as `egoverse.<side>.*` columns."""
+    other = "palm" if cfg.hand_pose == "wrist" else "wrist"
+    key = f"{side}.{HAND_KEYS[cfg.hand_pose]}"
+    rows = _array(members, path, key, n, 7, required=required)
+    pose, tracked = _poses(rows, key, cfg.sentinel_threshold) if rows is not None else _untracked(n)
+    other_rows = _array(members, path, f"{side}.{HAND_KEYS[other]}", n, 7, required=False)
+    other_pose = (
+        _poses(other_rows, f"{side}.{HAND_KEYS[other]}", cfg.sentinel_threshold)[0]
+        if other_rows is not None
+        else np.zeros((n, 7))
+    )
+    keypoints = _array(members, path, f"{side}.obs_keypoints", n, 63, required=False)
+    raw[f"egoverse.{side}.other_hand_pose"] = fixed_list(other_pose)
+    raw[f"egoverse.{side}.keypoints"] = fixed_list(
+        np.where(tracked[:, None], keypoints, np.nan) if keypoints is not None else np.full((n, 63), np.nan)
+    )
+    raw[f"egoverse.{side}.tracked"] = pa.array(tracked)
+    return pose, tracked
+
+
+def _front_camera(path: Path, intr: tuple[float, float, float, float] | None, produce: Callable) -> CameraFile:
+    """The front camera: its frames encoded by `produce`, its pinhole intrinsics where attrs give them."""
+    return CameraFile(
+        role="front",
+        label=f"{path}/{IMAGE_KEY}",
+        produce=produce,
+        fx=intr[0] if intr else None,
+        fy=intr[1] if intr else None,
+        cx=intr[2] if intr else None,
+        cy=intr[3] if intr else None,
+        distortion_model="pinhole" if intr else "",
+    )
+
+
+def _untracked(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Zero poses, tracked nowhere: a pose array the episode does not have."""
+    return np.zeros((n, 7)), np.zeros(n, dtype=bool)
+
+
+def _front_images(members: dict, path: Path, n: int) -> tuple[zarr.Array, tuple[int, int]]:
+    """The JPEG array and the (H, W) of its frame 0, which every frame must share."""
+    if IMAGE_KEY not in members:
+        raise ZarrLayoutError(f"missing array {IMAGE_KEY!r}")
+    images = members[IMAGE_KEY]
+    if images.shape[0] < n:
+        raise ZarrLayoutError(f"attrs.total_frames is {n} but {IMAGE_KEY!r} holds only {images.shape[0]} frames")
+    first = cv2.imdecode(
+        np.frombuffer(bytes(_read(images, IMAGE_KEY, slice(0, 1), path)[0]), dtype=np.uint8), cv2.IMREAD_COLOR
+    )
+    if first is None:
+        raise ImageDecodeError(f"{IMAGE_KEY!r} frame 0: JPEG bytes do not decode")
+    return images, first.shape[:2]
+
+
+def _camera_target(
+    head: np.ndarray, head_ok: np.ndarray, intr: tuple[float, float, float, float] | None, size: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The 9-D camera pose (head pose + fov_y, fov_x) and where it is valid: nowhere without intrinsics."""
+    camera_pose = np.zeros((len(head), schemas.CAMERA_POSE_DIM))
+    camera_pose[:, :7] = head
+    camera_valid = head_ok.copy()
+    if intr is None:
+        camera_valid[:] = False  # no fov without intrinsics
+    else:
+        fx, fy = intr[0], intr[1]
+        camera_pose[:, 7:] = fov_yx(size[0], size[1], fy, fx)
+    return camera_pose, camera_valid
+
+
+def _no_camera_why(head_rows: np.ndarray | None, head_ok: np.ndarray, attrs: dict) -> str:
+    if head_rows is None:
+        return "it has no obs_head_pose array"
+    if not head_ok.any():
+        return "obs_head_pose is not tracked on any frame"
+    return (
+        "attrs hold no intrinsics this converter reads (intrinsics.front_1, intrinsics "
+        f"{{w, h, fl_x, fl_y, cx, cy}} or camera_intrinsics {{fx, fy, cx, cy}}; attrs are {sorted(attrs)})"
+    )

@@ -8,7 +8,7 @@ class EgoverseError(IngestError):
 
 
 class EgoverseConfigError(EgoverseError):
-    """The --config file is missing, not TOML, or has a bad value."""
+    """The --settings file is missing, not TOML, or has a bad value."""
 
 
 class ZarrLayoutError(EgoverseError):

@@ -2,8 +2,8 @@
 
 `plan_jobs` finds every dataset folder (one holding `meta/info.json`) and makes one job per episode of
 its `meta/episodes.jsonl`; `convert.convert` turns one into an episode. What a release cannot say
-about its robot (camera roles, arms, pose columns) comes from `platforms.toml`, which a user extends
-with `--settings FILE` (or `--platforms FILE`).
+about its robot (camera roles, arms, pose columns) comes from `settings.toml`, which a user extends
+with `--settings FILE`.
 """
 
 import json
@@ -16,7 +16,7 @@ from ingest.converter import Converter, EpisodeJob, JobFactory
 from ingest.errors import IngestError
 from ingest.robocoin.dataset import find_datasets, read_episodes, read_info
 from ingest.robocoin.errors import DatasetLayoutError
-from ingest.robocoin.platforms import MISSING_ROBOT_TYPES, Platforms, camera_keys, load_platforms, normalized
+from ingest.robocoin.settings import MISSING_ROBOT_TYPES, Platforms, camera_keys, load_platforms, normalized
 
 SOURCE = "robocoin"
 log = logging.getLogger(__name__)
@@ -106,7 +106,7 @@ def _warn_once(root: Path, info, platforms: Platforms) -> None:
         )
         log.warning(
             "%s: meta/info.json has %s; platform %s chosen by the folder name's robot prefix "
-            "(add the robot_type as an alias with --platforms FILE to choose another)",
+            "(add the robot_type as an alias with --settings FILE to choose another)",
             root,
             stated,
             platform.name,

@@ -31,7 +31,6 @@ import os
 import tempfile
 from pathlib import Path
 
-import av
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -40,18 +39,9 @@ from scipy.spatial.transform import Rotation
 
 import schemas
 from core import __version__
-from core.video import CODECS, VideoError, probe, reencode
+from core.digest import sha256_digest
+from core.video import CODECS, VideoDecodeError, VideoError, failure_reason, probe, transcode
 from core.workspace import Workspace
-from ingest.common import (
-    COPYABLE_CODECS,
-    CameraFile,
-    EpisodeArrays,
-    EpisodeMeta,
-    VideoFileError,
-    hash_files,
-    spans_to_subtask_index,
-    write_episode,
-)
 from ingest.converter import Outcome
 from ingest.errors import git_lfs_pointer
 from ingest.robocoin import RobocoinJob
@@ -62,7 +52,17 @@ from ingest.robocoin.errors import (
     MissingColumnError,
     PoseValueError,
 )
-from ingest.robocoin.platforms import Platform, camera_keys
+from ingest.robocoin.settings import Platform, camera_keys
+from ingest.writer import (
+    COPYABLE_CODECS,
+    CameraFile,
+    EpisodeArrays,
+    EpisodeMeta,
+    VideoFileError,
+    spans_to_subtask_index,
+    write_episode,
+)
+from schemas.names import IMAGE_PREFIX
 
 SOURCE = "robocoin"
 CONVERTER_VERSION = f"activescale-robocoin/{__version__}"
@@ -194,7 +194,7 @@ def _content_hash(root: Path, parquet: Path, videos: dict, episode_json: str, pl
             add(path)
     described = json.dumps({"episode": json.loads(episode_json), "platform": repr(platform)}, sort_keys=True)
     parts.append(("episode+platform", lambda: io.BytesIO(described.encode())))
-    return hash_files(parts)
+    return sha256_digest(parts)
 
 
 def _scratch_dir(ws: Workspace) -> Path | None:
@@ -208,15 +208,13 @@ def _playable_camera(role: str, path: Path, scratch: Path, fps: int) -> CameraFi
     try:
         codec = probe(path).codec
     except VideoError as exc:
-        cause = exc.__cause__ if exc.__cause__ is not None else exc
-        reason = getattr(cause, "strerror", None) or str(cause)  # FFmpeg's words, without the path again
-        raise VideoFileError(f"{path}: unreadable or truncated video ({reason})") from exc
+        raise VideoFileError(f"{path}: unreadable or truncated video ({failure_reason(exc)})") from exc
     if codec in COPYABLE_CODECS:
         return CameraFile(role=role, label=str(path), path=path)
     out = scratch / f"{role}.mp4"
     try:
-        written = reencode(path, out, fps, REENCODE_CODEC, queue_size=16)
-    except av.FFmpegError as exc:
+        written = transcode(path, out, fps, REENCODE_CODEC, queue_size=16)
+    except VideoDecodeError as exc:
         raise VideoFileError(f"{path}: cannot decode {codec} to re-encode it: {exc}") from exc
     if not written:
         raise VideoFileError(f"{path}: no video frames")
@@ -237,7 +235,7 @@ def _catalogued_cameras(info: DatasetInfo, placed: dict, episode_index: int) -> 
         shape = feature.get("shape") or [None, None]
         rows.append(
             {
-                "role": key.removeprefix("observation.images."),
+                "role": key.removeprefix(IMAGE_PREFIX),
                 "topic": str(info.video_file(key, episode_index)),
                 "media_path": None,  # not in the workspace
                 "codec": video.get("video.codec"),
@@ -321,7 +319,7 @@ def _contract_vector(
         raise MissingColumnError(
             f"no column {pose_column!r} (end-effector poses, required); the parquet has "
             f"{', '.join(table.column_names)}. If this robot stores them under another name, set pose_state in "
-            f"[platform.{platform.name}] of a file passed with --platforms FILE"
+            f"[platform.{platform.name}] of a file passed with --settings FILE"
         )
     if gripper_column in table.column_names:
         raw = _matrix(table, gripper_column)

@@ -17,11 +17,11 @@ import time
 import pytest
 
 from core.paths import PathTemplateError, check_path_template
-from core.tags import match_words, shipped_lexicon, tag_episode
 from core.workspace import Workspace
-from ingest.common import TEXT_MAX_CHARS, EpisodeMeta
-from ingest.robocoin.platforms import load_platforms
+from ingest.robocoin.settings import load_platforms
+from ingest.writer import TEXT_MAX_CHARS, EpisodeMeta
 from samples import robocoin
+from tagging import match_words, shipped_lexicon, tag_episode
 from tests.stage.hostile import ingest, rows, same_as_clean
 
 GOOD = "alpha_bot_2_good"

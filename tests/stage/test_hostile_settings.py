@@ -9,12 +9,12 @@ import pytest
 from activescale.cli import main as cli
 from core.settings import Range, check_ranges
 from ingest import SOURCES
-from ingest.agibot.config import RANGES as AGIBOT
-from ingest.amp.rig import RANGES as AMP
+from ingest.agibot.settings import RANGES as AGIBOT
+from ingest.amp.settings import RANGES as AMP
 from ingest.converter import converter
-from ingest.egolive.layout import RANGES as EGOLIVE
-from ingest.egoverse.config import RANGES as EGOVERSE
-from ingest.robocoin.platforms import RANGES as ROBOCOIN
+from ingest.egolive.settings import RANGES as EGOLIVE
+from ingest.egoverse.settings import RANGES as EGOVERSE
+from ingest.robocoin.settings import RANGES as ROBOCOIN
 
 RANGES = {"amp": AMP, "agibot": AGIBOT, "egoverse": EGOVERSE, "robocoin": ROBOCOIN, "egolive": EGOLIVE}
 

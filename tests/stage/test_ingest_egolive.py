@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 import schemas
 from activescale.cli import main as cli
 from core.workspace import Workspace
-from ingest.egolive.layout import load_layout
+from ingest.egolive.settings import load_layout
 from samples import egolive as S
 
 SIZE = 64
@@ -337,7 +337,7 @@ def test_unchanged_input_is_skipped_and_a_changed_layout_or_force_reingests(tmp_
     assert "ingested 1, skipped 0" in capsys.readouterr().out
     override = tmp_path / "mine.toml"
     override.write_text('robot_type = "human_bimanual_joyegocam"\n')
-    assert cli([*base, "--layout", str(override)]) == 0
+    assert cli([*base, "--settings", str(override)]) == 0
     assert "ingested 1, skipped 0" in capsys.readouterr().out
     assert rows(Workspace(ws))["egolive/episode_0200"]["robot_type"] == "human_bimanual_joyegocam"
 
@@ -409,7 +409,7 @@ right = "R"
                 str(tmp_path / "rel"),
                 "--workspace",
                 str(ws2.root),
-                "--layout",
+                "--settings",
                 str(layout),
                 "--workers",
                 "1",

@@ -20,7 +20,7 @@ from core.workspace import Workspace
 from ingest.robocoin import dataset_names, plan_jobs
 from ingest.robocoin.convert import FRAME_SCHEMA
 from ingest.robocoin.errors import PlatformFileError, UnknownPlatformError
-from ingest.robocoin.platforms import load_platforms
+from ingest.robocoin.settings import load_platforms
 from samples.robocoin import (
     SCENES,
     TASKS,
@@ -293,8 +293,8 @@ def test_unknown_platform_says_what_to_add_where(ingested):
         str(data / "unknown_robot"),
         f'[platform."{UNKNOWN_ROBOT_TYPE}"]',
         'front = "observation.images.cam_high_rgb"',
-        "--platforms FILE",
-        "ingest/robocoin/platforms.toml",
+        "--settings FILE",
+        "ingest/robocoin/settings.toml",
     ):
         assert words in row["reason"]
     leftovers = [p for p in ws.root.rglob("*") if ".tmp" in p.name or p.name.endswith(".old") or "reencode" in p.name]
@@ -321,7 +321,7 @@ def test_a_user_platforms_file_adds_the_robot(tmp_path):
                 str(data),
                 "--workspace",
                 str(ws),
-                "--platforms",
+                "--settings",
                 str(user),
                 "--workers",
                 "1",

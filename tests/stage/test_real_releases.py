@@ -19,7 +19,7 @@ from lerobot.datasets import LeRobotDataset
 import schemas
 from activescale.cli import main as cli
 from core.workspace import Workspace
-from ingest.robocoin.platforms import load_platforms
+from ingest.robocoin.settings import load_platforms
 from samples.robocoin import info_from_spec, write_dataset_from_info
 from tests.real_data import REAL, needs_real_data
 

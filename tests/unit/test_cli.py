@@ -10,7 +10,7 @@ from activescale.cli import main as cli
 from core.settings import SettingsError, merge, unit_quaternion_pose
 from ingest import SOURCES
 from ingest.converter import converter
-from ingest.robocoin.platforms import load_platforms
+from ingest.robocoin.settings import load_platforms
 
 
 def test_every_registered_source_has_an_ingest_command_and_its_settings(capsys):

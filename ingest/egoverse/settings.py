@@ -1,4 +1,4 @@
-"""EgoVerse ingest settings: the shipped `default_egoverse.toml`, with a user file merged over it."""
+"""EgoVerse ingest settings: the shipped `settings.toml`, with a user file merged over it."""
 
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,8 +20,8 @@ class EgoverseConfig:
     source_file: str
 
 
-SHIPPED_CONFIG = Path(__file__).with_name("default_egoverse.toml")
-# The range of every numeric key (`core.settings.check_ranges`); default_egoverse.toml states the same.
+SHIPPED_CONFIG = Path(__file__).with_name("settings.toml")
+# The range of every numeric key (`core.settings.check_ranges`); settings.toml states the same.
 # A threshold near real pose values (metres, quaternion parts) would mask every pose and still call the
 # episode ingested.
 RANGES = {"sentinel_threshold": Range(100.0, 1e30)}

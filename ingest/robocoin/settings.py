@@ -1,7 +1,7 @@
 """The RoboCOIN platforms file: per embodiment, which video feature is which camera role, which arms
 exist and which parquet columns hold the unified end-effector poses and gripper openings.
 
-The shipped `platforms.toml` documents every key; `load_platforms(user_file)` merges a user's file
+The shipped `settings.toml` documents every key; `load_platforms(user_file)` merges a user's file
 over it, table by table and key by key.
 """
 
@@ -14,9 +14,10 @@ from typing import Any
 from core.settings import check_ranges, merge, read_toml
 from ingest.robocoin.errors import DatasetLayoutError, PlatformFileError, UnknownPlatformError
 from schemas import CAMERA_ROLES
+from schemas.names import IMAGE_PREFIX
 
-SHIPPED_FILE = "ingest/robocoin/platforms.toml"  # as named to users in error messages
-SHIPPED_PLATFORMS = Path(__file__).with_name("platforms.toml")
+SHIPPED_FILE = "ingest/robocoin/settings.toml"  # as named to users in error messages
+SHIPPED_PLATFORMS = Path(__file__).with_name("settings.toml")
 # a user platform entry replaces these tables of the shipped entry whole, so a camera role can be removed
 WHOLE_TABLES = ("cameras",)
 ARM_NAMES = ("left", "right")
@@ -80,7 +81,7 @@ class Platforms:
     def _unknown_message(self, robot_type: str | None, dataset: Path, video_keys: list[str]) -> str:
         name = robot_type if normalized(robot_type or "") not in MISSING_ROBOT_TYPES else dataset.name.split("_")[0]
         draft = _draft_cameras(video_keys)
-        cameras = ", ".join(f'{role} = "{key}"' for role, key in draft.items()) or 'front = "observation.images.<key>"'
+        cameras = ", ".join(f'{role} = "{key}"' for role, key in draft.items()) or f'front = "{IMAGE_PREFIX}<key>"'
         what = (
             f"robot_type {robot_type!r} of dataset {dataset} (meta/info.json)"
             if normalized(robot_type or "") not in MISSING_ROBOT_TYPES
@@ -92,7 +93,7 @@ class Platforms:
             f"{what} is not in the platforms file ({' + '.join(self.files)}). "
             f'Add a table [platform."{name}"] with cameras = {{ {cameras} }} and arms = ["left", "right"] '
             f"(optionally pose_state/pose_action/gripper_state/gripper_action column names and licence) to a TOML "
-            f"file and pass it with --platforms FILE; it is merged over the shipped {SHIPPED_FILE}. "
+            f"file and pass it with --settings FILE; it is merged over the shipped {SHIPPED_FILE}. "
             f"Video keys of this dataset: {', '.join(video_keys) or 'none'}. "
             f"Known platforms: {', '.join(sorted(p.name for p in self.entries))}"
         )
@@ -111,7 +112,7 @@ def camera_keys(platform: Platform, available: list[str], info_json: Path) -> di
             raise DatasetLayoutError(
                 f"platform {platform.name}: camera front is {' or '.join(candidates)}, but the video features of "
                 f"{info_json} are {', '.join(available) or 'none'}; set cameras.front of "
-                f"[platform.{platform.name}] in a file passed with --platforms FILE"
+                f"[platform.{platform.name}] in a file passed with --settings FILE"
             )
     return out
 
