@@ -544,3 +544,25 @@ def media_facts(path: str | os.PathLike[str], frames: int, fps: int) -> dict[str
         "image_histogram": image_histogram(samples).reshape(-1).tolist(),
         "image_histogram_frames": len(samples),
     }
+
+
+class VideoDecodeError(VideoError):
+    """A source video that fails to decode part-way: FFmpeg's error is the cause, and its words the message."""
+
+
+def transcode(
+    source: Path, dest: Path, fps: int, codec: VideoCodec, *, step: int = 1, queue_size: int = 8, threads: bool = False
+) -> int:
+    """`reencode`, with FFmpeg's decoding errors raised as `VideoDecodeError`, so that a caller
+    outside this module handles them without importing PyAV."""
+    try:
+        return reencode(source, dest, fps, codec, step=step, queue_size=queue_size, threads=threads)
+    except av.FFmpegError as exc:
+        raise VideoDecodeError(str(exc)) from exc
+
+
+def failure_reason(exc: VideoError) -> str:
+    """Why a file did not read, in FFmpeg's words where it gave some (its `strerror`, which does not
+    repeat the path), else the error's own message."""
+    cause = exc.__cause__ if exc.__cause__ is not None else exc
+    return getattr(cause, "strerror", None) or str(cause)
