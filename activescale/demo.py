@@ -16,6 +16,7 @@ from pathlib import Path
 
 from activescale.cli import main as cli
 from ingest import SOURCES
+from schemas.names import MIXTURE_FILE
 
 
 def load_and_describe(shard: Path) -> None:
@@ -57,6 +58,52 @@ def print_losses(metrics: Path) -> None:
         )
 
 
+TRAIN = ["--preset", "mid", "--steps", "20", "--batch-size", "8", "--device", "cpu", "--threads", "1", "--no-progress"]
+
+
+def _ingest_every_source(out: Path, workspace: Path) -> int:
+    for source in SOURCES:  # every registered source, from its sample writer (samples/<source>.py)
+        folder, options, written = importlib.import_module(f"samples.{source}").write_demo(out)
+        print(f"wrote {written}")
+        rc = cli(["ingest", source, str(folder), "--workspace", str(workspace), *options])
+        if rc:
+            return rc
+    return 0
+
+
+def _export_and_check(workspace: Path, export: Path) -> int:
+    rc = cli(["export", "lerobot", "--workspace", str(workspace), "--out", str(export), "--name", "demo"])
+    if rc:
+        return rc
+    for shard in sorted(p for p in (export / "demo").iterdir() if p.is_dir() and not p.name.startswith(".")):
+        load_and_describe(shard)
+    print(f"\nmixture manifest: {export / 'demo' / MIXTURE_FILE}")
+    return cli(["export", "lerobot", "--check", str(export / "demo")])
+
+
+def _curate_and_export(workspace: Path, export: Path) -> int:
+    print("\ncurating: indoor household manipulation clips with valid camera trajectories (the paper's recipe)")
+    rc = cli(["curate", "--filter", "indoor-household", "--workspace", str(workspace), "--name", "household"])
+    if rc:
+        return rc
+    selected = ["--name", "household", "--selection", "household"]
+    return cli(["export", "lerobot", "--workspace", str(workspace), "--out", str(export), *selected])
+
+
+def _train_briefly(export: Path, runs: Path) -> int:
+    print("\nshort mid-training (human + robot 1:1) of the bundled policy on the sample mixture")
+    rc = cli(["train", "--mixture", str(export / "demo" / MIXTURE_FILE), *TRAIN, "--out", str(runs)])
+    if rc == 0:
+        print_losses(runs / "metrics.jsonl")
+    return rc
+
+
+def _view_one(workspace: Path) -> int:
+    first_amp = sorted(p.stem for p in (workspace / "frames" / "amp").glob("*.parquet"))[0]
+    print("\nRerun recording of one episode (open it with .venv/bin/rerun FILE.rrd):")
+    return cli(["view", f"amp/{first_amp}", "--workspace", str(workspace)])
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument(
@@ -66,71 +113,17 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     shutil.rmtree(out, ignore_errors=True)
     workspace, export = out / "workspace", out / "export"
-    for source in SOURCES:  # every registered source, from its sample writer (samples/<source>.py)
-        folder, options, written = importlib.import_module(f"samples.{source}").write_demo(out)
-        print(f"wrote {written}")
-        rc = cli(["ingest", source, str(folder), "--workspace", str(workspace), *options])
+    steps = (
+        lambda: _ingest_every_source(out, workspace),
+        lambda: _export_and_check(workspace, export),
+        lambda: _curate_and_export(workspace, export),
+        lambda: _train_briefly(export, out / "runs" / "mid"),
+        lambda: _view_one(workspace),
+    )
+    for step in steps:
+        rc = step()
         if rc:
             return rc
-    rc = cli(["export", "lerobot", "--workspace", str(workspace), "--out", str(export), "--name", "demo"])
-    if rc:
-        return rc
-    for shard in sorted(p for p in (export / "demo").iterdir() if p.is_dir() and not p.name.startswith(".")):
-        load_and_describe(shard)
-    print(f"\nmixture manifest: {export / 'demo' / 'mixture.json'}")
-    rc = cli(["export", "lerobot", "--check", str(export / "demo")])
-    if rc:
-        return rc
-    print("\ncurating: indoor household manipulation clips with valid camera trajectories (the paper's recipe)")
-    rc = cli(["curate", "--filter", "indoor-household", "--workspace", str(workspace), "--name", "household"])
-    if rc:
-        return rc
-    rc = cli(
-        [
-            "export",
-            "lerobot",
-            "--workspace",
-            str(workspace),
-            "--out",
-            str(export),
-            "--name",
-            "household",
-            "--selection",
-            "household",
-        ]
-    )
-    if rc:
-        return rc
-    runs = out / "runs" / "mid"
-    print("\nshort mid-training (human + robot 1:1) of the bundled policy on the sample mixture")
-    rc = cli(
-        [
-            "train",
-            "--mixture",
-            str(export / "demo" / "mixture.json"),
-            "--preset",
-            "mid",
-            "--steps",
-            "20",
-            "--batch-size",
-            "8",
-            "--device",
-            "cpu",
-            "--threads",
-            "1",
-            "--out",
-            str(runs),
-            "--no-progress",
-        ]
-    )
-    if rc:
-        return rc
-    print_losses(runs / "metrics.jsonl")
-    first_amp = sorted(p.stem for p in (workspace / "frames" / "amp").glob("*.parquet"))[0]
-    print("\nRerun recording of one episode (open it with .venv/bin/rerun FILE.rrd):")
-    rc = cli(["view", f"amp/{first_amp}", "--workspace", str(workspace)])
-    if rc:
-        return rc
     return 0
 
 

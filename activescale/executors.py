@@ -25,6 +25,7 @@ import os
 import re
 import sys
 import traceback
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -236,9 +237,6 @@ def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, 
     kills its worker alone fails (`WorkerDiedError`), the others finish; then a fresh pool takes the
     remaining jobs. One dead worker fails at most its own job.
     """
-    from collections import deque
-    from concurrent.futures.process import BrokenProcessPool
-
     queue, suspects = deque(jobs), deque()
     while queue or suspects:
         alone = bool(suspects)
@@ -250,41 +248,9 @@ def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, 
             initializer=_die_with_parent,
             initargs=(max(1, default_workers() // width),),
         )
-        pending: dict = {}
         finished = False
         try:
-            while source or pending:
-                broken = False
-                while source and len(pending) < width:
-                    job = source.popleft()
-                    try:
-                        pending[pool.submit(_call, stage, job)] = job
-                    except BrokenProcessPool:  # a worker died since the last wait: this job never started
-                        source.appendleft(job)
-                        broken = True
-                        break
-                if broken:
-                    suspects.extend(pending.values())  # as below: in flight when the pool broke
-                    break
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    job = pending.pop(fut)
-                    try:
-                        result, err = fut.result()
-                    except BrokenProcessPool:
-                        if not alone:  # one of the jobs in flight killed its worker: find out which
-                            suspects.append(job)
-                            broken = True
-                            continue
-                        died = WorkerDiedError(WORKER_DIED)
-                        result, err = None, _error(job, died)
-                        broken = True  # the pool is gone with it: the next suspects get a fresh one
-                    except Exception as exc:  # e.g. a result that cannot be sent back
-                        result, err = None, _error(job, exc)
-                    yield job, result, err
-                if broken:
-                    suspects.extend(pending.values())
-                    break
+            yield from _pool_round(pool, stage, source, width, alone, suspects)
             finished = True
         finally:
             # Waiting lets the pool release its semaphores (else Python warns of leaked ones at exit);
@@ -294,6 +260,54 @@ def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, 
                 for process in list((getattr(pool, "_processes", None) or {}).values()):
                     process.kill()
             pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _pool_round(
+    pool: ProcessPoolExecutor, stage: Callable, source: deque, width: int, alone: bool, suspects: deque
+) -> Iterator[tuple[Any, Any, JobError | None]]:
+    """The jobs of `source` on one pool, `width` in flight, until none is left or the pool breaks;
+    then the jobs it had in flight go to `suspects`. `alone`: one job at a time, so a broken pool
+    names the job that killed its worker."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    pending: dict = {}
+    while source or pending:
+        if not _submit(pool, stage, source, pending, width):
+            suspects.extend(pending.values())  # as below: in flight when the pool broke
+            return
+        done, _ = wait(pending, return_when=FIRST_COMPLETED)
+        broken = False
+        for fut in done:
+            job = pending.pop(fut)
+            try:
+                result, err = fut.result()
+            except BrokenProcessPool:
+                broken = True  # alone, the pool is gone with it: the next suspects get a fresh one
+                if not alone:  # one of the jobs in flight killed its worker: find out which
+                    suspects.append(job)
+                    continue
+                result, err = None, _error(job, WorkerDiedError(WORKER_DIED))
+            except Exception as exc:  # e.g. a result that cannot be sent back
+                result, err = None, _error(job, exc)
+            yield job, result, err
+        if broken:
+            suspects.extend(pending.values())
+            return
+
+
+def _submit(pool: ProcessPoolExecutor, stage: Callable, source: deque, pending: dict, width: int) -> bool:
+    """Jobs from `source` into the pool until `width` are in flight; False when the pool broke (a
+    worker died since the last wait: the job that never started goes back to `source`)."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    while source and len(pending) < width:
+        job = source.popleft()
+        try:
+            pending[pool.submit(_call, stage, job)] = job
+        except BrokenProcessPool:
+            source.appendleft(job)
+            return False
+    return True
 
 
 WORKER_DIED = (
@@ -391,8 +405,6 @@ def _run_child(stage: Callable, jobs: list, width: int) -> Iterator[tuple[Any, A
     `WorkerDiedError`, and a fresh child takes the remaining jobs. A child ends as soon as its pipe to
     this process closes, so a driver killed with SIGKILL leaves none behind (nor the fork server).
     Cost: the fork server's imports once per driver (≈0.6–1 s), then a fork per child."""
-    from collections import deque
-
     ctx = _child_context(stage, jobs)
     queue, suspects = deque(enumerate(jobs)), deque()
     while queue or suspects:
@@ -407,35 +419,9 @@ def _run_child(stage: Callable, jobs: list, width: int) -> Iterator[tuple[Any, A
         )
         child.start()
         child_end.close()
-        pending: dict[int, Any] = {}
         finished = False
         try:
-            while source or pending:
-                died = False
-                while source and len(pending) < size and not died:
-                    key, job = source.popleft()
-                    pending[key] = job
-                    try:
-                        conn.send((key, job))
-                    except OSError:  # the child is gone
-                        died = True
-                try:
-                    message = None if died else conn.recv()
-                except (EOFError, OSError):
-                    died = True
-                if not died and message[0] == "log":  # a record the job logged: to this process's handlers
-                    record = logging.makeLogRecord(message[1])
-                    logging.getLogger(record.name).handle(record)
-                    continue
-                if died:
-                    if alone:
-                        for job in pending.values():
-                            yield job, None, _error(job, WorkerDiedError(WORKER_DIED))
-                    else:
-                        suspects.extend(pending.items())
-                    break
-                _, key, result, err = message
-                yield pending.pop(key), result, err
+            yield from _child_round(conn, source, size, alone, suspects)
             finished = True
         finally:
             # Done: the child ends when told; interrupted (Ctrl-C, the caller stopped) or dead: it is killed.
@@ -449,6 +435,45 @@ def _run_child(stage: Callable, jobs: list, width: int) -> Iterator[tuple[Any, A
             if child.is_alive():
                 child.kill()
                 child.join()
+
+
+def _child_round(
+    conn: Any, source: deque, size: int, alone: bool, suspects: deque
+) -> Iterator[tuple[Any, Any, JobError | None]]:
+    """The `(key, job)`s of `source` through one child, `size` in flight, until none is left or the
+    child dies; then the jobs it had in flight go to `suspects` (or, `alone`, fail)."""
+    pending: dict[int, Any] = {}
+    while source or pending:
+        died = _send_jobs(conn, source, pending, size)
+        try:
+            message = None if died else conn.recv()
+        except (EOFError, OSError):
+            died = True
+        if died:
+            if alone:
+                for job in pending.values():
+                    yield job, None, _error(job, WorkerDiedError(WORKER_DIED))
+            else:
+                suspects.extend(pending.items())
+            return
+        if message[0] == "log":  # a record the job logged: to this process's handlers
+            record = logging.makeLogRecord(message[1])
+            logging.getLogger(record.name).handle(record)
+            continue
+        _, key, result, err = message
+        yield pending.pop(key), result, err
+
+
+def _send_jobs(conn: Any, source: deque, pending: dict[int, Any], size: int) -> bool:
+    """Jobs from `source` to the child until `size` are in flight; True when the child is gone."""
+    while source and len(pending) < size:
+        key, job = source.popleft()
+        pending[key] = job
+        try:
+            conn.send((key, job))
+        except OSError:
+            return True
+    return False
 
 
 # -- Ray -------------------------------------------------------------------------------------------

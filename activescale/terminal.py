@@ -13,6 +13,7 @@ import errno
 import os
 import re
 import sys
+from typing import TextIO
 
 from core.text import printable
 
@@ -23,9 +24,9 @@ _TEMPORARY = re.compile(r"\.(.+)\.[0-9a-f]{32}\.tmp")
 _ENVIRONMENT = {errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.ENOTDIR, errno.EISDIR}
 
 
-def say(text: object, file=None) -> None:
+def say(text: object, file: TextIO | None = None, flush: bool = False) -> None:
     """Print `text` with control characters escaped in each line (newlines between lines kept)."""
-    print("\n".join(printable(line) for line in str(text).split("\n")), file=file or sys.stdout)
+    print("\n".join(printable(line) for line in str(text).split("\n")), file=file or sys.stdout, flush=flush)
 
 
 def error_line(exc: BaseException) -> str:

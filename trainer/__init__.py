@@ -1,6 +1,7 @@
 """The thin bundled trainer: `activescale train` and `activescale infer` on an exported mixture.
 
-- `trainer.config`: every option and default (model, samples, training), importable without torch.
+- `trainer.config`: every option and default (model, samples, training, inference), importable
+  without torch; `activescale train`/`infer` generate their flags from these dataclasses' fields.
 - `trainer.data` (+ `trainer.loader`, its fast shard reader): shards read with LeRobot's
   `delta_timestamps` semantics from the manifest's window spec; human windows re-anchored,
   state/action normalized per source, masks from the data and from padding, batches balanced

@@ -19,12 +19,14 @@ batch 1, no data loading), after warm-up, with the device synchronised.
 """
 
 import time
+from dataclasses import dataclass
+from typing import TypedDict
 
 import numpy as np
 import torch
 
 import schemas
-from trainer.config import FLOW_STEPS, INFER_REPEATS
+from trainer.config import InferOptions
 from trainer.data import Mixture, MixtureDataset, SampleSettings, TrainerError, collate, hash_words
 from trainer.model import CameraTokenPolicy, ModelConfig
 from trainer.train import device_of, load_checkpoint, to_device
@@ -33,6 +35,38 @@ from transforms.normalize import unnormalize
 from transforms.window import POSE_BLOCKS, reanchor_vectors
 
 WARMUP_CHUNKS = 2
+
+
+class InferResult(TypedDict):
+    """What `infer` returns (and `activescale infer --out` writes as JSON)."""
+
+    checkpoint: str
+    checkpoint_step: int
+    preset: str
+    episode: str
+    shard: str
+    source: str
+    group: str
+    frame: int
+    episode_frames: int
+    fps: int
+    reference_frame: str  # the frame the chunk's poses are in, in words
+    predicted_subtask: str | None
+    recorded_subtask: str | None
+    conditioned_on: str  # the subtask text the chunk was generated for
+    conditioning: str  # where that text comes from
+    names: list[str]  # the 23 state/action dimensions
+    supervised_dims: list[int]
+    action: list[list[float | None]]  # [K, 23], de-normalized, in `reference_frame`; None: not supervised
+    action_mask: list[list[bool]]
+    recorded_action: list[list[float | None]]
+    mean_abs_error: float | None
+    device: str
+    flow_steps: int
+    chunks_timed: int
+    seconds: float
+    chunk_latency_ms: float
+    actions_per_second: float
 
 
 def to_source_frame(
@@ -67,123 +101,164 @@ def to_source_frame(
     return action
 
 
-def infer(
-    checkpoint: str,
-    mixture_path: str,
-    episode: str,
-    frame: int | None = None,
-    device: str = "cpu",
-    flow_steps: int = FLOW_STEPS,
-    repeats: int = INFER_REPEATS,
-    seed: int = 0,
-    subtask: str | None = None,
-) -> dict:
-    ckpt = load_checkpoint(checkpoint)
+@dataclass
+class _Frame:
+    """The frame a chunk is generated for: its sample as training builds it, and where it comes from."""
+
+    shard: dict
+    source: str
+    stats: dict  # the source's normalization statistics (the checkpoint's)
+    frame: int
+    length: int  # frames of the episode
+    sample: dict
+    recorded_subtask: str | None
+    training_source: str  # what training conditioned the frame on, and where that comes from
+    training_text: str
+
+
+def _load_model(ckpt: dict, dev: torch.device) -> tuple[CameraTokenPolicy, ModelConfig]:
     model_config = ModelConfig.from_dict(ckpt["options"]["model"])
     model = CameraTokenPolicy(model_config)
     model.load_state_dict(ckpt["model"])
-    dev = device_of(device)
     model.to(dev).eval()
+    return model, model_config
 
-    mixture = Mixture.load(mixture_path)
-    shard, episode_index = mixture.shard_of_episode(episode)
+
+def _frame(ckpt: dict, options: InferOptions, settings: SampleSettings, vocab: tuple[str, ...]) -> _Frame:
+    """The sample of `options.frame` (default: the first with a full history) of the episode."""
+    mixture = Mixture.load(options.mixture)
+    shard, episode_index = mixture.shard_of_episode(options.episode)
     source = shard["source"]
     normalization = ckpt["normalization"]
     stats = normalization[source] if source in normalization else mixture.normalization([source])[source]
-    settings = SampleSettings(**ckpt["sample_settings"])
-    dataset = MixtureDataset(mixture, [shard], {source: stats}, settings, model_config.subtask_vocab)
+    dataset = MixtureDataset(mixture, [shard], {source: stats}, settings, vocab)
     start, length = dataset.episode_start(0, episode_index)
+    frame = options.frame
     if frame is None:
         frame = min(-min(mixture.window.history_offsets), length - 1)  # the first frame with a full history
     if not 0 <= frame < length:
-        raise TrainerError(f"--frame {frame} is outside episode {episode} (frames 0 … {length - 1})")
+        raise TrainerError(f"--frame {frame} is outside episode {options.episode} (frames 0 … {length - 1})")
     sample = dataset[(0, start + frame)]
-    batch = to_device(collate([sample]), dev)
     recorded_subtask = dataset.current_subtask(0, start + frame)
-
-    human = bool(sample["human"])
     training_source, training_text = dataset.conditioning(0, start + frame)
+    return _Frame(shard, source, stats, frame, length, sample, recorded_subtask, training_source, training_text)
 
-    def conditioned(batch: dict) -> tuple[dict, str | None, str, str]:
-        """The batch with the subtask the chunk is generated for, the head's prediction, the text and
-        where it comes from: `subtask` if given; for a human frame, the subtask head's prediction (the
-        hierarchy's high level, trained on human subtasks); otherwise what training conditioned the
-        frame on (its recorded subtask, else the task), i.e. the sample's own `subtask_text`."""
-        index = model.predict_subtask(batch)
-        predicted = model_config.subtask_vocab[int(index[0])] if index is not None else None
-        if subtask is not None:
-            text, source = subtask, "--subtask"
-        elif human and predicted is not None:
-            text, source = predicted, "predicted subtask"
-        else:
-            return batch, predicted, training_text, training_source
-        words = hash_words(text, settings.text_length, settings.text_buckets)
-        return {**batch, "subtask_text": torch.from_numpy(words)[None].to(dev)}, predicted, text, source
 
-    generator = torch.Generator().manual_seed(seed)
-    noise = torch.randn(1, model_config.chunk_length, model_config.action_dim, generator=generator)
-    conditioned_batch, predicted_subtask, conditioned_on, conditioning = conditioned(batch)
-    chunk = model.generate(conditioned_batch, flow_steps, noise=noise)[0].float().cpu().numpy().astype(np.float64)
-    reanchored = bool(sample["reanchored"])
-    anchor = sample["anchor_pose"].numpy().astype(np.float64) if reanchored else None
-    state = unnormalize(sample["state"].numpy().astype(np.float64), stats["state"], settings.norm)
-    action = to_source_frame(
-        chunk, stats["action"], settings.norm, anchor, state=state, state_mask=sample["state_mask"].numpy()
-    )
-    recorded_mask = sample["action_mask"].numpy()
-    recorded = to_source_frame(
-        sample["action"].numpy().astype(np.float64), stats["action"], settings.norm, anchor, recorded_mask
-    )
-    recorded[~recorded_mask] = np.nan
+def _conditioned(
+    model: CameraTokenPolicy, batch: dict, at: _Frame, subtask: str | None, settings: SampleSettings, dev
+) -> tuple[dict, str | None, str, str]:
+    """The batch with the subtask the chunk is generated for, the head's prediction, the text and
+    where it comes from: `subtask` if given; for a human frame, the subtask head's prediction (the
+    hierarchy's high level, trained on human subtasks); otherwise what training conditioned the
+    frame on (its recorded subtask, else the task), i.e. the sample's own `subtask_text`."""
+    index = model.predict_subtask(batch)
+    predicted = model.config.subtask_vocab[int(index[0])] if index is not None else None
+    if subtask is not None:
+        text, source = subtask, "--subtask"
+    elif bool(at.sample["human"]) and predicted is not None:
+        text, source = predicted, "predicted subtask"
+    else:
+        return batch, predicted, at.training_text, at.training_source
+    words = hash_words(text, settings.text_length, settings.text_buckets)
+    return {**batch, "subtask_text": torch.from_numpy(words)[None].to(dev)}, predicted, text, source
+
+
+def _timed(generate, repeats: int, dev: torch.device) -> float:
+    """Seconds of `repeats` calls of `generate` after the warm-up ones, with the device synchronised."""
 
     def sync() -> None:
         if dev.type == "cuda":
             torch.cuda.synchronize(dev)
 
     for _ in range(WARMUP_CHUNKS):
-        model.generate(conditioned(batch)[0], flow_steps, noise=noise)
+        generate()
     sync()
     t0 = time.perf_counter()
     for _ in range(repeats):
-        model.generate(conditioned(batch)[0], flow_steps, noise=noise)
+        generate()
     sync()
-    seconds = time.perf_counter() - t0
+    return time.perf_counter() - t0
 
-    if not human:
-        reference = f"{source}'s robot frame"
-    elif reanchored:
-        reference = "the recording's world frame (predicted in the window's anchor camera frame, mapped back)"
-    else:
-        reference = "none: no history frame has a valid camera pose, so the pose dimensions carry no meaning"
-    supervised = np.asarray(stats["action"]["count"]) > 0
+
+def _chunks(chunk: np.ndarray, at: _Frame, norm: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The predicted and the recorded chunk in the source's frame, and the recorded chunk's mask."""
+    sample, stats = at.sample, at.stats
+    anchor = sample["anchor_pose"].numpy().astype(np.float64) if bool(sample["reanchored"]) else None
+    state = unnormalize(sample["state"].numpy().astype(np.float64), stats["state"], norm)
+    action = to_source_frame(chunk, stats["action"], norm, anchor, state=state, state_mask=sample["state_mask"].numpy())
+    recorded_mask = sample["action_mask"].numpy()
+    recorded = to_source_frame(
+        sample["action"].numpy().astype(np.float64), stats["action"], norm, anchor, recorded_mask
+    )
+    recorded[~recorded_mask] = np.nan
+    return action, recorded, recorded_mask
+
+
+def _reference_frame(at: _Frame) -> str:
+    if not bool(at.sample["human"]):
+        return f"{at.source}'s robot frame"
+    if bool(at.sample["reanchored"]):
+        return "the recording's world frame (predicted in the window's anchor camera frame, mapped back)"
+    return "none: no history frame has a valid camera pose, so the pose dimensions carry no meaning"
+
+
+def _rows(values: np.ndarray) -> list[list[float | None]]:
+    return [[None if np.isnan(v) else float(v) for v in row] for row in values]
+
+
+def infer(options: InferOptions) -> InferResult:
+    """One chunk for a frame of an episode, in the source's frame, and the action-generation throughput."""
+    if options.threads:
+        torch.set_num_threads(options.threads)
+    ckpt = load_checkpoint(options.checkpoint)
+    dev = device_of(options.device)
+    model, model_config = _load_model(ckpt, dev)
+    settings = SampleSettings(**ckpt["sample_settings"])
+    at = _frame(ckpt, options, settings, model_config.subtask_vocab)
+    batch = to_device(collate([at.sample]), dev)
+    generator = torch.Generator().manual_seed(options.seed)
+    noise = torch.randn(1, model_config.chunk_length, model_config.action_dim, generator=generator)
+    conditioned_batch, predicted_subtask, conditioned_on, conditioning = _conditioned(
+        model, batch, at, options.subtask, settings, dev
+    )
+    chunk = model.generate(conditioned_batch, options.flow_steps, noise=noise)[0].float().cpu().numpy()
+    action, recorded, recorded_mask = _chunks(chunk.astype(np.float64), at, settings.norm)
+
+    def generate() -> None:
+        model.generate(
+            _conditioned(model, batch, at, options.subtask, settings, dev)[0], options.flow_steps, noise=noise
+        )
+
+    seconds = _timed(generate, options.repeats, dev)
+    supervised = np.asarray(at.stats["action"]["count"]) > 0
     error = np.abs(action - recorded)[recorded_mask & supervised[None]]
     action[:, ~supervised] = np.nan  # no supervision for this source: no prediction (not 0, "closed")
-    return {
-        "checkpoint": ckpt["path"],
-        "checkpoint_step": int(ckpt["step"]),
-        "preset": ckpt["options"]["preset"],
-        "episode": episode,
-        "shard": shard["name"],
-        "source": source,
-        "group": shard["group"],
-        "frame": int(frame),
-        "episode_frames": length,
-        "fps": shard["fps"],
-        "reference_frame": reference,
-        "predicted_subtask": predicted_subtask,
-        "recorded_subtask": recorded_subtask,
-        "conditioned_on": conditioned_on,
-        "conditioning": conditioning,
-        "names": list(schemas.STATE_NAMES),
-        "supervised_dims": [int(d) for d in np.flatnonzero(supervised)],
-        "action": [[None if np.isnan(v) else float(v) for v in row] for row in action],
-        "action_mask": np.broadcast_to(supervised, action.shape).tolist(),  # False: masked, null in "action"
-        "recorded_action": [[None if np.isnan(v) else float(v) for v in row] for row in recorded],
-        "mean_abs_error": float(error.mean()) if error.size else None,
-        "device": str(dev) if dev.type == "cpu" else f"{dev} ({torch.cuda.get_device_name(dev)})",
-        "flow_steps": flow_steps,
-        "chunks_timed": repeats,
-        "seconds": seconds,
-        "chunk_latency_ms": 1000.0 * seconds / repeats,
-        "actions_per_second": repeats * model_config.chunk_length / seconds,
-    }
+    return InferResult(
+        checkpoint=ckpt["path"],
+        checkpoint_step=int(ckpt["step"]),
+        preset=ckpt["options"]["preset"],
+        episode=options.episode,
+        shard=at.shard["name"],
+        source=at.source,
+        group=at.shard["group"],
+        frame=int(at.frame),
+        episode_frames=at.length,
+        fps=at.shard["fps"],
+        reference_frame=_reference_frame(at),
+        predicted_subtask=predicted_subtask,
+        recorded_subtask=at.recorded_subtask,
+        conditioned_on=conditioned_on,
+        conditioning=conditioning,
+        names=list(schemas.STATE_NAMES),
+        supervised_dims=[int(d) for d in np.flatnonzero(supervised)],
+        action=_rows(action),
+        action_mask=np.broadcast_to(supervised, action.shape).tolist(),  # False: masked, null in "action"
+        recorded_action=_rows(recorded),
+        mean_abs_error=float(error.mean()) if error.size else None,
+        device=str(dev) if dev.type == "cpu" else f"{dev} ({torch.cuda.get_device_name(dev)})",
+        flow_steps=options.flow_steps,
+        chunks_timed=options.repeats,
+        seconds=seconds,
+        chunk_latency_ms=1000.0 * seconds / options.repeats,
+        actions_per_second=options.repeats * model_config.chunk_length / seconds,
+    )

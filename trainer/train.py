@@ -17,8 +17,8 @@ import json
 import math
 import os
 import time
-from collections.abc import Collection
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Callable, Collection, Iterator
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -39,6 +39,7 @@ from trainer.model import CameraTokenPolicy
 from trainer.objective import PRESETS, Preset, loss_terms
 from trainer.plot import write_loss_curve
 
+Log = Callable[[str], None]  # where notes go (print; rank > 0: nowhere)
 NOISE_STREAM = 1000  # seed-sequence tag of the flow-noise stream (data streams use 0, 1, 2 …)
 
 
@@ -177,7 +178,7 @@ def train(
     out: str | Path,
     resume: str | Path | None = None,
     progress: bool = True,
-    log=print,
+    log: Log = print,
     given: Collection[str] | None = None,
 ) -> TrainResult:
     """Train (or, with `resume`, continue) a run in `out`. `resume` is a checkpoint, a run folder, or
@@ -202,19 +203,73 @@ def train(
             torch.distributed.destroy_process_group()
 
 
-def _quiet(*_args, **_kwargs) -> None:
+def _quiet(*_args: object, **_kwargs: object) -> None:
     return None
 
 
-def _train(options: TrainOptions, out, resume, progress: bool, log, ranks: Ranks, given) -> TrainResult:
-    from tqdm import tqdm
+@dataclass
+class _Run:
+    """One run as the loop advances it and a checkpoint saves it (on this rank)."""
 
-    out = Path(out)
-    ckpt_dir = out / "checkpoints"
+    options: TrainOptions
+    preset: Preset
+    out: Path
+    ranks: Ranks
+    device: torch.device
+    dtype: torch.dtype | None  # autocast dtype (None: plain fp32)
+    mixture: Mixture
+    shards: list[dict]
+    model: CameraTokenPolicy
+    trained: torch.nn.Module  # the model, or its DistributedDataParallel wrapper
+    optimizer: torch.optim.Optimizer
+    settings: SampleSettings
+    normalization: dict[str, dict]
+    step: int = 0
+    last: dict[str, float] = field(default_factory=dict)  # the loss terms of `step`
+    checkpoint: Path | None = None  # what holds the current step
+
+    @property
+    def checkpoints(self) -> Path:
+        return self.out / "checkpoints"
+
+    @property
+    def metrics_path(self) -> Path:
+        return self.out / "metrics.jsonl"
+
+
+def _train(
+    options: TrainOptions,
+    out: str | Path,
+    resume: str | Path | None,
+    progress: bool,
+    log: Log,
+    ranks: Ranks,
+    given: Collection[str] | None,
+) -> TrainResult:
+    run = _setup(options, Path(out), resume, log, ranks, given)
+    dataset, batches = _data(run, log)
+    if ranks.main:
+        run.out.mkdir(parents=True, exist_ok=True)
+        _keep_metrics_until(run.metrics_path, run.step)
+        _write_run_info(run, batches)
+    schedule = Schedule(run.options.accumulate, ranks.world, ranks.rank)
+    _loop(run, _data_loader(run, dataset, batches, schedule), schedule, progress)
+    curve = None
+    if ranks.main:
+        rows = [json.loads(line) for line in run.metrics_path.read_text().splitlines() if line.strip()]
+        curve = write_loss_curve(rows, [*run.preset.terms, "total"], run.out / "loss_curve.png") if rows else None
+    return TrainResult(run.step, run.last, run.checkpoint, run.metrics_path, curve)
+
+
+def _setup(
+    options: TrainOptions, out: Path, resume: str | Path | None, log: Log, ranks: Ranks, given: Collection[str] | None
+) -> _Run:
+    """The run to continue or start: its options (a checkpoint's when resuming), mixture, model,
+    optimizer and restored state."""
     state = None
-    if resume is None and any(ckpt_dir.glob("step-*.pt")):
+    if resume is None and any((out / "checkpoints").glob("step-*.pt")):
         raise TrainerError(
-            f"{out} already holds a run ({ckpt_dir}); pass --resume to continue it, or choose another --out"
+            f"{out} already holds a run ({out / 'checkpoints'}); pass --resume to continue it, or choose another --out"
         )
     if resume is not None:
         state = load_checkpoint(out if resume == "latest" else resume)
@@ -223,199 +278,247 @@ def _train(options: TrainOptions, out, resume, progress: bool, log, ranks: Ranks
     device = device_of(options.device)
     if device.type == "cuda" and ranks.world > 1:
         device = torch.device("cuda", ranks.local_rank)
-    dtype = autocast_dtype(options.precision, device)
     if options.threads:
         torch.set_num_threads(options.threads)
     mixture = Mixture.load(options.mixture)
     shards = select_shards(mixture, preset.sources, preset.groups, preset.name)
-
-    init = None
-    if state is not None and options.init:
-        log(f"--init {options.init} ignored: resuming {state['path']} (its weights already hold the initialisation)")
-    if state is None and options.init:
-        init = load_checkpoint(options.init)
-        options = replace(options, model=initialised_model(options, init, given))
-    if state is None and init is None:
-        options = replace(
-            options,
-            model=replace(
-                options.model,
-                history=len(mixture.window.history_offsets),
-                chunk_length=mixture.window.chunk_length,
-                subtask_vocab=subtask_vocabulary(mixture, shards),
-            ),
-        )
+    options, init = _architecture(options, mixture, shards, state, log, given)
     _check_window(options.model, mixture, state["path"] if state else init["path"] if init else "the model")
-
     model = build_model(options.model, options.seed)
     if init is not None:
         model.load_state_dict(init["model"])
     model.to(device)
     optimizer = torch.optim.AdamW(parameter_groups(model, options.weight_decay), lr=options.lr)
-    step = 0
-    if state is not None:
-        model.load_state_dict(state["model"])
-        try:
-            optimizer.load_state_dict(state["optimizer"])
-        except (ValueError, KeyError, TypeError, RuntimeError) as exc:  # groups changed (weight decay split) or damaged
-            raise TrainerError(
-                f"{state['path']}: its optimizer state does not match this trainer's parameter groups ({exc}); "
-                "start a new run from its weights instead of resuming"
-            ) from exc
-        step = int(state["step"])
-        torch.set_rng_state(state["rng"]["torch"])
-        if device.type == "cuda" and state["rng"].get("cuda"):
-            torch.cuda.set_rng_state_all(state["rng"]["cuda"])
-        log(_resume_note(state["path"], step, options))
-    elif init is not None:
-        log(f"initialised from {init['path']} (step {init['step']}, preset {init['options']['preset']})")
-    trained = model
-    if ranks.world > 1:
-        # Some parameters get no gradient in some steps (the subtask head in `post`, absent-view tokens).
-        trained = torch.nn.parallel.DistributedDataParallel(
-            model, device_ids=[device.index] if device.type == "cuda" else None, find_unused_parameters=True
-        )
-
     settings = SampleSettings.of(options.model, options.norm)
     normalization = mixture.normalization({s["source"] for s in shards})
-    dataset = MixtureDataset(mixture, shards, normalization, settings, options.model.subtask_vocab, options.loader)
-    group_weights = {g: w for g, w in mixture.manifest.get("group_weights", {}).items() if g in preset.groups} or None
-    batches = BalancedBatches(shards, options.batch_size, options.seed, group_weights, options.priority_weighting)
+    dtype = autocast_dtype(options.precision, device)
+    run = _Run(
+        options, preset, out, ranks, device, dtype, mixture, shards, model, model, optimizer, settings, normalization
+    )
+    if state is not None:
+        _restore(run, state)
+        log(_resume_note(state["path"], run.step, options))
+    elif init is not None:
+        log(f"initialised from {init['path']} (step {init['step']}, preset {init['options']['preset']})")
+    if ranks.world > 1:
+        # Some parameters get no gradient in some steps (the subtask head in `post`, absent-view tokens).
+        run.trained = torch.nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == "cuda" else None, find_unused_parameters=True
+        )
+    return run
+
+
+def _architecture(
+    options: TrainOptions,
+    mixture: Mixture,
+    shards: list[dict],
+    state: dict | None,
+    log: Log,
+    given: Collection[str] | None,
+) -> tuple[TrainOptions, dict | None]:
+    """The options with the model to build (a resumed run's, --init's, or one shaped by the mixture's
+    window and subtasks), and the --init checkpoint when it is used."""
+    if state is not None:
+        if options.init:
+            log(
+                f"--init {options.init} ignored: resuming {state['path']} (its weights already hold the initialisation)"
+            )
+        return options, None
+    if options.init:
+        init = load_checkpoint(options.init)
+        return replace(options, model=initialised_model(options, init, given)), init
+    model = replace(
+        options.model,
+        history=len(mixture.window.history_offsets),
+        chunk_length=mixture.window.chunk_length,
+        subtask_vocab=subtask_vocabulary(mixture, shards),
+    )
+    return replace(options, model=model), None
+
+
+def _restore(run: _Run, state: dict) -> None:
+    """A resumed run's weights, optimizer, step, last losses and RNG states from its checkpoint."""
+    run.model.load_state_dict(state["model"])
+    try:
+        run.optimizer.load_state_dict(state["optimizer"])
+    except (ValueError, KeyError, TypeError, RuntimeError) as exc:  # groups changed (weight decay split) or damaged
+        raise TrainerError(
+            f"{state['path']}: its optimizer state does not match this trainer's parameter groups ({exc}); "
+            "start a new run from its weights instead of resuming"
+        ) from exc
+    run.step = int(state["step"])
+    run.last = dict(state["losses"])
+    run.checkpoint = Path(state["path"])
+    torch.set_rng_state(state["rng"]["torch"])
+    if run.device.type == "cuda" and state["rng"].get("cuda"):
+        torch.cuda.set_rng_state_all(state["rng"]["cuda"])
+
+
+def _data(run: _Run, log: Log) -> tuple[MixtureDataset, BalancedBatches]:
+    """The run's samples, and its batches: the preset's groups in the mixture's weights, clips by
+    priority where asked."""
+    dataset = MixtureDataset(
+        run.mixture, run.shards, run.normalization, run.settings, run.options.model.subtask_vocab, run.options.loader
+    )
+    group_weights = run.mixture.manifest.get("group_weights", {})
+    weights = {g: w for g, w in group_weights.items() if g in run.preset.groups} or None
+    options = run.options
+    batches = BalancedBatches(run.shards, options.batch_size, options.seed, weights, options.priority_weighting)
     if batches.weighted:
         weighted = ", ".join(batches.weighted)
         log(f"drawing clips by curation priority within {weighted} (--priority-weighting off: uniform frames)")
-    schedule = Schedule(options.accumulate, ranks.world, ranks.rank)
+    return dataset, batches
 
-    metrics_path = out / "metrics.jsonl"
-    if ranks.main:
-        out.mkdir(parents=True, exist_ok=True)
-        _keep_metrics_until(metrics_path, step)
-        run_info = {
-            "options": options.to_dict(),
-            "preset": asdict(preset),
-            "shards": [s["name"] for s in shards],
-            "mixture": str(mixture.root / "mixture.json"),
-            "ranks": ranks.world,
-            "batch_per_step": options.batch_size * options.accumulate * ranks.world,
-            "priority_weighted_shards": batches.weighted,
-            "autocast": str(dtype).removeprefix("torch.") if dtype else "none (fp32)",
-        }
-        (out / "config.json").write_text(json.dumps(run_info, indent=2))
 
-    def save() -> Path | None:
-        agree = replica_checksums(model)
-        if ranks.world > 1:  # every rank must hold rank 0's weights, or the run is not data-parallel
-            gathered = [torch.empty_like(agree) for _ in range(ranks.world)]
-            torch.distributed.all_gather(gathered, agree)
-            if not all(torch.equal(g, gathered[0]) for g in gathered):
-                raise TrainerError(f"step {step}: the ranks' weights differ; data-parallel replicas diverged")
-        if not ranks.main:
-            return None
-        rng = {"torch": torch.get_rng_state(), "cuda": torch.cuda.get_rng_state_all() if device.type == "cuda" else []}
-        payload = {
-            "format": CHECKPOINT_FORMAT,
-            "step": step,
-            "options": options.to_dict(),
-            "model": model.state_dict(),
-            "optimizer": optimizer.state_dict(),
-            "rng": rng,
-            "sample_settings": asdict(settings),
-            "normalization": normalization,
-            "window": mixture.manifest["window"],
-            "losses": last,
-        }
-        ckpt_dir.mkdir(parents=True, exist_ok=True)
-        path = ckpt_dir / f"step-{step:07d}.pt"
-        tmp = path.with_suffix(".pt.tmp")
-        torch.save(payload, tmp)
-        os.replace(tmp, path)  # a crash mid-write never leaves a half checkpoint under the final name
-        return path
+def _write_run_info(run: _Run, batches: BalancedBatches) -> None:
+    """OUT/config.json: what the run is, for people (the checkpoints are the truth)."""
+    options = run.options
+    run_info = {
+        "options": options.to_dict(),
+        "preset": asdict(run.preset),
+        "shards": [s["name"] for s in run.shards],
+        "mixture": str(run.mixture.root / "mixture.json"),
+        "ranks": run.ranks.world,
+        "batch_per_step": options.batch_size * options.accumulate * run.ranks.world,
+        "priority_weighted_shards": batches.weighted,
+        "autocast": str(run.dtype).removeprefix("torch.") if run.dtype else "none (fp32)",
+    }
+    (run.out / "config.json").write_text(json.dumps(run_info, indent=2))
 
-    loader = torch.utils.data.DataLoader(
+
+def _data_loader(
+    run: _Run, dataset: MixtureDataset, batches: BalancedBatches, schedule: Schedule
+) -> torch.utils.data.DataLoader:
+    options = run.options
+    return torch.utils.data.DataLoader(
         dataset,
-        batch_sampler=batches.steps(step, options.steps, schedule),
+        batch_sampler=batches.steps(run.step, options.steps, schedule),
         num_workers=options.workers,
         collate_fn=collate,
-        pin_memory=device.type == "cuda",
+        pin_memory=run.device.type == "cuda",
         # Workers keep their open shards and videos for the whole run (one iterator per run, and no
         # re-spawn if a caller iterates again); a few batches ahead hide a slow sample.
         persistent_workers=options.workers > 0,
         prefetch_factor=4 if options.workers > 0 else None,
     )
-    last: dict[str, float] = dict(state["losses"]) if state else {}
-    checkpoint = Path(state["path"]) if state is not None else None  # what holds the current step
-    model.train()
+
+
+def _loop(run: _Run, loader: torch.utils.data.DataLoader, schedule: Schedule, progress: bool) -> None:
+    """Steps until `options.steps`: one metrics line each (rank 0), a checkpoint every `save_every`."""
+    from tqdm import tqdm
+
+    options = run.options
+    run.model.train()
     started = time.perf_counter()
     bar = tqdm(
         total=options.steps,
-        initial=step,
-        desc=f"train {preset.name}",
+        initial=run.step,
+        desc=f"train {run.preset.name}",
         unit="step",
         disable=not progress,
         dynamic_ncols=True,
     )
-    metrics = metrics_path.open("a") if ranks.main else contextlib.nullcontext()
+    metrics = run.metrics_path.open("a") if run.ranks.main else contextlib.nullcontext()
     with metrics:
         stream = iter(loader)
-        while step < options.steps:
-            waited = time.perf_counter()
-            micro = [next(stream) for _ in range(options.accumulate)]  # the time spent here is waiting on data
-            data_wait = time.perf_counter() - waited
-            step_started = time.perf_counter()
-            micro = [to_device(b, device) for b in micro]
-            lr = learning_rate(options, step)
-            for group in optimizer.param_groups:
-                group["lr"] = lr
-            optimizer.zero_grad(set_to_none=True)
-            generators = [noise_generator(options.seed, schedule.micro_index(step, k)) for k in range(len(micro))]
-            terms = accumulated_step(trained, micro, preset, generators, dtype)
-            composition = torch.tensor(
-                [sum(int(b["human"].sum()) for b in micro), sum(int((~b["human"]).sum()) for b in micro)]
-            )
-            if ranks.world > 1:
-                names = sorted(terms)
-                packed = torch.stack([terms[k] for k in names]).to(device)
-                torch.distributed.all_reduce(packed)
-                terms = dict(zip(names, (packed / ranks.world).cpu(), strict=True))
-                gathered = [torch.empty_like(composition) for _ in range(ranks.world)]
-                torch.distributed.all_gather(gathered, composition)
-                composition = torch.stack(gathered)
-            else:
-                composition = composition[None]
-            if not torch.isfinite(terms["total"]):
-                raise TrainerError(
-                    f"step {step + 1}: loss is not finite "
-                    f"({ {k: round(float(v), 4) for k, v in terms.items()} }); "
-                    "check the mixture's statistics"
-                )
-            grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), options.grad_clip)
-            optimizer.step()
-            step += 1
-            last = {k: float(v) for k, v in terms.items()}
-            row = {
-                "step": step,
-                "lr": lr,
-                "grad_norm": float(grad_norm),
-                **last,
-                "seconds": round(time.perf_counter() - started, 3),
-                "data_wait_s": round(data_wait, 5),
-                "compute_s": round(time.perf_counter() - step_started, 5),
-                "human_per_rank": composition[:, 0].tolist(),  # samples of this step, rank by rank
-                "robot_per_rank": composition[:, 1].tolist(),
-            }
-            if ranks.main:
+        while run.step < options.steps:
+            row = _step(run, stream, schedule, started)
+            if run.ranks.main:
                 metrics.write(json.dumps(row) + "\n")
                 metrics.flush()
-            bar.set_postfix({k: f"{v:.3f}" for k, v in last.items()}, refresh=False)
+            bar.set_postfix({k: f"{v:.3f}" for k, v in run.last.items()}, refresh=False)
             bar.update(1)
-            if step % options.save_every == 0 or step == options.steps:
-                checkpoint = save()
+            if run.step % options.save_every == 0 or run.step == options.steps:
+                run.checkpoint = save_checkpoint(run)
     bar.close()
-    curve = None
-    if ranks.main:
-        rows = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
-        curve = write_loss_curve(rows, [*preset.terms, "total"], out / "loss_curve.png") if rows else None
-    return TrainResult(step, last, checkpoint, metrics_path, curve)
+
+
+def _step(run: _Run, stream: Iterator[dict[str, torch.Tensor]], schedule: Schedule, started: float) -> dict:
+    """One optimizer step over `accumulate` micro-batches; its metrics row (`seconds` since `started`)."""
+    options = run.options
+    waited = time.perf_counter()
+    micro = [next(stream) for _ in range(options.accumulate)]  # the time spent here is waiting on data
+    data_wait = time.perf_counter() - waited
+    step_started = time.perf_counter()
+    micro = [to_device(b, run.device) for b in micro]
+    lr = learning_rate(options, run.step)
+    for group in run.optimizer.param_groups:
+        group["lr"] = lr
+    run.optimizer.zero_grad(set_to_none=True)
+    generators = [noise_generator(options.seed, schedule.micro_index(run.step, k)) for k in range(len(micro))]
+    terms = accumulated_step(run.trained, micro, run.preset, generators, run.dtype)
+    composition = torch.tensor(
+        [sum(int(b["human"].sum()) for b in micro), sum(int((~b["human"]).sum()) for b in micro)]
+    )
+    terms, composition = _across_ranks(run, terms, composition)
+    if not torch.isfinite(terms["total"]):
+        raise TrainerError(
+            f"step {run.step + 1}: loss is not finite "
+            f"({ {k: round(float(v), 4) for k, v in terms.items()} }); "
+            "check the mixture's statistics"
+        )
+    grad_norm = torch.nn.utils.clip_grad_norm_(run.model.parameters(), options.grad_clip)
+    run.optimizer.step()
+    run.step += 1
+    run.last = {k: float(v) for k, v in terms.items()}
+    return {
+        "step": run.step,
+        "lr": lr,
+        "grad_norm": float(grad_norm),
+        **run.last,
+        "seconds": round(time.perf_counter() - started, 3),
+        "data_wait_s": round(data_wait, 5),
+        "compute_s": round(time.perf_counter() - step_started, 5),
+        "human_per_rank": composition[:, 0].tolist(),  # samples of this step, rank by rank
+        "robot_per_rank": composition[:, 1].tolist(),
+    }
+
+
+def _across_ranks(
+    run: _Run, terms: dict[str, torch.Tensor], composition: torch.Tensor
+) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    """The loss terms averaged over the ranks, and every rank's (human, robot) sample counts `[R, 2]`."""
+    if run.ranks.world == 1:
+        return terms, composition[None]
+    names = sorted(terms)
+    packed = torch.stack([terms[k] for k in names]).to(run.device)
+    torch.distributed.all_reduce(packed)
+    averaged = dict(zip(names, (packed / run.ranks.world).cpu(), strict=True))
+    gathered = [torch.empty_like(composition) for _ in range(run.ranks.world)]
+    torch.distributed.all_gather(gathered, composition)
+    return averaged, torch.stack(gathered)
+
+
+def save_checkpoint(run: _Run) -> Path | None:
+    """OUT/checkpoints/step-N.pt (rank 0; None on the others), after checking that every rank holds
+    the same weights. Written whole, then renamed."""
+    agree = replica_checksums(run.model)
+    if run.ranks.world > 1:  # every rank must hold rank 0's weights, or the run is not data-parallel
+        gathered = [torch.empty_like(agree) for _ in range(run.ranks.world)]
+        torch.distributed.all_gather(gathered, agree)
+        if not all(torch.equal(g, gathered[0]) for g in gathered):
+            raise TrainerError(f"step {run.step}: the ranks' weights differ; data-parallel replicas diverged")
+    if not run.ranks.main:
+        return None
+    cuda = torch.cuda.get_rng_state_all() if run.device.type == "cuda" else []
+    payload = {
+        "format": CHECKPOINT_FORMAT,
+        "step": run.step,
+        "options": run.options.to_dict(),
+        "model": run.model.state_dict(),
+        "optimizer": run.optimizer.state_dict(),
+        "rng": {"torch": torch.get_rng_state(), "cuda": cuda},
+        "sample_settings": asdict(run.settings),
+        "normalization": run.normalization,
+        "window": run.mixture.manifest["window"],
+        "losses": run.last,
+    }
+    run.checkpoints.mkdir(parents=True, exist_ok=True)
+    path = run.checkpoints / f"step-{run.step:07d}.pt"
+    tmp = path.with_suffix(".pt.tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)  # a crash mid-write never leaves a half checkpoint under the final name
+    return path
 
 
 def _resume_note(path: str, step: int, options: TrainOptions) -> str:

@@ -106,11 +106,11 @@ def test_one_worker_runs_in_flight_jobs_side_by_side_and_isolates_a_failure():
 
 
 def test_ingest_amp_runs_two_bags_side_by_side_on_one_worker():
-    from activescale.cli import _ingest_workers
+    from activescale.cli.ingest import ingest_workers
     from ingest import amp
 
     assert amp.CONVERTER.episodes_in_flight == 2
-    assert _ingest_workers(amp.CONVERTER) == max(1, executors.default_workers() // 2)
+    assert ingest_workers(amp.CONVERTER) == max(1, executors.default_workers() // 2)
 
 
 def test_a_threaded_run_stopped_early_starts_nothing_more_and_does_not_wait():

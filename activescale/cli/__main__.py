@@ -1,0 +1,5 @@
+"""`python -m activescale.cli`: the console script."""
+
+from activescale.cli import run
+
+run()

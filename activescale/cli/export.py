@@ -1,0 +1,125 @@
+"""`activescale export lerobot`: LeRobot v3.0 shards + mixture.json, or `--check` of an export."""
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from activescale.cli.common import UsageError, add_executor, add_workspace, executor_options, positive_int
+
+HELP = "write training datasets from the workspace"
+DESCRIPTION = (
+    "Write export/<name>/: one LeRobot v3.0 dataset per shard and mixture.json. A shard holds "
+    "one source's episodes of one fps and camera layout (roles and sizes), so mixed robots and vendors "
+    "export with no flags. Workspace videos are stream-copied, never re-encoded, unless --resize, --fps "
+    "or a clip of --selection asks for it."
+)
+VIDEOS_HELP = (
+    "videos used as they are: hard links to the workspace's media, made read-only (mode 0444, the "
+    "workspace's file too: one inode), or writable copies (reflinks where the filesystem has them) (default link)"
+)
+CHECK_HELP = (
+    "verify an existing export (a mixture folder or one shard) instead of writing: loads every shard in "
+    "LeRobot, decodes sample frames, checks counts, timestamps, stats and the manifest; exit 1 on any mismatch"
+)
+FLAGS: dict[str, dict[str, Any]] = {
+    "--out": {
+        "default": "export",
+        "metavar": "DIR|URI",
+        "help": "export folder or fsspec URI like --workspace (default ./export)",
+    },
+    "--name": {"default": "mixture", "help": "name of this export (default mixture)"},
+    "--selection": {
+        "metavar": "NAME",
+        "help": "export only what selections/NAME.parquet lists (written by `activescale curate`), clips included",
+    },
+    "--resize": {
+        "metavar": "HxW",
+        "help": "re-encode every camera once to this size, e.g. 224x224 (default: stream copy)",
+    },
+    "--fps": {
+        "type": int,
+        "metavar": "F",
+        "help": "export at F fps: every k-th frame of sources recorded at k*F fps (video re-encoded once; "
+        "next-frame actions recomputed on the kept frames)",
+    },
+    "--concat-videos": {
+        "action": "store_true",
+        "help": "re-mux each camera's episodes into ~200 MB files (LeRobot's default layout, fewer files for the "
+        "Hub) instead of one linked file per episode",
+    },
+    "--videos": {"choices": ("link", "copy"), "default": "link", "help": VIDEOS_HELP},
+    "--shard-frames": {
+        "type": positive_int,
+        "default": None,
+        "metavar": "N",
+        "help": "frames per shard before a source is split (default 200000)",
+    },
+}
+
+
+def add_parser(subparsers: Any, common: argparse.ArgumentParser) -> None:
+    from activescale.executors import default_workers
+
+    export = subparsers.add_parser("export", help=HELP)
+    formats = export.add_subparsers(dest="format", required=True, metavar="FORMAT")
+    lerobot = formats.add_parser(
+        "lerobot", parents=[common], help="LeRobot v3.0 shards + mixture.json", description=DESCRIPTION
+    )
+    add_workspace(lerobot)
+    for flag, settings in FLAGS.items():
+        lerobot.add_argument(flag, **settings)
+    # each episode's piece is a task; one writer per shard merges them
+    add_executor(
+        lerobot,
+        f"1, in this process, when nothing is re-encoded; cores = {default_workers()} "
+        "with --resize, --fps or --selection",
+    )
+    lerobot.add_argument("--check", metavar="DIR", help=CHECK_HELP)
+    lerobot.set_defaults(handler=run)
+
+
+# flags that are `export_lerobot` keywords of the same name, passed as parsed
+PASSED_AS_GIVEN = ("shard_frames", "selection", "fps", "concat_videos", "videos", "executor", "workers")
+
+
+def parse_resize(text: str) -> tuple[int, int]:
+    """`--resize HxW`: even positive height and width (yuv420p halves both for its chroma planes)."""
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        h = w = 0
+    if not (h > 0 and w > 0 and h % 2 == 0 and w % 2 == 0):
+        raise UsageError(f"--resize wants HxW with even positive numbers (yuv420p), got {text!r}")
+    return h, w
+
+
+def _check(folder: str) -> int:
+    from activescale.terminal import say
+    from export.check import check_export
+
+    report = check_export(Path(folder))
+    say(report.text())
+    return 0 if report.ok else 1
+
+
+def run(args: argparse.Namespace) -> int:
+    """Write the export (exit 1 when an episode failed), or with --check verify one."""
+    if args.check:
+        return _check(args.check)
+    from activescale.pipeline import export_lerobot
+    from activescale.terminal import say
+    from core.workspace import Workspace
+
+    options = executor_options(args)
+    as_given = {name: getattr(args, name) for name in PASSED_AS_GIVEN}
+    summary = export_lerobot(
+        Workspace(args.workspace),
+        args.out,
+        args.name,
+        progress=not args.no_progress,
+        resize=parse_resize(args.resize) if args.resize else None,
+        executor_options=options,
+        **as_given,
+    )
+    say(summary.report())
+    return 0 if summary.ok else 1
