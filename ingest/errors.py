@@ -1,5 +1,7 @@
 """Errors shared by every converter. Each names the input file, the episode and the problem."""
 
+import os
+
 from core.errors import ActivescaleError
 
 
@@ -38,7 +40,7 @@ class InputNotFoundError(IngestError, FileNotFoundError):
 GIT_LFS_POINTER = b"version https://git-lfs.github.com/spec/v1"
 
 
-def git_lfs_pointer(path) -> str | None:
+def git_lfs_pointer(path: str | os.PathLike[str]) -> str | None:
     """A problem statement when `path` is a Git LFS pointer file rather than the data it stands for
     (a Hugging Face or GitHub dataset cloned without git-lfs), else None."""
     try:

@@ -236,17 +236,16 @@ def bag_path_for(folder: Path, name: str, fmt: str) -> Path:
     return folder / (f"{name}.bag" if fmt == "ros1" else f"{name}.mcap" if fmt == "mcap" else name)
 
 
-def write_sample_bag(path: str | Path, fmt: str = "ros1", spec: SampleSpec = SampleSpec()) -> Path:
-    """Write one AMP episode to `path` (a `.bag`/`.mcap` file, or a rosbag2 folder) and return it."""
-    path = Path(path)
-    if path.exists():
-        shutil.rmtree(path) if path.is_dir() else path.unlink()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    rng = np.random.default_rng(spec.seed)
+CAMERAS = ("front", "left_wrist", "right_wrist")
+ARMS = ("left", "right", "camera")
+
+
+def _schedule(spec: SampleSpec, rng: np.random.Generator) -> tuple[list[tuple[int, str, int]], dict[str, np.ndarray]]:
+    """Every stream's header stamps and the bag's messages in log-time order: (log time, role, index)."""
     faults = set(spec.faults)
     missing = {f.split(":", 1)[1] for f in faults if f.startswith("missing:")}
     silent = {f.split(":", 1)[1] for f in faults if f.startswith("silent:")}
-    events: list[tuple[int, str, int]] = []  # (log time, role, message index)
+    events: list[tuple[int, str, int]] = []
     stamps: dict[str, np.ndarray] = {}
 
     def add_stream(role: str, hz: float, jitter_s: float, drop: float = 0.0, offset_s: float = 0.0) -> None:
@@ -265,134 +264,155 @@ def write_sample_bag(path: str | Path, fmt: str = "ros1", spec: SampleSpec = Sam
         latency = np.round(rng.uniform(0.5e-3, 1.5e-3, len(st)) * NS).astype(np.int64)
         events.extend((int(s + lat), role, i) for i, (s, lat) in enumerate(zip(st, latency)))
 
-    for i, cam in enumerate(("front", "left_wrist", "right_wrist")):
+    for i, cam in enumerate(CAMERAS):
         add_stream(cam, spec.fps, 1e-3, spec.drop_probability, offset_s=0.004 * i)
         add_stream(f"{cam}_info", spec.fps, 1e-3, offset_s=0.004 * i)
-    for arm in ("left", "right", "camera"):
+    for arm in ARMS:
         add_stream(f"{arm}_arm", spec.joint_hz, 0.2e-3)
         add_stream(f"{arm}_arm_command", spec.joint_hz, 0.2e-3)
     add_stream("base", 50, 1e-3)
     events.sort()
-
     if "non_monotonic" in faults:
         stamps["left_arm"][100] = stamps["left_arm"][90]
     if "duplicate_stamps" in faults:
         stamps["left_arm"][100] = stamps["left_arm"][99]
+    return events, stamps
 
-    sink = _Sink(path, fmt)
-    ts = sink.typestore
-    types = ts.types
-    image_kind = "raw-bayer" if "unknown_encoding" in faults else spec.image
-    image_type = "sensor_msgs/msg/CompressedImage" if image_kind in ("jpeg", "png") else "sensor_msgs/msg/Image"
-    role_types = {
-        **dict.fromkeys(("front", "left_wrist", "right_wrist"), image_type),
-        **{f"{c}_info": "sensor_msgs/msg/CameraInfo" for c in ("front", "left_wrist", "right_wrist")},
-        **{f"{a}_arm": "sensor_msgs/msg/JointState" for a in ("left", "right", "camera")},
-        **{f"{a}_arm_command": "sensor_msgs/msg/JointState" for a in ("left", "right", "camera")},
-        "base": "nav_msgs/msg/Odometry",
-    }
-    conns = {role: sink.connection(TOPICS[role], role_types[role]) for role in stamps}
-    renderers = {
-        c: RENDERERS[spec.scene](spec.seed * 10 + i, spec.width, spec.height)
-        for i, c in enumerate(("front", "left_wrist", "right_wrist"))
-    }
-    scale = spec.width / 640
-    fx, fy = CAMERA_INTRINSICS["fx"] * scale, CAMERA_INTRINSICS["fy"] * scale
-    cx, cy = CAMERA_INTRINSICS["cx"] * scale, CAMERA_INTRINSICS["cy"] * scale
-    joint_names = [f"joint{i}" for i in range(7)]
-    zeros7 = np.zeros(7)
 
-    def joints(role: str, i: int) -> np.ndarray:
+class _Messages:
+    """The message of each role at a stamp, in the sink's ROS version (faults injected as asked)."""
+
+    def __init__(self, sink: _Sink, spec: SampleSpec, stamps: dict[str, np.ndarray]) -> None:
+        self.ts, self.types, self.ros1 = sink.typestore, sink.typestore.types, sink.ros1
+        self.spec, self.stamps, self.faults = spec, stamps, set(spec.faults)
+        self.image_kind = "raw-bayer" if "unknown_encoding" in self.faults else spec.image
+        image_type = (
+            "sensor_msgs/msg/CompressedImage" if self.image_kind in ("jpeg", "png") else "sensor_msgs/msg/Image"
+        )
+        self.role_types = {
+            **dict.fromkeys(CAMERAS, image_type),
+            **{f"{c}_info": "sensor_msgs/msg/CameraInfo" for c in CAMERAS},
+            **{f"{a}_arm": "sensor_msgs/msg/JointState" for a in ARMS},
+            **{f"{a}_arm_command": "sensor_msgs/msg/JointState" for a in ARMS},
+            "base": "nav_msgs/msg/Odometry",
+        }
+        self.renderers = {
+            c: RENDERERS[spec.scene](spec.seed * 10 + i, spec.width, spec.height) for i, c in enumerate(CAMERAS)
+        }
+        scale = spec.width / 640
+        self.fx, self.fy = CAMERA_INTRINSICS["fx"] * scale, CAMERA_INTRINSICS["fy"] * scale
+        self.cx, self.cy = CAMERA_INTRINSICS["cx"] * scale, CAMERA_INTRINSICS["cy"] * scale
+
+    def message(self, role: str, stamp: int, i: int):
+        if role in self.renderers:
+            return self.image(role, stamp, i)
+        if role.endswith("_info"):
+            return self.camera_info(role, stamp, i)
+        if role == "base":
+            return self.odometry(stamp, i)
+        header = _header(self.ts, self.ros1, stamp, "", i)
+        zeros7 = np.zeros(7)
+        position = self.joints(role, i)
+        names = [f"joint{k}" for k in range(7)]
+        msgtype = self.types[self.role_types[role]]
+        return msgtype(header=header, name=names, position=position, velocity=zeros7, effort=zeros7)
+
+    def joints(self, role: str, i: int) -> np.ndarray:
         arm = role.split("_arm")[0]
-        t = (stamps[role][i] - spec.start_ns) / NS
+        t = (self.stamps[role][i] - self.spec.start_ns) / NS
         lead = COMMAND_LEAD_S if role.endswith("_command") else 0.0
         pos = joint_trajectory(arm, np.array([t + lead]))[0]
         if role == "left_arm" and i == 50:
-            if "nan_joint" in faults:
+            if "nan_joint" in self.faults:
                 pos[2] = np.nan
-            if "joint_out_of_limit" in faults:
+            if "joint_out_of_limit" in self.faults:
                 pos[1] = -0.5
         return pos
 
+    def image(self, role: str, stamp: int, i: int):
+        spec, kind, msgtype = self.spec, self.image_kind, self.types[self.role_types[role]]
+        header = _header(self.ts, self.ros1, stamp, f"camera_{role[0]}_color_optical_frame", i)
+        rgb = self.renderers[role].frame((stamp - spec.start_ns) / NS, i)
+        if kind in ("jpeg", "png"):
+            ext, params = (
+                (".jpg", [cv2.IMWRITE_JPEG_QUALITY, spec.jpeg_quality])
+                if kind == "jpeg"
+                else (".png", [cv2.IMWRITE_PNG_COMPRESSION, 1])
+            )
+            ok, buf = cv2.imencode(ext, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
+            return msgtype(header=header, format=kind, data=buf.reshape(-1))
+        if kind == "raw-bayer":
+            enc, data, step = "bayer_rggb8", rgb[:, :, 1].copy(), spec.width
+        elif kind == "bgr8":
+            enc, data, step = "bgr8", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), spec.width * 3
+        else:
+            enc, data, step = "rgb8", rgb, spec.width * 3
+        return msgtype(
+            header=header,
+            height=spec.height,
+            width=spec.width,
+            encoding=enc,
+            is_bigendian=0,
+            step=step,
+            data=np.ascontiguousarray(data).reshape(-1),
+        )
+
+    def camera_info(self, role: str, stamp: int, i: int):
+        fx, fy, cx, cy, types = self.fx, self.fy, self.cx, self.cy, self.types
+        header = _header(self.ts, self.ros1, stamp, f"camera_{role[0]}_color_optical_frame", i)
+        K = np.array([fx, 0, cx, 0, fy, cy, 0, 0, 1], dtype=np.float64)
+        R = np.eye(3).reshape(-1)
+        P = np.array([fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0], dtype=np.float64)
+        roi = types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+        fields = (
+            dict(D=np.array(DISTORTION), K=K, R=R, P=P) if self.ros1 else dict(d=np.array(DISTORTION), k=K, r=R, p=P)
+        )
+        return types[self.role_types[role]](
+            header=header,
+            height=self.spec.height,
+            width=self.spec.width,
+            distortion_model="plumb_bob",
+            binning_x=0,
+            binning_y=0,
+            roi=roi,
+            **fields,
+        )
+
+    def odometry(self, stamp: int, i: int):
+        types = self.types
+        header = _header(self.ts, self.ros1, stamp, "odom", i)
+        v, w = base_trajectory(np.array([(stamp - self.spec.start_ns) / NS]))[0]
+        if "nan_odom" in self.faults and i == 10:
+            v = float("nan")
+        V3, Tw = types["geometry_msgs/msg/Vector3"], types["geometry_msgs/msg/Twist"]
+        pose = types["geometry_msgs/msg/PoseWithCovariance"](
+            pose=types["geometry_msgs/msg/Pose"](
+                position=types["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
+                orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            ),
+            covariance=np.zeros(36),
+        )
+        twist = types["geometry_msgs/msg/TwistWithCovariance"](
+            twist=Tw(linear=V3(x=float(v), y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=float(w))),
+            covariance=np.zeros(36),
+        )
+        return types[self.role_types["base"]](header=header, child_frame_id="base_link", pose=pose, twist=twist)
+
+
+def write_sample_bag(path: str | Path, fmt: str = "ros1", spec: SampleSpec = SampleSpec()) -> Path:
+    """Write one AMP episode to `path` (a `.bag`/`.mcap` file, or a rosbag2 folder) and return it."""
+    path = Path(path)
+    if path.exists():
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    events, stamps = _schedule(spec, np.random.default_rng(spec.seed))
+    sink = _Sink(path, fmt)
+    messages = _Messages(sink, spec, stamps)
+    conns = {role: sink.connection(TOPICS[role], messages.role_types[role]) for role in stamps}
     try:
         for log_ns, role, i in events:
-            stamp = int(stamps[role][i])
-            rtype = role_types[role]
-            if role in renderers:
-                frame_id = f"camera_{role[0]}_color_optical_frame"
-                header = _header(ts, sink.ros1, stamp, frame_id, i)
-                rgb = renderers[role].frame((stamp - spec.start_ns) / NS, i)
-                if image_kind in ("jpeg", "png"):
-                    ext, params = (
-                        (".jpg", [cv2.IMWRITE_JPEG_QUALITY, spec.jpeg_quality])
-                        if image_kind == "jpeg"
-                        else (".png", [cv2.IMWRITE_PNG_COMPRESSION, 1])
-                    )
-                    ok, buf = cv2.imencode(ext, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
-                    msg = types[rtype](header=header, format=image_kind, data=buf.reshape(-1))
-                else:
-                    if image_kind == "raw-bayer":
-                        enc, data, step = "bayer_rggb8", rgb[:, :, 1].copy(), spec.width
-                    elif image_kind == "bgr8":
-                        enc, data, step = "bgr8", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), spec.width * 3
-                    else:
-                        enc, data, step = "rgb8", rgb, spec.width * 3
-                    msg = types[rtype](
-                        header=header,
-                        height=spec.height,
-                        width=spec.width,
-                        encoding=enc,
-                        is_bigendian=0,
-                        step=step,
-                        data=np.ascontiguousarray(data).reshape(-1),
-                    )
-            elif role.endswith("_info"):
-                header = _header(ts, sink.ros1, stamp, f"camera_{role[0]}_color_optical_frame", i)
-                K = np.array([fx, 0, cx, 0, fy, cy, 0, 0, 1], dtype=np.float64)
-                R = np.eye(3).reshape(-1)
-                P = np.array([fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0], dtype=np.float64)
-                roi = types["sensor_msgs/msg/RegionOfInterest"](
-                    x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
-                )
-                fields = (
-                    dict(D=np.array(DISTORTION), K=K, R=R, P=P)
-                    if sink.ros1
-                    else dict(d=np.array(DISTORTION), k=K, r=R, p=P)
-                )
-                msg = types[rtype](
-                    header=header,
-                    height=spec.height,
-                    width=spec.width,
-                    distortion_model="plumb_bob",
-                    binning_x=0,
-                    binning_y=0,
-                    roi=roi,
-                    **fields,
-                )
-            elif role == "base":
-                header = _header(ts, sink.ros1, stamp, "odom", i)
-                v, w = base_trajectory(np.array([(stamp - spec.start_ns) / NS]))[0]
-                if "nan_odom" in faults and i == 10:
-                    v = float("nan")
-                V3, Tw = types["geometry_msgs/msg/Vector3"], types["geometry_msgs/msg/Twist"]
-                pose = types["geometry_msgs/msg/PoseWithCovariance"](
-                    pose=types["geometry_msgs/msg/Pose"](
-                        position=types["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
-                        orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
-                    ),
-                    covariance=np.zeros(36),
-                )
-                twist = types["geometry_msgs/msg/TwistWithCovariance"](
-                    twist=Tw(linear=V3(x=float(v), y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=float(w))),
-                    covariance=np.zeros(36),
-                )
-                msg = types[rtype](header=header, child_frame_id="base_link", pose=pose, twist=twist)
-            else:
-                header = _header(ts, sink.ros1, stamp, "", i)
-                msg = types[rtype](
-                    header=header, name=joint_names, position=joints(role, i), velocity=zeros7, effort=zeros7
-                )
-            sink.write(conns[role], rtype, log_ns, msg)
+            msg = messages.message(role, int(stamps[role][i]), i)
+            sink.write(conns[role], messages.role_types[role], log_ns, msg)
     finally:
         sink.close()
     return path

@@ -5,13 +5,14 @@
 """
 
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
 from core.workspace import Workspace, safe_native_id
-from ingest.agibot.config import AgibotConfig, load_config
 from ingest.agibot.errors import ReleaseFileError
 from ingest.agibot.layout import EpisodeFiles, index_release, load_task_info
+from ingest.agibot.settings import AgibotConfig, load_config
 from ingest.converter import Converter, EpisodeJob, JobFactory, Option
 
 SOURCE = "agibot"
@@ -24,7 +25,15 @@ class AgibotJob(EpisodeJob):
     config: AgibotConfig
 
 
-def plan_jobs(paths, workspace: Workspace, config: AgibotConfig, *, tasks: set[int] | None = None, force: bool = False):
+def plan_jobs(
+    paths: Iterable[str | Path],
+    workspace: Workspace,
+    config: AgibotConfig,
+    *,
+    tasks: set[int] | None = None,
+    force: bool = False,
+) -> list[EpisodeJob]:
+    """One job per episode the release holds (of `tasks`, if given); task_info is read, nothing else."""
     index = index_release([Path(p) for p in paths])
     entries: dict[tuple[int, int], dict] = {}  # (task id, episode id) -> its task_info entry
     task_errors: dict[int, str] = {}

@@ -25,10 +25,10 @@ import numpy as np
 import pyarrow as pa
 
 import schemas
+from core.digest import sha256_digest
 from core.video import VideoError, probe
 from core.workspace import Workspace
 from ingest.agibot import AgibotJob
-from ingest.agibot.config import AgibotConfig
 from ingest.agibot.errors import (
     ActionLongerThanStateError,
     CameraParameterError,
@@ -38,19 +38,20 @@ from ingest.agibot.errors import (
     TarMemberError,
 )
 from ingest.agibot.layout import LABEL_KEYS, TASK_INFO_FILE, EpisodeFiles, FileRef
-from ingest.common import (
+from ingest.agibot.settings import AgibotConfig
+from ingest.converter import Outcome
+from ingest.writer import (
     CameraFile,
     EpisodeArrays,
     EpisodeDataError,
     EpisodeMeta,
     VideoFileError,
-    fixed_list,
-    hash_files,
     spans_to_subtask_index,
     write_episode,
 )
-from ingest.converter import Outcome
+from schemas.arrow import fixed_list
 from transforms import se3
+from transforms.intrinsics import fov_yx
 
 SOURCE = "agibot"
 CONVERTER_VERSION = "agibot-1"
@@ -95,45 +96,16 @@ def convert(job: AgibotJob) -> Outcome:
     # the episode's task_info entry too: fixed subtask labels re-ingest the episode
     entry = json.dumps({k: v for k, v in (job.task or {}).items() if k != TASK_INFO_FILE}, sort_keys=True)
     parts = [(r.label, r.open) for r in _inputs(job)] + [("task_info entry", lambda: io.BytesIO(entry.encode()))]
-    content_hash = hash_files(parts)
+    content_hash = sha256_digest(parts)
     if job.unchanged(ws, content_hash):
         return Outcome("skipped")
 
-    cameras = []
-    for role, stem in cfg.cameras.items():
-        ref = files.videos.get(stem)
-        if ref is None:
-            raise MissingFileError(
-                f"no videos/{stem}.mp4 for camera role {role!r} (have {sorted(files.videos)}); "
-                f"map another stream in [cameras] of --config (dexterous-hand tasks record hand_*_fisheye_color)"
-            )
-        intr = _intrinsics(files, cfg.intrinsics.get(role))
-        cameras.append(
-            CameraFile(
-                role=role,
-                label=ref.label,
-                path=Path(ref.path) if ref.member is None else None,
-                open=ref.open if ref.member is not None else None,
-                fx=intr.get("fx"),
-                fy=intr.get("fy"),
-                cx=intr.get("ppx"),
-                cy=intr.get("ppy"),
-                distortion_model="plumb_bob" if intr else "",
-                distortion=tuple(float(intr[k]) for k in ("k1", "k2", "p1", "p2", "k3") if k in intr),
-            )
-        )
+    cameras = _camera_files(files, cfg)
     front = next(c for c in cameras if c.role == "front")
-    if files.videos[cfg.cameras["front"]].nbytes == 0:
-        raise VideoFileError(f"{front.label}: the video file is empty (0 bytes)")
-    try:
-        with files.videos[cfg.cameras["front"]].open() as f:
-            front_info = probe(f)
-    except VideoError as exc:
-        raise VideoFileError(f"{front.label}: unreadable or truncated video ({exc})") from exc
-
+    front_size = _front_size(files.videos[cfg.cameras["front"]], front)
     try:
         with files.proprio.open() as raw, h5py.File(raw, "r") as h5:
-            arrays = _episode_arrays(h5, files, cfg, front, (front_info.width, front_info.height))
+            arrays = _episode_arrays(h5, files, cfg, front, front_size)
     except OSError as exc:
         raise H5LayoutError(f"{files.proprio.label}: not a readable HDF5 file ({exc})") from exc
 
@@ -163,6 +135,46 @@ def convert(job: AgibotJob) -> Outcome:
         start_time_ns=int(arrays.extra["agibot.timestamp_ns"][0].as_py()),
     )
     return Outcome("ingested", write_episode(ws, meta, arrays, cameras, FRAME_SCHEMA, extra_cameras))
+
+
+def _camera_files(files: EpisodeFiles, cfg: AgibotConfig) -> list[CameraFile]:
+    """The mapped streams of `[cameras]`, each with its intrinsics from the release's parameters."""
+    cameras = []
+    for role, stem in cfg.cameras.items():
+        ref = files.videos.get(stem)
+        if ref is None:
+            raise MissingFileError(
+                f"no videos/{stem}.mp4 for camera role {role!r} (have {sorted(files.videos)}); "
+                f"map another stream in [cameras] of --settings FILE (dexterous-hand tasks record hand_*_fisheye_color)"
+            )
+        intr = _intrinsics(files, cfg.intrinsics.get(role))
+        cameras.append(
+            CameraFile(
+                role=role,
+                label=ref.label,
+                path=Path(ref.path) if ref.member is None else None,
+                open=ref.open if ref.member is not None else None,
+                fx=intr.get("fx"),
+                fy=intr.get("fy"),
+                cx=intr.get("ppx"),
+                cy=intr.get("ppy"),
+                distortion_model="plumb_bob" if intr else "",
+                distortion=tuple(float(intr[k]) for k in ("k1", "k2", "p1", "p2", "k3") if k in intr),
+            )
+        )
+    return cameras
+
+
+def _front_size(ref: FileRef, front: CameraFile) -> tuple[int, int]:
+    """(width, height) of the front video, for its field of view; an empty or unreadable file fails here."""
+    if ref.nbytes == 0:
+        raise VideoFileError(f"{front.label}: the video file is empty (0 bytes)")
+    try:
+        with ref.open() as f:
+            info = probe(f)
+    except VideoError as exc:
+        raise VideoFileError(f"{front.label}: unreadable or truncated video ({exc})") from exc
+    return info.width, info.height
 
 
 def subtask_spans(task: dict, n: int, episode_id: str) -> list[dict]:
@@ -310,9 +322,8 @@ def _arm_poses(pos: np.ndarray, quat: np.ndarray, tools: list[tuple[float, ...]]
     return out
 
 
-def _episode_arrays(h5, files: EpisodeFiles, cfg: AgibotConfig, front: CameraFile, front_size) -> EpisodeArrays:
-    label = files.proprio.label
-    _reject_simulated(h5, files.proprio)
+def _timestamps(h5, label: str) -> np.ndarray:
+    """The source's /timestamp (ns), at least two frames, strictly increasing."""
     ts = np.asarray(_dataset(h5, "timestamp", label), dtype=np.int64).reshape(-1)
     n = len(ts)
     if n < 2:
@@ -320,6 +331,12 @@ def _episode_arrays(h5, files: EpisodeFiles, cfg: AgibotConfig, front: CameraFil
     if np.any(np.diff(ts) <= 0):
         row = int(np.argmax(np.diff(ts) <= 0))
         raise H5LayoutError(f"{label}: /timestamp does not increase at frame {row + 1}")
+    return ts
+
+
+def _state(h5, label: str, n: int, cfg: AgibotConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """State, its mask (arm poses and grippers; the head camera is filled in by the caller) and the
+    raw effector positions."""
     pos = _shaped(
         np.asarray(_dataset(h5, "state/end/position", label), np.float64), (n, 2, 3), "state/end/position", label
     )
@@ -345,11 +362,15 @@ def _episode_arrays(h5, files: EpisodeFiles, cfg: AgibotConfig, front: CameraFil
     if has_gripper:
         state[:, [schemas.LEFT_GRIPPER, schemas.RIGHT_GRIPPER]] = np.clip(effector / cfg.gripper_full_opening_mm, 0, 1)
         state_mask[:, [schemas.LEFT_GRIPPER, schemas.RIGHT_GRIPPER]] = True
+    return state, state_mask, effector
 
-    head, head_valid = _head_camera(files, cfg, n)
-    state[:, schemas.CAMERA_SLICE] = head
-    state_mask[:, schemas.CAMERA_SLICE] = head_valid[:, None]
 
+def _action(
+    h5, label: str, n: int, cfg: AgibotConfig, has_gripper: bool, head: np.ndarray, head_valid: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Action and its mask: the commands on the frames their index names (grippers only where the
+    episode has grippers, not hands), the head camera's realized pose at t+1."""
+    tools = [cfg.left_tool_pose, cfg.right_tool_pose]
     action = np.zeros((n, schemas.STATE_DIM))
     action_mask = np.zeros((n, schemas.STATE_DIM), dtype=bool)
     end_index = ["action/end/index", "action/joint/index"]  # joint index when end's is empty (any4lerobot)
@@ -373,7 +394,20 @@ def _episode_arrays(h5, files: EpisodeFiles, cfg: AgibotConfig, front: CameraFil
     next_valid = np.concatenate([head_valid[1:], head_valid[-1:]])
     action[:, schemas.CAMERA_SLICE] = next_head
     action_mask[:, schemas.CAMERA_SLICE] = next_valid[:, None]
+    return action, action_mask
 
+
+def _episode_arrays(h5, files: EpisodeFiles, cfg: AgibotConfig, front: CameraFile, front_size) -> EpisodeArrays:
+    label = files.proprio.label
+    _reject_simulated(h5, files.proprio)
+    ts = _timestamps(h5, label)
+    n = len(ts)
+    state, state_mask, effector = _state(h5, label, n, cfg)
+    head, head_valid = _head_camera(files, cfg, n)
+    state[:, schemas.CAMERA_SLICE] = head
+    state_mask[:, schemas.CAMERA_SLICE] = head_valid[:, None]
+
+    action, action_mask = _action(h5, label, n, cfg, effector.shape[1] == 2, head, head_valid)
     velocity, velocity_valid = _placed(h5, "action/robot/velocity", ["action/robot/index"], n, label)
     if velocity is not None:
         _shaped(velocity, (n, 2), "action/robot/velocity", label)
@@ -462,7 +496,7 @@ def _fov(front: CameraFile, size: tuple[int, int]) -> np.ndarray | None:
     if not front.fx or not front.fy:
         return None
     width, height = size
-    return np.array([2 * np.arctan(height / (2 * front.fy)), 2 * np.arctan(width / (2 * front.fx))])
+    return fov_yx(height, width, front.fy, front.fx)
 
 
 def _head_camera(files: EpisodeFiles, cfg: AgibotConfig, n: int) -> tuple[np.ndarray, np.ndarray]:

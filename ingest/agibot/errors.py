@@ -8,7 +8,7 @@ class AgibotError(IngestError):
 
 
 class AgibotConfigError(AgibotError):
-    """The --config file is missing, not TOML, or has a bad value."""
+    """The --settings file is missing, not TOML, or has a bad value."""
 
 
 class MissingFileError(AgibotError):

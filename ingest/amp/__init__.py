@@ -3,13 +3,14 @@
 `plan_jobs` finds the bags and names their episodes; `convert.convert` turns one into an episode.
 """
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
 from core.workspace import Workspace, unique_native_ids
 from ingest.amp.bag import find_bags
 from ingest.amp.errors import BagReadError
-from ingest.amp.rig import Rig
+from ingest.amp.settings import Rig
 from ingest.converter import Converter, EpisodeJob, JobFactory, Option
 
 SOURCE = "amp"
@@ -30,14 +31,21 @@ class AmpJob(EpisodeJob):
 
 
 def plan_jobs(
-    paths, workspace: Workspace, rig: Rig, *, codec: str = "av1", force: bool = False, task: str | None = None
-):
+    paths: Iterable[str | Path],
+    workspace: Workspace,
+    rig: Rig,
+    *,
+    codec: str = "av1",
+    force: bool = False,
+    task: str | None = None,
+) -> list[EpisodeJob]:
+    """One job per bag found under `paths`; nothing is read but the folder listings."""
     make = JobFactory(AmpJob, workspace, force, rig=rig, codec=codec, task=task)
     return [make(bag, eid) for bag, eid in episode_ids(find_bags(paths), make.held(SOURCE)).items()]
 
 
-def _load_rig(path):
-    from ingest.amp.rig import load_rig
+def _load_rig(path: str | Path | None) -> Rig:
+    from ingest.amp.settings import load_rig
 
     return load_rig(path)
 

@@ -6,10 +6,7 @@ images again, decodes only the ones the grid uses and streams them into one enco
 episode's decoded video is never held in memory.
 """
 
-import hashlib
 import logging
-from concurrent.futures import ThreadPoolExecutor
-from datetime import UTC, datetime
 from functools import partial
 from pathlib import Path
 
@@ -19,8 +16,8 @@ from rosbags.highlevel import AnyReader
 
 import schemas
 from core import __version__
-from core.tags import tag_episode
-from core.video import JpegDecoder, StreamEncoder, VideoError, codec_by_name, cores_per_task, media_facts
+from core.digest import sha256_digest
+from core.video import JpegDecoder, StreamEncoder, VideoError, codec_by_name, cores_per_task
 from core.workspace import Workspace
 from ingest.amp import AmpJob
 from ingest.amp import messages as m
@@ -35,12 +32,12 @@ from ingest.amp.errors import (
 )
 from ingest.amp.kinematics import piper
 from ingest.amp.preflight import check_bag
-from ingest.amp.rig import ARMS, Rig
-from ingest.common import check_finite
+from ingest.amp.settings import ARMS, Rig
 from ingest.converter import Outcome
 from ingest.errors import IngestError
+from ingest.writer import CameraFile, CameraSync, EpisodeArrays, EpisodeMeta, lens_fields, write_episode
+from schemas.arrow import fixed_list
 from transforms import se3, sync
-from transforms.quality import episode_quality
 
 log = logging.getLogger(__name__)
 
@@ -84,20 +81,14 @@ class _Stream:
 
 
 def hash_input(path: Path) -> str:
-    digest = hashlib.sha256()
-    for file in bag_files(path):
-        digest.update(file.name.encode())
-        with open(file, "rb") as f:
-            while chunk := f.read(8 << 20):
-                digest.update(chunk)
-    return f"sha256:{digest.hexdigest()}"
+    """The bag's content hash: every file of it, by name and bytes."""
+    return sha256_digest((file.name, partial(open, file, "rb")) for file in bag_files(path))
 
 
 def convert(job: AmpJob) -> Outcome:
     """One bag → one episode (`ingest.converter.ingest_episode` runs it and locates its errors)."""
     path = Path(job.input_path)
     ws = Workspace(job.workspace)
-    frames_rel = ws.frames_relpath(job.episode_id)
     check_bag(path)  # before hashing: a zero-filled 40 GB file fails in milliseconds, not after reading it
     content_hash = hash_input(path)
     if job.unchanged(ws, content_hash):
@@ -107,54 +98,28 @@ def convert(job: AmpJob) -> Outcome:
         conns = _resolve_connections(reader, rig)
         streams = _read_pass1(reader, conns, rig)
         intrinsics = _intrinsics(streams)
-        grid_abs, image_matches = _build_grid(streams, rig)
-        columns, quality = _frame_columns(streams, intrinsics, grid_abs, image_matches, rig, job.describe())
-        media_rel = ws.media_relpath(job.episode_id)
-        table = _frame_table(job.episode_id, columns, image_matches, rig)
-        check_finite(table)  # before any file of the episode is written
-        # Media staged (locally) and swapped in whole, then the frame table; the catalog row comes last.
-        with ws.staged_dir(media_rel) as media_tmp:
-            cameras = _encode_cameras(
-                reader, conns, streams, intrinsics, image_matches, media_tmp, media_rel, rig, job.codec
-            )
-        ws.write_table(table, frames_rel)
-    n = len(grid_abs)
-    task = job.task if job.task is not None else rig.task
-    curation_figures = episode_quality(
-        embodiment="robot",
-        state_mask=columns["state_mask"],
-        action_mask=columns["action_mask"],
-        camera_pose=columns["camera_pose"],
-        camera_pose_valid=columns["camera_pose_valid"],
-        task=task,
-        subtasks=[],
-    )
-    curation_figures.pop("camera_pose_valid_fraction")  # `quality` has it from the bag's own figures
-    episode = {
-        "episode_id": job.episode_id,
-        "source": SOURCE,
-        "embodiment": "robot",
-        "robot_type": rig.robot_type,
-        "fps": rig.fps,
-        "frame_count": n,
-        "duration_s": n / rig.fps,
-        "start_time_ns": int(grid_abs[0]),
-        "task": task,
-        "subtasks": [],
-        "scene_text": "",
-        **tag_episode("", task, []),  # AMP bags carry no scene text: tags from the task, if any
-        "reference_frame": "F_U",
-        "action_next_frame_dims": list(range(21)),  # realized poses at t+1; grippers are the teleop command
-        "cameras": cameras,
-        **quality,
-        **curation_figures,  # camera jumps, wrist coverage, text/action presence, clips (transforms/quality.py)
-        "frames_path": frames_rel,
-        "input_path": str(path),
-        "content_hash": content_hash,
-        "converter_version": CONVERTER_VERSION,
-        "licence": rig.licence,
-        "ingested_at": datetime.now(UTC).replace(microsecond=0),
-    }
+        grid, matches = _build_grid(streams, rig)
+        arrays = _episode_arrays(streams, intrinsics, grid, matches, rig, job.describe())
+        uses = _image_uses(streams, matches)
+        cameras = [
+            _camera_file(role, streams[role], intrinsics[role], uses[role], rig) for role in schemas.CAMERA_ROLES
+        ]
+        encode = partial(_encode_cameras, reader, conns, intrinsics, uses, len(grid), rig, job.codec)
+        meta = EpisodeMeta(
+            episode_id=job.episode_id,
+            source=SOURCE,
+            robot_type=rig.robot_type,
+            fps=rig.fps,
+            task=job.task if job.task is not None else rig.task,  # AMP bags carry no scene text or subtasks
+            reference_frame="F_U",
+            input_path=str(path),
+            content_hash=content_hash,
+            converter_version=CONVERTER_VERSION,
+            licence=rig.licence,
+            action_next_frame_dims=list(range(21)),  # realized poses at t+1; grippers are the teleop command
+            start_time_ns=int(grid[0]),
+        )
+        episode = write_episode(ws, meta, arrays, cameras, FRAME_SCHEMA, write_media=encode)
     return Outcome("ingested", episode)
 
 
@@ -377,26 +342,10 @@ def _arm_poses(streams, grid, rig: Rig, raw: dict) -> tuple[dict, dict]:
     return poses, grippers
 
 
-def _largest_jumps(poses: dict, valid: dict) -> tuple[float, float]:
-    """The largest position (m) and rotation (rad) step of any arm between two valid ticks."""
-    pos_jump = rot_jump = 0.0
-    for arm, p in poses.items():
-        both = valid[f"{arm}_arm"][1:] & valid[f"{arm}_arm"][:-1]
-        pos_jump = max(pos_jump, float(np.max(np.linalg.norm(np.diff(p[:, :3], axis=0), axis=1)[both], initial=0.0)))
-        rot_jump = max(rot_jump, float(np.max(se3.rotation_angle_between(p[1:, 3:], p[:-1, 3:])[both], initial=0.0)))
-    return pos_jump, rot_jump
-
-
-def _frame_columns(streams, intrinsics, grid, matches, rig: Rig, where: str = ""):
-    n = len(grid)
-    valid = _valid_ticks(streams, grid, rig, where)
-    raw = {}
-    poses, grippers = _arm_poses(streams, grid, rig, raw)
-    for arm in ARMS:
-        command = f"{arm}_arm_command"
-        raw[f"{arm}_feedback_valid"] = valid[f"{arm}_arm"]
-        raw[f"{arm}_command_valid"] = valid[command] if command in valid else np.zeros(n, dtype=bool)
-
+def _state_action(poses: dict, grippers: dict, raw: dict, valid: dict, rig: Rig) -> tuple[np.ndarray, ...]:
+    """The 23-D state (feedback poses and grippers) and action (the realized poses at t+1 and the
+    commanded grippers), with their masks from the streams' valid ticks."""
+    n = len(poses["left"])
     pose_stack = np.concatenate([poses["left"], poses["right"], poses["camera"]], axis=1)  # [N, 21]
     state = np.concatenate([pose_stack, grippers["left"][:, None], grippers["right"][:, None]], axis=1)
     next_poses = np.concatenate([pose_stack[1:], pose_stack[-1:]], axis=0)  # realized pose at t+1
@@ -414,46 +363,51 @@ def _frame_columns(streams, intrinsics, grid, matches, rig: Rig, where: str = ""
         action_mask[:, dims[:7]] = np.concatenate([arm_valid[1:], arm_valid[-1:]])[:, None]
     action_mask[:, schemas.LEFT_GRIPPER] = raw["left_command_valid"]
     action_mask[:, schemas.RIGHT_GRIPPER] = raw["right_command_valid"]
-    state[~state_mask] = 0.0  # masked values are not supervision; keep them finite (zeros, as every source)
-    action[~action_mask] = 0.0
+    return state, state_mask, action, action_mask
 
+
+def _raw_columns(raw: dict) -> dict[str, pa.Array]:
+    """The joints as recorded (feedback and commands on the grid), beside the contract's columns."""
+    columns = {}
+    for arm in ARMS:
+        columns[f"amp.{arm}_arm.joint_feedback"] = fixed_list(raw[f"{arm}_feedback"])
+        columns[f"amp.{arm}_arm.joint_feedback_valid"] = pa.array(raw[f"{arm}_feedback_valid"])
+        columns[f"amp.{arm}_arm.joint_command"] = fixed_list(raw[f"{arm}_command"])
+        columns[f"amp.{arm}_arm.joint_command_valid"] = pa.array(raw[f"{arm}_command_valid"])
+    return columns
+
+
+def _episode_arrays(streams, intrinsics, grid, matches, rig: Rig, where: str = "") -> EpisodeArrays:
+    """The episode on the fps grid: poses by forward kinematics, masked where a stream is silent."""
+    n = len(grid)
+    valid = _valid_ticks(streams, grid, rig, where)
+    raw = {}
+    poses, grippers = _arm_poses(streams, grid, rig, raw)
+    for arm in ARMS:
+        command = f"{arm}_arm_command"
+        raw[f"{arm}_feedback_valid"] = valid[f"{arm}_arm"]
+        raw[f"{arm}_command_valid"] = valid[command] if command in valid else np.zeros(n, dtype=bool)
+    state, state_mask, action, action_mask = _state_action(poses, grippers, raw, valid, rig)
     front = intrinsics["front"]
-    camera_valid = valid["camera_arm"]
     camera_pose = np.concatenate([poses["camera"], np.tile([front.fov_y, front.fov_x], (n, 1))], axis=1)
-    camera_pose[~camera_valid] = 0.0
-
     base = streams.get("base")
     if base is not None:
-        base_velocity = sync.interpolate(base.stamps, np.asarray(base.values), grid)
-        base_valid = valid["base"]
-        base_velocity[~base_valid] = 0.0
+        base_velocity, base_valid = sync.interpolate(base.stamps, np.asarray(base.values), grid), valid["base"]
     else:
-        base_velocity = np.zeros((n, 2))
-        base_valid = np.zeros(n, dtype=bool)
-
-    pos_jump, rot_jump = _largest_jumps(poses, valid)
-    errors = np.concatenate([matches[r].error_ns for r in schemas.CAMERA_ROLES]) / 1e6
-    quality = {
-        "camera_pose_valid_fraction": float(camera_valid.mean()),
-        "sync_error_max_ms": float(errors.max()),
-        "sync_error_mean_ms": float(errors.mean()),
-        "dropped_frames": int(sum(int(matches[r].dropped.sum()) for r in schemas.CAMERA_ROLES)),
-        "max_position_jump_m": pos_jump,
-        "max_rotation_jump_rad": rot_jump,
-    }
-    columns = {
-        "timestamp": grid - grid[0],
-        "state": state,
-        "state_mask": state_mask,
-        "action": action,
-        "action_mask": action_mask,
-        "camera_pose": camera_pose,
-        "camera_pose_valid": camera_valid,
-        "base_velocity": base_velocity,
-        "base_velocity_valid": base_valid,
-        "raw": raw,
-    }
-    return columns, quality
+        base_velocity, base_valid = np.zeros((n, 2)), np.zeros(n, dtype=bool)
+    return EpisodeArrays(
+        state,
+        state_mask,
+        action,
+        action_mask,
+        camera_pose,
+        valid["camera_arm"],
+        base_velocity,
+        base_valid,
+        extra=_raw_columns(raw),
+        timestamp_ns=grid - grid[0],
+        camera_sync={r: CameraSync(matches[r].error_ns, matches[r].dropped) for r in schemas.CAMERA_ROLES},
+    )
 
 
 RAW_COLUMNS = [
@@ -469,40 +423,6 @@ RAW_COLUMNS = [
 FRAME_SCHEMA = schemas.frame_schema_with(RAW_COLUMNS)
 
 
-def _fixed(values: np.ndarray, dtype=np.float32) -> pa.FixedSizeListArray:
-    values = np.ascontiguousarray(values, dtype=dtype)
-    return pa.FixedSizeListArray.from_arrays(pa.array(values.reshape(-1)), values.shape[1])
-
-
-def _frame_table(episode_id: str, cols: dict, matches: dict, rig: Rig) -> pa.Table:
-    n = len(cols["timestamp"])
-    data = {
-        "episode_id": pa.array([episode_id] * n, pa.string()),
-        "frame_index": pa.array(np.arange(n, dtype=np.int32)),
-        "timestamp": pa.array(cols["timestamp"].astype(np.int64)),
-        "state": _fixed(cols["state"]),
-        "state_mask": _fixed(cols["state_mask"], np.bool_),
-        "action": _fixed(cols["action"]),
-        "action_mask": _fixed(cols["action_mask"], np.bool_),
-        "camera_pose": _fixed(cols["camera_pose"]),
-        "camera_pose_valid": pa.array(cols["camera_pose_valid"]),
-        "base_velocity": _fixed(cols["base_velocity"]),
-        "base_velocity_valid": pa.array(cols["base_velocity_valid"]),
-        "subtask_index": pa.array(np.full(n, -1, dtype=np.int32)),
-    }
-    for role in schemas.CAMERA_ROLES:
-        data[f"{role}.video_frame"] = pa.array(np.arange(n, dtype=np.int32))  # one mp4 frame per tick
-        data[f"{role}.sync_error_ns"] = pa.array(matches[role].error_ns)
-        data[f"{role}.dropped"] = pa.array(matches[role].dropped)
-    raw = cols["raw"]
-    for arm in ARMS:
-        data[f"amp.{arm}_arm.joint_feedback"] = _fixed(raw[f"{arm}_feedback"])
-        data[f"amp.{arm}_arm.joint_feedback_valid"] = pa.array(raw[f"{arm}_feedback_valid"])
-        data[f"amp.{arm}_arm.joint_command"] = _fixed(raw[f"{arm}_command"])
-        data[f"amp.{arm}_arm.joint_command_valid"] = pa.array(raw[f"{arm}_command_valid"])
-    return pa.table(data, schema=FRAME_SCHEMA)
-
-
 def _decoded_image(msg, conn, cam: m.Intrinsics, jpeg: JpegDecoder | None) -> tuple:
     """The image for the encoder: a yuv420p frame straight from a 4:2:0 JPEG (`JpegDecoder`), else
     an RGB/BGR array."""
@@ -516,29 +436,56 @@ def _decoded_image(msg, conn, cam: m.Intrinsics, jpeg: JpegDecoder | None) -> tu
     return image, pix_fmt
 
 
-def _encode_cameras(
-    reader, conns, streams, intrinsics, matches, media_tmp: Path, media_rel: str, rig: Rig, codec_name: str
-):
-    codec = codec_by_name(codec_name)
-    n = len(next(iter(matches.values())).index)
-    uses = {
+def _image_uses(streams: dict[str, _Stream], matches: dict) -> dict[str, np.ndarray]:
+    """Per camera, how many grid ticks use each of its images (0: outside the grid, or a neighbour
+    was nearer; more than 1: a dropped frame repeats it)."""
+    return {
         role: np.bincount(matches[role].index, minlength=len(streams[role].stamps)) for role in schemas.CAMERA_ROLES
     }
-    seen = dict.fromkeys(schemas.CAMERA_ROLES, 0)
-    role_of = {_key(c): r for r in schemas.CAMERA_ROLES for c in conns[r]}
+
+
+def _camera_file(role: str, stream: _Stream, cam: m.Intrinsics, uses: np.ndarray, rig: Rig) -> CameraFile:
+    """What the catalog says of a camera whose mp4 `_encode_cameras` writes."""
+    return CameraFile(
+        role=role,
+        label=stream.topic,
+        **lens_fields(cam),
+        source_frame_count=int(np.count_nonzero(uses)),
+        source_missing_frames=sync.count_missing_frames(stream.stamps, rig.fps),
+    )
+
+
+def _open_encoders(media_tmp: Path, intrinsics: dict, rig: Rig, codec) -> dict[str, StreamEncoder]:
+    """One encoder per camera; the three encode side by side, sharing the task's cores."""
+    threads = max(1, cores_per_task() // len(schemas.CAMERA_ROLES))
     encoders: dict[str, StreamEncoder] = {}
-    # One JPEG decoder per camera: each is used only on its camera's encoder thread.
-    jpegs = {role: JpegDecoder() if codec.pix_fmt == "yuv420p" else None for role in schemas.CAMERA_ROLES}
-    threads = max(1, cores_per_task() // len(schemas.CAMERA_ROLES))  # the three cameras encode side by side
     try:
         for role in schemas.CAMERA_ROLES:
             cam = intrinsics[role]
             encoders[role] = StreamEncoder(
                 media_tmp / f"{role}.mp4", cam.width, cam.height, rig.fps, codec, queue_size=32, threads=threads
             )
-        image_conns = [c for r in schemas.CAMERA_ROLES for c in conns[r]]
+    except BaseException:
+        for enc in encoders.values():
+            enc.abort()
+        raise
+    return encoders
+
+
+def _encode_cameras(
+    reader, conns, intrinsics, uses: dict[str, np.ndarray], n: int, rig: Rig, codec_name: str, media_tmp: Path
+) -> None:
+    """Pass 2: every camera's images the grid uses, decoded and encoded into `media_tmp/<role>.mp4`
+    (`write_episode` checks the files)."""
+    codec = codec_by_name(codec_name)
+    seen = dict.fromkeys(schemas.CAMERA_ROLES, 0)
+    role_of = {_key(c): r for r in schemas.CAMERA_ROLES for c in conns[r]}
+    # One JPEG decoder per camera: each is used only on its camera's encoder thread.
+    jpegs = {role: JpegDecoder() if codec.pix_fmt == "yuv420p" else None for role in schemas.CAMERA_ROLES}
+    encoders = _open_encoders(media_tmp, intrinsics, rig, codec)
+    try:
         try:
-            for conn, _, raw in reader.messages(connections=image_conns):
+            for conn, _, raw in reader.messages(connections=[c for r in schemas.CAMERA_ROLES for c in conns[r]]):
                 role = role_of[_key(conn)]
                 k = seen[role]
                 seen[role] += 1
@@ -551,9 +498,7 @@ def _encode_cameras(
                 encoders[role].write_deferred(partial(_decoded_image, msg, conn, intrinsics[role], jpegs[role]), count)
             written = {role: enc.close() for role, enc in encoders.items()}
             encoders.clear()
-        except IngestError:
-            raise
-        except VideoError:
+        except (IngestError, VideoError):
             raise
         except Exception as exc:
             raise BagReadError(f"bag is truncated or corrupt: {type(exc).__name__}: {exc}") from exc
@@ -563,40 +508,3 @@ def _encode_cameras(
     for role in schemas.CAMERA_ROLES:
         if written[role] != n:
             raise BagReadError(f"{role}: wrote {written[role]} video frames for {n} grid ticks")
-    # Checked from the files, not assumed; the three decode side by side (PyAV releases the GIL).
-    with ThreadPoolExecutor(len(schemas.CAMERA_ROLES)) as pool:
-        all_facts = dict(
-            zip(
-                schemas.CAMERA_ROLES,
-                pool.map(lambda role: media_facts(media_tmp / f"{role}.mp4", n, rig.fps), schemas.CAMERA_ROLES),
-                strict=True,
-            )
-        )
-    cameras = []
-    for role in schemas.CAMERA_ROLES:
-        facts = all_facts[role]
-        if facts.pop("frame_count") != n:
-            raise BagReadError(f"{role}: the encoded mp4 does not hold {n} frames")
-        cam = intrinsics[role]
-        cameras.append(
-            {
-                "role": role,
-                "topic": streams[role].topic,
-                "media_path": f"{media_rel}/{role}.mp4",
-                "codec": codec.name,
-                "width": cam.width,
-                "height": cam.height,
-                "fx": cam.fx,
-                "fy": cam.fy,
-                "cx": cam.cx,
-                "cy": cam.cy,
-                "distortion_model": cam.distortion_model,
-                "distortion": list(cam.distortion),
-                "frame_count": n,
-                "source_frame_count": int(np.count_nonzero(uses[role])),
-                "dropped_frames": int(matches[role].dropped.sum()),
-                "source_missing_frames": sync.count_missing_frames(streams[role].stamps, rig.fps),
-                **facts,  # media_bytes, timestamps_on_grid, image histogram (export decodes nothing)
-            }
-        )
-    return cameras

@@ -6,11 +6,15 @@ are accepted.
 
 import struct
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
 
 from ingest.amp.errors import CameraInfoError, ImageEncodingError, JointValueError
+from transforms.intrinsics import fov_from_focal
+
+# `msg: Any` below: rosbags builds each message class at run time from the bag's own definitions.
 
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
@@ -27,7 +31,7 @@ RAW_ENCODINGS = ("rgb8", "bgr8", "yuv422", "uyvy", "yuv422_yuy2", "yuyv")
 COMPRESSED_FORMATS = ("jpeg", "jpg", "png")
 
 
-def header_stamp_ns(msg) -> int:
+def header_stamp_ns(msg: Any) -> int:
     header = getattr(msg, "header", None)
     if header is None:
         return 0
@@ -48,7 +52,7 @@ def raw_header_stamp_ns(raw: bytes, ros2: bool) -> int:
     return int(sec) * 1_000_000_000 + int(nsec)
 
 
-def message_time_ns(msg, log_time_ns: int, time_source: str) -> int:
+def message_time_ns(msg: Any, log_time_ns: int, time_source: str) -> int:
     """The header stamp (where set and asked for), else the bag's log time."""
     if time_source == "header":
         stamp = header_stamp_ns(msg)
@@ -57,7 +61,7 @@ def message_time_ns(msg, log_time_ns: int, time_source: str) -> int:
     return int(log_time_ns)
 
 
-def is_jpeg(msg, msgtype: str) -> bool:
+def is_jpeg(msg: Any, msgtype: str) -> bool:
     """A CompressedImage holding a JPEG (format like "jpeg", "bgr8; jpeg compressed bgr8")."""
     if msgtype != COMPRESSED_IMAGE:
         return False
@@ -65,7 +69,7 @@ def is_jpeg(msg, msgtype: str) -> bool:
     return ("jpeg" in fmt or "jpg" in fmt) and "compresseddepth" not in fmt
 
 
-def decode_image(msg, msgtype: str) -> tuple[np.ndarray, str]:
+def decode_image(msg: Any, msgtype: str) -> tuple[np.ndarray, str]:
     """An HxWx3 uint8 image and its PyAV pixel format (`rgb24` or `bgr24`), without copying channels."""
     if msgtype == IMAGE:
         enc = msg.encoding.lower()
@@ -108,14 +112,14 @@ class Intrinsics:
 
     @property
     def fov_x(self) -> float:
-        return float(2.0 * np.arctan(self.width / (2.0 * self.fx)))
+        return float(fov_from_focal(self.width, self.fx))
 
     @property
     def fov_y(self) -> float:
-        return float(2.0 * np.arctan(self.height / (2.0 * self.fy)))
+        return float(fov_from_focal(self.height, self.fy))
 
 
-def camera_info(msg) -> Intrinsics:
+def camera_info(msg: Any) -> Intrinsics:
     k = np.asarray(getattr(msg, "k", None) if hasattr(msg, "k") else msg.K, dtype=np.float64)
     d = np.asarray(getattr(msg, "d", None) if hasattr(msg, "d") else msg.D, dtype=np.float64)
     if k.size != 9 or not np.all(np.isfinite(k)) or k[0] <= 0 or k[4] <= 0:
@@ -134,7 +138,7 @@ def camera_info(msg) -> Intrinsics:
     )
 
 
-def joint_positions(msg, expected: int = 7) -> np.ndarray:
+def joint_positions(msg: Any, expected: int = 7) -> np.ndarray:
     """Piper JointState: 6 joint angles (rad) then the gripper opening (m)."""
     pos = np.asarray(msg.position, dtype=np.float64)
     if pos.size < expected:
@@ -142,7 +146,7 @@ def joint_positions(msg, expected: int = 7) -> np.ndarray:
     return pos[:expected]
 
 
-def base_velocity(msg, msgtype: str) -> tuple[float, float]:
+def base_velocity(msg: Any, msgtype: str) -> tuple[float, float]:
     """Forward linear and yaw angular velocity (v, ω)."""
     twist = msg.twist.twist if msgtype == ODOMETRY else msg.twist if msgtype == TWIST_STAMPED else msg
     return float(twist.linear.x), float(twist.angular.z)

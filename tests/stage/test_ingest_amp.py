@@ -10,7 +10,7 @@ import schemas
 from activescale.cli import main as cli
 from core.video import probe
 from core.workspace import Workspace
-from ingest.amp.rig import load_rig
+from ingest.amp.settings import load_rig
 from samples.amp import CAMERA_INTRINSICS, NS, TOPICS, SampleSpec, bag_path_for, joint_trajectory, write_sample_bag
 from tests.unit.dh import dh_flange
 

@@ -306,7 +306,7 @@ def test_amp_ingest_into_memory_equals_local(tmp_path):
 def test_killed_ingest_keeps_finished_episodes_and_resumes(agibot_release, tmp_path):
     from activescale.pipeline import run_ingest
     from ingest.agibot import plan_jobs
-    from ingest.agibot.config import load_config
+    from ingest.agibot.settings import load_config
 
     ws_dir = tmp_path / "killed"
     command = [

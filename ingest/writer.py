@@ -1,32 +1,35 @@
-"""Building blocks shared by the converters of already-synchronized sources (AgiBot, RoboCOIN, ...).
+"""The episode writer every converter ends in: frame table, media and catalog row of one episode.
 
 A converter turns its native arrays into an `EpisodeArrays` (the 23-D contract, per ARCHITECTURE.md
-§2.1) and hands it with its camera files to `write_episode`, which checks the values, writes the frame
-table atomically and places the mp4s in the workspace *without re-encoding them* (a copy, never a
-hard link to the input: a reflink where the filesystem has them, else a byte copy; on a remote
-workspace an upload of the checked local copy), so an episode is either fully in the workspace or not
-at all.
+§2.1; a source it had to resample adds its grid times and per-camera sync figures), describes it in
+an `EpisodeMeta` and hands both with its `CameraFile`s to `write_episode`, which checks the values,
+writes the frame table atomically and places the mp4s in the workspace: copied *without re-encoding*
+(never a hard link to the input: a reflink where the filesystem has them, else a byte copy; on a
+remote workspace an upload of the checked local copy), or encoded by the converter into the staged
+folder. Every mp4 is checked there, so an episode is either fully in the workspace or not at all,
+and every source's catalog row is built by the same code.
 """
 
-import hashlib
 import logging
 import os
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import numpy as np
 import pyarrow as pa
 
 import schemas
 from core.clone import copy_file
-from core.tags import tag_episode
-from core.video import VideoError, media_facts, probe
+from core.video import VideoError, VideoInfo, media_facts, probe
 from core.workspace import Workspace
 from ingest.errors import IngestError, VideoFileError
+from schemas.arrow import fixed_list
+from tagging import tag_episode
 from transforms import se3
 from transforms.finite import first_nonfinite_valid
 from transforms.quality import episode_quality
@@ -41,16 +44,21 @@ class EpisodeDataError(IngestError):
     """Arrays that break the contract: wrong shapes, NaN, non-unit quaternions."""
 
 
-def fixed_list(values: np.ndarray, dtype=np.float32) -> pa.FixedSizeListArray:
-    values = np.ascontiguousarray(values, dtype=dtype)
-    return pa.FixedSizeListArray.from_arrays(pa.array(values.reshape(-1)), values.shape[1])
+@dataclass(frozen=True)
+class CameraSync:
+    """How one camera's frames met the episode's grid (a source resampled onto the fps grid: AMP)."""
+
+    error_ns: np.ndarray  # [N] int64: |image stamp − tick| of the image used at each tick
+    dropped: np.ndarray  # [N] bool: no image near enough to the tick; the previous one repeats
 
 
 @dataclass
 class EpisodeArrays:
-    """One episode on its native frame grid, in the contract's units and frames.
+    """One episode on its frame grid, in the contract's units and frames.
 
-    Masked entries may hold anything finite; they are zeroed before writing.
+    Masked entries may hold anything finite; they are zeroed before writing. A source already on its
+    own fixed-rate frames leaves `timestamp_ns` and `camera_sync` out: frame k is at round(k / fps)
+    and is camera frame k exactly.
     """
 
     state: np.ndarray  # [N, 23]
@@ -63,6 +71,8 @@ class EpisodeArrays:
     base_velocity_valid: np.ndarray | None = None  # [N] bool
     subtask_index: np.ndarray | None = None  # [N] int, -1 outside any span
     extra: dict[str, pa.Array] = field(default_factory=dict)  # source-specific columns, prefixed
+    timestamp_ns: np.ndarray | None = None  # [N] int64 ns from the first frame (a resampled grid)
+    camera_sync: Mapping[str, CameraSync] | None = None  # per camera role, in schemas.CAMERA_ROLES order
 
     @property
     def frames(self) -> int:
@@ -143,14 +153,15 @@ def pose_jumps(ep: EpisodeArrays) -> tuple[float, float]:
     return pos_jump, rot_jump
 
 
-def frame_table(episode_id: str, ep: EpisodeArrays, schema: pa.Schema, fps: int) -> pa.Table:
-    """The frame table of an already-synchronized episode: camera frame k is frame table row k."""
+def _contract_columns(ep: EpisodeArrays) -> dict[str, np.ndarray]:
+    """State, action, camera pose and base velocity as written: quaternions sign-continuous over the
+    valid rows, masked values zeroed."""
     n = ep.frames
     state_mask = ep.state_mask.astype(bool)
     action_mask = ep.action_mask.astype(bool)
     state = np.where(state_mask, _continuous(ep.state, state_mask), 0.0)
     action = np.where(action_mask, _continuous(ep.action, action_mask, state, state_mask), 0.0)
-    if ep.camera_pose is None:
+    if ep.camera_pose is None or ep.camera_pose_valid is None:
         camera_pose, camera_valid = np.zeros((n, schemas.CAMERA_POSE_DIM)), np.zeros(n, dtype=bool)
     else:
         camera_valid = ep.camera_pose_valid.astype(bool)
@@ -158,30 +169,55 @@ def frame_table(episode_id: str, ep: EpisodeArrays, schema: pa.Schema, fps: int)
         if camera_valid.any():
             camera_pose[camera_valid, 3:7] = se3.continuous_quaternions(camera_pose[camera_valid, 3:7])
         camera_pose[~camera_valid] = 0.0
-    if ep.base_velocity is None:
+    if ep.base_velocity is None or ep.base_velocity_valid is None:
         base, base_valid = np.zeros((n, 2)), np.zeros(n, dtype=bool)
     else:
         base_valid = ep.base_velocity_valid.astype(bool)
         base = np.where(base_valid[:, None], ep.base_velocity, 0.0)  # a NaN marked valid stays, for check_finite
-    subtask = ep.subtask_index if ep.subtask_index is not None else np.full(n, -1)
-    data = {
+    return {
+        "state": state,
+        "state_mask": state_mask,
+        "action": action,
+        "action_mask": action_mask,
+        "camera_pose": camera_pose,
+        "camera_pose_valid": camera_valid,
+        "base_velocity": base,
+        "base_velocity_valid": base_valid,
+    }
+
+
+def _camera_sync(ep: EpisodeArrays, role: str) -> CameraSync:
+    """The role's sync figures; none given: every row is its camera frame, exactly on time."""
+    if ep.camera_sync is not None:
+        return ep.camera_sync[role]
+    return CameraSync(error_ns=np.zeros(ep.frames, dtype=np.int64), dropped=np.zeros(ep.frames, dtype=bool))
+
+
+def frame_table(episode_id: str, ep: EpisodeArrays, schema: pa.Schema, fps: int) -> pa.Table:
+    """The frame table of one episode: row k is camera frame k of every camera."""
+    n = ep.frames
+    if ep.timestamp_ns is None:
+        timestamp = (np.arange(n, dtype=np.int64) * 2 * 10**9 + fps) // (2 * fps)  # round(k/fps) ns
+    else:
+        timestamp = np.asarray(ep.timestamp_ns).astype(np.int64)
+    values = _contract_columns(ep)
+    data: dict[str, pa.Array] = {
         "episode_id": pa.array([episode_id] * n, pa.string()),
         "frame_index": pa.array(np.arange(n, dtype=np.int32)),
-        "timestamp": pa.array((np.arange(n, dtype=np.int64) * 2 * 10**9 + fps) // (2 * fps)),  # round(k/fps) ns
-        "state": fixed_list(state),
-        "state_mask": fixed_list(state_mask, np.bool_),
-        "action": fixed_list(action),
-        "action_mask": fixed_list(action_mask, np.bool_),
-        "camera_pose": fixed_list(camera_pose),
-        "camera_pose_valid": pa.array(camera_valid),
-        "base_velocity": fixed_list(base),
-        "base_velocity_valid": pa.array(base_valid),
-        "subtask_index": pa.array(np.asarray(subtask, dtype=np.int32)),
+        "timestamp": pa.array(timestamp),
     }
+    for name in ("state", "state_mask", "action", "action_mask", "camera_pose"):
+        data[name] = fixed_list(values[name], np.bool_ if name.endswith("_mask") else np.float32)
+    data["camera_pose_valid"] = pa.array(values["camera_pose_valid"])
+    data["base_velocity"] = fixed_list(values["base_velocity"])
+    data["base_velocity_valid"] = pa.array(values["base_velocity_valid"])
+    subtask = ep.subtask_index if ep.subtask_index is not None else np.full(n, -1)
+    data["subtask_index"] = pa.array(np.asarray(subtask, dtype=np.int32))
     for role in schemas.CAMERA_ROLES:
-        data[f"{role}.video_frame"] = pa.array(np.arange(n, dtype=np.int32))
-        data[f"{role}.sync_error_ns"] = pa.array(np.zeros(n, dtype=np.int64))
-        data[f"{role}.dropped"] = pa.array(np.zeros(n, dtype=bool))
+        sync = _camera_sync(ep, role)
+        data[f"{role}.video_frame"] = pa.array(np.arange(n, dtype=np.int32))  # one mp4 frame per row
+        data[f"{role}.sync_error_ns"] = pa.array(np.asarray(sync.error_ns, dtype=np.int64))
+        data[f"{role}.dropped"] = pa.array(np.asarray(sync.dropped, dtype=bool))
     data.update(ep.extra)
     return pa.table(data, schema=schema)
 
@@ -191,16 +227,17 @@ def frame_table(episode_id: str, ep: EpisodeArrays, schema: pa.Schema, fps: int)
 
 @dataclass(frozen=True)
 class CameraFile:
-    """A source camera stream to place in the workspace.
+    """A camera stream of the episode and what the catalog says of it.
 
-    `path` is a file on disk (`ours`: one this converter wrote for the episode, moved in rather than
-    copied); `open` (if given) instead opens a readable binary stream (a tar member);
-    `produce` (if given) writes the mp4 itself at the path it is handed (a source whose frames must be
-    encoded once, e.g. JPEG blobs), streaming, so no episode's frames are held in memory.
+    Where its mp4 comes from: `path`, a file on disk (`ours`: one this converter wrote for the
+    episode, moved in rather than copied); `open`, a readable binary stream (a tar member);
+    `produce`, a function that writes the mp4 itself at the path it is handed (a source whose frames
+    must be encoded once, e.g. JPEG blobs), streaming, so no episode's frames are held in memory.
+    With none of the three, `write_episode`'s `write_media` encodes it (several cameras in one pass).
     """
 
     role: str
-    label: str  # where it came from, for errors and the catalog (a path, or "shard.tar:member")
+    label: str  # where it came from, for errors and the catalog (a path, a topic, or "shard.tar:member")
     path: Path | None = None
     open: Callable[[], BinaryIO] | None = None
     produce: Callable[[Path], None] | None = None
@@ -211,6 +248,8 @@ class CameraFile:
     cy: float | None = None
     distortion_model: str = ""
     distortion: tuple[float, ...] = ()
+    source_frame_count: int | None = None  # source images the mp4 holds (None: the mp4's own frame count)
+    source_missing_frames: int = 0  # frames the source's own stamps show were never recorded
 
 
 def place_file(camera: CameraFile, dest: Path) -> None:
@@ -226,6 +265,8 @@ def place_file(camera: CameraFile, dest: Path) -> None:
         with camera.open() as src, open(dest, "wb") as out:
             shutil.copyfileobj(src, out, 8 << 20)
         return
+    if camera.path is None:
+        return  # encoded into the staged folder by the episode's `write_media`
     if camera.ours:
         try:
             os.replace(camera.path, dest)  # our own temporary, on the same filesystem
@@ -235,18 +276,18 @@ def place_file(camera: CameraFile, dest: Path) -> None:
     copy_file(camera.path, dest)
 
 
-def hash_files(parts: list[tuple[str, Callable[[], BinaryIO]]]) -> str:
-    """sha256 over (name, bytes) of each input; the skip-if-unchanged key."""
-    digest = hashlib.sha256()
-    for name, opener in parts:
-        digest.update(name.encode())
-        with opener() as f:
-            while chunk := f.read(8 << 20):
-                digest.update(chunk)
-    return f"sha256:{digest.hexdigest()}"
+LENS_FIELDS = ("fx", "fy", "cx", "cy", "distortion_model")
 
 
-def _camera_row(camera: CameraFile, media_rel: str, info, frames: int, facts: dict) -> dict:
+def lens_fields(intrinsics: object) -> dict[str, Any]:
+    """`CameraFile`'s lens keywords from a record that has them as attributes (fx, fy, cx, cy,
+    distortion_model, distortion): one spelling for every converter that parses its own intrinsics."""
+    fields = {name: getattr(intrinsics, name) for name in LENS_FIELDS}
+    return {**fields, "distortion": tuple(intrinsics.distortion)}
+
+
+def _camera_row(camera: CameraFile, media_rel: str, info: VideoInfo, sync: CameraSync, facts: dict) -> dict:
+    frames = len(sync.dropped)
     return {
         "role": camera.role,
         "topic": camera.label,
@@ -254,18 +295,62 @@ def _camera_row(camera: CameraFile, media_rel: str, info, frames: int, facts: di
         "codec": info.codec,
         "width": info.width,
         "height": info.height,
-        "fx": camera.fx,
-        "fy": camera.fy,
-        "cx": camera.cx,
-        "cy": camera.cy,
-        "distortion_model": camera.distortion_model,
+        **{name: getattr(camera, name) for name in LENS_FIELDS},
         "distortion": list(camera.distortion),
         "frame_count": frames,
-        "source_frame_count": facts["frame_count"],
-        "dropped_frames": 0,
-        "source_missing_frames": 0,
+        "source_frame_count": facts["frame_count"] if camera.source_frame_count is None else camera.source_frame_count,
+        "dropped_frames": int(sync.dropped.sum()),
+        "source_missing_frames": camera.source_missing_frames,
         **{k: v for k, v in facts.items() if k != "frame_count"},  # media_bytes, timestamps_on_grid, image_histogram…
     }
+
+
+def _checked_video(camera: CameraFile, dest: Path, frames: int, fps: int) -> tuple[VideoInfo, dict]:
+    """The placed mp4's stream facts; raises `VideoFileError` unless it holds `frames` frames in a
+    codec LeRobot decodes. Demuxes every packet (no decode), so a truncated file is caught."""
+    try:
+        info = probe(dest)
+        facts = media_facts(dest, frames, fps)
+    except VideoError as exc:
+        raise VideoFileError(f"{camera.label}: unreadable or truncated video ({exc})") from exc
+    if info.codec not in COPYABLE_CODECS:
+        raise VideoFileError(f"{camera.label}: codec {info.codec} is not one LeRobot decodes {COPYABLE_CODECS}")
+    if facts["frame_count"] != frames:
+        raise VideoFileError(f"{camera.label}: {facts['frame_count']} video frames but {frames} state frames")
+    return info, facts
+
+
+def place_media(
+    media_tmp: Path,
+    media_rel: str,
+    ep: EpisodeArrays,
+    fps: int,
+    cameras: list[CameraFile],
+    write_media: Callable[[Path], None] | None = None,
+) -> list[dict]:
+    """Every camera's mp4 in the staged media folder, checked; returns their catalog rows.
+
+    `write_media` (if given) first writes the mp4s of the cameras that name no file of their own."""
+    if write_media is not None:
+        write_media(media_tmp)
+    for camera in cameras:
+        try:
+            place_file(camera, media_tmp / f"{camera.role}.mp4")
+        except OSError as exc:
+            raise VideoFileError(f"{camera.label}: cannot copy: {exc}") from exc
+        except VideoError as exc:
+            raise VideoFileError(f"{camera.label}: cannot encode: {exc}") from exc
+
+    def check(camera: CameraFile) -> tuple[VideoInfo, dict]:
+        return _checked_video(camera, media_tmp / f"{camera.role}.mp4", ep.frames, fps)
+
+    # The cameras are checked side by side (PyAV releases the GIL); the first camera's error wins.
+    with ThreadPoolExecutor(max(1, len(cameras))) as pool:
+        checked = list(pool.map(check, cameras))
+    return [
+        _camera_row(camera, media_rel, info, _camera_sync(ep, camera.role), facts)
+        for camera, (info, facts) in zip(cameras, checked, strict=True)
+    ]
 
 
 @dataclass
@@ -315,68 +400,33 @@ def _bounded(text: str, what: str, episode_id: str) -> str:
     return text[:TEXT_MAX_CHARS]
 
 
-def write_episode(
-    ws: Workspace,
-    meta: EpisodeMeta,
-    ep: EpisodeArrays,
-    cameras: list[CameraFile],
-    schema: pa.Schema,
-    extra_cameras: list[dict] | None = None,
-) -> dict:
-    """Check, write the frame table and place the camera files; returns the catalog row.
+def _sync_figures(ep: EpisodeArrays) -> dict[str, Any]:
+    """The catalog's sync error (ms) over every camera's ticks, and the frames no image was near."""
+    if ep.camera_sync is None:
+        return {"sync_error_max_ms": 0.0, "sync_error_mean_ms": 0.0, "dropped_frames": 0}
+    errors = np.concatenate([s.error_ns for s in ep.camera_sync.values()]) / 1e6
+    return {
+        "sync_error_max_ms": float(errors.max()),
+        "sync_error_mean_ms": float(errors.mean()),
+        "dropped_frames": int(sum(int(s.dropped.sum()) for s in ep.camera_sync.values())),
+    }
 
-    Every camera must hold exactly one frame per state row, in a codec LeRobot reads; the check runs
-    on the placed copy (a demux, no decode), so a truncated file is caught here.
-    `extra_cameras` are catalog-only rows (streams kept for reference, not placed or exported).
-    """
-    check_arrays(ep)
-    n = ep.frames
-    frames_rel = ws.frames_relpath(meta.episode_id)
-    media_rel = ws.media_relpath(meta.episode_id)
-    table = frame_table(meta.episode_id, ep, schema, meta.fps)
-    check_finite(table)  # before any file of the episode is written
-    rows = []
-    # The media folder is staged locally (a sibling in a local workspace) and checked there, then
-    # replaces the old one whole; the frame table follows. The catalog row (written by the runner
-    # after this returns) is the last thing to appear, so it never points at incomplete files.
-    with ws.staged_dir(media_rel) as media_tmp:
-        for camera in cameras:
-            dest = media_tmp / f"{camera.role}.mp4"
-            try:
-                place_file(camera, dest)
-            except OSError as exc:
-                raise VideoFileError(f"{camera.label}: cannot copy: {exc}") from exc
-            except VideoError as exc:
-                raise VideoFileError(f"{camera.label}: cannot encode: {exc}") from exc
-            try:
-                info = probe(dest)
-                facts = media_facts(dest, n, meta.fps)  # demuxes every packet: a truncated file is caught
-            except VideoError as exc:
-                raise VideoFileError(f"{camera.label}: unreadable or truncated video ({exc})") from exc
-            if info.codec not in COPYABLE_CODECS:
-                raise VideoFileError(f"{camera.label}: codec {info.codec} is not one LeRobot decodes {COPYABLE_CODECS}")
-            if facts["frame_count"] != n:
-                raise VideoFileError(f"{camera.label}: {facts['frame_count']} video frames but {n} state frames")
-            rows.append(_camera_row(camera, media_rel, info, n, facts))
-    ws.write_table(table, frames_rel)
+
+def catalog_row(meta: EpisodeMeta, ep: EpisodeArrays, cameras: list[dict], frames_rel: str) -> dict:
+    """The episode's catalog row (schemas.EPISODE): what the converter said, and what is measured."""
     pos_jump, rot_jump = pose_jumps(ep)
-    quality = episode_quality(
-        embodiment=meta.embodiment,
-        state_mask=ep.state_mask,
-        action_mask=ep.action_mask,
-        camera_pose=ep.camera_pose,
-        camera_pose_valid=ep.camera_pose_valid,
-        task=meta.task,
-        subtasks=meta.subtasks,
-    )
+    masks = {"state_mask": ep.state_mask, "action_mask": ep.action_mask}
+    camera = {"camera_pose": ep.camera_pose, "camera_pose_valid": ep.camera_pose_valid}
+    text = {"task": meta.task, "subtasks": meta.subtasks}
+    quality = episode_quality(embodiment=meta.embodiment, **masks, **camera, **text)
     return {
         "episode_id": meta.episode_id,
         "source": meta.source,
         "embodiment": meta.embodiment,
         "robot_type": meta.robot_type,
         "fps": meta.fps,
-        "frame_count": n,
-        "duration_s": n / meta.fps,
+        "frame_count": ep.frames,
+        "duration_s": ep.frames / meta.fps,
         "start_time_ns": int(meta.start_time_ns),
         "task": meta.task,
         "subtasks": meta.subtasks,
@@ -384,10 +434,8 @@ def write_episode(
         **tag_episode(meta.scene_text, meta.task, meta.subtasks),  # scene/activity tags + reasons
         "reference_frame": meta.reference_frame,
         "action_next_frame_dims": list(meta.action_next_frame_dims),
-        "cameras": rows + list(extra_cameras or []),
-        "sync_error_max_ms": 0.0,
-        "sync_error_mean_ms": 0.0,
-        "dropped_frames": 0,
+        "cameras": cameras,
+        **_sync_figures(ep),
         "max_position_jump_m": pos_jump,
         "max_rotation_jump_rad": rot_jump,
         **quality,  # camera validity, camera jumps, wrist coverage, text/action presence, clips
@@ -400,6 +448,37 @@ def write_episode(
     }
 
 
+def write_episode(
+    ws: Workspace,
+    meta: EpisodeMeta,
+    ep: EpisodeArrays,
+    cameras: list[CameraFile],
+    schema: pa.Schema,
+    extra_cameras: list[dict] | None = None,
+    *,
+    write_media: Callable[[Path], None] | None = None,
+) -> dict:
+    """Check, write the frame table and place the camera files; returns the catalog row.
+
+    Every camera must hold exactly one frame per state row, in a codec LeRobot reads; the check runs
+    on the placed copy (a demux, no decode), so a truncated file is caught here.
+    `extra_cameras` are catalog-only rows (streams kept for reference, not placed or exported).
+    `write_media(folder)` encodes the cameras that name no file of their own into the staged folder.
+    """
+    check_arrays(ep)
+    frames_rel = ws.frames_relpath(meta.episode_id)
+    media_rel = ws.media_relpath(meta.episode_id)
+    table = frame_table(meta.episode_id, ep, schema, meta.fps)
+    check_finite(table)  # before any file of the episode is written
+    # The media folder is staged locally (a sibling in a local workspace) and checked there, then
+    # replaces the old one whole; the frame table follows. The catalog row (written by the runner
+    # after this returns) is the last thing to appear, so it never points at incomplete files.
+    with ws.staged_dir(media_rel) as media_tmp:
+        rows = place_media(media_tmp, media_rel, ep, meta.fps, cameras, write_media)
+    ws.write_table(table, frames_rel)
+    return catalog_row(meta, ep, rows + list(extra_cameras or []), frames_rel)
+
+
 def next_frame_action(state: np.ndarray, state_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Action_t = state_{t+1} (the last frame repeats) with its mask: for sources whose only notion
     of a command is where the tracked body went next (human hands and heads)."""
@@ -409,8 +488,13 @@ def next_frame_action(state: np.ndarray, state_mask: np.ndarray) -> tuple[np.nda
 
 
 def human_episode_arrays(
-    state, state_mask, camera_pose, camera_pose_valid, spans: list[dict], extra
-) -> "EpisodeArrays":
+    state: np.ndarray,
+    state_mask: np.ndarray,
+    camera_pose: np.ndarray,
+    camera_pose_valid: np.ndarray,
+    spans: list[dict],
+    extra: dict[str, pa.Array],
+) -> EpisodeArrays:
     """A human episode's arrays: the action is the next frame's state (`next_frame_action`: a human
     source's only notion of a command), the subtask index comes from the spans."""
     action, action_mask = next_frame_action(state, state_mask)

@@ -1,6 +1,6 @@
 """The AMP rig file: what the bags cannot say (topics per role, kinematics, mounting poses, units).
 
-A TOML file; the shipped `default_rig.toml` documents every key. A user rig is merged over the
+A TOML file; the shipped `settings.toml` documents every key. A user rig is merged over the
 default, so it only needs the keys it changes.
 """
 
@@ -23,7 +23,7 @@ REQUIRED_ROLES = (
 )
 OPTIONAL_ROLES = ("left_arm_command", "right_arm_command", "camera_arm_command", "base")
 IDENTITY_POSE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
-# The range of every numeric key (`core.settings.check_ranges`); default_rig.toml states the same.
+# The range of every numeric key (`core.settings.check_ranges`); settings.toml states the same.
 RANGES = {
     "arms.*_pose": Range(-10.0, 10.0, "m"),  # each number of a pose (quaternion parts are within ±1 anyway)
     "arms.*.gripper_full_opening": Range(0.001, 1.0, "m"),
@@ -68,7 +68,7 @@ class Rig:
         return self.topics.get(role) or None
 
 
-SHIPPED_RIG = Path(__file__).with_name("default_rig.toml")
+SHIPPED_RIG = Path(__file__).with_name("settings.toml")
 
 
 def _pose(value: Any, where: str) -> tuple[float, ...]:

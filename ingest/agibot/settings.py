@@ -1,4 +1,4 @@
-"""AgiBot ingest settings: the shipped `default_agibot.toml`, with a user file merged over it."""
+"""AgiBot ingest settings: the shipped `settings.toml`, with a user file merged over it."""
 
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,8 +24,8 @@ class AgibotConfig:
     source_file: str
 
 
-SHIPPED_CONFIG = Path(__file__).with_name("default_agibot.toml")
-# The range of every numeric key (`core.settings.check_ranges`); default_agibot.toml states the same.
+SHIPPED_CONFIG = Path(__file__).with_name("settings.toml")
+# The range of every numeric key (`core.settings.check_ranges`); settings.toml states the same.
 RANGES = {
     "fps": Range(1, 1000, "Hz"),
     "gripper.full_opening_mm": Range(1.0, 1000.0, "mm"),  # inf would make every gripper 0.0, "valid"
