@@ -109,16 +109,7 @@ def _write_sample_episode(root: Path, spec: EpisodeSpec) -> Path:
         arr = g.create_array(key, shape=full.shape, chunks=(PAD, *full.shape[1:]), shards=full.shape, dtype="float64")
         arr[:] = full
 
-    renderer = SceneRenderer(zlib.crc32(spec.episode_hash.encode()) % 1000, spec.width, spec.height)
-    blobs = []
-    for i in range(n):
-        ok, jpg = cv2.imencode(
-            ".jpg", cv2.cvtColor(renderer.frame(i / 30, i), cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85]
-        )
-        blobs.append(jpg.tobytes())
-    if "corrupt_jpeg" in faults:
-        blobs[10] = blobs[10][:200]
-    blobs += [blobs[-1]] * (padded - n)  # the writer repeats the last JPEG into the padding
+    blobs = _jpeg_blobs(spec, padded)
     if "images.front_1" not in missing:
         images = g.create_array("images.front_1", shape=(padded,), chunks=(1,), dtype=VariableLengthBytes())
         images[:] = np.array(blobs, dtype=object)
@@ -144,20 +135,45 @@ def _write_sample_episode(root: Path, spec: EpisodeSpec) -> Path:
         numeric(f"{side}.obs_keypoints", keypoints)
     numeric("obs_rgb_timestamps_ns", (1_768_000_000 * 10**9 + k * (10**9 // 30)).astype(np.float64)[:, None])
 
+    _write_annotations(g, spec)
+    g.attrs.update(_attrs(spec, padded))
+    return path
+
+
+def _jpeg_blobs(spec: EpisodeSpec, padded: int) -> list[bytes]:
+    """The rendered frames as JPEGs, the last one repeated into the padding."""
+    renderer = SceneRenderer(zlib.crc32(spec.episode_hash.encode()) % 1000, spec.width, spec.height)
+    blobs = []
+    for i in range(spec.frames):
+        ok, jpg = cv2.imencode(
+            ".jpg", cv2.cvtColor(renderer.frame(i / 30, i), cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85]
+        )
+        blobs.append(jpg.tobytes())
+    if "corrupt_jpeg" in spec.faults:
+        blobs[10] = blobs[10][:200]
+    blobs += [blobs[-1]] * (padded - spec.frames)  # the writer repeats the last JPEG into the padding
+    return blobs
+
+
+def _write_annotations(g: zarr.Group, spec: EpisodeSpec) -> None:
+    """The annotation_v1 spans ({text, start_idx, end_idx} JSON) as a VariableLengthBytes array."""
     spans = [{"text": t, "start_idx": s, "end_idx": e} for t, s, e in spec.annotations]
-    if "span_outside" in faults:
-        spans.append({"text": "walk away", "start_idx": n - 5, "end_idx": n + 40})
+    if "span_outside" in spec.faults:
+        spans.append({"text": "walk away", "start_idx": spec.frames - 5, "end_idx": spec.frames + 40})
     ann = g.create_array("annotations", shape=(len(spans),), chunks=(max(1, len(spans)),), dtype=VariableLengthBytes())
     if spans:
         ann[:] = np.array([json.dumps(s).encode() for s in spans], dtype=object)
 
+
+def _attrs(spec: EpisodeSpec, padded: int) -> dict:
+    """The root attrs an EgoVerse writer stores (embodiment, frame count, fps, intrinsics, features)."""
     attrs = {
         "embodiment": spec.embodiment,
         "total_frames": 3_000_000
-        if "declares_3m_frames" in faults
+        if "declares_3m_frames" in spec.faults
         else padded + 50
-        if "total_frames_too_large" in faults
-        else n,
+        if "total_frames_too_large" in spec.faults
+        else spec.frames,
         "fps": 30,
         "task_name": "fold_clothes",
         "task_description": "Fold the shirt on the table into a square.",
@@ -173,8 +189,7 @@ def _write_sample_episode(root: Path, spec: EpisodeSpec) -> Path:
         },
         **(spec.scene or {}),
     }
-    g.attrs.update(attrs)
-    return path
+    return attrs
 
 
 def write_demo(out: Path) -> tuple[Path, list[str], str]:

@@ -18,6 +18,8 @@ dataset a robot_type no platform entry names.
 
 import json
 import shutil
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -203,6 +205,86 @@ def _jsonl(path: Path, rows: list[dict]) -> None:
     path.write_text("".join(json.dumps(r) + "\n" for r in rows))
 
 
+DATA_TEMPLATE = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
+VIDEO_TEMPLATE = "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4"
+STATE_NAMES = [
+    f"{arm}_{part}"
+    for arm in ("left", "right")
+    for part in (
+        *(f"arm_joint_{j}_rad" for j in range(1, 8)),
+        *(f"eef_pos_{a}_m" for a in "xyz"),
+        *(f"eef_rot_euler_{a}_rad" for a in "xyz"),
+        "gripper_open",
+    )
+]
+
+
+@dataclass(frozen=True)
+class _Signals:
+    """One sample episode's values, known functions of time (see the module docstring)."""
+
+    pose_state: np.ndarray  # [n, 12] eef xyz + extrinsic xyz Euler per arm
+    pose_action: np.ndarray  # the same one frame ahead
+    grip_state: np.ndarray  # [n, 2] open scale
+    grip_action: np.ndarray
+    observation_state: np.ndarray  # [n, 28] joint-level SDK state
+    action_raw: np.ndarray
+
+
+def _signals(episode: int, n: int, fps: int, seed: int) -> _Signals:
+    t = np.arange(n) / fps
+    t_next = (np.arange(n) + 1) / fps
+    pose_state = np.concatenate([eef_pose(arm, t, episode + seed) for arm in ("left", "right")], axis=1)
+    pose_action = np.concatenate([eef_pose(arm, t_next, episode + seed) for arm in ("left", "right")], axis=1)
+    grip_state = np.stack([gripper_open_scale(arm, t, episode + seed) for arm in ("left", "right")], axis=1)
+    grip_action = np.stack([gripper_open_scale(arm, t_next, episode + seed) for arm in ("left", "right")], axis=1)
+    joints = np.sin(np.arange(1, 8)[None, :] * 0.3 * t[:, None] + episode)
+    state_parts = []
+    for i, _arm in enumerate(("left", "right")):
+        sdk_pose = pose_state[:, 6 * i : 6 * i + 6] + np.array([0.1, 0.0, -0.3, 0.0, 0.0, 0.0])  # SDK frame differs
+        state_parts += [joints + i, sdk_pose, np.clip(grip_state[:, i : i + 1], 0, 1)]
+    observation_state = np.concatenate(state_parts, axis=1)
+    action_raw = np.concatenate([observation_state[1:], observation_state[-1:]], axis=0)
+    return _Signals(pose_state, pose_action, grip_state, grip_action, observation_state, action_raw)
+
+
+def _episode_columns(s: _Signals, episode: int, fps: int, first_index: int, task_index: int) -> dict[str, pa.Array]:
+    """The episode parquet's columns, as a RoboCOIN release names them."""
+    n = len(s.pose_state)
+    t = np.arange(n) / fps
+    return {
+        "observation.state": _list_column(s.observation_state, pa.float32()),
+        "action": _list_column(s.action_raw, pa.float32()),
+        "eef_sim_pose_state": _list_column(s.pose_state, pa.float32()),
+        "eef_sim_pose_action": _list_column(s.pose_action, pa.float32()),
+        "gripper_open_scale_state": _list_column(s.grip_state, pa.float32()),
+        "gripper_open_scale_action": _list_column(s.grip_action, pa.float32()),
+        "subtask_annotation": _list_column(_subtask_matrix(n), pa.int32()),
+        "scene_annotation": _list_column(_scene_column(n, episode), pa.int32()),
+        "gripper_mode_state": _list_column(np.where(s.grip_state >= 0.5, 0, 1).astype(np.int32), pa.int32()),
+        "gripper_mode_action": _list_column(np.where(s.grip_action >= 0.5, 0, 1).astype(np.int32), pa.int32()),
+        "eef_direction_state": _list_column(
+            np.stack([_directions(s.pose_state[:, :6]), _directions(s.pose_state[:, 6:])], axis=1), pa.int32()
+        ),
+        "timestamp": pa.array(t.astype(np.float32)),
+        "frame_index": pa.array(np.arange(n, dtype=np.int64)),
+        "episode_index": pa.array(np.full(n, episode, dtype=np.int64)),
+        "index": pa.array(np.arange(first_index, first_index + n, dtype=np.int64)),
+        "task_index": pa.array(np.full(n, task_index, dtype=np.int64)),
+    }
+
+
+def _stats_row(episode: int, s: _Signals) -> dict:
+    """The episode's line of meta/episodes_stats.jsonl."""
+    columns = (
+        ("observation.state", s.observation_state),
+        ("action", s.action_raw),
+        ("eef_sim_pose_state", s.pose_state),
+        ("gripper_open_scale_state", s.grip_state),
+    )
+    return {"episode_index": episode, "stats": {name: _stats(values) for name, values in columns}}
+
+
 def write_sample_dataset(
     root: str | Path,
     *,
@@ -211,7 +293,7 @@ def write_sample_dataset(
     frames: int = 60,
     fps: int = 30,
     seed: int = 0,
-    faults=(),
+    faults: tuple[str, ...] | list[str] = (),
     codec: str = "av1",
     extra_cameras: tuple[str, ...] = (),
     chunks_size: int = 1000,
@@ -226,97 +308,81 @@ def write_sample_dataset(
         shutil.rmtree(root)
     (root / "meta").mkdir(parents=True)
     fault_at = _parse_faults(faults, episodes)
-    dataset_robot = UNKNOWN_ROBOT_TYPE if "unknown_platform" in fault_at else robot_type
     cameras = {**_camera_keys(robot_type), **{key: key for key in extra_cameras}}
     video_keys = list(dict.fromkeys(cameras.values()))
-    data_template = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
-    video_template = "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4"
-    names_state = [
-        f"{arm}_{part}"
-        for arm in ("left", "right")
-        for part in (
-            *(f"arm_joint_{j}_rad" for j in range(1, 8)),
-            *(f"eef_pos_{a}_m" for a in "xyz"),
-            *(f"eef_rot_euler_{a}_rad" for a in "xyz"),
-            "gripper_open",
-        )
-    ]
     episode_rows, stats_rows = [], []
     global_index = 0
     for episode in range(episodes):
         n = frames + 2 * episode
-        t = np.arange(n) / fps
-        t_next = (np.arange(n) + 1) / fps
-        pose_state = np.concatenate([eef_pose(arm, t, episode + seed) for arm in ("left", "right")], axis=1)
-        pose_action = np.concatenate([eef_pose(arm, t_next, episode + seed) for arm in ("left", "right")], axis=1)
-        grip_state = np.stack([gripper_open_scale(arm, t, episode + seed) for arm in ("left", "right")], axis=1)
-        grip_action = np.stack([gripper_open_scale(arm, t_next, episode + seed) for arm in ("left", "right")], axis=1)
-        joints = np.sin(np.arange(1, 8)[None, :] * 0.3 * t[:, None] + episode)
-        state_parts = []
-        for i, _arm in enumerate(("left", "right")):
-            sdk_pose = pose_state[:, 6 * i : 6 * i + 6] + np.array([0.1, 0.0, -0.3, 0.0, 0.0, 0.0])  # SDK frame differs
-            state_parts += [joints + i, sdk_pose, np.clip(grip_state[:, i : i + 1], 0, 1)]
-        observation_state = np.concatenate(state_parts, axis=1)
-        action_raw = np.concatenate([observation_state[1:], observation_state[-1:]], axis=0)
+        signals = _signals(episode, n, fps, seed)
         task_index = episode % len(TASKS)
         if episode in fault_at.get("nan_pose", ()):
-            pose_state[7, 4] = np.nan
-        columns = {
-            "observation.state": _list_column(observation_state, pa.float32()),
-            "action": _list_column(action_raw, pa.float32()),
-            "eef_sim_pose_state": _list_column(pose_state, pa.float32()),
-            "eef_sim_pose_action": _list_column(pose_action, pa.float32()),
-            "gripper_open_scale_state": _list_column(grip_state, pa.float32()),
-            "gripper_open_scale_action": _list_column(grip_action, pa.float32()),
-            "subtask_annotation": _list_column(_subtask_matrix(n), pa.int32()),
-            "scene_annotation": _list_column(_scene_column(n, episode), pa.int32()),
-            "gripper_mode_state": _list_column(np.where(grip_state >= 0.5, 0, 1).astype(np.int32), pa.int32()),
-            "gripper_mode_action": _list_column(np.where(grip_action >= 0.5, 0, 1).astype(np.int32), pa.int32()),
-            "eef_direction_state": _list_column(
-                np.stack([_directions(pose_state[:, :6]), _directions(pose_state[:, 6:])], axis=1), pa.int32()
-            ),
-            "timestamp": pa.array(t.astype(np.float32)),
-            "frame_index": pa.array(np.arange(n, dtype=np.int64)),
-            "episode_index": pa.array(np.full(n, episode, dtype=np.int64)),
-            "index": pa.array(np.arange(global_index, global_index + n, dtype=np.int64)),
-            "task_index": pa.array(np.full(n, task_index, dtype=np.int64)),
-        }
+            signals.pose_state[7, 4] = np.nan
+        columns = _episode_columns(signals, episode, fps, global_index, task_index)
         if episode in fault_at.get("missing_column", ()):
             del columns["eef_sim_pose_state"]
         if episode in fault_at.get("no_action", ()):
             del columns["eef_sim_pose_action"], columns["gripper_open_scale_action"]
         chunk = episode // chunks_size
-        parquet = root / data_template.format(episode_chunk=chunk, episode_index=episode)
-        parquet.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(pa.table(columns), parquet)
-
-        for role_seed, key in enumerate(video_keys):
-            role = next((r for r, k in cameras.items() if k == key), key)
-            short = role == "front" and episode in fault_at.get("frame_count_mismatch", ())
-            data = _encoded(role_seed, episode + seed, n - 1 if short else n, fps, codec, root)
-            if role == "left_wrist" and episode in fault_at.get("truncated_mp4", ()):
-                data = data[: len(data) * 3 // 5]
-            mp4 = root / video_template.format(episode_chunk=chunk, video_key=key, episode_index=episode)
-            mp4.parent.mkdir(parents=True, exist_ok=True)
-            mp4.write_bytes(data)
-
+        _write_parquet(root / DATA_TEMPLATE.format(episode_chunk=chunk, episode_index=episode), columns)
+        _write_episode_videos(root, cameras, video_keys, episode, n, fps, seed, codec, chunk, fault_at)
         episode_rows.append({"episode_index": episode, "tasks": [TASKS[task_index]], "length": n})
-        stats_rows.append(
-            {
-                "episode_index": episode,
-                "stats": {
-                    name: _stats(values)
-                    for name, values in (
-                        ("observation.state", observation_state),
-                        ("action", action_raw),
-                        ("eef_sim_pose_state", pose_state),
-                        ("gripper_open_scale_state", grip_state),
-                    )
-                },
-            }
-        )
+        stats_rows.append(_stats_row(episode, signals))
         global_index += n
 
+    info = {
+        "codebase_version": "v2.1",
+        "robot_type": UNKNOWN_ROBOT_TYPE if "unknown_platform" in fault_at else robot_type,
+        "total_episodes": episodes,
+        "total_frames": global_index,
+        "total_tasks": len(TASKS),
+        "total_videos": episodes * len(video_keys),
+        "total_chunks": (episodes - 1) // chunks_size + 1,
+        "chunks_size": chunks_size,
+        "fps": fps,
+        "splits": {"train": f"0:{episodes}"},
+        "data_path": DATA_TEMPLATE,
+        "video_path": VIDEO_TEMPLATE,
+        "features": _features(video_keys, fps, codec),
+    }
+    (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
+    _jsonl(root / "meta" / "episodes.jsonl", episode_rows)
+    _jsonl(root / "meta" / "episodes_stats.jsonl", stats_rows)
+    _write_vocabularies(root)
+    return root
+
+
+def _write_parquet(path: Path, columns: dict[str, pa.Array]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pq.write_table(pa.table(columns), path)
+
+
+def _write_episode_videos(
+    root: Path,
+    cameras: dict[str, str],
+    video_keys: list[str],
+    episode: int,
+    n: int,
+    fps: int,
+    seed: int,
+    codec: str,
+    chunk: int,
+    fault_at: dict[str, set[int]],
+) -> None:
+    """One mp4 per video key (the front one a frame short, the left wrist one truncated, where asked)."""
+    for role_seed, key in enumerate(video_keys):
+        role = next((r for r, k in cameras.items() if k == key), key)
+        short = role == "front" and episode in fault_at.get("frame_count_mismatch", ())
+        data = _encoded(role_seed, episode + seed, n - 1 if short else n, fps, codec, root)
+        if role == "left_wrist" and episode in fault_at.get("truncated_mp4", ()):
+            data = data[: len(data) * 3 // 5]
+        mp4 = root / VIDEO_TEMPLATE.format(episode_chunk=chunk, video_key=key, episode_index=episode)
+        mp4.parent.mkdir(parents=True, exist_ok=True)
+        mp4.write_bytes(data)
+
+
+def _features(video_keys: list[str], fps: int, codec: str) -> dict:
+    """meta/info.json's features: the videos, then the vector columns."""
     video_info = {
         "video.fps": float(fps),
         "video.height": HEIGHT,
@@ -327,7 +393,8 @@ def write_sample_dataset(
         "video.is_depth_map": False,
         "has_audio": False,
     }
-    features = {
+    grippers = ["left_gripper_open_scale", "right_gripper_open_scale"]
+    return {
         **{
             key: {
                 "dtype": "video",
@@ -337,16 +404,12 @@ def write_sample_dataset(
             }
             for key in video_keys
         },
-        "observation.state": _vector_feature("float32", STATE_WIDTH, names_state),
-        "action": _vector_feature("float32", STATE_WIDTH, names_state),
+        "observation.state": _vector_feature("float32", STATE_WIDTH, STATE_NAMES),
+        "action": _vector_feature("float32", STATE_WIDTH, STATE_NAMES),
         "eef_sim_pose_state": _vector_feature("float32", 12, POSE_NAMES),
         "eef_sim_pose_action": _vector_feature("float32", 12, POSE_NAMES),
-        "gripper_open_scale_state": _vector_feature(
-            "float32", 2, ["left_gripper_open_scale", "right_gripper_open_scale"]
-        ),
-        "gripper_open_scale_action": _vector_feature(
-            "float32", 2, ["left_gripper_open_scale", "right_gripper_open_scale"]
-        ),
+        "gripper_open_scale_state": _vector_feature("float32", 2, grippers),
+        "gripper_open_scale_action": _vector_feature("float32", 2, grippers),
         "subtask_annotation": _vector_feature("int32", 5, None),
         "scene_annotation": _vector_feature("int32", 1, None),
         "gripper_mode_state": _vector_feature("int32", 2, ["left_gripper_mode", "right_gripper_mode"]),
@@ -357,24 +420,10 @@ def write_sample_dataset(
             for name in ("timestamp", "frame_index", "episode_index", "index", "task_index")
         },
     }
-    info = {
-        "codebase_version": "v2.1",
-        "robot_type": dataset_robot,
-        "total_episodes": episodes,
-        "total_frames": global_index,
-        "total_tasks": len(TASKS),
-        "total_videos": episodes * len(video_keys),
-        "total_chunks": (episodes - 1) // chunks_size + 1,
-        "chunks_size": chunks_size,
-        "fps": fps,
-        "splits": {"train": f"0:{episodes}"},
-        "data_path": data_template,
-        "video_path": video_template,
-        "features": features,
-    }
-    (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
-    _jsonl(root / "meta" / "episodes.jsonl", episode_rows)
-    _jsonl(root / "meta" / "episodes_stats.jsonl", stats_rows)
+
+
+def _write_vocabularies(root: Path) -> None:
+    """meta/tasks.jsonl and the annotation vocabularies of annotations/."""
     _jsonl(root / "meta" / "tasks.jsonl", [{"task_index": i, "task": task} for i, task in enumerate(TASKS)])
     annotations = root / "annotations"
     _jsonl(
@@ -389,7 +438,6 @@ def write_sample_dataset(
         annotations / "eef_direction_annotation.jsonl",
         [{"eef_direction_index": i, "eef_direction": s} for i, s in enumerate(DIRECTIONS)],
     )
-    return root
 
 
 def write_demo(out: Path) -> tuple[Path, list[str], str]:
@@ -426,7 +474,13 @@ def info_from_spec(spec: dict) -> dict:
 
 
 def write_dataset_from_info(
-    root: str | Path, info: dict, *, episodes: int = 1, frames: int = 24, task: str = TASKS[0], subtasks=SUBTASKS
+    root: str | Path,
+    info: dict,
+    *,
+    episodes: int = 1,
+    frames: int = 24,
+    task: str = TASKS[0],
+    subtasks: Sequence[str] = SUBTASKS,
 ) -> Path:
     """A dataset at `root` whose meta/info.json is `info` as published (robot_type, fps, features,
     video sizes kept), with rows and videos written for it: every feature in the parquet with its
@@ -447,39 +501,9 @@ def write_dataset_from_info(
     rows, total = [], 0
     for episode in range(episodes):
         n = frames + 2 * episode
-        t, t_next = np.arange(n) / fps, (np.arange(n) + 1) / fps
-        generated = {
-            "eef_sim_pose_state": np.concatenate([eef_pose(a, t, episode) for a in ("left", "right")], axis=1),
-            "eef_sim_pose_action": np.concatenate([eef_pose(a, t_next, episode) for a in ("left", "right")], axis=1),
-            "gripper_open_scale_state": np.stack([gripper_open_scale(a, t, episode) for a in ("left", "right")], 1),
-            "gripper_open_scale_action": np.stack(
-                [gripper_open_scale(a, t_next, episode) for a in ("left", "right")], 1
-            ),
-            "subtask_annotation": _subtask_matrix(n),
-            "scene_annotation": _scene_column(n, episode),
-        }
-        columns = {
-            "timestamp": pa.array(t.astype(np.float32)),
-            "frame_index": pa.array(np.arange(n, dtype=np.int64)),
-            "episode_index": pa.array(np.full(n, episode, dtype=np.int64)),
-            "index": pa.array(np.arange(total, total + n, dtype=np.int64)),
-            "task_index": pa.array(np.zeros(n, dtype=np.int64)),
-        }
-        for name, feat in features.items():
-            if feat["dtype"] == "video" or name in columns:
-                continue
-            width = int(feat["shape"][0])
-            kind = pa.from_numpy_dtype(np.dtype(feat["dtype"]))
-            values = generated.get(name)
-            if values is None or values.shape[1] != width:
-                values = np.sin(np.arange(1, width + 1)[None, :] * 0.3 * t[:, None] + episode)
-                if np.dtype(feat["dtype"]).kind in "iub":
-                    values = np.zeros((n, width))
-            columns[name] = _list_column(values.astype(np.dtype(feat["dtype"])), kind)
+        columns = _columns_for_features(features, episode, n, fps, total)
         chunk = episode // chunks_size
-        parquet = root / info["data_path"].format(episode_chunk=chunk, episode_index=episode)
-        parquet.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(pa.table(columns), parquet)
+        _write_parquet(root / info["data_path"].format(episode_chunk=chunk, episode_index=episode), columns)
         for seed, (key, (h, w)) in enumerate(videos.items()):
             mp4 = root / info["video_path"].format(episode_chunk=chunk, video_key=key, episode_index=episode)
             mp4.parent.mkdir(parents=True, exist_ok=True)
@@ -490,6 +514,44 @@ def write_dataset_from_info(
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
     _jsonl(root / "meta" / "episodes.jsonl", rows)
     _jsonl(root / "meta" / "tasks.jsonl", [{"task_index": 0, "task": task}])
+    _write_info_vocabularies(root, features, subtasks)
+    return root
+
+
+def _columns_for_features(features: dict, episode: int, n: int, fps: int, first_index: int) -> dict[str, pa.Array]:
+    """Every non-video feature as a parquet column of its dtype and width (see write_dataset_from_info)."""
+    t, t_next = np.arange(n) / fps, (np.arange(n) + 1) / fps
+    generated = {
+        "eef_sim_pose_state": np.concatenate([eef_pose(a, t, episode) for a in ("left", "right")], axis=1),
+        "eef_sim_pose_action": np.concatenate([eef_pose(a, t_next, episode) for a in ("left", "right")], axis=1),
+        "gripper_open_scale_state": np.stack([gripper_open_scale(a, t, episode) for a in ("left", "right")], 1),
+        "gripper_open_scale_action": np.stack([gripper_open_scale(a, t_next, episode) for a in ("left", "right")], 1),
+        "subtask_annotation": _subtask_matrix(n),
+        "scene_annotation": _scene_column(n, episode),
+    }
+    columns = {
+        "timestamp": pa.array(t.astype(np.float32)),
+        "frame_index": pa.array(np.arange(n, dtype=np.int64)),
+        "episode_index": pa.array(np.full(n, episode, dtype=np.int64)),
+        "index": pa.array(np.arange(first_index, first_index + n, dtype=np.int64)),
+        "task_index": pa.array(np.zeros(n, dtype=np.int64)),
+    }
+    for name, feat in features.items():
+        if feat["dtype"] == "video" or name in columns:
+            continue
+        width = int(feat["shape"][0])
+        kind = pa.from_numpy_dtype(np.dtype(feat["dtype"]))
+        values = generated.get(name)
+        if values is None or values.shape[1] != width:
+            values = np.sin(np.arange(1, width + 1)[None, :] * 0.3 * t[:, None] + episode)
+            if np.dtype(feat["dtype"]).kind in "iub":
+                values = np.zeros((n, width))
+        columns[name] = _list_column(values.astype(np.dtype(feat["dtype"])), kind)
+    return columns
+
+
+def _write_info_vocabularies(root: Path, features: dict, subtasks: Sequence[str]) -> None:
+    """The annotation vocabularies of a dataset around a real info.json: subtasks, scenes, motion labels."""
     names = list(subtasks) + [f"subtask {i}" for i in range(len(subtasks), len(SUBTASKS))]
     _jsonl(
         root / "annotations" / "subtask_annotations.jsonl",
@@ -506,7 +568,6 @@ def write_dataset_from_info(
                 root / "annotations" / f"{label}_annotation.jsonl",
                 [{f"{label}_index": i, label: w} for i, w in enumerate(words)],
             )
-    return root
 
 
 def _write_moving_video(path: Path, frames: int, height: int, width: int, fps: int, seed: int) -> None:

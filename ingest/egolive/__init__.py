@@ -10,6 +10,7 @@ prints it).
 root) and names them `egolive/<folder name>`; `convert.convert` turns one into an episode.
 """
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from fnmatch import fnmatch
 from pathlib import Path
@@ -24,7 +25,9 @@ from ingest.errors import InputNotFoundError
 SOURCE = "egolive"
 
 
-def find_episode_folders(paths, layout: Layout, refused: dict[Path, str] | None = None) -> list[Path]:
+def find_episode_folders(
+    paths: Iterable[str | Path], layout: Layout, refused: dict[Path, str] | None = None
+) -> list[Path]:
     """Folders matching the layout's pattern: each root itself if it matches, else under it. A folder
     that is a link to outside its ROOT is not read: it goes to `refused` (folder -> why), if given."""
     found: dict[Path, Path] = {}
@@ -55,7 +58,9 @@ class EgoliveJob(EpisodeJob):
     layout: Layout
 
 
-def plan_jobs(paths, workspace: Workspace, layout: Layout, *, force: bool = False):
+def plan_jobs(
+    paths: Iterable[str | Path], workspace: Workspace, layout: Layout, *, force: bool = False
+) -> list[EpisodeJob]:
     make = JobFactory(EgoliveJob, workspace, force, layout=layout)
     refused: dict[Path, str] = {}
     folders = find_episode_folders(paths, layout, refused)

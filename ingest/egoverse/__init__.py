@@ -4,6 +4,7 @@
 turns one into an episode.
 """
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from ingest.errors import InputNotFoundError
 SOURCE = "egoverse"
 
 
-def find_episodes(paths, refused: dict[Path, str] | None = None) -> list[Path]:
+def find_episodes(paths: Iterable[str | Path], refused: dict[Path, str] | None = None) -> list[Path]:
     """Every `*.zarr` group (a folder with zarr.json) at or under each path. A group that is a link to
     outside its ROOT is not read: it goes to `refused` (group -> why), if given."""
     found: list[Path] = []
@@ -45,7 +46,9 @@ class EgoverseJob(EpisodeJob):
     config: EgoverseConfig
 
 
-def plan_jobs(paths, workspace: Workspace, config: EgoverseConfig, *, force: bool = False):
+def plan_jobs(
+    paths: Iterable[str | Path], workspace: Workspace, config: EgoverseConfig, *, force: bool = False
+) -> list[EpisodeJob]:
     make = JobFactory(EgoverseJob, workspace, force, config=config)
     refused: dict[Path, str] = {}
     groups = find_episodes(paths, refused)

@@ -207,7 +207,7 @@ def _intrinsics(attrs: dict, size: tuple[int, int]) -> tuple[float, float, float
     return None
 
 
-def annotation_end_rule(embodiment: str, cfg) -> str:
+def annotation_end_rule(embodiment: str, cfg: EgoverseConfig) -> str:
     """The vendor's end_idx convention (`annotation_end_by_vendor`), else the configured default."""
     vendor = str(embodiment).lower().split("_", 1)[0]
     return cfg.annotation_end_by_vendor.get(vendor, cfg.annotation_end)

@@ -8,6 +8,7 @@ with `--settings FILE`.
 
 import json
 import logging
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,7 +47,9 @@ class RobocoinJob(EpisodeJob):
     platforms: Platforms
 
 
-def plan_jobs(paths, workspace: Workspace, platforms: Platforms | None = None, *, force: bool = False):
+def plan_jobs(
+    paths: Iterable[str | Path], workspace: Workspace, platforms: Platforms | None = None, *, force: bool = False
+) -> list[EpisodeJob]:
     """One job per episode of every dataset under `paths` (`platforms`: the shipped table if None).
 
     A dataset whose meta files cannot be read (or lead out of its folder) becomes one job that fails

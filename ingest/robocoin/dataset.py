@@ -13,6 +13,7 @@
 import json
 import math
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,7 +31,7 @@ DATA_FIELDS = ("episode_chunk", "episode_index")  # what this v2.1 reader fills 
 VIDEO_FIELDS = (*DATA_FIELDS, "video_key")
 
 
-def find_datasets(paths, refused: dict[Path, str] | None = None) -> list[Path]:
+def find_datasets(paths: Iterable[str | Path], refused: dict[Path, str] | None = None) -> list[Path]:
     """Every folder holding `meta/info.json` under `paths` (searched recursively, hidden folders skipped).
     A dataset folder that is a link to outside its ROOT is not read: it goes to `refused` (folder -> why)."""
     found: list[Path] = []
