@@ -2,8 +2,9 @@
 
 Ingest: a converter's `plan` supplies the jobs and `ingest.converter.ingest_episode` is the stage;
 this runs them on an executor and records ingested episodes in `catalog/episodes.parquet` and
-failures in `catalog/failures.parquet`. Export: `export.lerobot` plans the episodes of each shard and
-assembles a shard from its pieces; this runs `export_episode` on the executor in between.
+failures in `catalog/failures.parquet`. Export: `export.run` plans the episodes of each shard and
+assembles a shard from its pieces; this runs `export.piece.export_episode` on the executor in between,
+where the export's needs allow (`needs_this_process`, `default_workers`).
 
 Resumable: the stage writes an episode's frame table and media completely before it returns; the
 moment its result reaches this driver, the episode's catalog row (or the failure's) is written as its
@@ -18,10 +19,14 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
+from typing import TYPE_CHECKING
 
 from activescale import executors
 from core.workspace import Workspace, WorkspaceError
 from ingest.converter import ingest_episode
+
+if TYPE_CHECKING:
+    from export.run import ExportSummary, LeRobotExport
 
 COMPACT_EVERY_S = 5.0
 
@@ -113,6 +118,21 @@ def run_ingest(
     return summary
 
 
+def _export_workers(export: "LeRobotExport", executor: str, workers: int | None) -> int | None:
+    """How many workers run the export's episodes: its own default on the local executor unless told
+    otherwise; an export whose storage lives in this process runs nowhere else."""
+    from export.errors import ExportError
+
+    if export.needs_this_process and (executor != "local" or (workers or 1) > 1):
+        raise ExportError(
+            f"{export.store.uri} exists in this process only: export to it with --workers 1 "
+            "(no worker processes, no Ray)"
+        )
+    if workers is None and executor == "local":
+        return export.default_workers
+    return workers
+
+
 def export_lerobot(
     workspace: Workspace,
     out,
@@ -128,14 +148,15 @@ def export_lerobot(
     executor: str = "local",
     workers: int | None = None,
     executor_options: dict | None = None,
-):
+) -> "ExportSummary":
     """`activescale export lerobot`: plan the export, run every episode's `export_episode` on the
     executor (each shard assembled as its last piece comes in), then write the manifest.
 
     Shards whose signature is unchanged are kept. An episode that fails is reported and its shard is
     not written (never a shard missing an episode); the other shards are, and `mixture.json` is only
     written when every shard is whole."""
-    from export.lerobot import DEFAULT_SHARD_FRAMES, export_episode, plan_export
+    from export.piece import export_episode
+    from export.run import DEFAULT_SHARD_FRAMES, plan_export
 
     export = plan_export(
         workspace,
@@ -152,7 +173,7 @@ def export_lerobot(
         results = executors.run(
             export_episode,
             export.jobs,
-            workers=export.workers(executor, workers),
+            workers=_export_workers(export, executor, workers),
             executor=executor,
             desc="export episodes",
             progress=progress,

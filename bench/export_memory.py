@@ -77,21 +77,23 @@ def peak_rss_of(cmd: list[str]) -> tuple[float, int]:
 
 def _piece_bytes(ws_root: Path, out: Path, chunk_length: int) -> tuple[int, int]:
     """Bytes of the export's pieces on disk and the frames they hold, with action chunks of K steps."""
-    import export.lerobot as lerobot_export
+    import export.features
     from core.workspace import Workspace
-    from export.lerobot import export_episode, plan_export
+    from export.ownership import PIECES
+    from export.piece import export_episode
+    from export.run import plan_export
 
-    saved = lerobot_export.WINDOW
-    lerobot_export.WINDOW = dataclasses.replace(saved, chunk_length=chunk_length)
+    saved = export.features.WINDOW
+    export.features.WINDOW = dataclasses.replace(saved, chunk_length=chunk_length)
     try:
         plan = plan_export(Workspace(ws_root), out, f"k{chunk_length}")
         for job in plan.jobs:
             export_episode(job)
-        pieces = out / f"k{chunk_length}" / lerobot_export.PIECES
+        pieces = out / f"k{chunk_length}" / PIECES
         total = sum(p.stat().st_size for p in pieces.rglob("*") if p.is_file())
-        return total, sum(job.episode.get("_frames", job.episode["frame_count"]) for job in plan.jobs)
+        return total, sum(job.episode.frames for job in plan.jobs)
     finally:
-        lerobot_export.WINDOW = saved
+        export.features.WINDOW = saved
 
 
 def run(n: int, unique: int) -> dict:

@@ -546,6 +546,64 @@ def media_facts(path: str | os.PathLike[str], frames: int, fps: int) -> dict[str
     }
 
 
+def reencode_clip(
+    source: Path,
+    dest: Path,
+    fps: int,
+    codec: VideoCodec,
+    *,
+    start: int,
+    end: int,
+    step: int = 1,
+    size: tuple[int, int] | None = None,
+) -> int:
+    """Frames start, start + step, … < end of `source` (counted in decode order), scaled to `size`
+    (H, W; the source's own where None), encoded once into `dest`; returns how many were written
+    (0: nothing is written). A failure aborts the encoder, so no partial file is left; decoding
+    errors propagate as `av.FFmpegError`."""
+    encoder: StreamEncoder | None = None
+    written = 0
+    try:
+        with av.open(str(source)) as container:
+            for k, frame in enumerate(container.decode(video=0)):
+                if k >= end:
+                    break
+                if k < start or (k - start) % step:
+                    continue
+                height, width = size or (frame.height, frame.width)
+                if encoder is None:
+                    encoder = StreamEncoder(Path(dest), width, height, fps, codec)
+                encoder.write(frame.to_ndarray(format="rgb24", width=width, height=height))
+                written += 1
+        if encoder is not None:
+            encoder.close()
+            encoder = None
+    finally:
+        if encoder is not None:
+            encoder.abort()
+    return written
+
+
+def packets_between(path: Path, start: float, end: float) -> int:
+    """The video packets of `path` whose timestamps lie in [start, end) seconds (half a frame of
+    tolerance); VideoError where the file cannot be demuxed."""
+    try:
+        with av.open(str(path)) as container:
+            stream = container.streams.video[0]
+            time_base = float(stream.time_base or 0)
+            tolerance = 0.5 / float(stream.average_rate or 30)
+            count = sum(
+                1
+                for packet in container.demux(stream)
+                if packet.size
+                and packet.pts is not None
+                and start - tolerance <= packet.pts * time_base < end - tolerance
+            )
+    except av.FFmpegError as exc:
+        raise VideoError(str(exc)) from exc  # the caller names the file
+    return count
+
+
 class VideoDecodeError(VideoError):
     """A source video that fails to decode part-way: FFmpeg's error is the cause, and its words the message."""
 

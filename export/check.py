@@ -18,14 +18,19 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-import av
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
+from core.video import VideoError, packets_between
+from export.stats import window_arrays
 from export.verify import check_against_record, check_manifest, check_values, manifest_shards, shard_data
+from schemas.arrow import list_rows
+from schemas.manifest import Manifest, ManifestError, ShardEntry, read_manifest
+from schemas.names import MIXTURE_FILE
 from transforms.sketch import QUANTILE_KEYS, quantiles_within_bound
 from transforms.stats import STAT_KEYS, feature_stats, fill_unsupervised, vector_stats
 
@@ -49,20 +54,43 @@ class CheckReport:
         return "\n".join([head, *(f"  PROBLEM {p}" for p in self.problems)])
 
 
-def _packets_between(path: Path, start: float, end: float) -> int:
-    with av.open(str(path)) as c:
-        stream = c.streams.video[0]
-        tb = float(stream.time_base)
-        eps = 0.5 / float(stream.average_rate or 30)
-        return sum(1 for p in c.demux(stream) if p.size and p.pts is not None and start - eps <= p.pts * tb < end - eps)
+def check_shard(shard: Path, report: CheckReport) -> dict[str, int] | None:
+    """Check one shard (the module's list); returns its frame and episode counts, None where it does
+    not load."""
+    opened = _open_shard(shard, report.problems)
+    if opened is None:
+        return None
+    info, ds = opened
+    name, problems = shard.name, report.problems
+    episodes = ds.meta.episodes.to_pandas() if hasattr(ds.meta.episodes, "to_pandas") else ds.meta.episodes
+    table = shard_data(shard)
+    check_against_record(shard, table, problems)  # what export recorded: files, episodes' rows and tasks
+    check_values(shard, table, problems)  # no NaN marked valid; the valid counts
+    data = table.to_pandas()
+    lengths = [int(x) for x in episodes["length"]]
+    _check_totals(name, info, lengths, len(data), problems)
+    for _, row in episodes.iterrows():
+        _check_episode(shard, info, row, data, problems)
+    _check_decodes(ds, info, episodes, lengths, len(data), problems)
+    stats = json.loads((shard / "meta/stats.json").read_text())
+    _check_policy_inputs(ds, problems)
+    missing = [k for k in schemas.EXPORT_FEATURES.values() if k not in info["features"]]
+    _check_lerobot_stats(shard, info, stats, data if not missing else None, problems)
+    if missing:
+        problems.append(f"{name}: has no feature {', '.join(missing)} (an export of another activescale version?)")
+    else:
+        _check_vector_stats(shard, info, stats, data, problems)
+        _check_image_stats(shard, info, stats, problems)
+    report.shards.append(name)
+    return {"frames": len(data), "episodes": len(lengths)}
 
 
-def check_shard(shard: Path, report: CheckReport) -> dict | None:
+def _open_shard(shard: Path, problems: list[str]) -> tuple[dict[str, Any], Any] | None:
+    """info.json and the shard as `LeRobotDataset` (offline, PyAV), or None with the problem noted."""
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     from lerobot.datasets import LeRobotDataset
 
     name = shard.name
-    problems = report.problems
     missing = _missing_files(shard)
     if missing:  # LeRobot would turn these into a Hub download attempt ("OfflineModeIsEnabled")
         problems.append(
@@ -76,52 +104,64 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
     except Exception as exc:  # any failure to open is the finding
         problems.append(f"{name}: does not load in LeRobotDataset: {type(exc).__name__}: {exc}")
         return None
-    fps = info["fps"]
-    episodes = ds.meta.episodes.to_pandas() if hasattr(ds.meta.episodes, "to_pandas") else ds.meta.episodes
-    table = shard_data(shard)
-    check_against_record(shard, table, problems)  # what export recorded: files, episodes' rows and tasks
-    check_values(shard, table, problems)  # no NaN marked valid; the valid counts
-    data = table.to_pandas()
-    lengths = [int(x) for x in episodes["length"]]
-    if info["total_frames"] != sum(lengths) or len(data) != sum(lengths):
+    return info, ds
+
+
+def _check_totals(name: str, info: dict[str, Any], lengths: list[int], rows: int, problems: list[str]) -> None:
+    if info["total_frames"] != sum(lengths) or rows != sum(lengths):
         problems.append(
             f"{name}: info.json says {info['total_frames']} frames, episodes sum to {sum(lengths)}, "
-            f"data has {len(data)} rows"
+            f"data has {rows} rows"
         )
     if info["total_episodes"] != len(lengths):
         problems.append(f"{name}: info.json says {info['total_episodes']} episodes, meta/episodes has {len(lengths)}")
-    video_keys = [k for k, f in info["features"].items() if f.get("dtype") == "video"]
-    for _, row in episodes.iterrows():
-        ep = int(row["episode_index"])
-        rows = data[data["episode_index"] == ep]
-        n = int(row["length"])
-        frame_index = rows["frame_index"].to_numpy()
-        if len(rows) != n or not np.array_equal(frame_index, np.arange(n)):
-            problems.append(f"{name}: episode {ep}: {len(rows)} rows / frame_index not 0..{n - 1}")
+
+
+def _video_keys(info: dict[str, Any]) -> list[str]:
+    return [k for k, f in info["features"].items() if f.get("dtype") == "video"]
+
+
+def _check_episode(shard: Path, info: dict[str, Any], row: Any, data: Any, problems: list[str]) -> None:
+    """One episode's rows (frame_index 0..n-1, timestamp = frame_index / fps) and each camera's
+    packets between its from/to timestamps."""
+    name, fps = shard.name, info["fps"]
+    ep = int(row["episode_index"])
+    rows = data[data["episode_index"] == ep]
+    n = int(row["length"])
+    frame_index = rows["frame_index"].to_numpy()
+    if len(rows) != n or not np.array_equal(frame_index, np.arange(n)):
+        problems.append(f"{name}: episode {ep}: {len(rows)} rows / frame_index not 0..{n - 1}")
+        return
+    if not np.allclose(rows["timestamp"].to_numpy(), frame_index / fps, atol=1e-4):
+        problems.append(f"{name}: episode {ep}: timestamps are not frame_index / {fps}")
+    for key in _video_keys(info):
+        path = shard / info["video_path"].format(
+            video_key=key,
+            chunk_index=int(row[f"videos/{key}/chunk_index"]),
+            file_index=int(row[f"videos/{key}/file_index"]),
+        )
+        start, end = float(row[f"videos/{key}/from_timestamp"]), float(row[f"videos/{key}/to_timestamp"])
+        try:
+            count = packets_between(path, start, end)
+        except (VideoError, OSError, ValueError) as exc:  # ValueError: e.g. metadata that is not UTF-8
+            problems.append(f"{name}: episode {ep}: {key}: {path.name} unreadable ({exc})")
             continue
-        if not np.allclose(rows["timestamp"].to_numpy(), frame_index / fps, atol=1e-4):
-            problems.append(f"{name}: episode {ep}: timestamps are not frame_index / {fps}")
-        for key in video_keys:
-            path = shard / info["video_path"].format(
-                video_key=key,
-                chunk_index=int(row[f"videos/{key}/chunk_index"]),
-                file_index=int(row[f"videos/{key}/file_index"]),
+        if count != n:
+            problems.append(
+                f"{name}: episode {ep}: {key} has {count} frames in [{start:.3f}, {end:.3f}) s, the episode {n}"
             )
-            start, end = float(row[f"videos/{key}/from_timestamp"]), float(row[f"videos/{key}/to_timestamp"])
-            try:
-                count = _packets_between(path, start, end)
-            except (av.FFmpegError, OSError, ValueError) as exc:  # ValueError: e.g. metadata that is not UTF-8
-                problems.append(f"{name}: episode {ep}: {key}: {path.name} unreadable ({exc})")
-                continue
-            if count != n:
-                problems.append(
-                    f"{name}: episode {ep}: {key} has {count} frames in [{start:.3f}, {end:.3f}) s, the episode {n}"
-                )
+
+
+def _check_decodes(
+    ds: Any, info: dict[str, Any], episodes: Any, lengths: list[int], rows: int, problems: list[str]
+) -> None:
+    """A sample of frames decodes through LeRobot at the size info.json says."""
+    name = ds.root.name
     first = [int(x) for x in episodes["dataset_from_index"]]
-    for pick in sorted({first[0], first[-1] + lengths[-1] - 1, len(data) // 2})[:DECODE_SAMPLES]:
+    for pick in sorted({first[0], first[-1] + lengths[-1] - 1, rows // 2})[:DECODE_SAMPLES]:
         try:
             item = ds[pick]
-            for key in video_keys:
+            for key in _video_keys(info):
                 h, w = info["features"][key]["shape"][:2]
                 if tuple(item[key].shape) != (3, h, w):
                     problems.append(
@@ -129,16 +169,14 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
                     )
         except Exception as exc:
             problems.append(f"{name}: frame {pick} does not decode: {type(exc).__name__}: {exc}")
-    stats = json.loads((shard / "meta/stats.json").read_text())
-    _check_policy_inputs(ds, problems)
-    missing = [k for k in schemas.EXPORT_FEATURES.values() if k not in info["features"]]
-    _check_lerobot_stats(shard, info, stats, data if not missing else None, problems)
-    if missing:
-        problems.append(f"{name}: has no feature {', '.join(missing)} (an export of another activescale version?)")
-        report.shards.append(name)
-        return {"frames": len(data), "episodes": len(lengths)}
+
+
+def _check_vector_stats(
+    shard: Path, info: dict[str, Any], stats: dict[str, Any], data: Any, problems: list[str]
+) -> None:
+    """stats.json against statistics recomputed from the data, every statistic of every vector feature."""
     rank_error = _rank_error(_stats_notes(shard).get("quantile_method"))
-    for key in _vector_features(info, data):  # every statistic of every feature, count included
+    for key in _vector_features(info, data):
         want, _ = _recompute(data, key)
         got = stats.get(key, {})
         bad = [s for s in MOMENT_KEYS if not np.allclose(got.get(s, np.nan), want[s], atol=1e-5, rtol=1e-5)]
@@ -150,10 +188,7 @@ def check_shard(shard: Path, report: CheckReport) -> dict | None:
                 else ["q01"]
             )
         if bad:
-            problems.append(f"{name}: stats.json {key}.{bad[0]} differs from the data")
-    _check_image_stats(shard, info, stats, problems)
-    report.shards.append(name)
-    return {"frames": len(data), "episodes": len(lengths)}
+            problems.append(f"{shard.name}: stats.json {key}.{bad[0]} differs from the data")
 
 
 def _vector_features(info: dict, data) -> list[str]:
@@ -237,46 +272,42 @@ def _check_image_stats(shard: Path, info: dict, stats: dict, problems: list[str]
             problems.append(f"{shard.name}: stats.json {key}.{bad[0]} differs from the videos' frames")
 
 
-def _check_normalization(root: Path, manifest: dict, problems: list[str]) -> None:
+_WINDOW_COLUMNS = [
+    schemas.EXPORT_FEATURES[c]
+    for c in ("state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid")
+]
+
+
+def _source_windows(root: Path, shards: list[ShardEntry], source: str, reanchor: set[str]) -> dict[str, list[Any]]:
+    """The training windows of every episode of `source`'s shards, as export computes them:
+    part -> (values, mask, weights) per episode."""
+    parts: dict[str, list[Any]] = {"state": [], "action": []}
+    for entry in shards:
+        if entry["source"] != source or not (root / entry["path"] / "data").is_dir():
+            continue
+        files = sorted((root / entry["path"] / "data").rglob("*.parquet"))
+        table = pa.concat_tables([pq.read_table(p, columns=["episode_index", *_WINDOW_COLUMNS]) for p in files])
+        episode = table.column("episode_index").to_numpy()
+        for e in np.unique(episode):
+            rows = table.filter(pa.array(episode == e))
+            arrays = window_arrays(
+                {key: list_rows(rows.column(key)) for key in _WINDOW_COLUMNS}, entry["group"] in reanchor
+            )
+            for part in parts:
+                weight = arrays.get(f"{part}_weight")
+                n = len(arrays[part])
+                parts[part].append(
+                    (arrays[part], arrays[f"{part}_mask"], np.ones(n, np.int64) if weight is None else weight)
+                )
+    return parts
+
+
+def _check_normalization(root: Path, manifest: Manifest, problems: list[str]) -> None:
     """mixture.json's per-source normalization (what the trainer normalizes with) against the training
     windows recomputed from the shards, the way export computes them."""
-    from export.lerobot import window_arrays
-
-    reanchor = set(manifest.get("window", {}).get("reanchor_groups", ["human"]))
-    columns = [
-        schemas.EXPORT_FEATURES[c]
-        for c in ("state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid")
-    ]
+    reanchor = set(manifest["window"].get("reanchor_groups", ["human"]))
     for source, wanted in sorted(manifest.get("normalization", {}).items()):
-        parts: dict[str, list] = {"state": [], "action": []}  # (values, mask, weights) per episode
-        for entry in manifest.get("shards", []):
-            if entry["source"] != source or not (root / entry["path"] / "data").is_dir():
-                continue
-            table = pa.concat_tables(
-                [
-                    pq.read_table(p, columns=["episode_index", *columns])
-                    for p in sorted((root / entry["path"] / "data").rglob("*.parquet"))
-                ]
-            )
-            episode = table.column("episode_index").to_numpy()
-            for e in np.unique(episode):
-                rows = table.filter(pa.array(episode == e))
-                cols = {}
-                for key in columns:
-                    col = rows.column(key).combine_chunks()
-                    width = col.type.list_size if pa.types.is_fixed_size_list(col.type) else None
-                    cols[key] = (
-                        col.values.to_numpy(zero_copy_only=False).reshape(-1, width)
-                        if width
-                        else col.to_numpy(zero_copy_only=False)
-                    )
-                arrays = window_arrays(cols, entry["group"] in reanchor)
-                for part in parts:
-                    weight = arrays.get(f"{part}_weight")
-                    n = len(arrays[part])
-                    parts[part].append(
-                        (arrays[part], arrays[f"{part}_mask"], np.ones(n, np.int64) if weight is None else weight)
-                    )
+        parts = _source_windows(root, manifest["shards"], source, reanchor)
         rank_error = _rank_error(wanted.get("method"))
         for part, pieces in parts.items():
             if not pieces:
@@ -433,16 +464,21 @@ def _check_multi_dataset(root: Path, paths: list[str], problems: list[str]) -> N
 
 
 def check_export(root: Path) -> CheckReport:
+    """Check an export folder (its manifest and every shard it lists) or one shard folder."""
     root = Path(root)
     report = CheckReport(root)
-    manifest_path = root / "mixture.json"
+    manifest_path = root / MIXTURE_FILE
     if (root / "meta" / "info.json").exists():  # a single shard
         check_shard(root, report)
         return report
     if not manifest_path.exists():
         report.problems.append(f"{root}: neither a shard (meta/info.json) nor a mixture (mixture.json)")
         return report
-    manifest = json.loads(manifest_path.read_text())
+    try:
+        manifest = read_manifest(manifest_path)
+    except ManifestError as exc:
+        report.problems.append(str(exc))
+        return report
     shards = manifest_shards(root, manifest, report.problems)  # each path inside the export folder
     check_manifest(root, shards, manifest, report.problems)
     manifest = {**manifest, "shards": [entry for entry, _ in shards]}

@@ -13,6 +13,7 @@ it reads: finite valid values, media inside the workspace.
 
 import hashlib
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,9 @@ import pyarrow as pa
 
 from core.paths import PathEscapeError, resolved_inside
 from export.errors import ExportError
-from export.ownership import SHARD_RECORD
+from schemas.arrow import list_rows
+from schemas.manifest import SHARD_RECORD_FORMAT, FileDigest, ShardEntry, ShardRecord
+from schemas.names import SHARD_RECORD
 from transforms.finite import first_nonfinite
 
 
@@ -41,10 +44,8 @@ def table_columns(table: pa.Table) -> dict[str, np.ndarray]:
     out = {}
     for name in table.column_names:
         column = table.column(name).combine_chunks()
-        if pa.types.is_fixed_size_list(column.type):
-            out[name] = column.flatten().to_numpy(zero_copy_only=False).reshape(len(column), column.type.list_size)
-        else:
-            out[name] = column.to_numpy(zero_copy_only=False)
+        fixed = pa.types.is_fixed_size_list(column.type)  # another list type stays one object per row
+        out[name] = list_rows(column) if fixed else column.to_numpy(zero_copy_only=False)
     return out
 
 
@@ -53,7 +54,7 @@ def file_sha256(path: Path) -> str:
         return hashlib.file_digest(f, "sha256").hexdigest()
 
 
-def file_digests(folder: Path, skip: tuple[str, ...] = ()) -> dict[str, dict]:
+def file_digests(folder: Path, skip: tuple[str, ...] = ()) -> dict[str, FileDigest]:
     """Relative path -> {"bytes", "sha256"} of every file under `folder` but `skip`."""
     out = {}
     for path in sorted(p for p in folder.rglob("*") if p.is_file()):
@@ -63,7 +64,9 @@ def file_digests(folder: Path, skip: tuple[str, ...] = ()) -> dict[str, dict]:
     return out
 
 
-def check_finite_columns(columns: dict[str, np.ndarray], masks: dict[str, str], episode: str, where: str, frame_of):
+def check_finite_columns(
+    columns: dict[str, np.ndarray], masks: dict[str, str], episode: str, where: str, frame_of: Callable[[int], int]
+) -> None:
     """Raise ExportError when a value `masks` marks valid (feature -> its mask feature) is NaN or
     infinite; `frame_of(row)`: the frame-table row an exported row came from."""
     for key, mask in masks.items():
@@ -87,11 +90,8 @@ def workspace_media(root: Path, path: Path, episode: str) -> Path:
     return Path(os.path.realpath(path))
 
 
-SHARD_RECORD_FORMAT = "activescale-shard/2"
-
-
-def shard_record(signature: str, shard: dict, episode_digests: list[str], folder: Path) -> dict:
-    """The shard's record (ownership.SHARD_RECORD): what it was made from (`signature`), its manifest
+def shard_record(signature: str, shard: ShardEntry, episode_digests: list[str], folder: Path) -> ShardRecord:
+    """The shard's record (schemas.names.SHARD_RECORD): what it was made from (`signature`), its manifest
     entry, and the digests `--check` compares: each episode's rows and task, and every file's bytes."""
     return {
         "format": SHARD_RECORD_FORMAT,

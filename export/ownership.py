@@ -24,20 +24,21 @@ import os
 import re
 from contextlib import suppress
 from pathlib import Path
+from typing import Any
 
 import schemas
 from core import __version__
 from core.storage import Storage, StorageError
 from export.errors import ExportError
+from schemas.manifest import ManifestError, parse_manifest
+from schemas.names import MIXTURE_FILE, SHARD_RECORD
 
 MARKER = ".activescale_export.json"  # in the name folder: this folder is an activescale export
 LOCK = ".activescale_export.lock"  # in the name folder: held by the export writing it
-MANIFEST = "mixture.json"
+MANIFEST = MIXTURE_FILE
 FAILURES = "failures.parquet"  # beside mixture.json while some episode cannot be exported (schemas.FAILURE)
 PIECES = ".pieces"  # under the name folder; one subfolder per shard being written
-SHARD_RECORD = "meta/activescale_shard.json"  # our own note beside LeRobot's meta files: the shard is ours
 EXPORT_FORMAT = "activescale-export/1"
-MIXTURE_FORMAT = "activescale-mixture/1"
 _PIECES_FOLDER = re.compile(r".+-[0-9a-f]{16}")
 
 
@@ -51,16 +52,14 @@ def _refuse(store: Storage, rel: str, why: str) -> ExportError:
 def _legacy_manifest(store: Storage) -> str | None:
     """Why mixture.json is not one an older activescale export wrote, or None when it is."""
     try:
-        manifest = json.loads(store.read_text(MANIFEST))
-    except (StorageError, ValueError, UnicodeDecodeError) as exc:
+        manifest = parse_manifest(store.read_text(MANIFEST), MANIFEST)
+    except (StorageError, ManifestError, UnicodeDecodeError) as exc:
         return f"not a mixture manifest export wrote ({exc})"
-    if not isinstance(manifest, dict) or manifest.get("format") != MIXTURE_FORMAT:
-        return f"not a mixture manifest export wrote (no format {MIXTURE_FORMAT!r})"
     if not str(manifest.get("exporter", "")).startswith("activescale "):
         return "not a mixture manifest export wrote (no activescale exporter key)"
-    for entry in manifest.get("shards") or []:
-        path = entry.get("path") if isinstance(entry, dict) else None
-        if not isinstance(path, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", path):
+    for entry in manifest["shards"]:
+        path = entry["path"]
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", path):
             return f"lists a shard path {path!r} that export does not write"
         if not store.exists(f"{path}/{SHARD_RECORD}"):
             return f"lists the shard {path!r}, which has no {SHARD_RECORD}"
@@ -109,7 +108,7 @@ def write_marker(store: Storage, manifest_sha256: str | None = None) -> None:
     store.write_text(json.dumps(record, indent=1), MARKER)
 
 
-def read_marker(root: Path) -> dict | None:
+def read_marker(root: Path) -> dict[str, Any] | None:
     try:
         record = json.loads((Path(root) / MARKER).read_text())
     except (OSError, ValueError, UnicodeDecodeError):
@@ -166,7 +165,7 @@ class ExportLock:
         self._file = None
 
 
-def open_export_folder(out, name: str) -> tuple[Storage, ExportLock]:
+def open_export_folder(out: str | Path, name: str) -> tuple[Storage, ExportLock]:
     """The name folder `out/name` as Storage, ours (`claim_folder`) and locked for this export."""
     try:
         store = Storage.at(f"{str(out).rstrip('/')}/{name}")

@@ -1,6 +1,6 @@
 """`--check`'s comparisons with what export recorded, and its checks of the manifest's own fields.
 
-- Per shard, against its record (ownership.SHARD_RECORD, export/integrity.py): every file's size and
+- Per shard, against its record (schemas.names.SHARD_RECORD, export/integrity.py): every file's size and
   sha256 (a linked video shares its inode with the workspace's media, so an in-place edit of either is
   caught), each episode's rows and task text (two rows' payloads swapped, a task text edited in
   meta/tasks.parquet), and the manifest entry (episode_ids, clips, frames, …).
@@ -22,19 +22,21 @@ import pyarrow.parquet as pq
 import schemas
 from core.paths import PathEscapeError, confined
 from export.integrity import episode_digest, file_sha256, table_columns
-from export.ownership import MANIFEST, SHARD_RECORD, read_marker
+from export.ownership import MANIFEST, read_marker
+from schemas.manifest import Manifest, ManifestError, ShardEntry, ShardRecord, read_shard_record
+from schemas.names import SHARD_RECORD
 from transforms.balance import mixture_weights
 from transforms.finite import first_nonfinite
 
 ENTRY_KEYS = ("name", "source", "group", "robot_type", "episodes", "frames", "fps", "cameras", "episode_ids", "clips")
 
 
-def read_record(shard: Path) -> dict | None:
+def read_record(shard: Path) -> ShardRecord | None:
+    """The shard's record, or None where it has none or it is not one (then checked by recomputation)."""
     try:
-        record = json.loads((shard / SHARD_RECORD).read_text())
-    except (OSError, ValueError, UnicodeDecodeError):
+        return read_shard_record(shard / SHARD_RECORD)
+    except ManifestError:
         return None
-    return record if isinstance(record, dict) else None
 
 
 def shard_data(shard: Path) -> pa.Table:
@@ -111,7 +113,7 @@ def check_values(shard: Path, data: pa.Table, problems: list[str]) -> None:
             problems.append(f"{name}: meta/activescale_stats.json valid_count[{key}] differs from the data's masks")
 
 
-def manifest_shards(root: Path, manifest: dict, problems: list[str]) -> list[tuple[dict, Path]]:
+def manifest_shards(root: Path, manifest: Manifest, problems: list[str]) -> list[tuple[ShardEntry, Path]]:
     """The manifest's shard entries with their folders, each path confined to the export folder (an
     entry whose path leaves it is a problem, and is not opened)."""
     out = []
@@ -123,7 +125,7 @@ def manifest_shards(root: Path, manifest: dict, problems: list[str]) -> list[tup
     return out
 
 
-def check_manifest(root: Path, shards: list[tuple[dict, Path]], manifest: dict, problems: list[str]) -> None:
+def check_manifest(root: Path, shards: list[tuple[ShardEntry, Path]], manifest: Manifest, problems: list[str]) -> None:
     """Each entry against its shard's record, the weights recomputed, the file against its digest."""
     for entry, folder in shards:
         stored = (read_record(folder) or {}).get("shard") or {}

@@ -35,3 +35,4 @@ def selection_file(name: str) -> str:
 
 # -- export files (ARCHITECTURE.md §5) --------------------------------------------------------------
 MIXTURE_FILE: Final = "mixture.json"  # an export's manifest, beside its shards
+SHARD_RECORD: Final = "meta/activescale_shard.json"  # in a shard, beside LeRobot's meta: the shard is ours

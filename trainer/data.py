@@ -18,6 +18,7 @@ uninterrupted one without storing any sampler state, whatever the number of load
 import json
 import re
 import zlib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +29,8 @@ import torch
 
 import schemas
 from core.paths import confined
+from schemas.manifest import Manifest, ManifestError, ShardEntry, SourceNormalization, read_manifest
+from schemas.names import MIXTURE_FILE, image_key, image_role
 from trainer.checkpoint import normalization_problem
 from trainer.config import LOADERS, SampleSettings, TrainerError
 from trainer.loader import ShardReader
@@ -40,7 +43,6 @@ _F = schemas.EXPORT_FEATURES  # frame-table column -> the shard's LeRobot featur
 _ITEM_COLUMNS = tuple(
     _F[c] for c in ("state", "state_mask", "action", "action_mask", "camera_pose", "camera_pose_valid")
 ) + ("subtask_index",)
-MIXTURE_FORMAT = "activescale-mixture/1"
 
 
 @dataclass(frozen=True)
@@ -48,33 +50,29 @@ class Mixture:
     """A loaded `mixture.json`: its folder, the manifest, and the window spec it was exported for."""
 
     root: Path
-    manifest: dict
+    manifest: Manifest
 
     @classmethod
     def load(cls, path: str | Path) -> "Mixture":
         path = Path(path)
-        file = path / "mixture.json" if path.is_dir() else path
-        if not file.exists():
-            raise TrainerError(f"{file}: no mixture manifest (write one with `activescale export lerobot`)")
+        file = path / MIXTURE_FILE if path.is_dir() else path
         try:
-            manifest = json.loads(file.read_text())
-        except ValueError as exc:
-            raise TrainerError(f"{file}: not valid JSON ({exc})") from exc
-        if not isinstance(manifest, dict) or manifest.get("format") != MIXTURE_FORMAT:
-            found = manifest.get("format") if isinstance(manifest, dict) else None
-            raise TrainerError(f"{file}: format {found!r}, expected {MIXTURE_FORMAT!r}")
-        problem = manifest_problem(manifest)
-        if problem:
-            raise TrainerError(f"{file}: {problem}")
+            manifest = read_manifest(file)
+        except ManifestError as exc:
+            raise TrainerError(str(exc)) from exc
         mixture = cls(file.parent, manifest)
         for shard in manifest["shards"]:
             mixture.shard_root(shard)  # every shard inside the export folder, before anything reads one
         return mixture
 
-    def shard_root(self, shard: dict) -> Path:
+    @property
+    def file(self) -> Path:
+        return self.root / MIXTURE_FILE
+
+    def shard_root(self, shard: ShardEntry) -> Path:
         """A shard's folder: its manifest `path`, confined to the mixture's folder (relative, no `..`,
         no link out), so a manifest cannot point training at files outside the export."""
-        return confined(self.root, shard["path"], f"{self.root / 'mixture.json'}: shard {shard['name']!r} path")
+        return confined(self.root, shard["path"], f"{self.file}: shard {shard['name']!r} path")
 
     @property
     def window(self) -> WindowSpec:
@@ -83,75 +81,44 @@ class Mixture:
 
     @property
     def history_key(self) -> str:
-        return self.manifest["window"].get("history_camera", "observation.images.front")
+        return self.manifest["window"].get("history_camera", image_key("front"))
 
     @property
     def reanchor_groups(self) -> tuple[str, ...]:
         return tuple(self.manifest["window"].get("reanchor_groups", ["human"]))
 
-    def normalization(self, sources) -> dict[str, dict]:
+    def normalization(self, sources: Iterable[str]) -> dict[str, SourceNormalization]:
         have = self.manifest.get("normalization", {})
         missing = sorted(set(sources) - set(have)) if isinstance(have, dict) else sorted(set(sources))
         if missing:
-            raise TrainerError(f"{self.root / 'mixture.json'}: no normalization statistics for source(s) {missing}")
+            raise TrainerError(f"{self.file}: no normalization statistics for source(s) {missing}")
         tables = {s: have[s] for s in sorted(set(sources))}
         problem = normalization_problem(tables, "normalization")
         if problem:
-            raise TrainerError(f"{self.root / 'mixture.json'}: {problem}")
+            raise TrainerError(f"{self.file}: {problem}")
         return tables
 
-    def shard_of_episode(self, episode_id: str) -> tuple[dict, int]:
+    def shard_of_episode(self, episode_id: str) -> tuple[ShardEntry, int]:
         """The shard holding `episode_id` and the episode's index inside that shard."""
         for shard in self.manifest["shards"]:
             ids = shard.get("episode_ids", [])
             if episode_id in ids:
                 return shard, ids.index(episode_id)
         known = [e for s in self.manifest["shards"] for e in s.get("episode_ids", [])]
-        raise TrainerError(f"episode {episode_id!r} is in no shard of {self.root / 'mixture.json'} (it has {known})")
+        raise TrainerError(f"episode {episode_id!r} is in no shard of {self.file} (it has {known})")
 
 
-_SHARD_FIELDS = {"name": str, "path": str, "source": str, "group": str, "frames": int, "fps": (int, float)}
-
-
-def _number(value, kind=(int, float)) -> bool:
-    return isinstance(value, kind) and not isinstance(value, bool) and np.isfinite(value)
-
-
-def manifest_problem(manifest: dict) -> str | None:
-    """What keeps a mixture manifest from being trained on (the first problem), or None: the window
-    spec, and each shard's fields the trainer reads, with their types."""
-    window = manifest.get("window")
-    if not isinstance(window, dict):
-        return "has no window spec"
-    offsets = window.get("history_offsets")
-    if not isinstance(offsets, list) or not offsets or not all(_number(k, int) for k in offsets):
-        return "window.history_offsets is not a list of frame offsets"
-    if not _number(window.get("chunk_length"), int) or window["chunk_length"] < 1:
-        return "window.chunk_length is not a positive frame count"
-    shards = manifest.get("shards")
-    if not isinstance(shards, list) or not all(isinstance(s, dict) for s in shards):
-        return "shards is not a list of shard entries"
-    for k, shard in enumerate(shards):
-        for key, kind in _SHARD_FIELDS.items():
-            value = shard.get(key)
-            least = 1e-9 if key == "fps" else 0
-            if not (isinstance(value, str) and value if kind is str else _number(value, kind) and value >= least):
-                return f"shards[{k}].{key} is missing or not a {'name' if kind is str else 'number'}"
-        for key in ("cameras", "episode_ids"):
-            if not isinstance(shard.get(key, []), list) or not all(isinstance(v, str) for v in shard.get(key, [])):
-                return f"shard {shard['name']!r}: {key} is not a list of names"
-        if "weight" in shard and not (_number(shard["weight"]) and shard["weight"] >= 0):
-            return f"shard {shard['name']!r}: weight {shard['weight']!r} is not a non-negative number"
-    return None
+def _number(value: object, kind: type | tuple[type, ...] = (int, float)) -> bool:
+    return isinstance(value, kind) and not isinstance(value, bool) and bool(np.isfinite(value))
 
 
 def select_shards(
     mixture: Mixture, sources: tuple[str, ...] | None, groups: tuple[str, ...], preset: str
-) -> list[dict]:
+) -> list[ShardEntry]:
     """The manifest's shards a preset trains on: those of `sources` (None = all), with every group in
     `groups` present (a preset that co-trains human and robot data needs both)."""
     shards = [s for s in mixture.manifest["shards"] if sources is None or s["source"] in sources]
-    manifest = mixture.root / "mixture.json"
+    manifest = mixture.file
     if not shards:
         have = sorted({s["source"] for s in mixture.manifest["shards"]})
         raise TrainerError(
@@ -184,7 +151,7 @@ def select_shards(
     return shards
 
 
-def subtask_vocabulary(mixture: Mixture, shards: list[dict]) -> tuple[str, ...]:
+def subtask_vocabulary(mixture: Mixture, shards: list[ShardEntry]) -> tuple[str, ...]:
     """The sorted subtask texts of the human shards: the classes the subtask head predicts (only
     human samples supervise it, per the recipe's L_subtask^H)."""
     texts: set[str] = set()
@@ -217,7 +184,7 @@ def derived_seed(*parts: int) -> int:
     return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
 
 
-def clip_weighting(shard: dict) -> dict:
+def clip_weighting(shard: ShardEntry) -> dict[str, list[int] | list[float]]:
     """The `clip_frames` and `clip_priority` of a shard whose manifest entry carries curate's
     `clip_priority` (one per exported clip, aligned with `clips`, [start, end) frames laid out in
     order), for `transforms.balance.BalancedSampler`; {} where it carries none, where one is null, or
@@ -246,7 +213,7 @@ class BalancedBatches:
 
     def __init__(
         self,
-        shards: list[dict],
+        shards: list[ShardEntry],
         batch_size: int,
         seed: int,
         group_weights: dict[str, float] | None = None,
@@ -353,7 +320,7 @@ class MixtureDataset(torch.utils.data.Dataset):
     def __init__(
         self,
         mixture: Mixture,
-        shards: list[dict],
+        shards: list[ShardEntry],
         normalization: dict[str, dict],
         settings: SampleSettings,
         subtask_vocab: tuple[str, ...] = (),
@@ -411,7 +378,7 @@ class MixtureDataset(torch.utils.data.Dataset):
         """The fast reader of a shard (`trainer.loader`): the same items, decoded once."""
         if shard not in self._readers:
             s = self.shards[shard]
-            cameras = [self.mixture.history_key, *(f"observation.images.{r}" for r in WRIST_ROLES)]
+            cameras = [self.mixture.history_key, *(image_key(r) for r in WRIST_ROLES)]
             self._readers[shard] = ShardReader(
                 self.mixture.shard_root(s),
                 self.delta_timestamps(shard),
@@ -435,7 +402,7 @@ class MixtureDataset(torch.utils.data.Dataset):
         raw = self.dataset(shard)[frame]
         out = {}
         for key, value in raw.items():
-            if key.startswith("observation.images.") and not key.endswith("_is_pad"):
+            if image_role(key) is not None:
                 out[key] = np.moveaxis(np.round(value.numpy() * 255.0).astype(np.uint8), -3, -1)
             else:
                 out[key] = value.numpy() if isinstance(value, torch.Tensor) else value
@@ -462,14 +429,9 @@ class MixtureDataset(torch.utils.data.Dataset):
         recorded = self.current_subtask(shard, frame)
         return ("recorded subtask", recorded) if recorded is not None else ("episode task", self.task(shard, frame))
 
-    def __getitem__(self, key: tuple[int, int]) -> dict[str, torch.Tensor]:
-        shard_index, frame = key
-        shard = self.shards[shard_index]
-        item = self.item(shard_index, int(frame))
-        s = self.settings
-
-        history_pad = np.asarray(item[f"{self.mixture.history_key}_is_pad"])
-        windows = Windows(
+    def _windows(self, item: dict) -> Windows:
+        """The item as one window (history camera poses, state, action chunk), padding masked out."""
+        return Windows(
             camera_history=np.asarray(item[_F["camera_pose"]], np.float64)[None],
             camera_history_valid=(
                 np.asarray(item[_F["camera_pose_valid"]]).reshape(-1) & ~np.asarray(item[f"{_F['camera_pose']}_is_pad"])
@@ -482,6 +444,27 @@ class MixtureDataset(torch.utils.data.Dataset):
             )[None],
             anchor_found=np.zeros(1, dtype=bool),
         )
+
+    def _wrists(self, item: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """Left/right wrist images at t, and which are present (zeros where absent)."""
+        size = self.settings.image_size
+        wrist = torch.zeros(len(WRIST_ROLES), 3, size, size)
+        present = torch.zeros(len(WRIST_ROLES), dtype=torch.bool)
+        for k, role in enumerate(WRIST_ROLES):
+            image = item.get(image_key(role))
+            if image is not None:
+                wrist[k] = resize_frames(image[None], size)[0]
+                present[k] = True
+        return wrist, present
+
+    def __getitem__(self, key: tuple[int, int]) -> dict[str, torch.Tensor]:
+        shard_index, frame = key
+        shard = self.shards[shard_index]
+        item = self.item(shard_index, int(frame))
+        s = self.settings
+
+        history_pad = np.asarray(item[f"{self.mixture.history_key}_is_pad"])
+        windows = self._windows(item)
         reanchor = self.reanchor[shard["name"]]
         world_history = windows.camera_history[0]
         windows = reanchor_windows(windows) if reanchor else continuous_windows(windows)
@@ -494,14 +477,7 @@ class MixtureDataset(torch.utils.data.Dataset):
         camera_valid = windows.camera_history_valid[0]
         camera = np.where(camera_valid[:, None], windows.camera_history[0], 0.0)
         camera[:, 3:7] *= np.where(camera[:, 6:7] < 0, -1.0, 1.0)  # q and −q are one rotation: one L1 target
-
-        wrist = torch.zeros(len(WRIST_ROLES), 3, s.image_size, s.image_size)
-        present = torch.zeros(len(WRIST_ROLES), dtype=torch.bool)
-        for k, role in enumerate(WRIST_ROLES):
-            image = item.get(f"observation.images.{role}")
-            if image is not None:
-                wrist[k] = resize_frames(image[None], s.image_size)[0]
-                present[k] = True
+        wrist, present = self._wrists(item)
 
         subtask = int(item["subtask_index"])
         task = item.get("task", "")

@@ -20,12 +20,11 @@ import schemas
 from core.errors import ActivescaleError
 from core.paths import PathTemplateError, confined, resolved_inside, template_file
 from core.workspace import Workspace, split_episode_id
+from schemas.arrow import list_rows
+from schemas.manifest import ManifestError, ShardEntry, read_manifest, read_shard_record
+from schemas.names import MIXTURE_FILE, SHARD_RECORD, image_role
+from transforms.intrinsics import focal_from_fov
 from transforms.window import WindowSpec
-
-# What an export writes beside LeRobot's own meta files (export/lerobot.py's SHARD_RECORD); named here,
-# not imported, so that viewing never imports the exporter (and its PyAV/encoder machinery).
-SHARD_RECORD = "meta/activescale_shard.json"
-MIXTURE_FILE = "mixture.json"
 
 
 class ViewError(ActivescaleError, RuntimeError):
@@ -91,12 +90,11 @@ class Episode:
         return self.embodiment == "human"
 
 
-def _fixed(table: pa.Table, name: str, width: int, dtype) -> np.ndarray:
-    col = table.column(name).combine_chunks()
-    return col.values.to_numpy(zero_copy_only=False).reshape(-1, width).astype(dtype)
+def _fixed(table: pa.Table, name: str, width: int, dtype: type) -> np.ndarray:
+    return list_rows(table.column(name), width).astype(dtype)
 
 
-def _flat(table: pa.Table, name: str, dtype) -> np.ndarray:
+def _flat(table: pa.Table, name: str, dtype: type) -> np.ndarray:
     return table.column(name).combine_chunks().to_numpy(zero_copy_only=False).astype(dtype)
 
 
@@ -162,15 +160,15 @@ def list_export(export: str | Path) -> str:
     lone = shards == [export]  # DIR is a shard itself: --episode alone selects
     lines = []
     for root in shards:
-        record = (_read_json(root / SHARD_RECORD) or {}).get("shard") or {}
-        ids = record.get("episode_ids") or []
+        entry = _shard_entry(root)
+        ids = entry.get("episode_ids") or []
         meta_files = sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
         episodes = (
             pa.concat_tables([pq.read_table(p, columns=["episode_index", "length"]) for p in meta_files]).to_pylist()
             if meta_files
             else []
         )
-        lines.append(f"shard {root.name} ({record.get('group', '?')}): {len(episodes)} episode(s)")
+        lines.append(f"shard {root.name} ({entry.get('group', '?')}): {len(episodes)} episode(s)")
         for e in episodes:
             i = e["episode_index"]
             where = f"--episode {i}" if lone else f"--shard {root.name} --episode {i}"
@@ -281,7 +279,6 @@ def _ordered(cameras: list[Camera]) -> list[Camera]:
 
 # workspace frame-table name -> LeRobot feature name of an export
 _EXPORT_VECTORS = {column: schemas.EXPORT_FEATURES[column] for column in _VECTOR_NAMES}
-_IMAGE_PREFIX = "observation.images."
 
 
 def _shard_dir(export: Path, shard: str | None) -> Path:
@@ -332,12 +329,25 @@ def _read_json(path: Path) -> dict | None:
         raise ViewError(f"{path}: not valid JSON: {exc}") from exc
 
 
-def _window_spec(manifest: dict | None) -> WindowSpec:
-    """The window the export was made for (mixture.json), so the view shows what the trainer sees."""
-    window = (manifest or {}).get("window") or {}
-    if "history_offsets" in window and "chunk_length" in window:
-        return WindowSpec(tuple(int(o) for o in window["history_offsets"]), int(window["chunk_length"]))
-    return WindowSpec()
+def _window_spec(manifest: Path) -> WindowSpec:
+    """The window the export was made for (mixture.json), so the view shows what the trainer sees; the
+    default where the shard has no manifest beside it."""
+    if not manifest.exists():
+        return WindowSpec()
+    try:
+        window = read_manifest(manifest)["window"]
+    except ManifestError as exc:
+        raise ViewError(str(exc)) from exc
+    return WindowSpec(tuple(int(o) for o in window["history_offsets"]), int(window["chunk_length"]))
+
+
+def _shard_entry(root: Path) -> ShardEntry | dict[str, object]:
+    """The manifest entry the shard's record holds ({} without one): its source, group, episode ids."""
+    try:
+        record = read_shard_record(confined(root, SHARD_RECORD, root.name))
+    except ManifestError as exc:
+        raise ViewError(str(exc)) from exc
+    return (record or {}).get("shard") or {}
 
 
 def _spans(subtask_index: np.ndarray, text_of: dict[int, str]) -> list[Subtask]:
@@ -357,7 +367,7 @@ def _spans(subtask_index: np.ndarray, text_of: dict[int, str]) -> list[Subtask]:
 def _front_intrinsics(
     camera_pose: np.ndarray, valid: np.ndarray, width: int, height: int
 ) -> tuple[float, float, float, float] | None:
-    """Pinhole from the stored fov (export keeps no intrinsics): fx = W / (2 tan(fov_x / 2)), principal
+    """Pinhole from the stored fov (export keeps no intrinsics): fx = focal_from_fov(W, fov_x), principal
     point at the image centre. Unknown when no frame has a valid camera pose (fov is masked with it)."""
     rows = np.flatnonzero(valid)
     if not len(rows):
@@ -365,7 +375,7 @@ def _front_intrinsics(
     fov_y, fov_x = camera_pose[rows[0], 7], camera_pose[rows[0], 8]
     if not (0 < fov_x < math.pi and 0 < fov_y < math.pi):
         return None
-    return (width / (2 * math.tan(fov_x / 2)), height / (2 * math.tan(fov_y / 2)), width / 2, height / 2)
+    return (focal_from_fov(width, fov_x), focal_from_fov(height, fov_y), width / 2, height / 2)
 
 
 def _exported_recording_id(shard: str, episode_index: int, record: dict, frames: int) -> str:
@@ -381,21 +391,8 @@ def _exported_recording_id(shard: str, episode_index: int, record: dict, frames:
     return ids[episode_index]
 
 
-def load_exported_episode(export: str | Path, shard: str | None, episode_index: int) -> Episode:
-    """Episode `episode_index` of a LeRobot v3.0 shard written by `activescale export lerobot`.
-
-    `export` is the mixture folder (`export/<name>/`, holding mixture.json) and `shard` one of its
-    shard folders; or `export` is a shard folder and `shard` is None.
-    """
-    export = Path(export)
-    if not export.exists():
-        raise ViewError(f"export folder not found: {export}")
-    root = _shard_dir(export, shard)
-    info = _read_json(confined(root, "meta/info.json", root.name)) or {}
-    record = (_read_json(confined(root, SHARD_RECORD, root.name)) or {}).get("shard") or {}
-    manifest = _read_json(root.parent / MIXTURE_FILE)
-    fps = int(info["fps"])
-
+def _episode_meta(root: Path, episode_index: int) -> dict[str, object]:
+    """The episode's row of meta/episodes."""
     meta_files = [
         resolved_inside(root, p, f"{root.name} meta/episodes")
         for p in sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
@@ -411,8 +408,11 @@ def load_exported_episode(export: str | Path, shard: str | None, episode_index: 
             if count
             else f"{root.name}: the shard has no episodes"
         )
-    meta = match[0]
+    return match[0]
 
+
+def _episode_rows(root: Path, info: dict, meta: dict, episode_index: int) -> pa.Table:
+    """The episode's data rows, in frame order, checked against meta/episodes."""
     data_path = _shard_file(
         root, info, "data_path", chunk_index=meta["data/chunk_index"], file_index=meta["data/file_index"]
     )
@@ -422,23 +422,28 @@ def load_exported_episode(export: str | Path, shard: str | None, episode_index: 
         raise ViewError(
             f"{data_path}: episode {episode_index} has {table.num_rows} rows, meta/episodes says {meta['length']}"
         )
-    frame_index = _flat(table, "frame_index", np.int64)
-    _check_consecutive(frame_index, f"{data_path} episode {episode_index}")
-    vectors = _vectors(table, _EXPORT_VECTORS)
+    _check_consecutive(_flat(table, "frame_index", np.int64), f"{data_path} episode {episode_index}")
+    return table
 
-    subtask_names: dict[int, str] = {}
+
+def _subtask_names(root: Path) -> dict[int, str]:
     subtasks_file = confined(root, "meta/subtasks.parquet", root.name)
-    if subtasks_file.exists():
-        names = pq.read_table(subtasks_file).to_pydict()
-        subtask_names = dict(zip(names["subtask_index"], names["subtask"]))
-    subtasks = _spans(_flat(table, "subtask_index", np.int64), subtask_names)
+    if not subtasks_file.exists():
+        return {}
+    names = pq.read_table(subtasks_file).to_pydict()
+    return dict(zip(names["subtask_index"], names["subtask"]))
 
+
+def _exported_cameras(
+    root: Path, info: dict, meta: dict, episode_index: int, vectors: dict[str, np.ndarray], n: int
+) -> list[Camera]:
+    """Each camera feature of the shard: the episode's span of its video file; the front camera's
+    pinhole from the stored fov."""
     cameras = []
-    n = table.num_rows
     for key, feature in info["features"].items():
-        if feature.get("dtype") != "video" or not key.startswith(_IMAGE_PREFIX):
+        role = image_role(key)
+        if feature.get("dtype") != "video" or role is None:
             continue
-        role = key.removeprefix(_IMAGE_PREFIX)
         video = _shard_file(
             root,
             info,
@@ -455,23 +460,34 @@ def load_exported_episode(export: str | Path, shard: str | None, episode_index: 
             if role == "front"
             else None
         )
-        cameras.append(
-            Camera(
-                role,
-                video,
-                width,
-                height,
-                intrinsics,
-                np.arange(n, dtype=np.int64),
-                float(meta[f"videos/{key}/from_timestamp"]),
-            )
-        )
+        from_s = float(meta[f"videos/{key}/from_timestamp"])
+        cameras.append(Camera(role, video, width, height, intrinsics, np.arange(n, dtype=np.int64), from_s))
+    return _ordered(cameras)
 
+
+def load_exported_episode(export: str | Path, shard: str | None, episode_index: int) -> Episode:
+    """Episode `episode_index` of a LeRobot v3.0 shard written by `activescale export lerobot`.
+
+    `export` is the mixture folder (`export/<name>/`, holding mixture.json) and `shard` one of its
+    shard folders; or `export` is a shard folder and `shard` is None.
+    """
+    export = Path(export)
+    if not export.exists():
+        raise ViewError(f"export folder not found: {export}")
+    root = _shard_dir(export, shard)
+    info = _read_json(confined(root, "meta/info.json", root.name)) or {}
+    record = _shard_entry(root)
+    window_spec = _window_spec(root.parent / MIXTURE_FILE)
+    fps = int(info["fps"])
+    meta = _episode_meta(root, episode_index)
+    table = _episode_rows(root, info, meta, episode_index)
+    frame_index = _flat(table, "frame_index", np.int64)
+    vectors = _vectors(table, _EXPORT_VECTORS)
+    n = table.num_rows
     group = record.get("group") or ("human" if (info.get("robot_type") or "").startswith("human") else "robot")
     source = record.get("source") or root.name.rsplit("-", 1)[0]
-    recording_id = _exported_recording_id(root.name, episode_index, record, n)
     return Episode(
-        recording_id=recording_id,
+        recording_id=_exported_recording_id(root.name, episode_index, record, n),
         origin=f"export {root} episode {episode_index}",
         source=source,
         embodiment=group,
@@ -479,10 +495,10 @@ def load_exported_episode(export: str | Path, shard: str | None, episode_index: 
         reference_frame=f"the {source} shard's stored frame",  # the export keeps poses as ingested (§3), not its name
         fps=fps,
         task=(meta.get("tasks") or [""])[0],
-        subtasks=subtasks,
+        subtasks=_spans(_flat(table, "subtask_index", np.int64), _subtask_names(root)),
         # LeRobot's timestamp is frame_index / fps by definition; computed in integers, not read back from float32.
         timestamp_ns=(frame_index * 1_000_000_000) // fps,
-        cameras=_ordered(cameras),
-        window_spec=_window_spec(manifest),
+        cameras=_exported_cameras(root, info, meta, episode_index, vectors, n),
+        window_spec=window_spec,
         **vectors,
     )

@@ -29,7 +29,7 @@ import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
 import schemas
-from transforms.window import gather_windows, window_index
+from transforms.window import WindowIndex, Windows, gather_windows, window_index
 from viewer.episode import Camera, Episode, ViewError
 
 APPLICATION_ID = "activescale"
@@ -185,12 +185,13 @@ def _log_hands(rec: rr.RecordingStream, ep: Episode, timeline: _Timeline) -> Non
 
 
 def _log_trajectory(
-    rec: rr.RecordingStream, block: str, positions: NDArray[np.float64], valid: NDArray[np.bool_]
+    rec: rr.RecordingStream, block: str, positions: NDArray[np.float64], valid: NDArray[np.bool_], path: str = ""
 ) -> None:
+    """A block's path as static line strips, broken where masked (at `path`, default its trajectory)."""
     strips = _path_strips(positions, valid)
     if strips is not None:
         rec.log(
-            f"world/trajectories/{block}",
+            path or f"world/trajectories/{block}",
             rr.LineStrips3D(strips, colors=[BLOCK_COLORS[block]], radii=[TRAJECTORY_RADIUS]),
             static=True,
         )
@@ -365,10 +366,30 @@ def _log_window(rec: rr.RecordingStream, ep: Episode, t: int, timeline: _Timelin
     )  # fmt: skip
     logged.window_frame = t
     rec.log("window", rr.ViewCoordinates.RDF if ep.reanchored else rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    _log_window_history(rec, ep, w, index, logged)
+    if w.anchor_found[0]:
+        position = int(np.flatnonzero(w.camera_history_valid[0])[0])  # the anchor rule: earliest usable
+        pose = w.camera_history[0, position, :7]
+        rec.log(
+            "window/anchor",
+            rr.Transform3D(translation=pose[:3], quaternion=pose[3:7]),
+            rr.TransformAxes3D(2 * AXIS_LENGTH),
+            static=True,
+        )
+    _log_window_poses(rec, w)
+    chunk_frames = _log_window_chunk(rec, w, index, timeline)
+    rec.log(
+        "window/summary",
+        rr.TextDocument(_window_markdown(ep, t, w, index, chunk_frames), media_type=rr.MediaType.MARKDOWN),
+        static=True,
+    )
+
+
+def _log_window_history(rec: rr.RecordingStream, ep: Episode, w: Windows, index: WindowIndex, logged: Logged) -> None:
+    """Each history frame the trainer gets a camera at: its pose, pinhole and video frame."""
     front = next((c for c in ep.cameras if c.role == "front"), None)
     front_video = f"{logged.camera_paths['front']}/video" if front is not None else None
-
-    for i, offset in enumerate(spec.history_offsets):
+    for i, offset in enumerate(ep.window_spec.history_offsets):
         if not w.camera_history_valid[0, i]:
             continue  # padding (before the episode) or no camera pose: the trainer gets no camera here
         frame = int(index.history[0, i])
@@ -393,16 +414,9 @@ def _log_window(rec: rr.RecordingStream, ep: Episode, t: int, timeline: _Timelin
             )
         logged.window_history.append(path)
 
-    if w.anchor_found[0]:
-        position = int(np.flatnonzero(w.camera_history_valid[0])[0])  # the anchor rule: earliest usable
-        pose = w.camera_history[0, position, :7]
-        rec.log(
-            "window/anchor",
-            rr.Transform3D(translation=pose[:3], quaternion=pose[3:7]),
-            rr.TransformAxes3D(2 * AXIS_LENGTH),
-            static=True,
-        )
 
+def _log_window_poses(rec: rr.RecordingStream, w: Windows) -> None:
+    """Each block's state pose at t and its action chunk as points and a path (later steps paler)."""
     for block, dims in POSE_BLOCKS.items():
         if w.state_mask[0, dims].all():
             pose = w.state[0, dims]
@@ -417,26 +431,23 @@ def _log_window(rec: rr.RecordingStream, ep: Episode, t: int, timeline: _Timelin
             positions = w.action[0][:, dims][:, :3]
             fade = np.linspace(1.0, 0.35, len(positions))[valid, None]  # later steps of the chunk paler
             colors = (np.array(BLOCK_COLORS[block]) * fade).astype(np.uint8)
-            rec.log(
-                f"window/action_chunk/{block}", rr.Points3D(positions[valid], colors=colors, radii=[0.004]), static=True
-            )
-            strips = _path_strips(positions, valid)
-            if strips is not None:
-                rec.log(
-                    f"window/action_chunk/{block}",
-                    rr.LineStrips3D(strips, colors=[BLOCK_COLORS[block]], radii=[TRAJECTORY_RADIUS]),
-                    static=True,
-                )
+            path = f"window/action_chunk/{block}"
+            rec.log(path, rr.Points3D(positions[valid], colors=colors, radii=[0.004]), static=True)
+            _log_trajectory(rec, block, positions, valid, path)
 
-    # The chunk as series on the episode's own frames t … t+K−1, so it lines up with the raw action.
+
+def _log_window_chunk(
+    rec: rr.RecordingStream, w: Windows, index: WindowIndex, timeline: _Timeline
+) -> NDArray[np.int64]:
+    """The chunk as series on the episode's own frames t … t+K−1, so it lines up with the raw action;
+    returns the chunk's frames inside the episode."""
     inside = np.flatnonzero(index.chunk_valid[0])
-    chunk_frames = index.chunk[0, inside]
     for dim, name in enumerate(schemas.STATE_NAMES):
         steps = inside[w.action_mask[0, inside, dim]]
         if not len(steps):
             continue
         path = "window/" + series_path("action", name)
-        block, field_name = name.split(".", 1)
+        _, field_name = name.split(".", 1)
         rec.log(
             path,
             rr.SeriesLines(names=[f"window action {name}"], colors=[FIELD_COLORS[field_name]], widths=[2.0]),
@@ -447,7 +458,11 @@ def _log_window(rec: rr.RecordingStream, ep: Episode, t: int, timeline: _Timelin
             indexes=timeline.at(index.chunk[0, steps]),
             columns=rr.Scalars.columns(scalars=w.action[0, steps, dim]),
         )
+    return index.chunk[0, inside]
 
+
+def _window_markdown(ep: Episode, t: int, w: Windows, index: WindowIndex, chunk_frames: NDArray[np.int64]) -> str:
+    spec = ep.window_spec
     history = ", ".join(
         f"{_offset_name(o)} = frame {int(index.history[0, i])}"
         f"{'' if w.camera_history_valid[0, i] else ' (padding/invalid)'}"
@@ -471,7 +486,7 @@ def _log_window(rec: rr.RecordingStream, ep: Episode, t: int, timeline: _Timelin
         f"- action chunk: frames {t}–{t + spec.chunk_length - 1} ({len(chunk_frames)} inside the episode, "
         f"{spec.chunk_length - len(chunk_frames)} padding)",
     ]
-    rec.log("window/summary", rr.TextDocument("\n".join(summary), media_type=rr.MediaType.MARKDOWN), static=True)
+    return "\n".join(summary)
 
 
 # -- layout -------------------------------------------------------------------------------------------

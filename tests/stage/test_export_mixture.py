@@ -220,8 +220,10 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
 ):
     import shutil
 
-    import export.lerobot as lerobot_export
-    from export.ownership import MARKER
+    import export.piece
+    import export.run
+    from export.ownership import MARKER, PIECES
+    from schemas.names import SHARD_RECORD
 
     ws, root = mixture
     out = tmp_path / "export"
@@ -229,8 +231,8 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
     before = {p: p.stat().st_mtime_ns for p in (out / "robots").rglob("*.mp4")}
     capsys.readouterr()
     reads = []  # a kept shard's statistics come from its stored sketches: no frame table is read
-    original = lerobot_export._episode_columns
-    monkeypatch.setattr(lerobot_export, "_episode_columns", lambda *a, **k: reads.append(a) or original(*a, **k))
+    original = export.piece._episode_columns
+    monkeypatch.setattr(export.piece, "_episode_columns", lambda *a, **k: reads.append(a) or original(*a, **k))
     assert (
         cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"])
         == 0
@@ -242,14 +244,14 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
     assert json.loads((out / "robots/mixture.json").read_text()) == json.loads((root / "mixture.json").read_text())
 
     # A crash while writing a shard leaves the previous one whole and no stray folders that look like shards.
-    record = out / "robots/amp-0000" / lerobot_export.SHARD_RECORD
+    record = out / "robots/amp-0000" / SHARD_RECORD
     stored = json.loads(record.read_text())
     record.write_text(json.dumps({**stored, "signature": "stale"}))  # ours, but stale: amp-0000 is rewritten
 
     def boom(*args, **kwargs):
         raise OSError("disk full (simulated)")
 
-    monkeypatch.setattr(lerobot_export, "_assemble_shard", boom)
+    monkeypatch.setattr(export.run, "assemble_shard", boom)
     assert (
         cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"])
         == 2
@@ -257,8 +259,8 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
     assert (out / "robots/amp-0000/meta/info.json").exists()
     # Only the finished episode pieces stay hidden beside it (each whole, with its record), for the rerun.
     hidden = sorted(p.name for p in (out / "robots").iterdir() if p.name.startswith("."))
-    assert hidden == sorted([lerobot_export.PIECES, MARKER])  # and the folder's marker: it is ours
-    pieces = [p for p in (out / "robots" / lerobot_export.PIECES).glob("*/*") if p.is_dir()]
+    assert hidden == sorted([PIECES, MARKER])  # and the folder's marker: it is ours
+    pieces = [p for p in (out / "robots" / PIECES).glob("*/*") if p.is_dir()]
     assert pieces and all((p / "piece.json").exists() for p in pieces)
     monkeypatch.undo()
     assert (
@@ -389,7 +391,7 @@ def test_export_decodes_nothing_when_ingest_measured_the_media_and_remeasures_a_
 ):
     import shutil
 
-    import export.lerobot as lerobot_export
+    import export.videos
     from core.video import frame_grid_pts, sample_frames
     from transforms.stats import IMAGE_STAT_WIDTH, image_histogram, image_sample_indices
 
@@ -412,8 +414,8 @@ def test_export_decodes_nothing_when_ingest_measured_the_media_and_remeasures_a_
         measured.append(str(path))
         return real(path, frames, fps)
 
-    real = lerobot_export.media_facts
-    monkeypatch.setattr(lerobot_export, "media_facts", spy)
+    real = export.videos.media_facts
+    monkeypatch.setattr(export.videos, "media_facts", spy)
     assert cli(["export", "lerobot", "--workspace", str(copy), "--out", str(tmp_path / "a"), "--no-progress"]) == 0
     assert measured == []  # every stat and the link decision came from the catalog
     episode = Workspace(copy).episodes().to_pylist()[0]

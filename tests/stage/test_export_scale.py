@@ -20,7 +20,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-import export.lerobot as lerobot_export
+import export.ownership as ownership
 from activescale.cli import main as cli
 from activescale.pipeline import export_lerobot
 from core.storage import Storage
@@ -124,7 +124,7 @@ def test_killed_export_reuses_finished_pieces_and_resumes_to_the_same_files(loca
         stderr=subprocess.PIPE,
         start_new_session=True,
     )
-    pieces = out / "mixture" / lerobot_export.PIECES
+    pieces = out / "mixture" / ownership.PIECES
     deadline = time.monotonic() + 120
     try:
         while not list(pieces.glob("*/*/piece.json")):
@@ -205,7 +205,7 @@ def test_an_episode_that_fails_on_ray_is_reported_as_locally_and_only_its_shard_
     for executor in ("local", "ray"):  # the whole shards are in place, the broken one is not; the failure is on disk
         folder = tmp_path / executor / "mixture"
         assert {p.name for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")} == written
-        recorded = pq.read_table(folder / lerobot_export.FAILURES).to_pylist()
+        recorded = pq.read_table(folder / ownership.FAILURES).to_pylist()
         assert [(r["episode_id"], r["stage"], r["error"], r["reason"]) for r in recorded] == [
             (failure["episode_id"], "export", failure["error"], failure["reason"])
         ]
@@ -217,6 +217,6 @@ def test_an_episode_that_fails_on_ray_is_reported_as_locally_and_only_its_shard_
     summary = export_lerobot(ws, tmp_path / "local", "mixture", shard_frames=90, progress=False)
     assert summary.ok and {s["name"] for s in summary.shards if s["kept"]} == written
     assert (
-        not (tmp_path / "local" / "mixture" / lerobot_export.FAILURES).exists()
+        not (tmp_path / "local" / "mixture" / ownership.FAILURES).exists()
         and (tmp_path / "local" / "mixture" / "mixture.json").exists()
     )
