@@ -14,10 +14,12 @@ Texts are encoded in sorted order with a fixed batch size, so the same texts giv
 import logging
 import threading
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+from numpy.typing import NDArray
 
 from core.errors import ActivescaleError
 from core.workspace import atomic_write_table
@@ -38,7 +40,7 @@ class EmbeddingError(ActivescaleError, RuntimeError):
     """The sentence embedding model cannot be loaded (package missing or damaged)."""
 
 
-def load_model():
+def load_model() -> Any:  # a SentenceTransformer (imported here only, lazily)
     """The shipped all-MiniLM-L6-v2 as a SentenceTransformer on the CPU (loaded once per process)."""
     global _model
     with _lock:
@@ -88,7 +90,7 @@ class Embedder:
             except (pa.ArrowException, OSError, KeyError, ValueError) as exc:
                 log.warning("%s: unreadable embedding cache, rebuilding it (%s)", self.cache_path, exc)
 
-    def embed(self, texts: list[str]) -> np.ndarray:
+    def embed(self, texts: list[str]) -> NDArray[np.float32]:
         """`[len(texts), 384]` float32 unit vectors, in the order given."""
         missing = sorted({t for t in texts if t not in self._vectors})
         if missing:

@@ -1,5 +1,8 @@
 """Quality figures of a catalog episode read back from its frame table (`transforms.quality` computes them)."""
 
+from pathlib import Path
+from typing import Any
+
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -16,7 +19,9 @@ class CurationInputError(ActivescaleError, FileNotFoundError):
 FRAME_COLUMNS = ("state_mask", "action_mask", "camera_pose", "camera_pose_valid")
 
 
-def quality_from_frames(frames_path, episode: dict, spec: WindowSpec = WindowSpec()) -> dict:
+def quality_from_frames(
+    frames_path: str | Path, episode: dict[str, Any], spec: WindowSpec = WindowSpec()
+) -> dict[str, Any]:
     """`episode_quality` of a catalog row, read back from its frame table (vectors only)."""
     try:
         table = pq.read_table(frames_path, columns=list(FRAME_COLUMNS))

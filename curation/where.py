@@ -25,7 +25,7 @@ understand can reach Polars SQL. Messages quote the predicate (the user's own te
 """
 
 import re
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from core.errors import ActivescaleError
@@ -80,7 +80,8 @@ class Token:
 
 
 def tokens(text: str) -> list[Token]:
-    out, at = [], 0
+    out: list[Token] = []
+    at = 0
     while True:
         while at < len(text) and text[at].isspace():
             at += 1
@@ -151,16 +152,16 @@ class _Parser:
         if tok.kind != "op" or tok.text != op:
             raise self.fail(f"expected {op!r}, found {tok.text or 'nothing'!r}", tok)
 
-    def nested(self):
+    def nested(self) -> "_Parser":
         self.depth += 1
         if self.depth > MAX_DEPTH:
             raise self.fail(f"nested more than {MAX_DEPTH} deep")
         return self
 
-    def __enter__(self):
+    def __enter__(self) -> "_Parser":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.depth -= 1
 
     # -- grammar -----------------------------------------------------------------------------------
@@ -255,7 +256,7 @@ class _Parser:
     def product(self) -> str:
         return self.binary(self.unary, "*/%")
 
-    def binary(self, operand, ops: str) -> str:
+    def binary(self, operand: Callable[[], str], ops: str) -> str:
         """A left-associative chain of one precedence level, written flat: `(a - b + c)` (not nested
         parentheses, which would run into Polars SQL's own recursion limit on a long chain)."""
         parts = [operand()]

@@ -88,6 +88,24 @@ def camera_steps(
     return position, rotation
 
 
+def _clip_spans(
+    embodiment: str,
+    run_starts: NDArray[np.intp],
+    run_ends: NDArray[np.intp],
+    action: NDArray[np.bool_],
+    frames: int,
+    min_frames: int,
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """[start, end) of an episode's clips: for humans its valid camera runs of at least one window,
+    for robots the whole episode when it has actions."""
+    if embodiment == "human":
+        long_enough = run_ends - run_starts >= min_frames
+        return run_starts[long_enough], run_ends[long_enough]
+    if action.any() and frames:
+        return np.array([0]), np.array([frames])
+    return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+
+
 def episode_quality(
     *,
     embodiment: str,
@@ -113,16 +131,7 @@ def episode_quality(
     min_frames = window_frames(spec)
 
     run_starts, run_ends = valid_runs(camera_valid)
-    starts: NDArray[np.intp]
-    ends: NDArray[np.intp]
-    if embodiment == "human":
-        long_enough = run_ends - run_starts >= min_frames
-        starts, ends = run_starts[long_enough], run_ends[long_enough]
-    elif action.any() and n:
-        starts, ends = np.array([0]), np.array([n])
-    else:
-        starts, ends = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-
+    starts, ends = _clip_spans(embodiment, run_starts, run_ends, action, n, min_frames)
     step_position, step_rotation = camera_steps(pose, camera_valid)
     step_ends = np.maximum(ends - 1, starts)  # a clip [s, e) holds the steps s .. e-2
     spans = [s for s in (subtasks or []) if (s.get("text") or "").strip()]
