@@ -363,9 +363,7 @@ class Storage:
             finally:
                 tmp.unlink(missing_ok=True)
             return
-        final = self._p(rel)
-        parent, name = final.rsplit("/", 1)
-        tmp_key = f"{parent}/{_tmp_name(name)}"
+        final, parent, tmp_key = self._remote_staging(rel)
         try:
             self.fs.makedirs(parent, exist_ok=True)
             with self.fs.open(tmp_key, "wb") as f:
@@ -376,6 +374,12 @@ class Storage:
             if isinstance(exc, OSError) and not isinstance(exc, StorageError):
                 raise self._error(rel, doing, exc) from exc
             raise
+
+    def _remote_staging(self, rel: str) -> tuple[str, str, str]:
+        """`rel`'s key on the filesystem, its folder, and a hidden temporary key beside it."""
+        final = self._p(rel)
+        parent, name = final.rsplit("/", 1)
+        return final, parent, f"{parent}/{_tmp_name(name)}"
 
     def _discard(self, path: str, recursive: bool = False) -> None:
         try:
@@ -421,9 +425,7 @@ class Storage:
 
             self._atomic(rel, write, f"place {local}")
             return
-        final = self._p(rel)
-        parent, name = final.rsplit("/", 1)
-        tmp = f"{parent}/{_tmp_name(name)}"
+        final, parent, tmp = self._remote_staging(rel)
         try:
             self.fs.makedirs(parent, exist_ok=True)
             self.fs.put_file(str(local), tmp)
@@ -473,9 +475,7 @@ class Storage:
             shutil.rmtree(tmp, ignore_errors=True)
 
     def _replace_remote_dir(self, rel: str, local: Path) -> None:
-        final = self._p(rel)
-        parent, name = final.rsplit("/", 1)
-        staging = f"{parent}/{_tmp_name(name)}"
+        final, _, staging = self._remote_staging(rel)
         files = sorted(p.relative_to(local).as_posix() for p in local.rglob("*") if p.is_file())
         try:
             self.fs.makedirs(staging, exist_ok=True)
