@@ -44,10 +44,11 @@ def test_the_tree_keeps_its_layers():
 @pytest.mark.parametrize(
     ("module", "line"),
     [
-        ("ingest/common.py", "import export.lerobot"),  # a stage importing another stage
+        ("ingest/writer.py", "import export.lerobot"),  # a stage importing another stage
         ("curation/select.py", "from ingest.converter import Outcome"),  # and the other way round
         ("export/check.py", "import activescale.cli"),  # a stage importing the app
         ("core/storage.py", "import ingest"),  # the ground importing a stage
+        ("core/workspace.py", "import tagging"),  # the ground importing the tagging layer above it
         ("transforms/se3.py", "import core.errors"),  # math importing the ground
     ],
 )
