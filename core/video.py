@@ -604,6 +604,77 @@ def packets_between(path: Path, start: float, end: float) -> int:
     return count
 
 
+def _seeker_rgb(frame: "av.VideoFrame | NDArray[np.uint8]") -> NDArray[np.uint8]:
+    """A decoded frame as HxWx3 uint8 RGB, converted the way LeRobot's PyAV path converts it."""
+    return frame if isinstance(frame, np.ndarray) else frame.to_ndarray(format="rgb24")
+
+
+class FrameSeeker:
+    """One open video for random access: seeks to the keyframe before a requested timestamp and
+    decodes forward to it, remembering where it is, so a request a few frames ahead decodes on
+    instead of seeking again (`trainer.loader` keeps a few open per process)."""
+
+    def __init__(self, path: Path, forward_frames: int = 4) -> None:
+        self.path = path
+        self.forward_frames = forward_frames  # this far ahead of the last decoded frame: decode on, no seek
+        try:
+            self.container = av.open(str(path))
+        except (av.FFmpegError, OSError) as exc:
+            raise VideoError(f"{path}: cannot open the video: {exc}") from exc
+        self.stream = self.container.streams.video[0]
+        # One or two frames per request: decoder threads cost more CPU than they save (libdav1d's own
+        # pool, "auto" by default, doubled the CPU-ms per requested 640×480 frame: 4.7 vs 2.9).
+        self.stream.thread_type = "NONE"
+        self.stream.codec_context.thread_count = 1
+        self.time_base = float(self.stream.time_base or 0)
+        self._frames: Any = None  # the decode generator, positioned after `_last`
+        self._last: tuple[float, Any] | None = None  # the decoder's position: (seconds, its last frame or its RGB)
+        self._frame_s = 1.0 / float(self.stream.average_rate or 30)
+
+    def close(self) -> None:
+        self.container.close()
+
+    def _seek(self, ts: float, tolerance_s: float) -> None:
+        # The keyframe at or before ts − tolerance. (LeRobot seeks one tick earlier, which on a keyframe
+        # lands on the previous GOP: the frame found is the same, one GOP fewer is decoded here.)
+        self.container.seek(
+            max(0, round((ts - tolerance_s) / self.time_base)), backward=True, any_frame=False, stream=self.stream
+        )
+        self._frames = self.container.decode(self.stream)
+        self._last = None
+
+    def frame_at(self, ts: float, tolerance_s: float) -> NDArray[np.uint8]:
+        """The decoded frame nearest to `ts` (seconds in this file), as HxWx3 uint8 RGB: of the frames
+        up to the first at or after `ts`, the nearest (the earlier on a tie, as LeRobot's argmin).
+        VideoError when none lies within `tolerance_s`."""
+        last = self._last
+        if last is not None and abs(last[0] - ts) < tolerance_s:
+            self._last = (last[0], _seeker_rgb(last[1]))
+            return self._last[1]
+        if last is None or not (last[0] < ts <= last[0] + self.forward_frames * self._frame_s):
+            self._seek(ts, tolerance_s)
+            last = None
+        previous = last  # (seconds, frame): the decoder's last frame before ts
+        chosen = None
+        for frame in self._frames:
+            if frame.pts is None:
+                continue
+            current = (float(frame.pts * self.time_base), frame)
+            if current[0] >= ts:
+                near_previous = previous is not None and abs(previous[0] - ts) <= abs(current[0] - ts)
+                chosen, previous = (previous if near_previous else current), current
+                break
+            previous = current
+        if chosen is None:
+            chosen = previous  # the stream ended before ts: its last frame is the nearest
+        if chosen is None or previous is None or abs(chosen[0] - ts) >= tolerance_s:
+            self._last = None
+            raise VideoError(f"{self.path}: no frame within {tolerance_s} s of {ts:.4f} s")
+        image = _seeker_rgb(chosen[1])
+        self._last = (chosen[0], image) if previous[0] == chosen[0] else previous  # converted only if asked for
+        return image
+
+
 class VideoDecodeError(VideoError):
     """A source video that fails to decode part-way: FFmpeg's error is the cause, and its words the message."""
 

@@ -9,7 +9,8 @@ same video frames — at a fraction of the CPU cost (`bench/train_data.py`):
 - Each requested video frame is decoded by seeking to the keyframe before it and decoding forward to
   it (the export's AV1 GOP of 2 makes that one or two frames), instead of every frame between the
   earliest and the latest timestamp of the window (≈43 frames for 4 history frames 16 apart).
-  Frames come out as uint8 RGB, converted the way LeRobot's PyAV path converts them.
+  Frames come out as uint8 RGB, converted the way LeRobot's PyAV path converts them
+  (`core.video.FrameSeeker`, the only place PyAV is used).
 - Containers stay open between items (a small LRU per process), so a worker does not reopen and
   re-probe a file for every sample.
 
@@ -24,7 +25,6 @@ import os
 from collections import OrderedDict
 from pathlib import Path
 
-import av
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -32,6 +32,7 @@ import pyarrow.parquet as pq
 
 from core.errors import ActivescaleError
 from core.paths import PathEscapeError, PathTemplateError, template_file
+from core.video import FrameSeeker, VideoError
 
 OPEN_VIDEOS = 24  # containers kept open per process (a few episodes × cameras in flight)
 FORWARD_FRAMES = 4  # a frame at most this far ahead of the last decoded one is reached by decoding on
@@ -41,70 +42,23 @@ class LoaderError(ActivescaleError, RuntimeError):
     """A shard the fast loader cannot read, or a frame it cannot find within tolerance."""
 
 
-def _rgb(frame: "av.VideoFrame | np.ndarray") -> np.ndarray:
-    return frame if isinstance(frame, np.ndarray) else frame.to_ndarray(format="rgb24")  # as LeRobot's PyAV path
-
-
 class _Video:
-    """One open mp4: seeks and decodes forward to requested timestamps, remembering where it is."""
+    """One open mp4 (`core.video.FrameSeeker`), its errors as `LoaderError`."""
 
     def __init__(self, path: Path) -> None:
-        self.path = path
         try:
-            self.container = av.open(str(path))
-        except (av.FFmpegError, OSError) as exc:
-            raise LoaderError(f"{path}: cannot open the video: {exc}") from exc
-        self.stream = self.container.streams.video[0]
-        # One or two frames per request: decoder threads cost more CPU than they save (libdav1d's own
-        # pool, "auto" by default, doubled the CPU-ms per requested 640×480 frame: 4.7 vs 2.9).
-        self.stream.thread_type = "NONE"
-        self.stream.codec_context.thread_count = 1
-        self.time_base = float(self.stream.time_base)
-        self._frames = None  # the decode generator, positioned after `_last`
-        self._last: tuple | None = None  # the decoder's position: (seconds, its last frame, decoded or RGB)
-        self._frame_s = 1.0 / float(self.stream.average_rate or 30)
+            self.seeker = FrameSeeker(path, FORWARD_FRAMES)
+        except VideoError as exc:
+            raise LoaderError(str(exc)) from exc
 
     def close(self) -> None:
-        self.container.close()
-
-    def _seek(self, ts: float, tolerance_s: float) -> None:
-        # The keyframe at or before ts − tolerance. (LeRobot seeks one tick earlier, which on a keyframe
-        # lands on the previous GOP: the frame found is the same, one GOP fewer is decoded here.)
-        self.container.seek(
-            max(0, round((ts - tolerance_s) / self.time_base)), backward=True, any_frame=False, stream=self.stream
-        )
-        self._frames = self.container.decode(self.stream)
-        self._last = None
+        self.seeker.close()
 
     def frame_at(self, ts: float, tolerance_s: float) -> np.ndarray:
-        """The decoded frame nearest to `ts` (seconds in this file), as HxWx3 uint8 RGB: of the frames
-        up to the first at or after `ts`, the nearest (the earlier on a tie, as LeRobot's argmin)."""
-        last = self._last
-        if last is not None and abs(last[0] - ts) < tolerance_s:
-            self._last = (last[0], _rgb(last[1]))
-            return self._last[1]
-        if last is None or not (last[0] < ts <= last[0] + FORWARD_FRAMES * self._frame_s):
-            self._seek(ts, tolerance_s)
-            last = None
-        previous = last  # (seconds, frame): the decoder's last frame before ts
-        chosen = None
-        for frame in self._frames:
-            if frame.pts is None:
-                continue
-            current = (float(frame.pts * self.time_base), frame)
-            if current[0] >= ts:
-                near_previous = previous is not None and abs(previous[0] - ts) <= abs(current[0] - ts)
-                chosen, previous = (previous if near_previous else current), current
-                break
-            previous = current
-        if chosen is None:
-            chosen = previous  # the stream ended before ts: its last frame is the nearest
-        if chosen is None or abs(chosen[0] - ts) >= tolerance_s:
-            self._last = None
-            raise LoaderError(f"{self.path}: no frame within {tolerance_s} s of {ts:.4f} s")
-        image = _rgb(chosen[1])
-        self._last = (chosen[0], image) if previous[0] == chosen[0] else previous  # converted only if asked for
-        return image
+        try:
+            return self.seeker.frame_at(ts, tolerance_s)
+        except VideoError as exc:
+            raise LoaderError(str(exc)) from exc
 
 
 class _Videos:
