@@ -12,7 +12,7 @@ long (human; a lost track makes two clips) or a whole robot episode with actions
 
 Each episode carries scene tags (indoor, outdoor, household, kitchen, retail, ...) and activity tags
 (manipulation, navigation, ...) derived at ingest from its scene/task/subtask text by the lexicon
-(core/lexicon.toml; text it cannot place goes to a local all-MiniLM-L6-v2 compared with tag
+(tagging/lexicon.toml; text it cannot place goes to a local all-MiniLM-L6-v2 compared with tag
 descriptions), each with its reason, and quality figures per episode and clip. Catalogs from before
 curation, or tagged with another lexicon, are brought up to date first.
 
@@ -72,7 +72,7 @@ def add_parser(subparsers: Any, common: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="FILE",
-        help="lexicon TOML merged over core/lexicon.toml (re-tags the catalog with it)",
+        help="lexicon TOML merged over tagging/lexicon.toml (re-tags the catalog with it)",
     )
     curate.add_argument(
         "--presets", action="append", default=[], metavar="FILE", help="presets TOML merged over curation/presets.toml"
