@@ -606,7 +606,7 @@ def packets_between(path: Path, start: float, end: float) -> int:
 
 def _seeker_rgb(frame: "av.VideoFrame | NDArray[np.uint8]") -> NDArray[np.uint8]:
     """A decoded frame as HxWx3 uint8 RGB, converted the way LeRobot's PyAV path converts it."""
-    return frame if isinstance(frame, np.ndarray) else frame.to_ndarray(format="rgb24")
+    return frame if isinstance(frame, np.ndarray) else np.asarray(frame.to_ndarray(format="rgb24"), dtype=np.uint8)
 
 
 class FrameSeeker:
