@@ -3,7 +3,7 @@
 import argparse
 from typing import Any
 
-HELP = "print a source's shipped settings file (rig, config, platforms or layout), to copy and edit"
+HELP = "print a source's shipped settings.toml, to copy and edit"
 ALIASES = ("rig",)
 
 
