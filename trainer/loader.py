@@ -23,7 +23,9 @@ nearest decoded frame must lie within `tolerance_s`.
 import json
 import os
 from collections import OrderedDict
+from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -151,7 +153,7 @@ class ShardReader:
     def __len__(self) -> int:
         return len(self.columns["index"])
 
-    def _rows(self, indices) -> np.ndarray:
+    def _rows(self, indices: Iterable[int] | np.ndarray) -> np.ndarray:
         idx = np.asarray(indices, dtype=np.int64)
         return idx if self._row_of is None else np.array([self._row_of[int(i)] for i in idx], dtype=np.int64)
 
@@ -182,7 +184,7 @@ class ShardReader:
         out["task"] = self.tasks[int(self.columns["task_index"][row])]
         return out
 
-    def value(self, column: str, index: int):
+    def value(self, column: str, index: int) -> Any:
         """One frame-table value at a global frame index (no video decoded)."""
         return self.columns[column][int(self._rows([index])[0])]
 
