@@ -177,7 +177,7 @@ def export_lerobot(
             executor=executor,
             desc="export episodes",
             progress=progress,
-            isolate=export.reencodes and not (export.store.process_local or workspace.storage.process_local),
+            isolate=export.reencodes and not (export.needs_this_process or workspace.storage.process_local),
             **(executor_options or {}),
         )
         for job, piece, error in results:
