@@ -12,12 +12,12 @@ through `ingest_episode` on an executor; a converter knows nothing of executors 
 import importlib
 import logging
 import os
-import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
+from core.settings import read_toml
 from core.text import printable
 from core.video import VideoError
 from core.workspace import Workspace, hashed_native_id
@@ -186,8 +186,7 @@ class Converter:
     def declare(cls, package: str, **code) -> "Converter":
         """The converter of `package` (`ingest.<name>`): its `source.toml` plus the code given."""
         folder = Path(importlib.import_module(package).__file__).parent
-        with open(folder / "source.toml", "rb") as f:
-            about = tomllib.load(f)
+        about = read_toml(folder / "source.toml", what="source description")
         return cls(
             name=package.rpartition(".")[2],
             help=about["help"],

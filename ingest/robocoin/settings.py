@@ -6,7 +6,6 @@ over it, table by table and key by key.
 """
 
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -212,7 +211,7 @@ def _read(path: Path) -> dict:
 
 def load_platforms(user_file: str | Path | None = None) -> Platforms:
     """The shipped platforms, with `user_file` (if any) merged over them."""
-    data = tomllib.loads(shipped_text())
+    data = read_toml(SHIPPED_PLATFORMS, PlatformFileError, "platforms file")
     files = [SHIPPED_FILE]
     tables = _merge_platform_tables({}, data.get("platform", {}), SHIPPED_FILE)
     defaults = dict(data.get("defaults", {}))
