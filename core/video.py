@@ -352,17 +352,31 @@ def _packet_pts(packets: list[av.Packet], where: object) -> list[int]:
     return [t for t in pts if t is not None]
 
 
-def _rgb24(frame: av.VideoFrame) -> tuple[NDArray[np.uint8], str]:
-    """A decoded frame as RGB, for `StreamEncoder.write_deferred` (run on the encoder's thread)."""
-    return np.asarray(frame.to_ndarray(format="rgb24"), dtype=np.uint8), "rgb24"
+def _rgb24(frame: av.VideoFrame, size: tuple[int, int] | None = None) -> tuple[NDArray[np.uint8], str]:
+    """A decoded frame as RGB (scaled to `size`, H x W, where given), for `StreamEncoder.write_deferred`
+    (run on the encoder's thread)."""
+    if size is None:
+        return np.asarray(frame.to_ndarray(format="rgb24"), dtype=np.uint8), "rgb24"
+    return np.asarray(frame.to_ndarray(format="rgb24", width=size[1], height=size[0]), dtype=np.uint8), "rgb24"
 
 
 def reencode(
-    source: Path, dest: Path, fps: int, codec: VideoCodec, *, step: int = 1, queue_size: int = 8, threads: bool = False
+    source: Path,
+    dest: Path,
+    fps: int,
+    codec: VideoCodec,
+    *,
+    start: int = 0,
+    end: int | None = None,
+    step: int = 1,
+    size: tuple[int, int] | None = None,
+    queue_size: int = 8,
+    threads: bool = False,
 ) -> int:
-    """Decode `source` and encode every `step`-th frame once into `dest`, at the source's size; returns
-    how many frames were written (0 for a video without frames: nothing is written then). A failure
-    aborts the encoder, so no partial file is left; decoding errors propagate as `av.FFmpegError`.
+    """Decode `source` and encode frames start, start + step, … < end (counted in decode order; all
+    by default), scaled to `size` (H, W; the source's own where None), once into `dest`; returns how
+    many frames were written (0: nothing is written then). A failure aborts the encoder, so no
+    partial file is left; decoding errors propagate as `av.FFmpegError`.
     `threads`: FFmpeg's frame threads for decoding (worth it for large frames)."""
     encoder = None
     written = 0
@@ -372,12 +386,15 @@ def reencode(
             if threads:
                 stream.thread_type = "AUTO"
             for k, frame in enumerate(container.decode(stream)):
-                if k % step:
+                if end is not None and k >= end:
+                    break
+                if k < start or (k - start) % step:
                     continue
                 if encoder is None:
-                    encoder = StreamEncoder(dest, frame.width, frame.height, fps, codec, queue_size=queue_size)
+                    height, width = size or (frame.height, frame.width)
+                    encoder = StreamEncoder(Path(dest), width, height, fps, codec, queue_size=queue_size)
                 # RGB conversion runs on the encoder's thread; the queue holds at most a few frames.
-                encoder.write_deferred(functools.partial(_rgb24, frame))
+                encoder.write_deferred(functools.partial(_rgb24, frame, size))
                 written += 1
         if encoder is not None:
             encoder.close()
@@ -544,44 +561,6 @@ def media_facts(path: str | os.PathLike[str], frames: int, fps: int) -> dict[str
         "image_histogram": image_histogram(samples).reshape(-1).tolist(),
         "image_histogram_frames": len(samples),
     }
-
-
-def reencode_clip(
-    source: Path,
-    dest: Path,
-    fps: int,
-    codec: VideoCodec,
-    *,
-    start: int,
-    end: int,
-    step: int = 1,
-    size: tuple[int, int] | None = None,
-) -> int:
-    """Frames start, start + step, … < end of `source` (counted in decode order), scaled to `size`
-    (H, W; the source's own where None), encoded once into `dest`; returns how many were written
-    (0: nothing is written). A failure aborts the encoder, so no partial file is left; decoding
-    errors propagate as `av.FFmpegError`."""
-    encoder: StreamEncoder | None = None
-    written = 0
-    try:
-        with av.open(str(source)) as container:
-            for k, frame in enumerate(container.decode(video=0)):
-                if k >= end:
-                    break
-                if k < start or (k - start) % step:
-                    continue
-                height, width = size or (frame.height, frame.width)
-                if encoder is None:
-                    encoder = StreamEncoder(Path(dest), width, height, fps, codec)
-                encoder.write(frame.to_ndarray(format="rgb24", width=width, height=height))
-                written += 1
-        if encoder is not None:
-            encoder.close()
-            encoder = None
-    finally:
-        if encoder is not None:
-            encoder.abort()
-    return written
 
 
 def packets_between(path: Path, start: float, end: float) -> int:

@@ -15,7 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from core.clone import copy_file
-from core.video import StreamCopyWriter, VideoError, codec_by_name, media_facts, reencode_clip
+from core.video import StreamCopyWriter, VideoError, codec_by_name, media_facts
+from core.video import reencode as encode_frames
 from core.workspace import Workspace
 from export.errors import ExportError
 from export.features import CHUNKS_SIZE, VIDEO_FILE_SIZE_MB
@@ -49,7 +50,7 @@ def reencode(
     """
     out.parent.mkdir(parents=True, exist_ok=True)
     encoder = codec_by_name(reencode_codec(codec))
-    written = reencode_clip(source, out, fps, encoder, start=start, end=end, step=step, size=size)
+    written = encode_frames(source, out, fps, encoder, start=start, end=end, step=step, size=size)
     if written != len(range(start, end, step)):
         raise ExportError(f"{source}: has too few frames for the clip [{start}, {end}) (wrote {written})")
     return out
