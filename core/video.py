@@ -446,6 +446,21 @@ def probe(path: str | os.PathLike[str] | IO[bytes], count_frames: bool = False) 
     return info
 
 
+class NotOnKeyframeError(VideoError):
+    """A span of a stream that cannot be copied: its first frame is not a keyframe (re-encode it)."""
+
+
+def _packets_in_span(
+    packets: list[av.Packet], tb: Fraction, span: tuple[float, float], fps: int, where: object
+) -> list[av.Packet]:
+    """The packets whose pts lie in [from, to) s (half a frame early, as `packets_between`), in decode order."""
+    lo, hi = Fraction(span[0]) - Fraction(1, 2 * fps), Fraction(span[1]) - Fraction(1, 2 * fps)
+    kept = [p for p, t in zip(packets, _packet_pts(packets, where)) if lo <= t * tb < hi]
+    if kept and not kept[0].is_keyframe:
+        raise NotOnKeyframeError(f"{where}: the span {span[0]:.4f}-{span[1]:.4f} s does not start on a keyframe")
+    return kept
+
+
 class StreamCopyWriter:
     """Concatenate whole mp4 files into one, copying packets (no decode, no encode).
 
@@ -462,8 +477,9 @@ class StreamCopyWriter:
         self._signature: tuple[str, int, int, str | None] | None = None
         self._time_base = Fraction(1, fps)  # packets are rebased from this on mux
 
-    def append(self, source: Path) -> tuple[float, float]:
-        """Copy `source` to the end; returns its (from, to) timestamps in seconds in the output."""
+    def append(self, source: Path, span: tuple[float, float] | None = None) -> tuple[float, float]:
+        """Copy `source` (its packets in `span`, [from, to) s, if given) to the end; returns its (from, to)
+        timestamps in seconds in the output. A span not starting on a keyframe: `NotOnKeyframeError`."""
         start = self.frames
         with av.open(str(source)) as inp:
             in_stream = inp.streams.video[0]
@@ -477,6 +493,8 @@ class StreamCopyWriter:
                 raise VideoError(f"{source}: stream {signature} differs from {self._signature} already in {self.path}")
             out_stream = self._stream
             packets = [p for p in inp.demux(in_stream) if p.size]
+            if span is not None:
+                packets = _packets_in_span(packets, _time_base(in_stream, source), span, self.fps, source)
             if not packets:
                 raise VideoError(f"{source}: no video packets")
             # Input pts → frame number (one frame per 1/fps tick), in integers: ticks · tb · fps, rounded.

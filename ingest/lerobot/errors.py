@@ -1,0 +1,27 @@
+"""What can be wrong with a LeRobot dataset or its robot entry, one class per kind of problem."""
+
+from ingest.errors import IngestError
+
+
+class LerobotError(IngestError):
+    """Base of every LeRobot ingest error."""
+
+
+class RobotSettingsError(LerobotError):
+    """A robots settings file that is missing, not valid TOML, or has a bad entry (exit 2)."""
+
+
+class UnknownRobotError(LerobotError):
+    """A dataset whose robot_type no entry names, or whose entry has no URDF: the message says how to add it."""
+
+
+class DatasetLayoutError(LerobotError):
+    """Not the LeRobot layout its codebase_version promises: a meta file, parquet or mp4 missing or unreadable."""
+
+
+class JointValueError(LerobotError):
+    """A joint or gripper value that is NaN/inf, or a vector narrower than the entry's indices."""
+
+
+class KinematicsError(LerobotError):
+    """A URDF that cannot be read, or a joint or tool frame it does not have."""
