@@ -115,18 +115,8 @@ def run(n: int, unique: int) -> dict:
                 args = ["ingest", source, str(path), "--workspace", str(ws), "--workers", "2", "--no-progress"]
                 assert cli(args) == 0
                 out = tmp / f"export-{source}-{size}"
-                wall, rss = peak_rss_of(
-                    [
-                        str(Path(sys.executable).with_name("activescale")),
-                        "export",
-                        "lerobot",
-                        "--workspace",
-                        str(ws),
-                        "--out",
-                        str(out),
-                        "--no-progress",
-                    ]  # fmt: skip
-                )
+                command = [str(Path(sys.executable).with_name("activescale")), "export", "lerobot"]
+                wall, rss = peak_rss_of([*command, "--workspace", str(ws), "--out", str(out), "--no-progress"])
                 row = {"episodes": size, "frames": size * FRAMES, "export_wall_s": round(wall, 2),
                        "export_peak_rss_mib": round(rss / 2**20, 1)}  # fmt: skip
                 if size == n:

@@ -22,6 +22,7 @@ from activescale.cli import main as cli
 from core.workspace import Workspace
 from samples import agibot as agibot
 from samples import egoverse as egoverse
+from tests.helpers import ingest
 
 AGIBOT = [
     agibot.EpisodeSpec(327, 648642, 40),
@@ -171,21 +172,7 @@ def test_missing_ray_says_how_to_install(monkeypatch):
 
 def test_ray_flags_need_the_ray_executor(tmp_path, capsys):
     release = agibot.write_sample_release(tmp_path / "r", AGIBOT[:1], width=64, height=48)
-    assert (
-        cli(
-            [
-                "ingest",
-                "agibot",
-                str(release),
-                "--workspace",
-                str(tmp_path / "ws"),
-                "--ray-address",
-                "auto",
-                "--no-progress",
-            ]
-        )
-        == 2
-    )
+    assert ingest("agibot", release, tmp_path / "ws", ray_address="auto") == 2
     assert "--ray-address go with --executor ray" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         cli(["ingest", "agibot", str(release), "--executor", "ray", "--ray-task-memory", "lots"])

@@ -28,6 +28,7 @@ import pytest
 
 from activescale.cli import main as cli
 from export.check import check_export
+from tests.helpers import export_lerobot
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
@@ -79,27 +80,8 @@ def exports(tmp_path_factory):
     ):
         assert cli(["ingest", source, str(root / folder), "--workspace", str(ws), "--no-progress"]) == 0
     out = root / "export"
-    assert (
-        cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "whole", "--no-progress"]) == 0
-    )
-    assert (
-        cli(
-            [
-                "export",
-                "lerobot",
-                "--workspace",
-                str(ws),
-                "--out",
-                str(out),
-                "--name",
-                "single",
-                "--shard-frames",
-                "1",
-                "--no-progress",
-            ]
-        )
-        == 0
-    )
+    assert export_lerobot(ws, out, name="whole") == 0
+    assert export_lerobot(ws, out, name="single", shard_frames=1) == 0
     return {"whole": out / "whole", "single": out / "single", "tmp": root}
 
 

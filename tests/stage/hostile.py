@@ -7,6 +7,7 @@ import pyarrow.parquet as pq
 
 from activescale.cli import main as cli
 from core.workspace import Workspace
+from tests.helpers import rows
 
 
 def ingest(source: str, paths, ws: Path, extra=()) -> int:
@@ -35,10 +36,6 @@ def same_episode(ws: Workspace, row: dict, clean: Workspace, clean_row: dict, co
     assert frames(ws, row) == frames(clean, clean_row)
     assert media(ws, row["episode_id"]) == media(clean, clean_row["episode_id"])
     assert not content_hash or row["content_hash"] == clean_row["content_hash"]
-
-
-def rows(ws: Workspace) -> dict[str, dict]:
-    return {r["episode_id"]: r for r in ws.episodes().to_pylist()}
 
 
 def same_as_clean(ws: Workspace, clean: Workspace, ids, content_hash: bool = True) -> None:

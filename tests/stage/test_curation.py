@@ -14,6 +14,7 @@ from activescale.cli import main as cli
 from core.workspace import Workspace
 from curation.embed import Embedder
 from tagging import EpisodeText, LexiconError, load_lexicon, tag_texts
+from tests.helpers import export_lerobot
 from transforms.quality import episode_quality, window_frames
 from transforms.window import WindowSpec
 
@@ -398,24 +399,7 @@ def test_export_of_a_selection_holds_exactly_its_clips(workspace, tmp_path):
 
     rows = _selection(workspace, "indoor-household")
     out = tmp_path / "export"
-    assert (
-        cli(
-            [
-                "export",
-                "lerobot",
-                "--workspace",
-                str(workspace.root),
-                "--out",
-                str(out),
-                "--name",
-                "hh",
-                "--selection",
-                "indoor-household",
-                "--no-progress",
-            ]
-        )
-        == 0
-    )
+    assert export_lerobot(workspace.root, out, name="hh", selection="indoor-household") == 0
     manifest = json.loads((out / "hh/mixture.json").read_text())
     exported = [
         (e, *clip, p)

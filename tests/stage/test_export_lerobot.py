@@ -13,6 +13,7 @@ import schemas
 from activescale.cli import main as cli
 from core.workspace import Workspace
 from samples.amp import SampleSpec, bag_path_for, write_sample_bag
+from tests.helpers import export_lerobot, ingest
 
 
 @pytest.fixture(scope="module")
@@ -22,43 +23,11 @@ def exported(tmp_path_factory):
     for i, fmt in enumerate(["ros1", "ros2-mcap", "ros1"]):
         write_sample_bag(bag_path_for(bags, f"ep{i}", fmt), fmt, SampleSpec(duration_s=2.0 + i * 0.5, seed=i))
     ws = root / "ws"
-    assert (
-        cli(
-            [
-                "ingest",
-                "amp",
-                str(bags),
-                "--workspace",
-                str(ws),
-                "--workers",
-                "2",
-                "--no-progress",
-                "--task",
-                "open the drawer",
-            ]
-        )
-        == 0
-    )
+    assert ingest("amp", bags, ws, workers=2, task="open the drawer") == 0
     out = root / "export"
     # LeRobot's default layout (episodes re-muxed into shared files); the per-episode layout is the
     # default and is covered by tests/test_export_mixture.py.
-    assert (
-        cli(
-            [
-                "export",
-                "lerobot",
-                "--workspace",
-                str(ws),
-                "--out",
-                str(out),
-                "--name",
-                "t",
-                "--concat-videos",
-                "--no-progress",
-            ]
-        )
-        == 0
-    )
+    assert export_lerobot(ws, out, name="t", concat_videos=True) == 0
     return Workspace(ws), out / "t"
 
 

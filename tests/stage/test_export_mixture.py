@@ -9,46 +9,15 @@ from lerobot.datasets import LeRobotDataset
 
 from activescale.cli import main as cli
 from core.workspace import Workspace
-from samples.agibot import EpisodeSpec, write_sample_release
-from samples.amp import SampleSpec, bag_path_for, write_sample_bag
-from samples.egolive import EpisodeSpec as EgoliveSpec
-from samples.egolive import write_sample_release as write_egolive
-from samples.egoverse import EpisodeSpec as EgoverseSpec
-from samples.egoverse import write_sample_episode as write_egoverse
-from samples.robocoin import write_sample_dataset
+from tests.helpers import export_lerobot, ingest_five_sources
 
 
 @pytest.fixture(scope="module")
 def mixture(tmp_path_factory):
     root = tmp_path_factory.mktemp("mixture")
-    ws = root / "ws"
-    bag = write_sample_bag(
-        bag_path_for(root / "bags", "m0", "ros1"), "ros1", SampleSpec(duration_s=1.6, width=64, height=48, seed=3)
-    )
-    agibot = write_sample_release(
-        root / "agibot", [EpisodeSpec(390, 1, 40), EpisodeSpec(390, 2, 35)], width=64, height=48, packed=True
-    )
-    robocoin = write_sample_dataset(
-        root / "robocoin" / "alpha_bot_2_press", robot_type="alpha_bot_2", episodes=2, frames=30
-    )
-    egoverse = write_egoverse(
-        root / "egoverse", EgoverseSpec("2026-03-15-14-22-10-000000", frames=80, width=64, height=48, annotations=())
-    )
-    egolive = write_egolive(root / "egolive", [EgoliveSpec("episode_0001", frames=120)], size=64)
-    sources = (
-        ["amp", str(bag.parent)],
-        ["agibot", str(agibot)],
-        ["robocoin", str(robocoin)],
-        ["egoverse", str(egoverse.parent)],
-        ["egolive", str(egolive)],
-    )
-    for args in sources:
-        assert cli(["ingest", *args, "--workspace", str(ws), "--workers", "1", "--no-progress"]) == 0
-    out = root / "export"
-    assert (
-        cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "robots", "--no-progress"]) == 0
-    )
-    return Workspace(ws), out / "robots"
+    ingest_five_sources(root, root / "ws", annotations=())
+    assert export_lerobot(root / "ws", root / "export", name="robots") == 0
+    return Workspace(root / "ws"), root / "export" / "robots"
 
 
 def test_every_shard_loads_with_its_episodes_and_groups_are_balanced(mixture):
@@ -146,26 +115,7 @@ def test_selection_clips_and_resize_reencode_once_with_exact_frame_counts(mixtur
     ]
     pq.write_table(pa.Table.from_pylist(rows, schema=schemas.SELECTION), ws.root / "selections" / "clips.parquet")
     out = tmp_path / "export"
-    assert (
-        cli(
-            [
-                "export",
-                "lerobot",
-                "--workspace",
-                str(ws.root),
-                "--out",
-                str(out),
-                "--name",
-                "sel",
-                "--selection",
-                "clips",
-                "--resize",
-                "32x48",
-                "--no-progress",
-            ]
-        )
-        == 0
-    )
+    assert export_lerobot(ws.root, out, name="sel", selection="clips", resize="32x48") == 0
     manifest = json.loads((out / "sel/mixture.json").read_text())
     assert sorted(s["source"] for s in manifest["shards"]) == ["agibot", "amp"]
     ds = LeRobotDataset("activescale/agibot-0000", root=out / "sel/agibot-0000", video_backend="pyav")
@@ -177,22 +127,7 @@ def test_selection_clips_and_resize_reencode_once_with_exact_frame_counts(mixtur
     amp_ds = LeRobotDataset("activescale/amp-0000", root=out / "sel/amp-0000", video_backend="pyav")
     assert [int(n) for n in amp_ds.meta.episodes["length"]] == [catalog[amp]["frame_count"]]
     assert cli(["export", "lerobot", "--check", str(out / "sel")]) == 0
-    assert (
-        cli(
-            [
-                "export",
-                "lerobot",
-                "--workspace",
-                str(ws.root),
-                "--out",
-                str(out),
-                "--selection",
-                "nope",
-                "--no-progress",
-            ]
-        )
-        == 2
-    )
+    assert export_lerobot(ws.root, out, selection="nope") == 2
 
 
 def test_every_shard_serves_training_windows(mixture):
@@ -233,10 +168,7 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
     reads = []  # a kept shard's statistics come from its stored sketches: no frame table is read
     original = export.piece._episode_columns
     monkeypatch.setattr(export.piece, "_episode_columns", lambda *a, **k: reads.append(a) or original(*a, **k))
-    assert (
-        cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"])
-        == 0
-    )
+    assert export_lerobot(ws.root, out, name="robots") == 0
     assert reads == []
     monkeypatch.undo()
     assert capsys.readouterr().out.count("(unchanged, kept)") == 5
@@ -252,10 +184,7 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
         raise OSError("disk full (simulated)")
 
     monkeypatch.setattr(export.run, "assemble_shard", boom)
-    assert (
-        cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"])
-        == 2
-    )
+    assert export_lerobot(ws.root, out, name="robots") == 2
     assert (out / "robots/amp-0000/meta/info.json").exists()
     # Only the finished episode pieces stay hidden beside it (each whole, with its record), for the rerun.
     hidden = sorted(p.name for p in (out / "robots").iterdir() if p.name.startswith("."))
@@ -263,10 +192,7 @@ def test_rerun_keeps_unchanged_shards_and_an_interrupted_export_leaves_no_half_s
     pieces = [p for p in (out / "robots" / PIECES).glob("*/*") if p.is_dir()]
     assert pieces and all((p / "piece.json").exists() for p in pieces)
     monkeypatch.undo()
-    assert (
-        cli(["export", "lerobot", "--workspace", str(ws.root), "--out", str(out), "--name", "robots", "--no-progress"])
-        == 0
-    )
+    assert export_lerobot(ws.root, out, name="robots") == 0
     assert [p.name for p in (out / "robots").iterdir() if p.name.startswith(".")] == [MARKER]
     assert json.loads((out / "robots/mixture.json").read_text()) == json.loads((root / "mixture.json").read_text())
     assert cli(["export", "lerobot", "--check", str(out / "robots")]) == 0
@@ -318,24 +244,7 @@ def test_human_normalization_is_over_reanchored_windows_robot_over_fixed_frames(
 def test_lower_fps_selects_frames_and_recomputes_next_frame_actions(mixture, tmp_path):
     ws, _ = mixture
     out = tmp_path / "export"
-    assert (
-        cli(
-            [
-                "export",
-                "lerobot",
-                "--workspace",
-                str(ws.root),
-                "--out",
-                str(out),
-                "--name",
-                "f15",
-                "--fps",
-                "15",
-                "--no-progress",
-            ]
-        )
-        == 0
-    )
+    assert export_lerobot(ws.root, out, name="f15", fps=15) == 0
     catalog = {e["episode_id"]: e for e in ws.episodes().to_pylist()}
     for source in ("amp", "agibot"):
         ds = LeRobotDataset(f"activescale/{source}-0000", root=out / f"f15/{source}-0000", video_backend="pyav")
@@ -355,24 +264,7 @@ def test_lower_fps_selects_frames_and_recomputes_next_frame_actions(mixture, tmp
         assert got["timestamp"].item() == pytest.approx(3 / 15)
     assert catalog[next(e for e in catalog if e.startswith("amp/"))]["action_next_frame_dims"] == list(range(21))
     assert cli(["export", "lerobot", "--check", str(out / "f15")]) == 0
-    assert (
-        cli(
-            [
-                "export",
-                "lerobot",
-                "--workspace",
-                str(ws.root),
-                "--out",
-                str(out),
-                "--name",
-                "f7",
-                "--fps",
-                "7",
-                "--no-progress",
-            ]
-        )
-        == 2
-    )
+    assert export_lerobot(ws.root, out, name="f7", fps=7) == 2
 
 
 def test_default_layout_links_each_episode_video_unchanged(mixture):
@@ -416,12 +308,12 @@ def test_export_decodes_nothing_when_ingest_measured_the_media_and_remeasures_a_
 
     real = export.videos.media_facts
     monkeypatch.setattr(export.videos, "media_facts", spy)
-    assert cli(["export", "lerobot", "--workspace", str(copy), "--out", str(tmp_path / "a"), "--no-progress"]) == 0
+    assert export_lerobot(copy, tmp_path / "a") == 0
     assert measured == []  # every stat and the link decision came from the catalog
     episode = Workspace(copy).episodes().to_pylist()[0]
     changed = copy / next(c["media_path"] for c in episode["cameras"] if c["media_path"])
     changed.write_bytes(changed.read_bytes() + b"\0" * 16)  # same frames, different file: measured again
-    assert cli(["export", "lerobot", "--workspace", str(copy), "--out", str(tmp_path / "b"), "--no-progress"]) == 0
+    assert export_lerobot(copy, tmp_path / "b") == 0
     assert measured == [str(changed)]
 
 

@@ -25,6 +25,7 @@ from activescale.cli import main as cli
 from activescale.pipeline import export_lerobot
 from core.storage import Storage
 from samples.agibot import EpisodeSpec, write_sample_release
+from tests import helpers
 
 REPO = Path(__file__).resolve().parents[2]
 EPISODES = [EpisodeSpec(390, 100 + i, 36 + 2 * i) for i in range(6)]
@@ -56,26 +57,8 @@ def files_of(store: Storage, prefix: str = "") -> dict[str, str]:
 def test_memory_workspace_and_export_equal_local_ones_byte_for_byte(release, local_ws, tmp_path):
     mem = f"memory://activescale-{uuid.uuid4().hex[:8]}"
     assert cli(["ingest", "agibot", str(release), "--workspace", f"{mem}/ws", "--workers", "1", "--no-progress"]) == 0
-    assert (
-        cli(
-            [
-                "export",
-                "lerobot",
-                "--workspace",
-                f"{mem}/ws",
-                "--out",
-                f"{mem}/export",
-                "--workers",
-                "1",
-                "--no-progress",
-            ]
-        )
-        == 0
-    )
-    assert (
-        cli(["export", "lerobot", "--workspace", str(local_ws), "--out", str(tmp_path / "export"), "--no-progress"])
-        == 0
-    )
+    assert helpers.export_lerobot(f"{mem}/ws", f"{mem}/export", workers=1) == 0
+    assert helpers.export_lerobot(local_ws, tmp_path / "export") == 0
     remote, local = (
         files_of(Storage.at(f"{mem}/export/mixture")),
         files_of(Storage.at(str(tmp_path / "export" / "mixture"))),
@@ -83,22 +66,7 @@ def test_memory_workspace_and_export_equal_local_ones_byte_for_byte(release, loc
     assert sorted(remote) == sorted(local) and "mixture.json" in local and "agibot-0000/meta/info.json" in local
     assert remote == local
     # More than one process cannot see memory://: refused before anything runs, not silently lost.
-    assert (
-        cli(
-            [
-                "export",
-                "lerobot",
-                "--workspace",
-                f"{mem}/ws",
-                "--out",
-                f"{mem}/export2",
-                "--workers",
-                "2",
-                "--no-progress",
-            ]
-        )
-        == 2
-    )
+    assert helpers.export_lerobot(f"{mem}/ws", f"{mem}/export2", workers=2) == 2
 
 
 def test_killed_export_reuses_finished_pieces_and_resumes_to_the_same_files(local_ws, tmp_path):

@@ -22,6 +22,7 @@ from core.storage import Storage
 from core.workspace import Workspace
 from export.ownership import LOCK, MARKER, SHARD_RECORD, ExportLock
 from samples.agibot import EpisodeSpec, write_sample_release
+from tests.helpers import command, ingest
 
 SHARDS = ["agibot-0000", "agibot-0001", "agibot-0002"]  # one episode each with --shard-frames 24
 
@@ -34,25 +35,14 @@ def clean(tmp_path_factory):
         root / "agibot", [EpisodeSpec(390, 100 + i, 20 + 2 * i) for i in range(3)], width=64, height=48
     )
     ws = root / "ws"
-    assert cli(["ingest", "agibot", str(release), "--workspace", str(ws), "--workers", "1", "--no-progress"]) == 0
+    assert ingest("agibot", release, ws, workers=1) == 0
     out = root / "clean"
     assert cli(export_args(ws, out)) == 0
     return ws, out / "mixture"
 
 
 def export_args(ws, out, *more) -> list[str]:
-    return [
-        "export",
-        "lerobot",
-        "--workspace",
-        str(ws),
-        "--out",
-        str(out),
-        "--shard-frames",
-        "24",
-        "--no-progress",
-        *more,
-    ]
+    return [*command("export", "lerobot", workspace=ws, out=out, shard_frames=24), *more]
 
 
 def files_of(folder: Path) -> dict[str, str]:
@@ -406,21 +396,7 @@ def test_export_and_workspace_folders_follow_the_umask(clean, tmp_path):
     write_sample_release(release, [EpisodeSpec(390, 100, 20)], width=64, height=48)
     previous = os.umask(0o027)
     try:
-        assert (
-            cli(
-                [
-                    "ingest",
-                    "agibot",
-                    str(release),
-                    "--workspace",
-                    str(tmp_path / "ws"),
-                    "--workers",
-                    "1",
-                    "--no-progress",
-                ]
-            )
-            == 0
-        )
+        assert ingest("agibot", release, tmp_path / "ws", workers=1) == 0
         assert cli(export_args(tmp_path / "ws", tmp_path / "out")) == 0
     finally:
         os.umask(previous)

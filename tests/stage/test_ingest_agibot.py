@@ -18,6 +18,7 @@ import schemas
 from activescale.cli import main as cli
 from core.workspace import Workspace
 from samples import agibot as S
+from tests.helpers import failed, ingest, quat_matrix, rows
 
 W, H, N = 64, 48, 45
 GOOD = [
@@ -40,26 +41,9 @@ BAD = {
 }
 
 
-def rows(ws: Workspace) -> dict[str, dict]:
-    return {e["episode_id"]: e for e in ws.episodes().to_pylist()}
-
-
 def frame_table(ws: Workspace, eid: str):
     table = pq.read_table(ws.path(rows(ws)[eid]["frames_path"]))
     return {name: np.array(table.column(name).to_pylist()) for name in table.column_names if name != "episode_id"}
-
-
-def quat_matrix(q: np.ndarray) -> np.ndarray:
-    """xyzw quaternion → rotation matrix, the textbook formula (independent of scipy)."""
-    x, y, z, w = np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
 
 
 def same_rotation(q_a, q_b, tol=1e-5) -> bool:
@@ -78,8 +62,7 @@ def release(tmp_path_factory):
     specs = GOOD + [S.EpisodeSpec(352, eid, N, faults=(fault,)) for eid, (fault, _) in BAD.items()]
     rel = S.write_sample_release(root / "release", specs, width=W, height=H)
     ws = Workspace(root / "ws")
-    rc = cli(["ingest", "agibot", str(rel), "--workspace", str(ws.root), "--workers", "2", "--no-progress"])
-    return rel, ws, rc
+    return rel, ws, ingest("agibot", rel, ws.root, workers=2)
 
 
 def test_bad_episodes_fail_with_their_error_and_the_rest_is_ingested(release):
@@ -87,7 +70,7 @@ def test_bad_episodes_fail_with_their_error_and_the_rest_is_ingested(release):
     assert rc == 1
     ingested = rows(ws)
     assert set(ingested) == {f"agibot/{s.task_id}-{s.episode_id}" for s in GOOD}
-    failures = {f["episode_id"]: f for f in ws.failures().to_pylist()}
+    failures = failed(ws)
     assert set(failures) == {f"agibot/352-{eid}" for eid in BAD}
     for eid, (fault, error) in BAD.items():
         f = failures[f"agibot/352-{eid}"]
@@ -249,7 +232,7 @@ def test_tar_members_that_escape_are_refused(tmp_path):
     before = sorted(p for p in tmp_path.rglob("*") if p.is_file())
     assert cli(["ingest", "agibot", str(packed), "--workspace", str(ws.root), "--workers", "1", "--no-progress"]) == 1
     assert set(rows(ws)) == {"agibot/327-648660"}
-    failures = {f["episode_id"]: f for f in ws.failures().to_pylist()}
+    failures = failed(ws)
     assert failures["agibot/327-648661"]["error"] == "TarMemberError"
     assert "../648661/videos/hand_left_color.mp4" in failures["agibot/327-648661"]["reason"]
     unplaced = [f for eid, f in failures.items() if eid.startswith("agibot/unsafe-")]

@@ -23,6 +23,7 @@ from activescale.cli import main as cli
 from core.workspace import Workspace
 from ingest.egolive.settings import load_layout
 from samples import egolive as S
+from tests.helpers import failed, ingest, quat_matrix, rows
 
 SIZE = 64
 STEP = 2  # 60 → 30 fps
@@ -50,10 +51,6 @@ MAX_GAP_NS = round(load_layout().max_gap_source_frames * 1e9 / S.SOURCE_FPS)
 # -- helpers ---------------------------------------------------------------------------------------
 
 
-def rows(ws: Workspace) -> dict[str, dict]:
-    return {e["episode_id"]: e for e in ws.episodes().to_pylist()}
-
-
 def frame_table(ws: Workspace, eid: str) -> dict[str, np.ndarray]:
     table = pq.read_table(ws.path(rows(ws)[eid]["frames_path"]))
     return {
@@ -61,19 +58,6 @@ def frame_table(ws: Workspace, eid: str) -> dict[str, np.ndarray]:
         for name in table.column_names
         if name != "episode_id"
     }
-
-
-def quat_matrix(q: np.ndarray) -> np.ndarray:
-    """xyzw quaternion → rotation matrix, the textbook formula (independent of scipy)."""
-    x, y, z, w = np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
 
 
 def bracket_valid(stamps: np.ndarray, valid: np.ndarray, query: np.ndarray) -> np.ndarray:
@@ -115,8 +99,7 @@ def release(tmp_path_factory):
     specs = GOOD + [S.EpisodeSpec(name, 60, faults=(fault,)) for name, (fault, _, _) in BAD.items()]
     rel = S.write_sample_release(root / "release", specs, size=SIZE)
     ws = Workspace(root / "ws")
-    rc = cli(["ingest", "egolive", str(rel), "--workspace", str(ws.root), "--workers", "2", "--no-progress"])
-    return rel, ws, rc
+    return rel, ws, ingest("egolive", rel, ws.root, workers=2)
 
 
 # -- tests -----------------------------------------------------------------------------------------
@@ -126,7 +109,7 @@ def test_bad_inputs_fail_with_their_named_error_and_the_rest_is_ingested(release
     _, ws, rc = release
     assert rc == 1
     assert set(rows(ws)) == {f"egolive/{s.name}" for s in GOOD}
-    failures = {f["episode_id"]: f for f in ws.failures().to_pylist()}
+    failures = failed(ws)
     assert set(failures) == {f"egolive/{name}" for name in BAD}
     for name, (fault, error, file) in BAD.items():
         f = failures[f"egolive/{name}"]

@@ -19,6 +19,7 @@ from core.workspace import Workspace
 from ingest.egoverse.convert import embodiment_arms
 from ingest.egoverse.errors import EmbodimentError
 from samples import egoverse as S
+from tests.helpers import failed, ingest, quat_matrix, rows
 
 W, H = 96, 72
 GOOD = [
@@ -46,15 +47,7 @@ BAD = {
 
 def quat_matrix_wxyz(q: np.ndarray) -> np.ndarray:
     """Rotation matrix of a wxyz quaternion (textbook formula, no scipy)."""
-    w, x, y, z = np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
+    return quat_matrix(q, "wxyz")
 
 
 def quat_matrix_xyzw(q: np.ndarray) -> np.ndarray:
@@ -99,14 +92,7 @@ def ingested(tmp_path_factory):
         S.write_sample_episode(root / "release", S.EpisodeSpec(ep_hash, frames=70, width=W, height=H, annotations=()))
         damage(root / "release" / f"{ep_hash}.zarr")
     ws = Workspace(root / "ws")
-    rc = cli(
-        ["ingest", "egoverse", str(root / "release"), "--workspace", str(ws.root), "--workers", "2", "--no-progress"]
-    )
-    return root / "release", ws, rc
-
-
-def rows(ws):
-    return {e["episode_id"]: e for e in ws.episodes().to_pylist()}
+    return root / "release", ws, ingest("egoverse", root / "release", ws.root, workers=2)
 
 
 def frames(ws, eid):
@@ -118,7 +104,7 @@ def test_bad_episodes_fail_alone_with_their_error(ingested):
     _, ws, rc = ingested
     assert rc == 1
     assert set(rows(ws)) == {f"egoverse/{s.episode_hash}" for s in GOOD}
-    failures = {f["episode_id"]: f for f in ws.failures().to_pylist()}
+    failures = failed(ws)
     for ep_hash, (faults, error) in BAD.items():
         f = failures[f"egoverse/{ep_hash}"]
         assert f["error"] == error, (faults, f["reason"])
@@ -130,7 +116,7 @@ def test_bad_episodes_fail_alone_with_their_error(ingested):
 
 def test_damaged_zarr_files_fail_alone_naming_the_array_and_file(ingested):
     release, ws, _ = ingested
-    failures = {f["episode_id"]: f for f in ws.failures().to_pylist()}
+    failures = failed(ws)
     for ep_hash, (_, error, text) in DAMAGED.items():
         f = failures[f"egoverse/{ep_hash}"]
         assert (f["error"], f["input_path"]) == (error, str(release / f"{ep_hash}.zarr")), f["reason"]
@@ -235,21 +221,7 @@ def test_annotation_spans_exclusive_and_a_bad_span_is_dropped_with_a_warning(ing
     spec = GOOD[1]
     S.write_sample_episode(tmp_path / "one", spec)
     with caplog.at_level(logging.WARNING):
-        assert (
-            cli(
-                [
-                    "ingest",
-                    "egoverse",
-                    str(tmp_path / "one"),
-                    "--workspace",
-                    str(tmp_path / "ws"),
-                    "--workers",
-                    "1",
-                    "--no-progress",
-                ]
-            )
-            == 0
-        )
+        assert ingest("egoverse", tmp_path / "one", tmp_path / "ws", workers=1) == 0
     assert any("walk away" in r.getMessage() and "dropped" in r.getMessage() for r in caplog.records)
 
 

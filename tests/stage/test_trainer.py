@@ -12,13 +12,7 @@ import pytest
 import torch
 
 from activescale.cli import main as cli
-from samples.agibot import EpisodeSpec, write_sample_release
-from samples.amp import SampleSpec, bag_path_for, write_sample_bag
-from samples.egolive import EpisodeSpec as EgoliveSpec
-from samples.egolive import write_sample_release as write_egolive
-from samples.egoverse import EpisodeSpec as EgoverseSpec
-from samples.egoverse import write_sample_episode as write_egoverse
-from samples.robocoin import write_sample_dataset
+from tests.helpers import export_lerobot, ingest_five_sources
 from trainer.data import (
     BalancedBatches,
     Mixture,
@@ -47,32 +41,9 @@ def one_thread():
 @pytest.fixture(scope="module")
 def mixture(tmp_path_factory):
     root = tmp_path_factory.mktemp("trainer")
-    ws = root / "ws"
-    bag = write_sample_bag(
-        bag_path_for(root / "bags", "m0", "ros1"), "ros1", SampleSpec(duration_s=1.6, width=64, height=48, seed=3)
-    )
-    agibot = write_sample_release(
-        root / "agibot", [EpisodeSpec(390, 1, 40), EpisodeSpec(390, 2, 35)], width=64, height=48, packed=True
-    )
-    robocoin = write_sample_dataset(
-        root / "robocoin" / "alpha_bot_2_press", robot_type="alpha_bot_2", episodes=2, frames=30
-    )
-    egoverse = write_egoverse(
-        root / "egoverse", EgoverseSpec("2026-03-15-14-22-10-000000", frames=80, width=64, height=48)
-    )
-    egolive = write_egolive(root / "egolive", [EgoliveSpec("episode_0001", frames=120)], size=64)
-    sources = (
-        ["amp", str(bag.parent), "--codec", "h264"],
-        ["agibot", str(agibot)],
-        ["robocoin", str(robocoin)],
-        ["egoverse", str(egoverse.parent)],
-        ["egolive", str(egolive)],
-    )
-    for args in sources:
-        assert cli(["ingest", *args, "--workspace", str(ws), "--workers", "1", "--no-progress"]) == 0
-    out = root / "export"
-    assert cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--name", "mix", "--no-progress"]) == 0
-    return Mixture.load(out / "mix")
+    ingest_five_sources(root, root / "ws", amp={"codec": "h264"})
+    assert export_lerobot(root / "ws", root / "export", name="mix") == 0
+    return Mixture.load(root / "export" / "mix")
 
 
 def train_args(mixture, out, preset, steps, *extra, workers=0):

@@ -21,6 +21,7 @@ from core.workspace import Workspace
 from samples.amp import SampleSpec, bag_path_for, write_sample_bag
 from samples.egoverse import EpisodeSpec as EgoverseSpec
 from samples.egoverse import write_sample_episode as write_egoverse
+from tests.helpers import export_lerobot
 from transforms.window import WindowSpec, gather_windows, window_index
 from viewer import serve_command
 from viewer.recording import GRIPPER_WIDTH, series_path
@@ -50,26 +51,8 @@ def data(tmp_path_factory):
     assert cli(["ingest", "amp", str(root / "bags"), "--codec", "h264", "--task", "open the drawer", *common]) == 0
     assert cli(["ingest", "egoverse", str(root / "egoverse"), *common]) == 0
     export = root / "export"
-    assert (
-        cli(["export", "lerobot", "--workspace", str(ws), "--out", str(export), "--name", "mix", "--no-progress"]) == 0
-    )
-    assert (
-        cli(
-            [
-                "export",
-                "lerobot",
-                "--workspace",
-                str(ws),
-                "--out",
-                str(export),
-                "--name",
-                "shared",
-                "--concat-videos",
-                "--no-progress",
-            ]
-        )
-        == 0
-    )
+    assert export_lerobot(ws, export, name="mix") == 0
+    assert export_lerobot(ws, export, name="shared", concat_videos=True) == 0
     return Workspace(ws), export
 
 
