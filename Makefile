@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON_312) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev,ray,lerobot-train]'
+	$(PY) -m pip install --quiet --no-deps 'projectaria-tools>=2.3,<3'  # ingest aria; see pyproject.toml
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -63,7 +63,11 @@ TRAIN = ["--preset", "mid", "--steps", "20", "--batch-size", "8", "--device", "c
 
 def _ingest_every_source(out: Path, workspace: Path) -> int:
     for source in SOURCES:  # every registered source, from its sample writer (samples/<source>.py)
-        folder, options, written = importlib.import_module(f"samples.{source}").write_demo(out)
+        samples = importlib.import_module(f"samples.{source}")
+        if not getattr(samples, "HAS_DEMO", True):  # a source no sample can be written for (aria: no VRS writer)
+            print(f"no demo data for {source}: skipped")
+            continue
+        folder, options, written = samples.write_demo(out)
         print(f"wrote {written}")
         rc = cli(["ingest", source, str(folder), "--workspace", str(workspace), *options])
         if rc:

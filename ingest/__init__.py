@@ -3,4 +3,4 @@
 line, the demo and `activescale settings` loop over this list.
 """
 
-SOURCES = ("amp", "agibot", "robocoin", "egoverse", "egolive", "lerobot")
+SOURCES = ("amp", "agibot", "robocoin", "egoverse", "egolive", "lerobot", "aria")
