@@ -38,8 +38,20 @@ def _poses(matrices: list[np.ndarray], what: str) -> np.ndarray:
     stacked = np.asarray(matrices, dtype=np.float64).reshape(-1, 4, 4)
     bad = ~np.isfinite(stacked).all(axis=(1, 2))
     if bad.any():
-        raise MpsFileError(f"{what}: row {int(np.argmax(bad))} holds a NaN or infinite pose")
+        raise MpsFileError(f"{what}: row {int(np.argmax(bad))} holds a NaN or infinite pose (or a zero quaternion)")
     return se3.matrix_to_pose(stacked) if len(stacked) else np.zeros((0, 7))
+
+
+def _check_complete(path: Path, read: int, header: int = 1) -> None:
+    """projectaria_tools' CSV/JSONL readers stop at the first value they cannot parse and return the rows
+    before it, with only a log line: a file with more data lines than rows read is refused."""
+    with open(path, "rb") as f:
+        lines = sum(1 for line in f if line.strip())
+    if read < lines - header:
+        raise MpsFileError(
+            f"{path}: projectaria_tools read {read} of its {lines - header} rows: row {read + 1} holds a value it "
+            "cannot parse (NaN, text, a missing column); see its log line above"
+        )
 
 
 @dataclass(frozen=True)
@@ -148,6 +160,7 @@ def read_trajectory(path: Path) -> Trajectory:
     rows = mps.read_closed_loop_trajectory(str(path))
     if not rows:
         raise MpsFileError(f"{path}: projectaria_tools reads no trajectory poses from it (wrong columns, or empty)")
+    _check_complete(path, len(rows))
     graphs = [r.graph_uid for r in rows]
     graph = max(set(graphs), key=graphs.count)
     kept = [r for r in rows if r.graph_uid == graph]
@@ -167,6 +180,7 @@ def read_online_extrinsics(path: Path, label: str) -> tuple[np.ndarray, np.ndarr
     """online_calibration.jsonl through `mps.read_online_calibration`: the device time of each record
     and its T_device_camera of `label` ([K], [K, 7]); records without that camera are left out."""
     records = mps.read_online_calibration(str(path))
+    _check_complete(path, len(records), header=0)
     stamps, matrices = [], []
     for record in records:
         camera = next((c for c in record.camera_calibs if c.get_label() == label), None)
@@ -199,6 +213,7 @@ def read_hands(path: Path) -> HandTrack:
         rows = reader(str(path))
     if not rows:
         raise MpsFileError(f"{path}: projectaria_tools reads no hand-tracking rows from it (wrong columns, or empty)")
+    _check_complete(path, len(rows))
     stamps = np.array([_ns(r.tracking_timestamp) for r in rows], dtype=np.int64)
     poses, confidence = {}, {}
     for side in HANDS:

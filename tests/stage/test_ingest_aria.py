@@ -234,3 +234,38 @@ def test_bad_settings_exit_2_before_any_recording(tmp_path, text, capsys):
     (tmp_path / "s.toml").write_text(text + "\n")
     assert ingest("aria", tmp_path, tmp_path / "ws", settings=tmp_path / "s.toml") == 2
     assert "activescale: error:" in capsys.readouterr().err
+
+
+def test_online_calibration_of_another_recording_fails_on_time_ranges(tmp_path):
+    rec = recording(tmp_path / "root" / "rec", hands=None)
+    shutil.copyfile(
+        REAL / "aria/gen1/mps_sample/trajectory/online_calibration.jsonl", rec / "mps/slam/online_calibration.jsonl"
+    )
+    (tmp_path / "online.toml").write_text('camera_calibration = "online"\n')
+    assert ingest("aria", tmp_path / "root", tmp_path / "ws", settings=tmp_path / "online.toml") == 1
+    bad = failed(Workspace(tmp_path / "ws"))["aria/rec"]
+    assert bad["error"] == "AriaTimeRangeError" and "online calibration" in bad["reason"]
+
+
+def test_ray_executor_gives_the_local_frames(ray_session, tmp_path):
+    recording(tmp_path / "root" / "rec")
+    for executor, workers in (("local", 1), ("ray", 2)):
+        assert ingest("aria", tmp_path / "root", tmp_path / executor, executor=executor, workers=workers) == 0
+    local, on_ray = (Workspace(tmp_path / e) for e in ("local", "ray"))
+    a = pq.read_table(local.path(rows(local)["aria/rec"]["frames_path"]))
+    b = pq.read_table(on_ray.path(rows(on_ray)["aria/rec"]["frames_path"]))
+    assert a.equals(b)
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "oops"])
+def test_a_trajectory_value_the_reader_cannot_parse_fails_instead_of_cutting_the_file(tmp_path, value):
+    rec = recording(tmp_path / "root" / "rec", hands=None)
+    path = rec / "mps/slam/closed_loop_trajectory.csv"
+    lines = path.read_text().splitlines()
+    cells = lines[200].split(",")
+    cells[3] = value  # tx_world_device of one pose
+    lines[200] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+    assert ingest("aria", tmp_path / "root", tmp_path / "ws") == 1
+    bad = failed(Workspace(tmp_path / "ws"))["aria/rec"]
+    assert bad["error"] == "MpsFileError" and "closed_loop_trajectory.csv" in bad["reason"]
