@@ -11,12 +11,14 @@ from core.settings import Range, check_ranges
 from ingest import SOURCES
 from ingest.agibot.settings import RANGES as AGIBOT
 from ingest.amp.settings import RANGES as AMP
+from ingest.aria.settings import RANGES as ARIA
 from ingest.converter import converter
 from ingest.egolive.settings import RANGES as EGOLIVE
 from ingest.egoverse.settings import RANGES as EGOVERSE
 from ingest.robocoin.settings import RANGES as ROBOCOIN
 
 RANGES = {"amp": AMP, "agibot": AGIBOT, "egoverse": EGOVERSE, "robocoin": ROBOCOIN, "egolive": EGOLIVE}
+RANGES["aria"] = ARIA
 
 
 def run_with_settings(tmp_path, source: str, text: str, capsys) -> tuple[int, str]:
