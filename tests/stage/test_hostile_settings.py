@@ -15,10 +15,11 @@ from ingest.aria.settings import RANGES as ARIA
 from ingest.converter import converter
 from ingest.egolive.settings import RANGES as EGOLIVE
 from ingest.egoverse.settings import RANGES as EGOVERSE
+from ingest.lerobot.settings import RANGES as LEROBOT
 from ingest.robocoin.settings import RANGES as ROBOCOIN
 
 RANGES = {"amp": AMP, "agibot": AGIBOT, "egoverse": EGOVERSE, "robocoin": ROBOCOIN, "egolive": EGOLIVE}
-RANGES["aria"] = ARIA
+RANGES |= {"aria": ARIA, "lerobot": LEROBOT}
 
 
 def run_with_settings(tmp_path, source: str, text: str, capsys) -> tuple[int, str]:
