@@ -5,7 +5,9 @@ Layout (robot_formats.md §1.2): `task_info/task_<id>.json`, `observations/<t>/<
 `parameters/<t>/<e>/parameters/camera/` nesting), optionally packed into `.tar` shards as on the Hub.
 Poses and grippers follow known functions of the frame index (`flange_pose`, `gripper_mm`,
 `head_camera_pose`) so tests can check the converter against an independent computation. `faults`
-injects the bad inputs the converter must reject.
+injects the bad inputs the converter must reject. `EpisodeSpec(layout="a2d")` writes AgiBot A2D's
+proprio layout instead (per-gripper `<side>_effector` keys, empty `(0,)` datasets); `write_release_around`
+puts a release (task JSON, videos) around a given proprio_stats.h5, such as a real A2D one.
 """
 
 import io
@@ -34,6 +36,13 @@ FAULTS = (
     "simulated",  # DigitalWorld-style: 34 joints, wxyz, float seconds
     "no_extrinsics",  # no aligned head extrinsics: camera pose masked
     "dexhand",  # effector position is 12 hand joints: grippers masked
+)
+# Bad inputs of the A2D layout (EpisodeSpec(layout="a2d")): each fails alone (H5LayoutError, EpisodeDataError)
+A2D_FAULTS = (
+    "a2d_missing_right",  # state/right_effector/position is an empty (0,) dataset: one gripper missing
+    "a2d_wide_effector",  # state/left_effector/position is [N, 2]
+    "a2d_nan_effector",  # NaN in state/right_effector/position
+    "a2d_nan_command",  # NaN in action/left_effector/position on a commanded frame
 )
 HEAD_INTRINSICS = {
     "fx": 606.5,
@@ -101,6 +110,9 @@ class EpisodeSpec:
     faults: tuple[str, ...] = ()
     # frames on which each control source was sending (None = every frame); the rest is not commanded
     commanded: tuple[int, int] | None = None
+    # "beta": Alpha/Beta's state|action/effector/position [N, 2]; "a2d": AgiBot A2D's per-gripper
+    # state|action/<side>_effector/position [N, 1] (state 0 mm = open), with empty (0,) float32 datasets
+    layout: str = "beta"
 
 
 @dataclass
@@ -147,7 +159,9 @@ def _write_proprio(path: Path, spec: EpisodeSpec) -> None:
         f["state/end/position"] = pos[:, :, :] if "shape_mismatch" not in faults else pos[:, 0, :]
         if "missing_key" not in faults:
             f["state/end/orientation"] = quat
-        if "dexhand" in faults:
+        if spec.layout == "a2d":
+            _write_a2d_state(f, spec)
+        elif "dexhand" in faults:
             f["state/effector/position"] = np.sin(k[:, None] / 30 + np.arange(12))
         else:
             f["state/effector/position"] = np.stack([gripper_mm(a, k) for a in (0, 1)], axis=1)
@@ -168,8 +182,7 @@ def _write_proprio(path: Path, spec: EpisodeSpec) -> None:
         f["action/end/position"] = cpos
         f["action/end/orientation"] = cquat
         f["action/end/index"] = idx_long
-        f["action/effector/position"] = np.stack([gripper_command(a, idx) for a in (0, 1)], axis=1)
-        f["action/effector/index"] = idx
+        _write_gripper_commands(f, spec, idx)
         f["action/joint/position"] = np.sin(idx[:, None] / 50 + np.arange(14)) * 0.5
         f["action/joint/index"] = idx
         velocity = base_velocity(idx)
@@ -179,6 +192,52 @@ def _write_proprio(path: Path, spec: EpisodeSpec) -> None:
         f["action/robot/index"] = idx
         f["action/head/position"] = np.zeros((len(idx), 2))
         f["action/head/index"] = idx
+
+
+def a2d_reading_mm(arm: int, k: np.ndarray) -> np.ndarray:
+    """What an A2D file stores for gripper `arm` at frames k: 0 mm when open, the full stroke when closed
+    (the real A2D file reads so); the opening is `gripper_mm`, as for Alpha/Beta."""
+    return GRIPPER_FULL_MM - gripper_mm(arm, k)
+
+
+def _write_a2d_state(f: h5py.File, spec: EpisodeSpec) -> None:
+    """The A2D state's grippers, [N, 1] each, and the empty (0,) float32 datasets A2D files hold."""
+    n, faults = spec.frames, set(spec.faults)
+    k = np.arange(n)
+    for arm, side in enumerate(("left", "right")):
+        reading = a2d_reading_mm(arm, k)[:, None]
+        if "a2d_wide_effector" in faults and side == "left":
+            reading = np.concatenate([reading, reading], axis=1)
+        if "a2d_nan_effector" in faults and side == "right":
+            reading[n // 3, 0] = np.nan
+        if "a2d_missing_right" in faults and side == "right":
+            reading = np.zeros((0,), dtype=np.float32)
+        f[f"state/{side}_effector/position"] = reading
+        f.create_dataset(f"state/{side}_effector/force", shape=(0,), dtype=np.float32)
+    f["state/end/wrench"] = np.sin(k[:, None] / 20 + np.arange(12))
+    for empty in (
+        "state/end/angular",
+        "state/robot/orientation_drift",
+        "action/joint/effort",
+        "action/robot/orientation",
+    ):
+        f.create_dataset(empty, shape=(0,), dtype=np.float32)
+
+
+def _write_gripper_commands(f: h5py.File, spec: EpisodeSpec, idx: np.ndarray) -> None:
+    """Gripper commands on frames `idx` (0 = open, 1 = closed): [M, 2] for Alpha/Beta, [M, 1] per
+    gripper for A2D, each with its index."""
+    if spec.layout != "a2d":
+        f["action/effector/position"] = np.stack([gripper_command(a, idx) for a in (0, 1)], axis=1)
+        f["action/effector/index"] = idx
+        return
+    for arm, side in enumerate(("left", "right")):
+        command = gripper_command(arm, idx)[:, None]
+        if "a2d_nan_command" in spec.faults and side == "left":
+            command[len(idx) // 2, 0] = np.nan
+        f[f"action/{side}_effector/position"] = command
+        f[f"action/{side}_effector/index"] = idx
+        f.create_dataset(f"action/{side}_effector/force", shape=(0,), dtype=np.float32)
 
 
 def _write_params(folder: Path, spec: EpisodeSpec, width: int, height: int) -> None:
@@ -271,6 +330,37 @@ def write_sample_release(
                 root / kind,
                 root / kind / f"{min(s.episode_id for s in episodes)}-{max(s.episode_id for s in episodes)}.tar",
             )
+    return root
+
+
+def write_release_around(
+    root: str | Path,
+    proprio: str | Path,
+    *,
+    task_id: int,
+    episode_id: int,
+    width: int = 64,
+    height: int = 48,
+    videos: tuple[str, ...] = VIDEOS[:3],
+) -> Path:
+    """A release under `root` around a given proprio_stats.h5 (a real one, copied in): the task JSON
+    and one video per stream in `videos`, as many frames as the h5's /timestamp, written here. No
+    camera parameters: the head camera's pose is masked."""
+    import shutil
+
+    root = Path(root)
+    with h5py.File(proprio, "r") as f:
+        frames = len(f["timestamp"])
+    spec = EpisodeSpec(task_id, episode_id, frames)
+    (root / "task_info").mkdir(parents=True, exist_ok=True)
+    (root / "task_info" / f"task_{task_id}.json").write_text(json.dumps(task_info(task_id, [spec]), indent=1))
+    folder = root / "observations" / str(task_id) / str(episode_id) / "videos"
+    folder.mkdir(parents=True, exist_ok=True)
+    for i, name in enumerate(videos):
+        _write_video(folder / f"{name}.mp4", frames, width, height, seed=episode_id * 10 + i)
+    target = root / "proprio_stats" / str(task_id) / str(episode_id) / "proprio_stats.h5"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(proprio, target)
     return root
 
 

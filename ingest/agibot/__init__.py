@@ -1,4 +1,5 @@
-"""AgiBot World (Alpha / Beta) releases → workspace episodes, videos copied, never re-encoded.
+"""AgiBot World (Alpha / Beta, and the A2D proprio layout) releases → workspace episodes, videos copied,
+never re-encoded.
 
 `plan_jobs` indexes a release (extracted folders and/or the Hub's `.tar` shards) and names its episodes
 `agibot/<task>-<episode>`; `convert.convert` turns one into an episode.

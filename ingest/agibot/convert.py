@@ -12,6 +12,10 @@ poses and the head-camera extrinsics:
   each placed on its frames by `action/<part>/index`; frames never commanded are masked, not filled.
   Action 14–20 is the realized head-camera pose at t+1 (the camera is commanded in head joint space).
 - base (v, ω): `action/robot/velocity` on its `action/robot/index` frames.
+- A2D layout (chosen where the file has `state/left_effector/position` / `state/right_effector/position`,
+  [N, 1] each, and no `state/effector/position`): the same mapping with one key per gripper; its state
+  reading is 0 mm open (`gripper.a2d_state_open_at`), so state 21/22 = 1 − mm / full opening. Empty `(0,)`
+  datasets, which A2D files hold for every sensor the robot lacks, are absent.
 Frames are the source's own 30 Hz frames: camera frame k is row k, and each mp4 must hold exactly N frames.
 """
 
@@ -334,9 +338,76 @@ def _timestamps(h5, label: str) -> np.ndarray:
     return ts
 
 
-def _state(h5, label: str, n: int, cfg: AgibotConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+A2D_SIDES = ("left", "right")
+
+
+def _nonempty(h5: h5py.File, key: str) -> bool:
+    """A dataset at `key` holding something: A2D files keep an empty `(0,)` one for every absent sensor."""
+    node = h5.get(key)
+    return isinstance(node, h5py.Dataset) and node.size > 0
+
+
+def _is_a2d(h5: h5py.File, label: str) -> bool:
+    """The A2D layout: per-gripper `state/<side>_effector/position` and no `state/effector/position`."""
+    if _nonempty(h5, "state/effector/position"):
+        return False
+    if any(_nonempty(h5, f"state/{side}_effector/position") for side in A2D_SIDES):
+        return True
+    raise H5LayoutError(
+        f"{label}: missing key /state/effector/position (Alpha/Beta layout), nor /state/left_effector/position "
+        "and /state/right_effector/position (A2D layout): no gripper or hand state"
+    )
+
+
+def _beta_effector(h5: h5py.File, label: str) -> np.ndarray:
+    return np.asarray(_dataset(h5, "state/effector/position", label), np.float64)
+
+
+def _a2d_gripper(values: np.ndarray, key: str, label: str, n: int) -> np.ndarray:
+    """One A2D gripper's [N, 1] (or [N]) values as [N, 1]; any other shape is an H5LayoutError."""
+    values = np.asarray(values, np.float64)
+    if values.shape not in ((n,), (n, 1)):
+        raise H5LayoutError(
+            f"{label}: /{key} has shape {list(values.shape)}, expected [{n}, 1] (one gripper reading per frame)"
+        )
+    return values.reshape(n, 1)
+
+
+def _a2d_state_grippers(h5: h5py.File, label: str, n: int) -> np.ndarray:
+    """[N, 2] readings (mm) of `state/left_effector/position` and `state/right_effector/position`; both
+    must be there (a missing or empty one is an H5LayoutError) and finite."""
+    columns = []
+    for side, other in zip(A2D_SIDES, reversed(A2D_SIDES)):
+        key = f"state/{side}_effector/position"
+        if not _nonempty(h5, key):
+            raise H5LayoutError(
+                f"{label}: /{key} is missing or empty, but /state/{other}_effector/position is there "
+                "(an A2D file needs both grippers' readings)"
+            )
+        column = _a2d_gripper(h5[key][()], key, label, n)
+        _finite(column, np.ones(n, dtype=bool), key, label)
+        columns.append(column)
+    return np.concatenate(columns, axis=1)
+
+
+def _a2d_action_grippers(h5: h5py.File, label: str, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """[N, 2] commands (0 = open, 1 = closed) and [N, 2] validity from `action/<side>_effector/position`,
+    each placed by its `index`; a gripper whose command is absent (or empty) is masked."""
+    grip, valid = np.zeros((n, 2)), np.zeros((n, 2), dtype=bool)
+    for i, side in enumerate(A2D_SIDES):
+        key = f"action/{side}_effector/position"
+        values, placed = _placed(h5, key, [f"action/{side}_effector/index"], n, label)
+        if values is None:
+            continue
+        column = _a2d_gripper(values, key, label, n)
+        _finite(column, placed, key, label)
+        grip[:, i], valid[:, i] = np.where(placed, column[:, 0], 0.0), placed
+    return grip, valid
+
+
+def _state(h5, label: str, n: int, cfg: AgibotConfig, a2d: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """State, its mask (arm poses and grippers; the head camera is filled in by the caller) and the
-    raw effector positions."""
+    raw effector positions (for A2D files, the two grippers' readings side by side)."""
     pos = _shaped(
         np.asarray(_dataset(h5, "state/end/position", label), np.float64), (n, 2, 3), "state/end/position", label
     )
@@ -345,7 +416,7 @@ def _state(h5, label: str, n: int, cfg: AgibotConfig) -> tuple[np.ndarray, np.nd
     )
     _finite(pos, np.ones(n, dtype=bool), "state/end/position", label)
     _unit_quaternions(quat, np.ones(n, dtype=bool), "state/end/orientation", label)
-    effector = np.asarray(_dataset(h5, "state/effector/position", label), np.float64)
+    effector = _a2d_state_grippers(h5, label, n) if a2d else _beta_effector(h5, label)
     if effector.ndim != 2 or len(effector) != n or effector.shape[1] not in (2, 12):
         raise H5LayoutError(
             f"{label}: /state/effector/position has shape {list(effector.shape)}, "
@@ -360,13 +431,23 @@ def _state(h5, label: str, n: int, cfg: AgibotConfig) -> tuple[np.ndarray, np.nd
     state[:, schemas.LEFT_EE_SLICE], state[:, schemas.RIGHT_EE_SLICE] = left, right
     state_mask[:, :14] = True
     if has_gripper:
-        state[:, [schemas.LEFT_GRIPPER, schemas.RIGHT_GRIPPER]] = np.clip(effector / cfg.gripper_full_opening_mm, 0, 1)
+        opening = np.clip(effector / cfg.gripper_full_opening_mm, 0, 1)
+        if a2d and cfg.a2d_state_open_at == "zero":
+            opening = 1.0 - opening
+        state[:, [schemas.LEFT_GRIPPER, schemas.RIGHT_GRIPPER]] = opening
         state_mask[:, [schemas.LEFT_GRIPPER, schemas.RIGHT_GRIPPER]] = True
     return state, state_mask, effector
 
 
 def _action(
-    h5, label: str, n: int, cfg: AgibotConfig, has_gripper: bool, head: np.ndarray, head_valid: np.ndarray
+    h5,
+    label: str,
+    n: int,
+    cfg: AgibotConfig,
+    has_gripper: bool,
+    head: np.ndarray,
+    head_valid: np.ndarray,
+    a2d: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Action and its mask: the commands on the frames their index names (grippers only where the
     episode has grippers, not hands), the head camera's realized pose at t+1."""
@@ -385,7 +466,13 @@ def _action(
         aleft, aright = _arm_poses(apos, np.where(valid[:, None, None], aquat, 0.0), tools)
         action[:, schemas.LEFT_EE_SLICE], action[:, schemas.RIGHT_EE_SLICE] = aleft, aright
         action_mask[:, :14] = valid[:, None]
-    grip, grip_valid = _placed(h5, "action/effector/position", ["action/effector/index"], n, label)
+    if a2d:
+        grip, grip_valid = _a2d_action_grippers(h5, label, n)
+        action[:, [schemas.LEFT_GRIPPER, schemas.RIGHT_GRIPPER]] = np.clip(1.0 - grip, 0, 1)  # 0=open → 1=open
+        action_mask[:, [schemas.LEFT_GRIPPER, schemas.RIGHT_GRIPPER]] = grip_valid
+        grip = None
+    else:
+        grip, grip_valid = _placed(h5, "action/effector/position", ["action/effector/index"], n, label)
     if grip is not None and has_gripper:
         _shaped(grip, (n, 2), "action/effector/position", label)
         action[:, [schemas.LEFT_GRIPPER, schemas.RIGHT_GRIPPER]] = np.clip(1.0 - grip, 0, 1)  # 0=open → 1=open
@@ -402,12 +489,13 @@ def _episode_arrays(h5, files: EpisodeFiles, cfg: AgibotConfig, front: CameraFil
     _reject_simulated(h5, files.proprio)
     ts = _timestamps(h5, label)
     n = len(ts)
-    state, state_mask, effector = _state(h5, label, n, cfg)
+    a2d = _is_a2d(h5, label)
+    state, state_mask, effector = _state(h5, label, n, cfg, a2d)
     head, head_valid = _head_camera(files, cfg, n)
     state[:, schemas.CAMERA_SLICE] = head
     state_mask[:, schemas.CAMERA_SLICE] = head_valid[:, None]
 
-    action, action_mask = _action(h5, label, n, cfg, effector.shape[1] == 2, head, head_valid)
+    action, action_mask = _action(h5, label, n, cfg, effector.shape[1] == 2, head, head_valid, a2d)
     velocity, velocity_valid = _placed(h5, "action/robot/velocity", ["action/robot/index"], n, label)
     if velocity is not None:
         _shaped(velocity, (n, 2), "action/robot/velocity", label)

@@ -22,9 +22,12 @@ class AgibotConfig:
     right_tool_pose: tuple[float, ...]
     head_camera_pose: tuple[float, ...]
     source_file: str
+    a2d_state_open_at: str = "zero"  # A2D layout: which end of state/<side>_effector/position is open
 
 
 SHIPPED_CONFIG = Path(__file__).with_name("settings.toml")
+# gripper.a2d_state_open_at: "zero" = a reading of 0 mm is open, full_opening_mm closed; "full" = the reverse
+A2D_OPEN_AT = ("zero", "full")
 # The range of every numeric key (`core.settings.check_ranges`); settings.toml states the same.
 RANGES = {
     "fps": Range(1, 1000, "Hz"),
@@ -53,6 +56,11 @@ def load_config(path: str | Path | None = None) -> AgibotConfig:
                 f"{source}: [cameras] needs 'front' and only roles {schemas.CAMERA_ROLES}, got {sorted(cameras)}"
             )
         full = float(data["gripper"]["full_opening_mm"])
+        open_at = data["gripper"]["a2d_state_open_at"]
+        if open_at not in A2D_OPEN_AT:
+            raise AgibotConfigError(
+                f"{source}: gripper.a2d_state_open_at must be one of {A2D_OPEN_AT}, got {open_at!r}"
+            )
         return AgibotConfig(
             robot_type=str(data["robot_type"]),
             fps=int(data["fps"]),
@@ -65,6 +73,7 @@ def load_config(path: str | Path | None = None) -> AgibotConfig:
             right_tool_pose=_pose(data["tool"]["right_pose"], f"{source}: tool.right_pose"),
             head_camera_pose=_pose(data["head_camera"]["camera_pose"], f"{source}: head_camera.camera_pose"),
             source_file=source,
+            a2d_state_open_at=open_at,
         )
     except KeyError as exc:
         raise AgibotConfigError(f"config {source}: missing key {exc}") from exc
