@@ -145,3 +145,52 @@ def write_demo(out: Path) -> tuple[Path, list[str], str]:
     """The demo's LeRobot v3.0 SO-101 dataset under `out/lerobot`, written by LeRobot itself."""
     root = write_v30(out / "lerobot" / "so101_pick_cube", episodes=2, frames=60)
     return root, [], f"a LeRobot v3.0 SO-101 dataset written by LeRobot's own writer in {root}"
+
+
+EE_ROBOT_TYPE = "ee_arm_sim"
+EE_CAMERA = "observation.images.wrist"
+
+
+def ee_pose(episode: int, frames: int) -> np.ndarray:
+    """[frames + 1, 8]: one arm's tool pose xyz (m) + unit quaternion xyzw, then the gripper opening
+    (0 = closed, 1 = open, overshooting to -0.05..1.05 as a replay can)."""
+    t = np.arange(frames + 1) / 30.0
+    xyz = np.column_stack([0.3 + 0.05 * np.sin(t + episode), 0.1 * np.cos(0.7 * t), 0.2 + 0.03 * np.sin(2 * t)])
+    axis = np.column_stack([np.sin(0.5 * t), np.cos(0.5 * t), np.full_like(t, 0.5)])
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    angle = 0.8 * np.sin(0.9 * t + episode)
+    quat = np.column_stack([axis * np.sin(angle / 2)[:, None], np.cos(angle / 2)])
+    gripper = 0.5 + 0.55 * np.sin(12.0 * t + episode)
+    return np.column_stack([xyz, quat, gripper]).astype(np.float32)
+
+
+def write_v30_ee(root: Path, episodes: int = 2, frames: int = 20, fps: int = 30, bad_quaternion: int = -1) -> Path:
+    """A v3.0 end-effector dataset by LeRobot's own writer: `observation.ee_pose` / `action.ee_pose`
+    [7] (xyz + xyzw) and `observation.gripper` / `action.gripper` [1] (`ee_pose`'s columns; the action
+    one frame ahead), joint columns, one wrist camera. Episode `bad_quaternion` has a quaternion of
+    norm 2 at frame 3."""
+    from lerobot.datasets import LeRobotDataset
+
+    pose = {"dtype": "float32", "shape": (7,), "names": ["x", "y", "z", "qx", "qy", "qz", "qw"]}
+    gripper = {"dtype": "float32", "shape": (1,), "names": ["gripper"]}
+    camera = {"dtype": "video", "shape": (HEIGHT, WIDTH, 3), "names": ["height", "width", "channels"]}
+    joints = {"dtype": "float32", "shape": (6,), "names": NAMES}
+    features = {"observation.ee_pose": pose, "action.ee_pose": dict(pose), "observation.state": joints}
+    features |= {"observation.gripper": gripper, "action.gripper": dict(gripper)}
+    features |= {"action": dict(joints), EE_CAMERA: camera}
+    dataset = LeRobotDataset.create(
+        repo_id=f"activescale/{Path(root).name}", fps=fps, features=features, root=root, robot_type=EE_ROBOT_TYPE
+    )
+    for episode in range(episodes):
+        poses, degrees = ee_pose(episode, frames), joint_degrees(episode, frames)
+        if episode == bad_quaternion:
+            poses[3, 3:7] *= 2.0
+        for k in range(frames):
+            frame = {"observation.ee_pose": poses[k, :7], "action.ee_pose": poses[k + 1, :7]}
+            frame |= {"observation.gripper": poses[k, 7:], "action.gripper": poses[k + 1, 7:]}
+            frame |= {"observation.state": degrees[k]}
+            frame |= {"action": degrees[k + 1], EE_CAMERA: frame_image(episode, k), "task": TASKS[0]}
+            dataset.add_frame(frame)
+        dataset.save_episode()
+    dataset.finalize()
+    return Path(root)

@@ -1,7 +1,9 @@
 """`ingest lerobot`: one episode of a LeRobot dataset → one workspace episode.
 
 LeRobot is already synchronized (row k = video frame k of every camera), so nothing is resampled.
-How each contract dimension is filled, from the robot_type's entry (settings.toml):
+How each contract dimension is filled, from the robot_type's entry (settings.toml). An end-effector
+entry (one naming pose columns, as RoboCOIN's platforms do) maps them as `ingest.lerobot.poses` says
+(xyz + Euler or quaternion per arm, the gripper opening as stored, clipped); a joint-space entry:
 
 - state/action 0–6 or 7–13 (per arm, right or left): the pose of the arm's `tool_frame` in its URDF's
   root frame, Pinocchio FK of the joints named for the state (action) indices, converted to radians
@@ -35,12 +37,20 @@ from core.video import CODECS, NotOnKeyframeError, StreamCopyWriter, VideoError,
 from core.workspace import Workspace
 from ingest.converter import Outcome
 from ingest.lerobot import SOURCE, LerobotJob
-from ingest.lerobot.dataset import Episode, Info, VideoSpan, read_info, read_rows, read_tasks
+from ingest.lerobot.dataset import (
+    Episode,
+    Info,
+    VideoSpan,
+    read_info,
+    read_rows,
+    read_tasks,
+    read_vocabulary,
+    subtask_spans,
+)
 from ingest.lerobot.errors import DatasetLayoutError, JointValueError
 from ingest.lerobot.kinematics import arm_kinematics
+from ingest.lerobot.poses import end_effector_vector
 from ingest.lerobot.settings import Arm, Robot
-from ingest.robocoin.convert import subtask_spans
-from ingest.robocoin.dataset import read_vocabulary
 from ingest.writer import (
     COPYABLE_CODECS,
     CameraFile,
@@ -81,8 +91,8 @@ def convert(job: LerobotJob) -> Outcome:
     content_hash = _content_hash(root, info, episode, table, placed, robot)
     if job.unchanged(ws, content_hash):
         return Outcome("skipped")
-    state, state_mask = _contract(table, info, robot, robot.state)
-    action, action_mask = _contract(table, info, robot, robot.action)
+    state, state_mask = _vector(table, info, robot, "state")
+    action, action_mask = _vector(table, info, robot, "action")
     spans = _subtasks(table, root)
     arrays = EpisodeArrays(
         state, state_mask, action, action_mask, subtask_index=spans_to_subtask_index(spans, n), extra=_raw(table, robot)
@@ -93,7 +103,7 @@ def convert(job: LerobotJob) -> Outcome:
         robot_type=info.robot_type or robot.name,
         fps=info.fps,
         task=_task(table, info, episode),
-        reference_frame="; ".join(f"arm.{a.name}: root frame of {Path(a.urdf or '').name}" for a in robot.arms),
+        reference_frame=_reference_frame(robot),
         input_path=job.input_path,
         content_hash=content_hash,
         converter_version=CONVERTER_VERSION,
@@ -222,6 +232,20 @@ def _contract(table: pa.Table, info: Info, robot: Robot, column: str) -> tuple[n
             values[:, GRIPPER_INDEX[arm.name]] = arm.gripper.opening(raw[:, arm.gripper.index])
             mask[:, GRIPPER_INDEX[arm.name]] = True
     return values, mask
+
+
+def _vector(table: pa.Table, info: Info, robot: Robot, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """The 23-D state (kind "state") or action and its mask: from the entry's pose columns (end effector,
+    as RoboCOIN's: ingest.lerobot.poses), else by FK of its joint column."""
+    if robot.poses is not None:
+        return end_effector_vector(table, info.names_of, robot.poses, f"[robot.{robot.name}]", kind)
+    return _contract(table, info, robot, robot.state if kind == "state" else robot.action)
+
+
+def _reference_frame(robot: Robot) -> str:
+    if robot.poses is not None:
+        return robot.poses.reference_frame
+    return "; ".join(f"arm.{a.name}: root frame of {Path(a.urdf or '').name}" for a in robot.arms)
 
 
 def _task(table: pa.Table, info: Info, episode: Episode) -> str:

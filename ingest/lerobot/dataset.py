@@ -12,24 +12,27 @@ v3.0  meta/info.json, meta/episodes/chunk-XXX/file-XXX.parquet (one row per epis
 v3.0 episodes are cut from the concatenated files by their meta/episodes row: `dataset_from_index` /
 `dataset_to_index` (frames, end exclusive), `data/chunk_index` / `data/file_index`, and per camera
 `videos/<key>/chunk_index`, `file_index`, `from_timestamp`, `to_timestamp` (seconds in that mp4).
-Path templates are checked and confined to the dataset folder (core.paths); the v2.x meta files are
-read with the v2.1 reader of `ingest.robocoin.dataset`.
+Path templates are checked and confined to the dataset folder (core.paths). The file readers here
+(`find_datasets`, `meta_file`, `read_json`, `read_jsonl`, `read_vocabulary`) are the ones
+`ingest robocoin` reads its LeRobot v2.1 releases with.
 """
 
+import json
 import math
+import os
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from core.paths import PathEscapeError, PathTemplateError, check_path_template, template_file
-from ingest.errors import git_lfs_pointer
-from ingest.lerobot.errors import DatasetLayoutError
-from ingest.robocoin.dataset import find_datasets, meta_file, read_json, read_jsonl
+from core.paths import PathEscapeError, PathTemplateError, check_path_template, confined, template_file
+from ingest.errors import InputNotFoundError, git_lfs_pointer
+from ingest.lerobot.errors import AnnotationError, DatasetLayoutError
 
-__all__ = ["find_datasets", "read_info", "read_episodes", "read_tasks", "Info", "Episode", "VideoSpan"]
 VERSIONS = ("v2.0", "v2.1", "v3.0")
 TEMPLATES = {
     "v2": (
@@ -43,6 +46,119 @@ TEMPLATES = {
         ("chunk_index", "file_index"),
     ),
 }
+
+
+def find_datasets(
+    paths: Iterable[str | Path], refused: dict[Path, str] | None = None, what: str = "LeRobot"
+) -> list[Path]:
+    """Every folder holding `meta/info.json` under `paths` (searched recursively, hidden folders skipped).
+    A dataset folder that is a link to outside its ROOT is not read: it goes to `refused` (folder -> why).
+    `what` names the datasets in the message for a ROOT that is not a folder."""
+    found: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        if not path.exists():
+            raise InputNotFoundError(f"{path}: no such folder")
+        if not path.is_dir():
+            raise DatasetLayoutError(
+                f"not a folder: give a {what} dataset folder or a folder holding them", path=str(path)
+            )
+        base = path.resolve()
+        for folder, dirs, _ in os.walk(path):
+            here = Path(folder)
+            if (here / "meta" / "info.json").is_file():
+                found.append(here)
+                dirs[:] = []  # a dataset holds no nested datasets; its data/ and videos/ are large
+                continue
+            dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+            for d in dirs:  # os.walk does not follow links: one to a dataset outside ROOT is said so
+                link = here / d
+                if link.is_symlink() and not link.resolve().is_relative_to(base) and refused is not None:
+                    if (link / "meta" / "info.json").is_file():
+                        refused[link] = (
+                            f"{link} is a link to {link.resolve()}, outside {base}: not read "
+                            "(ingest its target as a ROOT of its own)"
+                        )
+    return sorted(set(found))
+
+
+def meta_file(root: Path, name: str) -> Path:
+    """`root/meta/<name>`, refused when it is a link that leads out of the dataset folder."""
+    try:
+        return confined(root, f"meta/{name}", f"{root}: meta/{name}")
+    except PathEscapeError as exc:
+        raise DatasetLayoutError(str(exc), path=str(root / "meta" / name)) from exc
+
+
+def read_json(path: Path) -> dict:
+    if problem := git_lfs_pointer(path):
+        raise DatasetLayoutError(problem, path=str(path))
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise DatasetLayoutError("missing file", path=str(path)) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DatasetLayoutError(f"not readable JSON: {exc}", path=str(path)) from exc
+    except RecursionError:  # json's decoder stops near 1000 levels; LeRobot's metadata has a handful
+        raise DatasetLayoutError("JSON nested too deeply to be LeRobot metadata", path=str(path)) from None
+    if not isinstance(data, dict):
+        raise DatasetLayoutError("expected a JSON object", path=str(path))
+    return data
+
+
+def read_jsonl(path: Path) -> list[dict]:
+    if problem := git_lfs_pointer(path):
+        raise DatasetLayoutError(problem, path=str(path))
+    try:
+        lines = path.read_text().splitlines()
+    except FileNotFoundError:
+        raise DatasetLayoutError("missing file", path=str(path)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DatasetLayoutError(f"cannot read: {exc}", path=str(path)) from exc
+    rows = []
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise DatasetLayoutError(f"line {number} is not JSON: {exc}", path=str(path)) from exc
+        except RecursionError:
+            raise DatasetLayoutError(f"line {number}: JSON nested too deeply", path=str(path)) from None
+        if not isinstance(row, dict):
+            raise DatasetLayoutError(f"line {number} is not a JSON object", path=str(path))
+        rows.append(row)
+    return rows
+
+
+def read_vocabulary(path: Path, name: str) -> dict[int, str | None]:
+    """`{"<name>_index": i, "<name>": text}` lines → {i: text}."""
+    vocab: dict[int, str | None] = {}
+    for number, row in enumerate(read_jsonl(path), start=1):
+        try:
+            index = int(row[f"{name}_index"])
+            text = row[name]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise AnnotationError(
+                f'line {number}: expected {{"{name}_index": int, "{name}": text}}, got {row}', path=str(path)
+            ) from exc
+        vocab[index] = None if text is None else str(text)
+    return vocab
+
+
+def subtask_spans(indices: np.ndarray, texts: np.ndarray, labelled: np.ndarray) -> list[dict]:
+    """One span per contiguous run of frames carrying each labelled index ([N, K] arrays), by start."""
+    spans = []
+    for index in np.unique(indices[labelled]):
+        carrying = indices == index
+        present = carrying.any(axis=1).astype(np.int8)
+        edges = np.diff(np.concatenate([[0], present, [0]]))
+        text = str(texts[carrying][0])
+        spans += [
+            {"start": int(s), "end": int(e), "text": text}
+            for s, e in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))
+        ]
+    return sorted(spans, key=lambda s: (s["start"], s["end"], s["text"]))
 
 
 @dataclass(frozen=True)

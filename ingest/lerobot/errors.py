@@ -16,7 +16,20 @@ class UnknownRobotError(LerobotError):
 
 
 class DatasetLayoutError(LerobotError):
-    """Not the LeRobot layout its codebase_version promises: a meta file, parquet or mp4 missing or unreadable."""
+    """Not the LeRobot layout its codebase_version promises: a meta file, parquet or mp4 missing or
+    unreadable, or a mapped camera key that is not a video feature of the dataset."""
+
+
+class AnnotationError(LerobotError):
+    """A subtask/scene/motion index outside its annotations/*.jsonl vocabulary, or a bad vocabulary line."""
+
+
+class MissingColumnError(LerobotError):
+    """A parquet column an end-effector entry requires (its pose_state) is absent."""
+
+
+class PoseValueError(LerobotError):
+    """An end-effector pose or gripper value that is NaN/inf, a non-unit quaternion, or a column of the wrong width."""
 
 
 class JointValueError(LerobotError):

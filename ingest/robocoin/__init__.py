@@ -15,7 +15,8 @@ from pathlib import Path
 from core.workspace import Workspace, safe_native_id, unique_native_ids
 from ingest.converter import Converter, EpisodeJob, JobFactory
 from ingest.errors import IngestError
-from ingest.robocoin.dataset import find_datasets, read_episodes, read_info
+from ingest.lerobot.dataset import find_datasets
+from ingest.robocoin.dataset import read_episodes, read_info
 from ingest.robocoin.errors import DatasetLayoutError
 from ingest.robocoin.settings import MISSING_ROBOT_TYPES, Platforms, camera_keys, load_platforms, normalized
 
@@ -57,7 +58,7 @@ def plan_jobs(
     """
     platforms = platforms if platforms is not None else load_platforms()
     refused: dict[Path, str] = {}
-    roots = find_datasets(paths, refused)
+    roots = find_datasets(paths, refused, "RoboCOIN")
     make = JobFactory(RobocoinJob, workspace, force, platforms=platforms)
     names = dataset_names([*roots, *refused], make.held(SOURCE))
 

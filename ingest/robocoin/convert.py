@@ -33,9 +33,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
-from scipy.spatial.transform import Rotation
 
 import schemas
 from core import __version__
@@ -44,14 +42,11 @@ from core.video import CODECS, VideoDecodeError, VideoError, failure_reason, pro
 from core.workspace import Workspace
 from ingest.converter import Outcome
 from ingest.errors import git_lfs_pointer
+from ingest.lerobot.dataset import read_jsonl, read_vocabulary, subtask_spans
+from ingest.lerobot.poses import end_effector_vector, matrix
 from ingest.robocoin import RobocoinJob
-from ingest.robocoin.dataset import DatasetInfo, read_info, read_jsonl, read_vocabulary
-from ingest.robocoin.errors import (
-    AnnotationError,
-    DatasetLayoutError,
-    MissingColumnError,
-    PoseValueError,
-)
+from ingest.robocoin.dataset import DatasetInfo, read_info
+from ingest.robocoin.errors import AnnotationError, DatasetLayoutError
 from ingest.robocoin.settings import Platform, camera_keys
 from ingest.writer import (
     COPYABLE_CODECS,
@@ -68,9 +63,6 @@ SOURCE = "robocoin"
 CONVERTER_VERSION = f"activescale-robocoin/{__version__}"
 REFERENCE_FRAME = "robocoin_unified (x forward, y left, z up; origin at the robot base or between the feet)"
 REENCODE_CODEC = CODECS["av1"]  # for streams LeRobot cannot decode (rare: RoboCOIN ships AV1, early sets h264)
-POSE_WIDTH = 6  # per arm: xyz + extrinsic xyz Euler
-ARM_BLOCKS = {"left": schemas.LEFT_EE_SLICE, "right": schemas.RIGHT_EE_SLICE}
-GRIPPER_INDEX = {"left": schemas.LEFT_GRIPPER, "right": schemas.RIGHT_GRIPPER}
 SUBTASK_COLUMN = "subtask_annotation"
 SCENE_COLUMN = "scene_annotation"
 SUBTASK_VOCAB = ("subtask_annotations.jsonl", "subtask")
@@ -249,86 +241,11 @@ def _catalogued_cameras(info: DatasetInfo, placed: dict, episode_index: int) -> 
 # -- columns --------------------------------------------------------------------------------------
 
 
-def _matrix(table: pa.Table, column: str, dtype=np.float64) -> np.ndarray:
-    """A list (or scalar) column as an [N, W] array; every row must hold the same number of values."""
-    col = table.column(column).combine_chunks()
-    n = len(col)
-    if col.null_count:
-        row = int(np.argmax(col.is_null().to_numpy(zero_copy_only=False)))
-        raise PoseValueError(f"column {column}: frame {row} has no value ({col.null_count} of {n} frames)")
-    if pa.types.is_fixed_size_list(col.type):
-        width, flat = col.type.list_size, col.flatten()
-    elif pa.types.is_list(col.type) or pa.types.is_large_list(col.type):
-        lengths = pc.list_value_length(col).to_numpy(zero_copy_only=False)
-        if n and (lengths != lengths[0]).any():
-            row = int(np.argmax(lengths != lengths[0]))
-            raise PoseValueError(f"column {column}: frame {row} has {lengths[row]} values, frame 0 has {lengths[0]}")
-        width, flat = (int(lengths[0]) if n else 0), col.flatten()
-    else:
-        width, flat = 1, col
-    if flat.null_count and np.dtype(dtype).kind != "f":
-        raise AnnotationError(f"column {column}: {flat.null_count} null entries")
-    values = flat.to_numpy(zero_copy_only=False)
-    return np.asarray(values, dtype=dtype).reshape(n, width)
-
-
-def _check_finite(values: np.ndarray, column: str, names: list[str] | None) -> None:
-    bad = ~np.isfinite(values)
-    if bad.any():
-        row, col = (int(i) for i in np.argwhere(bad)[0])
-        label = names[col] if names and col < len(names) else f"element {col}"
-        value = "NaN" if np.isnan(values[row, col]) else str(values[row, col])
-        frames = int(bad.any(axis=1).sum())
-        raise PoseValueError(
-            f"column {column}: {value} in {label} at frame {row} (non-finite values in {frames} frame(s))"
-        )
-
-
-def _per_arm(values: np.ndarray, per_arm: int, arms: tuple[str, ...], column: str) -> dict[str, np.ndarray]:
-    width = values.shape[1]
-    if width == 2 * per_arm:
-        return {"left": values[:, :per_arm], "right": values[:, per_arm:]}
-    if width == per_arm and len(arms) == 1:
-        return {arms[0]: values}
-    raise PoseValueError(
-        f"column {column} has {width} values per frame; expected {2 * per_arm} (left then right)"
-        + (f" or {per_arm} for a single-arm platform" if len(arms) == 1 else "")
-    )
-
-
 def _contract_vector(
     table: pa.Table, info: DatasetInfo, platform: Platform, kind: str
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The 23-D state (kind "state") or action and its mask, from the platform's columns."""
-    n = table.num_rows
-    values = np.zeros((n, schemas.STATE_DIM))
-    mask = np.zeros((n, schemas.STATE_DIM), dtype=bool)
-    pose_column = platform.pose_state if kind == "state" else platform.pose_action
-    gripper_column = platform.gripper_state if kind == "state" else platform.gripper_action
-    if pose_column in table.column_names:
-        raw = _matrix(table, pose_column)
-        _check_finite(raw, pose_column, info.names_of(pose_column))
-        per_arm = _per_arm(raw, POSE_WIDTH, platform.arms, pose_column)
-        for arm in platform.arms:
-            six = per_arm[arm]
-            block = ARM_BLOCKS[arm]
-            values[:, block.start : block.start + 3] = six[:, :3]
-            values[:, block.start + 3 : block.stop] = Rotation.from_euler("xyz", six[:, 3:]).as_quat()  # xyzw
-            mask[:, block] = True
-    elif kind == "state":
-        raise MissingColumnError(
-            f"no column {pose_column!r} (end-effector poses, required); the parquet has "
-            f"{', '.join(table.column_names)}. If this robot stores them under another name, set pose_state in "
-            f"[platform.{platform.name}] of a file passed with --settings FILE"
-        )
-    if gripper_column in table.column_names:
-        raw = _matrix(table, gripper_column)
-        _check_finite(raw, gripper_column, info.names_of(gripper_column))
-        per_arm = _per_arm(raw, 1, platform.arms, gripper_column)
-        for arm in platform.arms:
-            values[:, GRIPPER_INDEX[arm]] = np.clip(per_arm[arm][:, 0], 0.0, 1.0)
-            mask[:, GRIPPER_INDEX[arm]] = True
-    return values, mask
+    """The 23-D state (kind "state") or action and its mask, from the platform's columns (ingest.lerobot.poses)."""
+    return end_effector_vector(table, info.names_of, platform.pose_columns(), f"[platform.{platform.name}]", kind)
 
 
 def _check_rows(table: pa.Table, entry: dict, episode_index: int) -> int:
@@ -339,7 +256,7 @@ def _check_rows(table: pa.Table, entry: dict, episode_index: int) -> int:
     if "length" in entry and int(entry["length"]) != n:
         raise DatasetLayoutError(f"{n} parquet rows, but meta/episodes.jsonl gives length {entry['length']}")
     if "frame_index" in table.column_names:
-        frame_index = _matrix(table, "frame_index", np.int64)[:, 0]
+        frame_index = matrix(table, "frame_index", np.int64)[:, 0]
         wrong = frame_index != np.arange(n)
         if wrong.any():
             row = int(np.argmax(wrong))
@@ -347,7 +264,7 @@ def _check_rows(table: pa.Table, entry: dict, episode_index: int) -> int:
                 f"frame_index is not 0..{n - 1} in row order: row {row} holds frame {frame_index[row]}"
             )
     if "episode_index" in table.column_names:
-        found = np.unique(_matrix(table, "episode_index", np.int64))
+        found = np.unique(matrix(table, "episode_index", np.int64))
         if found.tolist() != [episode_index]:
             raise DatasetLayoutError(f"episode_index column holds {found.tolist()[:5]}, expected {episode_index}")
     return n
@@ -391,21 +308,6 @@ def _vocab_for(root: Path, table: pa.Table, column: str, file_and_name: tuple[st
     return read_vocabulary(path, file_and_name[1]), path
 
 
-def subtask_spans(indices: np.ndarray, texts: np.ndarray, labelled: np.ndarray) -> list[dict]:
-    """One span per contiguous run of frames carrying each labelled index ([N, K] arrays), by start."""
-    spans = []
-    for index in np.unique(indices[labelled]):
-        carrying = indices == index
-        present = carrying.any(axis=1).astype(np.int8)
-        edges = np.diff(np.concatenate([[0], present, [0]]))
-        text = str(texts[carrying][0])
-        spans += [
-            {"start": int(s), "end": int(e), "text": text}
-            for s, e in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))
-        ]
-    return sorted(spans, key=lambda s: (s["start"], s["end"], s["text"]))
-
-
 def _list_of_strings(texts: np.ndarray | None, n: int, keep: np.ndarray | None = None) -> pa.Array:
     """[N, K] texts → list<string> per frame (entries where `keep` is false left out)."""
     if texts is None:
@@ -429,13 +331,13 @@ def _annotations(table: pa.Table, root: Path) -> dict:
     out: dict = {"spans": [], "scene_text": "", "subtasks": None, "scene": None, "motion": {}}
     found = _vocab_for(root, table, SUBTASK_COLUMN, SUBTASK_VOCAB)
     if found is not None:
-        indices = _matrix(table, SUBTASK_COLUMN, np.int64)
+        indices = matrix(table, SUBTASK_COLUMN, np.int64)
         texts, labelled = _lookup_table(found[0], indices, SUBTASK_COLUMN, found[1])
         out["spans"] = subtask_spans(indices, texts, labelled)
         out["subtasks"] = _list_of_strings(texts, n, labelled)
     found = _vocab_for(root, table, SCENE_COLUMN, SCENE_VOCAB)
     if found is not None:
-        indices = _matrix(table, SCENE_COLUMN, np.int64)[:, :1]
+        indices = matrix(table, SCENE_COLUMN, np.int64)[:, :1]
         texts, labelled = _lookup_table(found[0], indices, SCENE_COLUMN, found[1])
         out["scene"] = pa.array(texts[:, 0].tolist(), pa.string())
         out["scene_text"] = most_frequent_text(texts[:, 0], labelled[:, 0])
@@ -444,7 +346,7 @@ def _annotations(table: pa.Table, root: Path) -> dict:
             column = f"{label}_{kind}"
             found = _vocab_for(root, table, column, (f"{label}_annotation.jsonl", label))
             if found is not None:
-                texts, _ = _lookup_table(found[0], _matrix(table, column, np.int64), column, found[1])
+                texts, _ = _lookup_table(found[0], matrix(table, column, np.int64), column, found[1])
                 out["motion"][column] = texts
     return out
 
@@ -457,7 +359,7 @@ def _task(table: pa.Table, root: Path, entry: dict) -> str:
         for row in read_jsonl(tasks_file):
             if "task_index" in row and "task" in row:
                 by_index[int(row["task_index"])] = str(row["task"])
-        indices = _matrix(table, "task_index", np.int64)[:, 0]
+        indices = matrix(table, "task_index", np.int64)[:, 0]
         _, first = np.unique(indices, return_index=True)
         ordered = [int(indices[i]) for i in sorted(first)]
         missing = [i for i in ordered if i not in by_index]

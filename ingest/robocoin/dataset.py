@@ -8,19 +8,19 @@
 <dataset>/videos/chunk-XXX/<video_key>/episode_YYYYYY.mp4
 <dataset>/annotations/*.jsonl        RoboCOIN's vocabularies: {"<name>_index", "<name>"} per line
 ```
+
+The files are read by the LeRobot reader (`ingest.lerobot.dataset`), shared with `ingest lerobot`.
 """
 
-import json
 import math
-import os
-from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from core.paths import PathEscapeError, PathTemplateError, check_path_template, confined, format_path_template
-from ingest.errors import InputNotFoundError, git_lfs_pointer
-from ingest.robocoin.errors import AnnotationError, DatasetLayoutError
+from core.paths import PathTemplateError, check_path_template, format_path_template
+from ingest.lerobot.dataset import meta_file, read_json, read_jsonl, read_vocabulary
+from ingest.robocoin.errors import DatasetLayoutError
 
+__all__ = ["read_info", "read_episodes", "read_json", "read_jsonl", "read_vocabulary", "DatasetInfo"]
 SUPPORTED_VERSIONS = ("v2.0", "v2.1")
 DEFAULT_DATA_PATH = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
 DEFAULT_VIDEO_PATH = "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4"
@@ -29,101 +29,6 @@ DEFAULT_CHUNKS_SIZE = 1000
 
 DATA_FIELDS = ("episode_chunk", "episode_index")  # what this v2.1 reader fills in data_path
 VIDEO_FIELDS = (*DATA_FIELDS, "video_key")
-
-
-def find_datasets(paths: Iterable[str | Path], refused: dict[Path, str] | None = None) -> list[Path]:
-    """Every folder holding `meta/info.json` under `paths` (searched recursively, hidden folders skipped).
-    A dataset folder that is a link to outside its ROOT is not read: it goes to `refused` (folder -> why)."""
-    found: list[Path] = []
-    for raw in paths:
-        path = Path(raw)
-        if not path.exists():
-            raise InputNotFoundError(f"{path}: no such folder")
-        if not path.is_dir():
-            raise DatasetLayoutError(
-                "not a folder: give a RoboCOIN dataset folder or a folder holding them", path=str(path)
-            )
-        base = path.resolve()
-        for folder, dirs, _ in os.walk(path):
-            here = Path(folder)
-            if (here / "meta" / "info.json").is_file():
-                found.append(here)
-                dirs[:] = []  # a dataset holds no nested datasets; its data/ and videos/ are large
-                continue
-            dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-            for d in dirs:  # os.walk does not follow links: one to a dataset outside ROOT is said so
-                link = here / d
-                if link.is_symlink() and not link.resolve().is_relative_to(base) and refused is not None:
-                    if (link / "meta" / "info.json").is_file():
-                        refused[link] = (
-                            f"{link} is a link to {link.resolve()}, outside {base}: not read "
-                            "(ingest its target as a ROOT of its own)"
-                        )
-    return sorted(set(found))
-
-
-def meta_file(root: Path, name: str) -> Path:
-    """`root/meta/<name>`, refused when it is a link that leads out of the dataset folder."""
-    try:
-        return confined(root, f"meta/{name}", f"{root}: meta/{name}")
-    except PathEscapeError as exc:
-        raise DatasetLayoutError(str(exc), path=str(root / "meta" / name)) from exc
-
-
-def read_json(path: Path) -> dict:
-    if problem := git_lfs_pointer(path):
-        raise DatasetLayoutError(problem, path=str(path))
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise DatasetLayoutError("missing file", path=str(path)) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DatasetLayoutError(f"not readable JSON: {exc}", path=str(path)) from exc
-    except RecursionError:  # json's decoder stops near 1000 levels; LeRobot's metadata has a handful
-        raise DatasetLayoutError("JSON nested too deeply to be LeRobot metadata", path=str(path)) from None
-    if not isinstance(data, dict):
-        raise DatasetLayoutError("expected a JSON object", path=str(path))
-    return data
-
-
-def read_jsonl(path: Path) -> list[dict]:
-    if problem := git_lfs_pointer(path):
-        raise DatasetLayoutError(problem, path=str(path))
-    try:
-        lines = path.read_text().splitlines()
-    except FileNotFoundError:
-        raise DatasetLayoutError("missing file", path=str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DatasetLayoutError(f"cannot read: {exc}", path=str(path)) from exc
-    rows = []
-    for number, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise DatasetLayoutError(f"line {number} is not JSON: {exc}", path=str(path)) from exc
-        except RecursionError:
-            raise DatasetLayoutError(f"line {number}: JSON nested too deeply", path=str(path)) from None
-        if not isinstance(row, dict):
-            raise DatasetLayoutError(f"line {number} is not a JSON object", path=str(path))
-        rows.append(row)
-    return rows
-
-
-def read_vocabulary(path: Path, name: str) -> dict[int, str | None]:
-    """`{"<name>_index": i, "<name>": text}` lines → {i: text}."""
-    vocab: dict[int, str | None] = {}
-    for number, row in enumerate(read_jsonl(path), start=1):
-        try:
-            index = int(row[f"{name}_index"])
-            text = row[name]
-        except (KeyError, TypeError, ValueError) as exc:
-            raise AnnotationError(
-                f'line {number}: expected {{"{name}_index": int, "{name}": text}}, got {row}', path=str(path)
-            ) from exc
-        vocab[index] = None if text is None else str(text)
-    return vocab
 
 
 @dataclass(frozen=True)

@@ -1,34 +1,31 @@
-"""The RoboCOIN platforms file: per embodiment, which video feature is which camera role, which arms
-exist and which parquet columns hold the unified end-effector poses and gripper openings.
+"""The RoboCOIN platforms: per embodiment, which video feature is which camera role, which arms exist
+and which parquet columns hold the unified end-effector poses and gripper openings.
 
-The shipped `settings.toml` documents every key; `load_platforms(user_file)` merges a user's file
-over it, table by table and key by key.
+They are end-effector entries of the LeRobot robot table, read by its one reader
+(`ingest.lerobot.settings.read_robots`) from the shipped `settings.toml`, which documents every key;
+`load_platforms(user_file)` merges a user's file over it, robot by robot and key by key (tables named
+[platform.<robot_type>], this file's former spelling, are read as [robot.<robot_type>]). A `Platform`
+is the view `ingest robocoin` takes of such an entry.
 """
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from core.settings import check_ranges, merge, read_toml
+from core.settings import check_ranges, read_toml
+from ingest.lerobot.errors import RobotSettingsError
+from ingest.lerobot.poses import PoseColumns
+from ingest.lerobot.settings import Robot, normalized, read_robots, user_tables
 from ingest.robocoin.errors import DatasetLayoutError, PlatformFileError, UnknownPlatformError
 from schemas import CAMERA_ROLES
 from schemas.names import IMAGE_PREFIX
 
+__all__ = ["Platform", "Platforms", "camera_keys", "load_platforms", "normalized", "shipped_text"]
+
 SHIPPED_FILE = "ingest/robocoin/settings.toml"  # as named to users in error messages
 SHIPPED_PLATFORMS = Path(__file__).with_name("settings.toml")
-# a user platform entry replaces these tables of the shipped entry whole, so a camera role can be removed
-WHOLE_TABLES = ("cameras",)
-ARM_NAMES = ("left", "right")
-COLUMN_KEYS = ("pose_state", "pose_action", "gripper_state", "gripper_action")
-ENTRY_KEYS = {"cameras", "arms", "licence", "aliases", *COLUMN_KEYS}
 MISSING_ROBOT_TYPES = {"", "none", "null", "unknown"}
 RANGES: dict = {}  # no numeric settings (`core.settings.check_ranges`): a number anywhere in the file is refused
-
-
-def normalized(name: str) -> str:
-    """Case- and separator-insensitive key: "AgiBot-g1" and "agibot_g1" are the same robot."""
-    return re.sub(r"[-\s]+", "_", str(name).strip().lower())
+REFERENCE_FRAME = "robocoin_unified (x forward, y left, z up; origin at the robot base or between the feet)"
 
 
 @dataclass(frozen=True)
@@ -45,6 +42,11 @@ class Platform:
 
     def camera_candidates(self) -> dict[str, tuple[str, ...]]:
         return dict(self.cameras)
+
+    def pose_columns(self) -> PoseColumns:
+        """What `ingest.lerobot.poses` maps: RoboCOIN's xyz + extrinsic xyz Euler in its unified frame."""
+        columns = (self.pose_state, self.pose_action, self.gripper_state, self.gripper_action)
+        return PoseColumns(self.arms, *columns, rotation="euler_xyz", reference_frame=REFERENCE_FRAME)
 
 
 @dataclass(frozen=True)
@@ -136,112 +138,62 @@ def shipped_text() -> str:
     return SHIPPED_PLATFORMS.read_text()
 
 
-def _merge_platform_tables(base: dict, override: dict, source: str) -> dict:
-    """Merge `override` entries into `base` by normalized name or alias, so "agibot_g1" updates
-    "AgiBot-g1" and a table keyed by an alias ("Unitree_G1_Inspire") updates the entry it names."""
-    out = dict(base)
-    by_norm = {normalized(alias): k for k, entry in out.items() for alias in _aliases(entry)}
-    by_norm.update({normalized(k): k for k in out})  # a key wins over another entry's alias
-    seen: dict[str, str] = {}  # target entry -> the override key that named it
-    for key, value in override.items():
-        target = by_norm.get(normalized(key), key)
-        if target in seen:
-            raise PlatformFileError(f"{source}: [platform.{key}] and [platform.{seen[target]}] name the same robot")
-        seen[target] = key
-        if not isinstance(value, dict):
-            raise PlatformFileError(f"{source}: platform.{key} must be a table")
-        merged = merge(out.get(target, {}), value, whole=WHOLE_TABLES, open_tables=("*",))  # checked by _parse_entry
-        if target != key and normalized(key) != normalized(target):  # keyed by an alias: it stays one
-            if normalized(key) not in map(normalized, _aliases(merged)):
-                merged["aliases"] = [*_aliases(merged), key]
-        out[target] = merged
-        by_norm.setdefault(normalized(key), target)
-    return out
-
-
-def _aliases(entry: Any) -> list[str]:
-    """The aliases an entry table lists (before it is checked: anything else counts as none)."""
-    aliases = entry.get("aliases", []) if isinstance(entry, dict) else []
-    aliases = [aliases] if isinstance(aliases, str) else aliases
-    return [a for a in aliases if isinstance(a, str)] if isinstance(aliases, list) else []
-
-
-def _strings(value: Any, where: str) -> tuple[str, ...]:
-    values = [value] if isinstance(value, str) else value
-    if not isinstance(values, list) or not values or not all(isinstance(v, str) and v for v in values):
-        raise PlatformFileError(f"{where} must be a non-empty string or list of strings, got {value!r}")
-    return tuple(values)
-
-
-def _parse_entry(name: str, entry: dict, defaults: dict, source: str) -> Platform:
-    where = f"{source}: [platform.{name}]"
-    unknown = sorted(set(entry) - ENTRY_KEYS)
-    if unknown:
-        raise PlatformFileError(f"{where}: unknown keys {unknown}; allowed: {sorted(ENTRY_KEYS)}")
-    data = {**defaults, **entry}
-    cameras = data.get("cameras", {})
-    if not isinstance(cameras, dict):
-        raise PlatformFileError(f"{where}: cameras must be a table of role = video key")
-    bad_roles = sorted(set(cameras) - set(CAMERA_ROLES))
-    if bad_roles:
-        raise PlatformFileError(f"{where}: unknown camera roles {bad_roles}; roles are {list(CAMERA_ROLES)}")
-    arms = _strings(data.get("arms", list(ARM_NAMES)), f"{where} arms")
-    if not set(arms) <= set(ARM_NAMES) or len(set(arms)) != len(arms):
-        raise PlatformFileError(f"{where}: arms must be distinct names from {list(ARM_NAMES)}, got {list(arms)}")
-    columns = {}
-    for key in COLUMN_KEYS:
-        if key not in data:
-            raise PlatformFileError(f"{where}: no {key} (and none in [defaults])")
-        columns[key] = _strings(data[key], f"{where} {key}")[0]
+def _platform(robot: Robot, where: str) -> Platform:
+    """The RoboCOIN view of an end-effector entry (its repr is part of each episode's content hash)."""
+    poses = robot.poses
+    if poses is None:
+        raise PlatformFileError(f"{where}: [robot.{robot.name}] names URDF arms, not pose columns: use ingest lerobot")
+    if poses.rotation != "euler_xyz":
+        raise PlatformFileError(
+            f"{where}: [robot.{robot.name}] rotation = {poses.rotation!r}; RoboCOIN releases hold euler_xyz "
+            "(ingest lerobot reads the others)"
+        )
     return Platform(
-        name=name,
-        cameras=tuple(
-            (role, _strings(cameras[role], f"{where} cameras.{role}")) for role in CAMERA_ROLES if role in cameras
-        ),
-        arms=tuple(a for a in ARM_NAMES if a in arms),
-        licence=str(data.get("licence", "")),
-        aliases=_strings(data["aliases"], f"{where} aliases") if "aliases" in data else (),
-        **columns,
+        name=robot.name,
+        cameras=robot.cameras,
+        arms=poses.arms,
+        pose_state=poses.pose_state,
+        pose_action=poses.pose_action,
+        gripper_state=poses.gripper_state,
+        gripper_action=poses.gripper_action,
+        licence=robot.licence,
+        aliases=robot.aliases,
     )
 
 
-def _read(path: Path) -> dict:
-    return read_toml(path, PlatformFileError, "platforms file")
+def _user_file(path: Path) -> dict:
+    """A user's platforms file as robot tables: [platform.X] (the former spelling) read as [robot.X]."""
+    user = read_toml(path, PlatformFileError, "platforms file")
+    source = str(path)
+    check_ranges(user, RANGES, label=f"platforms file {source}", error=PlatformFileError)
+    unknown = sorted(set(user) - {"defaults", "platform", "robot"})
+    if unknown:
+        raise PlatformFileError(
+            f"{source}: unknown top-level keys {unknown}; use [defaults] and [platform.<robot_type>]"
+        )
+    for table in ("defaults", "platform", "robot"):
+        if not isinstance(user.get(table, {}), dict):
+            raise PlatformFileError(
+                f"{source}: {table} must be a table ([{table}] or [{table}.<robot_type>]), got {user[table]!r}"
+            )
+    robots = dict(user.pop("robot", {}))
+    for key, table in user.pop("platform", {}).items():
+        if key in robots:
+            raise PlatformFileError(f"{source}: [platform.{key}] and [robot.{key}] name the same robot")
+        robots[key] = table
+    return {**user, "robot": robots} if robots else user
 
 
 def load_platforms(user_file: str | Path | None = None) -> Platforms:
     """The shipped platforms, with `user_file` (if any) merged over them."""
-    data = read_toml(SHIPPED_PLATFORMS, PlatformFileError, "platforms file")
-    files = [SHIPPED_FILE]
-    tables = _merge_platform_tables({}, data.get("platform", {}), SHIPPED_FILE)
-    defaults = dict(data.get("defaults", {}))
-    source = SHIPPED_FILE
-    if user_file is not None:
-        user = _read(Path(user_file))
-        source = str(user_file)
-        check_ranges(user, RANGES, label=f"platforms file {source}", error=PlatformFileError)
-        unknown = sorted(set(user) - {"defaults", "platform"})
-        if unknown:
-            raise PlatformFileError(
-                f"{source}: unknown top-level keys {unknown}; use [defaults] and [platform.<robot_type>]"
-            )
-        for table in ("defaults", "platform"):
-            if not isinstance(user.get(table, {}), dict):
-                raise PlatformFileError(
-                    f"{source}: {table} must be a table ([{table}] or [{table}.<robot_type>]), got {user[table]!r}"
-                )
-        defaults = merge(defaults, user.get("defaults", {}), whole=WHOLE_TABLES, open_tables=("*",))
-        tables = _merge_platform_tables(tables, user.get("platform", {}), source)
-        files.append(source)
-    bad_defaults = sorted(set(defaults) - ENTRY_KEYS)
-    if bad_defaults:
-        raise PlatformFileError(f"{source}: unknown keys in [defaults]: {bad_defaults}")
-    merged_from = " + ".join(files)
-    entries = tuple(_parse_entry(name, entry, defaults, merged_from) for name, entry in tables.items())
-    names: dict[str, str] = {}
-    for p in entries:
-        for alias in (p.name, *p.aliases):
-            other = names.setdefault(normalized(alias), p.name)
-            if other != p.name:
-                raise PlatformFileError(f"{source}: {alias!r} names both platform {other} and {p.name}")
-    return Platforms(entries=entries, files=tuple(files))
+    shipped = ((SHIPPED_PLATFORMS, SHIPPED_FILE),)
+    try:
+        if user_file is None:
+            robots = read_robots(shipped)
+        else:
+            user = user_tables(_user_file(Path(user_file)), str(user_file))
+            robots = read_robots(shipped, user, str(user_file))
+    except RobotSettingsError as exc:
+        raise PlatformFileError(str(exc)) from exc
+    where = " + ".join(robots.files)
+    return Platforms(entries=tuple(_platform(r, where) for r in robots.entries), files=robots.files)
