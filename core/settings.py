@@ -148,6 +148,12 @@ def _check_type(path: str, value: Any, shipped: Any) -> None:
     raise SettingsError(f"{path} = {shown(value)}: expected {expected} (the shipped value is {shipped!r})")
 
 
+def check_choice(value: Any, choices: Any, what: str, error: type[ActivescaleError] = SettingsError) -> None:
+    """Refuse a value that is not one of `choices`, naming `what` (e.g. "<file>: key") and the choices."""
+    if value not in choices:
+        raise error(f"{what} must be one of {choices}, got {value!r}")
+
+
 def read_toml(
     path: str | Path, error: type[ActivescaleError] = SettingsError, what: str = "settings file"
 ) -> dict[str, Any]:

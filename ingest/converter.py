@@ -20,7 +20,7 @@ from typing import Any, ClassVar
 from core.settings import read_toml
 from core.text import printable
 from core.video import VideoError
-from core.workspace import Workspace, hashed_native_id
+from core.workspace import Workspace, hashed_native_id, unique_native_ids
 from ingest.errors import IngestError, VideoFileError
 
 log = logging.getLogger(__name__)
@@ -102,6 +102,18 @@ class JobFactory:
             episode_id = distinct
         self.issued.setdefault(episode_id, input_path)
         return episode_id
+
+    def jobs(
+        self,
+        source: str,
+        inputs: Sequence[Path],
+        refused: Mapping[Path, str],
+        label: Callable[[Path], str] = lambda p: p.name,
+    ) -> list[EpisodeJob]:
+        """One job per input and per refused input (which fails with its reason), ids from `label`
+        made unique against each other and the catalog (`core.workspace.unique_native_ids`)."""
+        ids = unique_native_ids([*inputs, *refused], label=label, held=self.held(source))
+        return [self(path, f"{source}/{ids[path]}", planning_error=refused.get(path)) for path in sorted(ids)]
 
     def __call__(self, input_path, episode_id: str, *, also_reads: tuple = (), **fields) -> EpisodeJob:
         """`also_reads`: the episode's other files (where its input path is one of several); a name

@@ -5,7 +5,7 @@ from pathlib import Path
 from typing import Any
 
 import schemas
-from core.settings import Range, load_settings, unit_quaternion_pose
+from core.settings import Range, check_choice, load_settings, unit_quaternion_pose
 from ingest.agibot.errors import AgibotConfigError
 
 
@@ -57,10 +57,7 @@ def load_config(path: str | Path | None = None) -> AgibotConfig:
             )
         full = float(data["gripper"]["full_opening_mm"])
         open_at = data["gripper"]["a2d_state_open_at"]
-        if open_at not in A2D_OPEN_AT:
-            raise AgibotConfigError(
-                f"{source}: gripper.a2d_state_open_at must be one of {A2D_OPEN_AT}, got {open_at!r}"
-            )
+        check_choice(open_at, A2D_OPEN_AT, f"{source}: gripper.a2d_state_open_at", AgibotConfigError)
         return AgibotConfig(
             robot_type=str(data["robot_type"]),
             fps=int(data["fps"]),

@@ -3,7 +3,7 @@
 from dataclasses import dataclass
 from pathlib import Path
 
-from core.settings import Range, load_settings
+from core.settings import Range, check_choice, load_settings
 from core.video import CODECS
 from ingest.aria.errors import AriaConfigError
 
@@ -59,8 +59,7 @@ def load_config(path: str | Path | None = None) -> AriaConfig:
     """The shipped settings, with the file at `path` (if any) merged over them (`core.settings`)."""
     data, source = load_settings(SHIPPED_CONFIG, path, ranges=RANGES, error=AriaConfigError, what="config file")
     for key, allowed in CHOICES.items():
-        if data.get(key) not in allowed:
-            raise AriaConfigError(f"{source}: {key} must be one of {allowed}, got {data.get(key)!r}")
+        check_choice(data.get(key), allowed, f"{source}: {key}", AriaConfigError)
     files = data["files"]
     hands = files["hand_tracking"]
     if not isinstance(hands, list) or not hands:

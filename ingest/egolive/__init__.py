@@ -16,7 +16,7 @@ from fnmatch import fnmatch
 from pathlib import Path
 
 from core.paths import PathEscapeError, resolved_inside
-from core.workspace import Workspace, unique_native_ids
+from core.workspace import Workspace
 from ingest.converter import Converter, EpisodeJob, JobFactory
 from ingest.egolive.errors import UnsafePathError
 from ingest.egolive.settings import Layout, load_layout
@@ -48,11 +48,6 @@ def find_episode_folders(
     return sorted(found.values())
 
 
-def native_ids(folders: list[Path], held: dict[str, str] | None = None) -> dict[Path, str]:
-    """Folder name as the id, one per folder (see core.workspace.unique_native_ids)."""
-    return unique_native_ids(folders, held=held)
-
-
 @dataclass(frozen=True, kw_only=True)
 class EgoliveJob(EpisodeJob):
     layout: Layout
@@ -61,11 +56,9 @@ class EgoliveJob(EpisodeJob):
 def plan_jobs(
     paths: Iterable[str | Path], workspace: Workspace, layout: Layout, *, force: bool = False
 ) -> list[EpisodeJob]:
-    make = JobFactory(EgoliveJob, workspace, force, layout=layout)
     refused: dict[Path, str] = {}
     folders = find_episode_folders(paths, layout, refused)
-    ids = native_ids([*folders, *refused], make.held(SOURCE))
-    return [make(folder, f"{SOURCE}/{ids[folder]}", planning_error=refused.get(folder)) for folder in sorted(ids)]
+    return JobFactory(EgoliveJob, workspace, force, layout=layout).jobs(SOURCE, folders, refused)
 
 
 CONVERTER = Converter.declare(

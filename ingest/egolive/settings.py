@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from core.settings import Range, load_settings, unit_quaternion_pose
+from core.settings import Range, check_choice, load_settings, unit_quaternion_pose
 from ingest.egolive.errors import LayoutFileError
 
 FILE_ROLES = ("left_video", "right_video", "calib", "camera_pose", "hands", "subtasks", "meta", "frame_timestamps")
@@ -142,8 +142,7 @@ def default_layout_text() -> str:
 
 
 def _unit(value: Any, where: str) -> int:
-    if value not in UNIT_NS:
-        raise LayoutFileError(f"{where} must be one of {sorted(UNIT_NS)}, got {value!r}")
+    check_choice(value, sorted(UNIT_NS), where, LayoutFileError)
     return UNIT_NS[value]
 
 
@@ -295,8 +294,7 @@ def _calib(c: dict) -> CalibLayout:
 
 
 def _hands(h: dict, source: str) -> HandsLayout:
-    if h["frame"] not in HAND_FRAMES:
-        raise LayoutFileError(f"{source}: [hands].frame must be one of {HAND_FRAMES}, got {h['frame']!r}")
+    check_choice(h["frame"], HAND_FRAMES, f"{source}: [hands].frame", LayoutFileError)
     if sorted(str(h["quat_order"])) != sorted("xyzw") or len(h["quat_order"]) != 4:
         raise LayoutFileError(
             f"{source}: [hands].quat_order must be a permutation of 'xyzw' (e.g. 'wxyz'), got {h['quat_order']!r}"

@@ -8,7 +8,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from core.workspace import Workspace, unique_native_ids
+from core.workspace import Workspace
 from ingest.converter import Converter, EpisodeJob, JobFactory
 from ingest.egoverse.errors import UnsafePathError
 from ingest.egoverse.settings import EgoverseConfig, load_config
@@ -49,12 +49,10 @@ class EgoverseJob(EpisodeJob):
 def plan_jobs(
     paths: Iterable[str | Path], workspace: Workspace, config: EgoverseConfig, *, force: bool = False
 ) -> list[EpisodeJob]:
-    make = JobFactory(EgoverseJob, workspace, force, config=config)
     refused: dict[Path, str] = {}
     groups = find_episodes(paths, refused)
     # `<episode_hash>.zarr`; the same hash under two roots (dayA/, dayB/) gets its folder prefixed
-    ids = unique_native_ids([*groups, *refused], label=lambda p: p.stem, held=make.held(SOURCE))
-    return [make(path, f"{SOURCE}/{ids[path]}", planning_error=refused.get(path)) for path in sorted(ids)]
+    return JobFactory(EgoverseJob, workspace, force, config=config).jobs(SOURCE, groups, refused, lambda p: p.stem)
 
 
 CONVERTER = Converter.declare(

@@ -3,7 +3,7 @@
 from dataclasses import dataclass
 from pathlib import Path
 
-from core.settings import Range, load_settings
+from core.settings import Range, check_choice, load_settings
 from core.video import CODECS
 from ingest.egoverse.errors import EgoverseConfigError
 
@@ -43,14 +43,12 @@ def load_config(path: str | Path | None = None) -> EgoverseConfig:
     )
     choices = {"hand_pose": ("wrist", "palm"), "annotation_end": ("exclusive", "inclusive"), "codec": tuple(CODECS)}
     for key, allowed in choices.items():
-        if data.get(key) not in allowed:
-            raise EgoverseConfigError(f"{source}: {key} must be one of {allowed}, got {data.get(key)!r}")
+        check_choice(data.get(key), allowed, f"{source}: {key}", EgoverseConfigError)
     by_vendor = data.get("annotation_end_by_vendor", {})
     for vendor, rule in by_vendor.items():
-        if rule not in choices["annotation_end"]:
-            raise EgoverseConfigError(
-                f"{source}: annotation_end_by_vendor.{vendor} must be one of {choices['annotation_end']}, got {rule!r}"
-            )
+        check_choice(
+            rule, choices["annotation_end"], f"{source}: annotation_end_by_vendor.{vendor}", EgoverseConfigError
+        )
     try:
         return EgoverseConfig(
             licence=str(data["licence"]),
