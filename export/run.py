@@ -11,7 +11,7 @@ import json
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Protocol, TypedDict
+from typing import Any, Protocol, TypedDict
 
 import pyarrow as pa
 
@@ -19,6 +19,7 @@ import schemas
 from core.storage import Storage
 from core.video import VideoError
 from core.workspace import Workspace
+from export.card import write_card
 from export.errors import ExportError
 from export.features import WINDOW_STATS_FILE
 from export.integrity import shard_record
@@ -155,6 +156,7 @@ class LeRobotExport:
     layout: dict[str, ShardLayout]
     videos: str = "link"  # --videos: how a workspace mp4 used as it is is placed (export/videos.py)
     lock: ExportLock | None = None  # held from planning until `close`
+    options: dict[str, Any] = field(default_factory=dict)  # the flags given, as each shard's card states them
     pieces: dict[str, dict[int, Piece]] = field(default_factory=dict)
     waiting: dict[str, int] = field(default_factory=dict)
     written: dict[str, ShardResult] = field(default_factory=dict)
@@ -211,6 +213,7 @@ class LeRobotExport:
 
         def build(folder: Path) -> AssembledShard:
             made = assemble_shard(inputs, folder)
+            write_card(folder, made.entry, [e.row["licence"] for e in plan.episodes], self.options)
             record = shard_record(self.signatures[plan.name], made.entry, made.episode_digests, folder)
             (folder / SHARD_RECORD).write_text(json.dumps(record, indent=1))
             return made
@@ -291,6 +294,9 @@ def plan_export(
         lock.release()
         raise
     export.lock = lock
+    given = {"--selection": selection, "--resize": "x".join(map(str, resize)) if resize else None, "--fps": fps}
+    given |= {"--shard-frames": shard_frames, "--concat-videos": concat_videos, "--videos": videos}
+    export.options = {flag: value for flag, value in given.items() if value is not None}
     return export
 
 

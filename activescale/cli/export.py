@@ -21,6 +21,11 @@ CHECK_HELP = (
     "verify an existing export (a mixture folder or one shard) instead of writing: loads every shard in "
     "LeRobot, decodes sample frames, checks counts, timestamps, stats and the manifest; exit 1 on any mismatch"
 )
+PUSH_HELP = (
+    "after a whole export, upload each shard to the Hugging Face Hub as the dataset repo ORG/<name>-<shard>, "
+    "tagged with its codebase version as LeRobot does (needs a network and a token: `hf auth login` or HF_TOKEN); "
+    "a failed upload is exit 1 and the export is kept"
+)
 FLAGS: dict[str, dict[str, Any]] = {
     "--out": {
         "default": "export",
@@ -75,6 +80,7 @@ def add_parser(subparsers: Any, common: argparse.ArgumentParser) -> None:
         "with --resize, --fps or --selection",
     )
     lerobot.add_argument("--check", metavar="DIR", help=CHECK_HELP)
+    lerobot.add_argument("--push-to-hub", metavar="ORG", help=PUSH_HELP)
     lerobot.set_defaults(handler=run)
 
 
@@ -102,8 +108,41 @@ def _check(folder: str) -> int:
     return 0 if report.ok else 1
 
 
+def _check_push(args: argparse.Namespace) -> None:
+    """`--push-to-hub ORG`: a Hub name, a local --out, not with --check; before anything is exported."""
+    from core.storage import is_uri
+    from export.hub import check_org
+
+    if args.check:
+        raise UsageError("--push-to-hub uploads what this command exports: run it without --check")
+    if is_uri(args.out) and not str(args.out).startswith("file://"):
+        raise UsageError(f"--push-to-hub uploads local shard folders: --out {args.out!r} is not a local folder")
+    check_org(args.push_to_hub)
+
+
+def _push(summary: Any, name: str, org: str) -> int:
+    """Upload the shards of a whole export; a failed upload is one error line and exit 1."""
+    import sys
+
+    from huggingface_hub import HfApi
+
+    from activescale.terminal import error_line, say
+    from export.hub import HubPushError, push_export
+
+    try:
+        repos = push_export(HfApi(), Path(summary.root), name, org, [s["name"] for s in summary.shards])
+    except HubPushError as exc:
+        print(error_line(exc), file=sys.stderr)
+        return 1
+    say("\n".join(f"pushed {repo}" for repo in repos))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    """Write the export (exit 1 when an episode failed), or with --check verify one."""
+    """Write the export (exit 1 when an episode failed), or with --check verify one; with --push-to-hub
+    upload it."""
+    if args.push_to_hub is not None:
+        _check_push(args)
     if args.check:
         return _check(args.check)
     from activescale.pipeline import export_lerobot
@@ -122,4 +161,6 @@ def run(args: argparse.Namespace) -> int:
         **as_given,
     )
     say(summary.report())
-    return 0 if summary.ok else 1
+    if not summary.ok:
+        return 1
+    return _push(summary, args.name, args.push_to_hub) if args.push_to_hub is not None else 0

@@ -153,7 +153,8 @@ def test_videos_copy_gives_writable_files_of_the_same_bytes(clean, tmp_path):
     ws, reference = clean
     assert cli(export_args(ws, tmp_path / "out", "--videos", "copy")) == 0
     folder = tmp_path / "out" / "mixture"
-    records = {f"{s}/{SHARD_RECORD}" for s in SHARDS}  # they say how the shard was made (its signature)
+    # they say how the shard was made: the records (its signature) and the cards (the options given)
+    records = {f"{s}/{name}" for s in SHARDS for name in (SHARD_RECORD, "README.md")}
     got, want = files_of(folder), files_of(reference)
     assert {k: v for k, v in got.items() if k not in records} == {k: v for k, v in want.items() if k not in records}
     episode, _ = episode_frames(ws, 0)
