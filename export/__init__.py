@@ -11,6 +11,7 @@ the v3.0 layout `lerobot.datasets.LeRobotDataset` reads. Modules, by role:
 - `shard`: the single writer that assembles one dataset from its pieces;
 - `manifest`: `mixture.json` (schemas.manifest) and its digest;
 - `card`, `hub`: each shard's dataset card (`README.md`, LeRobot's template), `--push-to-hub`'s uploads;
+- `openpi`, `groot`: openpi's `openpi/<shard>/norm_stats.json`, GR00T's `meta/modality.json` and tags;
 - `run`: `plan_export` and `LeRobotExport` (collect, finish), no executor names;
 - `check`, `verify`: `--check`; `features`: the LeRobot feature table; `options`, `ownership`,
   `integrity`, `errors`: options, the export folder, digests and rules, errors.

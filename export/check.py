@@ -26,6 +26,8 @@ import pyarrow.parquet as pq
 
 import schemas
 from core.video import VideoError, packets_between
+from export.groot import shard_modality_problems
+from export.openpi import norm_stats_problems
 from export.stats import window_arrays
 from export.verify import check_against_record, check_manifest, check_values, manifest_shards, shard_data
 from schemas.arrow import list_rows
@@ -66,6 +68,7 @@ def check_shard(shard: Path, report: CheckReport) -> dict[str, int] | None:
     table = shard_data(shard)
     check_against_record(shard, table, problems)  # what export recorded: files, episodes' rows and tasks
     check_values(shard, table, problems)  # no NaN marked valid; the valid counts
+    problems += shard_modality_problems(shard, info["features"], table.column_names)  # GR00T's modality.json
     data = table.to_pandas()
     lengths = [int(x) for x in episodes["length"]]
     _check_totals(name, info, lengths, len(data), problems)
@@ -492,6 +495,8 @@ def check_export(root: Path) -> CheckReport:
                 f"{entry['name']}: mixture.json says {entry['episodes']} episodes / {entry['frames']} frames, "
                 f"the shard has {found['episodes']} / {found['frames']}"
             )
+    for _, shard in shards:  # openpi's norm_stats.json of each shard against its stats.json
+        report.problems += norm_stats_problems(root, shard) if (shard / "meta" / "info.json").exists() else []
     present = [e["path"] for e in manifest.get("shards", []) if (root / e["path"] / "meta" / "info.json").exists()]
     if present:
         _check_multi_dataset(root, present, report.problems)

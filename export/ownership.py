@@ -1,7 +1,9 @@
 """Which export folders are ours, and one export writing each at a time.
 
 An export's name folder (`<out>/<name>/`) holds what export writes, replaces and deletes: `mixture.json`,
-`failures.parquet`, `.pieces/` and the shard folders. It writes into the folder only when it is ours:
+`failures.parquet`, `.pieces/`, the shard folders and `openpi/` (`openpi/<shard>/norm_stats.json`,
+export/openpi.py; a stale shard's folder there is removed only while it holds nothing else).
+It writes into the folder only when it is ours:
 
 - it holds our marker, `.activescale_export.json` (written when export first takes the folder); or
 - it holds none of those names, so nothing of anyone's can be clobbered (the marker is written now;
@@ -9,7 +11,8 @@ An export's name folder (`<out>/<name>/`) holds what export writes, replaces and
 - it is an export of an activescale version from before the marker, recognised when each of those
   names it holds is exactly what export writes: `mixture.json` with our format and exporter keys and
   every shard it lists carrying our shard record; `failures.parquet` with our failure columns and
-  stage "export" only; `.pieces/` holding only `<shard>-<16 hex digits>` folders. The marker is added.
+  stage "export" only; `.pieces/` holding only `<shard>-<16 hex digits>` folders; `openpi/` holding only
+  `<shard>/norm_stats.json` of shards with our record. The marker is added.
 
 Anything else is refused before anything is written (`ExportError`, exit 2), naming the file. A shard
 folder is replaced only when it holds `SHARD_RECORD` (checked where shards are planned).
@@ -30,6 +33,7 @@ import schemas
 from core import __version__
 from core.storage import Storage, StorageError
 from export.errors import ExportError
+from export.openpi import NORM_STATS, OPENPI_DIR
 from schemas.manifest import ManifestError, parse_manifest
 from schemas.names import MIXTURE_FILE, SHARD_RECORD
 
@@ -83,11 +87,22 @@ def _legacy_pieces(store: Storage) -> str | None:
     return None
 
 
+def _legacy_openpi(store: Storage) -> str | None:
+    if not store.isdir(OPENPI_DIR):
+        return "not a folder of openpi statistics export writes"
+    for name in store.listdir(OPENPI_DIR):
+        folder = f"{OPENPI_DIR}/{name}"
+        if not (store.exists(f"{name}/{SHARD_RECORD}") and store.listdir(folder) == [NORM_STATS]):
+            return f"holds {folder}, which is not only the norm_stats.json export writes for its shard {name}"
+    return None
+
+
 def check_folder(store: Storage) -> None:
     """Refuse (ExportError naming the file) a name folder that is not ours; nothing is written."""
     if not store.exists("") or store.exists(MARKER):
         return
-    for rel, check in ((MANIFEST, _legacy_manifest), (FAILURES, _legacy_failures), (PIECES, _legacy_pieces)):
+    checks = ((MANIFEST, _legacy_manifest), (FAILURES, _legacy_failures), (PIECES, _legacy_pieces))
+    for rel, check in (*checks, (OPENPI_DIR, _legacy_openpi)):
         if store.exists(rel) and (why := check(store)) is not None:
             raise _refuse(store, rel, why)
 

@@ -19,7 +19,7 @@ from export.errors import ExportError
 from schemas.names import SELECTIONS_DIR, selection_file
 
 DEFAULT_SHARD_FRAMES: Final = 200_000
-SHARD_FORMAT: Final = 4  # what a shard's files look like for given inputs; a rerun rebuilds shards of another format
+SHARD_FORMAT: Final = 5  # what a shard's files look like for given inputs; a rerun rebuilds shards of another format
 EMBODIMENT_GROUP: Final = {"robot": "robot", "human": "human"}
 ROLE_LABEL: Final = {"front": "front", "left_wrist": "lwrist", "right_wrist": "rwrist"}
 EXPORT_NAME: Final = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")

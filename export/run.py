@@ -24,6 +24,7 @@ from export.errors import ExportError
 from export.features import WINDOW_STATS_FILE
 from export.integrity import shard_record
 from export.manifest import build_manifest, write_manifest
+from export.openpi import write_norm_stats
 from export.options import check_options
 from export.ownership import FAILURES, PIECES, ExportLock, open_export_folder
 from export.piece import EpisodeExportJob, Piece
@@ -245,6 +246,7 @@ class LeRobotExport:
             return ExportSummary(self.root, [_summary_shard(r) for r in results], self.failed)
         self.store.remove(FAILURES)  # an earlier run's failures are fixed now
         self._remove_stale({r.entry["name"] for r in results})
+        write_norm_stats(self.store, [r.entry["path"] for r in results])  # openpi's, beside the shards
         manifest = build_manifest(
             [r.entry for r in results], [(r.entry["source"], r.window_state, r.window_action) for r in results]
         )

@@ -35,6 +35,7 @@ from export.features import (
     WINDOW_STATS_FILE,
     vector_width,
 )
+from export.groot import embodiment_tag, write_modality
 from export.integrity import episode_digest, workspace_media
 from export.piece import Piece, arrow_table
 from export.plan import ExportEpisode, ShardPlan
@@ -311,6 +312,7 @@ def _write_meta(shard: _Building) -> None:
     stats, valid_counts, method = _shard_stats(shard, features)
     (meta / "stats.json").write_text(json.dumps(stats, indent=4))
     _write_episodes(shard, stats, features, meta)
+    write_modality(meta, shard.inputs.roles, bool(shard.subtasks))  # GR00T's (export/groot.py)
     (meta / ACTIVESCALE_STATS).write_text(json.dumps(stats_notes(shard.index, valid_counts, method), indent=1))
     # the shard's training-window statistics, for mixture.json: a rerun that keeps the shard reads these
     write_stats(meta / WINDOW_STATS_FILE, state=shard.window_state, action=shard.window_action)
@@ -324,6 +326,7 @@ def _entry(shard: _Building) -> ShardEntry:
         "source": plan.source,
         "group": plan.group,
         "robot_type": plan.episodes[0].row["robot_type"],
+        "embodiment_tag": embodiment_tag(plan.source),
         "episodes": len(plan.episodes),
         "frames": shard.index,
         "fps": shard.inputs.fps,

@@ -28,7 +28,19 @@ from schemas.names import SHARD_RECORD
 from transforms.balance import mixture_weights
 from transforms.finite import first_nonfinite
 
-ENTRY_KEYS = ("name", "source", "group", "robot_type", "episodes", "frames", "fps", "cameras", "episode_ids", "clips")
+ENTRY_KEYS = (
+    "name",
+    "source",
+    "group",
+    "robot_type",
+    "embodiment_tag",
+    "episodes",
+    "frames",
+    "fps",
+    "cameras",
+    "episode_ids",
+    "clips",
+)
 
 
 def read_record(shard: Path) -> ShardRecord | None:

@@ -56,6 +56,7 @@ class ShardEntry(TypedDict):
     source: str
     group: str  # human | robot
     robot_type: str | None
+    embodiment_tag: NotRequired[str]  # Isaac GR00T's (export/groot.py), "new_embodiment" unless known
     episodes: int
     frames: int
     fps: int
