@@ -259,7 +259,18 @@ def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, 
             if not finished:
                 for process in list((getattr(pool, "_processes", None) or {}).values()):
                     process.kill()
-            pool.shutdown(wait=True, cancel_futures=True)
+            _shutdown(pool, interrupted=not finished)
+
+
+def _shutdown(pool: ProcessPoolExecutor, interrupted: bool) -> None:
+    """Shut `pool` down and wait for it. A Ctrl-C that lands inside `submit`, between the pool creating
+    its manager thread and starting it, makes the wait raise "cannot join thread before it is
+    started": on an interrupt that is no error of ours, and the interrupt itself goes on."""
+    try:
+        pool.shutdown(wait=True, cancel_futures=True)
+    except RuntimeError:
+        if not interrupted:
+            raise
 
 
 def _pool_round(
