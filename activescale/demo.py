@@ -79,7 +79,7 @@ def _export_and_check(workspace: Path, export: Path) -> int:
     rc = cli(["export", "lerobot", "--workspace", str(workspace), "--out", str(export), "--name", "demo"])
     if rc:
         return rc
-    for shard in sorted(p for p in (export / "demo").iterdir() if p.is_dir() and not p.name.startswith(".")):
+    for shard in sorted(p for p in (export / "demo").iterdir() if (p / "meta" / "info.json").is_file()):  # not openpi/
         load_and_describe(shard)
     print(f"\nmixture manifest: {export / 'demo' / MIXTURE_FILE}")
     return cli(["export", "lerobot", "--check", str(export / "demo")])
