@@ -23,13 +23,17 @@ import logging
 import math
 import os
 import re
+import signal
 import sys
+import threading
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing import get_context
+from multiprocessing.context import ForkServerProcess, SpawnContext, SpawnProcess
 from typing import Any
 
 from tqdm import tqdm
@@ -215,18 +219,66 @@ def _die_with_parent(cores: int | None = None) -> None:
         os.environ[CORES_PER_TASK_ENV] = str(cores)
     if sys.platform.startswith("linux"):
         import ctypes
-        import signal
 
         PR_SET_PDEATHSIG = 1
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
         if os.getppid() == 1:  # the driver died before the call took effect
             os._exit(1)
-    import signal
-
     from core.text import printable_last_resort
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's: it stops the workers itself
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # started blocked: one pending is now dropped
     printable_last_resort()  # a worker's warnings that quote input data reach the terminal escaped
+
+
+@contextmanager
+def _ctrl_c_blocked() -> Iterator[None]:
+    """A Ctrl-C held back while this thread starts a child process, then delivered.
+
+    SIGINT is blocked in this thread and the child inherits the mask, so a Ctrl-C during the child's
+    interpreter start-up and imports (before `_die_with_parent` ignores SIGINT) never reaches it as a
+    traceback on the user's terminal. Another thread of this process may still take the signal; in the
+    main thread its handler only records it meanwhile, so no KeyboardInterrupt is raised half-way
+    through starting the child (which would leave a child that nobody kills)."""
+    caught: list[int] = []
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, lambda signum, _frame: caught.append(signum)) if main else None
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        if main:
+            signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
+            if caught and callable(previous):
+                previous(signal.SIGINT, None)  # Python's default handler raises KeyboardInterrupt
+
+
+class _QuietSpawnProcess(SpawnProcess):
+    def start(self) -> None:
+        with _ctrl_c_blocked():
+            super().start()
+
+
+class _QuietForkServerProcess(ForkServerProcess):
+    def start(self) -> None:  # the fork server itself starts here, the first time
+        with _ctrl_c_blocked():
+            super().start()
+
+
+class _QuietSpawnContext(SpawnContext):
+    """The spawn start method, its children started with Ctrl-C blocked (`_ctrl_c_blocked`) and kept in
+    `started`: a Ctrl-C delivered as `start` unblocks it can interrupt the pool before it records the
+    new worker, and the driver must still find that worker to kill it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.started: list[_QuietSpawnProcess] = []
+
+    def Process(self, *args, **kwargs) -> _QuietSpawnProcess:  # type: ignore[override]  # noqa: N802
+        process = _QuietSpawnProcess(*args, **kwargs)
+        self.started.append(process)
+        return process
 
 
 def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, Any, JobError | None]]:
@@ -242,9 +294,10 @@ def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, 
         alone = bool(suspects)
         source, width = (suspects, 1) if alone else (queue, workers)
         # spawn: workers must not inherit threads (encoders) or locks from the parent.
+        context = _QuietSpawnContext()
         pool = ProcessPoolExecutor(
             max_workers=width,
-            mp_context=get_context("spawn"),
+            mp_context=context,
             initializer=_die_with_parent,
             initargs=(max(1, default_workers() // width),),
         )
@@ -257,8 +310,9 @@ def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, 
             # on an interrupt or a consumer that stops early, the jobs in flight are abandoned: their
             # workers are killed first (files are written whole under temporary names, then renamed).
             if not finished:
-                for process in list((getattr(pool, "_processes", None) or {}).values()):
-                    process.kill()
+                for process in context.started:
+                    if process.is_alive():
+                        process.kill()
             _shutdown(pool, interrupted=not finished)
 
 
@@ -349,8 +403,6 @@ def _serve(stage: Callable, conn, width: int, environ: dict, cwd: str, umask: in
     """The child of `_run_child`: run the jobs it is sent, `width` at a time on threads, and send each
     `("done", key, result, error)` back as it finishes, and each log record as `("log", attrs)`; ends
     when the driver sends None or goes away."""
-    import signal
-    import threading
     from concurrent.futures import ThreadPoolExecutor
     from functools import partial
 
@@ -422,7 +474,7 @@ def _run_child(stage: Callable, jobs: list, width: int) -> Iterator[tuple[Any, A
         alone = bool(suspects)
         source, size = (suspects, 1) if alone else (queue, width)
         conn, child_end = ctx.Pipe()
-        child = ctx.Process(
+        child = _QuietForkServerProcess(  # ctx's class (its fork server is the module's one), quiet
             target=_serve,
             args=(stage, child_end, size, dict(os.environ), os.getcwd(), current_umask(), _log_level()),
             daemon=True,
