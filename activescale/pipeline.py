@@ -145,6 +145,7 @@ def export_lerobot(
     fps: int | None = None,
     concat_videos: bool = False,
     videos: str = "link",
+    format: str = "v3.0",  # noqa: A002  # the flag's name
     executor: str = "local",
     workers: int | None = None,
     executor_options: dict | None = None,
@@ -168,6 +169,7 @@ def export_lerobot(
         fps=fps,
         concat_videos=concat_videos,
         videos=videos,
+        format=format,
     )
     try:  # the export's lock is held until it is over
         results = executors.run(

@@ -4,10 +4,11 @@ One run, same machine, same bytes: a sample AgiBot task (`--episodes` × `--seco
 exported 640×480 AV1 cameras) is ingested once into a workspace, then
   (a) the workspace's `frames/` and `media/` are copied with `cp -r` (the baseline: moving the bytes once);
   (b) `activescale export lerobot` writes the LeRobot v3.0 shard + mixture.json (stream copy, stats);
-  (c) the same export again: every shard is unchanged, so it is kept (the resume path).
-(a) and (b) alternate `--repeats` times (each export into a fresh folder, each copy to a fresh one) and
-the medians are compared, so a burst of load on the machine moves both or neither. It prints seconds
-and the ratio (b) / (a). Target: ≤ 3×.
+  (c) the same export again: every shard is unchanged, so it is kept (the resume path);
+  (d) `activescale export lerobot --format v2.1`: the same shard in v2.1's per-episode layout.
+(a), (b) and (d) alternate `--repeats` times (each export into a fresh folder, each copy to a fresh
+one) and the medians are compared, so a burst of load on the machine moves all or none. It prints
+seconds and the ratios (b) / (a) (target ≤ 3×) and (d) / (b) (target ≤ 1.5×).
 
     .venv/bin/python bench/export.py [--seconds 30] [--episodes 3] [--repeats 5]
 """
@@ -59,7 +60,7 @@ def main() -> None:
         exported = [ws / "frames", ws / "media"]
         size = folder_bytes(*exported)
         subprocess.run(["sync"], check=False)
-        copies, exports = [], []
+        copies, exports, legacy = [], [], []
         for i in range(args.repeats):
             (tmp / f"copy{i}").mkdir()
             copies.append(
@@ -72,8 +73,27 @@ def main() -> None:
                     )
                 )
             )
+            legacy.append(
+                timed(
+                    lambda i=i: cli(
+                        [
+                            "export",
+                            "lerobot",
+                            "--workspace",
+                            str(ws),
+                            "--out",
+                            str(tmp / f"export{i}"),
+                            "--name",
+                            "v21",
+                            "--format",
+                            "v2.1",
+                            "--no-progress",
+                        ]  # fmt: skip
+                    )
+                )
+            )
             shutil.rmtree(tmp / f"copy{i}")
-        t_cp, t_export = statistics.median(copies), statistics.median(exports)
+        t_cp, t_export, t_v21 = statistics.median(copies), statistics.median(exports), statistics.median(legacy)
         last = tmp / f"export{args.repeats - 1}"
         t_resume = timed(
             lambda: cli(["export", "lerobot", "--workspace", str(ws), "--out", str(last), "--no-progress"])
@@ -91,6 +111,9 @@ def main() -> None:
                     "cp_r_runs_s": [round(t, 3) for t in copies],
                     "export_runs_s": [round(t, 3) for t in exports],
                     "export_over_cp": round(t_export / t_cp, 2),
+                    "export_v21_s": round(t_v21, 3),
+                    "export_v21_runs_s": [round(t, 3) for t in legacy],
+                    "v21_over_v30": round(t_v21 / t_export, 2),
                     "rerun_unchanged_s": round(t_resume, 3),
                 },
                 indent=2,

@@ -12,6 +12,10 @@ delete / split / merge tools rebuild `stats.json` from; the pre-processor a poli
 shard's features and stats (ACT's, as `lerobot-train` makes it) on a batch; and, for a mixture,
 `MultiLeRobotDataset` over every shard. For the mixture: every listed shard exists with the frames and
 episodes the manifest says, and the weights sum to 1. Returns the problems found (empty = healthy).
+
+A v2.1 shard (`--format v2.1`) is first converted by LeRobot's own converter into a temporary folder
+(export/legacy.py `lerobot_views`); LeRobot's loader and the checks of its files run on that conversion,
+the record, values, statistics files and v2.1's own tables on the shard itself.
 """
 
 import json
@@ -27,6 +31,7 @@ import pyarrow.parquet as pq
 import schemas
 from core.video import VideoError, packets_between
 from export.groot import shard_modality_problems
+from export.legacy import lerobot_views, v21_problems
 from export.openpi import norm_stats_problems
 from export.stats import window_arrays
 from export.verify import check_against_record, check_manifest, check_values, manifest_shards, shard_data
@@ -56,10 +61,12 @@ class CheckReport:
         return "\n".join([head, *(f"  PROBLEM {p}" for p in self.problems)])
 
 
-def check_shard(shard: Path, report: CheckReport) -> dict[str, int] | None:
+def check_shard(shard: Path, report: CheckReport, view: Path | None = None) -> dict[str, int] | None:
     """Check one shard (the module's list); returns its frame and episode counts, None where it does
-    not load."""
-    opened = _open_shard(shard, report.problems)
+    not load. `view`: the shard as LeRobot opens it where that is another folder (a v2.1 shard's
+    conversion to v3.0); LeRobot's loader, meta/episodes and the videos are read there."""
+    view = view or shard
+    opened = _open_shard(view, report.problems)
     if opened is None:
         return None
     info, ds = opened
@@ -68,22 +75,24 @@ def check_shard(shard: Path, report: CheckReport) -> dict[str, int] | None:
     table = shard_data(shard)
     check_against_record(shard, table, problems)  # what export recorded: files, episodes' rows and tasks
     check_values(shard, table, problems)  # no NaN marked valid; the valid counts
-    problems += shard_modality_problems(shard, info["features"], table.column_names)  # GR00T's modality.json
+    own_features = json.loads((shard / "meta/info.json").read_text())["features"]
+    problems += shard_modality_problems(shard, own_features, table.column_names)  # GR00T's modality.json
+    problems += v21_problems(shard, table) if view != shard else []
     data = table.to_pandas()
     lengths = [int(x) for x in episodes["length"]]
     _check_totals(name, info, lengths, len(data), problems)
     for _, row in episodes.iterrows():
-        _check_episode(shard, info, row, data, problems)
+        _check_episode(view, info, row, data, problems)
     _check_decodes(ds, info, episodes, lengths, len(data), problems)
-    stats = json.loads((shard / "meta/stats.json").read_text())
+    stats = json.loads((shard / "meta/stats.json").read_text())  # ours: a conversion aggregates its own
     _check_policy_inputs(ds, problems)
     missing = [k for k in schemas.EXPORT_FEATURES.values() if k not in info["features"]]
-    _check_lerobot_stats(shard, info, stats, data if not missing else None, problems)
+    _check_lerobot_stats(view, info, stats, data if not missing else None, problems)
     if missing:
         problems.append(f"{name}: has no feature {', '.join(missing)} (an export of another activescale version?)")
     else:
         _check_vector_stats(shard, info, stats, data, problems)
-        _check_image_stats(shard, info, stats, problems)
+        _check_image_stats(view, info, stats, problems)
     report.shards.append(name)
     return {"frames": len(data), "episodes": len(lengths)}
 
@@ -472,7 +481,9 @@ def check_export(root: Path) -> CheckReport:
     report = CheckReport(root)
     manifest_path = root / MIXTURE_FILE
     if (root / "meta" / "info.json").exists():  # a single shard
-        check_shard(root, report)
+        with lerobot_views([root], report.problems) as views:
+            if root in views:
+                check_shard(root, report, views[root])
         return report
     if not manifest_path.exists():
         report.problems.append(f"{root}: neither a shard (meta/info.json) nor a mixture (mixture.json)")
@@ -485,11 +496,28 @@ def check_export(root: Path) -> CheckReport:
     shards = manifest_shards(root, manifest, report.problems)  # each path inside the export folder
     check_manifest(root, shards, manifest, report.problems)
     manifest = {**manifest, "shards": [entry for entry, _ in shards]}
+    present = [shard for _, shard in shards if (shard / "meta" / "info.json").exists()]
+    with lerobot_views(present, report.problems) as views:
+        _check_listed_shards(root, shards, views, manifest, report)
+    _check_normalization(root, manifest, report.problems)
+    total = sum(s.get("weight", 0.0) for s in manifest.get("shards", []))
+    if manifest.get("shards") and abs(total - 1.0) > 1e-6:
+        report.problems.append(f"mixture.json: shard weights sum to {total:.6f}, not 1")
+    return report
+
+
+def _check_listed_shards(
+    root: Path, shards: list[tuple[ShardEntry, Path]], views: dict[Path, Path], manifest: Manifest, report: CheckReport
+) -> None:
+    """Every shard mixture.json lists (`views`: each as LeRobot opens it), their norm stats, and
+    `MultiLeRobotDataset` over them all."""
     for entry, shard in shards:
         if not (shard / "meta" / "info.json").exists():
             report.problems.append(f"{entry['name']}: listed in mixture.json but {shard} is missing")
             continue
-        found = check_shard(shard, report)
+        if shard not in views:  # a v2.1 shard LeRobot's converter rejects (the problem is noted)
+            continue
+        found = check_shard(shard, report, views[shard])
         if found and (found["frames"] != entry["frames"] or found["episodes"] != entry["episodes"]):
             report.problems.append(
                 f"{entry['name']}: mixture.json says {entry['episodes']} episodes / {entry['frames']} frames, "
@@ -497,11 +525,6 @@ def check_export(root: Path) -> CheckReport:
             )
     for _, shard in shards:  # openpi's norm_stats.json of each shard against its stats.json
         report.problems += norm_stats_problems(root, shard) if (shard / "meta" / "info.json").exists() else []
-    present = [e["path"] for e in manifest.get("shards", []) if (root / e["path"] / "meta" / "info.json").exists()]
-    if present:
-        _check_multi_dataset(root, present, report.problems)
-    _check_normalization(root, manifest, report.problems)
-    total = sum(s.get("weight", 0.0) for s in manifest.get("shards", []))
-    if manifest.get("shards") and abs(total - 1.0) > 1e-6:
-        report.problems.append(f"mixture.json: shard weights sum to {total:.6f}, not 1")
-    return report
+    opened = [views[shard] for _, shard in shards if shard in views]
+    if opened and all(view.parent == opened[0].parent for view in opened):  # shards side by side, as exported
+        _check_multi_dataset(opened[0].parent, [view.name for view in opened], report.problems)

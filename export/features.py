@@ -14,6 +14,11 @@ DATA_FILE_SIZE_MB: Final = 100
 VIDEO_FILE_SIZE_MB: Final = 200  # --concat-videos: a camera's file rolls over past this size
 DATA_PATH: Final = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH: Final = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+# `--format v2.1` (export/legacy.py): LeRobot v2.1's per-episode files, what openpi and GR00T read
+V21: Final = "v2.1"
+FORMATS: Final = (CODEBASE_VERSION, V21)
+V21_DATA_PATH: Final = "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
+V21_VIDEO_PATH: Final = "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4"
 WINDOW = WindowSpec()  # history −48, −32, −16, 0 and a 50-step action chunk (ARCHITECTURE.md §4)
 ACTIVESCALE_STATS: Final = "activescale_stats.json"  # under meta/: what LeRobot's stats.json has no place for
 WINDOW_STATS_FILE: Final = "activescale_window_stats.parquet"  # a piece's, and under a shard's meta/, its own

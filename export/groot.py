@@ -8,8 +8,10 @@ so the shard record's file digests (and `--check`) cover it:
 - `state` / `action`: one group per part of the 23-D layout (schemas.layout), `{start, end,
   original_key}`, the groups partitioning [0, 23) in order;
 - `video`: one entry per camera role of the shard, `original_key` its LeRobot feature;
-- `annotation`: `human.task_description` from `task_index` (meta/tasks), and
-  `human.subtask_description` from `subtask_index` (meta/subtasks.parquet) where the shard has subtasks.
+- `annotation`: `human.task_description` from `task_index` (meta/tasks), and, where the shard has
+  subtasks, `human.subtask_description`: in a v2.1 shard (the layout GR00T reads) from
+  `annotation.human.subtask_description`, which indexes meta/tasks.jsonl as GR00T resolves every
+  annotation (export/legacy.py); in a v3.0 shard from `subtask_index` (meta/subtasks.parquet).
 
 `modality_problems` checks a modality.json against the shard's features and columns.
 """
@@ -51,15 +53,16 @@ def embodiment_tag(source: str) -> str:
     return EMBODIMENT_TAGS.get(source, DEFAULT_EMBODIMENT)
 
 
-def modality(roles: list[str], has_subtasks: bool) -> dict[str, Any]:
-    """A shard's modality.json: its camera `roles`, and whether it has subtask spans."""
+def modality(roles: list[str], subtask_column: str | None) -> dict[str, Any]:
+    """A shard's modality.json: its camera `roles`, and the column of its subtask annotation (None:
+    the shard has no subtask spans)."""
 
     def groups(key: str) -> dict[str, dict[str, Any]]:
         return {name: {"start": s, "end": e, "original_key": key} for name, (s, e) in PARTS.items()}
 
     annotation = {TASK_ANNOTATION: {"original_key": "task_index"}}
-    if has_subtasks:
-        annotation[SUBTASK_ANNOTATION] = {"original_key": "subtask_index"}
+    if subtask_column is not None:
+        annotation[SUBTASK_ANNOTATION] = {"original_key": subtask_column}
     return {
         "state": groups(STATE_KEY),
         "action": groups(ACTION_KEY),
@@ -68,8 +71,8 @@ def modality(roles: list[str], has_subtasks: bool) -> dict[str, Any]:
     }
 
 
-def write_modality(meta: Path, roles: list[str], has_subtasks: bool) -> None:
-    (meta / MODALITY_FILE).write_text(json.dumps(modality(roles, has_subtasks), indent=4))
+def write_modality(meta: Path, roles: list[str], subtask_column: str | None) -> None:
+    (meta / MODALITY_FILE).write_text(json.dumps(modality(roles, subtask_column), indent=4))
 
 
 def modality_problems(spec: Any, features: dict[str, Any], columns: list[str]) -> list[str]:

@@ -145,7 +145,12 @@ def shard_fps(plan: ShardPlan) -> int:
 
 
 def signature(
-    plan: ShardPlan, resize: tuple[int, int] | None, fps: int | None, concat_videos: bool, videos: str = "link"
+    plan: ShardPlan,
+    resize: tuple[int, int] | None,
+    fps: int | None,
+    concat_videos: bool,
+    videos: str = "link",
+    format: str = "v3.0",  # noqa: A002  # --format
 ) -> str:
     """What a shard was made from; an existing shard with the same signature is kept on a rerun."""
     parts = {
@@ -157,6 +162,8 @@ def signature(
         "videos": videos,
         "episodes": [[e.episode_id, e.row["content_hash"], list(e.span)] for e in plan.episodes],
     }
+    if format != "v3.0":  # v3.0 shards keep the signatures they had before --format existed
+        parts["format"] = format
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
 
 

@@ -21,7 +21,7 @@ from core.video import VideoError
 from core.workspace import Workspace
 from export.card import write_card
 from export.errors import ExportError
-from export.features import WINDOW_STATS_FILE
+from export.features import CODEBASE_VERSION, WINDOW_STATS_FILE
 from export.integrity import shard_record
 from export.manifest import build_manifest, write_manifest
 from export.openpi import write_norm_stats
@@ -156,6 +156,7 @@ class LeRobotExport:
     kept: dict[str, ShardEntry]  # shard name -> its manifest entry, for shards already in place and unchanged
     layout: dict[str, ShardLayout]
     videos: str = "link"  # --videos: how a workspace mp4 used as it is is placed (export/videos.py)
+    format: str = CODEBASE_VERSION  # --format: the shards' LeRobot version (export/legacy.py for v2.1)
     lock: ExportLock | None = None  # held from planning until `close`
     options: dict[str, Any] = field(default_factory=dict)  # the flags given, as each shard's card states them
     pieces: dict[str, dict[int, Piece]] = field(default_factory=dict)
@@ -209,7 +210,15 @@ class LeRobotExport:
         layout = self.layout[plan.name]
         ordered = [(f"{layout.pieces}/{i:06d}", self.pieces[plan.name][i]) for i in range(len(plan.episodes))]
         inputs = ShardInputs(
-            self.workspace, plan, layout.roles, layout.fps, self.store, ordered, self.concat_videos, self.videos
+            self.workspace,
+            plan,
+            layout.roles,
+            layout.fps,
+            self.store,
+            ordered,
+            self.concat_videos,
+            self.videos,
+            self.format,
         )
 
         def build(folder: Path) -> AssembledShard:
@@ -278,6 +287,7 @@ def plan_export(
     fps: int | None = None,
     concat_videos: bool = False,
     videos: str = "link",
+    format: str = CODEBASE_VERSION,  # noqa: A002  # --format
 ) -> LeRobotExport:
     """Plan `out/name/` from the workspace (or from `selections/<selection>.parquet` of it): shards,
     their signatures, the shards a rerun keeps, and one job per episode of the others. Nothing is
@@ -287,17 +297,18 @@ def plan_export(
     if not rows:
         raise ExportError(f"{workspace.episodes_path}: no episodes to export (run `activescale ingest` first)")
     episodes = [ExportEpisode(r) for r in rows] if selection is None else read_selection(workspace, selection, rows)
-    check_options([e.row for e in episodes], resize, fps, videos)
+    check_options([e.row for e in episodes], resize, fps, videos, format, concat_videos)
     store, lock = open_export_folder(out, name)
     try:
         plans = plan_shards(episodes, shard_frames, resize, fps)
-        export = _plan_jobs(workspace, store, plans, selection, resize, fps, concat_videos, videos)
+        export = _plan_jobs(workspace, store, plans, selection, resize, fps, concat_videos, videos, format)
     except BaseException:
         lock.release()
         raise
     export.lock = lock
     given = {"--selection": selection, "--resize": "x".join(map(str, resize)) if resize else None, "--fps": fps}
     given |= {"--shard-frames": shard_frames, "--concat-videos": concat_videos, "--videos": videos}
+    given["--format"] = format if format != CODEBASE_VERSION else None  # a default v3.0 card is as before
     export.options = {flag: value for flag, value in given.items() if value is not None}
     return export
 
@@ -320,9 +331,10 @@ def _plan_jobs(
     fps: int | None,
     concat_videos: bool,
     videos: str,
+    format: str,  # noqa: A002
 ) -> LeRobotExport:
     _check_replaceable(store, plans)
-    signatures = {plan.name: signature(plan, resize, fps, concat_videos, videos) for plan in plans}
+    signatures = {plan.name: signature(plan, resize, fps, concat_videos, videos, format) for plan in plans}
     kept = {plan.name: k for plan in plans if (k := _kept_shard(store, plan, signatures[plan.name])) is not None}
     layout: dict[str, ShardLayout] = {}
     jobs = []
@@ -356,6 +368,7 @@ def _plan_jobs(
         reencodes=resize is not None or fps is not None or selection is not None,
         concat_videos=concat_videos,
         videos=videos,
+        format=format,
         signatures=signatures,
         kept=kept,
         layout=layout,

@@ -1,8 +1,10 @@
-"""The single writer of a shard: its episodes' pieces merged, in order, into one LeRobot v3.0 dataset.
+"""The single writer of a shard: its episodes' pieces merged, in order, into one LeRobot dataset.
 
 Global indices, video files (hard-linked when they already fit, re-muxed otherwise), the task and
 subtask tables, info.json, and statistics exact over the shard (stats.json) and per episode
 (meta/episodes' stats/* columns, from which LeRobot's edit and merge tools rebuild stats.json).
+v3.0 by default; `ShardInputs.format` v2.1 writes the same rows, videos and statistics in v2.1's
+per-episode layout (export/legacy.py).
 """
 
 import json
@@ -29,6 +31,7 @@ from export.features import (
     DEFAULT_FEATURES,
     DICTIONARY_COLUMNS,
     STAT_MASKS,
+    V21,
     VECTOR_FEATURES,
     VIDEO_FILE_SIZE_MB,
     VIDEO_PATH,
@@ -37,6 +40,14 @@ from export.features import (
 )
 from export.groot import embodiment_tag, write_modality
 from export.integrity import episode_digest, workspace_media
+from export.legacy import (
+    SUBTASK_ANNOTATION_COLUMN,
+    SUBTASK_ANNOTATION_FEATURE,
+    data_file,
+    subtask_annotation,
+    v21_info,
+    write_v21_meta,
+)
 from export.piece import Piece, arrow_table
 from export.plan import ExportEpisode, ShardPlan
 from export.stats import episodes_schema, stats_notes, stream
@@ -64,6 +75,11 @@ class ShardInputs:
     pieces: list[tuple[str, Piece]]  # in episode order
     concat_videos: bool = False
     videos: str = "link"  # --videos (export/videos.py)
+    format: str = CODEBASE_VERSION  # --format: v3.0, or v2.1 (export/legacy.py)
+
+    @property
+    def v21(self) -> bool:
+        return self.format == V21
 
 
 @dataclass
@@ -103,6 +119,11 @@ class _Building:
     def data_path(self) -> Path:
         return self.dest / "data" / "chunk-000" / "file-000.parquet"
 
+    @property
+    def annotates_subtasks(self) -> bool:
+        """v2.1 with subtasks: the GR00T annotation column indexing tasks.jsonl (export/legacy.py)."""
+        return self.inputs.v21 and bool(self.subtasks)
+
 
 def assemble_shard(inputs: ShardInputs, dest: Path) -> AssembledShard:
     """Merge the shard's episode pieces, in order, into a LeRobot v3.0 dataset at `dest`."""
@@ -132,6 +153,9 @@ def _start(inputs: ShardInputs, dest: Path) -> _Building:
         for role in inputs.roles
     }
     shard = _Building(dest, inputs, tasks, subtasks, videos)
+    if inputs.v21:
+        for v in videos.values():
+            v.layout = V21
     shard.data_path.parent.mkdir(parents=True)
     shard.histograms = {role: np.zeros(3 * 256, dtype=np.int64) for role in inputs.roles}
     shard.histogram_frames = dict.fromkeys(inputs.roles, 0)
@@ -152,6 +176,9 @@ def _episode_columns(shard: _Building, episode_index: int, ep: ExportEpisode, ta
     spans = ep.row["subtasks"] or []
     to_shard = np.array([shard.subtasks[span["text"]] for span in spans] + [-1], dtype=np.int64)
     cols["subtask_index"] = to_shard[cols["subtask_index"].astype(np.int64)]  # -1 maps to the trailing -1
+    if shard.annotates_subtasks:
+        tasks = len(shard.tasks)
+        cols[SUBTASK_ANNOTATION_COLUMN] = subtask_annotation(cols["task_index"], cols["subtask_index"], tasks)
     return cols
 
 
@@ -162,13 +189,7 @@ def _add_episode(shard: _Building, episode_index: int, ep: ExportEpisode, piece_
     cols = _episode_columns(shard, episode_index, ep, out.read_table(f"{piece_dir}/data.parquet"))
     n = len(cols["index"])
     shard.digests.append(episode_digest(cols, ep.row["task"] or ""))
-    table = arrow_table(cols)
-    if shard.writer is None:
-        # dictionary pages only where values repeat (float vectors never do: they would be tried and dropped)
-        shard.writer = pq.ParquetWriter(
-            shard.data_path, table.schema, compression="snappy", use_dictionary=DICTIONARY_COLUMNS
-        )
-    shard.writer.write_table(table)  # one row group per episode, as LeRobot writes it
+    _write_rows(shard, episode_index, arrow_table(cols))
     for key, arr in cols.items():
         stream(shard.shard_stats, key, arr, cols.get(STAT_MASKS.get(key)))
     shard.episode_stats.append({key: feature_stats(arr, cols.get(STAT_MASKS.get(key))) for key, arr in cols.items()})
@@ -191,6 +212,22 @@ def _add_episode(shard: _Building, episode_index: int, ep: ExportEpisode, piece_
     row["meta/episodes/file_index"] = 0
     shard.episode_rows.append(row)
     shard.index += n
+
+
+def _write_rows(shard: _Building, episode_index: int, table: pa.Table) -> None:
+    """v3.0: one row group per episode of the shard's data file, as LeRobot writes it; v2.1: a file per
+    episode. Dictionary pages only where values repeat (float vectors never do: they would be tried
+    and dropped)."""
+    if shard.inputs.v21:
+        path = shard.dest / data_file(episode_index)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(table, path, compression="snappy", use_dictionary=DICTIONARY_COLUMNS)
+        return
+    if shard.writer is None:
+        shard.writer = pq.ParquetWriter(
+            shard.data_path, table.schema, compression="snappy", use_dictionary=DICTIONARY_COLUMNS
+        )
+    shard.writer.write_table(table)
 
 
 def _add_video(shard: _Building, ep: ExportEpisode, role: str, piece_dir: str, piece: Piece, n: int) -> dict[str, Any]:
@@ -244,12 +281,14 @@ def _features(shard: _Building) -> dict[str, dict[str, Any]]:
             },
         }
     features.update(DEFAULT_FEATURES)
+    if shard.annotates_subtasks:
+        features[SUBTASK_ANNOTATION_COLUMN] = SUBTASK_ANNOTATION_FEATURE
     return features
 
 
 def _info(shard: _Building, features: dict[str, dict[str, Any]]) -> dict[str, Any]:
     plan = shard.inputs.plan
-    return {
+    info = {
         "codebase_version": CODEBASE_VERSION,
         "robot_type": plan.episodes[0].row["robot_type"],
         "fps": shard.inputs.fps,
@@ -264,6 +303,10 @@ def _info(shard: _Building, features: dict[str, dict[str, Any]]) -> dict[str, An
         "video_path": VIDEO_PATH if shard.inputs.roles else None,
         "splits": {"train": f"0:{len(plan.episodes)}"},
     }
+    if shard.inputs.v21:
+        info = v21_info(info, len(plan.episodes), len(shard.inputs.roles))
+        info["total_tasks"] += len(shard.subtasks)  # tasks.jsonl lists the subtasks too (export/legacy.py)
+    return info
 
 
 def _shard_stats(shard: _Building, features: dict[str, dict[str, Any]]) -> tuple[dict[str, Any], dict[str, Any], str]:
@@ -282,17 +325,26 @@ def _shard_stats(shard: _Building, features: dict[str, dict[str, Any]]) -> tuple
     return stats, valid_counts, "tdigest" if "tdigest" in methods else "exact"
 
 
-def _write_episodes(shard: _Building, stats: dict[str, Any], features: dict[str, dict[str, Any]], meta: Path) -> None:
-    """meta/episodes: each episode's bookkeeping, video columns and statistics (a dimension with no
-    valid value in the episode carries the shard's)."""
-    (meta / "episodes" / "chunk-000").mkdir(parents=True)
-    for row, per_feature in zip(shard.episode_rows, shard.episode_stats, strict=True):
-        stats_columns = {}
+def _episode_statistics(shard: _Building, stats: dict[str, Any]) -> list[dict[str, dict[str, Any]]]:
+    """Each episode's statistics, feature -> statistic -> values, in stats.json's feature order (a
+    dimension with no valid value in the episode carries the shard's)."""
+    out = []
+    for per_feature in shard.episode_stats:
+        episode: dict[str, dict[str, Any]] = {}
         for key in stats:
             values, counted = per_feature[key]
             if counted is not None:
                 values = fill_unsupervised(values, counted, stats[key])
-            stats_columns.update({f"stats/{key}/{stat}": values[stat] for stat in STAT_KEYS})
+            episode[key] = {stat: values[stat] for stat in STAT_KEYS}
+        out.append(episode)
+    return out
+
+
+def _write_episodes(shard: _Building, stats: dict[str, Any], features: dict[str, dict[str, Any]], meta: Path) -> None:
+    """meta/episodes: each episode's bookkeeping, video columns and statistics."""
+    (meta / "episodes" / "chunk-000").mkdir(parents=True)
+    for row, per_feature in zip(shard.episode_rows, _episode_statistics(shard, stats), strict=True):
+        stats_columns = {f"stats/{key}/{stat}": v for key, values in per_feature.items() for stat, v in values.items()}
         tail = {k: row.pop(k) for k in ("meta/episodes/chunk_index", "meta/episodes/file_index")}
         row.update(stats_columns)
         row.update(tail)  # LeRobot's column order: bookkeeping, videos, stats, then the episodes file
@@ -305,14 +357,22 @@ def _write_episodes(shard: _Building, stats: dict[str, Any], features: dict[str,
 def _write_meta(shard: _Building) -> None:
     meta = shard.dest / "meta"
     meta.mkdir()
-    write_indexed_table(shard.tasks, "task", "task_index", meta / "tasks.parquet")
-    write_indexed_table(shard.subtasks, "subtask", "subtask_index", meta / "subtasks.parquet")
     features = _features(shard)
     (meta / "info.json").write_text(json.dumps(_info(shard, features), indent=4))
     stats, valid_counts, method = _shard_stats(shard, features)
     (meta / "stats.json").write_text(json.dumps(stats, indent=4))
-    _write_episodes(shard, stats, features, meta)
-    write_modality(meta, shard.inputs.roles, bool(shard.subtasks))  # GR00T's (export/groot.py)
+    if shard.inputs.v21:
+        per_episode = [
+            {key: {s: np.asarray(v).tolist() for s, v in values.items()} for key, values in episode.items()}
+            for episode in _episode_statistics(shard, stats)
+        ]
+        write_v21_meta(meta, shard.tasks, shard.subtasks, shard.episode_rows, per_episode)
+    else:
+        write_indexed_table(shard.tasks, "task", "task_index", meta / "tasks.parquet")
+        write_indexed_table(shard.subtasks, "subtask", "subtask_index", meta / "subtasks.parquet")
+        _write_episodes(shard, stats, features, meta)
+    subtask_column = (SUBTASK_ANNOTATION_COLUMN if shard.inputs.v21 else "subtask_index") if shard.subtasks else None
+    write_modality(meta, shard.inputs.roles, subtask_column)  # GR00T's (export/groot.py)
     (meta / ACTIVESCALE_STATS).write_text(json.dumps(stats_notes(shard.index, valid_counts, method), indent=1))
     # the shard's training-window statistics, for mixture.json: a rerun that keeps the shard reads these
     write_stats(meta / WINDOW_STATS_FILE, state=shard.window_state, action=shard.window_action)

@@ -22,6 +22,7 @@ import pyarrow.parquet as pq
 import schemas
 from core.paths import PathEscapeError, confined
 from export.integrity import episode_digest, file_sha256, table_columns
+from export.legacy import is_v21, v21_tasks
 from export.ownership import MANIFEST, read_marker
 from schemas.manifest import Manifest, ManifestError, ShardEntry, ShardRecord, read_shard_record
 from schemas.names import SHARD_RECORD
@@ -90,6 +91,8 @@ def check_against_record(shard: Path, data: pa.Table, problems: list[str]) -> No
 
 
 def _tasks(shard: Path) -> dict[int, str]:
+    if is_v21(shard):
+        return v21_tasks(shard)
     try:
         table = pq.read_table(shard / "meta" / "tasks.parquet")
         return dict(zip(table.column("task_index").to_pylist(), table.column("task").to_pylist()))

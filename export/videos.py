@@ -19,7 +19,8 @@ from core.video import StreamCopyWriter, VideoError, codec_by_name, media_facts
 from core.video import reencode as encode_frames
 from core.workspace import Workspace
 from export.errors import ExportError
-from export.features import CHUNKS_SIZE, VIDEO_FILE_SIZE_MB
+from export.features import CHUNKS_SIZE, V21, VIDEO_FILE_SIZE_MB
+from export.legacy import video_file
 from export.options import reencode_codec
 
 READ_ONLY = 0o444
@@ -81,7 +82,7 @@ class VideoFiles:
     Default: one file per episode, hard-linked (or copied) from the workspace when it already fits —
     the layout LeRobot's own aggregation writes with `concatenate_videos=False`; nothing is re-muxed.
     `concat=True`: episodes are re-muxed into files rolled over by size (LeRobot's default layout,
-    fewer files for the Hub).
+    fewer files for the Hub). `layout` v2.1: the same one file per episode, under v2.1's name.
     """
 
     def __init__(self, root: Path, key: str, fps: int, concat: bool = False, videos: str = "link") -> None:
@@ -90,8 +91,11 @@ class VideoFiles:
         self.writer: StreamCopyWriter | None = None
         self.first_file: Path | None = None
         self.used = False
+        self.layout = "v3.0"
 
     def _path(self) -> Path:
+        if self.layout == V21:  # one file per episode: the file index is the episode's
+            return self.root / video_file(self.key, self.chunk * CHUNKS_SIZE + self.file)
         return self.root / "videos" / self.key / f"chunk-{self.chunk:03d}" / f"file-{self.file:03d}.mp4"
 
     def _next_file(self) -> None:

@@ -135,9 +135,15 @@ def select_shards(
                 f"shard {s['name']}: {info.parent.parent} is not a LeRobot dataset (meta/info.json missing)"
             )
         try:
-            features = json.loads(info.read_text()).get("features", {})
+            meta = json.loads(info.read_text())
+            features, version = meta.get("features", {}), meta.get("codebase_version")
         except (OSError, ValueError, AttributeError) as exc:
             raise TrainerError(f"shard {s['name']}: {info} is not a readable LeRobot info.json ({exc})") from exc
+        if version != "v3.0":
+            raise TrainerError(
+                f"shard {s['name']}: is a LeRobot {version} dataset; the bundled trainer reads v3.0 "
+                "(export again without --format v2.1, or convert it with LeRobot's convert_dataset_v21_to_v30)"
+            )
         missing = [key for key in _F.values() if key not in features]
         if missing:
             raise TrainerError(

@@ -53,6 +53,13 @@ FLAGS: dict[str, dict[str, Any]] = {
         "Hub) instead of one linked file per episode",
     },
     "--videos": {"choices": ("link", "copy"), "default": "link", "help": VIDEOS_HELP},
+    "--format": {
+        "choices": ("v3.0", "v2.1"),
+        "default": "v3.0",
+        "help": "LeRobot codebase version of the shards: v3.0 (LeRobot 0.4 and later, the bundled trainer) or "
+        "v2.1 (per-episode files and meta/*.jsonl: what openpi and GR00T read; LeRobot's "
+        "convert_dataset_v21_to_v30 converts it)",
+    },
     "--shard-frames": {
         "type": positive_int,
         "default": None,
@@ -85,7 +92,7 @@ def add_parser(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 
 # flags that are `export_lerobot` keywords of the same name, passed as parsed
-PASSED_AS_GIVEN = ("shard_frames", "selection", "fps", "concat_videos", "videos", "executor", "workers")
+PASSED_AS_GIVEN = ("shard_frames", "selection", "fps", "concat_videos", "videos", "format", "executor", "workers")
 
 
 def parse_resize(text: str) -> tuple[int, int]:
