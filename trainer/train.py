@@ -195,12 +195,28 @@ def train(
     if started_group:
         if options.device == "cuda":
             torch.cuda.set_device(ranks.local_rank)
-        torch.distributed.init_process_group("nccl" if options.device == "cuda" else "gloo")
+        torch.distributed.init_process_group(process_group_backend(options.device))
     try:
         return _train(options, out, resume, progress and ranks.main, log if ranks.main else _quiet, ranks, given)
     finally:
         if started_group:
             torch.distributed.destroy_process_group()
+
+
+def process_group_backend(device_type: str) -> str:
+    """The backends of a run's process group. NCCL serves only CUDA tensors, so a CUDA run's group also
+    has gloo for the CPU: a count or checksum that reaches a collective on the CPU is served there
+    (the collectives below move theirs to the training device anyway)."""
+    return "cpu:gloo,cuda:nccl" if device_type == "cuda" else "gloo"
+
+
+def gather_rows(tensor: torch.Tensor, device: torch.device) -> torch.Tensor:
+    """Every rank's `tensor`, stacked `[R, …]` on the CPU; gathered on `device`, the training device,
+    which the process group serves whatever its backends."""
+    local = tensor.to(device)
+    gathered = [torch.empty_like(local) for _ in range(torch.distributed.get_world_size())]
+    torch.distributed.all_gather(gathered, local)
+    return torch.stack(gathered).cpu()
 
 
 def _quiet(*_args: object, **_kwargs: object) -> None:
@@ -484,9 +500,7 @@ def _across_ranks(
     packed = torch.stack([terms[k] for k in names]).to(run.device)
     torch.distributed.all_reduce(packed)
     averaged = dict(zip(names, (packed / run.ranks.world).cpu(), strict=True))
-    gathered = [torch.empty_like(composition) for _ in range(run.ranks.world)]
-    torch.distributed.all_gather(gathered, composition)
-    return averaged, torch.stack(gathered)
+    return averaged, gather_rows(composition, run.device)
 
 
 def save_checkpoint(run: _Run) -> Path | None:
@@ -494,8 +508,7 @@ def save_checkpoint(run: _Run) -> Path | None:
     the same weights. Written whole, then renamed."""
     agree = replica_checksums(run.model)
     if run.ranks.world > 1:  # every rank must hold rank 0's weights, or the run is not data-parallel
-        gathered = [torch.empty_like(agree) for _ in range(run.ranks.world)]
-        torch.distributed.all_gather(gathered, agree)
+        gathered = gather_rows(agree, run.device)
         if not all(torch.equal(g, gathered[0]) for g in gathered):
             raise TrainerError(f"step {run.step}: the ranks' weights differ; data-parallel replicas diverged")
     if not run.ranks.main:
