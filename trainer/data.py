@@ -381,7 +381,8 @@ class MixtureDataset(torch.utils.data.Dataset):
         return self._datasets[shard]
 
     def reader(self, shard: int) -> ShardReader:
-        """The fast reader of a shard (`trainer.loader`): the same items, decoded once."""
+        """The fast reader of a shard (`trainer.loader`): the same items; per shard only per-episode arrays
+        are held (one reader per shard per worker, so they must not grow with frames)."""
         if shard not in self._readers:
             s = self.shards[shard]
             cameras = [self.mixture.history_key, *(image_key(r) for r in WRIST_ROLES)]
