@@ -1,21 +1,20 @@
 """The wiring of stages to executors: the app decides where a stage's per-episode function runs.
 
 Ingest: a converter's `plan` supplies the jobs and `ingest.converter.ingest_episode` is the stage;
-this runs them on an executor and records ingested episodes in `catalog/episodes.parquet` and
-failures in `catalog/failures.parquet`. Export: `export.run` plans the episodes of each shard and
+this runs them on an executor and records ingested episodes in the Delta table `catalog/episodes` and
+failures in `catalog/failures`. Export: `export.run` plans the episodes of each shard and
 assembles a shard from its pieces; this runs `export.piece.export_episode` on the executor in between,
 where the export's needs allow (`needs_this_process`, `default_workers`).
 
-Resumable: the stage writes an episode's frame table and media completely before it returns; the
-moment its result reaches this driver, the episode's catalog row (or the failure's) is written as its
-own small file in the workspace's journal (`catalog/pending/`, see core.workspace). The journal
-is compacted into the two tables every `COMPACT_EVERY_S` seconds and at the end. A run killed at any
-point (driver, workers, the whole machine) keeps every episode whose row was written, and the catalog
-readers see those rows, so a rerun with the same arguments skips exactly them. An episode whose
-files were written but whose row was not is simply done again (its files are replaced whole).
+Resumable: the stage writes an episode's frame table and media completely before it returns; once
+its result reaches this driver, the episode's catalog row (or the failure's) is committed to the
+workspace's Delta tables in a small batch (`CatalogJournal`, see core.workspace: the first result at
+once, then every few seconds, and whatever is left when the run ends or is interrupted). A run killed
+at any point (driver, workers, the whole machine) keeps every episode whose row was committed, so a
+rerun with the same arguments skips exactly them. An episode whose files were written but whose row
+was not is simply done again (its files are replaced whole).
 """
 
-import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -27,8 +26,6 @@ from ingest.converter import ingest_episode
 
 if TYPE_CHECKING:
     from export.run import ExportSummary, LeRobotExport
-
-COMPACT_EVERY_S = 5.0
 
 
 @dataclass
@@ -76,7 +73,6 @@ def run_ingest(
     check_reachable(workspace, jobs, workers, executor)
     summary = IngestSummary()
     journal = workspace.journal()
-    last_compact, compact_took = time.monotonic(), 0.0
     results = executors.run(
         ingest_episode,
         jobs,
@@ -88,34 +84,34 @@ def run_ingest(
         isolate=not workspace.storage.process_local,  # native decoders and encoders: never in this process
         **executor_options,
     )
-    for job, outcome, error in results:
-        if error is not None:
-            failure = {
-                "source": source,
-                "input_path": job.input_path,
-                "episode_id": job.episode_id,
-                "stage": "ingest",
-                "error": error.kind,
-                "reason": error.reason,
-                "failed_at": datetime.now(UTC).replace(microsecond=0),
-            }
-            journal.failure(failure)
-            summary.failed.append(failure)
-        elif outcome.status == "skipped":
-            journal.skipped(job.input_path)
-            summary.skipped.append(job.episode_id)
-        else:
-            journal.episode(outcome.episode, job.input_path)
-            summary.ingested.append(job.episode_id)
-        # Compactions rewrite the catalog: on a large one each takes seconds, so the interval grows to
-        # ten times the last one's duration (≤ 10 % of the run), never below COMPACT_EVERY_S.
-        if time.monotonic() - last_compact > max(COMPACT_EVERY_S, 10 * compact_took):
-            began = time.monotonic()
-            journal.compact()
-            last_compact = time.monotonic()
-            compact_took = last_compact - began
-    journal.compact(always=True)
+    try:
+        for job, outcome, error in results:
+            _record(source, job, outcome, error, journal, summary)
+    finally:  # interrupted too: what finished is committed (its files are whole)
+        journal.compact(always=True)
     return summary
+
+
+def _record(source: str, job, outcome, error, journal, summary: IngestSummary) -> None:
+    """One result of the ingest stage, into the run's journal and summary."""
+    if error is not None:
+        failure = {
+            "source": source,
+            "input_path": job.input_path,
+            "episode_id": job.episode_id,
+            "stage": "ingest",
+            "error": error.kind,
+            "reason": error.reason,
+            "failed_at": datetime.now(UTC).replace(microsecond=0),
+        }
+        journal.failure(failure)
+        summary.failed.append(failure)
+    elif outcome.status == "skipped":
+        journal.skipped(job.input_path)
+        summary.skipped.append(job.episode_id)
+    else:
+        journal.episode(outcome.episode, job.input_path)
+        summary.ingested.append(job.episode_id)
 
 
 def _export_workers(export: "LeRobotExport", executor: str, workers: int | None) -> int | None:
@@ -146,6 +142,7 @@ def export_lerobot(
     concat_videos: bool = False,
     videos: str = "link",
     format: str = "v3.0",  # noqa: A002  # the flag's name
+    catalog_version: int | None = None,
     executor: str = "local",
     workers: int | None = None,
     executor_options: dict | None = None,
@@ -170,6 +167,7 @@ def export_lerobot(
         concat_videos=concat_videos,
         videos=videos,
         format=format,
+        catalog_version=catalog_version,
     )
     try:  # the export's lock is held until it is over
         results = executors.run(

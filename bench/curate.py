@@ -23,6 +23,8 @@ sys.path.append(str(ROOT / "bench"))
 
 from export_memory import peak_rss_of  # noqa: E402
 
+from core.workspace import Workspace  # noqa: E402
+
 QUERIES = {
     "indoor-household": ["--filter", "indoor-household"],
     "where": ["--filter", "valid", "--where", "source = 'egoverse' AND clip_duration_s > 2", "--name", "where"],
@@ -32,7 +34,6 @@ QUERIES = {
 def main() -> None:
     import pyarrow as pa
     import pyarrow.compute as pc
-    import pyarrow.parquet as pq
 
     from activescale.cli import main as cli
     from samples import agibot, egolive, egoverse, robocoin
@@ -54,7 +55,7 @@ def main() -> None:
             cli(["ingest", source, str(path), *options, "--workspace", str(small), "--workers", "2", "--no-progress"])
         subprocess.run([activescale, "curate", "--workspace", str(small), "--filter", "valid"], check=True,
                        stdout=subprocess.DEVNULL)  # fmt: skip
-        catalog = pq.read_table(small / "catalog" / "episodes.parquet")
+        catalog = Workspace(small).episodes()
         copies = -(-args.episodes // catalog.num_rows)
         ids = catalog.column("episode_id")
         big = pa.concat_tables(
@@ -62,12 +63,12 @@ def main() -> None:
             for c in range(copies)
         ).slice(0, args.episodes)
         ws = tmp / "big"
-        (ws / "catalog").mkdir(parents=True)
-        pq.write_table(big.sort_by("episode_id"), ws / "catalog" / "episodes.parquet")
+        Workspace(ws).catalog.episodes.append(big.sort_by("episode_id"))  # one commit, as an ingest's batch
         shutil.copytree(small / "cache", ws / "cache")
+        on_disk = sum(f.stat().st_size for f in (ws / "catalog").rglob("*") if f.is_file())
         report = {
             "episodes": big.num_rows,
-            "catalog_mib_on_disk": round((ws / "catalog/episodes.parquet").stat().st_size / 2**20, 1),
+            "catalog_mib_on_disk": round(on_disk / 2**20, 1),
         }
         for name, query in QUERIES.items():
             wall, rss = peak_rss_of([activescale, "curate", "--workspace", str(ws), *query])

@@ -110,8 +110,8 @@ def ingest(bag: Path, ws: Path, codec: str, workers: int = 1) -> tuple[float, in
         f"rc = main(['ingest', 'amp', {str(bag)!r}, '--workspace', {str(ws)!r}, '--workers', '{workers}', "
         f"'--codec', {codec!r}, '--no-progress', '--force'])\n"
         "dt = time.perf_counter() - t\n"
-        "import pyarrow.parquet as pq\n"
-        f"n = sum(pq.read_table({str(ws / 'catalog' / 'episodes.parquet')!r}).column('frame_count').to_pylist())\n"
+        "from core.workspace import Workspace\n"
+        f"n = sum(Workspace({str(ws)!r}).episodes(columns=['frame_count']).column('frame_count').to_pylist())\n"
         # VmHWM, not ru_maxrss: the child's ru_maxrss starts from this (large) process's RSS at fork.
         "hwm = next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM'))\n"
         "print('RESULT', dt, n, hwm / 1024)\n"

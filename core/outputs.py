@@ -4,7 +4,7 @@ We write them under a temporary name and rename it over the final path. A rename
 is there, so before writing (and again just before the rename) the path is checked: it must be a
 regular file or not exist yet (a FIFO, a device such as /dev/full or a folder is refused, not turned
 into a regular file), and it must not lie inside a folder whose files are ours (the workspace, an
-export), where a recording written over `catalog/episodes.parquet` would destroy the catalog.
+export), where a recording written over a file of `catalog/episodes/` would destroy the catalog.
 A symlink to a regular file is followed: the file it points to is replaced, the link kept.
 """
 

@@ -434,6 +434,19 @@ class Storage:
             self._discard(tmp)
             raise self._error(rel, f"upload {local}", exc) from exc
 
+    def move(self, rel: str, dest: str) -> None:
+        """Rename a file to `dest` (both relative), making `dest`'s folder."""
+        try:
+            if self.is_local:
+                target = self._local(dest)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(self._local(rel), target)
+            else:
+                self.fs.makedirs(self._p(dest).rsplit("/", 1)[0], exist_ok=True)
+                self.fs.mv(self._p(rel), self._p(dest))
+        except OSError as exc:
+            raise self._error(rel, f"move it to {dest}", exc) from exc
+
     def remove(self, rel: str, recursive: bool = False, missing_ok: bool = True) -> None:
         """Delete a file (or, with `recursive`, a folder and everything in it)."""
         try:

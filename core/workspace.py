@@ -4,23 +4,24 @@ A workspace is a local folder or any fsspec URI (`file://`, `memory://`, `s3://â
 through its `Storage` (core.storage). Every write is atomic (temporary name, then rename or
 move), so a crash leaves either the old file or the new one, never half of one.
 
-The catalog is `catalog/episodes.parquet` and `catalog/failures.parquet` plus a journal,
-`catalog/pending/*.parquet`: while ingest runs, each finished episode (or failure) is written there at
-once as a one-row file, and compacted into the two tables every few seconds and at the end. Readers
-(`episodes()`, `failures()`, `known_hashes()`) apply pending entries over the tables, so a run that was
-killed keeps every episode it had recorded, and a rerun skips exactly those.
+The catalog is two Delta Lake tables, `catalog/episodes` and `catalog/failures` (core.catalog): while
+ingest runs, finished episodes (and failures) are committed in small batches (`CatalogJournal`), so a
+run that was killed keeps every episode it had committed, and a rerun skips exactly those. Delta's
+commit protocol keeps concurrent ingests from losing rows; readers read a consistent version, and
+any earlier one (`episodes(version=N)`).
 """
 
 import hashlib
 import os
 import re
+import tempfile
 import time
 import uuid
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -28,19 +29,16 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 import schemas
+from core.catalog import EPISODES_TABLE, FAILURES_TABLE, Catalog, CatalogError, CatalogTable
 from core.errors import ActivescaleError
+from core.legacy_catalog import LegacyCatalogError
 from core.storage import Storage, StorageError, is_uri, local_staged_dir
 
 DEFAULT_WORKSPACE = "workspace"
-EPISODES_REL = "catalog/episodes.parquet"
-FAILURES_REL = "catalog/failures.parquet"
-CATALOG_ROW_GROUP = 4096
-PENDING_REL = "catalog/pending"
-_INPUT_KEY = b"activescale.input_path"
+EPISODES_REL = EPISODES_TABLE  # a Delta table's folder
+FAILURES_REL = FAILURES_TABLE
 _ID_PART = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,199}$")
 NATIVE_ID_MAX = 200  # the longest part after "<source>/"
-# What `Workspace._merge` returns: (episodes, failure rows, episodes changed, failures changed, journal entries applied)
-Merged = tuple[pa.Table, list[dict[str, Any]], bool, bool, list[str]]
 _UNSAFE_RUN = re.compile(r"[^A-Za-z0-9._-]+")
 
 
@@ -180,27 +178,6 @@ def _check_local_root(root: Path, given: object) -> None:
 # Local-path helpers (kept for callers that write local files); workspace code uses `Storage`.
 
 
-def _upserted(catalog: pa.Table, upserts: dict[str, dict[str, Any]], columns: list[str] | None) -> pa.Table:
-    """`catalog` (sorted by episode id) with `upserts` put in their places, as slices of the table read
-    (no copy of it: a catalog of 100,000 episodes is â‰ˆ1.5 GB in memory) interleaved with the new rows."""
-    new_ids = sorted(upserts)
-    added = pa.Table.from_pylist([upserts[i] for i in new_ids], schema=schemas.EPISODE)
-    added = added.select(columns) if columns is not None else added
-    ids = np.asarray(catalog.column("episode_id").to_pylist(), dtype=object)
-    if len(ids) > 1 and not bool(np.all(ids[:-1] < ids[1:])):  # not written by this version: sort it
-        kept = catalog.filter(pc.invert(pc.is_in(catalog.column("episode_id"), pa.array(new_ids))))
-        return pa.concat_tables([kept, added]).sort_by("episode_id")
-    pieces, start = [], 0
-    positions = np.searchsorted(ids, np.asarray(new_ids, dtype=object), side="left") if len(ids) else [0] * len(new_ids)
-    for k, (new_id, at) in enumerate(zip(new_ids, positions)):
-        at = int(at)
-        pieces.append(catalog.slice(start, at - start))
-        pieces.append(added.slice(k, 1))
-        start = at + (1 if at < len(ids) and ids[at] == new_id else 0)  # the old row of that id is replaced
-    pieces.append(catalog.slice(start))
-    return pa.concat_tables(pieces)
-
-
 def atomic_write_table(table: pa.Table, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
@@ -245,6 +222,7 @@ class Workspace:
             raise WorkspaceError(f"workspace {exc}") from exc
         if self.storage.is_local:
             _check_local_root(self.storage.local_root, given=root)
+        self._catalog: Catalog | None = None
 
     def __repr__(self) -> str:
         return f"Workspace({self.uri!r})"
@@ -327,151 +305,44 @@ class Workspace:
 
     # -- catalog ------------------------------------------------------------------------------------
 
-    def _read_catalog(self, relpath: str, schema: pa.Schema, columns: list[str] | None = None) -> pa.Table:
-        if columns is not None:
-            schema = pa.schema([schema.field(c) for c in columns])
-        if not self.storage.exists(relpath):
-            return schema.empty_table()
+    @property
+    def catalog(self) -> Catalog:
+        """The catalog's Delta tables (core.catalog); an older parquet catalog is migrated on first use."""
+        if self._catalog is None:
+            self._catalog = Catalog(self.storage)
         try:
-            return self.storage.read_table(relpath, schema=schema, columns=columns)
-        except (pa.ArrowException, OSError) as exc:
-            raise WorkspaceError(f"{self.join(relpath)}: unreadable catalog: {exc}") from exc
+            self._catalog.migrate()
+        except (CatalogError, LegacyCatalogError) as exc:
+            raise WorkspaceError(str(exc)) from exc
+        return self._catalog
 
-    def _pending(self) -> list[tuple[str, str, dict[str, Any], str]]:
-        """Journal entries not compacted yet, oldest first: (relpath, kind, row, input path)."""
-        entries = []
-        for rel in self.storage.glob(f"{PENDING_REL}/*.parquet"):
-            kind = rel.rsplit(".", 2)[-2]
-            if kind not in ("episode", "failure"):
-                continue
-            schema = schemas.EPISODE if kind == "episode" else schemas.FAILURE
-            try:
-                table = self.storage.read_table(rel)
-                rows = pa.Table.from_pylist(table.to_pylist(), schema=schema).to_pylist()
-            except (pa.ArrowException, OSError, KeyError, TypeError, ValueError) as exc:
-                raise WorkspaceError(
-                    f"{self.join(rel)}: unreadable catalog journal entry (delete it to drop that row): {exc}"
-                ) from exc
-            if len(rows) != 1:
-                raise WorkspaceError(f"{self.join(rel)}: a catalog journal entry holds {len(rows)} rows, expected 1")
-            row = rows[0]
-            input_path = ((table.schema.metadata or {}).get(_INPUT_KEY) or b"").decode() or row["input_path"]
-            entries.append((rel, kind, row, input_path))
-        return entries
-
-    @contextmanager
-    def _catalog_lock(self, exclusive: bool) -> Iterator[None]:
-        """Compactions exclude each other and readers (an advisory lock on catalog/.lock), so two
-        ingests into one local workspace never lose a row or read an entry another one is deleting.
-        A workspace on an object store has no lock: run one ingest at a time there."""
-        if not self.storage.is_local:
-            yield
-            return
-        import fcntl
-
-        handle = self._open_lock(Path(self.storage.local_root) / "catalog" / ".lock", exclusive)
-        if handle is None:  # a reader of a workspace it cannot write (a read-only mount): read unlocked
-            yield
-            return
-        with handle:
-            fcntl.flock(handle, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
-            try:
-                yield
-            finally:
-                fcntl.flock(handle, fcntl.LOCK_UN)
-
-    def check_writable(self) -> None:
-        """A `WorkspaceError` now, before any work, for a local workspace this process cannot write (a
-        read-only mount, no permission): a stage that writes fails in one line, not episode by episode."""
-        with self._catalog_lock(exclusive=True):
-            pass
-
-    def _open_lock(self, path: Path, exclusive: bool) -> TextIO | None:
-        """The lock file, opened for appending (created if need be). A writer that cannot open it gets a
-        `WorkspaceError`; a reader opens an existing one read-only (a shared lock needs no write access)
-        or, where there is none and none can be made, reads without a lock: this process cannot be
-        compacting a workspace it cannot write."""
+    def _read(self, table: CatalogTable, columns: list[str] | None, version: int | None, where: Any = None) -> pa.Table:
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            return open(path, "a")
-        except OSError as exc:
-            if exclusive:
-                raise WorkspaceError(f"workspace {self.uri} cannot be written ({exc.strerror or exc}): {path}") from exc
+            return table.read(columns, version, where)
+        except CatalogError as exc:
+            raise WorkspaceError(str(exc)) from exc
+
+    def catalog_version(self) -> int | None:
+        """The episodes table's current version (None: nothing ingested yet): what an export records."""
         try:
-            return open(path)
-        except OSError:
-            return None
+            return self.catalog.episodes.version()
+        except CatalogError as exc:
+            raise WorkspaceError(str(exc)) from exc
 
-    def _merged(self, **changes: Any) -> Merged:
-        with self._catalog_lock(exclusive=False):
-            return self._merge(**changes)
-
-    def _merged_columns(self, columns: list[str]) -> pa.Table:
-        with self._catalog_lock(exclusive=False):
-            return self._merge(columns=columns)[0]
-
-    def _merge(
-        self,
-        *,
-        rows: Iterable[dict[str, Any]] = (),
-        failed: Iterable[dict[str, Any]] = (),
-        succeeded_inputs: Iterable[str] = (),
-        columns: list[str] | None = None,
-    ) -> Merged:
-        """The catalog with the journal applied, then `succeeded_inputs` (their failures forgotten), then
-        `rows` (upserted) and `failed` (recorded). Returns (episodes table, failure rows, episodes_changed,
-        failures_changed, pending relpaths). Every step is "set or delete by key" (episode id; a failure's
-        input path), so applying the journal again over its own result changes nothing.
-
-        The episodes stay an Arrow table (sorted by id): only the few journal and upserted rows become
-        Python objects, so a catalog of 100,000 episodes is merged without building 100,000 dicts."""
-        catalog = self._read_catalog(EPISODES_REL, schemas.EPISODE, columns)
-        failures: dict[str, list[dict[str, Any]]] = {}  # by input path
-        for f in self._read_catalog(FAILURES_REL, schemas.FAILURE).to_pylist():
-            failures.setdefault(f["input_path"], []).append(f)
-        failures_changed = False
-
-        def forget(input_path: str) -> None:
-            nonlocal failures_changed
-            failures_changed |= failures.pop(input_path, None) is not None
-
-        def fail(row: dict[str, Any]) -> None:
-            nonlocal failures_changed
-            failures[row["input_path"]] = [row]
-            failures_changed = True
-
-        upserts: dict[str, dict[str, Any]] = {}
-        pending = self._pending()
-        for _, kind, row, input_path in pending:
-            if kind == "episode":
-                upserts[row["episode_id"]] = row
-                forget(input_path)
-            else:
-                fail(row)
-        for input_path in succeeded_inputs:
-            forget(input_path)
-        for row in rows:
-            upserts[row["episode_id"]] = row
-        for row in failed:
-            fail(row)
-        episodes = _upserted(catalog, upserts, columns) if upserts else catalog
-        flat = sorted(
-            (f for group in failures.values() for f in group),
-            key=lambda f: (f["episode_id"] or "", f["input_path"] or ""),
-        )
-        return episodes, flat, bool(upserts), failures_changed, [rel for rel, *_ in pending]
-
-    def episodes(self, columns: list[str] | None = None) -> pa.Table:
-        """Every catalogued episode, sorted by id (journal entries of a running or killed ingest included);
-        `columns`: only those (with episode_id), read from the file and nothing else."""
-        if columns is None:
-            table, *_ = self._merged()
-            return table
-        return self._merged_columns(list(dict.fromkeys(["episode_id", *columns])))
+    def episodes(
+        self, columns: list[str] | None = None, version: int | None = None, ids: list[str] | None = None
+    ) -> pa.Table:
+        """Every catalogued episode, sorted by id; `columns`: only those (with episode_id), read from the
+        table's files and nothing else; `version`: the catalog as it was at that version; `ids`: only
+        those episodes (the filter is pushed into the scan)."""
+        wanted = None if columns is None else list(dict.fromkeys(["episode_id", *columns]))
+        where = None if ids is None else pc.field("episode_id").isin(ids)
+        return _one_row_per_id(self._read(self.catalog.episodes, wanted, version, where))
 
     def failures(self) -> pa.Table:
-        _, rows, *_ = self._merged()
-        return pa.Table.from_pylist(rows, schema=schemas.FAILURE)
+        table = self._read(self.catalog.failures, None, None)
+        keys = pa.table({k: pc.fill_null(table.column(k), "") for k in ("episode_id", "input_path")})
+        return table.take(pc.sort_indices(keys, sort_keys=[("episode_id", "ascending"), ("input_path", "ascending")]))
 
     def known_hashes(self) -> dict[str, str]:
         table = self.episodes(columns=["content_hash"])  # two columns: cheap on a catalog of any size
@@ -484,23 +355,35 @@ class Workspace:
         failed: Iterable[dict[str, Any]] = (),
         succeeded_inputs: Iterable[str] = (),
     ) -> None:
-        """Merge the journal (and the given changes) into episodes.parquet / failures.parquet, then delete
-        the journal entries merged. Tables are written before entries are deleted; a crash in between
-        only means the same entries are applied again, which changes nothing."""
-        with self._catalog_lock(exclusive=True):
-            episodes, failures, episodes_changed, failures_changed, pending = self._merge(
-                rows=rows, failed=failed, succeeded_inputs=succeeded_inputs
-            )
-            if episodes_changed:
-                # row groups of a few thousand rows: the writer never holds a whole large catalog encoded
-                self.storage.write_table(episodes, EPISODES_REL, row_group_size=CATALOG_ROW_GROUP)
-            if failures_changed:
-                self.storage.write_table(pa.Table.from_pylist(failures, schema=schemas.FAILURE), FAILURES_REL)
-            for rel in pending:
-                self.storage.remove(rel)
+        """Commit changes to the catalog: `rows` replace the episodes of their ids (new ids appended),
+        `failed` replace the failures of their inputs, `succeeded_inputs` forget theirs."""
+        rows = list(rows)
+        failures = {f["input_path"]: f for f in failed}  # one failure per input: the last
+        forget = set(succeeded_inputs) | set(failures)
+        try:
+            if rows:
+                self.catalog.episodes.upsert(pa.Table.from_pylist(rows, schema=schemas.EPISODE))
+            if forget:
+                self.catalog.failures.delete_keys(k for k in forget if k is not None)
+            if failures:
+                self.catalog.failures.append(pa.Table.from_pylist(list(failures.values()), schema=schemas.FAILURE))
+        except CatalogError as exc:
+            raise WorkspaceError(str(exc)) from exc
+
+    def check_writable(self) -> None:
+        """A `WorkspaceError` now, before any work, for a local workspace this process cannot write (a
+        read-only mount, no permission): a stage that writes fails in one line, not episode by episode."""
+        if not self.storage.is_local:
+            return
+        folder = Path(self.storage.local_root) / "catalog"
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            tempfile.TemporaryFile(dir=folder).close()
+        except OSError as exc:
+            raise WorkspaceError(f"workspace {self.uri} cannot be written ({exc.strerror or exc}): {folder}") from exc
 
     def upsert_episodes(self, rows: Iterable[dict[str, Any]]) -> None:
-        """Add or replace catalog rows by episode id (kept sorted by id)."""
+        """Add or replace catalog rows by episode id."""
         rows = list(rows)
         if rows:
             self.compact(rows=rows)
@@ -515,42 +398,64 @@ class Workspace:
         return CatalogJournal(self)
 
 
+def _one_row_per_id(table: pa.Table) -> pa.Table:
+    """Sorted by episode id, one row per id. Two ingests that append the same new id at once (Delta
+    lets blind appends through) leave two rows: the one ingested last is kept."""
+    table = table.sort_by("episode_id")
+    ids = table.column("episode_id")
+    if pc.count_distinct(ids).as_py() == len(ids):
+        return table
+    order = [("episode_id", "ascending")]
+    if "ingested_at" in table.column_names:
+        order.append(("ingested_at", "descending"))
+    table = table.sort_by(order)
+    values = np.asarray(table.column("episode_id").to_pylist(), dtype=object)
+    first = np.concatenate([[True], values[1:] != values[:-1]]) if len(values) else np.zeros(0, bool)
+    return table.filter(pa.array(first))
+
+
 class CatalogJournal:
-    """The driver's record of one ingest run: one small atomic file per finished episode or failure,
-    written the moment its result arrives (after the worker wrote the episode's frame table and media),
-    compacted into the catalog tables by `compact()`."""
+    """The driver's record of one ingest run: finished episodes and failures are committed to the catalog
+    in batches, the first at once, then at most every `FLUSH_SECONDS` or `FLUSH_ROWS` results (each a
+    Delta commit), and whatever is left at `compact()`. A run killed in between loses the results of
+    at most that long: their episodes are ingested again by a rerun (their files are replaced whole)."""
+
+    FLUSH_SECONDS = 2.0
+    FLUSH_ROWS = 256
 
     def __init__(self, workspace: Workspace) -> None:
         self.workspace = workspace
-        # Names sort by run start, then order of arrival: the journal replays in the order it was written.
-        self.run = f"{time.time_ns():020d}-{uuid.uuid4().hex[:8]}"
-        self.seq = 0
-        self.succeeded_inputs: list[str] = []
-        self.written = 0  # entries since the last compaction
-
-    def _write(self, kind: str, table: pa.Table) -> None:
-        rel = f"{PENDING_REL}/{self.run}-{self.seq:09d}.{kind}.parquet"
-        self.seq += 1
-        self.workspace.storage.write_table(table, rel)
-        self.written += 1
+        self.rows: dict[str, dict[str, Any]] = {}
+        self.failed: dict[str, dict[str, Any]] = {}
+        self.forget: set[str] = set()
+        self.last_flush = 0.0
 
     def episode(self, row: dict[str, Any], input_path: str) -> None:
         """An ingested episode (its files are complete): its catalog row; forgets failures of `input_path`."""
-        table = pa.Table.from_pylist([row], schema=schemas.EPISODE)
-        self._write("episode", table.replace_schema_metadata({_INPUT_KEY: input_path.encode()}))
+        self.rows[row["episode_id"]] = row
+        self.failed.pop(input_path, None)
+        self.forget.add(input_path)
+        self._maybe_flush()
 
     def failure(self, row: dict[str, Any]) -> None:
-        self._write("failure", pa.Table.from_pylist([row], schema=schemas.FAILURE))
+        self.failed[row["input_path"]] = row
+        self._maybe_flush()
 
     def skipped(self, input_path: str) -> None:
-        """An unchanged input: its old failure rows are forgotten at the next compaction. Kept in memory
-        only: a rerun finds the input unchanged again and does the same."""
-        self.succeeded_inputs.append(input_path)
+        """An unchanged input: its old failure rows are forgotten at the next commit."""
+        self.failed.pop(input_path, None)
+        self.forget.add(input_path)
+
+    def _maybe_flush(self) -> None:
+        due = time.monotonic() - self.last_flush >= self.FLUSH_SECONDS
+        if due or len(self.rows) + len(self.failed) >= self.FLUSH_ROWS:
+            self.compact()
 
     def compact(self, *, always: bool = False) -> None:
-        """Merge the journal into the catalog tables (`always`: even when this run wrote nothing, so
-        entries left by a killed run are merged too)."""
-        if always or self.written or self.succeeded_inputs:
-            self.workspace.compact(succeeded_inputs=self.succeeded_inputs)
-        self.succeeded_inputs = []
-        self.written = 0
+        """Commit what this run recorded since the last commit (`always` is kept for callers: a Delta
+        catalog has nothing left over from a killed run to merge)."""
+        if self.rows or self.failed or self.forget:
+            rows, failed, forget = list(self.rows.values()), list(self.failed.values()), self.forget - set(self.failed)
+            self.workspace.compact(rows=rows, failed=failed, succeeded_inputs=forget)
+            self.rows, self.failed, self.forget = {}, {}, set()
+        self.last_flush = time.monotonic()

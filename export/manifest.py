@@ -27,10 +27,13 @@ def window_record() -> WindowRecord:
 
 
 def build_manifest(
-    shards: list[ShardEntry], window_stats: list[tuple[str, StreamingStats, StreamingStats]]
+    shards: list[ShardEntry],
+    window_stats: list[tuple[str, StreamingStats, StreamingStats]],
+    catalog_version: int | None = None,
 ) -> Manifest:
     """The manifest of `shards` (in plan order; each gets its `weight` here), with the per-source
-    normalization merged from `window_stats` ((source, state, action) per shard)."""
+    normalization merged from `window_stats` ((source, state, action) per shard) and the version of
+    the workspace catalog the export read."""
     for shard, weight in zip(shards, mixture_weights(shards)):
         shard["weight"] = float(weight)
     groups = sorted({s["group"] for s in shards})
@@ -46,6 +49,7 @@ def build_manifest(
         "group_weights": {g: 1.0 / len(groups) for g in groups},
         "normalization": normalization(window_stats),
         "shards": shards,
+        "catalog_version": catalog_version,
     }
 
 

@@ -174,8 +174,9 @@ def check_export_name(name: str) -> None:
         )
 
 
-def read_selection(ws: Workspace, name: str, episodes: list[dict[str, Any]]) -> list[ExportEpisode]:
-    """The catalog rows a selection names, one per clip, with curate's priority of the clip."""
+def read_selection(ws: Workspace, name: str, version: int | None = None) -> list[ExportEpisode]:
+    """The catalog rows (at `version`) a selection names, one per clip, with curate's priority of the
+    clip; only those rows are read."""
     rel = selection_file(name)
     path = ws.join(rel)
     if not ws.exists(rel):
@@ -183,9 +184,11 @@ def read_selection(ws: Workspace, name: str, episodes: list[dict[str, Any]]) -> 
         raise ExportError(
             f"{path}: no selection named {name!r} (have {have or 'none'}; run `activescale curate` first)"
         )
-    by_id = {e["episode_id"]: e for e in episodes}
+    selected = ws.read_table(rel).to_pylist()
+    ids = sorted({r["episode_id"] for r in selected})
+    by_id = {e["episode_id"]: e for e in ws.episodes(version=version, ids=ids).to_pylist()}
     out = []
-    for r in ws.read_table(rel).to_pylist():
+    for r in selected:
         ep = by_id.get(r["episode_id"])
         if ep is None:
             raise ExportError(f"{path}: selects {r['episode_id']!r}, which is not in the workspace catalog")

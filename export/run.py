@@ -157,6 +157,7 @@ class LeRobotExport:
     layout: dict[str, ShardLayout]
     videos: str = "link"  # --videos: how a workspace mp4 used as it is is placed (export/videos.py)
     format: str = CODEBASE_VERSION  # --format: the shards' LeRobot version (export/legacy.py for v2.1)
+    catalog_version: int | None = None  # the workspace catalog's version read (recorded in mixture.json)
     lock: ExportLock | None = None  # held from planning until `close`
     options: dict[str, Any] = field(default_factory=dict)  # the flags given, as each shard's card states them
     pieces: dict[str, dict[int, Piece]] = field(default_factory=dict)
@@ -257,7 +258,9 @@ class LeRobotExport:
         self._remove_stale({r.entry["name"] for r in results})
         write_norm_stats(self.store, [r.entry["path"] for r in results])  # openpi's, beside the shards
         manifest = build_manifest(
-            [r.entry for r in results], [(r.entry["source"], r.window_state, r.window_action) for r in results]
+            [r.entry for r in results],
+            [(r.entry["source"], r.window_state, r.window_action) for r in results],
+            self.catalog_version,
         )
         write_manifest(self.store, manifest)
         return ExportSummary(self.root, [_summary_shard(r) for r in results])
@@ -288,15 +291,21 @@ def plan_export(
     concat_videos: bool = False,
     videos: str = "link",
     format: str = CODEBASE_VERSION,  # noqa: A002  # --format
+    catalog_version: int | None = None,
 ) -> LeRobotExport:
     """Plan `out/name/` from the workspace (or from `selections/<selection>.parquet` of it): shards,
     their signatures, the shards a rerun keeps, and one job per episode of the others. Nothing is
-    written but the export folder itself, its marker and its lock (held until `LeRobotExport.close`)."""
+    written but the export folder itself, its marker and its lock (held until `LeRobotExport.close`).
+    `catalog_version`: the workspace catalog as it was at that version (default: the latest), so an
+    earlier export is made again as it was."""
     check_export_name(name)
-    rows = workspace.episodes().to_pylist()
-    if not rows:
+    version = workspace.catalog_version() if catalog_version is None else catalog_version
+    if version is None or (selection is None and not workspace.episodes([], version=version).num_rows):
         raise ExportError(f"{workspace.episodes_path}: no episodes to export (run `activescale ingest` first)")
-    episodes = [ExportEpisode(r) for r in rows] if selection is None else read_selection(workspace, selection, rows)
+    if selection is None:
+        episodes = [ExportEpisode(r) for r in workspace.episodes(version=version).to_pylist()]
+    else:  # only the rows the selection names are read (pushed down into the catalog's files)
+        episodes = read_selection(workspace, selection, version)
     check_options([e.row for e in episodes], resize, fps, videos, format, concat_videos)
     store, lock = open_export_folder(out, name)
     try:
@@ -306,6 +315,7 @@ def plan_export(
         lock.release()
         raise
     export.lock = lock
+    export.catalog_version = version
     given = {"--selection": selection, "--resize": "x".join(map(str, resize)) if resize else None, "--fps": fps}
     given |= {"--shard-frames": shard_frames, "--concat-videos": concat_videos, "--videos": videos}
     given["--format"] = format if format != CODEBASE_VERSION else None  # a default v3.0 card is as before

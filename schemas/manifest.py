@@ -75,6 +75,7 @@ class Manifest(TypedDict):
     group_weights: dict[str, float]  # human : robot
     normalization: dict[str, SourceNormalization]  # per source
     shards: list[ShardEntry]
+    catalog_version: NotRequired[int | None]  # the workspace catalog's version read (`--catalog-version`)
 
 
 class FileDigest(TypedDict):

@@ -14,7 +14,7 @@ from types import ModuleType
 
 from activescale import __version__
 
-COMMANDS = ("ingest", "curate", "view", "train", "infer", "settings", "export")  # modules of activescale.cli
+COMMANDS = ("ingest", "curate", "view", "train", "infer", "settings", "export", "catalog")  # modules of activescale.cli
 DESCRIPTION = "Egocentric human and robot recordings -> one Arrow schema -> sharded LeRobot datasets."
 EPILOG = """\
 stages talk only through the workspace (default ./workspace, or $ACTIVESCALE_WORKSPACE):

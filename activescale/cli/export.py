@@ -53,6 +53,12 @@ FLAGS: dict[str, dict[str, Any]] = {
         "Hub) instead of one linked file per episode",
     },
     "--videos": {"choices": ("link", "copy"), "default": "link", "help": VIDEOS_HELP},
+    "--catalog-version": {
+        "type": int,
+        "metavar": "N",
+        "help": "export the workspace catalog as it was at Delta version N (mixture.json records the version "
+        "every export read: this makes that export again, byte for byte); default: the latest",
+    },
     "--format": {
         "choices": ("v3.0", "v2.1"),
         "default": "v3.0",
@@ -92,7 +98,17 @@ def add_parser(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 
 # flags that are `export_lerobot` keywords of the same name, passed as parsed
-PASSED_AS_GIVEN = ("shard_frames", "selection", "fps", "concat_videos", "videos", "format", "executor", "workers")
+PASSED_AS_GIVEN = (
+    "shard_frames",
+    "selection",
+    "fps",
+    "concat_videos",
+    "videos",
+    "format",
+    "catalog_version",
+    "executor",
+    "workers",
+)
 
 
 def parse_resize(text: str) -> tuple[int, int]:

@@ -49,7 +49,7 @@ def add_parser(subparsers: Any, common: argparse.ArgumentParser) -> None:
         "episode_id",
         nargs="?",
         metavar="EPISODE_ID",
-        help="workspace episode id <source>/<id> (the episode_id column of catalog/episodes.parquet)",
+        help="workspace episode id <source>/<id> (the episode_id column of the catalog/episodes table)",
     )
     add_workspace(view)
     for flag, settings in FLAGS.items():

@@ -375,7 +375,9 @@ def test_an_old_catalog_is_brought_up_to_date_from_the_frame_tables(workspace, t
 
     ws = tmp_path / "old"
     shutil.copytree(workspace.root, ws)
-    catalog = pq.read_table(ws / "catalog/episodes.parquet")
+    catalog = workspace.episodes()  # as an older activescale kept it: a parquet file, fewer columns
+    shutil.rmtree(ws / "catalog")
+    (ws / "catalog").mkdir()
     curation_columns = ["activity_tags", "tag_reasons", "tagger", "max_camera_position_jump_m",
                         "max_camera_rotation_jump_rad", "longest_valid_run", "wrist_coverage", "has_task_text",
                         "has_subtask_text", "has_action", "clip_min_frames", "clips"]  # fmt: skip

@@ -284,7 +284,7 @@ def test_an_egoverse_episode_too_small_to_encode_fails_alone_with_one_worker(tmp
     _with_tiny_jpegs(write_sample_episode(root, EgoverseSpec("2026-03-15-14-23-10-000000", **spec)))
     ws = tmp_path / "ws"
     assert cli(["ingest", "egoverse", str(root), "--workspace", str(ws), "--workers", "1", "--no-progress"]) == 1
-    (row,) = pq.read_table(ws / "catalog/failures.parquet").to_pylist()
+    (row,) = Workspace(ws).failures().to_pylist()
     assert "2026-03-15-14-23-10" in row["episode_id"] and "too small for the av1 encoder" in row["reason"]
     (good,) = Workspace(ws).episodes().to_pylist()
     assert "2026-03-15-14-22-10" in good["episode_id"]

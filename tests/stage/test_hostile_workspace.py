@@ -124,13 +124,14 @@ def test_ctrl_c_in_ingest_prints_one_line_and_a_rerun_resumes(tmp_path):
     inputs = _episodes(tmp_path / "egoverse", 6, frames=20)
     ws, clean = tmp_path / "ws", tmp_path / "clean"
     ingest = ["ingest", "egoverse", str(inputs), "--workers", "2", "--no-progress"]
-    pending = ws / "catalog" / "pending"
-    recorded = lambda: pending.is_dir() and any(not p.name.startswith(".") for p in pending.iterdir())  # noqa: E731
-    done = _interrupt_when(_cli(*ingest, "--workspace", str(ws)), recorded)  # once an episode is recorded
+    log = ws / "catalog" / "episodes" / "_delta_log"
+    recorded = lambda: log.is_dir() and any(p.suffix == ".json" for p in log.iterdir())  # noqa: E731
+    done = _interrupt_when(_cli(*ingest, "--workspace", str(ws)), recorded)  # once an episode is committed
     assert (done.returncode, done.stderr) == (130, "activescale: interrupted; rerun the same command to resume\n")
     assert done.stdout == ""
-    # what was recorded is whole: every journal entry and frame table reads
-    for table in [*pending.glob("*.parquet"), *(ws / "frames").rglob("*.parquet")]:
+    # what was recorded is whole: the catalog and every frame table read
+    assert Workspace(ws).episodes().num_rows >= 1
+    for table in (ws / "frames").rglob("*.parquet"):
         pq.read_table(table)
     rerun = subprocess.run(_cli(*ingest, "--workspace", str(ws)), capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stderr
@@ -200,28 +201,26 @@ def test_a_pool_workers_warnings_are_escaped():
     assert done.returncode == 0 and done.stderr == "span \\x1b]0;owned\\x07 dropped\n"
 
 
-def test_readers_take_no_write_lock_where_none_can_be_taken(workspace, monkeypatch):
-    """Where the lock file cannot be opened for writing (EROFS, as on a read-only mount, whoever runs
-    the test): readers open it read-only or read unlocked; a writer gets one WorkspaceError."""
-    import builtins
+def test_readers_write_nothing_and_an_unwritable_workspace_is_one_error(workspace, monkeypatch):
+    """Reading the catalog writes no file (a read-only mount reads, whoever runs the test); a workspace
+    whose catalog folder cannot be written (EROFS) is one WorkspaceError before any work."""
     import errno
 
     import core.workspace as module
     from core.workspace import WorkspaceError
 
-    real_open = builtins.open
-    opened = []
+    def listing():
+        return sorted((str(p), p.stat().st_mtime_ns) for p in (workspace.root / "catalog").rglob("*"))
 
-    def read_only_open(path, mode="r", *args, **kwargs):
-        opened.append(mode)
-        if "a" in mode or "w" in mode:
-            raise OSError(errno.EROFS, "Read-only file system", str(path))
-        return real_open(path, mode, *args, **kwargs)
-
+    before = listing()
     expected = workspace.episodes().column("episode_id").to_pylist()
-    monkeypatch.setattr(module, "open", read_only_open, raising=False)
-    assert workspace.episodes().column("episode_id").to_pylist() == expected and opened[-1] == "r"
+    assert Workspace(workspace.root).episodes().column("episode_id").to_pylist() == expected
+    workspace.failures(), workspace.known_hashes()
+    assert listing() == before
+
+    def read_only(*args, **kwargs):
+        raise OSError(errno.EROFS, "Read-only file system")
+
+    monkeypatch.setattr(module.tempfile, "TemporaryFile", read_only)
     with pytest.raises(WorkspaceError, match=r"cannot be written \(Read-only file system\)"):
-        workspace.upsert_episodes(workspace.episodes().to_pylist()[:1])
-    with pytest.raises(WorkspaceError, match="cannot be written"):
         workspace.check_writable()

@@ -26,7 +26,7 @@ import pytest
 import schemas
 from activescale.cli import main as cli
 from core.storage import Storage, StorageError, StorageFileNotFoundError
-from core.workspace import PENDING_REL, Workspace
+from core.workspace import Workspace
 from samples import agibot as S
 from samples.amp import SampleSpec, bag_path_for, write_sample_bag
 
@@ -157,7 +157,7 @@ def test_locations_and_errors(tmp_path):
 def test_workspace_on_remote_storage_has_no_local_paths():
     ws = Workspace(memory_uri())
     assert ws.uri.startswith("memory://") and not ws.is_local
-    assert str(ws.episodes_path).endswith("/catalog/episodes.parquet")
+    assert str(ws.episodes_path).endswith("/catalog/episodes")
     assert ws.episodes().num_rows == 0 and ws.failures().num_rows == 0
     with pytest.raises(Exception, match="not a local folder"):
         ws.path("frames/x.parquet")
@@ -188,36 +188,28 @@ def _failure_row(eid: str, input_path: str, reason: str = "bad") -> dict:
 
 
 @pytest.mark.parametrize("where", ["local", "memory"])
-def test_journal_entries_are_read_before_compaction_and_replay_harmlessly(where, tmp_path):
+def test_the_journal_commits_at_once_then_in_batches_and_forgets_failures(where, tmp_path):
     ws = Workspace(tmp_path / "ws" if where == "local" else memory_uri())
     ws.upsert_episodes([_episode_row("t/c")])
     ws.update_failures([_failure_row("t/a", "/in/a", "old"), _failure_row("t/z", "/in/z")], [])
     journal = ws.journal()
-    journal.episode(_episode_row("t/b"), "/in/b")
+    journal.episode(_episode_row("t/b"), "/in/b")  # the run's first result: committed at once
+    assert ws.episodes().column("episode_id").to_pylist() == ["t/b", "t/c"]
+    version = ws.catalog_version()
     journal.failure(_failure_row("t/d", "/in/d"))
     journal.episode(_episode_row("t/a", "sha256:2"), "/in/a")  # a success forgets the old failure of its input
-    journal.skipped("/in/z")  # so does a skip, at the next compaction
-    assert not ws.exists("catalog/pending/x")
-    pending = ws.storage.glob(f"{PENDING_REL}/*.parquet")
-    assert len(pending) == 3
-    # Readers see the journal at once (a killed run keeps these).
-    assert ws.episodes().column("episode_id").to_pylist() == ["t/a", "t/b", "t/c"]
-    assert ws.known_hashes()["t/a"] == "sha256:2"
-    assert sorted(f["episode_id"] for f in ws.failures().to_pylist()) == ["t/d", "t/z"]
-
-    saved = {rel: ws.storage.read_bytes(rel) for rel in pending}
+    journal.skipped("/in/z")  # so does a skip
+    assert ws.catalog_version() == version  # batched: nothing committed yet
     journal.compact()
-    assert ws.storage.glob(f"{PENDING_REL}/*") == []
     episodes, failures = ws.episodes(), ws.failures()
     assert episodes.column("episode_id").to_pylist() == ["t/a", "t/b", "t/c"]
+    assert ws.known_hashes()["t/a"] == "sha256:2"
     assert [f["episode_id"] for f in failures.to_pylist()] == ["t/d"]
-    # A crash after the tables were written but before the entries were deleted: they are applied again.
-    for rel, data in saved.items():
-        ws.storage.write_bytes(data, rel)
-    assert ws.episodes().equals(episodes) and ws.failures().equals(failures)
-    ws.compact()
-    assert ws.episodes().equals(episodes) and ws.failures().equals(failures)
-    assert ws.storage.glob(f"{PENDING_REL}/*") == []
+    assert ws.catalog_version() == version + 1  # one commit for the batch (a replaced row: a merge)
+    # an earlier version reads as it was
+    assert ws.episodes(version=version).column("episode_id").to_pylist() == ["t/b", "t/c"]
+    journal.compact()  # nothing left: no commit
+    assert ws.catalog_version() == version + 1 and ws.episodes().equals(episodes)
 
 
 # -- 2. ingest into another filesystem ---------------------------------------------------------------
@@ -247,7 +239,6 @@ def assert_same_workspace(a: Workspace, b: Workspace) -> None:
     assert files and files == _files(b)
     for ep in a.episodes().to_pylist():
         assert a.read_table(ep["frames_path"]).equals(b.read_table(ep["frames_path"]))
-    assert a.storage.glob(f"{PENDING_REL}/*") == [] == b.storage.glob(f"{PENDING_REL}/*")
 
 
 def test_agibot_ingest_into_memory_local_and_file_uri_is_identical(agibot_release, tmp_path, capsys):
@@ -256,12 +247,12 @@ def test_agibot_ingest_into_memory_local_and_file_uri_is_identical(agibot_releas
     for where in (mem, str(local), file_uri):
         assert cli([*args, "--workspace", where]) == 1  # the truncated episode fails, the rest are ingested
     err = capsys.readouterr().err
-    assert f"failures recorded in {mem}/catalog/failures.parquet" in err
+    assert f"failures recorded in {mem}/catalog/failures" in err
     ws_mem, ws_local, ws_uri = Workspace(mem), Workspace(local), Workspace(file_uri)
     assert len(ws_mem.episodes()) == len(AGIBOT_GOOD) and len(ws_mem.failures()) == 1
     assert_same_workspace(ws_mem, ws_local)
     assert_same_workspace(ws_uri, ws_local)
-    assert (tmp_path / "uri" / "catalog" / "episodes.parquet").exists()  # file:// is the local folder
+    assert (tmp_path / "uri" / "catalog" / "episodes" / "_delta_log").is_dir()  # file:// is the local folder
     # The viewer reads a remote workspace too (videos come as local copies for Rerun).
     from viewer import load_workspace_episode
 
@@ -325,10 +316,10 @@ def test_killed_ingest_keeps_finished_episodes_and_resumes(agibot_release, tmp_p
     proc = subprocess.Popen(
         command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
     )
-    pending = ws_dir / PENDING_REL
+    log = ws_dir / "catalog" / "episodes" / "_delta_log"
     deadline = time.monotonic() + 120
     try:
-        while not (pending.is_dir() and any(p.name.endswith(".episode.parquet") for p in pending.iterdir())):
+        while not (log.is_dir() and any(p.suffix == ".json" for p in log.iterdir())):
             assert proc.poll() is None, f"the run ended before it could be killed: {proc.stderr.read().decode()}"
             assert time.monotonic() < deadline, "no episode was recorded in time"
             time.sleep(0.002)
@@ -338,7 +329,6 @@ def test_killed_ingest_keeps_finished_episodes_and_resumes(agibot_release, tmp_p
     assert proc.returncode == -signal.SIGKILL
 
     ws = Workspace(ws_dir)
-    assert not (ws_dir / "catalog" / "episodes.parquet").exists()  # nothing was compacted: the journal holds them
     finished = set(ws.episodes().column("episode_id").to_pylist())
     everything = {f"agibot/{s.task_id}-{s.episode_id}" for s in AGIBOT_GOOD}
     assert finished and finished < everything, finished

@@ -1,0 +1,229 @@
+"""The workspace catalog: two Delta Lake tables, `catalog/episodes` and `catalog/failures` (delta-rs).
+
+Any Delta reader opens them (`polars.scan_delta`, DuckDB's `delta_scan`, Spark); each holds the
+Arrow schema of schemas.EPISODE / schemas.FAILURE, one row per episode id / per failed input.
+
+- **Writes are commits.** New episodes are appended (a blind append: concurrent ingests never conflict);
+  an episode id that is already there is replaced by a merge, which rewrites only the files holding it.
+  A failure replaces the failures of its input; an input that now succeeds or is unchanged forgets
+  them. Two writers that do touch the same files are told so by Delta's commit protocol
+  (`CommitFailedError`) and the losing commit is retried on the new version (`COMMIT_TRIES`).
+- **Nothing rewrites a table but `optimize`** (`activescale catalog optimize`: Delta's compaction of
+  small files, then a vacuum that keeps every file a reader of the last `VACUUM_RETENTION_HOURS` may
+  still open).
+- **Reads** project columns and push filters down into the Parquet files (`episodes(columns=…)` reads
+  only those columns), and any past version can be read (`version=`: time travel, what
+  `export lerobot --catalog-version N` uses).
+- **Where the tables live.** A local workspace holds them in its folder; one on an object store that
+  delta-rs opens itself (`s3://`, `gs://`, `az://`, `abfss://`) holds them there, with delta-rs's
+  storage options from the environment (on S3, concurrent writers need S3's conditional writes or a
+  locking provider: Delta's rule, see delta-rs's S3 docs). A filesystem only fsspec knows (`memory://`,
+  which lives in one process) keeps its catalog in a folder of this process's temporary space.
+- **Migration.** A workspace of an older activescale (`catalog/episodes.parquet`, `failures.parquet`
+  and the `pending/` journal) is converted once, on first use, with a warning; the old files move to
+  `catalog/parquet-before-delta/`.
+"""
+
+import logging
+import tempfile
+import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any, Final
+
+import pyarrow as pa
+import pyarrow.compute as pc
+
+import schemas
+from core.errors import ActivescaleError
+from core.storage import Storage
+
+EPISODES_TABLE: Final = "catalog/episodes"
+FAILURES_TABLE: Final = "catalog/failures"
+LEGACY_FOLDER: Final = "catalog/parquet-before-delta"
+COMMIT_TRIES: Final = 8
+VACUUM_RETENTION_HOURS: Final = 168  # a week: no running reader still needs a file removed after that
+DELTA_SCHEMES: Final = ("s3", "s3a", "gs", "gcs", "az", "abfs", "abfss", "azure")
+_TEMP_ROOTS: dict[str, Path] = {}  # fsspec-only workspace URI -> this process's folder for its catalog
+
+log = logging.getLogger(__name__)
+
+
+class CatalogError(ActivescaleError, RuntimeError):
+    """A catalog table that cannot be read or written (named, with delta-rs's reason)."""
+
+
+def _table_uri(storage: Storage, rel: str) -> str:
+    if storage.is_local:
+        return str(storage.local_root / rel)
+    scheme = storage.uri.split("://", 1)[0].lower()
+    if scheme in DELTA_SCHEMES:
+        return storage.join(rel)
+    if storage.uri not in _TEMP_ROOTS:  # memory:// and the like: as process-local as the workspace
+        _TEMP_ROOTS[storage.uri] = Path(tempfile.mkdtemp(prefix="activescale-catalog-"))
+    return str(_TEMP_ROOTS[storage.uri] / rel)
+
+
+def _delta_schema(schema: pa.Schema) -> pa.Schema:
+    """Delta has microsecond timestamps only: the `[s]` ones are written as `[us]` (read back as `[s]`)."""
+    fields = [f.with_type(pa.timestamp("us", tz=f.type.tz)) if pa.types.is_timestamp(f.type) else f for f in schema]
+    return pa.schema(fields)
+
+
+class CatalogTable:
+    """One Delta table of the catalog with its Arrow schema; `key` is its row identity."""
+
+    def __init__(self, storage: Storage, rel: str, schema: pa.Schema, key: str) -> None:
+        self.rel, self.schema, self.key = rel, schema, key
+        self.uri = _table_uri(storage, rel)
+        self.where = storage.join(rel)
+
+    def _open(self, version: int | None = None) -> Any:
+        from deltalake import DeltaTable
+        from deltalake.exceptions import TableNotFoundError
+
+        try:
+            return DeltaTable(self.uri, version=version)
+        except TableNotFoundError:
+            if version is not None:
+                raise CatalogError(f"{self.where}: has no version {version} (no table yet)") from None
+            return None
+        except Exception as exc:  # delta-rs raises its own errors and plain ones for a bad version
+            if version is not None:
+                latest = self.version()
+                raise CatalogError(
+                    f"{self.where}: has no version {version} (its versions are 0 to {latest}; `catalog optimize` "
+                    f"vacuums files only older versions read): {exc}"
+                ) from exc
+            raise CatalogError(f"{self.where}: unreadable Delta table: {exc}") from exc
+
+    def exists(self) -> bool:
+        from deltalake import DeltaTable
+
+        return bool(DeltaTable.is_deltatable(self.uri))
+
+    def version(self) -> int | None:
+        """The table's current version (None: no table yet)."""
+        table = self._open()
+        return None if table is None else int(table.version())
+
+    def read(self, columns: list[str] | None = None, version: int | None = None, where: Any = None) -> pa.Table:
+        """Rows (`columns` only, `where` a pyarrow expression pushed into the scan) at `version`
+        (None: the latest), in the catalog's Arrow types."""
+        schema = self.schema if columns is None else pa.schema([self.schema.field(c) for c in columns])
+        table = self._open(version)
+        if table is None:
+            return schema.empty_table()
+        try:
+            data = table.to_pyarrow_dataset().to_table(columns=schema.names, filter=where)
+        except (OSError, pa.ArrowException) as exc:
+            raise CatalogError(f"{self.where}: unreadable Delta table: {exc}") from exc
+        return data.cast(schema)
+
+    def _commit(self, what: str, write: Any) -> None:
+        """Run `write` (one commit), again on a newer version while Delta reports a conflicting commit."""
+        from deltalake.exceptions import CommitFailedError, DeltaError
+
+        for attempt in range(COMMIT_TRIES):
+            try:
+                write()
+                return
+            except (CommitFailedError, DeltaError) as exc:
+                conflict = isinstance(exc, CommitFailedError) or "already exists" in str(exc).lower()
+                if not conflict or attempt == COMMIT_TRIES - 1:
+                    raise CatalogError(f"{self.where}: cannot {what}: {exc}") from exc
+                time.sleep(0.05 * (attempt + 1))
+
+    def append(self, rows: pa.Table) -> None:
+        from deltalake import write_deltalake
+
+        data = rows.cast(_delta_schema(self.schema))
+        self._commit("append rows", lambda: write_deltalake(self.uri, data, mode="append"))
+
+    def upsert(self, rows: pa.Table) -> None:
+        """Rows replacing those of the same key, the others appended."""
+        if not rows.num_rows:
+            return
+        held = self.read([self.key], where=pc.field(self.key).isin(rows.column(self.key)))
+        if not held.num_rows:  # the common case (new episodes): a blind append
+            self.append(rows)
+            return
+        data = rows.cast(_delta_schema(self.schema))
+
+        def merge() -> None:
+            table = self._open()
+            table.merge(
+                data, f"t.{self.key} = s.{self.key}", source_alias="s", target_alias="t"
+            ).when_matched_update_all().when_not_matched_insert_all().execute()
+
+        self._commit("replace rows", merge)
+
+    def delete_keys(self, keys: Iterable[str]) -> None:
+        """Drop the rows whose key is one of `keys` (only those present cost a commit)."""
+        wanted = sorted(set(keys))
+        if not wanted or not self.exists():
+            return
+        present = self.read([self.key], where=pc.field(self.key).isin(wanted))
+        if not present.num_rows:
+            return
+        source = pa.table({self.key: pc.unique(present.column(self.key))})
+
+        def delete() -> None:
+            table = self._open()
+            table.merge(
+                source, f"t.{self.key} = s.{self.key}", source_alias="s", target_alias="t"
+            ).when_matched_delete().execute()
+
+        self._commit("delete rows", delete)
+
+    def optimize(self, retention_hours: int = VACUUM_RETENTION_HOURS) -> dict[str, Any]:
+        """Delta's compaction of small files, then a vacuum of files unused for `retention_hours`."""
+        table = self._open()
+        if table is None:
+            return {"table": self.where, "version": None}
+        metrics = table.optimize.compact()
+        removed = table.vacuum(retention_hours=retention_hours, dry_run=False, enforce_retention_duration=False)
+        table.create_checkpoint()
+        return {
+            "table": self.where,
+            "version": int(table.version()),
+            "files_added": int(metrics.get("numFilesAdded", 0)),
+            "files_removed": int(metrics.get("numFilesRemoved", 0)),
+            "files_vacuumed": len(removed),
+        }
+
+
+class Catalog:
+    """The two tables of a workspace's catalog."""
+
+    def __init__(self, storage: Storage) -> None:
+        self.storage = storage
+        self.episodes = CatalogTable(storage, EPISODES_TABLE, schemas.EPISODE, "episode_id")
+        self.failures = CatalogTable(storage, FAILURES_TABLE, schemas.FAILURE, "input_path")
+        self._migrated = False
+
+    def migrate(self) -> None:
+        """Convert an older workspace's parquet catalog (and its journal) to the Delta tables, once."""
+        if self._migrated:
+            return
+        self._migrated = True
+        from core.legacy_catalog import legacy_catalog, retire_legacy_catalog
+
+        found = legacy_catalog(self.storage)
+        if found is None or self.episodes.exists():
+            return
+        episodes, failures = found
+        self.episodes.append(episodes)
+        if failures.num_rows:
+            self.failures.append(failures)
+        retire_legacy_catalog(self.storage, LEGACY_FOLDER)
+        log.warning(
+            "workspace %s: catalog migrated to Delta Lake tables %s and %s (%d episodes, %d failures); "
+            "the old parquet files are in %s",
+            self.storage.uri,
+            EPISODES_TABLE,
+            FAILURES_TABLE,
+            episodes.num_rows,
+            failures.num_rows,
+            LEGACY_FOLDER,
+        )
