@@ -130,8 +130,12 @@ def main() -> None:
     p.add_argument("--episodes", type=int, required=True, help="catalog rows to reach (N)")
     p.add_argument("--workspace", type=Path, required=True, help="the workspace to build or top up (WS)")
     p.add_argument("--batch", type=int, default=100_000, help="rows per Delta commit while building")
+    p.add_argument("--build-only", action="store_true", help="build or top up WS, measure nothing")
     args = p.parse_args()
     built = build(args.workspace, args.episodes, args.batch)
+    if args.build_only:
+        print(json.dumps({"episodes": args.episodes, "build_s": round(built, 1)}))
+        return
     report = {"episodes": args.episodes, "build_s": round(built, 1), **measure(args.workspace)}
     base = report["ingest_empty"]["wall_s"]
     report["ingest_target_s"] = round(1.5 * base + 2, 2)
