@@ -198,9 +198,8 @@ def refresh_catalog(
     todo = np.flatnonzero(requality | stale_tags)
     if not len(todo):
         return catalog, done
-    ids = catalog.column("episode_id").take(pa.array(todo))
-    full = ws.episodes()  # rows written back must be whole
-    rows = full.filter(pc.is_in(full.column("episode_id"), ids)).to_pylist()
+    ids = catalog.column("episode_id").take(pa.array(todo)).to_pylist()
+    rows = ws.episodes(ids=ids).to_pylist()  # whole rows (they are written back), only these read
     changed: dict[str, dict] = {}
     for row, needs_quality in zip(rows, requality[todo]):
         if needs_quality:
