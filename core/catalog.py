@@ -107,18 +107,28 @@ class CatalogTable:
         table = self._open()
         return None if table is None else int(table.version())
 
-    def read(self, columns: list[str] | None = None, version: int | None = None, where: Any = None) -> pa.Table:
-        """Rows (`columns` only, `where` a pyarrow expression pushed into the scan) at `version`
-        (None: the latest), in the catalog's Arrow types."""
+    def read(
+        self, columns: list[str] | None = None, version: int | None = None, keys: Iterable[str] | None = None
+    ) -> pa.Table:
+        """Rows (`columns` only; `keys`: only the rows of those keys, the filter pushed into the scan) at
+        `version` (None: the latest), in the catalog's Arrow types.
+
+        A filtered read goes through delta-rs's DataFusion engine: files its merges write hold
+        `string_view` columns, whose statistics pyarrow's own dataset filter cannot compare."""
         schema = self.schema if columns is None else pa.schema([self.schema.field(c) for c in columns])
         table = self._open(version)
-        if table is None:
+        wanted = None if keys is None else sorted(set(keys))
+        if table is None or wanted == []:
             return schema.empty_table()
         try:
-            data = table.to_pyarrow_dataset().to_table(columns=schema.names, filter=where)
-        except (OSError, pa.ArrowException) as exc:
+            if wanted is None:
+                data = table.to_pyarrow_dataset().to_table(columns=schema.names)
+            else:
+                filters = [(self.key, "in", wanted)]
+                data = table.to_pyarrow_table(columns=schema.names, filters=filters, engine="datafusion")
+        except (OSError, pa.ArrowException, ValueError) as exc:
             raise CatalogError(f"{self.where}: unreadable Delta table: {exc}") from exc
-        return data.cast(schema)
+        return data.select(schema.names).cast(schema)
 
     def _commit(self, what: str, write: Any) -> None:
         """Run `write` (one commit), again on a newer version while Delta reports a conflicting commit."""
@@ -144,7 +154,7 @@ class CatalogTable:
         """Rows replacing those of the same key, the others appended."""
         if not rows.num_rows:
             return
-        held = self.read([self.key], where=pc.field(self.key).isin(rows.column(self.key)))
+        held = self.read([self.key], keys=rows.column(self.key).to_pylist())
         if not held.num_rows:  # the common case (new episodes): a blind append
             self.append(rows)
             return
@@ -163,7 +173,7 @@ class CatalogTable:
         wanted = sorted(set(keys))
         if not wanted or not self.exists():
             return
-        present = self.read([self.key], where=pc.field(self.key).isin(wanted))
+        present = self.read([self.key], keys=wanted)
         if not present.num_rows:
             return
         source = pa.table({self.key: pc.unique(present.column(self.key))})

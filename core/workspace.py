@@ -316,9 +316,11 @@ class Workspace:
             raise WorkspaceError(str(exc)) from exc
         return self._catalog
 
-    def _read(self, table: CatalogTable, columns: list[str] | None, version: int | None, where: Any = None) -> pa.Table:
+    def _read(
+        self, table: CatalogTable, columns: list[str] | None, version: int | None, keys: list[str] | None = None
+    ) -> pa.Table:
         try:
-            return table.read(columns, version, where)
+            return table.read(columns, version, keys)
         except CatalogError as exc:
             raise WorkspaceError(str(exc)) from exc
 
@@ -336,8 +338,7 @@ class Workspace:
         table's files and nothing else; `version`: the catalog as it was at that version; `ids`: only
         those episodes (the filter is pushed into the scan)."""
         wanted = None if columns is None else list(dict.fromkeys(["episode_id", *columns]))
-        where = None if ids is None else pc.field("episode_id").isin(ids)
-        return _one_row_per_id(self._read(self.catalog.episodes, wanted, version, where))
+        return _one_row_per_id(self._read(self.catalog.episodes, wanted, version, ids))
 
     def failures(self) -> pa.Table:
         table = self._read(self.catalog.failures, None, None)

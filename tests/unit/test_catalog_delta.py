@@ -55,6 +55,12 @@ def test_upserts_replace_by_id_and_other_engines_read_the_same_rows(tmp_path):
     got = ws.episodes(columns=["frame_count"])
     assert dict(zip(got.column("episode_id").to_pylist(), got.column("frame_count").to_pylist())) == expected
     assert got.column("episode_id").to_pylist() == sorted(expected)
+    # a filtered read after a merge (whose files hold string_view columns) reads only those rows
+    picked = ws.episodes(columns=["frame_count"], ids=["amp/e010", "amp/e011", "amp/zzz"])
+    assert picked.to_pylist() == [
+        {"episode_id": "amp/e010", "frame_count": 7},
+        {"episode_id": "amp/e011", "frame_count": 7},
+    ]
     table = str(tmp_path / "ws" / "catalog" / "episodes")
     polars = pl.scan_delta(table).filter(pl.col("frame_count") == 7).select("episode_id").collect()
     assert sorted(polars["episode_id"].to_list()) == sorted(k for k, v in expected.items() if v == 7)
