@@ -9,7 +9,8 @@
    rerun). The copies share the samples' frame tables and media, so WS stays small.
 2. Measures, each command in a fresh process (wall seconds, peak RSS by GNU time):
    - `ingest agibot` of 3 new episodes into WS, and the same into an empty workspace (the baseline);
-   - `curate --filter indoor-household` on WS;
+   - `curate --filter indoor-household` on WS, right after that ingest (it classifies the new texts
+     and writes their rows back) and again (the query alone);
    - export planning (`export.run.plan_export`, nothing exported) of a 1,000-episode selection;
    - the catalog's bytes on disk.
 Targets at N = 1,000,000 (issue 29): ingest ≤ 1.5× the empty one + 2 s with ≤ 1 GiB; curate ≤ 10 s
@@ -68,9 +69,10 @@ def build(ws_root: Path, episodes: int, batch: int) -> float:
     if ws.catalog_version() is None:
         with tempfile.TemporaryDirectory(prefix="activescale-bench-catalog-") as tmp:
             _seed(ws_root, Path(tmp))
-    seeds = ws.episodes().filter(pc.invert(pc.match_substring(ws.episodes(["episode_id"]).column("episode_id"), "~")))
-    have = ws.episodes([]).num_rows
-    copy = 0
+    ids = ws.episodes([]).column("episode_id")
+    have, copy = len(ids), 0
+    if have < episodes:  # the sample rows (ids without "~"), read by id: never the whole catalog
+        seeds = ws.episodes(ids=pc.filter(ids, pc.invert(pc.match_substring(ids, "~"))).to_pylist())
     while have < episodes:
         rows = []
         while sum(r.num_rows for r in rows) < min(batch, episodes - have):
@@ -100,7 +102,8 @@ def _selection(ws_root: Path, count: int) -> None:
 def _agibot_release(root: Path):
     from samples.agibot import EpisodeSpec, write_sample_release
 
-    return write_sample_release(root, [EpisodeSpec(391, 900000 + i, 30) for i in range(3)], width=64, height=48)
+    first = int(time.time()) % 10_000_000 * 3  # new episode ids every run: the ingest of new episodes
+    return write_sample_release(root, [EpisodeSpec(391, first + i, 30) for i in range(3)], width=64, height=48)
 
 
 def measure(ws_root: Path) -> dict:
@@ -112,7 +115,9 @@ def measure(ws_root: Path) -> dict:
         ingest = [activescale, "ingest", "agibot", str(release), "--no-progress", "--workers", "1", "--force"]
         out["ingest_empty"] = _run([*ingest, "--workspace", str(tmp_path / "empty")])
         out["ingest_into_ws"] = _run([*ingest, "--workspace", str(ws_root)])
-        out["curate"] = _run([activescale, "curate", "--workspace", str(ws_root), "--filter", "indoor-household"])
+        curate = [activescale, "curate", "--workspace", str(ws_root), "--filter", "indoor-household"]
+        out["curate_after_ingest"] = _run(curate)  # classifies the 3 new texts, writes their rows back
+        out["curate"] = _run(curate)  # nothing to refresh: the query alone
         _selection(ws_root, 1000)
         out["plan_1000"] = _run([sys.executable, "-c", PLAN, str(ws_root), str(tmp_path / "export")])
     catalog = ws_root / "catalog"

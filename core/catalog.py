@@ -9,8 +9,8 @@ Arrow schema of schemas.EPISODE / schemas.FAILURE, one row per episode id / per 
   them. Two writers that do touch the same files are told so by Delta's commit protocol
   (`CommitFailedError`) and the losing commit is retried on the new version (`COMMIT_TRIES`).
 - **Nothing rewrites a table but `optimize`** (`activescale catalog optimize`: Delta's compaction of
-  small files, then a vacuum that keeps every file a reader of the last `VACUUM_RETENTION_HOURS` may
-  still open).
+  small files, sorted by key so a merge of a few ids touches one file, then a vacuum that keeps
+  every file a reader of the last `VACUUM_RETENTION_HOURS` may still open).
 - **Reads** project columns and push filters down into the Parquet files (`episodes(columns=…)` reads
   only those columns), and any past version can be read (`version=`: time travel, what
   `export lerobot --catalog-version N` uses).
@@ -25,6 +25,7 @@ Arrow schema of schemas.EPISODE / schemas.FAILURE, one row per episode id / per 
 """
 
 import logging
+import re
 import tempfile
 import time
 from collections.abc import Iterable
@@ -68,6 +69,18 @@ def _delta_schema(schema: pa.Schema) -> pa.Schema:
     """Delta has microsecond timestamps only: the `[s]` ones are written as `[us]` (read back as `[s]`)."""
     fields = [f.with_type(pa.timestamp("us", tz=f.type.tz)) if pa.types.is_timestamp(f.type) else f for f in schema]
     return pa.schema(fields)
+
+
+_SAFE_KEY = re.compile(r"^[A-Za-z0-9._/-]+$")  # episode ids (core.workspace.split_episode_id's rule)
+
+
+def _key_literals(key: str, values: list[str]) -> str:
+    """` AND t.key IN (...)` for a merge, so delta-rs skips every file whose statistics exclude those
+    keys (without it a merge joins against the whole table: memory and time grow with the catalog).
+    Only keys that need no quoting (episode ids); otherwise nothing is added."""
+    if not values or not all(isinstance(v, str) and _SAFE_KEY.match(v) for v in values):
+        return ""
+    return f" AND t.{key} IN ({', '.join(repr(v) for v in sorted(set(values)))})"
 
 
 class CatalogTable:
@@ -159,11 +172,12 @@ class CatalogTable:
             self.append(rows)
             return
         data = rows.cast(_delta_schema(self.schema))
+        predicate = f"t.{self.key} = s.{self.key}" + _key_literals(self.key, held.column(self.key).to_pylist())
 
         def merge() -> None:
             table = self._open()
             table.merge(
-                data, f"t.{self.key} = s.{self.key}", source_alias="s", target_alias="t"
+                data, predicate, source_alias="s", target_alias="t"
             ).when_matched_update_all().when_not_matched_insert_all().execute()
 
         self._commit("replace rows", merge)
@@ -191,7 +205,9 @@ class CatalogTable:
         table = self._open()
         if table is None:
             return {"table": self.where, "version": None}
-        metrics = table.optimize.compact()
+        # sorted by key (a z-order on one column): files then hold disjoint key ranges, so a later
+        # merge of a few ids touches the one file holding them, not every file
+        metrics = table.optimize.z_order([self.key])
         removed = table.vacuum(retention_hours=retention_hours, dry_run=False, enforce_retention_duration=False)
         table.create_checkpoint()
         return {
