@@ -163,6 +163,11 @@ class CatalogTable:
         data = rows.cast(_delta_schema(self.schema))
         self._commit("append rows", lambda: write_deltalake(self.uri, data, mode="append"))
 
+    def ensure(self) -> None:
+        """Create the table, empty, where there is none (a reader of the workspace then finds both)."""
+        if not self.exists():
+            self.append(self.schema.empty_table())
+
     def upsert(self, rows: pa.Table) -> None:
         """Rows replacing those of the same key, the others appended."""
         if not rows.num_rows:

@@ -368,6 +368,8 @@ class Workspace:
                 self.catalog.failures.delete_keys(k for k in forget if k is not None)
             if failures:
                 self.catalog.failures.append(pa.Table.from_pylist(list(failures.values()), schema=schemas.FAILURE))
+            for table in (self.catalog.episodes, self.catalog.failures):  # both there once anything is written
+                table.ensure()
         except CatalogError as exc:
             raise WorkspaceError(str(exc)) from exc
 

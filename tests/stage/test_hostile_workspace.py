@@ -125,7 +125,7 @@ def test_ctrl_c_in_ingest_prints_one_line_and_a_rerun_resumes(tmp_path):
     ws, clean = tmp_path / "ws", tmp_path / "clean"
     ingest = ["ingest", "egoverse", str(inputs), "--workers", "2", "--no-progress"]
     log = ws / "catalog" / "episodes" / "_delta_log"
-    recorded = lambda: log.is_dir() and any(p.suffix == ".json" for p in log.iterdir())  # noqa: E731
+    recorded = lambda: log.is_dir() and any(p.suffix == ".json" and '"add"' in p.read_text() for p in log.iterdir())  # noqa: E731
     done = _interrupt_when(_cli(*ingest, "--workspace", str(ws)), recorded)  # once an episode is committed
     assert (done.returncode, done.stderr) == (130, "activescale: interrupted; rerun the same command to resume\n")
     assert done.stdout == ""

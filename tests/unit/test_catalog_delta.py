@@ -55,6 +55,8 @@ def test_upserts_replace_by_id_and_other_engines_read_the_same_rows(tmp_path):
     got = ws.episodes(columns=["frame_count"])
     assert dict(zip(got.column("episode_id").to_pylist(), got.column("frame_count").to_pylist())) == expected
     assert got.column("episode_id").to_pylist() == sorted(expected)
+    failures = pl.read_delta(str(tmp_path / "ws" / "catalog" / "failures"))  # both tables exist, even empty
+    assert failures.height == 0 and failures.columns == schemas.FAILURE.names
     # a filtered read after a merge (whose files hold string_view columns) reads only those rows
     picked = ws.episodes(columns=["frame_count"], ids=["amp/e010", "amp/e011", "amp/zzz"])
     assert picked.to_pylist() == [

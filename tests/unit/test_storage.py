@@ -319,7 +319,8 @@ def test_killed_ingest_keeps_finished_episodes_and_resumes(agibot_release, tmp_p
     log = ws_dir / "catalog" / "episodes" / "_delta_log"
     deadline = time.monotonic() + 120
     try:
-        while not (log.is_dir() and any(p.suffix == ".json" for p in log.iterdir())):
+        # a commit that adds a data file (not the creation of an empty table)
+        while not (log.is_dir() and any(p.suffix == ".json" and '"add"' in p.read_text() for p in log.iterdir())):
             assert proc.poll() is None, f"the run ended before it could be killed: {proc.stderr.read().decode()}"
             assert time.monotonic() < deadline, "no episode was recorded in time"
             time.sleep(0.002)
