@@ -25,9 +25,11 @@ class LegacyCatalogError(ActivescaleError, RuntimeError):
 
 
 def _read(storage: Storage, rel: str, schema: pa.Schema) -> pa.Table:
+    """The file's rows in `schema` (columns it lacks are null), its schema metadata kept."""
     try:
         table = storage.read_table(rel)
-        return pa.Table.from_pylist(table.to_pylist(), schema=schema)
+        rows = pa.Table.from_pylist(table.to_pylist(), schema=schema)
+        return rows.replace_schema_metadata(table.schema.metadata)
     except (pa.ArrowException, OSError, KeyError, TypeError, ValueError) as exc:
         where = storage.join(rel)
         raise LegacyCatalogError(f"{where}: unreadable catalog file of an older activescale: {exc}") from exc
@@ -40,7 +42,7 @@ def _journal(storage: Storage) -> list[tuple[str, str, dict[str, Any], str]]:
         if kind not in ("episode", "failure"):
             continue
         table = _read(storage, rel, schemas.EPISODE if kind == "episode" else schemas.FAILURE)
-        input_path = ((storage.read_schema(rel).metadata or {}).get(_INPUT_KEY) or b"").decode()
+        input_path = ((table.schema.metadata or {}).get(_INPUT_KEY) or b"").decode()
         for row in table.to_pylist():
             entries.append((rel, kind, row, input_path or row["input_path"]))
     return entries

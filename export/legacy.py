@@ -33,8 +33,7 @@ from export.features import CHUNKS_SIZE, V21, V21_DATA_PATH, V21_VIDEO_PATH, fea
 
 SUBTASK_ANNOTATION_COLUMN: Final = "annotation.human.subtask_description"
 SUBTASK_ANNOTATION_FEATURE: Final = feature("int64", (1,), None)
-V21_META_FILES: Final = ("meta/info.json", "meta/stats.json", "meta/episodes.jsonl", "meta/tasks.jsonl")
-V21_META_FILES_STATS: Final = "meta/episodes_stats.jsonl"
+EPISODES_STATS_FILE: Final = "meta/episodes_stats.jsonl"
 
 
 def episode_chunk(episode_index: int) -> int:
@@ -123,9 +122,9 @@ def v21_problems(shard: Path, data: Any) -> list[str]:
     try:
         lines = (shard / "meta" / "episodes.jsonl").read_text().splitlines()
         episodes = [json.loads(line) for line in lines if line]
-        stats_lines = (shard / V21_META_FILES_STATS).read_text().splitlines()
+        stats_lines = [line for line in (shard / EPISODES_STATS_FILE).read_text().splitlines() if line]
     except (OSError, ValueError) as exc:
-        return [f"{name}: meta/episodes.jsonl or {V21_META_FILES_STATS} unreadable ({exc})"]
+        return [f"{name}: meta/episodes.jsonl or {EPISODES_STATS_FILE} unreadable ({exc})"]
     problems = []
     index = np.asarray(data.column("episode_index"))
     for ep in episodes:
@@ -136,8 +135,8 @@ def v21_problems(shard: Path, data: Any) -> list[str]:
             problems.append(f"{name}: episode {i}: {data_file(i)} is missing")
         elif (rows := int((index == i).sum())) != length:
             problems.append(f"{name}: episode {i}: meta/episodes.jsonl says {length} frames, its rows are {rows}")
-    if len([line for line in stats_lines if line]) != len(episodes):
-        problems.append(f"{name}: {V21_META_FILES_STATS} has {len(stats_lines)} lines for {len(episodes)} episodes")
+    if len(stats_lines) != len(episodes):
+        problems.append(f"{name}: {EPISODES_STATS_FILE} has {len(stats_lines)} lines for {len(episodes)} episodes")
     return problems
 
 
