@@ -14,9 +14,23 @@ def exit_now(code: int) -> None:
     "terminate called without an active exception"; apache/arrow#34314, #50482). Everything we write
     is closed or atomically renamed before this point, so nothing is lost by not running it.
     """
+    _release_semaphores()
     for stream in (_sys.stdout, _sys.stderr):
         try:
             stream.flush()
         except (OSError, ValueError):
             pass
     _os._exit(code)
+
+
+def _release_semaphores() -> None:
+    """Unlink the semaphores of process pools still alive (an interrupted pool's, held by the
+    traceback), as the interpreter's own exit would: multiprocessing's resource tracker otherwise
+    warns of "leaked semaphore objects" on the user's terminal once this process is gone."""
+    mp_util = _sys.modules.get("multiprocessing.util")
+    run_finalizers = getattr(mp_util, "_run_finalizers", None)  # what multiprocessing runs at exit
+    if run_finalizers is not None:
+        try:
+            run_finalizers(0)  # the exit clean-ups multiprocessing registered (each SemLock's unlink)
+        except Exception:  # noqa: BLE001 (a clean-up at exit must never change the exit status)
+            pass

@@ -39,6 +39,7 @@ from typing import Any
 from tqdm import tqdm
 
 from core.errors import ActivescaleError
+from core.interrupts import ctrl_c_deferred
 from core.storage import current_umask
 from core.video import CORES_PER_TASK_ENV
 
@@ -238,20 +239,14 @@ def _ctrl_c_blocked() -> Iterator[None]:
     SIGINT is blocked in this thread and the child inherits the mask, so a Ctrl-C during the child's
     interpreter start-up and imports (before `_die_with_parent` ignores SIGINT) never reaches it as a
     traceback on the user's terminal. Another thread of this process may still take the signal; in the
-    main thread its handler only records it meanwhile, so no KeyboardInterrupt is raised half-way
-    through starting the child (which would leave a child that nobody kills)."""
-    caught: list[int] = []
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, lambda signum, _frame: caught.append(signum)) if main else None
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-        if main:
-            signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
-            if caught and callable(previous):
-                previous(signal.SIGINT, None)  # Python's default handler raises KeyboardInterrupt
+    main thread its handler only records it meanwhile (`ctrl_c_deferred`), so no KeyboardInterrupt is
+    raised half-way through starting the child (which would leave a child that nobody kills)."""
+    with ctrl_c_deferred():
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            yield
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 class _QuietSpawnProcess(SpawnProcess):

@@ -37,6 +37,7 @@ import pyarrow.compute as pc
 
 import schemas
 from core.errors import ActivescaleError
+from core.interrupts import defers_ctrl_c
 from core.storage import Storage
 
 EPISODES_TABLE: Final = "catalog/episodes"
@@ -91,6 +92,7 @@ class CatalogTable:
         self.uri = _table_uri(storage, rel)
         self.where = storage.join(rel)
 
+    @defers_ctrl_c  # delta-rs can swallow a Ctrl-C raised in its Python callbacks
     def _open(self, version: int | None = None) -> Any:
         from deltalake import DeltaTable
         from deltalake.exceptions import TableNotFoundError
@@ -110,6 +112,7 @@ class CatalogTable:
                 ) from exc
             raise CatalogError(f"{self.where}: unreadable Delta table: {exc}") from exc
 
+    @defers_ctrl_c
     def exists(self) -> bool:
         from deltalake import DeltaTable
 
@@ -120,6 +123,7 @@ class CatalogTable:
         table = self._open()
         return None if table is None else int(table.version())
 
+    @defers_ctrl_c
     def read(
         self, columns: list[str] | None = None, version: int | None = None, keys: Iterable[str] | None = None
     ) -> pa.Table:
@@ -143,6 +147,7 @@ class CatalogTable:
             raise CatalogError(f"{self.where}: unreadable Delta table: {exc}") from exc
         return data.select(schema.names).cast(schema)
 
+    @defers_ctrl_c
     def _commit(self, what: str, write: Any) -> None:
         """Run `write` (one commit), again on a newer version while Delta reports a conflicting commit."""
         from deltalake.exceptions import CommitFailedError, DeltaError
@@ -205,6 +210,7 @@ class CatalogTable:
 
         self._commit("delete rows", delete)
 
+    @defers_ctrl_c
     def optimize(self, retention_hours: int = VACUUM_RETENTION_HOURS) -> dict[str, Any]:
         """Delta's compaction of small files, then a vacuum of files unused for `retention_hours`."""
         table = self._open()

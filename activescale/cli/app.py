@@ -68,7 +68,11 @@ def main(argv: list[str] | None = None) -> int:
     from core.text import printable_logging
 
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser(argv).parse_args(argv)
+    try:
+        args = build_parser(argv).parse_args(argv)  # imports the command's module: a Ctrl-C can land here
+    except KeyboardInterrupt:
+        print(interrupted_line(None), file=sys.stderr)
+        return INTERRUPTED
     printable_logging(logging.INFO if args.verbose else logging.WARNING)  # log lines quoting data escaped
     try:
         return args.handler(args)

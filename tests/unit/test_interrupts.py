@@ -1,0 +1,84 @@
+"""A Ctrl-C is never lost: deferred past native calls that swallow it, and an interrupted run leaves
+no leaked-semaphore warning behind."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import pyarrow as pa
+import pytest
+
+from core.catalog import CatalogTable
+from core.interrupts import ctrl_c_deferred
+from core.storage import Storage
+
+
+def test_a_ctrl_c_inside_the_block_is_raised_when_it_ends():
+    reached = []
+    with pytest.raises(KeyboardInterrupt):
+        with ctrl_c_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            reached.append("after the signal")  # the block goes on
+    assert reached == ["after the signal"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is restored
+
+
+def test_nested_blocks_raise_once_at_the_outermost_end():
+    steps = []
+    with pytest.raises(KeyboardInterrupt):
+        with ctrl_c_deferred():
+            with ctrl_c_deferred():
+                os.kill(os.getpid(), signal.SIGINT)
+            steps.append("outer block goes on")
+    assert steps == ["outer block goes on"]
+
+
+def test_no_ctrl_c_no_interrupt():
+    with ctrl_c_deferred():
+        value = 1
+    assert value == 1 and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_catalog_read_interrupted_inside_delta_rs_finishes_then_raises(tmp_path, monkeypatch):
+    """delta-rs lost a KeyboardInterrupt raised in its Python callbacks (the run went on, exit 0): the
+    catalog's calls into it hold a Ctrl-C until they return."""
+    import deltalake
+
+    table = CatalogTable(Storage.at(tmp_path), "catalog/t", pa.schema([("id", pa.string())]), "id")
+    table.append(pa.table({"id": ["a", "b"]}))
+    original = deltalake.DeltaTable.to_pyarrow_dataset
+    returned = []
+
+    def interrupted_inside(self, *args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)  # as if Ctrl-C landed inside delta-rs
+        dataset = original(self, *args, **kwargs)
+        returned.append(True)
+        return dataset
+
+    monkeypatch.setattr(deltalake.DeltaTable, "to_pyarrow_dataset", interrupted_inside)
+    with pytest.raises(KeyboardInterrupt):
+        table.read()
+    assert returned == [True]
+
+
+def test_exit_now_leaves_no_leaked_semaphore_warning(tmp_path):
+    """An interrupted process pool's semaphores can still be alive when the CLI ends with `os._exit`;
+    the resource tracker then printed "leaked semaphore objects" on the user's terminal."""
+    script = tmp_path / "held.py"
+    script.write_text(
+        textwrap.dedent(
+            """
+            from multiprocessing import get_context
+
+            from activescale import exit_now
+
+            if __name__ == "__main__":
+                held = [get_context("spawn").Lock() for _ in range(3)]  # alive at exit
+                exit_now(3)
+            """
+        )
+    )
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
+    assert (done.returncode, done.stderr) == (3, "")
