@@ -332,13 +332,19 @@ class Workspace:
             raise WorkspaceError(str(exc)) from exc
 
     def episodes(
-        self, columns: list[str] | None = None, version: int | None = None, ids: list[str] | None = None
+        self,
+        columns: list[str] | None = None,
+        version: int | None = None,
+        ids: list[str] | None = None,
+        *,
+        sort: bool = True,
     ) -> pa.Table:
         """Every catalogued episode, sorted by id; `columns`: only those (with episode_id), read from the
         table's files and nothing else; `version`: the catalog as it was at that version; `ids`: only
-        those episodes (the filter is pushed into the scan)."""
+        those episodes (the filter is pushed into the scan); `sort=False`: in the files' order (a
+        sort of a million rows costs seconds a caller that sorts its own result need not pay)."""
         wanted = None if columns is None else list(dict.fromkeys(["episode_id", *columns]))
-        return _one_row_per_id(self._read(self.catalog.episodes, wanted, version, ids))
+        return _one_row_per_id(self._read(self.catalog.episodes, wanted, version, ids), sort)
 
     def failures(self) -> pa.Table:
         table = self._read(self.catalog.failures, None, None)
@@ -401,13 +407,13 @@ class Workspace:
         return CatalogJournal(self)
 
 
-def _one_row_per_id(table: pa.Table) -> pa.Table:
-    """Sorted by episode id, one row per id. Two ingests that append the same new id at once (Delta
-    lets blind appends through) leave two rows: the one ingested last is kept."""
-    table = table.sort_by("episode_id")
+def _one_row_per_id(table: pa.Table, sort: bool = True) -> pa.Table:
+    """One row per episode id, sorted by it (`sort`; else in the table's order while no id repeats).
+    Two ingests that append the same new id at once (Delta lets blind appends through) leave two
+    rows: the one ingested last is kept."""
     ids = table.column("episode_id")
     if pc.count_distinct(ids).as_py() == len(ids):
-        return table
+        return table.sort_by("episode_id") if sort else table
     order = [("episode_id", "ascending")]
     if "ingested_at" in table.column_names:
         order.append(("ingested_at", "descending"))
