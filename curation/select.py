@@ -18,7 +18,6 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import polars as pl
@@ -32,6 +31,7 @@ from core.settings import read_toml
 from core.workspace import Workspace
 from curation.embed import Embedder, EmbeddingError
 from curation.quality import quality_from_frames, window_frames
+from curation.rank import NOT_RANKED_REASON, clip_texts, kept_reasons, priorities
 from curation.where import canonical_predicate
 from schemas.names import selection_file
 from tagging import EpisodeText, Lexicon, load_lexicon, tag_texts, tagger_name
@@ -164,9 +164,16 @@ def _short(text: str, limit: int = 60) -> str:
 # -- catalog refresh --------------------------------------------------------------------------------
 
 
-# Every catalog column curation reads and --where may name: all but the per-camera records (media
-# facts and image histograms, ≈ 15 kB an episode), which would be most of a 100,000-episode catalog.
+# Every catalog column --where may name: all but the per-camera records (media facts and image
+# histograms, ≈ 15 kB an episode), which would be most of a large catalog.
 CURATED_COLUMNS = [name for name in schemas.EPISODE.names if name != "cameras"]
+# What curation itself reads of every episode: the checks', the report's, the ranking's and the
+# refresh test's columns (--where adds the ones it names).
+EVALUATED_COLUMNS = [
+    "source", "embodiment", "duration_s", "frame_count", "fps", "clips", "clip_min_frames", "tagger",
+    "scene_tags", "activity_tags", "has_task_text", "task", "tag_reasons", "subtasks",
+]  # fmt: skip
+RANKING_COLUMNS = ["tag_reasons", "subtasks"]  # the kept clips' ranking reads them, nothing else
 
 
 @dataclass
@@ -175,39 +182,65 @@ class Refresh:
     retagged: int = 0
 
 
-def refresh_catalog(
-    ws: Workspace, lexicon: Lexicon, embedder: Embedder, *, retag: bool = False, recompute_quality: bool = False
-) -> tuple[pa.Table, Refresh]:
-    """The catalog with up-to-date curation columns (changed rows written back)."""
-    catalog = ws.episodes(columns=CURATED_COLUMNS)
-    if catalog.num_rows == 0:
-        raise CurationError(f"{ws.episodes_path}: no episodes to curate (run `activescale ingest` first)")
-    done = Refresh()
-    min_frames = window_frames()
-    tagger = tagger_name(lexicon)
-    # Only rows that need work become Python objects: a catalog of 100,000 curated episodes is read,
-    # not converted (the whole pass stays in Arrow).
+def where_columns(where: str | None) -> list[str]:
+    """The catalog columns `where` names (clip_* columns come from `clips`)."""
+    if not where:
+        return []
+    named = pl.sql_expr(canonical_predicate(where, candidate_columns())).meta.root_names()
+    return [c for c in named if c in CURATED_COLUMNS]
+
+
+def evaluated_columns(where: str | None) -> list[str]:
+    """The catalog columns a curation reads: EVALUATED_COLUMNS and those `where` names."""
+    return list(dict.fromkeys(["episode_id", *EVALUATED_COLUMNS, *where_columns(where)]))
+
+
+def _needs_work(catalog: pa.Table, tagger: str, retag: bool, recompute_quality: bool) -> tuple[NDArray, NDArray]:
+    """(quality to recompute, tags to redo) per row, computed in Arrow (no row becomes an object)."""
     n = catalog.num_rows
     requality = np.ones(n, bool) if recompute_quality else (
         pc.is_null(catalog.column("clips")).to_numpy(zero_copy_only=False)
-        | ~pc.fill_null(pc.equal(catalog.column("clip_min_frames"), min_frames), False).to_numpy(zero_copy_only=False)
+        | ~pc.fill_null(pc.equal(catalog.column("clip_min_frames"), window_frames()), False).to_numpy(
+            zero_copy_only=False
+        )
     )  # fmt: skip
     stale_tags = np.ones(n, bool) if retag else ~pc.fill_null(
         pc.equal(catalog.column("tagger"), tagger), False
     ).to_numpy(zero_copy_only=False)  # fmt: skip
+    return requality, stale_tags
+
+
+def refresh_catalog(
+    ws: Workspace,
+    lexicon: Lexicon,
+    embedder: Embedder,
+    *,
+    columns: Sequence[str] = tuple(EVALUATED_COLUMNS),
+    retag: bool = False,
+    recompute_quality: bool = False,
+) -> tuple[pa.Table, Refresh]:
+    """The catalog's `columns` (in its files' order) with up-to-date curation columns: the rows that
+    needed work are recomputed, written back and read again; the others are read once."""
+    wanted = list(dict.fromkeys(["episode_id", *columns, "clips", "clip_min_frames", "tagger"]))
+    catalog = ws.episodes(columns=wanted, sort=False)
+    if catalog.num_rows == 0:
+        raise CurationError(f"{ws.episodes_path}: no episodes to curate (run `activescale ingest` first)")
+    done = Refresh()
+    requality, stale_tags = _needs_work(catalog, tagger_name(lexicon), retag, recompute_quality)
     todo = np.flatnonzero(requality | stale_tags)
     if not len(todo):
         return catalog, done
     ids = catalog.column("episode_id").take(pa.array(todo)).to_pylist()
     rows = ws.episodes(ids=ids).to_pylist()  # whole rows (they are written back), only these read
+    by_id = dict(zip(ids, todo))
     changed: dict[str, dict] = {}
-    for row, needs_quality in zip(rows, requality[todo]):
-        if needs_quality:
+    for row in rows:
+        if requality[by_id[row["episode_id"]]]:
             with ws.local_path(row["frames_path"]) as frames:
                 row.update(quality_from_frames(frames, row))
             changed[row["episode_id"]] = row
             done.requality += 1
-    stale = [row for row, needs_tags in zip(rows, stale_tags[todo]) if needs_tags]
+    stale = [row for row in rows if stale_tags[by_id[row["episode_id"]]]]
     if stale:
         texts = [EpisodeText.of(r.get("scene_text"), r.get("task"), r.get("subtasks")) for r in stale]
         try:
@@ -215,11 +248,14 @@ def refresh_catalog(
         except EmbeddingError as exc:
             raise CurationError(f"cannot re-tag {len(stale)} episode(s): {exc}") from exc
         for row, result in zip(stale, results):
-            row.update(result.catalog_fields(tagger))
+            row.update(result.catalog_fields(tagger_name(lexicon)))
             changed[row["episode_id"]] = row
         done.retagged = len(stale)
     ws.upsert_episodes(changed.values())
-    return ws.episodes(columns=CURATED_COLUMNS), done
+    again = pa.array(list(changed), pa.string())
+    kept = catalog.filter(pc.invert(pc.is_in(catalog.column("episode_id"), again)))
+    fresh = ws.episodes(columns=wanted, ids=list(changed), sort=False)
+    return pa.concat_tables([kept, fresh.select(kept.column_names).cast(kept.schema)]), done
 
 
 # -- candidates and checks --------------------------------------------------------------------------
@@ -233,36 +269,25 @@ def candidate_columns() -> list[str]:
     ]  # fmt: skip
 
 
-def candidate_clips(catalog: pa.Table) -> pl.DataFrame:
-    """One row per clip (episode columns + clip_*), plus one row per episode without a clip."""
-    clips = catalog.column("clips").combine_chunks()
-    lengths = pc.fill_null(pc.list_value_length(clips), 0).to_numpy(zero_copy_only=False)
-    parents = pc.list_parent_indices(clips).to_numpy(zero_copy_only=False)
-    flat = pc.list_flatten(clips)
-    without = np.flatnonzero(lengths == 0)
-    order = np.concatenate([parents, without]).astype(np.int64)
-    base = catalog.drop_columns(["clips"]).take(pa.array(order))
-    frame_count = base.column("frame_count").to_numpy(zero_copy_only=False)
-    fps = base.column("fps").to_numpy(zero_copy_only=False).astype(np.float64)
-    has_clip = np.arange(len(order)) < len(parents)
-    columns = {}
-    for name in CLIP_FIELDS:
-        values = flat.field(name) if len(flat) else pa.array([], schemas.CLIP.field(name).type)
-        columns[name] = pa.concat_arrays([values, pa.nulls(len(without), values.type)])
-    start = np.where(has_clip, columns["start"].fill_null(0).to_numpy(zero_copy_only=False), 0)
-    end = np.where(has_clip, columns["end"].fill_null(0).to_numpy(zero_copy_only=False), frame_count)
-    table = base
-    for name in CLIP_FIELDS:
-        if name not in ("start", "end"):
-            table = table.append_column(f"clip_{name}", columns[name])
-    table = (
-        table.append_column("clip_start", pa.array(start.astype(np.int32)))
-        .append_column("clip_end", pa.array(end.astype(np.int32)))
-        .append_column("clip_frames", pa.array((end - start).astype(np.int64)))
-        .append_column("clip_duration_s", pa.array((end - start) / fps))
-        .append_column("has_clip", pa.array(has_clip))
-    )
-    return pl.from_arrow(table).sort(["episode_id", "clip_start"])
+def candidate_clips(catalog: pa.Table, leave_out: Sequence[str] = ()) -> pl.DataFrame:
+    """One row per clip (episode columns + clip_*), plus one row per episode without a clip, sorted
+    by episode and clip start; `leave_out`: episode columns not repeated per clip."""
+    has_clip = pl.col("clips").list.len().fill_null(0) > 0
+    episodes = catalog.drop_columns([c for c in leave_out if c in catalog.column_names])
+    clips = pl.from_arrow(episodes).with_columns(has_clip=has_clip).explode("clips", empty_as_null=True)
+    field = {name: pl.col("clips").struct.field(name) for name in CLIP_FIELDS}
+    start = pl.when("has_clip").then(field["start"].fill_null(0)).otherwise(0).cast(pl.Int32)
+    end = pl.when("has_clip").then(field["end"].fill_null(0)).otherwise(pl.col("frame_count")).cast(pl.Int32)
+    columns = [
+        *(pl.col(name) for name in episodes.column_names if name != "clips"),
+        *(field[name].alias(f"clip_{name}") for name in CLIP_FIELDS if name not in ("start", "end")),
+        start.alias("clip_start"),
+        end.alias("clip_end"),
+        (end - start).cast(pl.Int64).alias("clip_frames"),
+        ((end - start) / pl.col("fps").cast(pl.Float64)).alias("clip_duration_s"),
+        pl.col("has_clip"),
+    ]
+    return clips.select(columns).sort(["episode_id", "clip_start"])
 
 
 def _checks(preset: str, embodiment: str, rules: dict) -> list[tuple[pl.Expr, str]]:
@@ -358,40 +383,6 @@ def where_predicate(where: str, candidates: pl.DataFrame) -> pl.Expr:
     return predicate
 
 
-# -- priority ---------------------------------------------------------------------------------------
-
-
-def clip_text(episode: dict, start: int, end: int) -> str:
-    """The clip's text: the instruction and the subtask texts that overlap it, in order."""
-    parts = [(episode.get("task") or "").strip()]
-    for span in episode.get("subtasks") or []:
-        if span["start"] < end and span["end"] > start:
-            parts.append((span.get("text") or "").strip())
-    unique = dict.fromkeys(p.rstrip(" .") for p in parts if p.rstrip(" ."))
-    return ". ".join(unique)
-
-
-def prioritize(texts: list[str], tasks: dict[str, str], embedder: Embedder) -> tuple[np.ndarray, list[str]]:
-    """Priority in [0, 1] per text (similarity to its nearest task description) and why."""
-    names = list(tasks)
-    wanted = [t for t in texts if t]
-    try:
-        task_vectors = embedder.embed([tasks[n] for n in names])
-        text_vectors = dict(zip(wanted, embedder.embed(wanted))) if wanted else {}
-    except EmbeddingError as exc:
-        raise CurationError(f"cannot rank clips (--no-priority skips it): {exc}") from exc
-    priority, reasons = np.zeros(len(texts)), []
-    for i, text in enumerate(texts):
-        if not text:
-            reasons.append("priority 0: no task or subtask text")
-            continue
-        similarity = task_vectors @ text_vectors[text]
-        best = int(np.argmax(similarity))
-        priority[i] = round(float(np.clip(similarity[best], 0.0, 1.0)), 4)
-        reasons.append(f"priority {priority[i]:.2f}: nearest downstream task {names[best]}")
-    return priority, reasons
-
-
 # -- the command ------------------------------------------------------------------------------------
 
 
@@ -411,69 +402,45 @@ class CurateResult:
         return self.candidates.filter(pl.col("kept"))
 
 
-def _kept_reasons(row: dict, filters: Sequence[str], presets: Presets, where: str | None) -> list[str]:
-    """Why a kept clip is in the selection: the checks it passed, the reasons of the tags they needed,
-    and its quality figures."""
-    reasons = []
-    why = {r["tag"]: r["reason"] for r in row.get("tag_reasons") or []}
-    for name in filters:
-        checks = presets.presets[name].rules.get(row["embodiment"], {})
-        reasons.append(
-            f"filter {name}: passed {len(checks)} {row['embodiment']} check(s) ({', '.join(checks) or 'none'})"
+def _ranked(kept: pl.DataFrame, request: "_Request", embedder: Embedder) -> pl.DataFrame:
+    """`kept` with `priority` and `reasons` (why it is kept, then why it ranks where it does)."""
+    if request.tasks:
+        try:
+            ranked = priorities(clip_texts(kept), request.tasks, embedder)
+        except EmbeddingError as exc:
+            raise CurationError(f"cannot rank clips (--no-priority skips it): {exc}") from exc
+    else:
+        ranked = pl.DataFrame(
+            {"priority": np.ones(len(kept)), "priority_reason": [NOT_RANKED_REASON] * len(kept)},
+            schema={"priority": pl.Float64, "priority_reason": pl.String},
         )
-        reasons += [f"{tag}: {why.get(tag, '?')}" for tag in checks.get("require_tags", [])]
-    if where:
-        reasons.append(f"where {where}")
-    reasons.append(
-        f"clip [{row['clip_start']}, {row['clip_end']}): camera valid {row['clip_camera_valid_fraction']:.2f}, "
-        f"largest camera step {row['clip_max_camera_position_jump_m']:.3f} m / "
-        f"{row['clip_max_camera_rotation_jump_rad']:.3f} rad, "
-        f"wrist coverage {row['clip_wrist_coverage']:.2f}"
+    embodiments = sorted({e for f in request.filters for e in request.presets.presets[f].embodiments})
+    why = kept_reasons(request.filters, request.presets.presets, request.where, embodiments)
+    return (
+        kept.with_columns(ranked)
+        .with_columns(reasons=pl.concat_list(why, pl.col("priority_reason")))
+        .drop("priority_reason")
     )
-    return list(dict.fromkeys(reasons))
 
 
-def _ranked(
-    kept: pl.DataFrame, catalog: pa.Table, tasks: dict[str, str] | None, embedder: Embedder
-) -> tuple[list[dict[str, Any]], NDArray[np.float64], list[str]]:
-    """The kept clips' rows (those `_kept_reasons` reads), their priority and its reason."""
-    kept_ids = pa.array(kept.get_column("episode_id").unique().to_list(), pa.string())
-    text_columns = catalog.select(["episode_id", "task", "subtasks"])
-    episodes = {
-        r["episode_id"]: r
-        for r in text_columns.filter(pc.is_in(text_columns.column("episode_id"), kept_ids)).to_pylist()
-    }
-    rows = kept.select(
-        ["episode_id", "clip_start", "clip_end", "embodiment", "tag_reasons", "clip_camera_valid_fraction",
-         "clip_max_camera_position_jump_m", "clip_max_camera_rotation_jump_rad", "clip_wrist_coverage"]
-    ).to_dicts()  # fmt: skip
-    if not tasks:
-        return rows, np.ones(len(rows)), ["priority 1: not ranked (--no-priority)"] * len(rows)
-    texts = [clip_text(episodes[r["episode_id"]], r["clip_start"], r["clip_end"]) for r in rows]
-    priority, reasons = prioritize(texts, tasks, embedder)
-    return rows, priority, reasons
-
-
-def _write_selection(
-    ws: Workspace, name: str, rows: list[dict[str, Any]], priority: NDArray[np.float64], reasons: list[list[str]]
-) -> Path | str:
+def _write_selection(ws: Workspace, name: str, kept: pl.DataFrame) -> Path | str:
     """`selections/<name>.parquet` (schemas.SELECTION); its local path, or its URI off local disk."""
-    selection = pa.table(
-        {
-            "episode_id": pa.array([r["episode_id"] for r in rows], pa.string()),
-            "clip_start": pa.array([r["clip_start"] for r in rows], pa.int32()),
-            "clip_end": pa.array([r["clip_end"] for r in rows], pa.int32()),
-            "priority": pa.array(priority, pa.float64()),
-            "reasons": pa.array(reasons, pa.list_(pa.string())),
-        },
-        schema=schemas.SELECTION,
-    )
+    columns = kept.select(schemas.SELECTION.names).to_arrow()
+    selection = pa.table([columns.column(f.name).cast(f.type) for f in schemas.SELECTION], schema=schemas.SELECTION)
     rel = selection_file(name)
     try:
         ws.write_table(selection, rel)
     except OSError as exc:  # a read-only workspace, a full disk: one line naming the selection
         raise CurationError(f"{ws.join(rel)}: cannot write the selection ({exc.strerror or exc})") from exc
     return ws.path(rel) if ws.is_local else ws.join(rel)
+
+
+@dataclass
+class _Request:
+    filters: list[str]
+    where: str | None
+    tasks: dict[str, str] | None
+    presets: Presets
 
 
 def _checked_request(
@@ -515,19 +482,25 @@ def curate(
         raise CurationError(str(exc)) from exc
     # The embedding cache is a local file: a workspace elsewhere keeps its vectors in memory only.
     embedder = Embedder(ws.root / EMBEDDING_CACHE if ws.is_local else None)
-    catalog, refresh = refresh_catalog(ws, lexicon, embedder, retag=retag, recompute_quality=recompute_quality)
-    candidates = evaluate(candidate_clips(catalog), presets, filters, where)
-
+    catalog, refresh = refresh_catalog(
+        ws, lexicon, embedder, columns=evaluated_columns(where), retag=retag, recompute_quality=recompute_quality
+    )
+    # the ranking's columns join the kept clips only (a gather of every candidate's lists costs seconds)
+    ranking = [c for c in RANKING_COLUMNS if c not in where_columns(where)]
+    candidates = evaluate(candidate_clips(catalog, leave_out=ranking), presets, filters, where)
     kept = candidates.filter(pl.col("kept"))
-    tasks = (tasks or presets.downstream) if prioritize_clips else None
-    rows, priority, priority_reasons = _ranked(kept, catalog, tasks, embedder)
+    if ranking:
+        texts = pl.from_arrow(catalog.select(["episode_id", *ranking]))
+        kept = kept.join(texts, on="episode_id", how="left", maintain_order="left")
+    del catalog
+    request = _Request(list(filters), where, (tasks or presets.downstream) if prioritize_clips else None, presets)
+    kept = _ranked(kept, request, embedder)
     embedder.save()
-    reasons = [[*_kept_reasons(r, filters, presets, where), pr] for r, pr in zip(rows, priority_reasons)]
-    kept = kept.with_columns(
-        priority=pl.Series(priority, dtype=pl.Float64), reasons=pl.Series(reasons, dtype=pl.List(pl.String))
-    )
     candidates = candidates.join(
-        kept.select(["episode_id", "clip_start", "priority", "reasons"]), on=["episode_id", "clip_start"], how="left"
+        kept.select(["episode_id", "clip_start", "priority", "reasons"]),
+        on=["episode_id", "clip_start"],
+        how="left",
+        maintain_order="left",
     )
-    path = _write_selection(ws, name, rows, priority, reasons) if rows else None
-    return CurateResult(name, path, candidates, list(filters), where, tasks, refresh, presets)
+    path = _write_selection(ws, name, kept) if len(kept) else None
+    return CurateResult(name, path, candidates, list(filters), where, request.tasks, refresh, presets)

@@ -451,11 +451,15 @@ def test_a_large_catalog_gives_the_replicated_selection_without_building_rows(wo
     reads = []
     original = Workspace.episodes
     monkeypatch.setattr(
-        Workspace, "episodes", lambda self, columns=None: reads.append(columns) or original(self, columns)
+        Workspace,
+        "episodes",
+        lambda self, columns=None, **kw: reads.append((columns, kw.get("ids"))) or original(self, columns, **kw),
     )
     assert cli(["curate", "--workspace", str(big_root), "--filter", "indoor-household", "--name", "big"]) == 0
     monkeypatch.undo()
-    assert reads and all(c == select.CURATED_COLUMNS for c in reads)  # never the camera records
+    whole = [c for c, ids in reads if ids is None]  # reads of every row: only the columns curation evaluates
+    assert whole and all(set(c) == {"episode_id", *select.EVALUATED_COLUMNS} for c in whole)
+    assert all(c is not None or len(ids) < 10 for c, ids in reads)  # whole rows: only those refreshed
     big = pq.read_table(big_root / "selections" / "big.parquet").to_pylist()
     want = sorted((r["episode_id"] + f"~{c:04d}", r["clip_start"], r["clip_end"]) for r in small for c in range(copies))
     assert sorted((r["episode_id"], r["clip_start"], r["clip_end"]) for r in big) == want
