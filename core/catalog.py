@@ -28,7 +28,7 @@ import logging
 import re
 import tempfile
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, Final
 
@@ -84,6 +84,32 @@ def _key_literals(key: str, values: list[str]) -> str:
     return f" AND t.{key} IN ({', '.join(repr(v) for v in sorted(set(values)))})"
 
 
+class _Absent:
+    """Keys a lookup found absent from a table at one version: rows of them need no look before they
+    are appended. Delta's versions are consecutive, so a commit of this process at the next version
+    means no other writer committed between: the keys stay known absent (but those it wrote). Any
+    other version, and what was known is forgotten (the keys are looked for again)."""
+
+    def __init__(self) -> None:
+        self.version: int | None = None
+        self.keys: set[str] = set()
+
+    def at(self, version: int) -> set[str]:
+        return self.keys if version == self.version else set()
+
+    def learn(self, version: int, keys: set[str]) -> None:
+        if version != self.version:
+            self.version, self.keys = version, set()
+        self.keys |= keys
+
+    def committed(self, before: int, after: int, keys: set[str]) -> None:
+        """This process wrote rows of `keys` on version `before`; its commit is version `after`."""
+        if before == self.version and after == before + 1:
+            self.version, self.keys = after, self.keys - keys
+        else:
+            self.version, self.keys = None, set()
+
+
 class CatalogTable:
     """One Delta table of the catalog with its Arrow schema; `key` is its row identity."""
 
@@ -91,6 +117,7 @@ class CatalogTable:
         self.rel, self.schema, self.key = rel, schema, key
         self.uri = _table_uri(storage, rel)
         self.where = storage.join(rel)
+        self._absent = _Absent()
 
     @defers_ctrl_c  # delta-rs can swallow a Ctrl-C raised in its Python callbacks
     def _open(self, version: int | None = None) -> Any:
@@ -132,16 +159,43 @@ class CatalogTable:
 
         A filtered read goes through delta-rs's DataFusion engine: files its merges write hold
         `string_view` columns, whose statistics pyarrow's own dataset filter cannot compare."""
-        schema = self.schema if columns is None else pa.schema([self.schema.field(c) for c in columns])
         table = self._open(version)
-        wanted = None if keys is None else sorted(set(keys))
-        if table is None or wanted == []:
+        return self._scan(table, columns, None if keys is None else [(self.key, "in", sorted(set(keys)))])
+
+    @defers_ctrl_c
+    def lookup(self, keys: Iterable[str], columns: list[str] | None = None) -> pa.Table:
+        """`read(columns, keys=keys)` of the latest version; the keys it did not find are remembered with
+        that version, so `upsert` appends their rows without looking for them again (while no other
+        writer has committed since: see `_Absent`)."""
+        wanted = sorted(set(keys))
+        table = self._open()
+        data = self._scan(table, columns, [(self.key, "in", wanted)])
+        if table is not None:
+            self._absent.learn(int(table.version()), set(wanted) - set(data.column(self.key).to_pylist()))
+        return data
+
+    @defers_ctrl_c
+    def read_prefix(self, prefix: str, columns: list[str] | None = None) -> pa.Table:
+        """The latest rows whose key starts with `prefix` (a key range, pushed into the scan: files whose
+        statistics lie outside it are not opened)."""
+        if not prefix:
+            return self.read(columns)
+        upper = prefix[:-1] + chr(ord(prefix[-1]) + 1)  # the first key after every key with the prefix
+        return self._scan(self._open(), columns, [(self.key, ">=", prefix), (self.key, "<", upper)])
+
+    def _schema(self, columns: list[str] | None) -> pa.Schema:
+        return self.schema if columns is None else pa.schema([self.schema.field(c) for c in columns])
+
+    def _scan(self, table: Any, columns: list[str] | None, filters: list[tuple[str, str, Any]] | None) -> pa.Table:
+        """`columns` of the rows of `table` (a snapshot; None: no table) that `filters` keep (conditions
+        all rows meet; None: every row). An `in` of no values keeps none: nothing is read."""
+        schema = self._schema(columns)
+        if table is None or any(op == "in" and not values for _, op, values in filters or ()):
             return schema.empty_table()
         try:
-            if wanted is None:
+            if filters is None:
                 data = table.to_pyarrow_dataset().to_table(columns=schema.names)
             else:
-                filters = [(self.key, "in", wanted)]
                 data = table.to_pyarrow_table(columns=schema.names, filters=filters, engine="datafusion")
         except (OSError, pa.ArrowException, ValueError) as exc:
             raise CatalogError(f"{self.where}: unreadable Delta table: {exc}") from exc
@@ -174,23 +228,38 @@ class CatalogTable:
             self.append(self.schema.empty_table())
 
     def upsert(self, rows: pa.Table) -> None:
-        """Rows replacing those of the same key, the others appended."""
+        """Rows replacing those of the same key, the others appended. Only keys not known absent (see
+        `lookup`) are looked for; where none is there, the rows are a blind append."""
         if not rows.num_rows:
             return
-        held = self.read([self.key], keys=rows.column(self.key).to_pylist())
-        if not held.num_rows:  # the common case (new episodes): a blind append
+        table = self._open()
+        if table is None:  # the first rows: nothing to replace
             self.append(rows)
             return
+        version, keys = int(table.version()), set(rows.column(self.key).to_pylist())
+        unknown = sorted(keys - self._absent.at(version))
+        held = self._scan(table, [self.key], [(self.key, "in", unknown)]).column(0).to_pylist() if unknown else []
         data = rows.cast(_delta_schema(self.schema))
-        predicate = f"t.{self.key} = s.{self.key}" + _key_literals(self.key, held.column(self.key).to_pylist())
+        if not held:  # the common case (new episodes)
+            from deltalake import write_deltalake
 
-        def merge() -> None:
-            table = self._open()
-            table.merge(
-                data, predicate, source_alias="s", target_alias="t"
-            ).when_matched_update_all().when_not_matched_insert_all().execute()
+            self._commit_on(table, "append rows", lambda target: write_deltalake(target, data, mode="append"))
+        else:
+            predicate = f"t.{self.key} = s.{self.key}" + _key_literals(self.key, held)
 
-        self._commit("replace rows", merge)
+            def merge(target: Any) -> None:
+                target.merge(
+                    data, predicate, source_alias="s", target_alias="t"
+                ).when_matched_update_all().when_not_matched_insert_all().execute()
+
+            self._commit_on(table, "replace rows", merge)
+        self._absent.committed(version, int(table.version()), keys)
+
+    def _commit_on(self, table: Any, what: str, write: Callable[[Any], None]) -> None:
+        """`_commit` of `write(target)`: on `table` (the snapshot looked in: delta-rs then moves it to the
+        version it commits) first, on the latest version when retried."""
+        snapshot = [table]
+        self._commit(what, lambda: write(snapshot.pop() if snapshot else self._open()))
 
     def delete_keys(self, keys: Iterable[str]) -> None:
         """Drop the rows whose key is one of `keys` (only those present cost a commit)."""

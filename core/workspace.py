@@ -18,10 +18,10 @@ import tempfile
 import time
 import uuid
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import pyarrow as pa
@@ -79,8 +79,17 @@ def _held_by(held_path: str, members: list[int], paths: list[Path]) -> int | Non
     return next((i for i in members if recorded.is_relative_to(paths[i].resolve())), None)
 
 
+class HeldIds(Protocol):
+    """What `unique_native_ids` asks of the catalog, for the ids its paths meet in only: is a native id
+    held, and for which input path (a dict, or a lookup that reads only the ids asked about)."""
+
+    def __contains__(self, native_id: object, /) -> bool: ...
+
+    def __getitem__(self, native_id: str, /) -> str: ...
+
+
 def unique_native_ids(
-    paths: Iterable[Path], label: Callable[[Path], str] = lambda p: p.name, held: Mapping[str, str] | None = None
+    paths: Iterable[Path], label: Callable[[Path], str] = lambda p: p.name, held: HeldIds | None = None
 ) -> dict[Path, str]:
     """One native id per path, never shared, from `label(path)` made safe with `safe_native_id`.
 
@@ -109,7 +118,7 @@ def unique_native_ids(
             raws[i] = "-".join([*chain(i), labels[i]])
             names[i] = safe_native_id(raws[i])
     for name, members in _shared(names).items():
-        keeper = _held_by(held[name], members, paths) if held and name in held else None
+        keeper = _held_by(held[name], members, paths) if held is not None and name in held else None
         clean = [i for i in members if raws[i] == name]
         keeper = keeper if keeper is not None else (clean[0] if len(clean) == 1 else None)
         tails = {i: "/".join([*chain(i), paths[i].name]) for i in members}
@@ -345,6 +354,25 @@ class Workspace:
         sort of a million rows costs seconds a caller that sorts its own result need not pay)."""
         wanted = None if columns is None else list(dict.fromkeys(["episode_id", *columns]))
         return _one_row_per_id(self._read(self.catalog.episodes, wanted, version, ids), sort)
+
+    def lookup_episodes(self, ids: Iterable[str], columns: list[str]) -> pa.Table:
+        """The catalog rows of `ids` (`columns`, with episode_id; one per id, in no order), the filter
+        pushed into the scan. The ids it did not find are remembered: a later `compact` of this
+        workspace appends their rows without looking for them again (core.catalog's `lookup`)."""
+        wanted = list(dict.fromkeys(["episode_id", *columns]))
+        try:
+            return _one_row_per_id(self.catalog.episodes.lookup(ids, wanted), sort=False)
+        except CatalogError as exc:
+            raise WorkspaceError(str(exc)) from exc
+
+    def episodes_with_prefix(self, prefix: str, columns: list[str]) -> pa.Table:
+        """The catalog rows whose id starts with `prefix` (`columns`, with episode_id), sorted by id:
+        a key range pushed into the scan (`"lerobot/"`: one source's episodes)."""
+        wanted = list(dict.fromkeys(["episode_id", *columns]))
+        try:
+            return _one_row_per_id(self.catalog.episodes.read_prefix(prefix, wanted))
+        except CatalogError as exc:
+            raise WorkspaceError(str(exc)) from exc
 
     def failures(self) -> pa.Table:
         table = self._read(self.catalog.failures, None, None)

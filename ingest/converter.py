@@ -12,7 +12,7 @@ through `ingest_episode` on an executor; a converter knows nothing of executors 
 import importlib
 import logging
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -20,7 +20,7 @@ from typing import Any, ClassVar
 from core.settings import read_toml
 from core.text import printable
 from core.video import VideoError
-from core.workspace import Workspace, hashed_native_id, unique_native_ids
+from core.workspace import Workspace, hashed_native_id, safe_native_id, unique_native_ids
 from ingest.errors import IngestError, VideoFileError
 
 log = logging.getLogger(__name__)
@@ -63,32 +63,146 @@ class EpisodeJob:
         )
 
 
+@dataclass(frozen=True)
+class Recorded:
+    """What the catalog holds for an episode id: the content hash and input path it was ingested from."""
+
+    content_hash: str | None
+    input_path: str | None
+
+
+class CatalogIds:
+    """The catalog rows of the episode ids a run asks about, read in bulk (`prefetch`) and kept; an id
+    asked about later is read on its own. Planning reads only these rows, never the whole catalog."""
+
+    COLUMNS: ClassVar[list[str]] = ["content_hash", "input_path", "ingested_at"]  # ingested_at: see _one_row_per_id
+
+    def __init__(self, workspace: Workspace) -> None:
+        self.workspace = workspace
+        self.rows: dict[str, Recorded | None] = {}  # None: not in the catalog
+
+    def prefetch(self, ids: Iterable[str]) -> None:
+        """Read the rows of those of `ids` not read yet, in one filtered read."""
+        missing = [i for i in dict.fromkeys(ids) if i not in self.rows]
+        readable = [i for i in missing if _is_utf8(i)]  # the catalog holds UTF-8 ids only
+        self.rows.update(dict.fromkeys(missing))
+        if not readable:
+            return
+        table = self.workspace.lookup_episodes(readable, self.COLUMNS)
+        found = zip(*(table.column(c).to_pylist() for c in ("episode_id", "content_hash", "input_path")))
+        self.rows.update({eid: Recorded(content_hash, path) for eid, content_hash, path in found})
+
+    def get(self, episode_id: str) -> Recorded | None:
+        self.prefetch([episode_id])
+        return self.rows[episode_id]
+
+
+class HeldNatives:
+    """Native id -> input path of the catalog's episodes of `source` (core.workspace.HeldIds), read per
+    id as `unique_native_ids` asks: it asks only for the ids its inputs meet in."""
+
+    def __init__(self, ids: CatalogIds, source: str) -> None:
+        self.ids, self.source = ids, source
+
+    def __contains__(self, native_id: object) -> bool:
+        return isinstance(native_id, str) and self._path(native_id) is not None
+
+    def __getitem__(self, native_id: str) -> str:
+        path = self._path(native_id)
+        if path is None:
+            raise KeyError(native_id)
+        return path
+
+    def _path(self, native_id: str) -> str | None:
+        recorded = self.ids.get(f"{self.source}/{native_id}")
+        return recorded.input_path if recorded is not None and recorded.input_path else None
+
+
+class HeldDatasets:
+    """Dataset name -> an input path of the catalog's episodes `<source>/<name>-<index>` (LeRobot and
+    RoboCOIN name a dataset, then its episodes): one key-range read per name asked about."""
+
+    def __init__(self, workspace: Workspace, source: str) -> None:
+        self.workspace, self.source = workspace, source
+        self.paths: dict[str, str | None] = {}
+
+    def __contains__(self, name: object) -> bool:
+        return isinstance(name, str) and self._path(name) is not None
+
+    def __getitem__(self, name: str) -> str:
+        path = self._path(name)
+        if path is None:
+            raise KeyError(name)
+        return path
+
+    def _path(self, name: str) -> str | None:
+        if name not in self.paths:
+            self.paths[name] = self._read(name) if _is_utf8(name) else None  # the catalog's ids are UTF-8
+        return self.paths[name]
+
+    def _read(self, name: str) -> str | None:
+        rows = self.workspace.episodes_with_prefix(f"{self.source}/{name}-", ["input_path"])
+        ids, paths = rows.column("episode_id").to_pylist(), rows.column("input_path").to_pylist()
+        # `<name>-<index>` only (`<name>-x-<index>` is dataset `<name>-x`'s); the last by id, as a dict
+        # over the source's rows kept
+        held = [p for e, p in zip(ids, paths) if p and e.partition("/")[2].rpartition("-")[0] == name]
+        return held[-1] if held else None
+
+
+@dataclass(frozen=True)
+class JobSpec:
+    """A job to be made (`JobFactory.make_all`): its input, id and own fields."""
+
+    input_path: str | Path
+    episode_id: str
+    fields: Mapping[str, Any] = field(default_factory=dict)
+
+
 class JobFactory:
-    """A source's jobs for one run: the workspace, `--force`, the catalog's known content hashes and
-    the settings every job shares are given once; each job adds its input, id and own fields."""
+    """A source's jobs for one run: the workspace, `--force`, the catalog's rows of this run's ids and
+    the settings every job shares are given once; each job adds its input, id and own fields.
+
+    A source names its ids in bulk where it can (`prefetch`, `native_ids`, `jobs`): the catalog rows
+    of a whole run are then one filtered read."""
 
     def __init__(self, job_class: type[EpisodeJob], workspace: Workspace, force: bool, **shared) -> None:
         self.job_class, self.shared = job_class, {"workspace": workspace.location, "force": force, **shared}
-        catalog = workspace.episodes(columns=["content_hash", "input_path"])
-        ids = catalog.column("episode_id").to_pylist()
-        self.known = dict(zip(ids, catalog.column("content_hash").to_pylist()))
-        self.recorded_inputs = dict(zip(ids, catalog.column("input_path").to_pylist()))
+        self.workspace = workspace
+        self.catalog = CatalogIds(workspace)
         self.issued: dict[str, str] = {}  # episode id -> input path, this run
 
-    def held(self, source: str) -> dict[str, str]:
+    def prefetch(self, episode_ids: Iterable[str]) -> None:
+        """The catalog rows of `episode_ids` (the jobs about to be made), in one read."""
+        self.catalog.prefetch(episode_ids)
+
+    def held(self, source: str) -> HeldNatives:
         """Native id -> input path of the catalog's episodes of `source` (see unique_native_ids)."""
-        prefix = f"{source}/"
-        return {e[len(prefix) :]: p for e, p in self.recorded_inputs.items() if e.startswith(prefix) and p}
+        return HeldNatives(self.catalog, source)
+
+    def held_datasets(self, source: str) -> HeldDatasets:
+        """Dataset name -> input path, for sources whose ids are `<dataset>-<index>` (see HeldDatasets)."""
+        return HeldDatasets(self.workspace, source)
+
+    def native_ids(
+        self, source: str, paths: Iterable[Path], label: Callable[[Path], str] = lambda p: p.name
+    ) -> dict[Path, str]:
+        """`unique_native_ids` against the catalog: the ids the labels give are read first, in one read
+        (unless names meet, the ids it hands out), then the ids it handed out that were not."""
+        paths = list(paths)
+        self.prefetch(f"{source}/{safe_native_id(label(p))}" for p in paths)
+        ids = unique_native_ids(paths, label=label, held=self.held(source))
+        self.prefetch(f"{source}/{native}" for native in ids.values())
+        return ids
 
     def distinct_id(self, episode_id: str, input_path: str) -> str:
         """`episode_id`, unless another input has it: given to another input earlier in this run, or held
         in the catalog for an input that is still there (a different file; one no longer there was moved,
         and its episode keeps its id). Then the id with a hash of this input's path, and a warning."""
         rival = self.issued.get(episode_id)
-        if rival is None and episode_id in self.recorded_inputs:
-            recorded = self.recorded_inputs[episode_id]
-            if recorded and not _same_input(recorded, input_path) and os.path.lexists(recorded):
-                rival = recorded
+        if rival is None and (recorded := self.catalog.get(episode_id)) is not None:
+            path = recorded.input_path
+            if path and not _same_input(path, input_path) and os.path.lexists(path):
+                rival = path
         if rival is not None and rival != input_path:
             source, _, native = episode_id.partition("/")
             distinct = f"{source}/{hashed_native_id(native, str(Path(input_path).absolute()))}"
@@ -111,9 +225,14 @@ class JobFactory:
         label: Callable[[Path], str] = lambda p: p.name,
     ) -> list[EpisodeJob]:
         """One job per input and per refused input (which fails with its reason), ids from `label`
-        made unique against each other and the catalog (`core.workspace.unique_native_ids`)."""
-        ids = unique_native_ids([*inputs, *refused], label=label, held=self.held(source))
+        made unique against each other and the catalog (`native_ids`)."""
+        ids = self.native_ids(source, [*inputs, *refused], label=label)
         return [self(path, f"{source}/{ids[path]}", planning_error=refused.get(path)) for path in sorted(ids)]
+
+    def make_all(self, specs: Sequence[JobSpec]) -> list[EpisodeJob]:
+        """A job per spec, in order, the catalog rows of their ids read first in one read."""
+        self.prefetch(spec.episode_id for spec in specs)
+        return [self(spec.input_path, spec.episode_id, **spec.fields) for spec in specs]
 
     def __call__(self, input_path, episode_id: str, *, also_reads: tuple = (), **fields) -> EpisodeJob:
         """`also_reads`: the episode's other files (where its input path is one of several); a name
@@ -127,10 +246,11 @@ class JobFactory:
                 f"{_shown(unnamable or input_path)}: the file or folder name is not valid UTF-8 "
                 "(shown with \\x escapes); rename it"
             )
+        recorded = self.catalog.get(episode_id)
         return self.job_class(
             input_path=input_path,
             episode_id=episode_id,
-            known_hash=self.known.get(episode_id),
+            known_hash=None if recorded is None else recorded.content_hash,
             **self.shared,
             **fields,
         )

@@ -12,9 +12,9 @@ from pathlib import Path
 
 from core.workspace import Workspace, safe_native_id
 from ingest.agibot.errors import ReleaseFileError
-from ingest.agibot.layout import EpisodeFiles, index_release, load_task_info
+from ingest.agibot.layout import EpisodeFiles, ReleaseIndex, index_release, load_task_info
 from ingest.agibot.settings import AgibotConfig, load_config
-from ingest.converter import Converter, EpisodeJob, JobFactory, Option
+from ingest.converter import Converter, EpisodeJob, JobFactory, JobSpec, Option
 
 SOURCE = "agibot"
 
@@ -46,8 +46,14 @@ def plan_jobs(
             task_errors[task_id] = f"{ref.label}: unreadable task_info ({type(exc).__name__}: {exc})"
         except RecursionError:  # json's decoder stops near 1000 levels; a task_info has three
             task_errors[task_id] = f"{ref.label}: unreadable task_info (JSON nested too deeply)"
-    make = JobFactory(AgibotJob, workspace, force, config=config)
-    jobs = []
+    specs = [*_episode_specs(index, entries, task_errors, tasks), *_shard_specs(index)]
+    return JobFactory(AgibotJob, workspace, force, config=config).make_all(specs)
+
+
+def _episode_specs(
+    index: ReleaseIndex, entries: dict[tuple[int, int], dict], task_errors: dict[int, str], tasks: set[int] | None
+) -> list[JobSpec]:
+    specs = []
     for (_, eid), files in sorted(index.episodes.items(), key=lambda kv: (kv[0][1], kv[0][0] or -1)):
         if files.task_id is None:  # no path named the task: the task_info that lists the episode, if one does
             listed = [task for task, e in entries if e == eid]
@@ -59,29 +65,32 @@ def plan_jobs(
         anchor = (
             files.proprio or next(iter(files.videos.values()), None) or next(iter(files.camera_params.values()), None)
         )
-        task = entries.get((task_id, eid))
-        input_path = anchor.label if anchor else f"episode {eid}"
         lost = _unreadable_shard_of(eid, index.unreadable) if not (files.proprio and files.videos) else None
-        others = [ref.label for ref in (*files.videos.values(), *files.camera_params.values())]
-        jobs.append(
-            make(
-                input_path,
-                episode_id,
-                also_reads=tuple(others),
-                files=files,
-                task=task,
-                planning_error=task_errors.get(task_id) or lost,
-            )
-        )
+        fields = {
+            "also_reads": tuple(ref.label for ref in (*files.videos.values(), *files.camera_params.values())),
+            "files": files,
+            "task": entries.get((task_id, eid)),
+            "planning_error": task_errors.get(task_id) or lost,
+        }
+        specs.append(JobSpec(anchor.label if anchor else f"episode {eid}", episode_id, fields))
+    return specs
+
+
+def _shard_specs(index: ReleaseIndex) -> list[JobSpec]:
     # A shard that cannot be read at all gets a failure row under its name; the other shards go on.
-    for tar, reason in sorted(index.unreadable.items()):
-        episode_id = f"{SOURCE}/{safe_native_id('unreadable-' + _shard_name(tar))}"
-        jobs.append(make(tar, episode_id, files=EpisodeFiles(None, -1), task=None, planning_error=reason))
+    specs = [
+        JobSpec(tar, f"{SOURCE}/{safe_native_id('unreadable-' + _shard_name(tar))}", _no_episode(planning_error=reason))
+        for tar, reason in sorted(index.unreadable.items())
+    ]
     # Refused tar members that name no episode still get a failure row, under their shard's name.
     for tar, messages in sorted(index.unsafe_unplaced.items()):
         episode_id = f"{SOURCE}/{safe_native_id('unsafe-' + _shard_name(tar))}"
-        jobs.append(make(tar, episode_id, files=EpisodeFiles(None, -1, unsafe_members=messages), task=None))
-    return jobs
+        specs.append(JobSpec(tar, episode_id, _no_episode(files=EpisodeFiles(None, -1, unsafe_members=messages))))
+    return specs
+
+
+def _no_episode(**fields) -> dict:
+    return {"files": EpisodeFiles(None, -1), "task": None, **fields}
 
 
 def _shard_name(path: str) -> str:

@@ -7,7 +7,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from core.workspace import Workspace, unique_native_ids
+from core.workspace import Workspace
 from ingest.amp.bag import find_bags
 from ingest.amp.errors import BagReadError
 from ingest.amp.settings import Rig
@@ -16,11 +16,8 @@ from ingest.converter import Converter, EpisodeJob, JobFactory, Option
 SOURCE = "amp"
 
 
-def episode_ids(bags: list[Path], held: dict[str, str] | None = None) -> dict[Path, str]:
-    """`amp/<bag name>`, one per bag (see core.workspace.unique_native_ids): bags that share a name get
-    their parent folders prefixed; names that still meet (`x y.bag`, `x_y.mcap`) a hash of their own."""
-    names = unique_native_ids(bags, label=lambda b: b.name if b.is_dir() else b.stem, held=held)
-    return {b: f"{SOURCE}/{names[b]}" for b in bags}
+def _label(bag: Path) -> str:
+    return bag.name if bag.is_dir() else bag.stem
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -39,9 +36,12 @@ def plan_jobs(
     force: bool = False,
     task: str | None = None,
 ) -> list[EpisodeJob]:
-    """One job per bag found under `paths`; nothing is read but the folder listings."""
+    """One job per bag found under `paths`; nothing is read but the folder listings. Ids are
+    `amp/<bag name>` (see core.workspace.unique_native_ids): bags that share a name get their parent
+    folders prefixed; names that still meet (`x y.bag`, `x_y.mcap`) a hash of their own."""
     make = JobFactory(AmpJob, workspace, force, rig=rig, codec=codec, task=task)
-    return [make(bag, eid) for bag, eid in episode_ids(find_bags(paths), make.held(SOURCE)).items()]
+    names = make.native_ids(SOURCE, find_bags(paths), label=_label)
+    return [make(bag, f"{SOURCE}/{native}") for bag, native in names.items()]
 
 
 def _load_rig(path: str | Path | None) -> Rig:

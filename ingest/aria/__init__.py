@@ -9,7 +9,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from core.workspace import Workspace, unique_native_ids
+from core.workspace import Workspace
 from ingest.aria.errors import UnsafePathError
 from ingest.aria.settings import AriaConfig, load_config
 from ingest.converter import Converter, EpisodeJob, JobFactory
@@ -59,7 +59,7 @@ def plan_jobs(
     refused: dict[Path, str] = {}
     recordings = find_recordings(paths, refused)
     make = JobFactory(AriaJob, workspace, force, config=config)
-    ids = unique_native_ids(recordings, label=_label, held=make.held(SOURCE))
+    ids = make.native_ids(SOURCE, recordings, label=_label)
     return [
         make(
             vrs,

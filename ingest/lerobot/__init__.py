@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from core.workspace import Workspace, safe_native_id, unique_native_ids
-from ingest.converter import Converter, EpisodeJob, JobFactory
+from ingest.converter import Converter, EpisodeJob, JobFactory, JobSpec
 from ingest.errors import IngestError
 from ingest.lerobot.dataset import find_datasets, read_episodes, read_info
 from ingest.lerobot.errors import DatasetLayoutError
@@ -46,31 +46,25 @@ def plan_jobs(
     refused: dict[Path, str] = {}
     roots = find_datasets(paths, refused)
     make = JobFactory(LerobotJob, workspace, force, robots=robots)
-    held = {name.rpartition("-")[0]: path for name, path in make.held(SOURCE).items()}
-    names = unique_native_ids([*roots, *refused], held=held)
+    names = unique_native_ids([*roots, *refused], held=make.held_datasets(SOURCE))
 
-    def failed(root: Path, where, problem: str):
-        return make(where, f"{SOURCE}/{names[root]}", dataset_root=str(root), episode_json="{}", planning_error=problem)
+    def failed(root: Path, where, problem: str) -> JobSpec:
+        fields = {"dataset_root": str(root), "episode_json": "{}", "planning_error": problem}
+        return JobSpec(where, f"{SOURCE}/{names[root]}", fields)
 
-    jobs = [failed(link, link, why) for link, why in sorted(refused.items())]
+    specs = [failed(link, link, why) for link, why in sorted(refused.items())]
     for root in roots:
         try:
             info = read_info(root)
             for episode in read_episodes(info):
                 text = json.dumps(episode.described(), sort_keys=True)
-                jobs.append(
-                    make(
-                        episode.data_file,
-                        episode_id(names[root], episode.index),
-                        dataset_root=str(root),
-                        episode_json=text,
-                    )
-                )
+                fields = {"dataset_root": str(root), "episode_json": text}
+                specs.append(JobSpec(episode.data_file, episode_id(names[root], episode.index), fields))
         except IngestError as exc:
-            jobs.append(failed(root, exc.path or root / "meta", exc.problem))
+            specs.append(failed(root, exc.path or root / "meta", exc.problem))
         except Exception as exc:  # noqa: BLE001 -- hostile metadata must fail its dataset alone, whatever it is
-            jobs.append(failed(root, root / "meta", f"unreadable metadata ({type(exc).__name__}: {exc})"))
-    return jobs
+            specs.append(failed(root, root / "meta", f"unreadable metadata ({type(exc).__name__}: {exc})"))
+    return make.make_all(specs)
 
 
 CONVERTER = Converter.declare(__name__, load_settings=load_robots, plan=plan_jobs, planning_failure=DatasetLayoutError)

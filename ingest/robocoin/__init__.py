@@ -12,8 +12,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from core.workspace import Workspace, safe_native_id, unique_native_ids
-from ingest.converter import Converter, EpisodeJob, JobFactory
+from core.workspace import HeldIds, Workspace, safe_native_id, unique_native_ids
+from ingest.converter import Converter, EpisodeJob, JobFactory, JobSpec
 from ingest.errors import IngestError
 from ingest.lerobot.dataset import find_datasets
 from ingest.robocoin.dataset import read_episodes, read_info
@@ -25,12 +25,11 @@ log = logging.getLogger(__name__)
 NATIVE_ID_MAX = 200  # core.workspace's limit on the part after "robocoin/"
 
 
-def dataset_names(roots: list[Path], held: dict[str, str] | None = None) -> dict[Path, str]:
+def dataset_names(roots: list[Path], held: HeldIds | None = None) -> dict[Path, str]:
     """Folder name of each dataset, one per dataset (see core.workspace.unique_native_ids): folders that
     share a name get parent folders prefixed, names that still meet a hash of their own.
-    `held`: catalog episode names (`<dataset>-<index>`) -> their input paths."""
-    by_dataset = {name.rpartition("-")[0]: path for name, path in (held or {}).items()}
-    return unique_native_ids(roots, held=by_dataset)
+    `held`: dataset names the catalog holds episodes (`<dataset>-<index>`) of -> an input path of one."""
+    return unique_native_ids(roots, held=held)
 
 
 def episode_id(dataset_name: str, episode_index: int) -> str:
@@ -60,35 +59,33 @@ def plan_jobs(
     refused: dict[Path, str] = {}
     roots = find_datasets(paths, refused, "RoboCOIN")
     make = JobFactory(RobocoinJob, workspace, force, platforms=platforms)
-    names = dataset_names([*roots, *refused], make.held(SOURCE))
+    names = dataset_names([*roots, *refused], make.held_datasets(SOURCE))
 
-    def failed(root: Path, where, problem: str):  # the whole dataset: one job that fails with the reason
+    def failed(root: Path, where, problem: str) -> JobSpec:  # the whole dataset: one job that fails with the reason
         fields = dict(dataset_root=str(root), episode_index=-1, episode_json="{}", planning_error=problem)
-        return make(where, f"{SOURCE}/{names[root]}", **fields)
+        return JobSpec(where, f"{SOURCE}/{names[root]}", fields)
 
-    jobs = [failed(link, link, why) for link, why in sorted(refused.items())]
+    specs = [failed(link, link, why) for link, why in sorted(refused.items())]
     for root in roots:
         try:
-            jobs += _dataset_jobs(root, names[root], make, platforms)
+            specs += _dataset_specs(root, names[root], platforms)
         except IngestError as exc:
-            jobs.append(failed(root, exc.path or root / "meta", exc.problem))
+            specs.append(failed(root, exc.path or root / "meta", exc.problem))
         except Exception as exc:  # noqa: BLE001 -- hostile metadata must fail its dataset alone, whatever it is
-            jobs.append(failed(root, root / "meta", f"unreadable metadata ({type(exc).__name__}: {exc})"))
-    return jobs
+            specs.append(failed(root, root / "meta", f"unreadable metadata ({type(exc).__name__}: {exc})"))
+    return make.make_all(specs)
 
 
-def _dataset_jobs(root: Path, name: str, make: JobFactory, platforms: Platforms) -> list:
+def _dataset_specs(root: Path, name: str, platforms: Platforms) -> list[JobSpec]:
     info = read_info(root)
     entries = [(e, info.data_file(e["episode_index"])) for e in read_episodes(root)]
     described = [json.dumps(e, sort_keys=True) for e, _ in entries]
     _warn_once(root, info, platforms)
     return [
-        make(
+        JobSpec(
             parquet,
             episode_id(name, entry["episode_index"]),
-            dataset_root=str(root),
-            episode_index=entry["episode_index"],
-            episode_json=text,
+            dict(dataset_root=str(root), episode_index=entry["episode_index"], episode_json=text),
         )
         for (entry, parquet), text in zip(entries, described)
     ]
