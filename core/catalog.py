@@ -44,6 +44,9 @@ EPISODES_TABLE: Final = "catalog/episodes"
 FAILURES_TABLE: Final = "catalog/failures"
 LEGACY_FOLDER: Final = "catalog/parquet-before-delta"
 COMMIT_TRIES: Final = 8
+# Keys a lookup filters in the scan (an IN list); more are matched against every row as it streams by:
+# DataFusion plans a long IN list slowly (100,000 keys over 1M rows: 20 s, against 1 s for a stream)
+IN_LIST_MAX: Final = 2000
 VACUUM_RETENTION_HOURS: Final = 168  # a week: no running reader still needs a file removed after that
 DELTA_SCHEMES: Final = ("s3", "s3a", "gs", "gcs", "az", "abfs", "abfss", "azure")
 _TEMP_ROOTS: dict[str, Path] = {}  # fsspec-only workspace URI -> this process's folder for its catalog
@@ -169,7 +172,7 @@ class CatalogTable:
         writer has committed since: see `_Absent`)."""
         wanted = sorted(set(keys))
         table = self._open()
-        data = self._scan(table, columns, [(self.key, "in", wanted)])
+        data = self._find(table, columns, wanted)
         if table is not None:
             self._absent.learn(int(table.version()), set(wanted) - set(data.column(self.key).to_pylist()))
         return data
@@ -197,6 +200,22 @@ class CatalogTable:
                 data = table.to_pyarrow_dataset().to_table(columns=schema.names)
             else:
                 data = table.to_pyarrow_table(columns=schema.names, filters=filters, engine="datafusion")
+        except (OSError, pa.ArrowException, ValueError) as exc:
+            raise CatalogError(f"{self.where}: unreadable Delta table: {exc}") from exc
+        return data.select(schema.names).cast(schema)
+
+    def _find(self, table: Any, columns: list[str] | None, keys: list[str]) -> pa.Table:
+        """`columns` of the rows of `keys` in `table` (a snapshot; None: no table), in no order."""
+        if len(keys) <= IN_LIST_MAX:
+            return self._scan(table, columns, [(self.key, "in", keys)])
+        schema = self._schema(columns)
+        if table is None:
+            return schema.empty_table()
+        values = pa.array(keys, pa.string())
+        try:
+            reader = table.to_pyarrow_dataset().scanner(columns=schema.names).to_reader()
+            kept = [b.filter(pc.is_in(b.column(self.key).cast(pa.string()), value_set=values)) for b in reader]
+            data = pa.Table.from_batches(kept, schema=reader.schema)
         except (OSError, pa.ArrowException, ValueError) as exc:
             raise CatalogError(f"{self.where}: unreadable Delta table: {exc}") from exc
         return data.select(schema.names).cast(schema)
@@ -238,7 +257,7 @@ class CatalogTable:
             return
         version, keys = int(table.version()), set(rows.column(self.key).to_pylist())
         unknown = sorted(keys - self._absent.at(version))
-        held = self._scan(table, [self.key], [(self.key, "in", unknown)]).column(0).to_pylist() if unknown else []
+        held = self._find(table, [self.key], unknown).column(0).to_pylist() if unknown else []
         data = rows.cast(_delta_schema(self.schema))
         if not held:  # the common case (new episodes)
             from deltalake import write_deltalake

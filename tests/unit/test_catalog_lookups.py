@@ -7,6 +7,7 @@ import pyarrow as pa
 import pytest
 
 import schemas
+from core import catalog
 from core.catalog import CatalogTable
 from core.workspace import Workspace
 from ingest import egoverse, robocoin
@@ -129,3 +130,24 @@ def test_a_commit_of_another_writer_makes_absent_ids_looked_for_again(tmp_path, 
     assert reads.scans == [[("episode_id", "in", ["amp/b"])]]  # looked for: found, replaced
     rows = ws.catalog.episodes.read(["episode_id", "frame_count"]).to_pylist()
     assert sorted((r["episode_id"], r["frame_count"]) for r in rows) == [("amp/a", 1), ("amp/b", 6)]
+
+
+def test_a_long_list_of_ids_is_matched_as_the_rows_stream_by(tmp_path, monkeypatch):
+    """Over `IN_LIST_MAX` ids the rows are matched in Arrow, not in an IN list: the same rows, files a
+    merge wrote (string_view columns) included."""
+    ws = Workspace(tmp_path / "ws")
+    ws.upsert_episodes([_row(f"amp/e{i:03d}") for i in range(30)])
+    ws.upsert_episodes([_row("amp/e004", frame_count=9), _row("amp/e005", frame_count=9)])  # a merge
+    ids = ["amp/e004", "amp/e005", "amp/e020", "amp/zzz"]
+    expected = [("amp/e004", 9), ("amp/e005", 9), ("amp/e020", 1)]
+
+    def found() -> list[tuple[str, int]]:
+        rows = ws.lookup_episodes(ids, ["frame_count"]).to_pylist()
+        return sorted((r["episode_id"], r["frame_count"]) for r in rows)
+
+    assert found() == expected
+    monkeypatch.setattr(catalog, "IN_LIST_MAX", 2)
+    assert found() == expected
+    ws.upsert_episodes([_row(i, frame_count=7) for i in ("amp/e004", "amp/e020", "amp/new")])  # looked for: merged
+    rows = ws.catalog.episodes.read(["episode_id", "frame_count"]).to_pylist()
+    assert len(rows) == 31 and {r["episode_id"]: r["frame_count"] for r in rows}["amp/e020"] == 7
