@@ -106,7 +106,7 @@ def _agibot_release(root: Path):
     return write_sample_release(root, [EpisodeSpec(391, first + i, 30) for i in range(3)], width=64, height=48)
 
 
-def measure(ws_root: Path) -> dict:
+def measure(ws_root: Path, ingest_only: bool = False) -> dict:
     activescale = str(Path(sys.executable).with_name("activescale"))
     out: dict = {}
     with tempfile.TemporaryDirectory(prefix="activescale-bench-catalog-") as tmp:
@@ -115,6 +115,8 @@ def measure(ws_root: Path) -> dict:
         ingest = [activescale, "ingest", "agibot", str(release), "--no-progress", "--workers", "1", "--force"]
         out["ingest_empty"] = _run([*ingest, "--workspace", str(tmp_path / "empty")])
         out["ingest_into_ws"] = _run([*ingest, "--workspace", str(ws_root)])
+        if ingest_only:
+            return out
         curate = [activescale, "curate", "--workspace", str(ws_root), "--filter", "indoor-household"]
         out["curate_after_ingest"] = _run(curate)  # classifies the 3 new texts, writes their rows back
         out["curate"] = _run(curate)  # nothing to refresh: the query alone
@@ -136,12 +138,13 @@ def main() -> None:
     p.add_argument("--workspace", type=Path, required=True, help="the workspace to build or top up (WS)")
     p.add_argument("--batch", type=int, default=100_000, help="rows per Delta commit while building")
     p.add_argument("--build-only", action="store_true", help="build or top up WS, measure nothing")
+    p.add_argument("--ingest-only", action="store_true", help="measure the two ingests alone (no curate, planning)")
     args = p.parse_args()
     built = build(args.workspace, args.episodes, args.batch)
     if args.build_only:
         print(json.dumps({"episodes": args.episodes, "build_s": round(built, 1)}))
         return
-    report = {"episodes": args.episodes, "build_s": round(built, 1), **measure(args.workspace)}
+    report = {"episodes": args.episodes, "build_s": round(built, 1), **measure(args.workspace, args.ingest_only)}
     base = report["ingest_empty"]["wall_s"]
     report["ingest_target_s"] = round(1.5 * base + 2, 2)
     print(json.dumps(report, indent=1))
