@@ -5,6 +5,8 @@ Arrow schema of schemas.EPISODE / schemas.FAILURE, one row per episode id / per 
 
 - **Writes are commits.** New episodes are appended (a blind append: concurrent ingests never conflict);
   an episode id that is already there is replaced by a merge, which rewrites only the files holding it.
+  Which ids are there is looked up, by id, unless a lookup of this process (an ingest's planning) found
+  them absent at the version the commit is made on.
   A failure replaces the failures of its input; an input that now succeeds or is unchanged forgets
   them. Two writers that do touch the same files are told so by Delta's commit protocol
   (`CommitFailedError`) and the losing commit is retried on the new version (`COMMIT_TRIES`).

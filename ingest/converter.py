@@ -186,8 +186,8 @@ class JobFactory:
     def native_ids(
         self, source: str, paths: Iterable[Path], label: Callable[[Path], str] = lambda p: p.name
     ) -> dict[Path, str]:
-        """`unique_native_ids` against the catalog: the ids the labels give are read first, in one read
-        (unless names meet, the ids it hands out), then the ids it handed out that were not."""
+        """`unique_native_ids` against the catalog. The ids the inputs' labels give are read first, in one
+        read: they are the ids it hands out unless names meet; any others it hands out, in one more."""
         paths = list(paths)
         self.prefetch(f"{source}/{safe_native_id(label(p))}" for p in paths)
         ids = unique_native_ids(paths, label=label, held=self.held(source))
