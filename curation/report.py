@@ -13,6 +13,7 @@ from curation.select import CurateResult
 
 TOP_TAGS = 10
 TOP_CLIPS = 10
+TOP_CLIP_COLUMNS = ["episode_id", "clip_start", "clip_end", "priority", "task"]
 
 
 @dataclass
@@ -26,31 +27,48 @@ class Summary:
 
 
 def _tag_counts(frame: pl.DataFrame) -> pl.DataFrame:
-    tags = frame.select(
-        tag=pl.concat_list(pl.col("scene_tags").fill_null([]), pl.col("activity_tags").fill_null([]))
-    ).explode("tag")
+    """The most frequent tags of `frame`'s clips (a tag in both lists counts twice). Clips are first
+    counted per distinct tag lists, which few combinations make short: no per-clip explode."""
+    tags = pl.concat_list(pl.col("scene_tags").fill_null([]), pl.col("activity_tags").fill_null([]))
+    combinations = frame.group_by(tags.alias("tag")).agg(count=pl.len())
     return (
-        tags.drop_nulls()
+        combinations.explode("tag")
+        .drop_nulls("tag")
         .group_by("tag")
-        .agg(clips=pl.len())
+        .agg(clips=pl.col("count").sum().cast(pl.UInt32))
         .sort(["clips", "tag"], descending=[True, False])
         .head(TOP_TAGS)
     )
 
 
+def _episode_key(c: pl.DataFrame) -> str:
+    """The column naming each candidate's episode: the integer catalog row where curate gave one."""
+    return "_row" if "_row" in c.columns else "episode_id"
+
+
+def _per_episode(c: pl.DataFrame) -> pl.DataFrame:
+    """One row per episode: source, duration, hours kept, and the seconds inside its clips."""
+    seconds = pl.col("clip_duration_s").fill_null(0)
+    return c.group_by(_episode_key(c)).agg(
+        source=pl.col("source").first(),
+        duration_s=pl.col("duration_s").first(),
+        kept=pl.col("kept").any(),
+        hours_kept=pl.when("kept").then(seconds).otherwise(0.0).sum() / 3600,
+        has_clip=pl.col("has_clip").any(),
+        clip_s=pl.when("has_clip").then(seconds).otherwise(0.0).sum(),
+    )
+
+
 def summarize(result: CurateResult) -> Summary:
     c = result.candidates
-    episodes = c.unique("episode_id").select(["episode_id", "source", "duration_s"])
-    kept = c.filter(pl.col("kept"))
-    per_episode_kept = kept.group_by("episode_id").agg(hours_kept=pl.col("clip_duration_s").sum() / 3600)
+    episodes = _per_episode(c)
     per_source = (
-        episodes.join(per_episode_kept, on="episode_id", how="left")
-        .group_by("source")
+        episodes.group_by("source")
         .agg(
             episodes=pl.len(),
-            episodes_kept=pl.col("hours_kept").is_not_null().sum(),
+            episodes_kept=pl.col("kept").sum(),
             hours=pl.col("duration_s").sum() / 3600,
-            hours_kept=pl.col("hours_kept").fill_null(0).sum(),
+            hours_kept=pl.col("hours_kept").sum(),
         )
         .join(
             c.group_by("source").agg(
@@ -67,41 +85,40 @@ def summarize(result: CurateResult) -> Summary:
         .group_by("failed")
         .agg(
             clips=pl.col("has_clip").sum(),
-            episodes=pl.col("episode_id").n_unique(),
+            episodes=pl.col(_episode_key(c)).n_unique(),
             hours=pl.col("clip_duration_s").sum() / 3600,
         )
         .rename({"failed": "reason"})
         .sort(["clips", "reason"], descending=[True, False])
     )
-    in_clips = c.filter(pl.col("has_clip")).group_by("episode_id").agg(clip_s=pl.col("clip_duration_s").sum())
-    outside = (
-        episodes.join(in_clips, on="episode_id", how="inner")
-        .select((pl.col("duration_s") - pl.col("clip_s")).sum())
-        .item()
-    )
-    top = kept.sort(["priority", "episode_id"], descending=[True, False]).head(TOP_CLIPS)
+    outside = episodes.filter(pl.col("has_clip")).select((pl.col("duration_s") - pl.col("clip_s")).sum()).item()
+    kept = c.filter(pl.col("kept"))
+    order = {"by": ["priority", "episode_id", "clip_start"], "descending": [True, False, False]}
+    if len(kept) > TOP_CLIPS:  # the top few without sorting every kept clip
+        kept_top = kept.filter(pl.col("priority") >= kept.get_column("priority").top_k(TOP_CLIPS).min())
+    else:
+        kept_top = kept
     return Summary(
         per_source=per_source,
         per_reason=per_reason,
         outside_clips_hours=float(outside or 0.0) / 3600,
         kept_tags=_tag_counts(kept),
         dropped_tags=_tag_counts(c.filter(~pl.col("kept") & pl.col("has_clip"))),
-        top_clips=top.select(["episode_id", "clip_start", "clip_end", "priority", "task"]),
+        top_clips=kept_top.sort(**order).head(TOP_CLIPS).select(TOP_CLIP_COLUMNS),
     )
 
 
-def _headline(result: CurateResult) -> list[str]:
+def _headline(result: CurateResult, s: Summary) -> list[str]:
     c = result.candidates
-    kept, dropped = c.filter(pl.col("kept")), c.filter(~pl.col("kept"))
-    kept_eps = kept["episode_id"].n_unique()
-    all_eps = c["episode_id"].n_unique()
-    kept_h = kept["clip_duration_s"].sum() / 3600
-    all_h = c.unique("episode_id")["duration_s"].sum() / 3600
+    kept_clips = int(c.get_column("kept").sum())
+    dropped_clips = int((~c.get_column("kept") & c.get_column("has_clip")).sum())
+    kept_eps, all_eps = int(s.per_source["episodes_kept"].sum()), int(s.per_source["episodes"].sum())
+    kept_h, all_h = float(s.per_source["hours_kept"].sum()), float(s.per_source["hours"].sum())
     where = f"; where: {result.where}" if result.where else ""
     ranked = f"priority: nearest of {', '.join(result.tasks)}" if result.tasks else "priority: not ranked"
     lines = [
-        f"selection {result.name}: kept {len(kept)} clip(s) of {kept_eps} episode(s), {kept_h:.3f} h; "
-        f"dropped {dropped['has_clip'].sum()} clip(s), {all_eps - kept_eps} episode(s) entirely, "
+        f"selection {result.name}: kept {kept_clips} clip(s) of {kept_eps} episode(s), {kept_h:.3f} h; "
+        f"dropped {dropped_clips} clip(s), {all_eps - kept_eps} episode(s) entirely, "
         f"{all_h - kept_h:.3f} h",
         f"  -> {result.path}" if result.path else "  nothing kept: no selection written",
         f"  filters: {', '.join(result.filters) or 'none'}{where}; {ranked}",
@@ -116,7 +133,7 @@ def _headline(result: CurateResult) -> list[str]:
 
 def text_report(result: CurateResult) -> str:
     s = summarize(result)
-    lines = _headline(result)
+    lines = _headline(result, s)
     lines += [
         "",
         f"{'source':<12}{'episodes kept/all':>19}{'clips kept/all':>16}{'hours kept':>12}{'hours dropped':>15}",
@@ -248,7 +265,7 @@ def html_report(result: CurateResult) -> str:
     top_clips = s.top_clips.with_columns(pl.col("task").fill_null("").str.slice(0, 80))
     sections = [
         f"<h1>activescale curate: {html.escape(result.name)}</h1>",
-        "<pre>" + html.escape("\n".join(_headline(result))) + "</pre>",
+        "<pre>" + html.escape("\n".join(_headline(result, s))) + "</pre>",
         "<h2>Per source</h2>",
         _table(s.per_source),
         "<h2>Dropped, per reason</h2><p>A clip may fail several checks; each is counted.</p>",

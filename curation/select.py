@@ -269,25 +269,44 @@ def candidate_columns() -> list[str]:
     ]  # fmt: skip
 
 
-def candidate_clips(catalog: pa.Table, leave_out: Sequence[str] = ()) -> pl.DataFrame:
+def candidate_clips(catalog: pa.Table, leave_out: Sequence[str] = (), row_index: str | None = None) -> pl.DataFrame:
     """One row per clip (episode columns + clip_*), plus one row per episode without a clip, sorted
-    by episode and clip start; `leave_out`: episode columns not repeated per clip."""
-    has_clip = pl.col("clips").list.len().fill_null(0) > 0
-    episodes = catalog.drop_columns([c for c in leave_out if c in catalog.column_names])
-    clips = pl.from_arrow(episodes).with_columns(has_clip=has_clip).explode("clips", empty_as_null=True)
-    field = {name: pl.col("clips").struct.field(name) for name in CLIP_FIELDS}
-    start = pl.when("has_clip").then(field["start"].fill_null(0)).otherwise(0).cast(pl.Int32)
-    end = pl.when("has_clip").then(field["end"].fill_null(0)).otherwise(pl.col("frame_count")).cast(pl.Int32)
-    columns = [
-        *(pl.col(name) for name in episodes.column_names if name != "clips"),
-        *(field[name].alias(f"clip_{name}") for name in CLIP_FIELDS if name not in ("start", "end")),
-        start.alias("clip_start"),
-        end.alias("clip_end"),
-        (end - start).cast(pl.Int64).alias("clip_frames"),
-        ((end - start) / pl.col("fps").cast(pl.Float64)).alias("clip_duration_s"),
-        pl.col("has_clip"),
-    ]
-    return clips.select(columns).sort(["episode_id", "clip_start"])
+    by episode and clip start; `leave_out`: episode columns not repeated per clip; `row_index`: a
+    column of that name holds each candidate's row in `catalog`. The gathers are Arrow's (Polars'
+    gather of nested lists is several times slower)."""
+    clips = catalog.column("clips").combine_chunks()
+    lengths = pc.fill_null(pc.list_value_length(clips), 0).to_numpy(zero_copy_only=False)
+    parents = pc.list_parent_indices(clips).to_numpy(zero_copy_only=False)
+    flat = pc.list_flatten(clips)
+    without = np.flatnonzero(lengths == 0)
+    rows = np.concatenate([parents, without]).astype(np.int64)  # each candidate's episode row
+    has_clip = np.arange(len(rows)) < len(parents)
+    fields = {}
+    for name in CLIP_FIELDS:
+        values = flat.field(name) if len(flat) else pa.array([], schemas.CLIP.field(name).type)
+        fields[name] = pa.concat_arrays([values, pa.nulls(len(without), values.type)])
+    frame_count = catalog.column("frame_count").to_numpy().astype(np.int64)[rows]
+    start = np.where(has_clip, fields["start"].fill_null(0).to_numpy(zero_copy_only=False), 0)
+    end = np.where(has_clip, fields["end"].fill_null(0).to_numpy(zero_copy_only=False), frame_count)
+    ids = pc.take(catalog.column("episode_id"), pa.array(rows))
+    keys = pl.DataFrame({"id": pl.from_arrow(ids), "start": start})
+    order = keys.with_row_index("i").sort(["id", "start"]).get_column("i").to_numpy()
+    base = catalog.drop_columns(["clips", *(c for c in leave_out if c in catalog.column_names)])
+    table = base.take(pa.array(rows[order]))
+    for name in CLIP_FIELDS:
+        if name not in ("start", "end"):
+            table = table.append_column(f"clip_{name}", fields[name].take(pa.array(order)))
+    start, end, fps = start[order], end[order], table.column("fps").to_numpy(zero_copy_only=False).astype(np.float64)
+    table = (
+        table.append_column("clip_start", pa.array(start.astype(np.int32)))
+        .append_column("clip_end", pa.array(end.astype(np.int32)))
+        .append_column("clip_frames", pa.array((end - start).astype(np.int64)))
+        .append_column("clip_duration_s", pa.array((end - start) / fps))
+        .append_column("has_clip", pa.array(has_clip[order]))
+    )
+    if row_index is not None:
+        table = table.append_column(row_index, pa.array(rows[order]))
+    return pl.from_arrow(table)
 
 
 def _checks(preset: str, embodiment: str, rules: dict) -> list[tuple[pl.Expr, str]]:
@@ -323,14 +342,13 @@ def _checks(preset: str, embodiment: str, rules: dict) -> list[tuple[pl.Expr, st
     return [(ok.fill_null(False), f"{preset}: {reason}") for ok, reason in out]
 
 
-def evaluate(candidates: pl.DataFrame, presets: Presets, filters: Sequence[str], where: str | None) -> pl.DataFrame:
-    """Adds `failed` (every reason a clip is dropped) and `kept`."""
-    min_frames = window_frames()
-    reasons = [
-        pl.when(~pl.col("has_clip") & (pl.col("embodiment") == "human"))
-        .then(pl.lit(f"no clip: no valid camera run of {min_frames} frames"))
-        .when(~pl.col("has_clip"))
-        .then(pl.lit("no clip: no action"))
+def _drop_rules(presets: Presets, filters: Sequence[str], where: str | None, candidates: pl.DataFrame):
+    """(fails, reason) per rule: a boolean expression and the reason it gives a clip it drops."""
+    no_clip = ~pl.col("has_clip")
+    human = pl.col("embodiment") == "human"
+    rules = [
+        (no_clip & human, pl.lit(f"no clip: no valid camera run of {window_frames()} frames")),
+        (no_clip & ~human.fill_null(False), pl.lit("no clip: no action")),
     ]
     for name in filters:
         preset = presets.presets.get(name)
@@ -338,19 +356,25 @@ def evaluate(candidates: pl.DataFrame, presets: Presets, filters: Sequence[str],
             raise CurationError(
                 f"no preset named {name!r} (have {', '.join(sorted(presets.presets))}; see --list-presets)"
             )
-        reasons.append(
-            pl.when(~pl.col("embodiment").is_in(list(preset.embodiments))).then(
-                pl.format(f"{name}: {{}} episodes not kept", pl.col("embodiment"))
-            )
-        )
+        outside = ~pl.col("embodiment").is_in(list(preset.embodiments))
+        rules.append((outside, pl.format(f"{name}: {{}} episodes not kept", pl.col("embodiment"))))
         for embodiment in preset.embodiments:
             for ok, reason in _checks(name, embodiment, preset.rules.get(embodiment, {})):
-                reasons.append(pl.when((pl.col("embodiment") == embodiment) & ~ok).then(pl.lit(reason)))
+                rules.append(((pl.col("embodiment") == embodiment) & ~ok, pl.lit(reason)))
     if where:
-        predicate = where_predicate(where, candidates)
-        reasons.append(pl.when(~predicate.fill_null(False)).then(pl.lit(f"where: {where}")))
+        rules.append((~where_predicate(where, candidates).fill_null(False), pl.lit(f"where: {where}")))
+    return [(fails.fill_null(False), reason) for fails, reason in rules]
+
+
+def evaluate(candidates: pl.DataFrame, presets: Presets, filters: Sequence[str], where: str | None) -> pl.DataFrame:
+    """Adds `kept` and `failed` (every reason a clip is dropped; empty for the kept ones), the kept
+    clips first, each part in the candidates' order. The reasons are built for dropped clips only."""
+    rules = _drop_rules(presets, filters, where, candidates)
     try:
-        out = candidates.with_columns(failed=pl.concat_list(reasons).list.drop_nulls())
+        judged = candidates.with_columns(kept=~pl.any_horizontal([fails for fails, _ in rules]))
+        dropped = judged.filter(~pl.col("kept")).with_columns(
+            failed=pl.concat_list([pl.when(fails).then(reason) for fails, reason in rules]).list.drop_nulls()
+        )
     except pl.exceptions.PolarsError as exc:
         if not where:
             raise
@@ -358,7 +382,8 @@ def evaluate(candidates: pl.DataFrame, presets: Presets, filters: Sequence[str],
         raise CurationError(
             f"--where {where!r}: cannot be evaluated on the catalog's values ({type(exc).__name__})"
         ) from exc
-    return out.with_columns(kept=pl.col("failed").list.len() == 0)
+    kept = judged.filter(pl.col("kept")).with_columns(failed=pl.lit([], dtype=pl.List(pl.String)))
+    return pl.concat([kept, dropped.select(kept.columns)])
 
 
 def _type_name(dtype: pl.DataType) -> str:
@@ -487,12 +512,12 @@ def curate(
     )
     # the ranking's columns join the kept clips only (a gather of every candidate's lists costs seconds)
     ranking = [c for c in RANKING_COLUMNS if c not in where_columns(where)]
-    candidates = evaluate(candidate_clips(catalog, leave_out=ranking), presets, filters, where)
+    candidates = evaluate(candidate_clips(catalog, leave_out=ranking, row_index="_row"), presets, filters, where)
     kept = candidates.filter(pl.col("kept"))
-    if ranking:
-        texts = pl.from_arrow(catalog.select(["episode_id", *ranking]))
-        kept = kept.join(texts, on="episode_id", how="left", maintain_order="left")
-    del catalog
+    if ranking:  # the kept clips' rows of those columns, gathered by Arrow
+        texts = catalog.select(ranking).take(kept.get_column("_row").to_arrow())
+        kept = kept.hstack(pl.from_arrow(texts).get_columns())
+    del catalog  # candidates keep `_row`: the report's integer episode key
     request = _Request(list(filters), where, (tasks or presets.downstream) if prioritize_clips else None, presets)
     kept = _ranked(kept, request, embedder)
     embedder.save()
