@@ -162,10 +162,11 @@ class CatalogTable:
         """Rows (`columns` only; `keys`: only the rows of those keys, the filter pushed into the scan) at
         `version` (None: the latest), in the catalog's Arrow types.
 
-        A filtered read goes through delta-rs's DataFusion engine: files its merges write hold
-        `string_view` columns, whose statistics pyarrow's own dataset filter cannot compare."""
+        A filtered read goes through delta-rs's DataFusion engine (files its merges write hold
+        `string_view` columns, whose statistics pyarrow's own dataset filter cannot compare); more than
+        `IN_LIST_MAX` keys are matched as the rows stream by (`_find`)."""
         table = self._open(version)
-        return self._scan(table, columns, None if keys is None else [(self.key, "in", sorted(set(keys)))])
+        return self._scan(table, columns, None) if keys is None else self._find(table, columns, sorted(set(keys)))
 
     @defers_ctrl_c
     def lookup(self, keys: Iterable[str], columns: list[str] | None = None) -> pa.Table:

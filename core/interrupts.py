@@ -19,8 +19,8 @@ from functools import wraps
 def ctrl_c_deferred() -> Iterator[None]:
     """Ctrl-C recorded while the block runs and delivered once it ends (nesting delivers it once, at the
     outermost block's end)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        yield  # no handler here, or Ctrl-C ignored (a background job): nothing to hold back
         return
     caught: list[int] = []
     previous = signal.signal(signal.SIGINT, lambda signum, _frame: caught.append(signum))

@@ -103,9 +103,16 @@ def test_export_of_a_read_only_workspace_equals_a_clean_export(workspace, tmp_pa
 # -- 19. Ctrl-C: one line, exit 130, a rerun resumes -------------------------------------------------
 
 
+_DEFAULT_SIGINT_EXEC = (
+    "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); os.execv(sys.argv[1], sys.argv[1:])"
+)
+
+
 def _interrupt_when(command: list[str], ready, timeout: float = 120) -> subprocess.CompletedProcess:
     """Run `command` in its own process group and send SIGINT to the group (what Ctrl-C does) once
     `ready()` holds."""
+    # with Ctrl-C's default disposition: a test run in the background inherits SIGINT ignored
+    command = [sys.executable, "-c", _DEFAULT_SIGINT_EXEC, *command]
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + timeout
     while not ready() and proc.poll() is None and time.monotonic() < deadline:

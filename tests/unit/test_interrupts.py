@@ -15,6 +15,14 @@ from core.interrupts import ctrl_c_deferred
 from core.storage import Storage
 
 
+@pytest.fixture(autouse=True)
+def python_ctrl_c_handler():
+    """Python's own SIGINT handler, as in a terminal (a background job inherits SIGINT ignored)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 def test_a_ctrl_c_inside_the_block_is_raised_when_it_ends():
     reached = []
     with pytest.raises(KeyboardInterrupt):
@@ -39,6 +47,14 @@ def test_no_ctrl_c_no_interrupt():
     with ctrl_c_deferred():
         value = 1
     assert value == 1 and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_an_ignored_ctrl_c_stays_ignored():
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with ctrl_c_deferred():
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+        os.kill(os.getpid(), signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
 
 
 def test_a_catalog_read_interrupted_inside_delta_rs_finishes_then_raises(tmp_path, monkeypatch):
