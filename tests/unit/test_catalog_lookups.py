@@ -1,5 +1,6 @@
 """Issue 29 item 3: planning an ingest reads only the catalog rows of the ids it needs, and a commit of
-new ids appends them without looking for them; a re-ingested id is still replaced (a merge)."""
+new ids appends them without looking for them; a re-ingested id is still replaced (an overwrite
+naming its id, which rewrites only the files holding it)."""
 
 import logging
 
@@ -151,3 +152,53 @@ def test_a_long_list_of_ids_is_matched_as_the_rows_stream_by(tmp_path, monkeypat
     ws.upsert_episodes([_row(i, frame_count=7) for i in ("amp/e004", "amp/e020", "amp/new")])  # looked for: merged
     rows = ws.catalog.episodes.read(["episode_id", "frame_count"]).to_pylist()
     assert len(rows) == 31 and {r["episode_id"]: r["frame_count"] for r in rows}["amp/e020"] == 7
+
+
+def _files(table: CatalogTable) -> set[str]:
+    from deltalake import DeltaTable
+
+    return set(DeltaTable(table.uri).file_uris())
+
+
+def test_replacing_rows_rewrites_only_the_files_that_hold_them(tmp_path, monkeypatch):
+    """An upsert of ids already there is a Delta overwrite whose predicate names them: the files holding
+    other ids stay as they are (their key ranges overlap, as unsorted appends do), the rows are
+    replaced in place, and more ids than one IN list takes are replaced in several commits."""
+    ws = Workspace(tmp_path / "ws")
+    table = ws.catalog.episodes
+    batches = [["amp/a", "amp/m", "amp/z"], ["amp/b", "amp/n", "amp/y"], ["amp/c", "amp/o", "amp/x"]]
+    for batch in batches:
+        table.append(pa.Table.from_pylist([_row(i) for i in batch], schema=schemas.EPISODE))
+    before = _files(table)
+    ws.upsert_episodes([_row("amp/n", frame_count=5), _row("amp/new", frame_count=6)])
+    after = _files(table)
+    assert len(before - after) == 1 and len(after - before) == 1  # the one file holding amp/n, rewritten
+    counts = dict(
+        zip(*(ws.episodes(columns=["frame_count"]).column(c).to_pylist() for c in ("episode_id", "frame_count")))
+    )
+    assert counts == {**{i: 1 for b in batches for i in b}, "amp/n": 5, "amp/new": 6}
+    monkeypatch.setattr(catalog, "IN_LIST_MAX", 2)
+    version = table.version()
+    ws.upsert_episodes([_row(i, frame_count=9) for i in ("amp/a", "amp/b", "amp/c", "amp/x")])
+    assert table.version() == version + 2  # two IN lists of two ids: two commits
+    frames = ws.episodes(columns=["frame_count"])
+    assert frames.num_rows == 10 and sum(frames.column("frame_count").to_pylist()) == 9 * 4 + 1 * 4 + 5 + 6
+    ws.catalog.episodes.delete_keys(["amp/m", "amp/y", "amp/absent"])
+    assert sorted(ws.episodes(columns=[]).column("episode_id").to_pylist()) == sorted(
+        {i for b in batches for i in b} - {"amp/m", "amp/y"} | {"amp/new"}
+    )
+
+
+def test_keys_that_need_quoting_are_replaced_by_a_merge(tmp_path):
+    """The failures table's key is an input path: any text. Its rows are replaced by a merge."""
+    ws = Workspace(tmp_path / "ws")
+    failures = ws.catalog.failures
+    key = failures.key
+    odd = 'it\'s a "path"; DROP TABLE x --.bag'
+    full = pa.Table.from_pylist(
+        [{**{f.name: None for f in failures.schema}, key: odd, "reason": "first"}], schema=failures.schema
+    )
+    failures.upsert(full)
+    failures.upsert(full.set_column(full.schema.get_field_index("reason"), "reason", pa.array(["second"])))
+    rows = failures.read().to_pylist()
+    assert [(r[key], r["reason"]) for r in rows] == [(odd, "second")]
