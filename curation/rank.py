@@ -34,26 +34,17 @@ def _part(text: pl.Expr) -> pl.Expr:
 def clip_texts(kept: pl.DataFrame) -> pl.Series:
     """Per kept clip (row order): its task and the texts of the subtasks overlapping [clip_start,
     clip_end), in order, each once, joined by ". " ("" when there is none)."""
-    clips = kept.select("task", "subtasks", "clip_start", "clip_end").with_row_index("_clip")
-    tasks = clips.select("_clip", part=_part(pl.col("task")))
-    spans = (
-        clips.select("_clip", "clip_start", "clip_end", "subtasks")
-        .explode("subtasks")
-        .filter(pl.col("subtasks").is_not_null())
-        .filter(
-            (pl.col("subtasks").struct.field("start") < pl.col("clip_end"))
-            & (pl.col("subtasks").struct.field("end") > pl.col("clip_start"))
+    span = pl.element().struct
+    overlapping = pl.col("subtasks").list.eval(
+        _part(
+            pl.element()
+            .filter((span.field("start") < pl.col("clip_end")) & (span.field("end") > pl.col("clip_start")))
+            .struct.field("text")
         )
-        .select("_clip", part=_part(pl.col("subtasks").struct.field("text")))
     )
-    joined = (
-        pl.concat([tasks, spans])  # the task first, then the spans in their order
-        .filter(pl.col("part") != "")
-        .group_by("_clip", maintain_order=True)
-        .agg(text=pl.col("part").unique(maintain_order=True).str.join(". "))
-    )
-    order = clips.select("_clip").join(joined, on="_clip", how="left", maintain_order="left")
-    return order.get_column("text").fill_null("")
+    parts = pl.concat_list(_part(pl.col("task")), overlapping.fill_null([]))
+    text = parts.list.eval(pl.element().filter(pl.element() != "")).list.unique(maintain_order=True).list.join(". ")
+    return kept.select(text.alias("text")).get_column("text").fill_null("")
 
 
 def priorities(texts: pl.Series, tasks: Mapping[str, str], embedder: Embeds) -> pl.DataFrame:

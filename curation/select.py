@@ -16,7 +16,7 @@
 import json
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -173,6 +173,7 @@ EVALUATED_COLUMNS = [
     "source", "embodiment", "duration_s", "frame_count", "fps", "clips", "clip_min_frames", "tagger",
     "scene_tags", "activity_tags", "has_task_text", "task", "tag_reasons", "subtasks",
 ]  # fmt: skip
+REFRESH_COLUMNS = ["clip_min_frames", "tagger"]  # read to find the rows to refresh, not repeated per clip
 RANKING_COLUMNS = ["tag_reasons", "subtasks"]  # the kept clips' ranking reads them, nothing else
 
 
@@ -180,6 +181,7 @@ RANKING_COLUMNS = ["tag_reasons", "subtasks"]  # the kept clips' ranking reads t
 class Refresh:
     requality: int = 0
     retagged: int = 0
+    superseded: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))  # stale rows, read again
 
 
 def where_columns(where: str | None) -> list[str]:
@@ -252,10 +254,11 @@ def refresh_catalog(
             changed[row["episode_id"]] = row
         done.retagged = len(stale)
     ws.upsert_episodes(changed.values())
-    again = pa.array(list(changed), pa.string())
-    kept = catalog.filter(pc.invert(pc.is_in(catalog.column("episode_id"), again)))
+    # the rows read again follow the others; the stale ones stay (a filter would copy every column)
+    # and are left out of the candidates (`superseded`)
     fresh = ws.episodes(columns=wanted, ids=list(changed), sort=False)
-    return pa.concat_tables([kept, fresh.select(kept.column_names).cast(kept.schema)]), done
+    done.superseded = todo.astype(np.int64)
+    return pa.concat_tables([catalog, fresh.select(catalog.column_names).cast(catalog.schema)]), done
 
 
 # -- candidates and checks --------------------------------------------------------------------------
@@ -269,11 +272,17 @@ def candidate_columns() -> list[str]:
     ]  # fmt: skip
 
 
-def candidate_clips(catalog: pa.Table, leave_out: Sequence[str] = (), row_index: str | None = None) -> pl.DataFrame:
+def candidate_clips(
+    catalog: pa.Table,
+    leave_out: Sequence[str] = (),
+    row_index: str | None = None,
+    skip: NDArray[np.int64] | None = None,
+) -> pl.DataFrame:
     """One row per clip (episode columns + clip_*), plus one row per episode without a clip, sorted
     by episode and clip start; `leave_out`: episode columns not repeated per clip; `row_index`: a
-    column of that name holds each candidate's row in `catalog`. The gathers are Arrow's (Polars'
-    gather of nested lists is several times slower)."""
+    column of that name holds each candidate's row in `catalog`; `skip`: rows of `catalog` that are
+    no candidates (superseded by a later row). The gathers are Arrow's (Polars' gather of nested
+    lists is several times slower)."""
     clips = catalog.column("clips").combine_chunks()
     lengths = pc.fill_null(pc.list_value_length(clips), 0).to_numpy(zero_copy_only=False)
     parents = pc.list_parent_indices(clips).to_numpy(zero_copy_only=False)
@@ -281,6 +290,11 @@ def candidate_clips(catalog: pa.Table, leave_out: Sequence[str] = (), row_index:
     without = np.flatnonzero(lengths == 0)
     rows = np.concatenate([parents, without]).astype(np.int64)  # each candidate's episode row
     has_clip = np.arange(len(rows)) < len(parents)
+    if skip is not None and len(skip):
+        wanted = ~np.isin(rows, skip)
+        clip_rows = np.flatnonzero(wanted[: len(parents)])  # positions in `flat` of the clips kept
+        rows, has_clip, without = rows[wanted], has_clip[wanted], without[~np.isin(without, skip)]
+        flat = flat.take(pa.array(clip_rows))
     fields = {}
     for name in CLIP_FIELDS:
         values = flat.field(name) if len(flat) else pa.array([], schemas.CLIP.field(name).type)
@@ -311,12 +325,15 @@ def candidate_clips(catalog: pa.Table, leave_out: Sequence[str] = (), row_index:
 
 def _checks(preset: str, embodiment: str, rules: dict) -> list[tuple[pl.Expr, str]]:
     """(passes, reason when it does not) for each check of a preset's embodiment section."""
-    tags = pl.concat_list(pl.col("scene_tags").fill_null([]), pl.col("activity_tags").fill_null([]))
+
+    def tagged(tag: str) -> pl.Expr:  # in either list (no concatenated copy of both per check)
+        return pl.any_horizontal(pl.col(c).list.contains(tag).fill_null(False) for c in ("scene_tags", "activity_tags"))
+
     out = []
     for tag in rules.get("require_tags", []):
-        out.append((tags.list.contains(tag), f"not {tag}"))
+        out.append((tagged(tag), f"not {tag}"))
     for tag in rules.get("exclude_tags", []):
-        out.append((~tags.list.contains(tag), f"{tag}"))
+        out.append((~tagged(tag), f"{tag}"))
     limits = {
         "min_camera_valid_fraction": (lambda v: pl.col("clip_camera_valid_fraction") >= v, "camera valid < {:g}"),
         "max_camera_position_jump_m": (
@@ -512,7 +529,11 @@ def curate(
     )
     # the ranking's columns join the kept clips only (a gather of every candidate's lists costs seconds)
     ranking = [c for c in RANKING_COLUMNS if c not in where_columns(where)]
-    candidates = evaluate(candidate_clips(catalog, leave_out=ranking, row_index="_row"), presets, filters, where)
+    refresh_only = [c for c in REFRESH_COLUMNS if c not in where_columns(where)]
+    candidates = candidate_clips(
+        catalog, leave_out=[*ranking, *refresh_only], row_index="_row", skip=refresh.superseded
+    )
+    candidates = evaluate(candidates, presets, filters, where)
     kept = candidates.filter(pl.col("kept"))
     if ranking:  # the kept clips' rows of those columns, gathered by Arrow
         texts = catalog.select(ranking).take(kept.get_column("_row").to_arrow())
