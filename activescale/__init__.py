@@ -15,6 +15,9 @@ def exit_now(code: int) -> None:
     is closed or atomically renamed before this point, so nothing is lost by not running it.
     """
     _release_semaphores()
+    catalog = _sys.modules.get("core.catalog")
+    if catalog is not None:  # a memory:// workspace's catalog folder dies with the process, as it does
+        catalog.discard_process_catalogs()
     for stream in (_sys.stdout, _sys.stderr):
         try:
             stream.flush()

@@ -52,7 +52,8 @@ COMMIT_TRIES: Final = 8
 IN_LIST_MAX: Final = 2000
 VACUUM_RETENTION_HOURS: Final = 168  # a week: no running reader still needs a file removed after that
 DELTA_SCHEMES: Final = ("s3", "s3a", "gs", "gcs", "az", "abfs", "abfss", "azure")
-_TEMP_ROOTS: dict[str, Path] = {}  # fsspec-only workspace URI -> this process's folder for its catalog
+# fsspec-only workspace URI -> this process's folder for its catalog (removed when the process ends)
+_TEMP_ROOTS: dict[str, tempfile.TemporaryDirectory[str]] = {}
 
 log = logging.getLogger(__name__)
 
@@ -68,8 +69,15 @@ def _table_uri(storage: Storage, rel: str) -> str:
     if scheme in DELTA_SCHEMES:
         return storage.join(rel)
     if storage.uri not in _TEMP_ROOTS:  # memory:// and the like: as process-local as the workspace
-        _TEMP_ROOTS[storage.uri] = Path(tempfile.mkdtemp(prefix="activescale-catalog-"))
-    return str(_TEMP_ROOTS[storage.uri] / rel)
+        _TEMP_ROOTS[storage.uri] = tempfile.TemporaryDirectory(prefix="activescale-catalog-")
+    return str(Path(_TEMP_ROOTS[storage.uri].name) / rel)
+
+
+def discard_process_catalogs() -> None:
+    """Remove the catalogs this process kept for its memory:// workspaces (they die with it); for a
+    process that ends without Python's own exit clean-up (`activescale.exit_now`)."""
+    while _TEMP_ROOTS:
+        _TEMP_ROOTS.popitem()[1].cleanup()
 
 
 def _delta_schema(schema: pa.Schema) -> pa.Schema:

@@ -98,3 +98,32 @@ def test_exit_now_leaves_no_leaked_semaphore_warning(tmp_path):
     )
     done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
     assert (done.returncode, done.stderr) == (3, "")
+
+
+def test_exit_now_removes_the_catalog_folder_of_a_memory_workspace(tmp_path):
+    """A memory:// workspace keeps its Delta catalog in a folder of the process's temporary space; it
+    dies with the process, also when the CLI ends through `os._exit`."""
+    script = tmp_path / "memory_ws.py"
+    script.write_text(
+        textwrap.dedent(
+            """
+            import pyarrow as pa
+
+            import schemas
+            from activescale import exit_now
+            from core.workspace import Workspace
+
+            if __name__ == "__main__":
+                ws = Workspace("memory://activescale-exit-test/ws")
+                ws.catalog.episodes.append(schemas.EPISODE.empty_table())
+                print(ws.catalog.episodes.uri, flush=True)
+                exit_now(0)
+            """
+        )
+    )
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, env=env)
+    assert done.returncode == 0, done.stderr
+    folder = done.stdout.strip()
+    assert folder.startswith(str(tmp_path)) and "activescale-catalog-" in folder
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith("activescale-catalog-")]
