@@ -42,6 +42,28 @@ def folder_bytes(*paths: Path) -> int:
     return sum(p.stat().st_size for root in paths for p in root.rglob("*") if p.is_file())
 
 
+def _export(ws: Path, out: Path, *options: str) -> float:
+    """Seconds of `activescale export lerobot` of `ws` into `out` (in this process)."""
+    return timed(
+        lambda: cli(["export", "lerobot", "--workspace", str(ws), "--out", str(out), "--no-progress", *options])
+    )
+
+
+def _alternate(tmp: Path, ws: Path, repeats: int) -> tuple[list[float], list[float], list[float]]:
+    """`cp -r` of the workspace's frames and media, the v3.0 export and the v2.1 export, alternating."""
+    exported = [ws / "frames", ws / "media"]
+    copies, exports, legacy = [], [], []
+    for i in range(repeats):
+        (tmp / f"copy{i}").mkdir()
+        copies.append(
+            timed(lambda i=i: subprocess.run(["cp", "-r", *map(str, exported), str(tmp / f"copy{i}")], check=True))
+        )
+        exports.append(_export(ws, tmp / f"export{i}"))
+        legacy.append(_export(ws, tmp / f"export{i}", "--name", "v21", "--format", "v2.1"))
+        shutil.rmtree(tmp / f"copy{i}")
+    return copies, exports, legacy
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=30.0)
@@ -57,68 +79,28 @@ def main() -> None:
         ws = tmp / "ws"
         if cli(["ingest", "agibot", str(release), "--workspace", str(ws), "--no-progress"]) != 0:
             raise SystemExit("ingest failed")
-        exported = [ws / "frames", ws / "media"]
-        size = folder_bytes(*exported)
+        size = folder_bytes(ws / "frames", ws / "media")
         subprocess.run(["sync"], check=False)
-        copies, exports, legacy = [], [], []
-        for i in range(args.repeats):
-            (tmp / f"copy{i}").mkdir()
-            copies.append(
-                timed(lambda i=i: subprocess.run(["cp", "-r", *map(str, exported), str(tmp / f"copy{i}")], check=True))
-            )
-            exports.append(
-                timed(
-                    lambda i=i: cli(
-                        ["export", "lerobot", "--workspace", str(ws), "--out", str(tmp / f"export{i}"), "--no-progress"]
-                    )
-                )
-            )
-            legacy.append(
-                timed(
-                    lambda i=i: cli(
-                        [
-                            "export",
-                            "lerobot",
-                            "--workspace",
-                            str(ws),
-                            "--out",
-                            str(tmp / f"export{i}"),
-                            "--name",
-                            "v21",
-                            "--format",
-                            "v2.1",
-                            "--no-progress",
-                        ]  # fmt: skip
-                    )
-                )
-            )
-            shutil.rmtree(tmp / f"copy{i}")
+        copies, exports, legacy = _alternate(tmp, ws, args.repeats)
         t_cp, t_export, t_v21 = statistics.median(copies), statistics.median(exports), statistics.median(legacy)
-        last = tmp / f"export{args.repeats - 1}"
-        t_resume = timed(
-            lambda: cli(["export", "lerobot", "--workspace", str(ws), "--out", str(last), "--no-progress"])
-        )
-        print(
-            json.dumps(
-                {
-                    "cpu_cores": os.cpu_count(),
-                    "episodes": args.episodes,
-                    "frames_per_episode": frames,
-                    "workspace_mib": round(size / 2**20, 1),
-                    "repeats": args.repeats,
-                    "cp_r_s": round(t_cp, 3),
-                    "export_s": round(t_export, 3),
-                    "cp_r_runs_s": [round(t, 3) for t in copies],
-                    "export_runs_s": [round(t, 3) for t in exports],
-                    "export_over_cp": round(t_export / t_cp, 2),
-                    "export_v21_s": round(t_v21, 3),
-                    "export_v21_runs_s": [round(t, 3) for t in legacy],
-                    "v21_over_v30": round(t_v21 / t_export, 2),
-                    "rerun_unchanged_s": round(t_resume, 3),
-                },
-                indent=2,
-            )
-        )
+        t_resume = _export(ws, tmp / f"export{args.repeats - 1}")
+        report = {
+            "cpu_cores": os.cpu_count(),
+            "episodes": args.episodes,
+            "frames_per_episode": frames,
+            "workspace_mib": round(size / 2**20, 1),
+            "repeats": args.repeats,
+            "cp_r_s": round(t_cp, 3),
+            "export_s": round(t_export, 3),
+            "cp_r_runs_s": [round(t, 3) for t in copies],
+            "export_runs_s": [round(t, 3) for t in exports],
+            "export_over_cp": round(t_export / t_cp, 2),
+            "export_v21_s": round(t_v21, 3),
+            "export_v21_runs_s": [round(t, 3) for t in legacy],
+            "v21_over_v30": round(t_v21 / t_export, 2),
+            "rerun_unchanged_s": round(t_resume, 3),
+        }
+        print(json.dumps(report, indent=2))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -192,9 +192,9 @@ def where_columns(where: str | None) -> list[str]:
     return [c for c in named if c in CURATED_COLUMNS]
 
 
-def evaluated_columns(where: str | None) -> list[str]:
-    """The catalog columns a curation reads: EVALUATED_COLUMNS and those `where` names."""
-    return list(dict.fromkeys(["episode_id", *EVALUATED_COLUMNS, *where_columns(where)]))
+def evaluated_columns(named: Sequence[str] = ()) -> list[str]:
+    """The catalog columns a curation reads: EVALUATED_COLUMNS and those its --where names (`named`)."""
+    return list(dict.fromkeys(["episode_id", *EVALUATED_COLUMNS, *named]))
 
 
 def _needs_work(catalog: pa.Table, tagger: str, retag: bool, recompute_quality: bool) -> tuple[NDArray, NDArray]:
@@ -228,7 +228,8 @@ def refresh_catalog(
     if catalog.num_rows == 0:
         raise CurationError(f"{ws.episodes_path}: no episodes to curate (run `activescale ingest` first)")
     done = Refresh()
-    requality, stale_tags = _needs_work(catalog, tagger_name(lexicon), retag, recompute_quality)
+    tagger = tagger_name(lexicon)
+    requality, stale_tags = _needs_work(catalog, tagger, retag, recompute_quality)
     todo = np.flatnonzero(requality | stale_tags)
     if not len(todo):
         return catalog, done
@@ -250,7 +251,7 @@ def refresh_catalog(
         except EmbeddingError as exc:
             raise CurationError(f"cannot re-tag {len(stale)} episode(s): {exc}") from exc
         for row, result in zip(stale, results):
-            row.update(result.catalog_fields(tagger_name(lexicon)))
+            row.update(result.catalog_fields(tagger))
             changed[row["episode_id"]] = row
         done.retagged = len(stale)
     ws.upsert_episodes(changed.values())
@@ -444,7 +445,15 @@ class CurateResult:
         return self.candidates.filter(pl.col("kept"))
 
 
-def _ranked(kept: pl.DataFrame, request: "_Request", embedder: Embedder) -> pl.DataFrame:
+@dataclass
+class _Request:
+    filters: list[str]
+    where: str | None
+    tasks: dict[str, str] | None
+    presets: Presets
+
+
+def _ranked(kept: pl.DataFrame, request: _Request, embedder: Embedder) -> pl.DataFrame:
     """`kept` with `priority` and `reasons` (why it is kept, then why it ranks where it does)."""
     if request.tasks:
         try:
@@ -475,14 +484,6 @@ def _write_selection(ws: Workspace, name: str, kept: pl.DataFrame) -> Path | str
     except OSError as exc:  # a read-only workspace, a full disk: one line naming the selection
         raise CurationError(f"{ws.join(rel)}: cannot write the selection ({exc.strerror or exc})") from exc
     return ws.path(rel) if ws.is_local else ws.join(rel)
-
-
-@dataclass
-class _Request:
-    filters: list[str]
-    where: str | None
-    tasks: dict[str, str] | None
-    presets: Presets
 
 
 def _checked_request(
@@ -524,12 +525,13 @@ def curate(
         raise CurationError(str(exc)) from exc
     # The embedding cache is a local file: a workspace elsewhere keeps its vectors in memory only.
     embedder = Embedder(ws.root / EMBEDDING_CACHE if ws.is_local else None)
+    named = where_columns(where)
     catalog, refresh = refresh_catalog(
-        ws, lexicon, embedder, columns=evaluated_columns(where), retag=retag, recompute_quality=recompute_quality
+        ws, lexicon, embedder, columns=evaluated_columns(named), retag=retag, recompute_quality=recompute_quality
     )
     # the ranking's columns join the kept clips only (a gather of every candidate's lists costs seconds)
-    ranking = [c for c in RANKING_COLUMNS if c not in where_columns(where)]
-    refresh_only = [c for c in REFRESH_COLUMNS if c not in where_columns(where)]
+    ranking = [c for c in RANKING_COLUMNS if c not in named]
+    refresh_only = [c for c in REFRESH_COLUMNS if c not in named]
     candidates = candidate_clips(
         catalog, leave_out=[*ranking, *refresh_only], row_index="_row", skip=refresh.superseded
     )

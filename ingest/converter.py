@@ -97,34 +97,9 @@ class CatalogIds:
         return self.rows[episode_id]
 
 
-class HeldNatives:
-    """Native id -> input path of the catalog's episodes of `source` (core.workspace.HeldIds), read per
-    id as `unique_native_ids` asks: it asks only for the ids its inputs meet in."""
-
-    def __init__(self, ids: CatalogIds, source: str) -> None:
-        self.ids, self.source = ids, source
-
-    def __contains__(self, native_id: object) -> bool:
-        return isinstance(native_id, str) and self._path(native_id) is not None
-
-    def __getitem__(self, native_id: str) -> str:
-        path = self._path(native_id)
-        if path is None:
-            raise KeyError(native_id)
-        return path
-
-    def _path(self, native_id: str) -> str | None:
-        recorded = self.ids.get(f"{self.source}/{native_id}")
-        return recorded.input_path if recorded is not None and recorded.input_path else None
-
-
-class HeldDatasets:
-    """Dataset name -> an input path of the catalog's episodes `<source>/<name>-<index>` (LeRobot and
-    RoboCOIN name a dataset, then its episodes): one key-range read per name asked about."""
-
-    def __init__(self, workspace: Workspace, source: str) -> None:
-        self.workspace, self.source = workspace, source
-        self.paths: dict[str, str | None] = {}
+class _HeldPaths:
+    """A read-only mapping name -> input path whose entries are looked up when asked for (`_path`: the
+    path, or None where the catalog holds none): what `unique_native_ids` takes as `held`."""
 
     def __contains__(self, name: object) -> bool:
         return isinstance(name, str) and self._path(name) is not None
@@ -134,6 +109,30 @@ class HeldDatasets:
         if path is None:
             raise KeyError(name)
         return path
+
+    def _path(self, name: str) -> str | None:
+        raise NotImplementedError
+
+
+class HeldNatives(_HeldPaths):
+    """Native id -> input path of the catalog's episodes of `source` (core.workspace.HeldIds), read per
+    id as `unique_native_ids` asks: it asks only for the ids its inputs meet in."""
+
+    def __init__(self, ids: CatalogIds, source: str) -> None:
+        self.ids, self.source = ids, source
+
+    def _path(self, name: str) -> str | None:
+        recorded = self.ids.get(f"{self.source}/{name}")
+        return recorded.input_path if recorded is not None and recorded.input_path else None
+
+
+class HeldDatasets(_HeldPaths):
+    """Dataset name -> an input path of the catalog's episodes `<source>/<name>-<index>` (LeRobot and
+    RoboCOIN name a dataset, then its episodes): one key-range read per name asked about."""
+
+    def __init__(self, workspace: Workspace, source: str) -> None:
+        self.workspace, self.source = workspace, source
+        self.paths: dict[str, str | None] = {}
 
     def _path(self, name: str) -> str | None:
         if name not in self.paths:
