@@ -126,10 +126,12 @@ def kept_reasons(
         _fixed(pl.col("clip_wrist_coverage"), 2),
     )
     tail = [*([pl.lit(f"where {where}")] if where else []), quality]
-    if not filters:
-        return pl.concat_list(tail).list.unique(maintain_order=True)
+    only_tail = pl.concat_list(tail)
+    if not filters or not per_embodiment:
+        return only_tail.list.unique(maintain_order=True)
     # a kept clip's embodiment is one every filter keeps (the others fail the filter)
-    chosen = pl.when(pl.lit(False)).then(pl.concat_list(tail))
-    for embodiment, parts in per_embodiment:
+    (first, first_parts), *others = per_embodiment
+    chosen = pl.when(pl.col("embodiment") == first).then(pl.concat_list([*first_parts, *tail]))
+    for embodiment, parts in others:
         chosen = chosen.when(pl.col("embodiment") == embodiment).then(pl.concat_list([*parts, *tail]))
-    return chosen.otherwise(pl.concat_list(tail)).list.unique(maintain_order=True)
+    return chosen.otherwise(only_tail).list.unique(maintain_order=True)
