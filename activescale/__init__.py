@@ -15,9 +15,9 @@ def exit_now(code: int) -> None:
     is closed or atomically renamed before this point, so nothing is lost by not running it.
     """
     _release_semaphores()
-    catalog = _sys.modules.get("core.catalog")
-    if catalog is not None:  # a memory:// workspace's catalog folder dies with the process, as it does
-        catalog.discard_process_catalogs()
+    folders = _sys.modules.get("core.tempdirs")
+    if folders is not None:  # a memory:// workspace's catalog and view downloads die with the process
+        folders.discard_process_folders()
     for stream in (_sys.stdout, _sys.stderr):
         try:
             stream.flush()
@@ -29,11 +29,13 @@ def exit_now(code: int) -> None:
 def _release_semaphores() -> None:
     """Unlink the semaphores of process pools still alive (an interrupted pool's, held by the
     traceback), as the interpreter's own exit would: multiprocessing's resource tracker otherwise
-    warns of "leaked semaphore objects" on the user's terminal once this process is gone."""
+    warns of "leaked semaphore objects" on the user's terminal once this process is gone. The
+    low-priority clean-ups after them remove multiprocessing's own `pymp-*` temporary folder."""
     mp_util = _sys.modules.get("multiprocessing.util")
     run_finalizers = getattr(mp_util, "_run_finalizers", None)  # what multiprocessing runs at exit
     if run_finalizers is not None:
         try:
             run_finalizers(0)  # the exit clean-ups multiprocessing registered (each SemLock's unlink)
+            run_finalizers()  # then the rest, as multiprocessing's own exit function does
         except Exception:  # noqa: BLE001 (a clean-up at exit must never change the exit status)
             pass

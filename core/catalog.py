@@ -29,10 +29,8 @@ Arrow schema of schemas.EPISODE / schemas.FAILURE, one row per episode id / per 
 
 import logging
 import re
-import tempfile
 import time
 from collections.abc import Callable, Iterable
-from pathlib import Path
 from typing import Any, Final
 
 import pyarrow as pa
@@ -42,6 +40,7 @@ import schemas
 from core.errors import ActivescaleError
 from core.interrupts import defers_ctrl_c
 from core.storage import Storage
+from core.tempdirs import process_folder
 
 EPISODES_TABLE: Final = "catalog/episodes"
 FAILURES_TABLE: Final = "catalog/failures"
@@ -52,9 +51,6 @@ COMMIT_TRIES: Final = 8
 IN_LIST_MAX: Final = 2000
 VACUUM_RETENTION_HOURS: Final = 168  # a week: no running reader still needs a file removed after that
 DELTA_SCHEMES: Final = ("s3", "s3a", "gs", "gcs", "az", "abfs", "abfss", "azure")
-# fsspec-only workspace URI -> this process's folder for its catalog (removed when the process ends)
-_TEMP_ROOTS: dict[str, tempfile.TemporaryDirectory[str]] = {}
-
 log = logging.getLogger(__name__)
 
 
@@ -68,16 +64,8 @@ def _table_uri(storage: Storage, rel: str) -> str:
     scheme = storage.uri.split("://", 1)[0].lower()
     if scheme in DELTA_SCHEMES:
         return storage.join(rel)
-    if storage.uri not in _TEMP_ROOTS:  # memory:// and the like: as process-local as the workspace
-        _TEMP_ROOTS[storage.uri] = tempfile.TemporaryDirectory(prefix="activescale-catalog-")
-    return str(Path(_TEMP_ROOTS[storage.uri].name) / rel)
-
-
-def discard_process_catalogs() -> None:
-    """Remove the catalogs this process kept for its memory:// workspaces (they die with it); for a
-    process that ends without Python's own exit clean-up (`activescale.exit_now`)."""
-    while _TEMP_ROOTS:
-        _TEMP_ROOTS.popitem()[1].cleanup()
+    # memory:// and the like: the catalog is as process-local as the workspace, and dies with the process
+    return str(process_folder(f"catalog:{storage.uri}", "activescale-catalog-") / rel)
 
 
 def _delta_schema(schema: pa.Schema) -> pa.Schema:

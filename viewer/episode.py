@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 import schemas
 from core.errors import ActivescaleError
 from core.paths import PathTemplateError, confined, resolved_inside, template_file
+from core.tempdirs import process_folder
 from core.workspace import Workspace, split_episode_id
 from schemas.arrow import list_rows
 from schemas.manifest import ManifestError, ShardEntry, read_manifest, read_shard_record
@@ -176,22 +177,12 @@ def list_export(export: str | Path) -> str:
     return "\n".join(lines)
 
 
-_DOWNLOADS: list[Path] = []
-
-
 def _local_video(workspace: Workspace, relpath: str) -> Path:
     """The mp4 as a local file (Rerun reads it when the recording is written): the workspace's own file,
     or for a workspace elsewhere a download kept until this process ends."""
     if workspace.is_local:
         return workspace.path(relpath)
-    import atexit
-    import shutil
-    import tempfile
-
-    if not _DOWNLOADS:
-        _DOWNLOADS.append(Path(tempfile.mkdtemp(prefix="activescale-view-")))
-        atexit.register(shutil.rmtree, _DOWNLOADS[0], True)
-    dest = _DOWNLOADS[0] / relpath
+    dest = process_folder("view-downloads", "activescale-view-") / relpath
     dest.parent.mkdir(parents=True, exist_ok=True)
     return workspace.storage.download(relpath, dest)
 

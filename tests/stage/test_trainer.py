@@ -550,7 +550,7 @@ def test_torchrun_on_two_gloo_processes_keeps_each_ranks_batches_one_to_one_and_
     out = tmp_path / "ddp"
     torchrun = Path(sys.executable).with_name("torchrun")
     repo = Path(__file__).resolve().parents[2]
-    env = {**__import__("os").environ, "PYTHONPATH": str(repo), "OMP_NUM_THREADS": "1"}
+    env = {**__import__("os").environ, "PYTHONPATH": str(repo), "OMP_NUM_THREADS": "1", "TMPDIR": str(tmp_path)}
     args = [
         str(torchrun),
         "--standalone",

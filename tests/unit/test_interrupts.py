@@ -92,17 +92,21 @@ def test_exit_now_leaves_no_leaked_semaphore_warning(tmp_path):
 
             if __name__ == "__main__":
                 held = [get_context("spawn").Lock() for _ in range(3)]  # alive at exit
+                with get_context("forkserver").Pool(1) as pool:  # makes multiprocessing's pymp-* folder
+                    assert pool.apply(abs, (-2,)) == 2
                 exit_now(3)
             """
         )
     )
-    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60, env=env)
     assert (done.returncode, done.stderr) == (3, "")
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith("pymp-")]  # removed, as at a normal exit
 
 
-def test_exit_now_removes_the_catalog_folder_of_a_memory_workspace(tmp_path):
-    """A memory:// workspace keeps its Delta catalog in a folder of the process's temporary space; it
-    dies with the process, also when the CLI ends through `os._exit`."""
+def test_exit_now_removes_the_folders_of_a_memory_workspace(tmp_path):
+    """A memory:// workspace keeps its Delta catalog, and `view` its downloaded videos, in folders of the
+    process's temporary space; they die with the process, also when the CLI ends through `os._exit`."""
     script = tmp_path / "memory_ws.py"
     script.write_text(
         textwrap.dedent(
@@ -112,11 +116,14 @@ def test_exit_now_removes_the_catalog_folder_of_a_memory_workspace(tmp_path):
             import schemas
             from activescale import exit_now
             from core.workspace import Workspace
+            from viewer.episode import _local_video
 
             if __name__ == "__main__":
                 ws = Workspace("memory://activescale-exit-test/ws")
                 ws.catalog.episodes.append(schemas.EPISODE.empty_table())
+                ws.storage.write_bytes(b"not really an mp4", "media/amp/e0/front.mp4")
                 print(ws.catalog.episodes.uri, flush=True)
+                print(_local_video(ws, "media/amp/e0/front.mp4").read_bytes().decode(), flush=True)
                 exit_now(0)
             """
         )
@@ -124,6 +131,7 @@ def test_exit_now_removes_the_catalog_folder_of_a_memory_workspace(tmp_path):
     env = {**os.environ, "TMPDIR": str(tmp_path)}
     done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 0, done.stderr
-    folder = done.stdout.strip()
+    folder, video = done.stdout.splitlines()
     assert folder.startswith(str(tmp_path)) and "activescale-catalog-" in folder
-    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith("activescale-catalog-")]
+    assert video == "not really an mp4"  # the download was made, in the process's temporary space
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(("activescale-catalog-", "activescale-view-"))]
