@@ -1,8 +1,9 @@
 """Per-dimension statistics of masked vectors in bounded memory, mergeable in any order.
 
 count, mean, std, min and max are exact: moments merged with Chan et al.'s parallel update (float64).
-Quantiles are exact while a dimension has at most `EXACT_LIMIT` values (they are kept, and numpy's
-interpolated quantiles are reported, as `vector_stats`); beyond, they come from one Apache
+Quantiles are exact while a dimension has at most `EXACT_LIMIT` values (they are kept with their
+weights, and numpy's interpolated quantiles of the values repeated by weight are reported, as
+`vector_stats`); beyond, they come from one Apache
 DataSketches t-digest per dimension (`tdigest_double`, compression `TDIGEST_K`), whose memory is
 bounded whatever the number of values and which merges. `method()` says which one a result is; the
 rank error of each reported quantile is within `RANK_ERROR[q]` of q (measured bound, see below).
@@ -16,10 +17,14 @@ at compression 1000, the t-digest's worst rank error was 1.3e-4 at q01/q99, 9e-4
 at the median; `RANK_ERROR` states about 3–8× that, and `tests/unit/test_sketch.py` checks it on
 heavy-tailed and masked data in several merge orders.
 
-Values may carry integer weights (a row counted that many times), as `vector_stats` allows.
+Values may carry integer weights (a row counted that many times), as `vector_stats` allows. A t-digest
+has no weighted update, so weighted values reach it as one centroid (value, weight) each: a digest in
+DataSketches' own serialized form (`weighted_digest`), merged in. Feeding each value `weight` times
+instead cost as many updates as training windows hold frames (≈50× the frames for action chunks).
 Serialized form: one small Parquet table (`to_table`/`from_table`), deterministic bytes.
 """
 
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +46,49 @@ def _digest() -> "datasketches.tdigest_double":
     return datasketches.tdigest_double(TDIGEST_K)
 
 
+# DataSketches' t-digest serial format, version 1 (the same in its C++, Java and Python): preamble longs,
+# serial version, sketch family 20, k, flags, 2 unused bytes; then centroid and buffer counts (uint32),
+# min and max (float64) and the centroids as (mean float64, weight uint64), little-endian.
+_TDIGEST_HEADER = struct.Struct("<BBBHBxxIIdd")
+_CENTROID = np.dtype([("mean", "<f8"), ("weight", "<u8")])
+
+
+def weighted_digest(values: NDArray[np.float64], weights: NDArray[np.int64]) -> "datasketches.tdigest_double":
+    """A t-digest holding each finite value as one centroid of its (positive integer) weight: merged into
+    another digest, it counts as the value added `weight` times, in one merge instead of as many updates."""
+    order = np.argsort(values, kind="stable")
+    centroids = np.empty(len(values), _CENTROID)
+    centroids["mean"], centroids["weight"] = values[order], weights[order]
+    low, high = float(centroids["mean"][0]), float(centroids["mean"][-1])
+    head = _TDIGEST_HEADER.pack(2, 1, 20, TDIGEST_K, 0, len(values), 0, low, high)
+    return datasketches.tdigest_double.deserialize(head + centroids.tobytes())
+
+
+def _update(digest: Any, values: NDArray[np.float64], weights: NDArray[np.int64] | None) -> None:
+    if weights is None or (weights == 1).all():
+        digest.update(np.ascontiguousarray(values, dtype=np.float64))
+    else:
+        digest.merge(weighted_digest(values, weights))
+
+
+def _weights_or_ones(weights: list[int] | None, n: int) -> NDArray[np.int64]:
+    return np.ones(n, np.int64) if weights is None else np.asarray(weights, dtype=np.int64)
+
+
+def repeated_quantiles(values: NDArray[np.float64], weights: NDArray[np.int64], qs: tuple[float, ...]) -> list[float]:
+    """`np.quantile(np.repeat(values, weights), qs)` (numpy's default linear method) without the repeat."""
+    order = np.argsort(values, kind="stable")
+    ordered, ends = values[order], np.cumsum(weights[order])
+    position = (int(ends[-1]) - 1) * np.asarray(qs, dtype=np.float64)
+    below = np.floor(position)
+    above = np.minimum(below + 1, ends[-1] - 1)
+    a = ordered[np.searchsorted(ends, below, side="right")]
+    b = ordered[np.searchsorted(ends, above, side="right")]
+    t = position - below
+    # numpy's lerp: from b downward past the midpoint, so an exact end value is returned exactly
+    return [float(x) for x in np.where(t >= 0.5, b - (b - a) * (1 - t), a + (b - a) * t)]
+
+
 @dataclass
 class StreamingStats:
     """Accumulator of `[..., D]` values with a boolean mask of the same shape (False: left out)."""
@@ -51,8 +99,9 @@ class StreamingStats:
     m2: NDArray[np.float64] = field(init=False)  # sum of squared deviations from the mean
     low: NDArray[np.float64] = field(init=False)
     high: NDArray[np.float64] = field(init=False)
-    # per dimension: the values themselves while few, else None
+    # per dimension: the values themselves while few, else None; and how many times each counts
     held: list[NDArray[np.float64] | None] = field(init=False)
+    held_weights: list[NDArray[np.int64] | None] = field(init=False)
     # per dimension: a t-digest (datasketches.tdigest_double, untyped) once the values are many
     digests: list[Any] = field(init=False)
 
@@ -61,6 +110,7 @@ class StreamingStats:
         self.mean, self.m2 = np.zeros(self.dim), np.zeros(self.dim)
         self.low, self.high = np.full(self.dim, np.inf), np.full(self.dim, -np.inf)
         self.held = [np.zeros(0) for _ in range(self.dim)]
+        self.held_weights = [np.zeros(0, np.int64) for _ in range(self.dim)]
         self.digests = [None] * self.dim
 
     def add(self, values: ArrayLike, mask: ArrayLike | None = None, weights: ArrayLike | None = None) -> None:
@@ -86,23 +136,25 @@ class StreamingStats:
             dev = col - mean
             m2 = float(dev @ dev if wj is None else wj @ (dev * dev))
             self._merge_moments(j, n, mean, m2, float(col.min()), float(col.max()))
-            self._add_values(j, col if wj is None else np.repeat(col, wj))
+            self._add_values(j, col, None if wj is None or (wj == 1).all() else wj)
 
-    def _add_values(self, j: int, values: NDArray[np.float64]) -> None:
-        held = self.held[j]
-        if held is not None and len(held) + len(values) <= EXACT_LIMIT:
+    def _add_values(self, j: int, values: NDArray[np.float64], weights: NDArray[np.int64] | None = None) -> None:
+        held, held_weights = self.held[j], self.held_weights[j]
+        if held is not None and held_weights is not None and len(held) + len(values) <= EXACT_LIMIT:
             self.held[j] = np.concatenate([held, values])
-            return
-        self._digest(j).update(np.ascontiguousarray(values, dtype=np.float64))
+            ones = np.ones(len(values), np.int64)
+            self.held_weights[j] = np.concatenate([held_weights, ones if weights is None else weights])
+        else:
+            _update(self._digest(j), values, weights)
 
     def _digest(self, j: int) -> Any:
         """Dimension j's t-digest, made from the values held so far the first time it is needed."""
         if self.digests[j] is None:
             self.digests[j] = _digest()
-            held = self.held[j]
+            held, held_weights = self.held[j], self.held_weights[j]
             if held is not None and len(held):
-                self.digests[j].update(held)
-            self.held[j] = None
+                _update(self.digests[j], held, held_weights)
+            self.held[j], self.held_weights[j] = None, None
         return self.digests[j]
 
     def _merge_moments(self, j: int, n: int, mean: float, m2: float, low: float, high: float) -> None:
@@ -125,7 +177,7 @@ class StreamingStats:
             )
             held = other.held[j]
             if other.digests[j] is None and held is not None:
-                self._add_values(j, held)
+                self._add_values(j, held, other.held_weights[j])
                 continue
             self._digest(j).merge(other.digests[j])
         return self
@@ -143,9 +195,9 @@ class StreamingStats:
                 continue
             out["min"][j], out["max"][j] = self.low[j], self.high[j]
             out["mean"][j], out["std"][j] = self.mean[j], np.sqrt(max(self.m2[j], 0.0) / n)
-            held = self.held[j]
-            if self.digests[j] is None and held is not None:
-                qs = np.quantile(held, QUANTILES).tolist()
+            held, held_weights = self.held[j], self.held_weights[j]
+            if self.digests[j] is None and held is not None and held_weights is not None:
+                qs = repeated_quantiles(held, held_weights, QUANTILES)
             else:
                 qs = [self.digests[j].get_quantile(q) for q in QUANTILES]
             for key, q in zip(QUANTILE_KEYS, qs):
@@ -168,6 +220,9 @@ class StreamingStats:
                 "min": pa.array(self.low),
                 "max": pa.array(self.high),
                 "values": pa.array([None if h is None else h for h in self.held], pa.list_(pa.float64())),
+                "weights": pa.array(
+                    [None if w is None or (w == 1).all() else w for w in self.held_weights], pa.list_(pa.int64())
+                ),
                 "tdigest": pa.array([None if d is None else d.serialize() for d in self.digests], pa.binary()),
             }
         )
@@ -181,8 +236,10 @@ class StreamingStats:
         out.count = rows.column("count").to_numpy().astype(np.int64)
         out.mean, out.m2 = rows.column("mean").to_numpy().copy(), rows.column("m2").to_numpy().copy()
         out.low, out.high = rows.column("min").to_numpy().copy(), rows.column("max").to_numpy().copy()
+        weights = rows.column("weights").to_pylist() if "weights" in rows.column_names else [None] * rows.num_rows
         for j, (held, digest) in enumerate(zip(rows.column("values").to_pylist(), rows.column("tdigest").to_pylist())):
             out.held[j] = None if held is None else np.asarray(held, dtype=np.float64)
+            out.held_weights[j] = None if held is None else _weights_or_ones(weights[j], len(held))
             out.digests[j] = None if digest is None else datasketches.tdigest_double.deserialize(digest)
         return out
 

@@ -1,5 +1,6 @@
 """Streaming statistics: exact moments, KLL quantiles within their stated rank error, in any merge order."""
 
+import datasketches
 import numpy as np
 import pytest
 
@@ -86,6 +87,58 @@ def test_small_data_is_exact_and_weights_count_rows_that_many_times():
     expected = vector_stats(np.repeat(values, weights, axis=0), np.repeat(mask, weights, axis=0))
     for key in expected:
         np.testing.assert_allclose(got[key], expected[key], rtol=1e-6, atol=1e-6)
+
+
+def test_weighted_rows_past_the_exact_limit_hold_the_bound_of_the_rows_repeated(heavy_tailed):
+    """Training-window weights (how many windows hold a frame) reach the t-digest as one weighted
+    centroid per value: its quantiles hold the stated rank error on the values repeated by weight."""
+    values, mask = heavy_tailed
+    values, mask = values[:60_000], mask[:60_000]
+    rng = np.random.default_rng(2)
+    weights = rng.integers(0, 50, 60_000) + 40 * (values[:, 0] > 0)  # 0s included; rows of x0 > 0 weigh more
+    acc = StreamingStats(3)
+    for part in np.array_split(np.arange(len(values)), 9):
+        acc.add(values[part], mask[part], weights[part])
+    assert acc.method() == "tdigest"
+    repeated, repeated_mask = np.repeat(values, weights, axis=0), np.repeat(mask, weights, axis=0)
+    got, exact = acc.result(), vector_stats(repeated, repeated_mask)
+    for key in ("min", "max", "mean", "std", "count"):
+        np.testing.assert_allclose(got[key], exact[key], rtol=1e-9, atol=1e-9)
+    assert_quantiles_hold_their_rank(got, repeated, repeated_mask, RANK_ERROR)
+
+
+def test_a_weighted_digest_is_read_back_as_datasketches_wrote_it():
+    """`weighted_digest` writes DataSketches' serial format by hand: its weight, bounds and quantiles
+    must be the library's own reading of the centroids, and one of weight 1 each must answer as the
+    library's digest of the same values does."""
+    from transforms.sketch import TDIGEST_K, weighted_digest
+
+    rng = np.random.default_rng(11)
+    values = rng.normal(size=500)
+    digest = weighted_digest(values, np.full(500, 3))
+    assert (digest.k, digest.get_total_weight()) == (TDIGEST_K, 1500)
+    assert (digest.get_min_value(), digest.get_max_value()) == (values.min(), values.max())
+    own = datasketches.tdigest_double(TDIGEST_K)
+    own.update(values)
+    ones = weighted_digest(values, np.ones(500, np.int64))
+    for q in (0.01, 0.5, 0.99):
+        assert ones.get_quantile(q) == own.get_quantile(q)
+
+
+def test_held_weights_survive_serialization_and_a_table_without_them_counts_each_value_once():
+    """Pieces written before weights were held (no `weights` column) still merge, each value counted once."""
+    rng = np.random.default_rng(4)
+    values, weights = rng.normal(size=(200, 2)), rng.integers(1, 40, 200)
+    acc = StreamingStats(2)
+    acc.add(values, weights=weights)
+    assert acc.method() == "exact"
+    back = StreamingStats.from_table(acc.to_table("p"), "p")
+    assert back.result() == acc.result()
+    expected = vector_stats(np.repeat(values, weights, axis=0))
+    for key in QUANTILE_KEYS:  # numpy's own quantiles of the repeated values, to the bit
+        assert acc.result()[key] == list(expected[key]), key
+    old = StreamingStats.from_table(acc.to_table("p").drop_columns(["weights"]), "p")
+    np.testing.assert_allclose(old.result()["q50"], np.quantile(values, 0.5, axis=0))
 
 
 def test_sketch_memory_does_not_grow_with_the_values():
