@@ -29,13 +29,20 @@ def exit_now(code: int) -> None:
 def _release_semaphores() -> None:
     """Unlink the semaphores of process pools still alive (an interrupted pool's, held by the
     traceback), as the interpreter's own exit would: multiprocessing's resource tracker otherwise
-    warns of "leaked semaphore objects" on the user's terminal once this process is gone. The
-    low-priority clean-ups after them remove multiprocessing's own `pymp-*` temporary folder."""
+    warns of "leaked semaphore objects" on the user's terminal once this process is gone. Then remove
+    multiprocessing's own `pymp-*` temporary folder, also as its exit would. Its other low-priority
+    clean-ups are not run: one joins each queue's feeder thread, which can block for ever on a pipe
+    to a worker that died, and an interrupted command must still end."""
     mp_util = _sys.modules.get("multiprocessing.util")
     run_finalizers = getattr(mp_util, "_run_finalizers", None)  # what multiprocessing runs at exit
-    if run_finalizers is not None:
-        try:
-            run_finalizers(0)  # the exit clean-ups multiprocessing registered (each SemLock's unlink)
-            run_finalizers()  # then the rest, as multiprocessing's own exit function does
-        except Exception:  # noqa: BLE001 (a clean-up at exit must never change the exit status)
-            pass
+    if run_finalizers is None:
+        return
+    try:
+        run_finalizers(0)  # the exit clean-ups multiprocessing registered (each SemLock's unlink)
+        folder = mp_util.process.current_process()._config.get("tempdir")  # type: ignore[union-attr]
+        if folder:
+            import shutil
+
+            shutil.rmtree(folder, ignore_errors=True)
+    except Exception:  # noqa: BLE001 (a clean-up at exit must never change the exit status)
+        pass

@@ -104,6 +104,28 @@ def test_exit_now_leaves_no_leaked_semaphore_warning(tmp_path):
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith("pymp-")]  # removed, as at a normal exit
 
 
+def test_exit_now_ends_while_a_queue_feeder_thread_is_blocked(tmp_path):
+    """multiprocessing's own exit joins each queue's feeder thread, which blocks for ever on a pipe
+    nobody reads (a worker that died); the CLI's exit must not run that clean-up."""
+    script = tmp_path / "feeder.py"
+    script.write_text(
+        textwrap.dedent(
+            """
+            from multiprocessing import get_context
+
+            from activescale import exit_now
+
+            if __name__ == "__main__":
+                queue = get_context("spawn").Queue()
+                queue.put(b"x" * 10_000_000)  # more than a pipe holds, and no reader
+                exit_now(4)
+            """
+        )
+    )
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
+    assert (done.returncode, done.stderr) == (4, "")
+
+
 def test_exit_now_removes_the_folders_of_a_memory_workspace(tmp_path):
     """A memory:// workspace keeps its Delta catalog, and `view` its downloaded videos, in folders of the
     process's temporary space; they die with the process, also when the CLI ends through `os._exit`."""
