@@ -1,7 +1,7 @@
 """Per-dimension statistics of masked vectors in bounded memory, mergeable in any order.
 
 count, mean, std, min and max are exact: moments merged with Chan et al.'s parallel update (float64).
-Quantiles are exact while a dimension has at most `EXACT_LIMIT` values (they are kept with their
+Quantiles are exact while a dimension has at most `EXACT_LIMIT` rows (they are kept with their
 weights, and numpy's interpolated quantiles of the values repeated by weight are reported, as
 `vector_stats`); beyond, they come from one Apache
 DataSketches t-digest per dimension (`tdigest_double`, compression `TDIGEST_K`), whose memory is
@@ -136,7 +136,7 @@ class StreamingStats:
             dev = col - mean
             m2 = float(dev @ dev if wj is None else wj @ (dev * dev))
             self._merge_moments(j, n, mean, m2, float(col.min()), float(col.max()))
-            self._add_values(j, col, None if wj is None or (wj == 1).all() else wj)
+            self._add_values(j, col, wj)
 
     def _add_values(self, j: int, values: NDArray[np.float64], weights: NDArray[np.int64] | None = None) -> None:
         held, held_weights = self.held[j], self.held_weights[j]
