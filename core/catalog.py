@@ -22,6 +22,9 @@ Arrow schema of schemas.EPISODE / schemas.FAILURE, one row per episode id / per 
   storage options from the environment (on S3, concurrent writers need S3's conditional writes or a
   locking provider: Delta's rule, see delta-rs's S3 docs). A filesystem only fsspec knows (`memory://`,
   which lives in one process) keeps its catalog in a folder of this process's temporary space.
+- **New fields.** A table written before a field of the schema existed gains it, null in its old
+  rows, by one metadata-only commit before the first write that holds it (Delta's schema merge);
+  reads cast what a table holds to the schema, a missing field as null.
 - **Migration.** A workspace of an older activescale (`catalog/episodes.parquet`, `failures.parquet`
   and the `pending/` journal) is converted once, on first use, with a warning; the old files move to
   `catalog/parquet-before-delta/`.
@@ -74,6 +77,24 @@ def _delta_schema(schema: pa.Schema) -> pa.Schema:
     return pa.schema(fields)
 
 
+def _with_new_fields(existing: pa.DataType, ours: pa.DataType) -> pa.DataType:
+    """`existing` (a table's type) with the fields of `ours` it lacks added, in structs and in the
+    values of lists, at any depth; the types it has are kept as they are."""
+    if pa.types.is_struct(existing) and pa.types.is_struct(ours):
+        have = [existing.field(i) for i in range(existing.num_fields)]
+        names = {f.name for f in have}
+        kept = [
+            f.with_type(_with_new_fields(f.type, ours.field(f.name).type)) if ours.get_field_index(f.name) >= 0 else f
+            for f in have
+        ]
+        return pa.struct(kept + [ours.field(i) for i in range(ours.num_fields) if ours.field(i).name not in names])
+    if pa.types.is_list(existing) and (pa.types.is_list(ours) or pa.types.is_large_list(ours)):
+        return pa.list_(existing.value_field.with_type(_with_new_fields(existing.value_type, ours.value_type)))
+    if pa.types.is_large_list(existing) and (pa.types.is_list(ours) or pa.types.is_large_list(ours)):
+        return pa.large_list(existing.value_field.with_type(_with_new_fields(existing.value_type, ours.value_type)))
+    return existing
+
+
 _SAFE_KEY = re.compile(r"^[A-Za-z0-9._/-]+$")  # episode ids (core.workspace.split_episode_id's rule)
 
 
@@ -123,6 +144,7 @@ class CatalogTable:
         self.uri = _table_uri(storage, rel)
         self.where = storage.join(rel)
         self._absent = _Absent()
+        self._has_fields = False  # the table holds every field of `schema` (checked once per process)
 
     @defers_ctrl_c  # delta-rs can swallow a Ctrl-C raised in its Python callbacks
     def _open(self, version: int | None = None) -> Any:
@@ -238,9 +260,29 @@ class CatalogTable:
                     raise CatalogError(f"{self.where}: cannot {what}: {exc}") from exc
                 time.sleep(0.05 * (attempt + 1))
 
+    def _add_new_fields(self, table: Any) -> None:
+        """Give `table` (a snapshot: delta-rs moves it to the version it commits) the fields of the
+        schema it lacks (a table written by an older activescale), before rows holding them go in."""
+        if self._has_fields:
+            return
+        from deltalake import write_deltalake
+
+        current = pa.schema(table.schema().to_arrow())
+        wanted = _with_new_fields(pa.struct(list(current)), pa.struct(list(_delta_schema(self.schema))))
+        if not wanted.equals(pa.struct(list(current))):
+            added = pa.schema(list(wanted)).empty_table()
+            self._commit_on(
+                table, "add new fields", lambda t: write_deltalake(t, added, mode="append", schema_mode="merge")
+            )
+            log.info("%s: the table gained the fields of this version's schema (null in its rows)", self.where)
+        self._has_fields = True
+
     def append(self, rows: pa.Table) -> None:
         from deltalake import write_deltalake
 
+        table = self._open()
+        if table is not None:
+            self._add_new_fields(table)
         data = rows.cast(_delta_schema(self.schema))
         self._commit("append rows", lambda: write_deltalake(self.uri, data, mode="append"))
 
@@ -258,6 +300,7 @@ class CatalogTable:
         if table is None:  # the first rows: nothing to replace
             self.append(rows)
             return
+        self._add_new_fields(table)
         version, keys = int(table.version()), set(rows.column(self.key).to_pylist())
         unknown = sorted(keys - self._absent.at(version))
         held = self._find(table, [self.key], unknown).column(0).to_pylist() if unknown else []

@@ -1,6 +1,8 @@
-"""The content hash of an input: the skip-if-unchanged key every converter stores in the catalog."""
+"""Content hashes: of an input (the skip-if-unchanged key every converter stores in the catalog) and of
+one file (a workspace video's, recorded at ingest; a shard file's, recorded at export)."""
 
 import hashlib
+import os
 from collections.abc import Callable, Iterable
 from typing import BinaryIO
 
@@ -17,3 +19,9 @@ def sha256_digest(parts: Iterable[tuple[str, Callable[[], BinaryIO]]]) -> str:
             while chunk := stream.read(CHUNK_BYTES):
                 digest.update(chunk)
     return f"sha256:{digest.hexdigest()}"
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """The hex sha256 of one file's bytes, streamed."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()

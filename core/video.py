@@ -26,6 +26,7 @@ from av.video.codeccontext import VideoCodecContext
 from av.video.stream import VideoStream
 from numpy.typing import NDArray
 
+from core.digest import file_sha256
 from core.errors import ActivescaleError
 
 logging.getLogger("libav").setLevel(logging.ERROR)
@@ -563,8 +564,9 @@ def frame_grid_pts(path: str | os.PathLike[str], fps: int) -> tuple[int, bool]:
 def media_facts(path: str | os.PathLike[str], frames: int, fps: int) -> dict[str, Any]:
     """What export needs to know of a workspace mp4, measured once when it enters the workspace:
     its demuxed frame count, whether it can be linked into a shard as it is (`frames` packets on the
-    k/fps grid), its size (so a changed file is noticed), and the pixel histogram of the sampled
-    frames (image statistics). Raises VideoError on a file that cannot be demuxed or decoded."""
+    k/fps grid), its size (so a changed file is noticed), the pixel histogram of the sampled frames
+    (image statistics) and its sha256 (what an export that links it records). Raises VideoError on a
+    file that cannot be demuxed or decoded."""
     from transforms.stats import IMAGE_STAT_WIDTH, image_histogram, image_sample_indices
 
     try:
@@ -572,9 +574,11 @@ def media_facts(path: str | os.PathLike[str], frames: int, fps: int) -> dict[str
         samples = sample_frames(path, image_sample_indices(frames), fps, IMAGE_STAT_WIDTH) if frames and count else []
     except (av.FFmpegError, IndexError) as exc:
         raise VideoError(f"{path}: not a readable video: {exc}") from exc
+    sha256 = file_sha256(path)  # just demuxed whole: read again from the page cache
     return {
         "frame_count": count,
         "media_bytes": os.stat(path).st_size,
+        "media_sha256": sha256,
         "timestamps_on_grid": bool(on_grid and count == frames),
         "image_histogram": image_histogram(samples).reshape(-1).tolist(),
         "image_histogram_frames": len(samples),

@@ -4,8 +4,10 @@ it reads: finite valid values, media inside the workspace.
 - `episode_digest`: sha256 over one episode's exported rows (every column, its dtype and shape) and
   its task text. Two rows' payloads swapped, a value edited, or the task text edited in
   `meta/tasks.parquet` all change it.
-- `file_digests`: size and sha256 of every file of a shard. Linked videos share their inode with the
-  workspace's media, so an in-place edit of either shows up here.
+- `file_digests`: size and sha256 of every file of a shard. A video placed whole (linked or copied)
+  takes the digest measured when it entered the workspace or its piece, so no video byte is read
+  again: an edit of the workspace's media since ingest, or of either file since export, then differs
+  from the record (linked videos share their inode with the workspace's media).
 - `check_finite_columns`: ingest's finite-value rule (transforms.finite) on what export is about to
   write: a frame table edited after ingest with a NaN marked valid fails its episode alone.
 - `workspace_media`: a workspace media file, links resolved, refused when it lies outside the workspace.
@@ -19,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from core.digest import file_sha256
 from core.paths import PathEscapeError, resolved_inside
 from export.errors import ExportError
 from schemas.arrow import list_rows
@@ -49,18 +52,19 @@ def table_columns(table: pa.Table) -> dict[str, np.ndarray]:
     return out
 
 
-def file_sha256(path: Path) -> str:
-    with open(path, "rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()
-
-
-def file_digests(folder: Path, skip: tuple[str, ...] = ()) -> dict[str, FileDigest]:
-    """Relative path -> {"bytes", "sha256"} of every file under `folder` but `skip`."""
-    out = {}
+def file_digests(
+    folder: Path, skip: tuple[str, ...] = (), known: dict[str, FileDigest] | None = None
+) -> dict[str, FileDigest]:
+    """Relative path -> {"bytes", "sha256"} of every file under `folder` but `skip`; a file in `known`
+    takes that digest while its size is the known one (it is hashed where the size says it changed)."""
+    out: dict[str, FileDigest] = {}
     for path in sorted(p for p in folder.rglob("*") if p.is_file()):
         rel = path.relative_to(folder).as_posix()
-        if rel not in skip:
-            out[rel] = {"bytes": path.stat().st_size, "sha256": file_sha256(path)}
+        if rel in skip:
+            continue
+        size, digest = path.stat().st_size, (known or {}).get(rel)
+        unchanged = digest is not None and digest["bytes"] == size
+        out[rel] = digest if digest is not None and unchanged else {"bytes": size, "sha256": file_sha256(path)}
     return out
 
 
@@ -90,13 +94,20 @@ def workspace_media(root: Path, path: Path, episode: str) -> Path:
     return Path(os.path.realpath(path))
 
 
-def shard_record(signature: str, shard: ShardEntry, episode_digests: list[str], folder: Path) -> ShardRecord:
+def shard_record(
+    signature: str,
+    shard: ShardEntry,
+    episode_digests: list[str],
+    folder: Path,
+    video_digests: dict[str, FileDigest] | None = None,
+) -> ShardRecord:
     """The shard's record (schemas.names.SHARD_RECORD): what it was made from (`signature`), its manifest
-    entry, and the digests `--check` compares: each episode's rows and task, and every file's bytes."""
+    entry, and the digests `--check` compares: each episode's rows and task, and every file's bytes
+    (`video_digests`: those of the videos placed whole, measured before, see `file_digests`)."""
     return {
         "format": SHARD_RECORD_FORMAT,
         "signature": signature,
         "shard": shard,
         "episode_sha256": episode_digests,
-        "files": file_digests(folder, skip=(SHARD_RECORD,)),
+        "files": file_digests(folder, skip=(SHARD_RECORD,), known=video_digests),
     }

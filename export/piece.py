@@ -53,6 +53,8 @@ PieceVideo = TypedDict(
         "timestamps_on_grid": bool,
         "image_histogram": list[int],
         "image_histogram_frames": int,
+        "media_bytes": int | None,  # size and sha256 of the file when measured (None: not recorded)
+        "media_sha256": str | None,
     },
 )
 
@@ -66,6 +68,8 @@ def _video_entry(file: str, where: str, shape: tuple[int, ...], codec: str, fact
         "timestamps_on_grid": facts["timestamps_on_grid"],
         "image_histogram": facts["image_histogram"],
         "image_histogram_frames": facts["image_histogram_frames"],
+        "media_bytes": facts.get("media_bytes"),
+        "media_sha256": facts.get("media_sha256"),
     }
 
 

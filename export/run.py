@@ -225,7 +225,9 @@ class LeRobotExport:
         def build(folder: Path) -> AssembledShard:
             made = assemble_shard(inputs, folder)
             write_card(folder, made.entry, [e.row["licence"] for e in plan.episodes], self.options)
-            record = shard_record(self.signatures[plan.name], made.entry, made.episode_digests, folder)
+            record = shard_record(
+                self.signatures[plan.name], made.entry, made.episode_digests, folder, made.video_digests
+            )
             (folder / SHARD_RECORD).write_text(json.dumps(record, indent=1))
             return made
 

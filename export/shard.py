@@ -53,7 +53,7 @@ from export.plan import ExportEpisode, ShardPlan
 from export.stats import episodes_schema, stats_notes, stream
 from export.videos import VideoFiles
 from schemas.arrow import list_rows
-from schemas.manifest import ShardEntry
+from schemas.manifest import FileDigest, ShardEntry
 from schemas.names import image_key
 from transforms.sketch import StreamingStats, read_stats, write_stats
 from transforms.stats import STAT_KEYS, feature_stats, fill_unsupervised, histogram_stats
@@ -89,6 +89,7 @@ class AssembledShard:
 
     entry: ShardEntry
     episode_digests: list[str]
+    video_digests: dict[str, FileDigest]  # videos placed whole: relative path -> the digest measured before
     window_state: StreamingStats
     window_action: StreamingStats
 
@@ -137,7 +138,8 @@ def assemble_shard(inputs: ShardInputs, dest: Path) -> AssembledShard:
         for v in shard.videos.values():
             v.close()
     _write_meta(shard)
-    return AssembledShard(_entry(shard), shard.digests, shard.window_state, shard.window_action)
+    placed = {rel: digest for v in shard.videos.values() for rel, digest in v.digests.items()}
+    return AssembledShard(_entry(shard), shard.digests, placed, shard.window_state, shard.window_action)
 
 
 def _start(inputs: ShardInputs, dest: Path) -> _Building:
@@ -246,7 +248,9 @@ def _add_video(shard: _Building, ep: ExportEpisode, role: str, piece_dir: str, p
         shared = in_workspace and store.is_local
         if shared:  # the file itself, links resolved (and confined to the workspace)
             media = workspace_media(store.local_root, media, ep.episode_id)
-        columns = shard.videos[role].append(media, n, video["timestamps_on_grid"], shared)
+        size, sha256 = video.get("media_bytes"), video.get("media_sha256")  # absent in an older piece
+        digest: FileDigest | None = None if size is None or sha256 is None else {"bytes": size, "sha256": sha256}
+        columns = shard.videos[role].append(media, n, video["timestamps_on_grid"], shared, digest)
     shard.histograms[role] += np.asarray(video["image_histogram"], dtype=np.int64)
     shard.histogram_frames[role] += video["image_histogram_frames"]
     shard.episode_stats[-1][image_key(role)] = (

@@ -69,7 +69,8 @@ def check_against_record(shard: Path, data: pa.Table, problems: list[str]) -> No
             problems.append(
                 f"{name}: {rel} differs from what export wrote (size or sha256"
                 + (
-                    "; a linked video shares its bytes with the workspace's media: was either edited in place?)"
+                    "; a video placed whole is recorded with the digest of the workspace's media at ingest, "
+                    "and a linked one shares its bytes: was either edited in place?)"
                     if rel.endswith(".mp4")
                     else ")"
                 )

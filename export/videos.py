@@ -22,9 +22,11 @@ from export.errors import ExportError
 from export.features import CHUNKS_SIZE, V21, VIDEO_FILE_SIZE_MB
 from export.legacy import video_file
 from export.options import reencode_codec
+from schemas.manifest import FileDigest
 
 READ_ONLY = 0o444
-PIECE_VIDEO_FACTS = ("timestamps_on_grid", "image_histogram", "image_histogram_frames")  # of core.video.media_facts
+# of core.video.media_facts; `media_sha256` is None for a file an older activescale ingested
+PIECE_VIDEO_FACTS = ("timestamps_on_grid", "image_histogram", "image_histogram_frames", "media_bytes", "media_sha256")
 
 
 def place_video(source: Path, dest: Path, mode: str, shared: bool) -> str:
@@ -58,14 +60,16 @@ def reencode(
 
 
 def workspace_video_facts(ws: Workspace, cam: dict[str, Any], frames: int, fps: int) -> dict[str, Any]:
-    """Grid and histogram facts of a workspace mp4: from the catalog when they were measured at ingest
-    and the file has not changed size since; measured now otherwise (a demux and a few decodes)."""
+    """Grid, histogram and digest facts of a workspace mp4: from the catalog when they were measured at
+    ingest and the file has not changed size since; measured now otherwise (a demux and a few decodes).
+    The recorded sha256 is trusted, not recomputed: a same-size edit since ingest then shows up in
+    `--check`, which compares the exported file with it."""
     rel = cam["media_path"]
     recorded = (
         cam.get("timestamps_on_grid") is not None and cam.get("image_histogram") and cam.get("media_bytes") is not None
     )
     if recorded and cam["frame_count"] == frames and ws.storage.size(rel) == cam["media_bytes"]:
-        return {k: cam[k] for k in PIECE_VIDEO_FACTS}
+        return {k: cam.get(k) for k in PIECE_VIDEO_FACTS}
     try:
         with ws.local_path(rel) as media:
             facts = media_facts(media, frames, fps)
@@ -92,6 +96,7 @@ class VideoFiles:
         self.first_file: Path | None = None
         self.used = False
         self.layout = "v3.0"
+        self.digests: dict[str, FileDigest] = {}  # placed whole: relative path -> its source's digest
 
     def _path(self) -> Path:
         if self.layout == V21:  # one file per episode: the file index is the episode's
@@ -112,15 +117,20 @@ class VideoFiles:
             f"videos/{self.key}/to_timestamp": end,
         }
 
-    def append(self, source: Path, expected_frames: int, on_grid: bool, shared: bool = False) -> dict[str, Any]:
+    def append(
+        self, source: Path, expected_frames: int, on_grid: bool, shared: bool = False, digest: FileDigest | None = None
+    ) -> dict[str, Any]:
         """Place one episode's mp4; `on_grid`: it holds `expected_frames` frames at k/fps from 0
         (measured when it entered the workspace, or by the episode's export stage); `shared`: it is
-        the workspace's own file (`place_video`)."""
+        the workspace's own file (`place_video`); `digest`: its size and sha256 as measured then,
+        kept in `digests` when the file is placed whole (so its bytes need not be read again)."""
         if not self.concat:
-            return self._place(source, expected_frames, on_grid, shared)
+            return self._place(source, expected_frames, on_grid, shared, digest)
         return self._append_concat(source, expected_frames)
 
-    def _place(self, source: Path, expected_frames: int, on_grid: bool, shared: bool) -> dict[str, Any]:
+    def _place(
+        self, source: Path, expected_frames: int, on_grid: bool, shared: bool, digest: FileDigest | None
+    ) -> dict[str, Any]:
         if self.used:
             self._next_file()
         self.used = True
@@ -129,6 +139,8 @@ class VideoFiles:
         self.first_file = self.first_file or path
         if on_grid:
             place_video(source, path, self.videos, shared)
+            if digest is not None:
+                self.digests[path.relative_to(self.root).as_posix()] = digest
         else:  # timestamps not at k/fps from 0: re-mux (packets still copied, not re-encoded)
             writer = StreamCopyWriter(path, self.fps)
             try:

@@ -59,6 +59,10 @@ CAMERA = pa.struct(
         # catalog written with int64 reads cast). Most of a catalog row: 3 cameras × 3 kB.
         ("image_histogram", pa.list_(pa.int32())),
         ("image_histogram_frames", pa.int32()),  # how many frames were sampled
+        # sha256 of the file then: what export records for a video it links, so it reads no video byte,
+        # and `--check` catches an edit made since ingest. Last, so that a catalog written before it
+        # gains it as a new field (null in its old rows, core.catalog).
+        ("media_sha256", pa.string()),
     ]
 )
 

@@ -317,6 +317,57 @@ def test_export_decodes_nothing_when_ingest_measured_the_media_and_remeasures_a_
     assert measured == [str(changed)]
 
 
+def test_export_reads_no_video_byte_for_its_record_and_check_catches_a_same_size_edit_since_ingest(
+    mixture, tmp_path, monkeypatch
+):
+    import hashlib
+    import os
+    import shutil
+
+    import export.integrity
+    from export.check import check_export
+    from schemas.names import SHARD_RECORD
+
+    ws, _ = mixture
+    for ep in ws.episodes().to_pylist():  # ingest's digest equals an independent hash of the file
+        for cam in (c for c in ep["cameras"] if c["media_path"]):
+            assert cam["media_sha256"] == hashlib.sha256(ws.path(cam["media_path"]).read_bytes()).hexdigest()
+    copy = tmp_path / "ws"
+    shutil.copytree(ws.root, copy)
+    hashed = []
+
+    def spy(path):
+        hashed.append(path.name)
+        return real(path)
+
+    real = export.integrity.file_sha256
+    monkeypatch.setattr(export.integrity, "file_sha256", spy)
+    assert export_lerobot(copy, tmp_path / "a") == 0
+    assert hashed and not [name for name in hashed if name.endswith(".mp4")]  # every video linked whole
+    monkeypatch.undo()
+    first = tmp_path / "a" / "mixture"
+    record = json.loads((first / "amp-0000" / SHARD_RECORD).read_text())
+    videos = {rel: want for rel, want in record["files"].items() if rel.endswith(".mp4")}
+    assert videos and all(
+        want["sha256"] == hashlib.sha256((first / "amp-0000" / rel).read_bytes()).hexdigest()
+        for rel, want in videos.items()
+    )
+    assert check_export(first).ok
+
+    episode = min(
+        (e for e in Workspace(copy).episodes().to_pylist() if e["source"] == "amp"), key=lambda e: e["episode_id"]
+    )
+    media = copy / next(c["media_path"] for c in episode["cameras"] if c["role"] == "front")
+    os.chmod(media, 0o644)  # linked read-only by the first export: the user makes it writable
+    data = bytearray(media.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # an edit in place, same size, since ingest
+    media.write_bytes(bytes(data))
+    assert export_lerobot(copy, tmp_path / "b") == 0
+    problems = check_export(tmp_path / "b" / "mixture").problems
+    edited = [p for p in problems if p.startswith("amp-0000: videos/observation.images.front/") and "sha256" in p]
+    assert len(edited) == 1 and "edited in place" in edited[0]
+
+
 def test_statistics_files_say_how_their_quantiles_were_computed(mixture):
     from transforms.sketch import RANK_ERROR
 

@@ -131,3 +131,46 @@ def test_an_unknown_version_is_one_error(tmp_path):
     ws.upsert_episodes([_row("amp/a")])
     with pytest.raises(WorkspaceError, match="catalog/episodes"):
         ws.episodes(version=99)
+
+
+def _without_sha256(schema: pa.Schema) -> pa.Schema:
+    """schemas.EPISODE as an activescale before `media_sha256` wrote it."""
+    camera = schemas.CAMERA
+    old_camera = pa.struct([f for f in (camera.field(i) for i in range(camera.num_fields)) if f.name != "media_sha256"])
+    return pa.schema([f.with_type(pa.list_(old_camera)) if f.name == "cameras" else f for f in schema])
+
+
+def test_a_catalog_written_before_a_new_field_gains_it_and_keeps_its_rows(tmp_path):
+    import polars as pl
+    from deltalake import DeltaTable, write_deltalake
+
+    from core.catalog import _delta_schema
+
+    camera = dict.fromkeys(schemas.CAMERA.names)
+    old_camera = {k: v for k, v in camera.items() if k != "media_sha256"} | {"role": "front", "media_bytes": 5}
+    old_rows = [_row("amp/old0") | {"cameras": [old_camera]}, _row("amp/old1") | {"cameras": [old_camera]}]
+    table = tmp_path / "ws" / "catalog" / "episodes"
+    old_schema = _delta_schema(_without_sha256(schemas.EPISODE))
+    write_deltalake(str(table), pa.Table.from_pylist(old_rows, schema=old_schema))  # delta-rs, the old schema
+
+    ws = Workspace(tmp_path / "ws")
+    before = ws.episodes().to_pylist()  # read as the new schema: the new field null
+    assert [r["cameras"][0]["media_sha256"] for r in before] == [None, None]
+    assert [r["cameras"][0]["media_bytes"] for r in before] == [5, 5]
+    new_camera = camera | {"role": "front", "media_bytes": 9, "media_sha256": "ab" * 32}
+    ws.upsert_episodes([_row("amp/new") | {"cameras": [new_camera]}, _row("amp/old1", 3) | {"cameras": [new_camera]}])
+
+    fields = pa.schema(DeltaTable(str(table)).schema().to_arrow()).field("cameras").type.value_type
+    assert fields.get_field_index("media_sha256") >= 0  # the table's own schema gained the field
+    got = {r["episode_id"]: r for r in Workspace(tmp_path / "ws").episodes().to_pylist()}
+    assert sorted(got) == ["amp/new", "amp/old0", "amp/old1"]
+    assert got["amp/old0"]["cameras"][0]["media_sha256"] is None and got["amp/old0"]["frame_count"] == 1
+    assert got["amp/old1"]["cameras"][0]["media_sha256"] == "ab" * 32 and got["amp/old1"]["frame_count"] == 3
+    read = (
+        pl.read_delta(str(table))
+        .sort("episode_id")
+        .select(  # another engine
+            pl.col("cameras").list.first().struct.field("media_sha256")
+        )
+    )
+    assert read["media_sha256"].to_list() == ["ab" * 32, None, "ab" * 32]
