@@ -88,10 +88,10 @@ def _with_new_fields(existing: pa.DataType, ours: pa.DataType) -> pa.DataType:
             for f in have
         ]
         return pa.struct(kept + [ours.field(i) for i in range(ours.num_fields) if ours.field(i).name not in names])
-    if pa.types.is_list(existing) and (pa.types.is_list(ours) or pa.types.is_large_list(ours)):
-        return pa.list_(existing.value_field.with_type(_with_new_fields(existing.value_type, ours.value_type)))
-    if pa.types.is_large_list(existing) and (pa.types.is_list(ours) or pa.types.is_large_list(ours)):
-        return pa.large_list(existing.value_field.with_type(_with_new_fields(existing.value_type, ours.value_type)))
+    lists = (pa.types.is_list, pa.types.is_large_list)
+    if any(is_list(existing) for is_list in lists) and any(is_list(ours) for is_list in lists):
+        make = pa.list_ if pa.types.is_list(existing) else pa.large_list
+        return make(existing.value_field.with_type(_with_new_fields(existing.value_type, ours.value_type)))
     return existing
 
 
@@ -280,7 +280,7 @@ class CatalogTable:
     def append(self, rows: pa.Table) -> None:
         from deltalake import write_deltalake
 
-        table = self._open()
+        table = None if self._has_fields else self._open()
         if table is not None:
             self._add_new_fields(table)
         data = rows.cast(_delta_schema(self.schema))

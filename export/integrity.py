@@ -63,8 +63,9 @@ def file_digests(
         if rel in skip:
             continue
         size, digest = path.stat().st_size, (known or {}).get(rel)
-        unchanged = digest is not None and digest["bytes"] == size
-        out[rel] = digest if digest is not None and unchanged else {"bytes": size, "sha256": file_sha256(path)}
+        if digest is None or digest["bytes"] != size:
+            digest = {"bytes": size, "sha256": file_sha256(path)}
+        out[rel] = digest
     return out
 
 
