@@ -302,10 +302,13 @@ def plan_export(
     earlier export is made again as it was."""
     check_export_name(name)
     version = workspace.catalog_version() if catalog_version is None else catalog_version
-    if version is None or (selection is None and not workspace.episodes([], version=version).num_rows):
-        raise ExportError(f"{workspace.episodes_path}: no episodes to export (run `activescale ingest` first)")
-    if selection is None:
+    nothing = ExportError(f"{workspace.episodes_path}: no episodes to export (run `activescale ingest` first)")
+    if version is None:
+        raise nothing
+    if selection is None:  # the catalog read once: its rows are the plan
         episodes = [ExportEpisode(r) for r in workspace.episodes(version=version).to_pylist()]
+        if not episodes:
+            raise nothing
     else:  # only the rows the selection names are read (pushed down into the catalog's files)
         episodes = read_selection(workspace, selection, version)
     check_options([e.row for e in episodes], resize, fps, videos, format, concat_videos)

@@ -71,7 +71,7 @@ def _update(digest: Any, values: NDArray[np.float64], weights: NDArray[np.int64]
         digest.merge(weighted_digest(values, weights))
 
 
-def _weights_or_ones(weights: list[int] | None, n: int) -> NDArray[np.int64]:
+def _weights_or_ones(weights: NDArray[np.int64] | None, n: int) -> NDArray[np.int64]:
     return np.ones(n, np.int64) if weights is None else np.asarray(weights, dtype=np.int64)
 
 
@@ -236,12 +236,24 @@ class StreamingStats:
         out.count = rows.column("count").to_numpy().astype(np.int64)
         out.mean, out.m2 = rows.column("mean").to_numpy().copy(), rows.column("m2").to_numpy().copy()
         out.low, out.high = rows.column("min").to_numpy().copy(), rows.column("max").to_numpy().copy()
-        weights = rows.column("weights").to_pylist() if "weights" in rows.column_names else [None] * rows.num_rows
-        for j, (held, digest) in enumerate(zip(rows.column("values").to_pylist(), rows.column("tdigest").to_pylist())):
-            out.held[j] = None if held is None else np.asarray(held, dtype=np.float64)
-            out.held_weights[j] = None if held is None else _weights_or_ones(weights[j], len(held))
+        held = _list_rows(rows.column("values"), np.float64)
+        weights = _list_rows(rows.column("weights"), np.int64) if "weights" in rows.column_names else [None] * len(held)
+        for j, digest in enumerate(rows.column("tdigest").to_pylist()):
+            values = held[j]
+            out.held[j] = values
+            out.held_weights[j] = None if values is None else _weights_or_ones(weights[j], len(values))
             out.digests[j] = None if digest is None else datasketches.tdigest_double.deserialize(digest)
         return out
+
+
+def _list_rows(column: pa.ChunkedArray, dtype: type) -> list[NDArray[Any] | None]:
+    """A list column's rows as numpy arrays (None for a null row), sliced from its flat values rather
+    than through Python floats."""
+    lists = column.combine_chunks()
+    offsets = lists.offsets.to_numpy()  # absolute positions in `lists.values`, slicing included
+    flat = lists.values.to_numpy(zero_copy_only=False).astype(dtype, copy=False)
+    valid = lists.is_valid().to_numpy(zero_copy_only=False)
+    return [flat[offsets[k] : offsets[k + 1]].copy() if valid[k] else None for k in range(len(lists))]
 
 
 def method_note(method: str) -> dict[str, Any]:

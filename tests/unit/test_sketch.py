@@ -164,3 +164,29 @@ def test_the_same_values_in_the_same_order_give_the_same_bytes(tmp_path):
             acc.merge(piece)
         write_stats(tmp_path / f"{name}.parquet", s=acc)
     assert (tmp_path / "a.parquet").read_bytes() == (tmp_path / "b.parquet").read_bytes()
+
+
+def test_a_file_of_two_accumulators_reads_back_each_dimension_held_or_sketched_as_written(tmp_path):
+    """Held values (with and without weights), sketched dimensions and empty ones, two names in one file."""
+    from transforms.sketch import EXACT_LIMIT, read_stats, write_stats
+
+    rng = np.random.default_rng(6)
+    first, second = StreamingStats(3), StreamingStats(3)
+    mask = np.ones((EXACT_LIMIT + 10, 3), bool)
+    mask[:, 2] = False  # dimension 2 stays empty
+    mask[100:, 1] = False  # dimension 1 holds 100 values, dimension 0 is sketched
+    first.add(rng.normal(size=mask.shape), mask=mask)
+    second.add(rng.normal(size=(300, 3)), weights=rng.integers(1, 9, 300))
+    write_stats(tmp_path / "s.parquet", first=first, second=second)
+    back_first, back_second = read_stats(tmp_path / "s.parquet", "first", "second")
+    for wrote, read in ((first, back_first), (second, back_second)):
+        assert read.result() == wrote.result()
+        assert read.method() == wrote.method()
+        for j in range(3):
+            assert (read.digests[j] is None) == (wrote.digests[j] is None)
+            if wrote.held[j] is None:
+                assert read.held[j] is None
+            else:
+                np.testing.assert_array_equal(read.held[j], wrote.held[j])
+                np.testing.assert_array_equal(read.held_weights[j], wrote.held_weights[j])
+    assert back_first.digests[0] is not None and len(back_first.held[1]) == 100 and len(back_first.held[2]) == 0
