@@ -529,11 +529,14 @@ def build_blueprint(ep: Episode, logged: Logged) -> rrb.Blueprint:
     left = rrb.Vertical(
         rrb.Tabs(*spatial, active_tab=window_tab), rrb.Tabs(*below, active_tab=len(below) - 1), row_shares=[3, 2]
     )
-    right = rrb.Vertical(
-        rrb.Tabs(*series, active_tab=len(series) - 1 if logged.window_frame is not None else 0),
-        rrb.Tabs(*text),
-        row_shares=[3, 1],
-    )
+    if series:
+        right = rrb.Vertical(
+            rrb.Tabs(*series, active_tab=len(series) - 1 if logged.window_frame is not None else 0),
+            rrb.Tabs(*text),
+            row_shares=[3, 1],
+        )
+    else:  # nothing valid to plot (every state and action dim masked on every frame): the text alone
+        right = rrb.Vertical(rrb.Tabs(*text))
     return rrb.Blueprint(
         rrb.Horizontal(left, right, column_shares=[3, 2]),
         rrb.TimePanel(timeline=FRAME_TIMELINE, fps=float(ep.fps), state="expanded"),

@@ -3,7 +3,10 @@
 recording (closed-loop trajectory, online calibration, hand tracking v1/v2). They are not aligned with
 each other: what each yields is asserted here."""
 
+import os
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -30,6 +33,31 @@ def test_aea_recording_as_it_is_gives_its_8_frames_with_every_pose_masked(tmp_pa
     assert ep["task"] == "aria everyday activities test data"
     assert export_lerobot(tmp_path / "ws", tmp_path / "export", name="aea") == 0
     assert cli(["export", "lerobot", "--check", str(tmp_path / "export" / "aea"), "--no-progress"]) == 0
+    _view_has_no_time_series(tmp_path, ["aria/aria_everyday_activities_test_data", "--workspace", str(tmp_path / "ws")])
+    _view_has_no_time_series(
+        tmp_path, ["--export", str(tmp_path / "export" / "aea"), "--shard", "aria-0000", "--episode", "0"]
+    )
+
+
+def _view_has_no_time_series(tmp_path, target: list[str]) -> None:
+    """Every state and action dim is masked on every frame: `view` writes the recording, with no plot."""
+    from rerun.chunk import RrdReader
+
+    from activescale.cli import main as cli
+
+    rrd = tmp_path / "aea.rrd"
+    rrd.unlink(missing_ok=True)
+    assert cli(["view", *target, "--save", str(rrd)]) == 0
+    env = {**os.environ, "CI": "1"}  # the rerun CLI skips analytics when CI is set
+    done = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(rrd)], capture_output=True, env=env)
+    assert done.returncode == 0, done.stderr
+    reader = RrdReader(rrd)
+    views = []
+    for store in reader.blueprints():
+        for chunk in reader.store(store=store).stream().to_chunks():
+            views += chunk.to_record_batch().to_pydict().get("ViewBlueprint:class_identifier", [])
+    kinds = {v[0] for v in views if v}
+    assert {"2D", "3D", "TextDocument"} <= kinds and "TimeSeries" not in kinds, kinds
 
 
 def test_aea_vrs_with_the_mps_sample_of_another_recording_fails_alone_on_time_ranges(tmp_path):
