@@ -163,12 +163,8 @@ def list_export(export: str | Path) -> str:
     for root in shards:
         entry = _shard_entry(root)
         ids = entry.get("episode_ids") or []
-        meta_files = sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
-        episodes = (
-            pa.concat_tables([pq.read_table(p, columns=["episode_index", "length"]) for p in meta_files]).to_pylist()
-            if meta_files
-            else []
-        )
+        info = _read_json(confined(root, "meta/info.json", root.name)) or {}
+        episodes = _shard_episodes(root, info, ["episode_index", "length"]).to_pylist()
         lines.append(f"shard {root.name} ({entry.get('group', '?')}): {len(episodes)} episode(s)")
         for e in episodes:
             i = e["episode_index"]
@@ -382,15 +378,35 @@ def _exported_recording_id(shard: str, episode_index: int, record: dict, frames:
     return ids[episode_index]
 
 
-def _episode_meta(root: Path, episode_index: int) -> dict[str, object]:
-    """The episode's row of meta/episodes."""
+def _is_v21(info: dict) -> bool:
+    """A LeRobot v2.x shard (`export lerobot --format v2.1`): meta/episodes.jsonl, a file per episode."""
+    return str(info.get("codebase_version", "")).startswith("v2")
+
+
+def _shard_episodes(root: Path, info: dict, columns: list[str] | None = None) -> pa.Table:
+    """The shard's episode rows (`columns` only): v3.0's meta/episodes parquet files, or v2.1's
+    meta/episodes.jsonl."""
+    if _is_v21(info):
+        path = confined(root, "meta/episodes.jsonl", root.name)
+        if not path.exists():
+            raise ViewError(f"{root}: no meta/episodes.jsonl (not a LeRobot v2.1 shard?)")
+        try:
+            rows = pa.Table.from_pylist([json.loads(line) for line in path.read_text().splitlines() if line.strip()])
+            return rows if columns is None else rows.select(columns)
+        except (ValueError, KeyError, pa.ArrowException) as exc:
+            raise ViewError(f"{path}: not LeRobot episode lines: {exc}") from exc
     meta_files = [
         resolved_inside(root, p, f"{root.name} meta/episodes")
         for p in sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
     ]
     if not meta_files:
         raise ViewError(f"{root}: no meta/episodes/*.parquet (not a LeRobot v3.0 shard?)")
-    episodes = pa.concat_tables([pq.read_table(p) for p in meta_files], promote_options="default")
+    return pa.concat_tables([pq.read_table(p, columns=columns) for p in meta_files], promote_options="default")
+
+
+def _episode_meta(root: Path, info: dict, episode_index: int) -> dict[str, object]:
+    """The episode's row of meta/episodes (v2.1: its episodes.jsonl line, with its `episode_chunk`)."""
+    episodes = _shard_episodes(root, info)
     match = episodes.filter(pc.equal(episodes["episode_index"], episode_index)).to_pylist()
     if not match:
         count = episodes.num_rows
@@ -399,14 +415,22 @@ def _episode_meta(root: Path, episode_index: int) -> dict[str, object]:
             if count
             else f"{root.name}: the shard has no episodes"
         )
+    if _is_v21(info):
+        return {**match[0], "episode_chunk": episode_index // int(info.get("chunks_size") or 1000)}
     return match[0]
+
+
+def _file_fields(info: dict, meta: dict, prefix: str) -> dict[str, object]:
+    """What the shard's path templates are filled with: v3.0's `<prefix>/chunk_index` and `file_index`
+    (prefix `data` or `videos/<key>`), v2.1's episode chunk and index."""
+    if _is_v21(info):
+        return {"episode_chunk": meta["episode_chunk"], "episode_index": meta["episode_index"]}
+    return {"chunk_index": meta[f"{prefix}/chunk_index"], "file_index": meta[f"{prefix}/file_index"]}
 
 
 def _episode_rows(root: Path, info: dict, meta: dict, episode_index: int) -> pa.Table:
     """The episode's data rows, in frame order, checked against meta/episodes."""
-    data_path = _shard_file(
-        root, info, "data_path", chunk_index=meta["data/chunk_index"], file_index=meta["data/file_index"]
-    )
+    data_path = _shard_file(root, info, "data_path", **_file_fields(info, meta, "data"))
     table = pq.read_table(data_path, filters=[("episode_index", "=", episode_index)])
     table = table.sort_by("frame_index")
     if table.num_rows != meta["length"]:
@@ -417,7 +441,17 @@ def _episode_rows(root: Path, info: dict, meta: dict, episode_index: int) -> pa.
     return table
 
 
-def _subtask_names(root: Path) -> dict[int, str]:
+def _subtask_names(root: Path, info: dict) -> dict[int, str]:
+    """What subtask_index indexes: meta/subtasks.parquet (v3.0) or meta/subtasks.jsonl (v2.1)."""
+    if _is_v21(info):
+        lines = confined(root, "meta/subtasks.jsonl", root.name)
+        if not lines.exists():
+            return {}
+        try:
+            rows = [json.loads(line) for line in lines.read_text().splitlines() if line.strip()]
+            return {int(r["subtask_index"]): str(r["subtask"]) for r in rows}
+        except (ValueError, KeyError, TypeError) as exc:
+            raise ViewError(f"{lines}: not subtask lines ({{subtask_index, subtask}}): {exc}") from exc
     subtasks_file = confined(root, "meta/subtasks.parquet", root.name)
     if not subtasks_file.exists():
         return {}
@@ -435,14 +469,7 @@ def _exported_cameras(
         role = image_role(key)
         if feature.get("dtype") != "video" or role is None:
             continue
-        video = _shard_file(
-            root,
-            info,
-            "video_path",
-            video_key=key,
-            chunk_index=meta[f"videos/{key}/chunk_index"],
-            file_index=meta[f"videos/{key}/file_index"],
-        )
+        video = _shard_file(root, info, "video_path", video_key=key, **_file_fields(info, meta, f"videos/{key}"))
         if not video.exists():
             raise ViewError(f"{root.name} episode {episode_index}: {role} video missing: {video}")
         height, width = int(feature["shape"][0]), int(feature["shape"][1])
@@ -451,13 +478,13 @@ def _exported_cameras(
             if role == "front"
             else None
         )
-        from_s = float(meta[f"videos/{key}/from_timestamp"])
+        from_s = 0.0 if _is_v21(info) else float(meta[f"videos/{key}/from_timestamp"])  # v2.1: a file per episode
         cameras.append(Camera(role, video, width, height, intrinsics, np.arange(n, dtype=np.int64), from_s))
     return _ordered(cameras)
 
 
 def load_exported_episode(export: str | Path, shard: str | None, episode_index: int) -> Episode:
-    """Episode `episode_index` of a LeRobot v3.0 shard written by `activescale export lerobot`.
+    """Episode `episode_index` of a LeRobot v3.0 or v2.1 shard written by `activescale export lerobot`.
 
     `export` is the mixture folder (`export/<name>/`, holding mixture.json) and `shard` one of its
     shard folders; or `export` is a shard folder and `shard` is None.
@@ -470,7 +497,7 @@ def load_exported_episode(export: str | Path, shard: str | None, episode_index: 
     record = _shard_entry(root)
     window_spec = _window_spec(root.parent / MIXTURE_FILE)
     fps = int(info["fps"])
-    meta = _episode_meta(root, episode_index)
+    meta = _episode_meta(root, info, episode_index)
     table = _episode_rows(root, info, meta, episode_index)
     frame_index = _flat(table, "frame_index", np.int64)
     vectors = _vectors(table, _EXPORT_VECTORS)
@@ -486,7 +513,7 @@ def load_exported_episode(export: str | Path, shard: str | None, episode_index: 
         reference_frame=f"the {source} shard's stored frame",  # the export keeps poses as ingested (§3), not its name
         fps=fps,
         task=(meta.get("tasks") or [""])[0],
-        subtasks=_spans(_flat(table, "subtask_index", np.int64), _subtask_names(root)),
+        subtasks=_spans(_flat(table, "subtask_index", np.int64), _subtask_names(root, info)),
         # LeRobot's timestamp is frame_index / fps by definition; computed in integers, not read back from float32.
         timestamp_ns=(frame_index * 1_000_000_000) // fps,
         cameras=_exported_cameras(root, info, meta, episode_index, vectors, n),

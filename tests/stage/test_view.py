@@ -53,6 +53,7 @@ def data(tmp_path_factory):
     export = root / "export"
     assert export_lerobot(ws, export, name="mix") == 0
     assert export_lerobot(ws, export, name="shared", concat_videos=True) == 0
+    assert export_lerobot(ws, export, name="v21", format="v2.1") == 0
     return Workspace(ws), export
 
 
@@ -397,6 +398,41 @@ def test_shared_export_video_is_addressed_from_the_episode_start(data, tmp_path)
     _, cols = frame_table(ws, HUMAN_2)
     _, translation = rec.temporal("world/cameras/front", "Transform3D:translation")
     np.testing.assert_allclose(translation[7][0], cols["camera_pose"][7, :3], atol=1e-6)
+
+
+def test_a_v21_export_lists_and_views_as_its_v30_twin(data, tmp_path, capsys):
+    """`--format v2.1`: meta/episodes.jsonl, a parquet and an mp4 per episode, subtasks.jsonl."""
+    ws, export = data
+    assert cli(["view", "--list", "--export", str(export / "v21")]) == 0
+    listed = capsys.readouterr().out
+    assert "shard egoverse-0000 (human): 2 episode(s)" in listed
+    assert f"--shard egoverse-0000 --episode 1  {HUMAN_2}  64 frames" in listed
+    recordings = {}
+    for name in ("mix", "v21"):
+        out = tmp_path / f"{name}.rrd"
+        target = ["--export", str(export / name), "--shard", "egoverse-0000", "--episode", "0", "--window", "50"]
+        assert cli(["view", *target, "--save", str(out)]) == 0
+        verify(out)
+        recordings[name] = Recording(out)
+    v30, v21 = recordings["mix"], recordings["v21"]
+    assert v21.entry.recording_id == v30.entry.recording_id == HUMAN
+    assert v21.entities == v30.entities
+    pts = mp4_pts_ns(export / "v21/egoverse-0000/videos/chunk-000/observation.images.front/episode_000000.mp4")
+    frames, refs = v21.temporal("world/cameras/front/video", "VideoFrameReference:timestamp")
+    np.testing.assert_array_equal(np.array(refs).ravel(), pts[frames])  # the episode's own file, from 0
+    checks = [
+        ("world/cameras/front", "Transform3D:translation"),
+        ("world/cameras/front/video", "VideoFrameReference:timestamp"),
+        ("text/subtasks", "TextLog:text"),
+        ("text/task", "TextLog:text"),
+        ("window/" + series_path("action", "left_ee.x"), "Scalars:scalars"),
+    ]
+    for entity, column in checks:
+        want, got = v30.temporal(entity, column), v21.temporal(entity, column)
+        assert len(got[1]), (entity, column)
+        np.testing.assert_array_equal(got[0], want[0])
+        assert got[1] == want[1], (entity, column)
+    assert any("fold it" in str(t) for t in v21.temporal("text/subtasks", "TextLog:text")[1])
 
 
 def test_bulk_data_goes_through_send_columns(data, tmp_path, monkeypatch):
