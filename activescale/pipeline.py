@@ -107,7 +107,7 @@ def _record(source: str, job, outcome, error, journal, summary: IngestSummary) -
         journal.failure(failure)
         summary.failed.append(failure)
     elif outcome.status == "skipped":
-        journal.skipped(job.input_path)
+        journal.skipped(job.input_path, job.episode_id)
         summary.skipped.append(job.episode_id)
     else:
         journal.episode(outcome.episode, job.input_path)

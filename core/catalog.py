@@ -1,14 +1,15 @@
 """The workspace catalog: two Delta Lake tables, `catalog/episodes` and `catalog/failures` (delta-rs).
 
 Any Delta reader opens them (`polars.scan_delta`, DuckDB's `delta_scan`, Spark); each holds the
-Arrow schema of schemas.EPISODE / schemas.FAILURE, one row per episode id / per failed input.
+Arrow schema of schemas.EPISODE / schemas.FAILURE, one row per episode id / per failed input (per
+failed episode of it, where one input holds several: a LeRobot v3.0 data file).
 
 - **Writes are commits.** New episodes are appended (a blind append: concurrent ingests never conflict);
   an episode id that is already there is replaced by an overwrite whose predicate names it (Delta's
   "replaceWhere"), which reads only the key column and rewrites only the files holding it.
   Which ids are there is looked up, by id, unless a lookup of this process (an ingest's planning) found
   them absent at the version the commit is made on.
-  A failure replaces the failures of its input; an input that now succeeds or is unchanged forgets
+  The failures of an input replace its earlier ones; an input that now succeeds or is unchanged forgets
   them. Two writers that do touch the same files are told so by Delta's commit protocol
   (`CommitFailedError`) and the losing commit is retried on the new version (`COMMIT_TRIES`).
 - **Nothing rewrites a table but `optimize`** (`activescale catalog optimize`: Delta's compaction of

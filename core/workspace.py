@@ -42,6 +42,9 @@ NATIVE_ID_MAX = 200  # the longest part after "<source>/"
 _UNSAFE_RUN = re.compile(r"[^A-Za-z0-9._-]+")
 
 
+FailureKey = tuple[str, str | None]  # a failure's (input_path, episode_id); episode None: the whole input
+
+
 class WorkspaceError(ActivescaleError, RuntimeError):
     """A workspace that is missing, unreadable, or asked to hold an unsafe name."""
 
@@ -388,24 +391,43 @@ class Workspace:
         *,
         rows: Iterable[dict[str, Any]] = (),
         failed: Iterable[dict[str, Any]] = (),
-        succeeded_inputs: Iterable[str] = (),
+        succeeded_inputs: Iterable[str | FailureKey] = (),
     ) -> None:
         """Commit changes to the catalog: `rows` replace the episodes of their ids (new ids appended),
-        `failed` replace the failures of their inputs, `succeeded_inputs` forget theirs."""
+        `failed` replace the failures of their (input, episode), `succeeded_inputs` forget theirs.
+
+        An input may hold several episodes (a LeRobot v3.0 data file): its failures are kept per
+        episode. (input, episode) forgets that episode's failure and the input's own (episode None); a
+        bare input path, or (input, None), forgets every failure of the input."""
         rows = list(rows)
-        failures = {f["input_path"]: f for f in failed}  # one failure per input: the last
-        forget = set(succeeded_inputs) | set(failures)
+        failures = {(f["input_path"], f.get("episode_id")): f for f in failed}  # the last try's
+        forget = {(k, None) if isinstance(k, str) else k for k in succeeded_inputs} | set(failures)
         try:
             if rows:
                 self.catalog.episodes.upsert(pa.Table.from_pylist(rows, schema=schemas.EPISODE))
-            if forget:
-                self.catalog.failures.delete_keys(k for k in forget if k is not None)
-            if failures:
-                self.catalog.failures.append(pa.Table.from_pylist(list(failures.values()), schema=schemas.FAILURE))
+            kept = self._drop_failures(forget) if forget else []
+            if failures or kept:
+                table = pa.Table.from_pylist([*kept, *failures.values()], schema=schemas.FAILURE)
+                self.catalog.failures.append(table)
             for table in (self.catalog.episodes, self.catalog.failures):  # both there once anything is written
                 table.ensure()
         except CatalogError as exc:
             raise WorkspaceError(str(exc)) from exc
+
+    def _drop_failures(self, forget: set[FailureKey]) -> list[dict[str, Any]]:
+        """Delete the failure rows `forget` covers (see `compact`); returns the other rows of the inputs
+        whose rows were deleted, to append again (a delete drops every row of an input)."""
+        whole = {path for path, episode in forget if episode is None}
+        inputs = sorted({path for path, _ in forget if path is not None})
+        old = self.catalog.failures.read(keys=inputs).to_pylist() if inputs else []
+
+        def covered(row: dict[str, Any]) -> bool:
+            path, episode = row["input_path"], row["episode_id"]
+            return path in whole or episode is None or (path, episode) in forget
+
+        touched = {row["input_path"] for row in old if covered(row)}
+        self.catalog.failures.delete_keys(touched)
+        return [row for row in old if row["input_path"] in touched and not covered(row)]
 
     def check_writable(self) -> None:
         """A `WorkspaceError` now, before any work, for a local workspace this process cannot write (a
@@ -463,25 +485,30 @@ class CatalogJournal:
     def __init__(self, workspace: Workspace) -> None:
         self.workspace = workspace
         self.rows: dict[str, dict[str, Any]] = {}
-        self.failed: dict[str, dict[str, Any]] = {}
-        self.forget: set[str] = set()
+        self.failed: dict[FailureKey, dict[str, Any]] = {}  # by (input_path, episode_id)
+        self.forget: set[FailureKey] = set()
         self.last_flush = 0.0
 
     def episode(self, row: dict[str, Any], input_path: str) -> None:
-        """An ingested episode (its files are complete): its catalog row; forgets failures of `input_path`."""
+        """An ingested episode (its files are complete): its catalog row; forgets its failures (an
+        input holding other episodes keeps theirs)."""
         self.rows[row["episode_id"]] = row
-        self.failed.pop(input_path, None)
-        self.forget.add(input_path)
+        self._forget((input_path, row["episode_id"]))
         self._maybe_flush()
 
     def failure(self, row: dict[str, Any]) -> None:
-        self.failed[row["input_path"]] = row
+        self.failed[(row["input_path"], row.get("episode_id"))] = row
         self._maybe_flush()
 
-    def skipped(self, input_path: str) -> None:
-        """An unchanged input: its old failure rows are forgotten at the next commit."""
-        self.failed.pop(input_path, None)
-        self.forget.add(input_path)
+    def skipped(self, input_path: str, episode_id: str | None = None) -> None:
+        """An unchanged input (episode): its old failure rows are forgotten at the next commit."""
+        self._forget((input_path, episode_id))
+
+    def _forget(self, key: FailureKey) -> None:
+        path, episode = key
+        for k in [k for k in self.failed if k[0] == path and (episode is None or k[1] in (episode, None))]:
+            del self.failed[k]
+        self.forget.add(key)
 
     def _maybe_flush(self) -> None:
         due = time.monotonic() - self.last_flush >= self.FLUSH_SECONDS

@@ -47,7 +47,7 @@ from ingest.lerobot.dataset import (
     read_vocabulary,
     subtask_spans,
 )
-from ingest.lerobot.errors import DatasetLayoutError, JointValueError
+from ingest.lerobot.errors import DatasetLayoutError, JointNamesError, JointValueError
 from ingest.lerobot.kinematics import arm_kinematics
 from ingest.lerobot.poses import end_effector_vector
 from ingest.lerobot.settings import Arm, Robot
@@ -194,18 +194,37 @@ def _matrix(table: pa.Table, column: str) -> np.ndarray:
     return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64).reshape(len(col), 1)
 
 
-def _used(values: np.ndarray, arm: Arm, column: str, names: list[str] | None) -> None:
-    """Every index the arm reads exists in `column` and is finite."""
+def _used(values: np.ndarray, arm: Arm, column: str, names: list[str] | None, robot: str) -> None:
+    """Every index the arm reads exists in `column`, is named as the joint it is read as (where the
+    dataset names its values), and is finite."""
     needed = [*arm.indices, *([arm.gripper.index] if arm.gripper else [])]
     if max(needed) >= values.shape[1]:
         raise JointValueError(
             f"column {column} has {values.shape[1]} values per frame; arm.{arm.name} reads index {max(needed)}"
         )
+    _check_names(arm, column, names, robot)
     bad = ~np.isfinite(values[:, needed])
     if bad.any():
         row, k = (int(i) for i in np.argwhere(bad)[0])
         label = names[needed[k]] if names and needed[k] < len(names) else f"index {needed[k]}"
         raise JointValueError(f"column {column}: {values[row, needed[k]]} in {label} at frame {row}")
+
+
+def _check_names(arm: Arm, column: str, names: list[str] | None, robot: str) -> None:
+    """Joint angles read from values the dataset names otherwise (`j0` for shoulder_pan, `left_ee.x`)
+    would give poses of the wrong joints or units, silently: refused, saying what to set."""
+    if not names or len(names) <= max(arm.indices):
+        return  # the dataset does not name its values: nothing to check against
+    expected = arm.names or arm.joints
+    found = [names[i] for i in arm.indices]
+    if all(want.lower() in got.lower() for want, got in zip(expected, found)):
+        return
+    raise JointNamesError(
+        f"column {column} names indices {list(arm.indices)} {found}, but [robot.{robot}] arm.{arm.name} reads "
+        f"them as the joints {list(expected)}: another robot or layout. If the mapping is right, say so with "
+        f"names = {found} in [robot.{robot}.arm.{arm.name}] of a settings file (--settings), with the units "
+        "and joints of this dataset"
+    )
 
 
 def _contract(table: pa.Table, info: Info, robot: Robot, column: str) -> tuple[np.ndarray, np.ndarray]:
@@ -220,7 +239,7 @@ def _contract(table: pa.Table, info: Info, robot: Robot, column: str) -> tuple[n
         return values, mask
     raw = _matrix(table, column)
     for arm in robot.arms:
-        _used(raw, arm, column, info.names_of(column))
+        _used(raw, arm, column, info.names_of(column), robot.name)
         poses = arm_kinematics(arm.urdf or "", arm.tool_frame, arm.joints).tool_poses(
             raw[:, list(arm.indices)] * robot.to_radians
         )

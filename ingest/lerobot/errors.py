@@ -36,5 +36,10 @@ class JointValueError(LerobotError):
     """A joint or gripper value that is NaN/inf, or a vector narrower than the entry's indices."""
 
 
+class JointNamesError(LerobotError):
+    """A joint column whose names (meta/info.json) are not the joints the entry reads at those indices:
+    another robot, another layout (an activescale export holds 23-D poses) or an entry to fix."""
+
+
 class KinematicsError(LerobotError):
     """A URDF that cannot be read, or a joint or tool frame it does not have."""

@@ -28,7 +28,7 @@ END_EFFECTOR_KEYS = {"arms", "rotation", "reference_frame", *POSE_KEYS}
 DEFAULT_KEYS = {"cameras", "licence", *END_EFFECTOR_KEYS}  # what [defaults] gives an end-effector entry
 ROBOT_KEYS = {"aliases", "units", "state", "action", "licence", "arm", "cameras", *END_EFFECTOR_KEYS}
 TOP_KEYS = ("defaults", "robot")
-ARM_KEYS = {"urdf", "tool_frame", "joints", "indices", "gripper"}
+ARM_KEYS = {"urdf", "tool_frame", "joints", "indices", "names", "gripper"}
 GRIPPER_KEYS = {"index", "closed", "open"}
 RANGES = {
     "robot.*.arm.*.indices": Range(0, 1000),
@@ -64,6 +64,9 @@ class Arm:
     joints: tuple[str, ...]
     indices: tuple[int, ...]
     gripper: Gripper | None
+    # what the dataset calls each joint's value (meta/info.json's names), in `joints` order; None: the
+    # joint names themselves. Each dataset name must contain its expected name, ignoring case.
+    names: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -292,6 +295,9 @@ def _parse_arm(name: str, arm: Any, where: str) -> Arm:
     indices = _integers(arm["indices"], f"{where}.indices") if "indices" in arm else tuple(range(len(joints)))
     if len(indices) != len(joints):
         raise RobotSettingsError(f"{where}: {len(joints)} joints but {len(indices)} indices")
+    names = _strings(arm["names"], f"{where}.names") if "names" in arm else None
+    if names is not None and len(names) != len(joints):
+        raise RobotSettingsError(f"{where}: {len(joints)} joints but {len(names)} names")
     return Arm(
         name=name,
         urdf=_text(arm, "urdf", where, "") or None,
@@ -299,6 +305,7 @@ def _parse_arm(name: str, arm: Any, where: str) -> Arm:
         joints=joints,
         indices=indices,
         gripper=_parse_gripper(arm["gripper"], f"{where}.gripper") if "gripper" in arm else None,
+        names=names,
     )
 
 

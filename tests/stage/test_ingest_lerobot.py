@@ -157,8 +157,11 @@ def test_settings_override_and_bad_settings(tmp_path):
         ("right_wrist", ("observation.images.wrist",)),
     )
     assert robot.arms[0].gripper.closed == -0.174533
-    for bad in ('units = "grad"', "gripper = { index = 5, closed = 1, open = 1 }", "colour = 3"):
-        table = "[robot.so101_follower.arm.right]" if "gripper" in bad else "[robot.so101_follower]"
+    mine.write_text('[robot.so101_follower.arm.right]\nnames = ["j0", "j1", "j2", "j3", "j4"]\n')
+    assert load_robots(mine).find("so101_follower").arms[0].names == ("j0", "j1", "j2", "j3", "j4")
+    bad_settings = ('units = "grad"', "gripper = { index = 5, closed = 1, open = 1 }", "colour = 3", 'names = ["j0"]')
+    for bad in bad_settings:
+        table = "[robot.so101_follower.arm.right]" if "gripper" in bad or "names" in bad else "[robot.so101_follower]"
         mine.write_text(f"{table}\n{bad}\n")
         with pytest.raises(RobotSettingsError):
             load_robots(mine)

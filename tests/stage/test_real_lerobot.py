@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from activescale.cli import main as cli
 from core.workspace import Workspace
-from tests.helpers import export_lerobot, ingest, rows
+from tests.helpers import export_lerobot, failed, ingest, rows
 from tests.real_data import REAL, needs_real_data
 
 pytestmark = needs_real_data
@@ -30,6 +30,7 @@ def ingested(tmp_path_factory):
         '[robot.so101_follower]\nunits = "rad"\n[robot.so101_follower.arm.right]\n'
         f'urdf = "{URDF}"\ntool_frame = "gripper_frame_link"\n'
         'joints = ["shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_roll"]\n'
+        'names = ["j0", "j1", "j2", "j3", "j4"]\n'
         f"gripper = {{ index = 5, closed = {CLOSED}, open = {OPEN} }}\n"
         '[robot.so101_follower.cameras]\nright_wrist = "observation.images.wrist"\n'
     )
@@ -90,3 +91,24 @@ def test_exports_with_no_flags_and_passes_check(ingested):
     _, ws, root = ingested
     assert export_lerobot(ws.root, root / "out") == 0
     assert cli(["export", "lerobot", "--check", str(root / "out" / "mixture"), "--no-progress"]) == 0
+    # An activescale export is a LeRobot dataset whose robot_type is the source's (so101_follower), but
+    # its observation.state holds 23-D poses: read as joints, it must fail on the names, not give poses.
+    assert ingest("lerobot", root / "out" / "mixture", root / "ws_again", workers=1) == 1
+    failures = failed(Workspace(root / "ws_again"))
+    assert len(failures) == 6 and not rows(Workspace(root / "ws_again"))
+    reason = next(iter(failures.values()))["reason"]
+    assert "JointNamesError" in {f["error"] for f in failures.values()}
+    assert "left_ee.x" in reason and "shoulder_pan" in reason
+
+
+def test_the_shipped_degrees_entry_refuses_joints_named_otherwise(tmp_path):
+    """Without the settings file, the shipped so101_follower entry (LeRobot's motor names, degrees) would
+    read j0…j4 (radians) as degrees: every episode fails on the names, none is catalogued."""
+    assert ingest("lerobot", DATASET, tmp_path / "ws", workers=1) == 1
+    ws = Workspace(tmp_path / "ws")
+    failures = failed(ws)
+    assert len(failures) == 6 and not rows(ws)
+    for f in failures.values():
+        assert f["error"] == "JointNamesError", f
+        assert "['j0', 'j1', 'j2', 'j3', 'j4']" in f["reason"] and "shoulder_pan" in f["reason"]
+        assert "names = ['j0', 'j1', 'j2', 'j3', 'j4']" in f["reason"]

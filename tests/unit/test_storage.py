@@ -212,6 +212,28 @@ def test_the_journal_commits_at_once_then_in_batches_and_forgets_failures(where,
     assert ws.catalog_version() == version + 1 and ws.episodes().equals(episodes)
 
 
+def test_an_input_holding_several_episodes_keeps_a_failure_per_failed_episode(tmp_path):
+    """A LeRobot v3.0 data file holds many episodes: a success of one forgets only its own failure, in
+    the same batch or a later one, and a failure of the whole input (no episode) gives way to theirs."""
+    ws = Workspace(tmp_path / "ws")
+    ws.update_failures([_failure_row(None, "/in/f", "unreadable"), _failure_row("t/z", "/in/z")], [])
+    journal = ws.journal()
+    journal.failure(_failure_row("t/f1", "/in/f", "nan"))  # the run's first result: committed at once
+    journal.failure(_failure_row("t/f2", "/in/f", "nan"))
+    journal.episode(_episode_row("t/f0"), "/in/f")  # after its neighbours failed, in the same batch
+    journal.compact()
+    by_key = {(f["input_path"], f["episode_id"]): f["reason"] for f in ws.failures().to_pylist()}
+    assert by_key == {("/in/f", "t/f1"): "nan", ("/in/f", "t/f2"): "nan", ("/in/z", "t/z"): "bad"}
+    journal = ws.journal()  # a rerun: f0 unchanged, f1 fixed, f2 fails again
+    journal.skipped("/in/f", "t/f0")
+    journal.episode(_episode_row("t/f1"), "/in/f")
+    journal.failure(_failure_row("t/f2", "/in/f", "still nan"))
+    journal.compact()
+    by_key = {(f["input_path"], f["episode_id"]): f["reason"] for f in ws.failures().to_pylist()}
+    assert by_key == {("/in/f", "t/f2"): "still nan", ("/in/z", "t/z"): "bad"}
+    assert sorted(ws.episodes().column("episode_id").to_pylist()) == ["t/f0", "t/f1"]
+
+
 # -- 2. ingest into another filesystem ---------------------------------------------------------------
 
 
