@@ -348,15 +348,23 @@ def _checks(preset: str, embodiment: str, rules: dict) -> list[tuple[pl.Expr, st
         "min_wrist_coverage": (lambda v: pl.col("clip_wrist_coverage") >= v, "wrist coverage < {:g}"),
         "min_clip_s": (lambda v: pl.col("clip_duration_s") >= v, "clip < {:g} s"),
     }
+    # A check of the clip's own values cannot fail a row without a clip (its clip_* values are null):
+    # that row is dropped, and reported, as "no clip"; the checks it can fail still name themselves.
+    has_clip = pl.col("has_clip").fill_null(False)
+
+    def of_clip(passes: pl.Expr) -> pl.Expr:
+        return passes.fill_null(False) | ~has_clip
+
     for key, (passes, reason) in limits.items():
         if key in rules:
-            out.append((passes(float(rules[key])), reason.format(float(rules[key]))))
+            out.append((of_clip(passes(float(rules[key]))), reason.format(float(rules[key]))))
     if rules.get("require_action"):
-        out.append((pl.col("clip_action_coverage") > 0, "no action"))
+        out.append((of_clip(pl.col("clip_action_coverage") > 0), "no action"))
     if rules.get("require_task_text"):
         out.append((pl.col("has_task_text"), "no task text"))
     if rules.get("require_task_or_subtask_text"):
-        out.append((pl.col("has_task_text") | pl.col("clip_has_subtask_text"), "no task or subtask text"))
+        subtask_text = (has_clip & pl.col("clip_has_subtask_text")).fill_null(False)
+        out.append((pl.col("has_task_text") | subtask_text, "no task or subtask text"))
     return [(ok.fill_null(False), f"{preset}: {reason}") for ok, reason in out]
 
 

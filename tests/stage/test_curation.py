@@ -296,6 +296,12 @@ def test_indoor_household_keeps_household_clips_and_says_why_the_rest_went(works
                    "indoor-household: outdoor", "indoor-household: camera jump > 0.15 m",
                    "no clip: no valid camera run of 98 frames"):  # fmt: skip
         assert reason in out
+    # Each reason counts the clips that fail it: the short episode (no clip, null clip figures) fails
+    # only "no clip" and the checks it can fail, not every check of a clip it does not have.
+    counts = {m[1].strip(): (int(m[2]), int(m[3])) for m in re.finditer(r"\n  (\S.*?) +(\d+) +(\d+) +[\d.]+", out)}
+    assert counts["no clip: no valid camera run of 98 frames"] == (0, 1)  # an episode, no clip
+    assert counts["indoor-household: camera jump > 0.15 m"] == (1, 1)  # the jumpy episode's one clip
+    assert not any(k.startswith("indoor-household: wrist coverage") for k in counts), counts
     assert "top tags, kept clips: " in out
     html = report.read_text()
     assert html.startswith("<!DOCTYPE html>") and html.count("<svg") == 4 and "camera jump &gt; 0.15 m" in html
