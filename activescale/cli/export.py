@@ -125,8 +125,17 @@ def parse_resize(text: str) -> tuple[int, int]:
 def _check(folder: str) -> int:
     from activescale.terminal import say
     from export.check import check_export
+    from schemas.names import MIXTURE_FILE
 
-    report = check_export(Path(folder))
+    root = Path(folder)
+    if not root.is_dir():
+        raise UsageError(f"--check {folder}: {'no such folder' if not root.exists() else 'not a folder'}")
+    if not (root / "meta" / "info.json").exists() and not (root / MIXTURE_FILE).exists():
+        raise UsageError(
+            f"--check {folder}: neither a shard (meta/info.json) nor an export (mixture.json); "
+            "pass export/<name> or one of its shard folders"
+        )
+    report = check_export(root)
     say(report.text())
     return 0 if report.ok else 1
 

@@ -81,6 +81,15 @@ def test_errors_from_any_package_print_one_line(tmp_path, capsys):
     assert "no such file" in lines[0] and "no episodes to export" in lines[1] and "not valid TOML" in lines[2]
 
 
+def test_check_of_a_folder_that_is_no_export_is_a_usage_error(tmp_path, capsys):
+    (tmp_path / "plain").mkdir()
+    (tmp_path / "file").write_text("x")
+    for target, words in (("missing", "no such folder"), ("file", "not a folder"), ("plain", "neither a shard")):
+        assert cli(["export", "lerobot", "--check", str(tmp_path / target)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("activescale: error: --check ") and words in err and err.count("\n") == 1, err
+
+
 def test_the_merge_rule_and_whole_tables():
     base = {"a": {"x": 1, "y": {"p": 1, "q": 2}}, "cams": {"front": "f", "left": "l"}, "list": [1, 2]}
     user = {"a": {"y": {"q": 3}}, "cams": {"front": "F"}, "list": [9]}
