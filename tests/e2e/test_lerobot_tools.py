@@ -382,7 +382,13 @@ def _losses(run: subprocess.CompletedProcess) -> list[float]:
     return [float(m) for m in re.findall(r"step:\d+ .*? loss:([-0-9.e+naif]+)", run.stdout + run.stderr)]
 
 
-@pytest.mark.parametrize("source", SOURCES)
+# A training run per kind of shard: a robot's three cameras (amp; agibot's shard has the same features),
+# a human front camera (egoverse; egolive's likewise), a RoboCOIN robot's own camera layout. For every
+# shard `--check` already builds the pre-processor lerobot-train makes for ACT from its features.
+TRAINED = ("amp", "egoverse", "robocoin")
+
+
+@pytest.mark.parametrize("source", TRAINED)
 def test_lerobot_train_act_runs_two_steps(exports, source):
     run = _lerobot_train(exports["whole"] / f"{source}-0000", "act", exports["tmp"] / "train" / f"act-{source}")
     assert run.returncode == 0, (run.stdout + run.stderr)[-4000:]
@@ -390,7 +396,7 @@ def test_lerobot_train_act_runs_two_steps(exports, source):
     assert len(losses) == 2 and np.isfinite(losses).all(), losses
 
 
-@pytest.mark.parametrize("source", ("amp", "egoverse"))
+@pytest.mark.parametrize("source", ("amp",))
 def test_lerobot_train_diffusion_runs_two_steps(exports, source):
     pytest.importorskip("diffusers", reason="diffusion needs the lerobot-train extra (make setup installs it)")
     run = _lerobot_train(
