@@ -538,7 +538,10 @@ def sample_frames(
         stream.codec_context.thread_count = 1
         tb = _time_base(stream, path)
         for k in frame_indices:
-            container.seek(int(float(k) / fps / tb), stream=stream, backward=True, any_frame=False)
+            # frame k's pts exactly (k/fps in the time base, rounded): a float quotient can fall one tick
+            # short of it and land the backward seek on the keyframe before
+            pts = (2 * int(k) * tb.denominator + fps * tb.numerator) // (2 * fps * tb.numerator)
+            container.seek(pts, stream=stream, backward=True, any_frame=False)
             frame = next(container.decode(stream), None)
             if frame is not None:
                 h = max(1, round(frame.height * width / frame.width))
