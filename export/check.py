@@ -61,7 +61,7 @@ class CheckReport:
         return "\n".join([head, *(f"  PROBLEM {p}" for p in self.problems)])
 
 
-def check_shard(shard: Path, report: CheckReport, view: Path | None = None) -> dict[str, int] | None:
+def check_shard(shard: Path, report: CheckReport, view: Path | None = None) -> dict[str, Any] | None:
     """Check one shard (the module's list); returns its frame and episode counts, None where it does
     not load. `view`: the shard as LeRobot opens it where that is another folder (a v2.1 shard's
     conversion to v3.0); LeRobot's loader, meta/episodes and the videos are read there."""
@@ -94,7 +94,7 @@ def check_shard(shard: Path, report: CheckReport, view: Path | None = None) -> d
         _check_vector_stats(shard, info, stats, data, problems)
         _check_image_stats(view, info, stats, problems)
     report.shards.append(name)
-    return {"frames": len(data), "episodes": len(lengths)}
+    return {"frames": len(data), "episodes": len(lengths), "lengths": lengths}
 
 
 def _open_shard(shard: Path, problems: list[str]) -> tuple[dict[str, Any], Any] | None:
@@ -523,6 +523,8 @@ def _check_listed_shards(
                 f"{entry['name']}: mixture.json says {entry['episodes']} episodes / {entry['frames']} frames, "
                 f"the shard has {found['episodes']} / {found['frames']}"
             )
+        if found and "clip_frames" in entry and entry["clip_frames"] != found["lengths"]:
+            report.problems.append(f"{entry['name']}: mixture.json clip_frames differ from the shard's episode lengths")
     for _, shard in shards:  # openpi's norm_stats.json of each shard against its stats.json
         report.problems += norm_stats_problems(root, shard) if (shard / "meta" / "info.json").exists() else []
     opened = [views[shard] for _, shard in shards if shard in views]

@@ -397,6 +397,7 @@ def _entry(shard: _Building) -> ShardEntry:
         "cameras": [image_key(r) for r in shard.inputs.roles],
         "episode_ids": [e.episode_id for e in plan.episodes],
         "clips": [list(e.span) for e in plan.episodes],  # [start, end) frames
+        "clip_frames": [int(row["length"]) for row in shard.episode_rows],  # fewer than the span at a lower --fps
     }
 
 

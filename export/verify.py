@@ -41,6 +41,7 @@ ENTRY_KEYS = (
     "cameras",
     "episode_ids",
     "clips",
+    "clip_frames",
 )
 
 

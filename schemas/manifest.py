@@ -63,6 +63,7 @@ class ShardEntry(TypedDict):
     cameras: list[str]  # LeRobot image features (schemas.names.image_key)
     episode_ids: list[str]  # the workspace episode of each episode_index
     clips: list[list[int]]  # [start, end) source frames of each episode
+    clip_frames: NotRequired[list[int]]  # rows of each episode in the shard (its clip at the shard's fps)
     clip_priority: NotRequired[list[float | None]]  # curate's priority per clip (exports of a selection)
     weight: NotRequired[float]  # the shard's share of its group (transforms.balance.mixture_weights)
 

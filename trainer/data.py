@@ -192,22 +192,27 @@ def derived_seed(*parts: int) -> int:
 
 def clip_weighting(shard: ShardEntry) -> dict[str, list[int] | list[float]]:
     """The `clip_frames` and `clip_priority` of a shard whose manifest entry carries curate's
-    `clip_priority` (one per exported clip, aligned with `clips`, [start, end) frames laid out in
-    order), for `transforms.balance.BalancedSampler`; {} where it carries none, where one is null, or
-    where all are 0 (nothing to weight by: frames stay uniform)."""
+    `clip_priority` (one per exported clip, aligned with `clips`, laid out in order; each clip's rows
+    are `clip_frames`, or in an older export the [start, end) span), for
+    `transforms.balance.BalancedSampler`; {} where it carries none or where one is null. All 0: the
+    shard's clips are never drawn (`BalancedBatches` leaves it out)."""
     priority, clips = shard.get("clip_priority"), shard.get("clips")
     if priority is None or any(p is None for p in priority if isinstance(priority, list)):
         return {}
     name = shard["name"]
     if not isinstance(priority, list) or not all(_number(p) and p >= 0 for p in priority):
         raise TrainerError(f"shard {name}: clip_priority is not a list of non-negative numbers")
-    lengths = [int(c[1]) - int(c[0]) for c in clips] if isinstance(clips, list) else []
+    rows = shard.get("clip_frames")
+    if isinstance(rows, list) and all(_number(n) for n in rows):
+        lengths = [int(n) for n in rows]
+    else:  # an export before clip_frames: its spans are its rows unless it lowered the fps
+        lengths = [int(c[1]) - int(c[0]) for c in clips] if isinstance(clips, list) else []
     if len(lengths) != len(priority) or sum(lengths) != int(shard["frames"]) or min(lengths, default=1) < 1:
         raise TrainerError(
             f"shard {name}: clip_priority has {len(priority)} entries, clips {len(lengths)} of {sum(lengths)} frames "
             f"(the shard has {shard['frames']}): they do not describe the shard's clips"
         )
-    return {"clip_frames": lengths, "clip_priority": [float(p) for p in priority]} if any(priority) else {}
+    return {"clip_frames": lengths, "clip_priority": [float(p) for p in priority]}
 
 
 class BalancedBatches:
@@ -245,6 +250,19 @@ class BalancedBatches:
             }
             for s in shards
         ]
+        # A shard whose clips all have priority 0 is never drawn: its share goes to its group's others.
+        self.left_out = [d["name"] for d in self.descriptions if "clip_priority" in d and not any(d["clip_priority"])]
+        for d in self.descriptions:
+            if d["name"] in self.left_out:
+                d["source_weight"] = 0.0
+                del d["clip_priority"], d["clip_frames"]
+        for group, members in self.members.items():
+            if not any(self.descriptions[i]["source_weight"] > 0 for i in members):
+                raise TrainerError(
+                    f"every {group} shard's clips have curation priority 0 ({', '.join(self.left_out)}): no "
+                    f"{group} sample could be drawn; curate with other --prioritize texts, or train with "
+                    "--priority-weighting off"
+                )
         self.weighted = [d["name"] for d in self.descriptions if "clip_priority" in d]  # by priority
 
     def group_counts(self, step: int) -> np.ndarray:

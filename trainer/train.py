@@ -383,6 +383,8 @@ def _data(run: _Run, log: Log) -> tuple[MixtureDataset, BalancedBatches]:
     if batches.weighted:
         weighted = ", ".join(batches.weighted)
         log(f"drawing clips by curation priority within {weighted} (--priority-weighting off: uniform frames)")
+    if batches.left_out:
+        log(f"never drawn, every clip of curation priority 0: {', '.join(batches.left_out)}")
     return dataset, batches
 
 

@@ -429,6 +429,29 @@ def test_export_of_a_selection_holds_exactly_its_clips(workspace, tmp_path):
     assert cli(["export", "lerobot", "--check", str(out / "hh")]) == 0
 
 
+def test_a_selection_exported_at_a_lower_fps_states_each_clips_rows_and_trains_by_priority(workspace, tmp_path):
+    """`--fps 15` keeps every second frame of each clip: the manifest's `clips` stay source frames, its
+    `clip_frames` are the shard's rows, which the trainer's priority draw and `--check` read."""
+    from trainer.data import BalancedBatches
+
+    out = tmp_path / "export"
+    assert export_lerobot(workspace.root, out, name="hh15", selection="indoor-household", fps=15) == 0
+    manifest = json.loads((out / "hh15/mixture.json").read_text())
+    for s in manifest["shards"]:
+        meta = out / "hh15" / s["name"] / "meta/episodes/chunk-000/file-000.parquet"
+        lengths = pq.read_table(meta, columns=["length"]).column(0).to_pylist()
+        assert s["clip_frames"] == lengths and sum(lengths) == s["frames"]
+        assert lengths == [-(-(end - start) // 2) for start, end in s["clips"]]  # ceil: frames start, start+2, …
+    assert any(sum(e - b for b, e in s["clips"]) != s["frames"] for s in manifest["shards"])  # spans are not rows
+    batches = BalancedBatches(manifest["shards"], 8, seed=0, group_weights=manifest["group_weights"])
+    drawn = [batches.draw(step) for step in range(20)]
+    assert all(0 <= frame < manifest["shards"][shard]["frames"] for batch in drawn for shard, frame in batch)
+    assert cli(["export", "lerobot", "--check", str(out / "hh15"), "--no-progress"]) == 0
+    manifest["shards"][0]["clip_frames"][0] += 1
+    (out / "hh15/mixture.json").write_text(json.dumps(manifest))
+    assert cli(["export", "lerobot", "--check", str(out / "hh15"), "--no-progress"]) == 1
+
+
 def test_a_large_catalog_gives_the_replicated_selection_without_building_rows(workspace, tmp_path, monkeypatch):
     """5,000 episodes (the fixture's 7, copied under new ids): `--filter indoor-household` and a --where
     query select exactly the copies of what they select on the 7, and curation reads no camera records

@@ -302,6 +302,21 @@ def test_clip_priority_weights_the_draw_within_a_shard_and_every_batch_stays_one
         BalancedBatches(short, 8, seed=0)
 
 
+def test_a_shard_whose_clips_all_have_priority_0_is_never_drawn():
+    """Its share goes to its group's other shards; a group left with none is refused in one line."""
+    zero = {"name": "agibot-0000", "group": "robot", "frames": 60, "clips": [[0, 30], [0, 30]], "clip_priority": [0, 0]}
+    shards = [*PRIORITY_SHARDS, zero]
+    batches = BalancedBatches(shards, 8, seed=3, group_weights={"human": 1.0, "robot": 1.0})
+    assert batches.left_out == ["agibot-0000"] and batches.weighted == ["egoverse-0000", "amp-0000"]
+    drawn = [k for step in range(500) for k in batches.draw(step)]
+    assert not any(s == 3 for s, _ in drawn)
+    assert sum(shards[s]["group"] == "robot" for s, _ in drawn) == len(drawn) // 2  # still 1:1
+    with pytest.raises(TrainerError, match="every robot shard's clips have curation priority 0 \\(agibot-0000\\)"):
+        BalancedBatches([PRIORITY_SHARDS[0], zero], 8, seed=0)
+    off = BalancedBatches([PRIORITY_SHARDS[0], zero], 8, seed=0, priority_weighting=False)
+    assert any(s == 1 for s, _ in off.draw(0))  # uniform frames when switched off
+
+
 def test_train_weights_a_mixture_that_carries_priorities_unless_switched_off(mixture, tmp_path, capsys):
     root = linked_copy(mixture, tmp_path / "mix")
     manifest = json.loads((root / "mixture.json").read_text())
