@@ -2,10 +2,9 @@
 
 `VideoCodec` names the settings (defaults match LeRobot 0.6.1's: AV1 via libsvtav1, yuv420p, g=2,
 crf=30, preset=12). `StreamEncoder` encodes frames as they come, in a background thread behind a
-bounded queue: the producer blocks when the encoder falls behind, so no frame is ever dropped and at
-most `queue_size` frames are held. `write_deferred` queues a function that makes the frame (e.g. a
-JPEG decode), so decoding runs on the camera's own thread and the queue holds compressed bytes.
-`append_stream_copy` concatenates mp4 files without re-encoding.
+bounded queue: the producer blocks when the encoder falls behind, so no frame is dropped and at most
+`queue_size` frames are held. `write_deferred` queues a function that makes the frame (a JPEG decode
+on the camera's own thread). `append_stream_copy` concatenates mp4 files without re-encoding.
 """
 
 import functools
@@ -88,9 +87,8 @@ class FrameLimits:
     even: bool  # both sides even (chroma subsampled by 2 and the encoder will not pad)
 
 
-# Measured with PyAV on its bundled FFmpeg: SVT-AV1 dies of a divide error (SIGFPE: the whole process, no
-# exception) on frames 24 pixels wide or narrower, and refuses heights under 4; 32x8 leaves a margin.
-# x264 refuses odd sides in yuv420p. Frames are refused before the encoder opens, with a VideoError.
+# Measured with PyAV's FFmpeg: SVT-AV1 dies of SIGFPE (the whole process) at widths ≤ 24 and refuses heights
+# < 4 (32x8 leaves a margin); x264 refuses odd sides in yuv420p. Refused before the encoder opens.
 ENCODER_LIMITS = {
     "libsvtav1": FrameLimits(min_width=32, min_height=8, even=False),
     "libx264": FrameLimits(min_width=2, min_height=2, even=True),
@@ -537,11 +535,8 @@ def sample_frames(
         stream.thread_type = "NONE"
         stream.codec_context.thread_count = 1
         tb = _time_base(stream, path)
-        for k in frame_indices:
-            # frame k's pts exactly (k/fps in the time base, rounded): a float quotient can fall one tick
-            # short of it and land the backward seek on the keyframe before
-            pts = (2 * int(k) * tb.denominator + fps * tb.numerator) // (2 * fps * tb.numerator)
-            container.seek(pts, stream=stream, backward=True, any_frame=False)
+        for k in frame_indices:  # to frame k's exact pts (a float k/fps/tb one tick short seeks a keyframe early)
+            container.seek(_grid_pts(int(k), fps, tb), stream=stream, backward=True, any_frame=False)
             frame = next(container.decode(stream), None)
             if frame is not None:
                 h = max(1, round(frame.height * width / frame.width))
@@ -558,10 +553,13 @@ def frame_grid_pts(path: str | os.PathLike[str], fps: int) -> tuple[int, bool]:
         pts = np.array([p.pts for p in container.demux(stream) if p.size and p.pts is not None], dtype=np.int64)
         tb = _time_base(stream, path)
     pts.sort()
-    # frame k's pts in the stream's time base: k / fps / tb, rounded (integers: k·den / (fps·num))
-    k = np.arange(len(pts), dtype=np.int64)
-    expected = (2 * k * tb.denominator + fps * tb.numerator) // (2 * fps * tb.numerator)
+    expected = _grid_pts(np.arange(len(pts), dtype=np.int64), fps, tb)
     return len(pts), bool(np.all(np.abs(pts - expected) <= 1))
+
+
+def _grid_pts(k: Any, fps: int, tb: Fraction) -> Any:
+    """Frame k's pts in time base `tb`: k / fps / tb rounded, in integers (k·den / (fps·num))."""
+    return (2 * k * tb.denominator + fps * tb.numerator) // (2 * fps * tb.numerator)
 
 
 def media_facts(path: str | os.PathLike[str], frames: int, fps: int) -> dict[str, Any]:
