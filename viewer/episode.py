@@ -316,6 +316,14 @@ def _read_json(path: Path) -> dict | None:
         raise ViewError(f"{path}: not valid JSON: {exc}") from exc
 
 
+def _jsonl(path: Path) -> list[dict]:
+    """The objects of a JSON-lines file (blank lines skipped)."""
+    try:
+        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    except ValueError as exc:
+        raise ViewError(f"{path}: not valid JSON lines: {exc}") from exc
+
+
 def _window_spec(manifest: Path) -> WindowSpec:
     """The window the export was made for (mixture.json), so the view shows what the trainer sees; the
     default where the shard has no manifest beside it."""
@@ -391,9 +399,9 @@ def _shard_episodes(root: Path, info: dict, columns: list[str] | None = None) ->
         if not path.exists():
             raise ViewError(f"{root}: no meta/episodes.jsonl (not a LeRobot v2.1 shard?)")
         try:
-            rows = pa.Table.from_pylist([json.loads(line) for line in path.read_text().splitlines() if line.strip()])
+            rows = pa.Table.from_pylist(_jsonl(path))
             return rows if columns is None else rows.select(columns)
-        except (ValueError, KeyError, pa.ArrowException) as exc:
+        except (KeyError, pa.ArrowException) as exc:
             raise ViewError(f"{path}: not LeRobot episode lines: {exc}") from exc
     meta_files = [
         resolved_inside(root, p, f"{root.name} meta/episodes")
@@ -448,8 +456,7 @@ def _subtask_names(root: Path, info: dict) -> dict[int, str]:
         if not lines.exists():
             return {}
         try:
-            rows = [json.loads(line) for line in lines.read_text().splitlines() if line.strip()]
-            return {int(r["subtask_index"]): str(r["subtask"]) for r in rows}
+            return {int(r["subtask_index"]): str(r["subtask"]) for r in _jsonl(lines)}
         except (ValueError, KeyError, TypeError) as exc:
             raise ViewError(f"{lines}: not subtask lines ({{subtask_index, subtask}}): {exc}") from exc
     subtasks_file = confined(root, "meta/subtasks.parquet", root.name)
