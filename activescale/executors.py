@@ -38,6 +38,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from activescale import worker_logs
 from core.errors import ActivescaleError
 from core.interrupts import ctrl_c_deferred
 from core.storage import current_umask
@@ -232,6 +233,22 @@ def _die_with_parent(cores: int | None = None) -> None:
     printable_last_resort()  # a worker's warnings that quote input data reach the terminal escaped
 
 
+_KEPT_LOGS = worker_logs.KeptLogHandler()  # in a pool worker: the records of the job it runs
+
+
+def _start_pool_worker(cores: int, log_level: int) -> None:
+    """Pool worker initializer: `_die_with_parent`, and what a job logs goes back with its result."""
+    _die_with_parent(cores)
+    worker_logs.log_to(_KEPT_LOGS, log_level)
+
+
+def _call_keeping_logs(stage: Callable, job: Any):
+    """`_call` in a pool worker, and the log records of the job (`_start_pool_worker`)."""
+    _KEPT_LOGS.take()  # none of an earlier job's
+    result, err = _call(stage, job)
+    return result, err, _KEPT_LOGS.take()
+
+
 @contextmanager
 def _ctrl_c_blocked() -> Iterator[None]:
     """A Ctrl-C held back while this thread starts a child process, then delivered.
@@ -293,8 +310,8 @@ def _run_pool(stage: Callable, jobs: list, workers: int) -> Iterator[tuple[Any, 
         pool = ProcessPoolExecutor(
             max_workers=width,
             mp_context=context,
-            initializer=_die_with_parent,
-            initargs=(max(1, default_workers() // width),),
+            initializer=_start_pool_worker,
+            initargs=(max(1, default_workers() // width), worker_logs.lowest_level()),
         )
         finished = False
         try:
@@ -340,7 +357,9 @@ def _pool_round(
         for fut in done:
             job = pending.pop(fut)
             try:
-                result, err = fut.result()
+                result, err, records = fut.result()
+                for attrs in records:  # what the job logged, to this process's handlers
+                    worker_logs.replay(attrs)
             except BrokenProcessPool:
                 broken = True  # alone, the pool is gone with it: the next suspects get a fresh one
                 if not alone:  # one of the jobs in flight killed its worker: find out which
@@ -363,7 +382,7 @@ def _submit(pool: ProcessPoolExecutor, stage: Callable, source: deque, pending: 
     while source and len(pending) < width:
         job = source.popleft()
         try:
-            pending[pool.submit(_call, stage, job)] = job
+            pending[pool.submit(_call_keeping_logs, stage, job)] = job
         except BrokenProcessPool:
             source.appendleft(job)
             return False
@@ -374,24 +393,6 @@ WORKER_DIED = (
     "the worker process running it died (killed by the system, out of memory or a crash in native code); "
     "the other episodes go on"
 )
-
-
-class _PipeLogHandler(logging.Handler):
-    """In `_serve`'s child: each log record goes to the driver, which hands it to its own handlers (the
-    CLI's format, --verbose, pytest's caplog), as if the job had run there."""
-
-    def __init__(self, send) -> None:
-        super().__init__()
-        self._send = send
-
-    def emit(self, record: logging.LogRecord) -> None:
-        try:
-            attrs = dict(record.__dict__, msg=record.getMessage(), args=None, exc_info=None)
-            if record.exc_info:
-                attrs["exc_text"] = logging.Formatter().formatException(record.exc_info)
-            self._send(("log", attrs))
-        except Exception:
-            self.handleError(record)
 
 
 def _serve(stage: Callable, conn, width: int, environ: dict, cwd: str, umask: int, log_level: int) -> None:
@@ -413,9 +414,7 @@ def _serve(stage: Callable, conn, width: int, environ: dict, cwd: str, umask: in
         with sending:
             conn.send(message)
 
-    root = logging.getLogger()
-    root.handlers[:] = [_PipeLogHandler(send)]
-    root.setLevel(log_level)
+    worker_logs.log_to(worker_logs.SendLogHandler(send), log_level)
 
     def reply(key, job, future) -> None:
         result, err = future.result()
@@ -435,13 +434,6 @@ def _serve(stage: Callable, conn, width: int, environ: dict, cwd: str, umask: in
             key, job = message
             pool.submit(_call, stage, job).add_done_callback(partial(reply, key, job))
     conn.close()
-
-
-def _log_level() -> int:
-    """The lowest level any of this process's loggers or handlers takes (the child sends those records)."""
-    levels = [logging.getLogger().getEffectiveLevel()]
-    levels += [h.level for h in logging.getLogger().handlers if h.level]
-    return max(logging.DEBUG, min(levels))
 
 
 def _child_context(stage: Callable, jobs: list):
@@ -471,7 +463,7 @@ def _run_child(stage: Callable, jobs: list, width: int) -> Iterator[tuple[Any, A
         conn, child_end = ctx.Pipe()
         child = _QuietForkServerProcess(  # ctx's class (its fork server is the module's one), quiet
             target=_serve,
-            args=(stage, child_end, size, dict(os.environ), os.getcwd(), current_umask(), _log_level()),
+            args=(stage, child_end, size, dict(os.environ), os.getcwd(), current_umask(), worker_logs.lowest_level()),
             daemon=True,
             name="job",
         )
@@ -515,8 +507,7 @@ def _child_round(
                 suspects.extend(pending.items())
             return
         if message[0] == "log":  # a record the job logged: to this process's handlers
-            record = logging.makeLogRecord(message[1])
-            logging.getLogger(record.name).handle(record)
+            worker_logs.replay(message[1])
             continue
         _, key, result, err = message
         yield pending.pop(key), result, err

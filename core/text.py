@@ -10,6 +10,8 @@ import re
 import sys
 from typing import TextIO
 
+from tqdm import tqdm
+
 # C0 controls, DEL and the C1 block (0x80-0x9f: CSI, OSC... on terminals that read them).
 _CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
 
@@ -36,7 +38,9 @@ class PrintableFormatter(logging.Formatter):
 
 
 class _StderrHandler(logging.StreamHandler[TextIO]):
-    """Writes to whatever `sys.stderr` is when a record comes (as logging's own last-resort handler)."""
+    """Writes to whatever `sys.stderr` is when a record comes (as logging's own last-resort handler),
+    through `tqdm.write`: a progress bar on stderr is cleared, the line written, the bar drawn again
+    below it, so a warning never lands on the end of a bar's line."""
 
     def __init__(self, fmt: str) -> None:
         super().__init__()
@@ -49,6 +53,12 @@ class _StderrHandler(logging.StreamHandler[TextIO]):
     @stream.setter
     def stream(self, _value: TextIO) -> None:
         pass
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            tqdm.write(self.format(record), file=self.stream)
+        except Exception:
+            self.handleError(record)
 
 
 def printable_logging(level: int = logging.WARNING, fmt: str = "%(levelname)s %(name)s: %(message)s") -> None:

@@ -5,6 +5,8 @@ import os
 import signal
 import time
 
+import pytest
+
 from activescale import executors
 
 
@@ -51,6 +53,32 @@ def test_what_an_isolated_job_logs_reaches_the_drivers_handlers(caplog):
     assert [r for _, r, _ in out] == [0, 1]
     got = sorted((r.name, r.levelname, r.getMessage()) for r in caplog.records)
     assert got == [("ingest.sample", "WARNING", f"episode {j}: a span was dropped") for j in range(2)]
+
+
+def test_what_a_pool_workers_job_logs_reaches_the_drivers_handlers_with_its_result(caplog):
+    out = list(executors.run(_warn, range(3), workers=2, progress=False))
+    assert sorted(r for _, r, _ in out) == [0, 1, 2]
+    got = sorted((r.name, r.levelname, r.getMessage()) for r in caplog.records)
+    assert got == [("ingest.sample", "WARNING", f"episode {j}: a span was dropped") for j in range(3)]
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_jobs_warning_is_a_line_of_its_own_under_the_progress_bar(workers):
+    """The CLI's handler writes through tqdm: the bar is cleared, the warning written, the bar drawn
+    again, so the warning is never glued to the end of the bar's line (nor printed by the worker)."""
+    import subprocess
+    import sys
+
+    driver = (
+        "from core.text import printable_logging; printable_logging()\n"
+        "from activescale import executors\n"
+        "from tests.unit.test_executor_isolation import _warn\n"
+        f"for _ in executors.run(_warn, range(3), workers={workers}, desc='episodes'): pass\n"
+    )
+    done = subprocess.run([sys.executable, "-c", driver], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    pieces = [p for p in done.stderr.replace("\r", "\n").split("\n") if "span was dropped" in p]
+    assert sorted(pieces) == [f"WARNING ingest.sample: episode {j}: a span was dropped" for j in range(3)]
 
 
 def test_a_killed_driver_leaves_no_isolated_child(tmp_path):
