@@ -97,9 +97,10 @@ def convert(job: AgibotJob) -> Outcome:
     if files.proprio is None:
         raise MissingFileError("no proprio_stats.h5 for this episode in the release")
     ws = Workspace(job.workspace)
-    # the episode's task_info entry too: fixed subtask labels re-ingest the episode
+    # Parts named by file name, not by the path as typed, so the same release named another way
+    # (absolute, from another folder) is skipped; the task_info entry too: fixed subtask labels re-ingest.
     entry = json.dumps({k: v for k, v in (job.task or {}).items() if k != TASK_INFO_FILE}, sort_keys=True)
-    parts = [(r.label, r.open) for r in _inputs(job)] + [("task_info entry", lambda: io.BytesIO(entry.encode()))]
+    parts = [(r.name, r.open) for r in _inputs(job)] + [("task_info entry", lambda: io.BytesIO(entry.encode()))]
     content_hash = sha256_digest(parts)
     if job.unchanged(ws, content_hash):
         return Outcome("skipped")

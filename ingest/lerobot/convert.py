@@ -314,18 +314,33 @@ def _content_hash(root: Path, info: Info, episode: Episode, table: pa.Table, pla
     with pa.ipc.new_stream(sink, table.schema) as writer:
         writer.write_table(table)
     parts: list[tuple[str, object]] = [("rows", lambda: io.BytesIO(sink.getvalue().to_pybytes()))]
+    spans = {role: _span_described(span, root) for role, span in placed.items()}
     for span in placed.values():
         if span.start_s is None:
             parts.append((os.path.relpath(span.path, root), lambda p=span.path: open(p, "rb")))
         else:
             stat = os.stat(span.path)
-            described = f"{span} {stat.st_size} {stat.st_mtime_ns}".encode()
+            described = f"{_span_described(span, root)} {stat.st_size} {stat.st_mtime_ns}".encode()
             parts.append((os.path.relpath(span.path, root), lambda d=described: io.BytesIO(d)))
     for name in ("info.json", "tasks.jsonl", "tasks.parquet"):
         if (root / "meta" / name).is_file():
             parts.append((f"meta/{name}", lambda p=root / "meta" / name: open(p, "rb")))
     described = json.dumps(
-        {"episode": episode.described(), "robot": repr(robot), "placed": repr(placed)}, sort_keys=True
+        {"episode": _episode_described(episode, root), "robot": repr(robot), "placed": spans}, sort_keys=True
     )
     parts.append(("episode+robot", lambda: io.BytesIO(described.encode())))
     return sha256_digest(parts)
+
+
+def _episode_described(episode: Episode, root: Path) -> dict:
+    """The episode's entry with its file paths relative to the dataset (as `_span_described`)."""
+    described = episode.described()
+    described["data_file"] = os.path.relpath(episode.data_file, root)
+    described["videos"] = [_span_described(v, root) for v in episode.videos]
+    return described
+
+
+def _span_described(span: VideoSpan, root: Path) -> str:
+    """A video span as the content hash sees it: its path relative to the dataset, so the same dataset
+    named another way (absolute, `./x/../x`, from another folder) hashes the same and is skipped."""
+    return f"{span.key} {os.path.relpath(span.path, root)} {span.start_s!r} {span.end_s!r}"

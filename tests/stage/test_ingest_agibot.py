@@ -203,7 +203,7 @@ def test_videos_pass_through_byte_identical_into_workspace_and_export(release, t
     assert item["task"] == "Sample task 327"
 
 
-def test_tar_shards_and_nested_parameters_give_the_same_episodes(release, tmp_path, capsys):
+def test_tar_shards_and_nested_parameters_give_the_same_episodes(release, tmp_path, capsys, monkeypatch):
     rel, ws, _ = release
     spec = [S.EpisodeSpec(327, 648642, N)]
     packed = S.write_sample_release(tmp_path / "packed", spec, width=W, height=H, nested_parameters=True, packed=True)
@@ -218,6 +218,11 @@ def test_tar_shards_and_nested_parameters_give_the_same_episodes(release, tmp_pa
     # Unchanged input: skipped.
     capsys.readouterr()
     assert cli(["ingest", "agibot", str(packed), "--workspace", str(ws2.root), "--workers", "1", "--no-progress"]) == 0
+    assert "ingested 0, skipped 1" in capsys.readouterr().out
+    # The same release named another way (relative, from another folder): the same input, skipped.
+    monkeypatch.chdir(packed.parent)
+    again = ["ingest", "agibot", f"./{packed.name}/../{packed.name}", "--workspace", str(ws2.root), "--workers", "1"]
+    assert cli([*again, "--no-progress"]) == 0
     assert "ingested 0, skipped 1" in capsys.readouterr().out
 
 

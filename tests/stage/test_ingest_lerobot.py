@@ -192,3 +192,14 @@ def test_runs_under_ray(ray_session, ingested, tmp_path):
         a = pq.read_table(ws.path(ws.frames_relpath(episode_id)))
         b = pq.read_table(Workspace(tmp_path / "ws").path(Workspace(tmp_path / "ws").frames_relpath(episode_id)))
         assert a.equals(b)
+
+
+def test_the_same_datasets_named_another_way_are_skipped(ingested, monkeypatch, capsys):
+    """The content hash names files relative to the dataset, so `./data/../data` from another folder
+    (or an absolute path) is the same input: nothing is ingested again."""
+    _, ws, data = ingested
+    monkeypatch.chdir(data.parent)
+    capsys.readouterr()
+    args = ["ingest", "lerobot", f"./{data.name}/../{data.name}", "--workspace", str(ws.root), "--workers", "1"]
+    assert cli([*args, "--no-progress"]) == 1  # koch still fails
+    assert "ingested 0, skipped 4" in capsys.readouterr().out
