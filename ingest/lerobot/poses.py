@@ -105,7 +105,7 @@ def end_effector_vector(
     table: pa.Table, names_of: Callable[[str], list[str] | None], poses: PoseColumns, entry: str, kind: str
 ) -> tuple[np.ndarray, np.ndarray]:
     """The 23-D state (kind "state") or action and its mask from an entry's columns. `entry` names the
-    settings table to change in the missing-column message ("[platform.X]", "[robot.X]")."""
+    settings table to change in the missing-column message ("[robot.X]")."""
     n = table.num_rows
     values, mask = np.zeros((n, schemas.STATE_DIM)), np.zeros((n, schemas.STATE_DIM), dtype=bool)
     pose_column = poses.pose_state if kind == "state" else poses.pose_action

@@ -245,7 +245,7 @@ def _contract_vector(
     table: pa.Table, info: DatasetInfo, platform: Platform, kind: str
 ) -> tuple[np.ndarray, np.ndarray]:
     """The 23-D state (kind "state") or action and its mask, from the platform's columns (ingest.lerobot.poses)."""
-    return end_effector_vector(table, info.names_of, platform.pose_columns(), f"[platform.{platform.name}]", kind)
+    return end_effector_vector(table, info.names_of, platform.pose_columns(), f"[robot.{platform.name}]", kind)
 
 
 def _check_rows(table: pa.Table, entry: dict, episode_index: int) -> int:

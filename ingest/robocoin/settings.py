@@ -92,7 +92,7 @@ class Platforms:
             what += " (nor does its folder name)"
         return (
             f"{what} is not in the platforms file ({' + '.join(self.files)}). "
-            f'Add a table [platform."{name}"] with cameras = {{ {cameras} }} and arms = ["left", "right"] '
+            f'Add a table [robot."{name}"] with cameras = {{ {cameras} }} and arms = ["left", "right"] '
             f"(optionally pose_state/pose_action/gripper_state/gripper_action column names and licence) to a TOML "
             f"file and pass it with --settings FILE; it is merged over the shipped {SHIPPED_FILE}. "
             f"Video keys of this dataset: {', '.join(video_keys) or 'none'}. "
@@ -113,7 +113,7 @@ def camera_keys(platform: Platform, available: list[str], info_json: Path) -> di
             raise DatasetLayoutError(
                 f"platform {platform.name}: camera front is {' or '.join(candidates)}, but the video features of "
                 f"{info_json} are {', '.join(available) or 'none'}; set cameras.front of "
-                f"[platform.{platform.name}] in a file passed with --settings FILE"
+                f"[robot.{platform.name}] in a file passed with --settings FILE"
             )
     return out
 
@@ -169,7 +169,7 @@ def _user_file(path: Path) -> dict:
     unknown = sorted(set(user) - {"defaults", "platform", "robot"})
     if unknown:
         raise PlatformFileError(
-            f"{source}: unknown top-level keys {unknown}; use [defaults] and [platform.<robot_type>]"
+            f"{source}: unknown top-level keys {unknown}; use [defaults] and [robot.<robot_type>]"
         )
     for table in ("defaults", "platform", "robot"):
         if not isinstance(user.get(table, {}), dict):

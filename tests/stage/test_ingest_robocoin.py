@@ -291,7 +291,7 @@ def test_unknown_platform_says_what_to_add_where(ingested):
     for words in (
         repr(UNKNOWN_ROBOT_TYPE),
         str(data / "unknown_robot"),
-        f'[platform."{UNKNOWN_ROBOT_TYPE}"]',
+        f'[robot."{UNKNOWN_ROBOT_TYPE}"]',
         'front = "observation.images.cam_high_rgb"',
         "--settings FILE",
         "ingest/robocoin/settings.toml",

@@ -138,6 +138,7 @@ def test_robocoin_robots_ingest_with_their_published_cameras(robocoin):
     }, failures
     assert "no column 'eef_sim_pose_state'" in failures["robocoin/realman_example_dataset_1-000000"]["reason"]
     assert "no column 'eef_sim_pose_state'" in failures["robocoin/G1-policy-train-000029"]["reason"]
+    assert "[robot.G1edu-u3]" in failures["robocoin/G1-policy-train-000029"]["reason"]  # today's spelling
     assert "Git LFS pointer" in failures["robocoin/robocoin-G1edu-u3_place_plastic_bowl_ag"]["reason"]
 
 
