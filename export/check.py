@@ -31,7 +31,7 @@ import pyarrow.parquet as pq
 import schemas
 from core.video import VideoError, packets_between
 from export.groot import shard_modality_problems
-from export.legacy import lerobot_views, v21_problems
+from export.legacy import lerobot_views, v21_problems, v21_stats_as_lerobot
 from export.openpi import norm_stats_problems
 from export.stats import window_arrays
 from export.verify import check_against_record, check_manifest, check_values, manifest_shards, shard_data
@@ -85,6 +85,8 @@ def check_shard(shard: Path, report: CheckReport, view: Path | None = None) -> d
         _check_episode(view, info, row, data, problems)
     _check_decodes(ds, info, episodes, lengths, len(data), problems)
     stats = json.loads((shard / "meta/stats.json").read_text())  # ours: a conversion aggregates its own
+    if view != shard:  # v2.1: counts per dimension, for GR00T
+        stats = v21_stats_as_lerobot(name, stats, problems)
     _check_policy_inputs(ds, problems)
     missing = [k for k in schemas.EXPORT_FEATURES.values() if k not in info["features"]]
     _check_lerobot_stats(view, info, stats, data if not missing else None, problems)

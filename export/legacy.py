@@ -140,6 +140,21 @@ def v21_problems(shard: Path, data: Any) -> list[str]:
     return problems
 
 
+def v21_stats_as_lerobot(name: str, stats: dict[str, Any], problems: list[str]) -> dict[str, Any]:
+    """A v2.1 stats.json as LeRobot's validation takes it. There `count` has one value per dimension of a
+    vector feature (GR00T slices every statistic of the state and action by its modality.json parts,
+    export/shard.py); LeRobot's shape is (1,). A count of another shape is noted in `problems`."""
+    out = {}
+    for key, values in stats.items():
+        count, mean = values.get("count"), np.asarray(values.get("mean", []))
+        if mean.ndim == 1 and isinstance(count, list) and count:
+            if len(count) != len(mean) or len(set(count)) != 1:
+                problems.append(f"{name}: stats.json {key}.count is {count}; GR00T needs one equal value per dimension")
+            values = {**values, "count": count[:1]}
+        out[key] = values
+    return out
+
+
 @contextmanager
 def lerobot_views(shards: list[Path], problems: list[str]) -> Iterator[dict[Path, Path]]:
     """Each shard as LeRobot 0.6 opens it: a v3.0 shard itself; a v2.1 shard converted by LeRobot's own

@@ -322,7 +322,9 @@ def _shard_stats(shard: _Building, features: dict[str, dict[str, Any]]) -> tuple
         methods.add(shard.shard_stats[key].method())
         if STAT_MASKS.get(key):
             valid_counts[key] = stats[key]["count"]
-        stats[key]["count"] = [shard.index]  # LeRobot's count: the frames, shape (1,)
+        # LeRobot's count: the frames, shape (1,). In v2.1 one per dimension: GR00T slices every statistic
+        # of the state and action, count included, by its modality.json parts.
+        stats[key]["count"] = [shard.index] * (len(stats[key]["mean"]) if shard.inputs.v21 else 1)
     for role in shard.inputs.roles:
         stats[image_key(role)] = histogram_stats(shard.histograms[role].reshape(3, 256), shard.histogram_frames[role])
     stats = {key: stats[key] for key in features if key in stats}  # LeRobot's order: that of the features

@@ -154,6 +154,26 @@ def test_norm_stats_and_modality_in_the_v21_export(exports):
         assert spans == [(0, 7), (7, 14), (14, 21), (21, 22), (22, 23)]
 
 
+def test_groot_splits_every_statistic_of_the_state_and_action_by_its_modality(exports):
+    """GR00T N1.5 (`LeRobotSingleDataset._get_metadata`) takes stats.json as it is when every feature has
+    q01/q99, then indexes every statistic of `observation.state` and `action`, `count` included, with
+    `np.arange(start, end)` of each modality.json part: a `count` of shape (1,) was an IndexError."""
+    _, _, v21 = exports
+    for entry in _shards(v21):
+        shard = v21 / entry["path"]
+        stats = json.loads((shard / "meta/stats.json").read_text())
+        spec = json.loads((shard / "meta/modality.json").read_text())
+        frames = json.loads((shard / "meta/info.json").read_text())["total_frames"]
+        for modality in ("state", "action"):
+            for part in spec[modality].values():
+                indices = np.arange(part["start"], part["end"])
+                for name, values in stats[part["original_key"]].items():
+                    assert np.array(values)[indices].shape == (len(indices),), (shard.name, modality, name)
+        assert stats["observation.state"]["count"] == [frames] * schemas.STATE_DIM
+        episodes_stats = _jsonl(shard / "meta/episodes_stats.jsonl")  # LeRobot's aggregate wants (1,) there
+        assert all(len(e["stats"]["observation.state"]["count"]) == 1 for e in episodes_stats)
+
+
 def test_groot_resolves_the_subtask_annotation_through_tasks_jsonl(exports):
     """GR00T maps every annotation column's value through meta/tasks.jsonl: in a v2.1 shard with
     subtasks, each frame's annotation names its subtask's text, or its episode's task outside a span."""
