@@ -7,6 +7,7 @@
 - `environment_error`: an `OSError` the machine caused (read-only filesystem, disk full, no
   permission, a file where a folder should be) as one line; anything else keeps its traceback.
 - `interrupted_line`: Ctrl-C as one line (exit status 130, the shell's for SIGINT).
+- `silence_stdout`: output piped into a reader that stopped reading (`| head`) ends quietly, exit 141.
 """
 
 import errno
@@ -18,6 +19,7 @@ from typing import TextIO
 from core.text import printable
 
 INTERRUPTED = 130  # 128 + SIGINT
+BROKEN_PIPE = 141  # 128 + SIGPIPE: what `cmd | head` gives a command killed by it
 RESUMABLE = ("ingest", "export")  # commands whose rerun skips what was finished
 _TEMPORARY = re.compile(r"\.(.+)\.[0-9a-f]{32}\.tmp")
 # read-only filesystem, disk full, quota, no permission, a file where a folder should be (or the reverse)
@@ -47,6 +49,14 @@ def _final_name(filename) -> str:
     text = os.fspath(filename)
     match = _TEMPORARY.fullmatch(os.path.basename(text))
     return os.path.join(os.path.dirname(text), match.group(1)) if match else text
+
+
+def silence_stdout() -> None:
+    """After a BrokenPipeError (the reader of stdout went away, as `| head` does): stdout goes to
+    /dev/null, so the interpreter's flush at exit raises nothing more."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
 
 
 def interrupted_line(command: str | None) -> str:

@@ -63,7 +63,14 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; an `ActivescaleError` from any package is one line and exit status 2."""
-    from activescale.terminal import INTERRUPTED, environment_error, error_line, interrupted_line
+    from activescale.terminal import (
+        BROKEN_PIPE,
+        INTERRUPTED,
+        environment_error,
+        error_line,
+        interrupted_line,
+        silence_stdout,
+    )
     from core.errors import ActivescaleError
     from core.text import printable_logging
 
@@ -82,6 +89,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:  # Ctrl-C: what was finished is kept (every file is written whole, then renamed)
         print(interrupted_line(args.command), file=sys.stderr)
         return INTERRUPTED
+    except BrokenPipeError:  # `activescale … | head`: the reader stopped reading; what was done is kept
+        silence_stdout()
+        return BROKEN_PIPE
     except OSError as exc:  # read-only filesystem, disk full, no permission: one line; anything else a traceback
         line = environment_error(exc)
         if line is None:

@@ -168,3 +168,20 @@ def test_settings_that_would_make_every_value_invalid_are_refused(tmp_path, caps
     (tmp_path / "in").mkdir()
     assert cli(["ingest", source, str(tmp_path / "in"), "--settings", str(settings)]) == 2
     assert words in capsys.readouterr().err
+
+
+def test_output_into_a_reader_that_stopped_is_a_quiet_exit_not_a_traceback():
+    """`activescale curate --list-presets | head -1`: the reader is gone when the command writes."""
+    import subprocess
+    import sys
+
+    child = subprocess.Popen(
+        [sys.executable, "-m", "activescale.cli", "curate", "--list-presets"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert child.stdout is not None and child.stderr is not None
+    child.stdout.close()  # before the child has started: its first write finds no reader
+    err = child.stderr.read().decode()
+    assert child.wait(timeout=120) == 141
+    assert err == ""
