@@ -15,6 +15,7 @@ rerun with the same arguments skips exactly them. An episode whose files were wr
 was not is simply done again (its files are replaced whole).
 """
 
+import logging
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -26,6 +27,8 @@ from ingest.converter import ingest_episode
 
 if TYPE_CHECKING:
     from export.run import ExportSummary, LeRobotExport
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -71,6 +74,8 @@ def run_ingest(
     it arrives. `executor_options` go to `executors.run` (e.g. a Ray address)."""
     jobs = list(jobs)
     check_reachable(workspace, jobs, workers, executor)
+    if swept := workspace.sweep_staging(source):  # what an interrupted run's killed workers were writing
+        log.info("removed %d unfinished staging folder(s) an interrupted run left in %s", swept, workspace.root)
     summary = IngestSummary()
     journal = workspace.journal()
     results = executors.run(

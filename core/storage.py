@@ -25,6 +25,7 @@ it is for tests. `s3://`, `gs://`, â€¦ need their fsspec package (s3fs, gcsfs, â
 
 from __future__ import annotations
 
+import fcntl
 import os
 import re
 import shutil
@@ -521,19 +522,75 @@ def current_umask() -> int:
 @contextmanager
 def local_staged_dir(final: Path) -> Iterator[Path]:
     """Yield a temporary sibling folder; on success it replaces `final` whole, on error it vanishes.
-    The folder gets the mode `mkdir` would give it (0777 less the umask), not mkdtemp's private 0700."""
+    The folder gets the mode `mkdir` would give it (0777 less the umask), not mkdtemp's private 0700.
+    It is held (`staging_folder`) while the block runs, so `sweep_stale_staging` leaves it alone."""
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
-    try:
-        os.chmod(tmp, 0o777 & ~current_umask())
+    with staging_folder(final.parent, f".{final.name}.") as tmp:
         yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old = None
-    if final.exists():
-        old = final.with_name(f".{final.name}.{uuid.uuid4().hex}.old")
-        os.replace(final, old)
-    os.replace(tmp, final)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+        old = None
+        if final.exists():
+            old = final.with_name(f".{final.name}.{uuid.uuid4().hex}.old")
+            os.replace(final, old)
+        os.replace(tmp, final)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+STAGING_SUFFIX = ".tmp"
+_UNHELD_SUFFIX = ".new"  # a staging folder's name until its lock is taken (never swept)
+
+
+@contextmanager
+def staging_folder(parent: Path, prefix: str) -> Iterator[Path]:
+    """A new folder `parent/<prefix>XXXXXXXX.tmp`, held with an exclusive `flock` while the block runs
+    and removed after it unless the block moved it away. A process killed meanwhile (Ctrl-C kills
+    the workers, SIGKILL, OOM) leaves it unheld: `sweep_stale_staging` then removes it. The folder is
+    made under another name and renamed once held, so no sweep can find it before it is held."""
+    fresh = Path(tempfile.mkdtemp(prefix=prefix, suffix=_UNHELD_SUFFIX, dir=parent))
+    held = os.open(fresh, os.O_RDONLY)
+    tmp = fresh.with_name(fresh.name.removesuffix(_UNHELD_SUFFIX) + STAGING_SUFFIX)
+    try:
+        fcntl.flock(held, fcntl.LOCK_EX)  # the lock is the folder's (its inode): it follows the rename
+        os.chmod(fresh, 0o777 & ~current_umask())
+        os.rename(fresh, tmp)
+        yield tmp
+    finally:
+        for leftover in (fresh, tmp):  # gone already where the block moved it into place
+            shutil.rmtree(leftover, ignore_errors=True)
+        os.close(held)
+
+
+def sweep_stale_staging(parent: Path) -> int:
+    """Remove the staging folders (`staging_folder`'s) in `parent` that no live process holds: what a
+    killed run left. Only folders named as `staging_folder` names them are tried, each locked before it is removed, so
+    another run's folder in use is never touched. Returns how many went."""
+    try:
+        with os.scandir(parent) as entries:  # streamed: a folder of a million episodes is not held
+            return sum(_remove_if_stale(entry) for entry in entries if _is_staging(entry.name))
+    except OSError:
+        return 0
+
+
+_STAGING_NAME = re.compile(r"\..+\.[a-z0-9_]{8}" + re.escape(STAGING_SUFFIX))  # mkdtemp's 8 random characters
+
+
+def _is_staging(name: str) -> bool:
+    return bool(_STAGING_NAME.fullmatch(name))
+
+
+def _remove_if_stale(entry: os.DirEntry[str]) -> bool:
+    """Remove the staging folder `entry` if no live process holds it (see `sweep_stale_staging`)."""
+    try:
+        if not entry.is_dir(follow_symlinks=False):
+            return False
+        held = os.open(entry.path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:  # held: a live process is writing it
+        os.close(held)
+        return False
+    shutil.rmtree(entry.path, ignore_errors=True)
+    os.close(held)
+    return True

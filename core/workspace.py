@@ -32,7 +32,7 @@ import schemas
 from core.catalog import EPISODES_TABLE, FAILURES_TABLE, Catalog, CatalogError, CatalogTable
 from core.errors import ActivescaleError
 from core.legacy_catalog import LegacyCatalogError
-from core.storage import Storage, StorageError, is_uri, local_staged_dir
+from core.storage import Storage, StorageError, is_uri, local_staged_dir, staging_folder, sweep_stale_staging
 
 DEFAULT_WORKSPACE = "workspace"
 EPISODES_REL = EPISODES_TABLE  # a Delta table's folder
@@ -314,6 +314,27 @@ class Workspace:
             return None
         self.storage.local_root.mkdir(parents=True, exist_ok=True)
         return self.storage.local_root
+
+    @contextmanager
+    def scratch(self, name: str) -> Iterator[Path]:
+        """A temporary folder for files to be placed into the workspace, removed after the block: in
+        the workspace folder when local (placing is a hard link), held there so that a killed run's is
+        swept (`sweep_staging`); else in the system's temporary folder."""
+        root = self.scratch_dir()
+        if root is None:
+            with tempfile.TemporaryDirectory(prefix=f"activescale-{name}-") as tmp:
+                yield Path(tmp)
+            return
+        with staging_folder(root, f".{name}.") as tmp:
+            yield tmp
+
+    def sweep_staging(self, source: str) -> int:
+        """Remove what killed runs left of a source's staging folders: the scratch folders and the
+        media folders being written (`core.storage.sweep_stale_staging`: none that a live run holds)."""
+        if not self.is_local:
+            return 0
+        root = self.storage.local_root
+        return sweep_stale_staging(root) + sweep_stale_staging(root / "media" / source)
 
     # -- catalog ------------------------------------------------------------------------------------
 

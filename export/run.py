@@ -16,7 +16,7 @@ from typing import Any, Protocol, TypedDict
 import pyarrow as pa
 
 import schemas
-from core.storage import Storage
+from core.storage import Storage, sweep_stale_staging
 from core.video import VideoError
 from core.workspace import Workspace
 from export.card import write_card
@@ -279,6 +279,8 @@ class LeRobotExport:
             if stale not in names and self.store.exists(f"{stale}/{SHARD_RECORD}"):  # only shards we wrote
                 self.store.remove(stale, recursive=True)
         self.store.remove(PIECES, recursive=True)
+        if self.store.is_local:  # a shard folder an interrupted run was writing, unless a live run holds it
+            sweep_stale_staging(self.store.local_root)
 
 
 def plan_export(

@@ -22,7 +22,6 @@ entry (one naming pose columns, as RoboCOIN's platforms do) maps them as `ingest
 import io
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -110,8 +109,8 @@ def convert(job: LerobotJob) -> Outcome:
         licence=robot.licence,
         subtasks=spans,
     )
-    with tempfile.TemporaryDirectory(prefix=".lerobot-cut.", dir=ws.scratch_dir()) as scratch:
-        cameras = [_camera(role, span, Path(scratch), info.fps, n) for role, span in placed.items()]
+    with ws.scratch("lerobot-cut") as scratch:
+        cameras = [_camera(role, span, scratch, info.fps, n) for role, span in placed.items()]
         row = write_episode(ws, meta, arrays, cameras, FRAME_SCHEMA, _other_cameras(info, videos, placed))
     return Outcome("ingested", row)
 

@@ -28,7 +28,6 @@ mp4s are placed as they are (`ingest.common.write_episode`). How each contract d
 import io
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -144,8 +143,8 @@ def convert(job: RobocoinJob) -> Outcome:
         subtasks=spans,
         scene_text=annotations["scene_text"],
     )
-    with tempfile.TemporaryDirectory(prefix=".robocoin-reencode.", dir=_scratch_dir(ws)) as scratch:
-        cameras = [_playable_camera(role, path, Path(scratch), info.fps) for role, (_, path) in videos.items()]
+    with ws.scratch("robocoin-reencode") as scratch:  # in the workspace: placing is a rename, not a copy
+        cameras = [_playable_camera(role, path, scratch, info.fps) for role, (_, path) in videos.items()]
         row = write_episode(
             ws, meta, arrays, cameras, FRAME_SCHEMA, _catalogued_cameras(info, videos, job.episode_index)
         )
@@ -187,12 +186,6 @@ def _content_hash(root: Path, parquet: Path, videos: dict, episode_json: str, pl
     described = json.dumps({"episode": json.loads(episode_json), "platform": repr(platform)}, sort_keys=True)
     parts.append(("episode+platform", lambda: io.BytesIO(described.encode())))
     return sha256_digest(parts)
-
-
-def _scratch_dir(ws: Workspace) -> Path | None:
-    """Re-encoded files are written inside a local workspace so placing them is a rename, not a copy
-    (a remote workspace: the system's temporary folder, the file is uploaded from there)."""
-    return ws.scratch_dir()
 
 
 def _playable_camera(role: str, path: Path, scratch: Path, fps: int) -> CameraFile:

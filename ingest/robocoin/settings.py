@@ -168,9 +168,7 @@ def _user_file(path: Path) -> dict:
     check_ranges(user, RANGES, label=f"platforms file {source}", error=PlatformFileError)
     unknown = sorted(set(user) - {"defaults", "platform", "robot"})
     if unknown:
-        raise PlatformFileError(
-            f"{source}: unknown top-level keys {unknown}; use [defaults] and [robot.<robot_type>]"
-        )
+        raise PlatformFileError(f"{source}: unknown top-level keys {unknown}; use [defaults] and [robot.<robot_type>]")
     for table in ("defaults", "platform", "robot"):
         if not isinstance(user.get(table, {}), dict):
             raise PlatformFileError(

@@ -142,6 +142,7 @@ def test_ctrl_c_in_ingest_prints_one_line_and_a_rerun_resumes(tmp_path):
         pq.read_table(table)
     rerun = subprocess.run(_cli(*ingest, "--workspace", str(ws)), capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stderr
+    assert not [p for p in ws.rglob("*.tmp") if p.is_dir()]  # the killed workers' staging folders are swept
     skipped = int(rerun.stdout.split("skipped ")[1].split()[0])
     assert skipped >= 1 and f"ingested {6 - skipped}, skipped {skipped}" in rerun.stdout
     clean_run = [*ingest[:-3], "--workers", "1", "--no-progress", "--workspace", str(clean)]
@@ -154,6 +155,30 @@ def test_ctrl_c_in_ingest_prints_one_line_and_a_rerun_resumes(tmp_path):
     assert _digest(ws / "media", False) == _digest(clean / "media", False)
 
 
+def test_an_ingest_sweeps_the_staging_folders_killed_workers_left(tmp_path):
+    """A worker killed mid-episode (Ctrl-C, SIGKILL) leaves its media staging folder and its scratch
+    folder: the next ingest of the source removes them, and nothing else that is hidden there."""
+    inputs, ws = _episodes(tmp_path / "egoverse", 1, frames=20), tmp_path / "ws"
+    holder = (
+        "import sys, time\n"
+        "from pathlib import Path\n"
+        "from core.storage import local_staged_dir\n"
+        "from core.workspace import Workspace\n"
+        "with local_staged_dir(Path(sys.argv[1]) / 'media/egoverse/killed'), Workspace(sys.argv[1]).scratch('cut'):\n"
+        "    print('held', flush=True)\n"
+        "    time.sleep(600)\n"
+    )
+    child = subprocess.Popen([sys.executable, "-c", holder, str(ws)], stdout=subprocess.PIPE, text=True)
+    assert child.stdout is not None and child.stdout.readline() == "held\n"
+    child.kill()
+    child.wait(timeout=30)
+    left = sorted(p.relative_to(ws).as_posix() for p in ws.rglob("*.tmp"))
+    assert [p.split(".")[1] for p in left] == ["cut", "killed"]
+    (ws / ".mine.tmp").mkdir()  # a hidden folder of another name: not ours
+    assert cli(["ingest", "egoverse", str(inputs), "--workspace", str(ws), "--workers", "1", "--no-progress"]) == 0
+    assert sorted(p.relative_to(ws).as_posix() for p in ws.rglob("*.tmp")) == [".mine.tmp"]
+
+
 def test_ctrl_c_in_export_prints_one_line_and_a_rerun_resumes(workspace, tmp_path):
     out = tmp_path / "export"
     export = ["export", "lerobot", "--workspace", str(workspace.root), "--out", str(out), "--name", "mix",
@@ -164,6 +189,7 @@ def test_ctrl_c_in_export_prints_one_line_and_a_rerun_resumes(workspace, tmp_pat
     assert not (out / "mix" / "mixture.json").exists()
     rerun = subprocess.run(_cli(*export), capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stderr
+    assert not [p for p in out.rglob("*.tmp") if p.is_dir()]  # nothing the interrupted run was writing
     clean = tmp_path / "clean"
     assert cli([*export[:5], str(clean), *export[6:-3], "--workers", "1", "--no-progress"]) == 0  # the reference
     resumed, expected = _digest(out / "mix", hidden=False), _digest(clean / "mix", hidden=False)

@@ -112,6 +112,40 @@ def test_staged_dir_replaces_a_folder_whole_and_an_error_leaves_nothing(storage,
         assert sorted(p.name for p in (storage.local_root / "media").iterdir()) == ["ep"]  # no hidden leftovers
 
 
+def test_a_killed_writers_staging_folder_is_swept_and_a_live_ones_is_not(tmp_path):
+    """Ctrl-C kills the workers mid-episode: their staging folders stay. The next ingest sweeps those no
+    live process holds (a flock on the folder, taken before it gets its .tmp name), and nothing else."""
+    from core.storage import local_staged_dir, sweep_stale_staging
+
+    media = tmp_path / "media" / "amp"
+    holder = (
+        "import sys, time\n"
+        "from pathlib import Path\n"
+        "from core.storage import local_staged_dir\n"
+        "with local_staged_dir(Path(sys.argv[1])) as tmp:\n"
+        "    (tmp / 'front.mp4').write_bytes(b'half')\n"
+        "    print(tmp, flush=True)\n"
+        "    time.sleep(600)\n"
+    )
+    child = subprocess.Popen([sys.executable, "-c", holder, str(media / "ep0")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout is not None
+        staging = Path(child.stdout.readline().strip())
+        assert staging.parent == media and staging.name.startswith(".ep0.") and staging.name.endswith(".tmp")
+        (media / ".notes.tmp").mkdir()  # not a name we give: never ours to delete
+        (media / "ep1").mkdir()
+        with local_staged_dir(media / "ep2") as mine:  # held by this process
+            assert sweep_stale_staging(media) == 0  # the live writer's and this one's are held
+            assert staging.is_dir() and mine.is_dir()
+        child.kill()
+        child.wait(timeout=30)
+        assert staging.is_dir()  # killed: its folder stays ...
+        assert sweep_stale_staging(media) == 1  # ... until the next sweep
+        assert sorted(p.name for p in media.iterdir()) == [".notes.tmp", "ep1", "ep2"]
+    finally:
+        child.kill()
+
+
 def test_put_file_and_local_path(storage, tmp_path):
     src = tmp_path / "clip.mp4"
     src.write_bytes(b"\x00mp4 bytes" * 100)
