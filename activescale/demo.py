@@ -2,8 +2,9 @@
 
 Writes sample AMP bags (ROS 1 and ROS 2/MCAP, JPEG and raw images), a sample AgiBot World release
 (packed into .tar shards like the Hub's), a sample RoboCOIN (LeRobot v2.1) dataset, sample EgoVerse
-(Zarr v3) episodes and sample EgoLive episodes (our assumed layout), ingests all five sources into one
-workspace, exports a LeRobot mixture, loads every shard with `lerobot.datasets.LeRobotDataset`
+(Zarr v3) episodes, sample EgoLive episodes (our assumed layout) and sample LeRobot datasets (SO-101,
+v3.0 and v2.1), ingests those six sources into one workspace (Aria has no sample: no VRS writer),
+exports a LeRobot mixture, loads every shard with `lerobot.datasets.LeRobotDataset`
 prints what it made, checks the export, curates the indoor-household clips and exports that
 selection, runs a short mid-training of the bundled policy, and writes a Rerun recording of one episode.
 """

@@ -161,8 +161,12 @@ class CatalogTable:
         except Exception as exc:  # delta-rs raises its own errors and plain ones for a bad version
             if version is not None:
                 latest = self.version()
+                if latest is not None and not 0 <= version <= latest:  # delta-rs's own words name another number
+                    raise CatalogError(
+                        f"{self.where}: has no version {version} (its versions are 0 to {latest})"
+                    ) from exc
                 raise CatalogError(
-                    f"{self.where}: has no version {version} (its versions are 0 to {latest}; `catalog optimize` "
+                    f"{self.where}: cannot read version {version} (its versions are 0 to {latest}; `catalog optimize` "
                     f"vacuums files only older versions read): {exc}"
                 ) from exc
             raise CatalogError(f"{self.where}: unreadable Delta table: {exc}") from exc

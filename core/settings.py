@@ -84,7 +84,10 @@ def _check_range(key: str, shown: str, value: float, ranges: Ranges, label: str,
     if rule is None:
         raise error(f"{label}: {shown} = {value!r}: no number is expected here")
     if not (math.isfinite(value) and rule.lo <= value <= rule.hi):
-        raise error(f"{label}: {shown} = {value!r}: must be a finite number in {rule} (see `activescale settings`)")
+        raise error(
+            f"{label}: {shown} = {value!r}: must be a finite number in {rule} "
+            "(each key's range: `activescale settings SOURCE`)"
+        )
 
 
 def merge(

@@ -99,7 +99,8 @@ class ExportSummary:
         for s in self.shards:
             kept = " (unchanged, kept)" if s.get("kept") else ""
             lines.append(
-                f"  {s['name']}: {s['source']} ({s['group']}), {s['episodes']} episodes, {s['frames']} frames, "
+                f"  {s['name']}: {s['source']} ({s['group']}), {_count(s['episodes'], 'episode')}, "
+                f"{_count(s['frames'], 'frame')}, "
                 f"cameras {', '.join(s['cameras'])}{kept}"
             )
         if self.failed:
@@ -281,6 +282,10 @@ class LeRobotExport:
         self.store.remove(PIECES, recursive=True)
         if self.store.is_local:  # a shard folder an interrupted run was writing, unless a live run holds it
             sweep_stale_staging(self.store.local_root)
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def plan_export(

@@ -25,8 +25,12 @@ def add_parser(subparsers: Any, common: argparse.ArgumentParser) -> None:
             *spec.settings_aliases,
             dest="settings",
             metavar="FILE",
-            help=f"TOML merged over the shipped {spec.settings_file.name} (see `activescale settings {name}`; "
-            f"{', '.join(spec.settings_aliases)} is the former name of this flag)",
+            help=f"TOML merged over the shipped {spec.settings_file.name} (see `activescale settings {name}`"
+            + (
+                f"; {', '.join(spec.settings_aliases)} is the former name of this flag)"
+                if spec.settings_aliases
+                else ")"
+            ),
         )
         for option in spec.options:
             p.add_argument(option.flag, help=option.help, **option.kwargs)

@@ -5,6 +5,7 @@ never re-encoded.
 `agibot/<task>-<episode>`; `convert.convert` turns one into an episode.
 """
 
+import logging
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -17,6 +18,7 @@ from ingest.agibot.settings import AgibotConfig, load_config
 from ingest.converter import Converter, EpisodeJob, JobFactory, JobSpec, Option
 
 SOURCE = "agibot"
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -47,7 +49,20 @@ def plan_jobs(
         except RecursionError:  # json's decoder stops near 1000 levels; a task_info has three
             task_errors[task_id] = f"{ref.label}: unreadable task_info (JSON nested too deeply)"
     specs = [*_episode_specs(index, entries, task_errors, tasks), *_shard_specs(index)]
+    _warn_of_absent_tasks(tasks, index)
     return JobFactory(AgibotJob, workspace, force, config=config).make_all(specs)
+
+
+def _warn_of_absent_tasks(tasks: set[int] | None, index: ReleaseIndex) -> None:
+    """`--tasks` naming a task the release does not hold: said, not silently ignored."""
+    present = {files.task_id for files in index.episodes.values() if files.task_id is not None}
+    absent = sorted(set(tasks or ()) - present)
+    if absent:
+        log.warning(
+            "--tasks: no episode of task %s in the release (its tasks: %s)",
+            ", ".join(map(str, absent)),
+            ", ".join(map(str, sorted(present))) or "none",
+        )
 
 
 def _episode_specs(

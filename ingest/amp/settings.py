@@ -106,10 +106,12 @@ def _parse(data: dict, source: str) -> Rig:
         arms[name] = ArmRig(
             name=name,
             kinematics=kin,
-            base_pose=_pose(arm.get("base_pose", IDENTITY_POSE), f"arms.{name}.base_pose"),
-            tool_pose=_pose(arm.get("tool_pose", IDENTITY_POSE), f"arms.{name}.tool_pose"),
+            base_pose=_pose(arm.get("base_pose", IDENTITY_POSE), f"rig {source}: arms.{name}.base_pose"),
+            tool_pose=_pose(arm.get("tool_pose", IDENTITY_POSE), f"rig {source}: arms.{name}.tool_pose"),
             gripper_full_opening=opening,
-            camera_pose=_pose(arm["camera_pose"], f"arms.{name}.camera_pose") if "camera_pose" in arm else None,
+            camera_pose=_pose(arm["camera_pose"], f"rig {source}: arms.{name}.camera_pose")
+            if "camera_pose" in arm
+            else None,
         )
     if arms["camera"].camera_pose is None:
         raise RigError(f"rig {source}: arms.camera.camera_pose is required")

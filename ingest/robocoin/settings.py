@@ -83,15 +83,16 @@ class Platforms:
         name = robot_type if normalized(robot_type or "") not in MISSING_ROBOT_TYPES else dataset.name.split("_")[0]
         draft = _draft_cameras(video_keys)
         cameras = ", ".join(f'{role} = "{key}"' for role, key in draft.items()) or f'front = "{IMAGE_PREFIX}<key>"'
+        files = " + ".join(self.files)
         what = (
-            f"robot_type {robot_type!r} of dataset {dataset} (meta/info.json)"
+            f"robot_type {robot_type!r} of dataset {dataset} (meta/info.json) names no platform of {files}, "
+            "nor does the dataset's folder name"
             if normalized(robot_type or "") not in MISSING_ROBOT_TYPES
-            else f"dataset {dataset} has no robot_type in meta/info.json and its folder name matches no entry"
+            else f"dataset {dataset} has no robot_type in meta/info.json, and its folder name names no platform "
+            f"of {files}"
         )
-        if normalized(robot_type or "") not in MISSING_ROBOT_TYPES:
-            what += " (nor does its folder name)"
         return (
-            f"{what} is not in the platforms file ({' + '.join(self.files)}). "
+            f"{what}. "
             f'Add a table [robot."{name}"] with cameras = {{ {cameras} }} and arms = ["left", "right"] '
             f"(optionally pose_state/pose_action/gripper_state/gripper_action column names and licence) to a TOML "
             f"file and pass it with --settings FILE; it is merged over the shipped {SHIPPED_FILE}. "

@@ -54,4 +54,6 @@ def test_catalog_version_reproduces_an_export_byte_for_byte(tmp_path, capsys):
     assert "catalog/episodes: version" in capsys.readouterr().out
     assert Workspace(ws).episodes().equals(before)
     assert export_lerobot(ws, tmp_path / "bad", name="mix", catalog_version=999) == 2
-    assert "has no version 999" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    latest = Workspace(ws).catalog_version()
+    assert f"has no version 999 (its versions are 0 to {latest})\n" in err and "missing" not in err

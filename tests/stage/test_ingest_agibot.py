@@ -5,6 +5,7 @@ come from the sample's own analytic functions and independent numpy formulas, no
 """
 
 import json
+import logging
 import os
 
 import av
@@ -258,6 +259,21 @@ def test_the_same_episode_id_in_two_tasks_is_two_episodes(tmp_path, packed):
     assert sorted(rows) == ["agibot/327-700001", "agibot/390-700001"]
     assert (rows["agibot/327-700001"]["frame_count"], rows["agibot/390-700001"]["frame_count"]) == (45, 60)
     assert rows["agibot/327-700001"]["task"] != rows["agibot/390-700001"]["task"]
+
+
+def test_tasks_selects_tasks_and_names_one_the_release_lacks(tmp_path, caplog, capsys):
+    specs = [S.EpisodeSpec(327, 700001, 30), S.EpisodeSpec(390, 700002, 30)]
+    root = S.write_sample_release(tmp_path / "release", specs, width=64, height=48)
+    ws = Workspace(tmp_path / "ws")
+    args = ["ingest", "agibot", str(root), "--workspace", str(ws.root), "--workers", "1", "--no-progress"]
+    with caplog.at_level(logging.WARNING):
+        assert cli([*args, "--tasks", "390,999"]) == 0
+    assert [r["episode_id"] for r in ws.episodes().to_pylist()] == ["agibot/390-700002"]
+    assert "--tasks: no episode of task 999 in the release (its tasks: 327, 390)" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        assert cli([*args, "--tasks", "999"]) == 2  # nothing to ingest: a usage error, and the reason said
+    assert "no episode of task 999" in caplog.text and "no AgiBot episodes found" in capsys.readouterr().err
 
 
 def test_an_unreadable_tar_shard_fails_alone(tmp_path):

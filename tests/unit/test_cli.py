@@ -129,6 +129,8 @@ def test_one_pose_check_for_every_settings_file():
         ("egoverse", 'sentinel_threshold = "x"\n', ["sentinel_threshold = 'x'", "expected a number"]),
         ("robocoin", 'platform = "x"\n', ["platform must be a table"]),
         ("egolive", "[timing]\ntarget_fps = 30.5\n", ["timing.target_fps = 30.5", "expected a whole number"]),
+        ("amp", "[arms.left]\nbase_pose = [0, 0, 0, 0, 0, 0, 2]\n", ["arms.left.base_pose", "has norm 2.0000"]),
+        ("amp", "[sync]\nfps = 0\n", ["sync.fps = 0", "range: `activescale settings SOURCE`"]),
     ],
 )
 def test_a_wrong_typed_settings_key_is_one_clean_line(tmp_path, capsys, source, text, words):
