@@ -240,10 +240,18 @@ def _write_gripper_commands(f: h5py.File, spec: EpisodeSpec, idx: np.ndarray) ->
         f.create_dataset(f"action/{side}_effector/force", shape=(0,), dtype=np.float32)
 
 
+def head_intrinsics(width: int, height: int) -> dict[str, float]:
+    """`HEAD_INTRINSICS` (a 640x480 camera's) for the size the sample's videos have."""
+    sx, sy = width / 640, height / 480
+    intr = dict(HEAD_INTRINSICS)
+    intr.update(fx=intr["fx"] * sx, fy=intr["fy"] * sy, ppx=intr["ppx"] * sx, ppy=intr["ppy"] * sy)
+    return intr
+
+
 def _write_params(folder: Path, spec: EpisodeSpec, width: int, height: int) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     for cam in INTRINSIC_CAMERAS:
-        intr = dict(HEAD_INTRINSICS)
+        intr = head_intrinsics(width, height)
         if cam != "head":
             intr.update(fx=380.0, fy=380.0, ppx=width / 2, ppy=height / 2)
         (folder / f"{cam}_intrinsic_params.json").write_text(json.dumps({"intrinsic": intr}))

@@ -25,3 +25,21 @@ def fov_yx(height: float, width: float, fy: float, fx: float) -> NDArray[np.floa
 def focal_from_fov(size_px: float, fov: float) -> float:
     """Focal length in pixels of an axis `size_px` long seen under `fov` radians (the viewer's pinhole)."""
     return size_px / (2 * math.tan(fov / 2))
+
+
+def intrinsics_problem(
+    fx: float | None, fy: float | None, cx: float | None, cy: float | None, width: int, height: int
+) -> str | None:
+    """Why pinhole intrinsics cannot be those of a `width`×`height` image, or None: focal lengths that
+    are not finite and positive, or a principal point outside the image (the intrinsics of another
+    image size, e.g. a video stored scaled down, whose field of view they would get wrong)."""
+    if fx is None or fy is None:
+        return None  # none given: nothing to judge
+    if not (math.isfinite(fx) and math.isfinite(fy) and fx > 0 and fy > 0):
+        return f"focal lengths fx={fx}, fy={fy} are not finite positive numbers"
+    if cx is not None and cy is not None and not (0 <= cx <= width and 0 <= cy <= height):
+        return (
+            f"principal point ({cx:g}, {cy:g}) lies outside the {width}x{height} image: the intrinsics are "
+            "another image size's"
+        )
+    return None

@@ -22,6 +22,7 @@ Frames are the source's own 30 Hz frames: camera frame k is row k, and each mp4 
 import io
 import json
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 import h5py
@@ -55,7 +56,7 @@ from ingest.writer import (
 )
 from schemas.arrow import fixed_list
 from transforms import se3
-from transforms.intrinsics import fov_yx
+from transforms.intrinsics import fov_yx, intrinsics_problem
 
 SOURCE = "agibot"
 CONVERTER_VERSION = "agibot-1"
@@ -108,6 +109,8 @@ def convert(job: AgibotJob) -> Outcome:
     cameras = _camera_files(files, cfg)
     front = next(c for c in cameras if c.role == "front")
     front_size = _front_size(files.videos[cfg.cameras["front"]], front)
+    front = _checked_intrinsics(front, front_size)
+    cameras = [front if c.role == "front" else c for c in cameras]
     try:
         with files.proprio.open() as raw, h5py.File(raw, "r") as h5:
             arrays = _episode_arrays(h5, files, cfg, front, front_size)
@@ -579,6 +582,16 @@ def _intrinsics(files: EpisodeFiles, prefix: str | None) -> dict:
     if not isinstance(intr, dict) or not all(k in intr for k in ("fx", "fy", "ppx", "ppy")):
         raise CameraParameterError(f"{ref.label}: expected {{'intrinsic': {{fx, fy, ppx, ppy, ...}}}}")
     return {k: float(v) for k, v in intr.items() if isinstance(v, (int, float))}
+
+
+def _checked_intrinsics(camera: CameraFile, size: tuple[int, int]) -> CameraFile:
+    """`camera` with intrinsics that cannot be its video's (`intrinsics_problem`) dropped, with a
+    warning: its camera token is then invalid, as without intrinsics, instead of a wrong fov."""
+    problem = intrinsics_problem(camera.fx, camera.fy, camera.cx, camera.cy, *size)
+    if problem is None:
+        return camera
+    log.warning("%s: %s; its intrinsics are left out and its camera token marked invalid", camera.label, problem)
+    return replace(camera, fx=None, fy=None, cx=None, cy=None, distortion_model="", distortion=())
 
 
 def _fov(front: CameraFile, size: tuple[int, int]) -> np.ndarray | None:

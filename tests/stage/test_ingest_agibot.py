@@ -115,14 +115,33 @@ def test_head_camera_pose_from_aligned_extrinsics_and_fov(release):
     np.testing.assert_allclose(cam[:, :3], trans, atol=1e-6)
     np.testing.assert_allclose(quat_matrix(cam[:, 3:]), rot, atol=1e-6)
     assert f["camera_pose_valid"].all()
-    fov_y, fov_x = 2 * np.arctan(H / (2 * S.HEAD_INTRINSICS["fy"])), 2 * np.arctan(W / (2 * S.HEAD_INTRINSICS["fx"]))
+    intr = S.head_intrinsics(W, H)
+    assert intr["fx"] == pytest.approx(S.HEAD_INTRINSICS["fx"] * W / 640)  # the 640x480 camera's, at the videos' size
+    fov_y, fov_x = 2 * np.arctan(H / (2 * intr["fy"])), 2 * np.arctan(W / (2 * intr["fx"]))
     np.testing.assert_allclose(f["camera_pose"][:, 7:], np.tile([fov_y, fov_x], (N, 1)), atol=1e-6)
     np.testing.assert_allclose(f["camera_pose"][:, :3], trans, atol=1e-6)
     # Action camera = realized pose at t+1, last frame repeated.
     np.testing.assert_allclose(f["action"][:-1, 14:17], trans[1:], atol=1e-6)
     np.testing.assert_allclose(f["action"][-1, 14:17], trans[-1], atol=1e-6)
     front = next(c for c in rows(ws)["agibot/327-648642"]["cameras"] if c["role"] == "front")
-    assert front["fx"] == S.HEAD_INTRINSICS["fx"] and front["cx"] == S.HEAD_INTRINSICS["ppx"]
+    assert front["fx"] == intr["fx"] and front["cx"] == intr["ppx"]
+
+
+def test_intrinsics_of_another_image_size_are_left_out_not_turned_into_a_wrong_fov(tmp_path, caplog):
+    """The head camera's 640x480 intrinsics beside a 64x48 video: the principal point lies outside the
+    frame, so the fov they give would be wrong. They are dropped with a warning, and the camera token
+    is invalid (as without intrinsics); the poses are kept."""
+    root = S.write_sample_release(tmp_path / "release", [S.EpisodeSpec(327, 700010, 30)], width=W, height=H)
+    (params,) = root.rglob("head_intrinsic_params.json")
+    params.write_text(json.dumps({"intrinsic": S.HEAD_INTRINSICS}))
+    ws = Workspace(tmp_path / "ws")
+    with caplog.at_level(logging.WARNING):
+        assert cli(["ingest", "agibot", str(root), "--workspace", str(ws.root), "--workers", "1", "--no-progress"]) == 0
+    assert "principal point (322.1, 241.7) lies outside the 64x48 image" in caplog.text
+    f = frame_table(ws, "agibot/327-700010")
+    assert not f["camera_pose_valid"].any() and f["state_mask"][:, schemas.CAMERA_SLICE].all()
+    front = next(c for c in rows(ws)["agibot/327-700010"]["cameras"] if c["role"] == "front")
+    assert front["fx"] is None and front["cx"] is None
 
 
 def test_actions_placed_by_index_and_never_commanded_frames_masked(release):
