@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.native import native_output_logged
 from ingest.aria.errors import AriaDependencyError, MpsFileError, VrsReadError
 from transforms import se3
 
@@ -76,9 +77,11 @@ class RgbStream:
 
 def open_rgb(path: Path, label: str) -> RgbStream:
     """The RGB stream `label` of the VRS at `path`, its frame times and calibration."""
-    provider = data_provider.create_vrs_data_provider(str(path))
+    with native_output_logged(log, f"{path}") as said:
+        provider = data_provider.create_vrs_data_provider(str(path))
     if provider is None:
-        raise VrsReadError(f"{path}: projectaria_tools cannot open it as a VRS file (see its log above)")
+        said_so = said.summary() or "it says nothing more"
+        raise VrsReadError(f"{path}: projectaria_tools cannot open it as a VRS file ({said_so})")
     stream_id = provider.get_stream_id_from_label(label) if label else None
     if stream_id is None or stream_id not in provider.get_all_streams():
         raise VrsReadError(f"{path}: no {label!r} stream (streams: {[str(s) for s in provider.get_all_streams()]})")
@@ -157,7 +160,8 @@ class Trajectory:
 
 def read_trajectory(path: Path) -> Trajectory:
     """closed_loop_trajectory.csv through `mps.read_closed_loop_trajectory`, one world frame (graph)."""
-    rows = mps.read_closed_loop_trajectory(str(path))
+    with native_output_logged(log, f"{path}"):
+        rows = mps.read_closed_loop_trajectory(str(path))
     if not rows:
         raise MpsFileError(f"{path}: projectaria_tools reads no trajectory poses from it (wrong columns, or empty)")
     _check_complete(path, len(rows))
@@ -179,7 +183,8 @@ def read_trajectory(path: Path) -> Trajectory:
 def read_online_extrinsics(path: Path, label: str) -> tuple[np.ndarray, np.ndarray]:
     """online_calibration.jsonl through `mps.read_online_calibration`: the device time of each record
     and its T_device_camera of `label` ([K], [K, 7]); records without that camera are left out."""
-    records = mps.read_online_calibration(str(path))
+    with native_output_logged(log, f"{path}"):
+        records = mps.read_online_calibration(str(path))
     _check_complete(path, len(records), header=0)
     stamps, matrices = [], []
     for record in records:
@@ -207,8 +212,8 @@ def read_hands(path: Path) -> HandTrack:
     """hand_tracking_results.csv (`read_hand_tracking_results`) or wrist_and_palm_poses.csv
     (`read_wrist_and_palm_poses`), by the file's name."""
     full = "wrist_and_palm" not in path.name
-    with warnings.catch_warnings():  # read_wrist_and_palm_poses warns that it is to be deprecated
-        warnings.simplefilter("ignore")
+    with warnings.catch_warnings(), native_output_logged(log, f"{path}"):  # the wrist-and-palm reader warns
+        warnings.simplefilter("ignore")  # that it is to be deprecated
         reader = mps.hand_tracking.read_hand_tracking_results if full else mps.hand_tracking.read_wrist_and_palm_poses
         rows = reader(str(path))
     if not rows:

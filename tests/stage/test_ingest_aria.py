@@ -107,6 +107,30 @@ def test_bad_recordings_fail_alone_with_their_named_error(ingested):
     )
     assert bad["aria/hands_elsewhere"][0] == "AriaTimeRangeError" and "hand tracking" in bad["aria/hands_elsewhere"][1]
     assert bad["aria/not_a_vrs"][0] == "VrsReadError" and "not_a_vrs/recording.vrs" in bad["aria/not_a_vrs"][1]
+    assert "is too small to be a valid VRS file" in bad["aria/not_a_vrs"][1]  # projectaria_tools' own reason
+
+
+def test_projectaria_tools_own_lines_go_to_the_log_not_onto_the_terminal(tmp_path):
+    """Its C++ readers print coloured progress lines to stderr and counts to stdout: those stay off the
+    command's output (and its progress bar), and --verbose shows them as log lines."""
+    import subprocess
+    import sys
+
+    recording(tmp_path / "in" / "kitchen")
+    command = [sys.executable, "-m", "activescale.cli", "ingest", "aria", str(tmp_path / "in"), "--workers", "1"]
+    quiet = subprocess.run(
+        [*command, "--workspace", str(tmp_path / "ws"), "--no-progress"], capture_output=True, text=True, timeout=300
+    )
+    assert (quiet.returncode, quiet.stdout, quiet.stderr) == (0, "ingested 1, skipped 0 (unchanged), failed 0\n", "")
+    verbose = subprocess.run(
+        [*command, "--workspace", str(tmp_path / "ws2"), "--no-progress", "--verbose"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert verbose.stdout == "ingested 1, skipped 0 (unchanged), failed 0\n"
+    assert "INFO ingest.aria.reading: " in verbose.stderr and "Loaded #closed loop trajectory poses" in verbose.stderr
+    assert "\x1b" not in verbose.stderr  # the library's colours are dropped
 
 
 def test_camera_pose_is_the_trajectory_composed_with_the_rgb_calibration(ingested):
