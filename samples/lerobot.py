@@ -61,7 +61,12 @@ def write_v30(root: Path, episodes: int = 2, frames: int = 30, fps: int = 30) ->
     from lerobot.datasets import LeRobotDataset
 
     dataset = LeRobotDataset.create(
-        repo_id=f"activescale/{Path(root).name}", fps=fps, features=_features(fps), root=root, robot_type=ROBOT_TYPE
+        repo_id=f"activescale/{Path(root).name}",
+        fps=fps,
+        features=_features(fps),
+        root=root,
+        robot_type=ROBOT_TYPE,
+        video_backend="pyav",  # no system FFmpeg for torchcodec: LeRobot would warn at length, then use PyAV
     )
     for episode in range(episodes):
         joints = joint_degrees(episode, frames + episode)
@@ -179,7 +184,12 @@ def write_v30_ee(root: Path, episodes: int = 2, frames: int = 20, fps: int = 30,
     features |= {"observation.gripper": gripper, "action.gripper": dict(gripper)}
     features |= {"action": dict(joints), EE_CAMERA: camera}
     dataset = LeRobotDataset.create(
-        repo_id=f"activescale/{Path(root).name}", fps=fps, features=features, root=root, robot_type=EE_ROBOT_TYPE
+        repo_id=f"activescale/{Path(root).name}",
+        fps=fps,
+        features=features,
+        root=root,
+        robot_type=EE_ROBOT_TYPE,
+        video_backend="pyav",
     )
     for episode in range(episodes):
         poses, degrees = ee_pose(episode, frames), joint_degrees(episode, frames)
