@@ -24,6 +24,7 @@ FAULTS = (
     "non_monotonic",
     "duplicate_stamps",
     "unknown_encoding",
+    "intrinsics_of_another_size",  # CameraInfo K of an image twice as large (principal point outside)
 )  # plus "missing:<role>" for any rig role, and "silent:<role>": no messages from 40 % to 70 % of the bag
 
 TOPICS = {
@@ -302,6 +303,8 @@ class _Messages:
         scale = spec.width / 640
         self.fx, self.fy = CAMERA_INTRINSICS["fx"] * scale, CAMERA_INTRINSICS["fy"] * scale
         self.cx, self.cy = CAMERA_INTRINSICS["cx"] * scale, CAMERA_INTRINSICS["cy"] * scale
+        if "intrinsics_of_another_size" in self.faults:
+            self.fx, self.fy, self.cx, self.cy = 2 * self.fx, 2 * self.fy, 2 * self.cx + spec.width, 2 * self.cy
 
     def message(self, role: str, stamp: int, i: int):
         if role in self.renderers:

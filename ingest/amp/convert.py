@@ -185,7 +185,10 @@ def _read_pass1(reader: AnyReader, conns: dict, rig: Rig) -> dict[str, _Stream]:
                 continue
             if role.endswith("_info"):
                 if not s.info:  # intrinsics come from the first CameraInfo
-                    s.info.append(m.camera_info(reader.deserialize(raw, conn.msgtype)))
+                    try:
+                        s.info.append(m.camera_info(reader.deserialize(raw, conn.msgtype)))
+                    except CameraInfoError as exc:
+                        raise CameraInfoError(f"{conn.topic}: {exc}") from exc
                 continue
             if role in image_roles:  # the stamp only: read from the header bytes, the image is decoded in pass 2
                 stamp = m.raw_header_stamp_ns(raw, reader.is2)

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from ingest.amp.errors import CameraInfoError, ImageEncodingError, JointValueError
-from transforms.intrinsics import fov_from_focal
+from transforms.intrinsics import fov_from_focal, intrinsics_problem
 
 # `msg: Any` below: rosbags builds each message class at run time from the bag's own definitions.
 
@@ -126,6 +126,9 @@ def camera_info(msg: Any) -> Intrinsics:
         raise CameraInfoError(f"CameraInfo K is not a valid pinhole matrix: {k.tolist()}")
     if int(msg.width) <= 0 or int(msg.height) <= 0:
         raise CameraInfoError(f"CameraInfo has no resolution ({msg.width}x{msg.height})")
+    problem = intrinsics_problem(float(k[0]), float(k[4]), float(k[2]), float(k[5]), int(msg.width), int(msg.height))
+    if problem is not None:  # its fov would be wrong: the episode fails rather than store it
+        raise CameraInfoError(f"CameraInfo K: {problem}")
     return Intrinsics(
         width=int(msg.width),
         height=int(msg.height),

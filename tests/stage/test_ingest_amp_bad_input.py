@@ -21,6 +21,12 @@ BAD = {
         "CameraInfoError",
         "/camera_f/color/camera_info",
     ),
+    "intrinsics_of_another_size": (
+        "ros1",
+        dict(faults=frozenset({"intrinsics_of_another_size"})),
+        "CameraInfoError",
+        "/camera_f/color/camera_info: CameraInfo K: principal point",
+    ),
     "nan_joint": ("ros1", dict(faults=frozenset({"nan_joint"})), "JointValueError", "NaN"),
     "out_of_limit": ("ros1", dict(faults=frozenset({"joint_out_of_limit"})), "JointValueError", "joint2"),
     "non_monotonic": ("ros1", dict(faults=frozenset({"non_monotonic"})), "TimestampError", "non-monotonic"),
