@@ -56,8 +56,7 @@ def native_output_logged(log: logging.Logger, what: str) -> Iterator[Caught]:
                 os.close(fd)
             sink.seek(0)
             text = _COLOUR.sub("", sink.read().decode(errors="replace"))
-            caught.lines[:] = [line.strip() for line in text.splitlines()]
-            caught.lines[:] = [line for line in caught.lines if line]
+            caught.lines[:] = [line.strip() for line in text.splitlines() if line.strip()]
             for line in caught.lines:
                 log.info("%s: %s", what, line)
 

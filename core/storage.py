@@ -562,8 +562,8 @@ def staging_folder(parent: Path, prefix: str) -> Iterator[Path]:
 
 def sweep_stale_staging(parent: Path) -> int:
     """Remove the staging folders (`staging_folder`'s) in `parent` that no live process holds: what a
-    killed run left. Only folders named as `staging_folder` names them are tried, each locked before it is removed, so
-    another run's folder in use is never touched. Returns how many went."""
+    killed run left. Only folders named as `staging_folder` names them are tried, each locked before
+    it is removed, so another run's folder in use is never touched. Returns how many went."""
     try:
         with os.scandir(parent) as entries:  # streamed: a folder of a million episodes is not held
             return sum(_remove_if_stale(entry) for entry in entries if _is_staging(entry.name))

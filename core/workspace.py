@@ -307,25 +307,17 @@ class Workspace:
         """Context manager: a local folder that replaces the folder `relpath` whole on success."""
         return self.storage.staged_dir(relpath)
 
-    def scratch_dir(self) -> Path | None:
-        """A local folder for temporaries to be placed into the workspace (the workspace folder itself when
-        local, so placing them is a hard link; None = the system's temporary folder)."""
-        if not self.is_local:
-            return None
-        self.storage.local_root.mkdir(parents=True, exist_ok=True)
-        return self.storage.local_root
-
     @contextmanager
     def scratch(self, name: str) -> Iterator[Path]:
         """A temporary folder for files to be placed into the workspace, removed after the block: in
         the workspace folder when local (placing is a hard link), held there so that a killed run's is
         swept (`sweep_staging`); else in the system's temporary folder."""
-        root = self.scratch_dir()
-        if root is None:
+        if not self.is_local:
             with tempfile.TemporaryDirectory(prefix=f"activescale-{name}-") as tmp:
                 yield Path(tmp)
             return
-        with staging_folder(root, f".{name}.") as tmp:
+        self.storage.local_root.mkdir(parents=True, exist_ok=True)
+        with staging_folder(self.storage.local_root, f".{name}.") as tmp:
             yield tmp
 
     def sweep_staging(self, source: str) -> int:
