@@ -3,13 +3,14 @@ other engines read it, old versions stay readable, an old parquet catalog migrat
 
 import logging
 import multiprocessing
+import os
+import sys
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
 import schemas
-from activescale import exit_now
 from core.workspace import Workspace
 
 ROWS = 40
@@ -28,9 +29,11 @@ def write_rows(workspace: str, prefix: str) -> None:
         journal.episode(_row(f"amp/{prefix}{i:03d}"), f"{prefix}{i}.bag")
         journal.compact()
         ws.episodes()  # a reader between the other writer's commits
-    # As the CLI ends (activescale.exit_now): pyarrow's reader threads can abort the interpreter's own
-    # teardown after every commit is done ("terminate called without an active exception", exit -6).
-    exit_now(0)
+    # Ended as the CLI ends (without C++ teardown, see activescale.exit_now): pyarrow's reader threads can
+    # abort the interpreter's own teardown after every commit is done (exit -6). Not exit_now itself: it
+    # removes multiprocessing's temporary folder, which a spawned child shares with this test's process.
+    sys.stdout.flush()
+    os._exit(0)
 
 
 def test_concurrent_ingests_into_one_workspace_lose_no_row(tmp_path):
